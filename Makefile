@@ -1,0 +1,40 @@
+# flexbeam: `make demo` runs the main job, `make test` runs every test. Both set up .venv.
+PYTHON ?= python3
+VENV := .venv
+PY := $(VENV)/bin/python
+STAMP := $(VENV)/.stamp-install
+SOURCES := pyproject.toml $(shell find src runtime -type f \( -name '*.py' -o -name '*.c' -o -name '*.h' -o -name 'CMakeLists.txt' \) 2>/dev/null)
+
+.PHONY: demo test test-c test-py bench vectors clean
+
+$(PY):
+	$(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install --quiet --upgrade pip
+
+$(STAMP): $(SOURCES) | $(PY)
+	$(PY) -m pip install --quiet ".[test]"
+	touch $(STAMP)
+
+demo: $(STAMP)
+	mkdir -p results
+	$(VENV)/bin/flexbeam model configs/hiwin.toml --modes 3 --plot results/mode_shapes.png
+	@echo "wrote results/mode_shapes.png"
+
+test-c: $(STAMP)
+	$(VENV)/bin/cmake -S runtime -B build/runtime-tests -DFLEXBEAM_SANITIZE=ON -DCMAKE_BUILD_TYPE=Debug >/dev/null
+	$(VENV)/bin/cmake --build build/runtime-tests -j2 >/dev/null
+	$(VENV)/bin/ctest --test-dir build/runtime-tests --output-on-failure
+
+test-py: $(STAMP)
+	$(PY) -m pytest
+
+test: test-c test-py
+
+vectors: $(STAMP)
+	$(PY) -m flexbeam.testvectors runtime/tests/vectors
+
+bench: $(STAMP)
+	$(PY) bench/run.py
+
+clean:
+	rm -rf build results $(STAMP)

@@ -1,0 +1,37 @@
+/* plant.c - saturation (2) and exact ZOH state propagation. */
+#include "flexbeam.h"
+
+double flexbeam_saturate(double u, double u_max)
+{
+    if (u != u) {
+        return 0.0;
+    }
+    if (u > u_max) {
+        return u_max;
+    }
+    if (u < -u_max) {
+        return -u_max;
+    }
+    return u;
+}
+
+int flexbeam_propagate(int n, const double *Ad, const double *Bd, double u, double *x)
+{
+    double next[FLEXBEAM_MAX_STATES];
+    int i, j;
+    if (n < 1 || n > FLEXBEAM_MAX_STATES) {
+        return FLEXBEAM_BAD_SIZE;
+    }
+    for (i = 0; i < n; ++i) {
+        double acc = Bd[i] * u;
+        const double *row = Ad + (long)i * n;
+        for (j = 0; j < n; ++j) {
+            acc += row[j] * x[j];
+        }
+        next[i] = acc;
+    }
+    for (i = 0; i < n; ++i) {
+        x[i] = next[i];
+    }
+    return FLEXBEAM_OK;
+}

@@ -1,0 +1,114 @@
+"""Command line: flexbeam model | design (more subcommands arrive with the outer loop)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from .config import ConfigError, load_config
+
+__all__ = ["main", "UsageError"]
+
+
+class UsageError(ValueError):
+    """A command-line argument violates a condition (exit code 2)."""
+
+
+def _positive_int(name):
+    def parse(text):
+        try:
+            v = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{name} = {text!r}: must be an integer") from None
+        if v < 1:
+            raise argparse.ArgumentTypeError(f"{name} = {v}: must be >= 1")
+        return v
+    return parse
+
+
+def _jsonable(x):
+    if isinstance(x, np.ndarray):
+        return x.tolist()
+    if isinstance(x, (np.floating, np.integer)):
+        return x.item()
+    raise TypeError(type(x))
+
+
+def _print_json(obj) -> None:
+    json.dump(obj, sys.stdout, default=_jsonable, allow_nan=False)
+    sys.stdout.write("\n")
+
+
+# ------------------------------------------------------------------------------------- model
+def cmd_model(args) -> int:
+    from .model import state_space
+
+    cfg = load_config(args.config)
+    n = args.modes or cfg.modes
+    if n > 40:
+        raise UsageError(f"--modes = {n}: must be <= 40")
+    model = state_space(cfg, modes=n)
+    bm = model.modes
+    if args.plot:
+        from .analysis.figures import plot_mode_shapes
+
+        plot_mode_shapes(bm, args.plot)
+    if args.json:
+        _print_json({
+            "beta": bm.beta, "omega_theory": bm.omega_theory, "omega": bm.omega,
+            "phi_tip": bm.phi_tip, "Mq": bm.Mq, "Mb": bm.Mb,
+            "A": model.A, "B": model.B[:, 0], "C": model.C[0],
+        })
+        return 0
+    print(f"flexbeam model: {args.config}, {n} mode(s)")
+    print(f"  rho = {cfg.beam.linear_density:.6g} kg/m, EI = "
+          f"{cfg.beam.youngs_modulus * cfg.beam.second_moment:.6g} N m^2, "
+          f"m/(rho L) = {cfg.beam.tip_mass_ratio:.6g}, M_b = {bm.Mb:.6g} kg")
+    print(f"  {'i':>3} {'beta_i':>12} {'omega_th':>12} {'omega':>12} {'xi':>8} "
+          f"{'phi_i(L)':>12} {'M_qi':>12}")
+    for i in range(n):
+        src = "meas" if i < len(cfg.beam.measured_frequencies) else "th"
+        print(f"  {i + 1:>3} {bm.beta[i]:12.8f} {bm.omega_theory[i]:12.4f} "
+              f"{bm.omega[i]:10.4f}{src:>2} {bm.damping[i]:8.4f} {bm.phi_tip[i]:12.6f} "
+              f"{bm.Mq[i]:12.6f}")
+    eig = np.linalg.eigvals(model.A)
+    eig = eig[np.argsort(np.abs(eig))]
+    print("  open-loop eigenvalues of A: " + ", ".join(f"{e.real:.4g}{e.imag:+.4g}j" for e in eig))
+    if args.plot:
+        print(f"  mode shapes plotted to {args.plot}")
+    return 0
+
+
+# -------------------------------------------------------------------------------------- main
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="flexbeam", description=__doc__)
+    sub = p.add_subparsers(dest="command", required=True)
+
+    m = sub.add_parser("model", help="modal model of the beam and the state space (8)-(10)")
+    m.add_argument("config", help="TOML configuration")
+    m.add_argument("--modes", type=_positive_int("--modes"), help="number of modes (default [model] modes)")
+    m.add_argument("--json", action="store_true", help="print one JSON object")
+    m.add_argument("--plot", metavar="FILE.png", help="draw the mode shapes to FILE")
+    m.set_defaults(func=cmd_model)
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of the ``flexbeam`` console script; returns the exit code."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except (ConfigError, UsageError) as exc:
+        print(f"flexbeam: error: {exc}", file=sys.stderr)
+        return 2
+    except BrokenPipeError:  # pragma: no cover
+        return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

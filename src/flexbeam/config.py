@@ -1,0 +1,400 @@
+"""TOML configuration -> typed, validated parameter objects (SI units, input in volts)."""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+__all__ = [
+    "ConfigError",
+    "Stage",
+    "Beam",
+    "Box",
+    "Constraints",
+    "InnerSettings",
+    "OuterSettings",
+    "Config",
+    "CONSTRAINED_OUTPUTS",
+    "load_config",
+    "parse_config",
+]
+
+#: Names of the constrained outputs of the sets X and X', in the order used everywhere.
+CONSTRAINED_OUTPUTS = ("tip_deflection", "tip_deflection_rate", "base_position", "base_velocity")
+
+
+class ConfigError(ValueError):
+    """A configuration value violates a condition.
+
+    The message names the file, the key, the value and the violated condition, e.g.
+    ``configs/x.toml: stage.mass = -1.0: must be > 0``.
+
+    Attributes
+    ----------
+    source : str
+        File name (or ``"<dict>"``).
+    key : str
+        Dotted key, e.g. ``"stage.mass"``.
+    value : object
+        The offending value.
+    condition : str
+        The violated condition in words.
+    """
+
+    def __init__(self, source: str, key: str, value: Any, condition: str):
+        self.source, self.key, self.value, self.condition = source, key, value, condition
+        super().__init__(f"{source}: {key} = {value!r}: {condition}")
+
+
+@dataclass(frozen=True)
+class Stage:
+    """Linear motor stage: mass ``M`` (kg), force constant ``k`` (N/V), viscous friction ``b``
+    (N s/m), input saturation limit ``u_M`` (V)."""
+
+    mass: float
+    force_constant: float
+    viscous_friction: float
+    input_limit: float
+
+
+@dataclass(frozen=True)
+class Beam:
+    """Clamped Euler-Bernoulli beam with a point tip mass.
+
+    ``linear_density`` is :math:`\\rho` = density * width * thickness (kg/m) and
+    ``second_moment`` is :math:`I = w t^3 / 12` (m^4).
+    """
+
+    length: float
+    width: float
+    thickness: float
+    youngs_modulus: float
+    density: float
+    tip_mass: float
+    damping_ratios: tuple[float, ...]
+    measured_frequencies: tuple[float, ...] = ()
+
+    @property
+    def linear_density(self) -> float:
+        return self.density * self.width * self.thickness
+
+    @property
+    def second_moment(self) -> float:
+        return self.width * self.thickness**3 / 12.0
+
+    @property
+    def tip_mass_ratio(self) -> float:
+        """:math:`\\mu = m / (\\rho L)`, the parameter of the frequency equation (4)."""
+        return self.tip_mass / (self.linear_density * self.length)
+
+    def damping_ratio(self, i: int) -> float:
+        """Damping ratio of mode ``i`` (0-based); the last listed value repeats."""
+        r = self.damping_ratios
+        return r[min(i, len(r) - 1)]
+
+
+@dataclass(frozen=True)
+class Box:
+    """Bounds ``[min, max]`` of each constrained output (keys of :data:`CONSTRAINED_OUTPUTS`)."""
+
+    tip_deflection: tuple[float, float]
+    tip_deflection_rate: tuple[float, float]
+    base_position: tuple[float, float]
+    base_velocity: tuple[float, float]
+
+    def bounds(self, name: str) -> tuple[float, float]:
+        return getattr(self, name)
+
+    def as_arrays(self):
+        """Return ``(lower, upper)`` as lists ordered like :data:`CONSTRAINED_OUTPUTS`."""
+        lo = [self.bounds(n)[0] for n in CONSTRAINED_OUTPUTS]
+        hi = [self.bounds(n)[1] for n in CONSTRAINED_OUTPUTS]
+        return lo, hi
+
+
+@dataclass(frozen=True)
+class Constraints:
+    """The state constraint set X (11) and the reference set X' (13), strictly inside X."""
+
+    state: Box
+    reference: Box
+
+
+@dataclass(frozen=True)
+class InnerSettings:
+    """Inner-loop design settings (section V); any of them may be left out.
+
+    Exactly one of ``gains`` (K), ``poles`` (placement) or ``lqr_weights`` (diagonal of the
+    LQR state weight, with ``lqr_input_weight``) selects K; ``epsilon``, ``c1``, ``c2`` are
+    chosen by Steps 1-3 when absent.
+    """
+
+    gains: tuple[float, ...] | None = None
+    poles: tuple[complex, ...] | None = None
+    lqr_weights: tuple[float, ...] | None = None
+    lqr_input_weight: float = 1.0
+    lyapunov_weights: tuple[float, ...] | None = None
+    epsilon: float | None = None
+    c1: float | None = None
+    c2: float | None = None
+    c1_fraction: float = 0.8
+    c2_fraction: float = 0.95
+    integrator_gain: float = 0.0
+    integrator: bool = True
+    sample_rate: float = 5000.0
+    spillover_modes: int = 3
+
+
+@dataclass(frozen=True)
+class OuterSettings:
+    """Outer-loop settings (section VI): replanning period ``T`` and planning grid ``Ts``."""
+
+    period: float = 0.02
+    sample_period: float = 0.005
+    max_horizon: int = 400
+
+
+@dataclass(frozen=True)
+class Config:
+    """A whole validated configuration."""
+
+    stage: Stage
+    beam: Beam
+    modes: int
+    constraints: Constraints
+    disturbance_bound: float
+    inner: InnerSettings = field(default_factory=InnerSettings)
+    outer: OuterSettings = field(default_factory=OuterSettings)
+    source: str = "<dict>"
+
+
+# --------------------------------------------------------------------------- validation helpers
+class _Reader:
+    def __init__(self, source: str):
+        self.source = source
+
+    def fail(self, key, value, condition):
+        raise ConfigError(self.source, key, value, condition)
+
+    def table(self, data: dict, key: str, allowed: set[str], required: bool = True) -> dict:
+        if key not in data:
+            if required:
+                self.fail(key, None, "missing section")
+            return {}
+        t = data[key]
+        if not isinstance(t, dict):
+            self.fail(key, t, "must be a table")
+        for k in t:
+            if k not in allowed:
+                self.fail(f"{key}.{k}", t[k], f"unknown key (allowed: {', '.join(sorted(allowed))})")
+        return t
+
+    def number(self, t: dict, section: str, key: str, *, default=None, positive=False,
+               nonneg=False, integer=False, minimum=None):
+        full = f"{section}.{key}"
+        if key not in t:
+            if default is None:
+                self.fail(full, None, "missing key")
+            return default
+        v = t[key]
+        if isinstance(v, bool) or not isinstance(v, (int, float)):
+            self.fail(full, v, "must be a number")
+        if integer and not isinstance(v, int):
+            self.fail(full, v, "must be an integer")
+        if not math.isfinite(v):
+            self.fail(full, v, "must be finite")
+        if positive and not v > 0:
+            self.fail(full, v, "must be > 0")
+        if nonneg and not v >= 0:
+            self.fail(full, v, "must be >= 0")
+        if minimum is not None and v < minimum:
+            self.fail(full, v, f"must be >= {minimum}")
+        return int(v) if integer else float(v)
+
+    def number_list(self, t, section, key, *, required=True, positive=False, nonneg=False,
+                    length=None, allow_complex_pairs=False):
+        full = f"{section}.{key}"
+        if key not in t:
+            if required:
+                self.fail(full, None, "missing key")
+            return None
+        v = t[key]
+        if not isinstance(v, list) or (required and len(v) == 0):
+            self.fail(full, v, "must be a non-empty list of numbers")
+        out = []
+        for x in v:
+            if allow_complex_pairs and isinstance(x, list):
+                if len(x) != 2 or not all(isinstance(y, (int, float)) and not isinstance(y, bool)
+                                          for y in x):
+                    self.fail(full, v, "pole entries must be numbers or [re, im] pairs")
+                out.append(complex(x[0], x[1]))
+                continue
+            if isinstance(x, bool) or not isinstance(x, (int, float)) or not math.isfinite(x):
+                self.fail(full, v, "must be a list of finite numbers")
+            if positive and not x > 0:
+                self.fail(full, v, "every entry must be > 0")
+            if nonneg and not x >= 0:
+                self.fail(full, v, "every entry must be >= 0")
+            out.append(float(x))
+        if length is not None and len(out) != length:
+            self.fail(full, v, f"must have exactly {length} entries")
+        return tuple(out)
+
+    def interval(self, t, section, key):
+        full = f"{section}.{key}"
+        if key not in t:
+            self.fail(full, None, "missing key")
+        v = self.number_list(t, section, key, length=2)
+        if not v[0] < v[1]:
+            self.fail(full, list(v), "must be [min, max] with min < max")
+        return (v[0], v[1])
+
+
+_BOX_KEYS = set(CONSTRAINED_OUTPUTS)
+
+
+def parse_config(data: dict, source: str = "<dict>") -> Config:
+    """Validate a parsed TOML document and return a :class:`Config`.
+
+    Raises
+    ------
+    ConfigError
+        With file, key, value and the violated condition.
+    """
+    r = _Reader(source)
+    allowed_sections = {"stage", "beam", "model", "constraints", "reference_constraints",
+                        "disturbance", "inner", "outer", "simulation"}
+    for k in data:
+        if k not in allowed_sections:
+            r.fail(k, data[k], f"unknown section (allowed: {', '.join(sorted(allowed_sections))})")
+
+    s = r.table(data, "stage", {"mass", "force_constant", "viscous_friction", "input_limit"})
+    stage = Stage(
+        mass=r.number(s, "stage", "mass", positive=True),
+        force_constant=r.number(s, "stage", "force_constant", positive=True),
+        viscous_friction=r.number(s, "stage", "viscous_friction", nonneg=True),
+        input_limit=r.number(s, "stage", "input_limit", positive=True),
+    )
+
+    b = r.table(data, "beam", {"length", "width", "thickness", "youngs_modulus", "density",
+                               "tip_mass", "damping_ratios", "measured_frequencies"})
+    measured = r.number_list(b, "beam", "measured_frequencies", required=False, positive=True)
+    if measured is not None and any(measured[i] >= measured[i + 1] for i in range(len(measured) - 1)):
+        r.fail("beam.measured_frequencies", list(measured), "must be strictly increasing")
+    damping = r.number_list(b, "beam", "damping_ratios", nonneg=True)
+    if any(x >= 1 for x in damping):
+        r.fail("beam.damping_ratios", list(damping), "every entry must be < 1 (underdamped modes)")
+    beam = Beam(
+        length=r.number(b, "beam", "length", positive=True),
+        width=r.number(b, "beam", "width", positive=True),
+        thickness=r.number(b, "beam", "thickness", positive=True),
+        youngs_modulus=r.number(b, "beam", "youngs_modulus", positive=True),
+        density=r.number(b, "beam", "density", positive=True),
+        tip_mass=r.number(b, "beam", "tip_mass", nonneg=True),
+        damping_ratios=damping,
+        measured_frequencies=measured or (),
+    )
+
+    m = r.table(data, "model", {"modes"})
+    modes = r.number(m, "model", "modes", integer=True, minimum=1)
+    if modes > 40:
+        r.fail("model.modes", modes, "must be <= 40")
+
+    boxes = {}
+    for sec in ("constraints", "reference_constraints"):
+        t = r.table(data, sec, _BOX_KEYS)
+        boxes[sec] = Box(**{k: r.interval(t, sec, k) for k in CONSTRAINED_OUTPUTS})
+    X, Xp = boxes["constraints"], boxes["reference_constraints"]
+    for k in CONSTRAINED_OUTPUTS:
+        (lo, hi), (plo, phi) = X.bounds(k), Xp.bounds(k)
+        if not (lo < plo and phi < hi):
+            r.fail(f"reference_constraints.{k}", [plo, phi],
+                   f"X' must lie strictly inside X = [{lo!r}, {hi!r}]")
+
+    dsec = r.table(data, "disturbance", {"bound"})
+    d = r.number(dsec, "disturbance", "bound", nonneg=True)
+    if not d < stage.input_limit:
+        r.fail("disturbance.bound", d, f"Assumption 1 needs d < u_M = {stage.input_limit!r}")
+
+    inner = _parse_inner(r, data, modes)
+    o = r.table(data, "outer", {"period", "sample_period", "max_horizon"}, required=False)
+    outer = OuterSettings(
+        period=r.number(o, "outer", "period", default=0.02, positive=True),
+        sample_period=r.number(o, "outer", "sample_period", default=0.005, positive=True),
+        max_horizon=r.number(o, "outer", "max_horizon", default=400, integer=True, minimum=1),
+    )
+    ratio = outer.period / outer.sample_period
+    if abs(ratio - round(ratio)) > 1e-9 * ratio:
+        r.fail("outer.sample_period", outer.sample_period,
+               f"must divide outer.period = {outer.period!r} into a whole number of steps")
+    r.table(data, "simulation", set(), required=False)
+    return Config(stage=stage, beam=beam, modes=modes, constraints=Constraints(X, Xp),
+                  disturbance_bound=d, inner=inner, outer=outer, source=source)
+
+
+def _parse_inner(r: _Reader, data: dict, modes: int) -> InnerSettings:
+    keys = {"gains", "poles", "lqr_weights", "lqr_input_weight", "lyapunov_weights", "epsilon",
+            "c1", "c2", "c1_fraction", "c2_fraction", "integrator_gain", "integrator",
+            "sample_rate", "spillover_modes"}
+    t = r.table(data, "inner", keys, required=False)
+    n = 2 * modes + 2
+    gains = r.number_list(t, "inner", "gains", required=False, length=n)
+    poles = r.number_list(t, "inner", "poles", required=False, allow_complex_pairs=True)
+    lqr = r.number_list(t, "inner", "lqr_weights", required=False, nonneg=True, length=n)
+    chosen = [k for k, v in (("gains", gains), ("poles", poles), ("lqr_weights", lqr)) if v is not None]
+    if len(chosen) > 1:
+        r.fail("inner." + chosen[1], t[chosen[1]], f"give only one of gains, poles, lqr_weights "
+               f"(also given: inner.{chosen[0]})")
+    if poles is not None:
+        if len(poles) != n:
+            r.fail("inner.poles", t["poles"], f"must have exactly {n} entries")
+        if any(p.real >= 0 for p in poles):
+            r.fail("inner.poles", t["poles"], "every pole must have a negative real part")
+    lyap = r.number_list(t, "inner", "lyapunov_weights", required=False, positive=True, length=n)
+    integ = t.get("integrator", True)
+    if not isinstance(integ, bool):
+        r.fail("inner.integrator", integ, "must be true or false")
+    s = InnerSettings(
+        gains=gains, poles=poles, lqr_weights=lqr,
+        lqr_input_weight=r.number(t, "inner", "lqr_input_weight", default=1.0, positive=True),
+        lyapunov_weights=lyap,
+        epsilon=r.number(t, "inner", "epsilon", positive=True) if "epsilon" in t else None,
+        c1=r.number(t, "inner", "c1", positive=True) if "c1" in t else None,
+        c2=r.number(t, "inner", "c2", positive=True) if "c2" in t else None,
+        c1_fraction=r.number(t, "inner", "c1_fraction", default=0.8, positive=True),
+        c2_fraction=r.number(t, "inner", "c2_fraction", default=0.95, positive=True),
+        integrator_gain=r.number(t, "inner", "integrator_gain", default=0.0, nonneg=True),
+        integrator=integ,
+        sample_rate=r.number(t, "inner", "sample_rate", default=5000.0, positive=True),
+        spillover_modes=r.number(t, "inner", "spillover_modes", default=3, integer=True, minimum=1),
+    )
+    for key in ("c1_fraction", "c2_fraction"):
+        if not getattr(s, key) < 1:
+            r.fail(f"inner.{key}", getattr(s, key), "must be < 1")
+    if s.c1 is not None and s.c2 is not None and not s.c1 < s.c2:
+        r.fail("inner.c1", s.c1, f"must be < inner.c2 = {s.c2!r}")
+    return s
+
+
+def load_config(path: str | Path) -> Config:
+    """Read and validate a TOML configuration file.
+
+    Raises
+    ------
+    ConfigError
+        On a missing file, a TOML syntax error or any violated condition.
+    """
+    p = Path(path)
+    src = str(path)
+    try:
+        text = p.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise ConfigError(src, "<file>", src, f"cannot be read ({exc.strerror})") from None
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(src, "<file>", src, f"is not valid TOML ({exc})") from None
+    return parse_config(data, source=src)

@@ -1,0 +1,121 @@
+"""Configuration validation: every bad case names file, key, value and condition; CLI exits 2."""
+
+import copy
+import subprocess
+import sys
+
+import pytest
+
+from flexbeam import ConfigError, load_config, parse_config
+from conftest import CONFIGS
+
+BAD = [
+    (("stage", "mass"), -1.0, "stage.mass = -1.0: must be > 0"),
+    (("stage", "mass"), 0, "stage.mass = 0: must be > 0"),
+    (("beam", "length"), 0.0, "beam.length = 0.0: must be > 0"),
+    (("beam", "youngs_modulus"), -7e10, "beam.youngs_modulus = -70000000000.0: must be > 0"),
+    (("stage", "force_constant"), "45", "stage.force_constant = '45': must be a number"),
+    (("model", "modes"), 0, "model.modes = 0: must be >= 1"),
+    (("model", "modes"), 1.5, "model.modes = 1.5: must be an integer"),
+    (("disturbance", "bound"), 10.0, "disturbance.bound = 10.0: Assumption 1 needs d < u_M = 10.0"),
+    (("disturbance", "bound"), 11.0, "Assumption 1 needs d < u_M"),
+    (("reference_constraints", "tip_deflection"), [-0.005, 0.004],
+     "reference_constraints.tip_deflection = [-0.005, 0.004]: X' must lie strictly inside X"),
+    (("reference_constraints", "base_velocity"), [-2.0, 2.1], "X' must lie strictly inside X"),
+    (("constraints", "base_position"), [0.45, -0.05], "must be [min, max] with min < max"),
+    (("constraints", "base_position"), [0.0], "must have exactly 2 entries"),
+    (("beam", "damping_ratios"), [0.01, -0.1], "every entry must be >= 0"),
+    (("beam", "measured_frequencies"), [490.0, 72.5], "must be strictly increasing"),
+    (("beam", "tip_mass"), True, "beam.tip_mass = True: must be a number"),
+    (("stage", "colour"), "red", "stage.colour = 'red': unknown key"),
+    (("inner", "gains"), [1.0, 2.0], "inner.gains = [1.0, 2.0]: must have exactly 4 entries"),
+]
+
+
+def _set(d, path, value):
+    for k in path[:-1]:
+        d = d.setdefault(k, {})
+    d[path[-1]] = value
+
+
+@pytest.mark.parametrize("path,value,message", BAD)
+def test_bad_values_raise_typed_error(raw_hiwin, path, value, message):
+    d = copy.deepcopy(raw_hiwin)
+    _set(d, path, value)
+    with pytest.raises(ConfigError) as exc:
+        parse_config(d, source="x.toml")
+    assert message in str(exc.value)
+    assert str(exc.value).startswith("x.toml: ")
+    assert exc.value.key == ".".join(path)
+
+
+def test_missing_and_unknown_sections(raw_hiwin):
+    d = copy.deepcopy(raw_hiwin)
+    del d["stage"]
+    with pytest.raises(ConfigError, match=r"stage = None: missing section"):
+        parse_config(d)
+    d = copy.deepcopy(raw_hiwin)
+    d["motor"] = {}
+    with pytest.raises(ConfigError, match=r"motor = \{\}: unknown section"):
+        parse_config(d)
+    d = copy.deepcopy(raw_hiwin)
+    del d["beam"]["length"]
+    with pytest.raises(ConfigError, match=r"beam.length = None: missing key"):
+        parse_config(d)
+
+
+def test_shipped_configs_load():
+    for p in sorted(CONFIGS.glob("*.toml")):
+        cfg = load_config(p)
+        assert cfg.modes >= 1 and cfg.source == str(p)
+
+
+def test_file_errors(tmp_path):
+    with pytest.raises(ConfigError, match="cannot be read"):
+        load_config(tmp_path / "nope.toml")
+    p = tmp_path / "broken.toml"
+    p.write_text("[stage\nmass = 1")
+    with pytest.raises(ConfigError, match="is not valid TOML"):
+        load_config(p)
+
+
+def _run_cli(*args):
+    return subprocess.run([sys.executable, "-m", "flexbeam.cli", *args], capture_output=True,
+                          text=True, timeout=120)
+
+
+@pytest.mark.parametrize("path,value,message", BAD[:10] + BAD[-3:])
+def test_cli_exit_code_2_without_traceback(raw_hiwin, tmp_path, path, value, message):
+    import tomllib  # noqa: F401  (the file is written by hand below)
+
+    d = copy.deepcopy(raw_hiwin)
+    _set(d, path, value)
+    f = tmp_path / "bad.toml"
+    f.write_text(_to_toml(d))
+    r = _run_cli("model", str(f))
+    assert r.returncode == 2, r.stderr
+    assert "Traceback" not in r.stderr
+    assert message.split(": ", 1)[-1] in r.stderr and str(f) in r.stderr
+
+
+def test_cli_bad_argument_exit_2():
+    r = _run_cli("model", str(CONFIGS / "hiwin.toml"), "--modes", "0")
+    assert r.returncode == 2 and "--modes = 0: must be >= 1" in r.stderr
+    assert "Traceback" not in r.stderr
+
+
+def _to_toml(d) -> str:
+    """Tiny TOML writer for the test (tables of scalars and lists)."""
+    def val(v):
+        if isinstance(v, bool):
+            return "true" if v else "false"
+        if isinstance(v, str):
+            return '"' + v + '"'
+        if isinstance(v, (list, tuple)):
+            return "[" + ", ".join(val(x) for x in v) + "]"
+        return repr(v)
+    out = []
+    for sec, table in d.items():
+        out.append(f"[{sec}]")
+        out += [f"{k} = {val(v)}" for k, v in table.items()]
+    return "\n".join(out) + "\n"
