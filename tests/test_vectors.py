@@ -1,22 +1,61 @@
-"""The committed C reference vectors are exactly what the Python reference produces now."""
+"""The committed C reference vectors hold what the Python reference computes from their inputs."""
 
 from pathlib import Path
 
 import numpy as np
-import pytest
 
 from flexbeam import testvectors
+from flexbeam.inner.law import InnerLawParameters, inner_step
 
 VECTORS = Path(__file__).resolve().parents[1] / "runtime" / "tests" / "vectors"
 
 
-@pytest.mark.parametrize("name,make", [("saturate.bin", testvectors.saturate_vectors),
-                                       ("propagate.bin", testvectors.propagate_vectors)])
-def test_committed_vectors_are_fresh(name, make):
-    committed = np.fromfile(VECTORS / name, dtype="<f8")
-    fresh = np.asarray(make(), dtype="<f8")
-    assert committed.shape == fresh.shape, f"regenerate with `make vectors` ({name})"
-    # the files hold exact doubles; a fresh run may differ in the last bits where a newer
-    # scipy/BLAS rounds expm or a matrix product differently, never more
-    np.testing.assert_allclose(committed, fresh, rtol=1e-12, atol=0,
-                               err_msg=f"regenerate with `make vectors` ({name})")
+def _load(name):
+    return np.fromfile(VECTORS / name, dtype="<f8")
+
+
+def test_saturate_vectors():
+    v = _load("saturate.bin")
+    rows = v[1:].reshape(int(v[0]), 3)
+    expect = [np.nan_to_num(np.clip(u, -m, m), nan=0.0) for u, m, _ in rows]
+    np.testing.assert_array_equal(rows[:, 2], expect)
+    assert v.tobytes() == np.asarray(testvectors.saturate_vectors(), "<f8").tobytes()
+
+
+def test_propagate_vectors():
+    v = _load("propagate.bin")
+    n, cases = int(v[0]), int(v[1])
+    rows = v[2:].reshape(cases, n * n + n + 1 + 2 * n)
+    for r in rows:
+        Ad, Bd, u = r[:n * n].reshape(n, n), r[n * n:n * n + n], r[n * n + n]
+        x0, x1 = r[n * n + n + 1:n * n + 2 * n + 1], r[n * n + 2 * n + 1:]
+        np.testing.assert_allclose(Ad @ x0 + Bd * u, x1, rtol=1e-13, atol=1e-300)
+
+
+def parse_inner(v):
+    n, cases, integ = int(v[0]), int(v[1]), bool(v[2])
+    k = 3
+    K = v[k:k + n]; k += n
+    P = v[k:k + n * n].reshape(n, n); k += n * n
+    Q = v[k:k + n * n].reshape(n, n); k += n * n
+    PB = v[k:k + n]; k += n
+    c1, c2, eps, D, dbar, gamma, dt, umax = v[k:k + 8]; k += 8
+    p = InnerLawParameters(K=K, P=P, Q=Q, PB=PB, c1=c1, c2=c2, epsilon=eps, sigma_disturbance=D,
+                           integrator=integ, integrator_bound=dbar, integrator_gain=gamma, dt=dt,
+                           input_limit=umax)
+    rows = v[k:].reshape(cases, 2 * n + 7)
+    return p, rows
+
+
+def test_inner_vectors_match_python_law():
+    p, rows = parse_inner(_load("inner.bin"))
+    n = p.n
+    x, x_r, u_r, dh = rows[:, :n], rows[:, n:2 * n], rows[:, 2 * n], rows[:, 2 * n + 1]
+    r = inner_step(p, dh, x, x_r, u_r)
+    np.testing.assert_allclose(r.u, rows[:, 2 * n + 2], rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(r.delta_hat, rows[:, 2 * n + 3], rtol=1e-12, atol=1e-15)
+    np.testing.assert_array_equal(r.status, rows[:, 2 * n + 4])
+    # the cases cover every branch: linear, blend, outside Omega, sigma_1 active and inactive
+    V = rows[:, 2 * n + 5]
+    assert (V <= p.c1).sum() > 100 and ((V > p.c1) & (V <= p.c2)).sum() > 100
+    assert (V > p.c2).sum() > 50 and (rows[:, 2 * n + 4] == 4).sum() > 50

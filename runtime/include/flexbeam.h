@@ -29,7 +29,8 @@ typedef enum {
     FLEXBEAM_BAD_SIZE = 1,          /**< A size argument is out of range; outputs untouched. */
     FLEXBEAM_NONFINITE_INPUT = 2,   /**< A non-finite input was replaced by the safe output. */
     FLEXBEAM_OUTSIDE_OMEGA = 4,     /**< The tracking error left Omega (V > c2). */
-    FLEXBEAM_OUTSIDE_PARTITION = 8  /**< A point lies outside the explicit law's partition. */
+    FLEXBEAM_OUTSIDE_PARTITION = 8, /**< A point lies outside the explicit law's partition. */
+    FLEXBEAM_SATURATED = 16         /**< The command exceeds u_M; the actuator applies S(u). */
 } flexbeam_status;
 
 /**
@@ -52,9 +53,75 @@ double flexbeam_saturate(double u, double u_max);
 int flexbeam_propagate(int n, const double *Ad, const double *Bd, double u, double *x);
 
 /**
- * @brief Size of a shared struct, for the layout check of the Python binding.
- * @param which 0: ::flexbeam_layout_version itself (returns the version number).
- * @return sizeof the struct, the layout version, or -1 for an unknown index.
+ * @brief Parameters of the inner-loop law (16)-(18), (24)-(26); filled once, read-only after.
+ *
+ * The matrices use the leading n x n block of the fixed-size arrays, row-major with stride n.
+ */
+typedef struct {
+    int n;                     /**< State dimension 2l+2, 1..::FLEXBEAM_MAX_STATES. */
+    int integrator;            /**< 1: use (24)-(26); 0: the law (16) alone. */
+    double K[FLEXBEAM_MAX_STATES];                       /**< Feedback gain K. */
+    double P[FLEXBEAM_MAX_STATES * FLEXBEAM_MAX_STATES]; /**< Lyapunov solution P. */
+    double Q[FLEXBEAM_MAX_STATES * FLEXBEAM_MAX_STATES]; /**< Lyapunov weight Q. */
+    double PB[FLEXBEAM_MAX_STATES];                      /**< P B. */
+    double c1;                 /**< Inner level c1 of (17). */
+    double c2;                 /**< Invariant level c2 of (17), Omega = {V <= c2}. */
+    double epsilon;            /**< epsilon of (18). */
+    double sigma_disturbance;  /**< D of (18): d, or d + dbar with the integrator. */
+    double integrator_bound;   /**< Projection bound dbar of (26), |Delta_hat| <= dbar. */
+    double integrator_gain;    /**< gamma of (25). */
+    double dt;                 /**< Inner-loop sample period (s). */
+    double input_limit;        /**< u_M (V), used only to flag ::FLEXBEAM_SATURATED. */
+} flexbeam_inner_params;
+
+/** Mutable state of the inner loop: the disturbance estimate of (25). */
+typedef struct {
+    double delta_hat;          /**< Delta_hat (V). */
+} flexbeam_inner_state;
+
+/** Diagnostics of one inner step. */
+typedef struct {
+    double u;                  /**< Command u of (24) (V), before the actuator's S(u). */
+    double V;                  /**< V = z^T P z. */
+    double sigma;              /**< sigma(Kz) of (17). */
+    double zPB;                /**< z^T P B. */
+    double Kz;                 /**< K z. */
+} flexbeam_inner_output;
+
+/**
+ * @brief One sample of the inner-loop law.
+ *
+ * With z = x - x_r: u = u_r - sigma(Kz) - Delta_hat (24), sigma of (17) with sigma_1 of (18)
+ * (sigma_1 = 0 when z^T P B = 0 or z^T Q z >= 2 |z^T P B| D'; D' = D + epsilon), and for
+ * V > c2 (outside Omega) sigma = sigma_1, the continuous extension of (17) at V = c2.
+ * Then Delta_hat <- clip(Delta_hat + dt 2 gamma z^T P B, -dbar, dbar), the discrete
+ * projection (25)-(26) (only when p->integrator).
+ *
+ * Non-finite x, x_r or u_r: out->u = 0 (no force), Delta_hat unchanged, the other outputs 0,
+ * status ::FLEXBEAM_NONFINITE_INPUT.
+ *
+ * @return ::FLEXBEAM_OK, or a combination of ::FLEXBEAM_OUTSIDE_OMEGA and
+ *         ::FLEXBEAM_SATURATED; ::FLEXBEAM_NONFINITE_INPUT or ::FLEXBEAM_BAD_SIZE alone.
+ */
+int flexbeam_inner_step(const flexbeam_inner_params *p, flexbeam_inner_state *s,
+                        const double *x, const double *x_r, double u_r,
+                        flexbeam_inner_output *out);
+
+/** Index of a layout fact for ::flexbeam_layout_info. */
+typedef enum {
+    FLEXBEAM_LAYOUT_VERSION_INFO = 0,   /**< ::FLEXBEAM_LAYOUT_VERSION */
+    FLEXBEAM_LAYOUT_MAX_STATES = 1,     /**< ::FLEXBEAM_MAX_STATES */
+    FLEXBEAM_LAYOUT_INNER_PARAMS_SIZE = 2,
+    FLEXBEAM_LAYOUT_INNER_PARAMS_C1 = 3,        /**< offsetof(flexbeam_inner_params, c1) */
+    FLEXBEAM_LAYOUT_INNER_PARAMS_LIMIT = 4,     /**< offsetof(..., input_limit) */
+    FLEXBEAM_LAYOUT_INNER_STATE_SIZE = 5,
+    FLEXBEAM_LAYOUT_INNER_OUTPUT_SIZE = 6
+} flexbeam_layout_item;
+
+/**
+ * @brief Sizes and offsets of the shared structs, for the layout check of the Python binding.
+ * @param which A ::flexbeam_layout_item.
+ * @return The fact, or -1 for an unknown index.
  */
 long flexbeam_layout_info(int which);
 

@@ -1,13 +1,25 @@
-/* layout.c - sizes of the shared structs, read by the Python binding at load time. */
+/* layout.c - sizes and offsets of the shared structs, read by the Python binding at load. */
+#include <stddef.h>
+
 #include "flexbeam.h"
 
 long flexbeam_layout_info(int which)
 {
     switch (which) {
-    case 0:
+    case FLEXBEAM_LAYOUT_VERSION_INFO:
         return FLEXBEAM_LAYOUT_VERSION;
-    case 1:
+    case FLEXBEAM_LAYOUT_MAX_STATES:
         return FLEXBEAM_MAX_STATES;
+    case FLEXBEAM_LAYOUT_INNER_PARAMS_SIZE:
+        return (long)sizeof(flexbeam_inner_params);
+    case FLEXBEAM_LAYOUT_INNER_PARAMS_C1:
+        return (long)offsetof(flexbeam_inner_params, c1);
+    case FLEXBEAM_LAYOUT_INNER_PARAMS_LIMIT:
+        return (long)offsetof(flexbeam_inner_params, input_limit);
+    case FLEXBEAM_LAYOUT_INNER_STATE_SIZE:
+        return (long)sizeof(flexbeam_inner_state);
+    case FLEXBEAM_LAYOUT_INNER_OUTPUT_SIZE:
+        return (long)sizeof(flexbeam_inner_output);
     default:
         return -1;
     }

@@ -1,4 +1,4 @@
-"""Command line: flexbeam model | design (more subcommands arrive with the outer loop)."""
+"""Command line: flexbeam model | design."""
 
 from __future__ import annotations
 
@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 
 from .config import ConfigError, load_config
+from .inner.design import DesignError
 
 __all__ = ["main", "UsageError"]
 
@@ -83,6 +84,38 @@ def cmd_model(args) -> int:
     return 0
 
 
+# ------------------------------------------------------------------------------------ design
+def _pairs(ev) -> list[list[float]]:
+    return [[float(e.real), float(e.imag)] for e in np.asarray(ev, dtype=complex)]
+
+
+def cmd_design(args) -> int:
+    from .inner.report import design_report
+
+    cfg = load_config(args.config)
+    rep = design_report(cfg)
+    d = rep.design
+    if args.json:
+        _print_json({
+            "K": d.K, "closed_loop_poles": _pairs(d.closed_loop_poles), "P": d.P, "PB": d.PB,
+            "epsilon": d.epsilon, "c1": d.c1, "c2": d.c2, "c2_limit_input": d.c2_limit_input,
+            "c2_limit_state": d.c2_limit_state, "reference_input_limit": d.reference_input_limit,
+            "steady_state_bound": d.steady_state_bound,
+            "spillover_poles": _pairs(rep.spillover.continuous),
+            "spillover_poles_discrete": _pairs(rep.spillover.discrete),
+            "certified": rep.certified,
+            "checks": [{k: v for k, v in c.as_dict().items() if k in ("name", "value", "limit", "ok")}
+                       for c in rep.checks],
+            "proposal": None if rep.proposal is None else {
+                "epsilon": rep.proposal.epsilon, "c1": rep.proposal.c1, "c2": rep.proposal.c2,
+                "reference_input_limit": rep.proposal.reference_input_limit,
+                "certified": rep.proposal.certified},
+        })
+    else:
+        print(rep.text(args.config))
+    return 0 if rep.certified else 1
+
+
 # -------------------------------------------------------------------------------------- main
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="flexbeam", description=__doc__)
@@ -94,6 +127,11 @@ def build_parser() -> argparse.ArgumentParser:
     m.add_argument("--json", action="store_true", help="print one JSON object")
     m.add_argument("--plot", metavar="FILE.png", help="draw the mode shapes to FILE")
     m.set_defaults(func=cmd_model)
+
+    d = sub.add_parser("design", help="inner-loop design (section V) and its certificate")
+    d.add_argument("config", help="TOML configuration")
+    d.add_argument("--json", action="store_true", help="print one JSON object")
+    d.set_defaults(func=cmd_design)
     return p
 
 
@@ -103,7 +141,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         return int(args.func(args) or 0)
-    except (ConfigError, UsageError) as exc:
+    except (ConfigError, UsageError, DesignError) as exc:
         print(f"flexbeam: error: {exc}", file=sys.stderr)
         return 2
     except BrokenPipeError:  # pragma: no cover

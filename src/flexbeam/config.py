@@ -129,7 +129,8 @@ class InnerSettings:
 
     Exactly one of ``gains`` (K), ``poles`` (placement) or ``lqr_weights`` (diagonal of the
     LQR state weight, with ``lqr_input_weight``) selects K; ``epsilon``, ``c1``, ``c2`` are
-    chosen by Steps 1-3 when absent.
+    chosen by Steps 1-3 when absent. ``integrator_gain`` is :math:`\gamma` of (25);
+    ``integrator_bound`` is the projection bound :math:`\bar d` of (26) (default: ``d``).
     """
 
     gains: tuple[float, ...] | None = None
@@ -144,6 +145,7 @@ class InnerSettings:
     c2_fraction: float = 0.95
     integrator_gain: float = 0.0
     integrator: bool = True
+    integrator_bound: float | None = None
     sample_rate: float = 5000.0
     spillover_modes: int = 3
 
@@ -338,7 +340,7 @@ def parse_config(data: dict, source: str = "<dict>") -> Config:
 def _parse_inner(r: _Reader, data: dict, modes: int) -> InnerSettings:
     keys = {"gains", "poles", "lqr_weights", "lqr_input_weight", "lyapunov_weights", "epsilon",
             "c1", "c2", "c1_fraction", "c2_fraction", "integrator_gain", "integrator",
-            "sample_rate", "spillover_modes"}
+            "integrator_bound", "sample_rate", "spillover_modes"}
     t = r.table(data, "inner", keys, required=False)
     n = 2 * modes + 2
     gains = r.number_list(t, "inner", "gains", required=False, length=n)
@@ -368,6 +370,8 @@ def _parse_inner(r: _Reader, data: dict, modes: int) -> InnerSettings:
         c2_fraction=r.number(t, "inner", "c2_fraction", default=0.95, positive=True),
         integrator_gain=r.number(t, "inner", "integrator_gain", default=0.0, nonneg=True),
         integrator=integ,
+        integrator_bound=(r.number(t, "inner", "integrator_bound", nonneg=True)
+                          if "integrator_bound" in t else None),
         sample_rate=r.number(t, "inner", "sample_rate", default=5000.0, positive=True),
         spillover_modes=r.number(t, "inner", "spillover_modes", default=3, integer=True, minimum=1),
     )

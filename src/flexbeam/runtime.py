@@ -11,7 +11,8 @@ from pathlib import Path
 import numpy as np
 
 __all__ = ["RuntimeError_", "load_library", "LAYOUT_VERSION", "MAX_STATES", "saturate",
-           "propagate", "as_c_double_array"]
+           "propagate", "as_c_double_array", "InnerParams", "InnerState", "InnerOutput",
+           "inner_params", "InnerLaw"]
 
 #: Must equal ``FLEXBEAM_LAYOUT_VERSION`` in ``runtime/include/flexbeam.h``.
 LAYOUT_VERSION = 1
@@ -19,6 +20,40 @@ LAYOUT_VERSION = 1
 MAX_STATES = 42
 
 _STATUS_BAD_SIZE = 1
+
+
+class InnerParams(ctypes.Structure):
+    """Mirror of ``flexbeam_inner_params`` (checked against the C compiler at load)."""
+
+    _fields_ = [
+        ("n", ctypes.c_int),
+        ("integrator", ctypes.c_int),
+        ("K", ctypes.c_double * MAX_STATES),
+        ("P", ctypes.c_double * (MAX_STATES * MAX_STATES)),
+        ("Q", ctypes.c_double * (MAX_STATES * MAX_STATES)),
+        ("PB", ctypes.c_double * MAX_STATES),
+        ("c1", ctypes.c_double),
+        ("c2", ctypes.c_double),
+        ("epsilon", ctypes.c_double),
+        ("sigma_disturbance", ctypes.c_double),
+        ("integrator_bound", ctypes.c_double),
+        ("integrator_gain", ctypes.c_double),
+        ("dt", ctypes.c_double),
+        ("input_limit", ctypes.c_double),
+    ]
+
+
+class InnerState(ctypes.Structure):
+    """Mirror of ``flexbeam_inner_state``."""
+
+    _fields_ = [("delta_hat", ctypes.c_double)]
+
+
+class InnerOutput(ctypes.Structure):
+    """Mirror of ``flexbeam_inner_output``."""
+
+    _fields_ = [("u", ctypes.c_double), ("V", ctypes.c_double), ("sigma", ctypes.c_double),
+                ("zPB", ctypes.c_double), ("Kz", ctypes.c_double)]
 
 
 class RuntimeError_(RuntimeError):
@@ -82,11 +117,25 @@ def _declare(lib: ctypes.CDLL) -> None:
     lib.flexbeam_saturate.restype = ctypes.c_double
     lib.flexbeam_propagate.argtypes = [ctypes.c_int, _dp, _dp, ctypes.c_double, _dp]
     lib.flexbeam_propagate.restype = ctypes.c_int
+    lib.flexbeam_inner_step.argtypes = [ctypes.POINTER(InnerParams), ctypes.POINTER(InnerState),
+                                        _dp, _dp, ctypes.c_double, ctypes.POINTER(InnerOutput)]
+    lib.flexbeam_inner_step.restype = ctypes.c_int
 
 
 def _check_structs(lib: ctypes.CDLL) -> None:
-    """Compare ctypes struct sizes/offsets with the C compiler's (filled as structs are added)."""
-    return None
+    """Compare ctypes struct sizes/offsets with the C compiler's (``flexbeam_layout_item``)."""
+    expected = {
+        2: ctypes.sizeof(InnerParams),
+        3: InnerParams.c1.offset,
+        4: InnerParams.input_limit.offset,
+        5: ctypes.sizeof(InnerState),
+        6: ctypes.sizeof(InnerOutput),
+    }
+    for item, value in expected.items():
+        got = lib.flexbeam_layout_info(item)
+        if got != value:
+            raise RuntimeError_(f"layout item {item}: C says {got}, the binding {value}; "
+                                "rebuild the runtime")
 
 
 def as_c_double_array(a) -> tuple[np.ndarray, ctypes.POINTER]:
@@ -118,3 +167,67 @@ def propagate(Ad, Bd, u: float, x) -> np.ndarray:
     if status == _STATUS_BAD_SIZE:
         raise RuntimeError_(f"state dimension n = {n}: must be in 1..{MAX_STATES}")
     return x_arr
+
+
+def inner_params(p) -> InnerParams:
+    """Fill a ``flexbeam_inner_params`` from :class:`~flexbeam.inner.law.InnerLawParameters`.
+
+    Raises
+    ------
+    RuntimeError_
+        If the state dimension exceeds ``MAX_STATES``.
+    """
+    n = p.n
+    if not 1 <= n <= MAX_STATES:
+        raise RuntimeError_(f"state dimension n = {n}: must be in 1..{MAX_STATES}")
+    c = InnerParams()
+    c.n = n
+    c.integrator = 1 if p.integrator else 0
+    c.K[:n] = [float(v) for v in p.K]
+    c.PB[:n] = [float(v) for v in p.PB]
+    c.P[:n * n] = [float(v) for v in np.asarray(p.P, float).ravel()]
+    c.Q[:n * n] = [float(v) for v in np.asarray(p.Q, float).ravel()]
+    for name in ("c1", "c2", "epsilon", "sigma_disturbance", "integrator_bound",
+                 "integrator_gain", "dt", "input_limit"):
+        setattr(c, name, float(getattr(p, name)))
+    return c
+
+
+class InnerLaw:
+    """The C inner-loop law with its state: ``u, status = law.step(x, x_r, u_r)``.
+
+    Parameters
+    ----------
+    params : InnerLawParameters
+    delta_hat : float
+        Initial disturbance estimate.
+    """
+
+    def __init__(self, params, delta_hat: float = 0.0):
+        self._lib = load_library()
+        self.params = params
+        self._c = inner_params(params)
+        self._state = InnerState(float(delta_hat))
+        self.output = InnerOutput()
+        n = params.n
+        self._x = np.zeros(n)
+        self._xr = np.zeros(n)
+        self._xp = self._x.ctypes.data_as(_dp)
+        self._xrp = self._xr.ctypes.data_as(_dp)
+
+    @property
+    def delta_hat(self) -> float:
+        return self._state.delta_hat
+
+    @delta_hat.setter
+    def delta_hat(self, value: float) -> None:
+        self._state.delta_hat = float(value)
+
+    def step(self, x, x_r, u_r: float) -> tuple[float, int]:
+        """One inner sample; returns ``(u, status)`` and updates :attr:`delta_hat`."""
+        self._x[:] = x
+        self._xr[:] = x_r
+        status = self._lib.flexbeam_inner_step(ctypes.byref(self._c), ctypes.byref(self._state),
+                                               self._xp, self._xrp, float(u_r),
+                                               ctypes.byref(self.output))
+        return self.output.u, status

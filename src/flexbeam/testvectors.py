@@ -7,7 +7,8 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["REFERENCE_RIG", "saturate_vectors", "propagate_vectors", "write_all"]
+__all__ = ["REFERENCE_RIG", "reference_law", "inner_cases", "saturate_vectors",
+           "propagate_vectors", "inner_vectors", "write_all"]
 
 #: A fixed rig (the HIWIN numbers with some damping) so that the vectors do not depend on the
 #: shipped configuration files.
@@ -23,7 +24,69 @@ REFERENCE_RIG = {
                               "tip_deflection_rate": [-0.05, 0.05],
                               "base_position": [-0.01, 0.41], "base_velocity": [-2.0, 2.0]},
     "disturbance": {"bound": 100.0 / 45.0},
+    "inner": {"gains": [38.0, 38.0, 12000.0, 150.0],
+              "lyapunov_weights": [38.774117, 0.38774117, 1.0e11, 1.0e6],
+              "epsilon": 1.653, "integrator": True, "integrator_gain": 0.0024,
+              "integrator_bound": 1.0},
 }
+
+
+def reference_law():
+    """The inner-law parameters of :data:`REFERENCE_RIG` (a certified design)."""
+    from .config import parse_config
+    from .inner.design import design_inner
+    from .inner.law import law_parameters
+
+    return law_parameters(design_inner(parse_config(REFERENCE_RIG, source="REFERENCE_RIG")))
+
+
+def inner_cases(p, count: int, seed: int):
+    """Seeded states ``(x, x_r, u_r, delta_hat)`` that exercise every branch of the law.
+
+    A quarter each: inside the linear region, near the c1 shell, near the c2 shell (both
+    sides), and on zero crossings of z^T P B (z projected onto PB^perp, plus tiny offsets);
+    a few exact special points (z = 0, z^T P B = 0 exactly).
+    """
+    rng = np.random.default_rng(seed)
+    n = p.n
+    L = np.linalg.cholesky(p.P)
+    dirs = rng.normal(size=(count, n))
+    y = dirs / np.linalg.norm(dirs, axis=1, keepdims=True)
+    z = np.linalg.solve(L.T, y.T).T                       # z^T P z = 1
+    kind = np.arange(count) % 4
+    rel = rng.uniform(-1e-6, 1e-6, count)
+    level = np.where(kind == 0, rng.uniform(0, p.c1, count),
+                     np.where(kind == 1, p.c1 * (1 + rel),
+                              np.where(kind == 2, p.c2 * (1 + 100 * rel),
+                                       rng.uniform(0, 1.5 * p.c2, count))))
+    z = z * np.sqrt(level)[:, None]
+    cross = kind == 3
+    pb = p.PB / (p.PB @ p.PB)
+    z[cross] -= np.outer(z[cross] @ p.PB, pb) * (1 - rng.uniform(-1e-3, 1e-3, cross.sum()))[:, None]
+    x_r = rng.normal(0, 1, (count, n)) * np.r_[np.full(n - 2, 1e-4), 0.2, 1.0]
+    x = x_r + z
+    u_r = rng.uniform(-4, 4, count)
+    dh = rng.uniform(-p.integrator_bound, p.integrator_bound, count)
+    dh[:5] = [p.integrator_bound, -p.integrator_bound, 0.0, 0.0, 0.0]
+    x[0] = x_r[0]                                          # z = 0
+    return x, x_r, u_r, dh
+
+
+def inner_vectors(seed: int = 3, cases: int = 1000) -> np.ndarray:
+    """Reference data for ``flexbeam_inner_step``: the parameters, then per case the inputs and
+    the Python law's outputs ``(u, delta_hat_next, status, V, sigma)``."""
+    from .inner.law import inner_step
+
+    p = reference_law()
+    x, x_r, u_r, dh = inner_cases(p, cases, seed)
+    r = inner_step(p, dh, x, x_r, u_r)
+    n = p.n
+    head = [float(n), float(cases), float(p.integrator)] + list(p.K) + list(p.P.ravel()) \
+        + list(p.Q.ravel()) + list(p.PB) + [p.c1, p.c2, p.epsilon, p.sigma_disturbance,
+                                            p.integrator_bound, p.integrator_gain, p.dt,
+                                            p.input_limit]
+    rows = np.column_stack([x, x_r, u_r, dh, r.u, r.delta_hat, r.status, r.V, r.sigma])
+    return np.r_[np.array(head), rows.ravel()]
 
 
 def _saturate_reference(u: float, u_max: float) -> float:
@@ -64,11 +127,17 @@ def write_all(folder: str | Path) -> list[Path]:
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
     written = []
-    for name, data in (("saturate.bin", saturate_vectors()), ("propagate.bin", propagate_vectors())):
+    for name, data in VECTOR_FILES.items():
+        data = data()
         p = folder / name
         np.asarray(data, dtype="<f8").tofile(p)
         written.append(p)
     return written
+
+
+#: File name -> generator, for ``write_all`` and the freshness test.
+VECTOR_FILES = {"saturate.bin": saturate_vectors, "propagate.bin": propagate_vectors,
+                "inner.bin": inner_vectors}
 
 
 def main(argv=None) -> int:

@@ -1,0 +1,284 @@
+"""Inner-loop design (section V): K, P, epsilon, c1, c2 by Steps 1-3, and a sound certificate."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+
+import numpy as np
+from scipy.linalg import solve_continuous_are, solve_continuous_lyapunov
+from scipy.signal import place_poles
+
+from ..config import CONSTRAINED_OUTPUTS, Config, InnerSettings
+from ..model.plant import StateSpaceModel, state_space
+from .certificate import Certificate, Check, ellipsoid_extent, min_ratio_on_ellipsoid, sigma_bound
+
+__all__ = ["DesignError", "InnerDesign", "feedback_gain", "lyapunov_matrix", "design_inner",
+           "certify", "OUTPUT_ROWS"]
+
+#: Constrained output name -> row name of :attr:`StateSpaceModel.outputs`.
+OUTPUT_ROWS = {"tip_deflection": "tip_deflection", "tip_deflection_rate": "tip_deflection_rate",
+               "base_position": "base_position", "base_velocity": "base_velocity"}
+
+LYAPUNOV_RESIDUAL_LIMIT = 1e-9
+
+
+class DesignError(ValueError):
+    """The design cannot be computed (e.g. K not stabilising, P not positive definite)."""
+
+
+@dataclass(frozen=True)
+class InnerDesign:
+    r"""A designed inner loop (16)-(18), (24)-(26) with its certificate.
+
+    .. math::
+
+        u = u_r - \sigma(Kz_r) - \hat\Delta,\qquad
+        (A-BK)^TP + P(A-BK) = -Q,\qquad \Omega = \{z: z^TPz \le c_2\}
+
+    Attributes
+    ----------
+    model : StateSpaceModel
+        Controller model (l modes).
+    K : ndarray (n,)
+        Feedback gain.
+    Q, P : ndarray (n, n)
+        Lyapunov weight and solution; ``PB`` = :math:`PB`.
+    epsilon, c1, c2 : float
+        :math:`\varepsilon`, :math:`c_1 < c_2` of (17)-(18).
+    disturbance_bound : float
+        :math:`d` of (12) (V).
+    integrator, integrator_gain, integrator_bound : bool, float, float
+        Whether (24)-(26) is used, :math:`\gamma`, and the projection bound :math:`\bar d`.
+    sigma_disturbance : float
+        :math:`D` used in (18): :math:`d + \bar d` with the integrator (the paper's ``2d`` when
+        :math:`\bar d = d`), else :math:`d`.
+    input_limit : float
+        :math:`u_M`.
+    kappa : float
+        :math:`K P^{-1} K^T`.
+    mu_star : float
+        :func:`~flexbeam.inner.certificate.min_ratio_on_ellipsoid`.
+    reference_input_limit : float
+        Certified budget for :math:`|u_r|`: :math:`u_M - \bar d - \sup_\Omega|\sigma|`.
+    c2_limit_input, c2_limit_state : float
+        :math:`\varepsilon^2/\kappa` and :math:`\min_h (\text{margin}_h^2 / h^TP^{-1}h)`.
+    steady_state_bound : float
+        Lemma 2: :math:`\sqrt{\min(c_2,c_3)}\sqrt{CP^{-1}C^T}`.
+    sample_rate : float
+        Inner-loop rate (Hz).
+    certificate : Certificate
+    """
+
+    model: StateSpaceModel
+    K: np.ndarray
+    Q: np.ndarray
+    P: np.ndarray
+    PB: np.ndarray
+    epsilon: float
+    c1: float
+    c2: float
+    disturbance_bound: float
+    integrator: bool
+    integrator_gain: float
+    integrator_bound: float
+    sigma_disturbance: float
+    input_limit: float
+    kappa: float
+    mu_star: float
+    reference_input_limit: float
+    c2_limit_input: float
+    c2_limit_state: float
+    c3: float
+    steady_state_bound: float
+    lyapunov_residual: float
+    sample_rate: float
+    certificate: Certificate
+
+    @property
+    def closed_loop_poles(self) -> np.ndarray:
+        """Eigenvalues of :math:`A - BK`, sorted by real part."""
+        ev = np.linalg.eigvals(self.model.A - self.model.B @ self.K[None, :])
+        return ev[np.lexsort((ev.imag, ev.real))]
+
+    @property
+    def certified(self) -> bool:
+        return self.certificate.certified
+
+    @property
+    def P_inv(self) -> np.ndarray:
+        return np.linalg.inv(self.P)
+
+
+# ----------------------------------------------------------------------------------- Step 1
+def feedback_gain(model: StateSpaceModel, settings: InnerSettings) -> np.ndarray:
+    """K from ``[inner] gains``, pole placement (``poles``) or LQR (``lqr_weights``).
+
+    Raises
+    ------
+    DesignError
+        If none is given, or placement/LQR fails.
+    """
+    A, B = model.A, model.B
+    if settings.gains is not None:
+        return np.asarray(settings.gains, dtype=float)
+    if settings.poles is not None:
+        poles = np.asarray(settings.poles, dtype=complex)
+        try:
+            res = place_poles(A, B, poles)
+        except ValueError as exc:
+            raise DesignError(f"inner.poles = {poles.tolist()}: pole placement failed ({exc})"
+                              ) from None
+        return np.asarray(res.gain_matrix[0], dtype=float)
+    if settings.lqr_weights is not None:
+        Qw = np.diag(settings.lqr_weights)
+        R = np.array([[settings.lqr_input_weight]])
+        try:
+            X = solve_continuous_are(A, B, Qw, R)
+        except (ValueError, np.linalg.LinAlgError) as exc:
+            raise DesignError(f"inner.lqr_weights: the Riccati equation has no stabilising "
+                              f"solution ({exc})") from None
+        return (np.linalg.solve(R, B.T @ X))[0]
+    raise DesignError("inner: give one of gains, poles or lqr_weights to define K")
+
+
+def lyapunov_matrix(A_cl: np.ndarray, Q: np.ndarray) -> tuple[np.ndarray, float]:
+    r"""Solve :math:`A_{cl}^TP + PA_{cl} = -Q`; return ``P`` and the relative residual.
+
+    Raises
+    ------
+    DesignError
+        If :math:`A_{cl}` is not Hurwitz or P is not positive definite.
+    """
+    ev = np.linalg.eigvals(A_cl)
+    if not np.all(ev.real < 0):
+        raise DesignError(f"A - BK is not Hurwitz: eigenvalue {ev[np.argmax(ev.real)]:.6g} "
+                          f"has real part >= 0")
+    P = solve_continuous_lyapunov(A_cl.T, -Q)
+    P = 0.5 * (P + P.T)
+    res = A_cl.T @ P + P @ A_cl + Q
+    rel = float(np.linalg.norm(res) / max(np.linalg.norm(Q), np.finfo(float).tiny))
+    try:
+        np.linalg.cholesky(P)
+    except np.linalg.LinAlgError:
+        raise DesignError("the Lyapunov solution P is not positive definite") from None
+    return P, rel
+
+
+def _margins(cfg: Config) -> dict[str, float]:
+    X, Xp = cfg.constraints.state, cfg.constraints.reference
+    out = {}
+    for k in CONSTRAINED_OUTPUTS:
+        (lo, hi), (plo, phi) = X.bounds(k), Xp.bounds(k)
+        out[k] = min(hi - phi, plo - lo)
+    return out
+
+
+# -------------------------------------------------------------------------- Steps 1-3 + (19)
+def design_inner(cfg: Config, *, K=None, epsilon=None, c1=None, c2=None,
+                 model: StateSpaceModel | None = None) -> InnerDesign:
+    r"""Design the inner loop from ``cfg`` (Steps 1-3) and certify it.
+
+    K (Step 1) comes from the config unless given. :math:`\varepsilon` (Step 2), when not
+    given, is the smallest value for which the input condition does not bind before the state
+    margins: :math:`\varepsilon = \sqrt{\kappa\, c_{2,\text{state}}}`; :math:`c_2` (Step 3) is
+    ``c2_fraction`` times the smaller of the two limits, and :math:`c_1` is ``c1_fraction``
+    times :math:`c_2`. Given values are used as they are and only checked.
+
+    Returns
+    -------
+    InnerDesign
+        Its ``certificate`` says which conditions hold; a failing design is returned, not
+        raised, so that it can be reported.
+    """
+    s = cfg.inner
+    model = model or state_space(cfg)
+    n = model.n_states
+    K = feedback_gain(model, s) if K is None else np.asarray(K, dtype=float).ravel()
+    if K.shape != (n,):
+        raise DesignError(f"K has {K.size} entries, the model has {n} states")
+    Q = np.diag(s.lyapunov_weights) if s.lyapunov_weights is not None else np.eye(n)
+    A_cl = model.A - model.B @ K[None, :]
+    P, residual = lyapunov_matrix(A_cl, Q)
+    P_inv = np.linalg.inv(P)
+    PB = (P @ model.B)[:, 0]
+    kappa = float(K @ P_inv @ K)
+    d = cfg.disturbance_bound
+    d_bar = (s.integrator_bound if s.integrator_bound is not None else d) if s.integrator else 0.0
+    D = d + d_bar
+    u_M = cfg.stage.input_limit
+    margins = _margins(cfg)
+    extents1 = {k: ellipsoid_extent(P_inv, model.output(OUTPUT_ROWS[k]), 1.0) for k in margins}
+    c2_state = min(margins[k] ** 2 / extents1[k] ** 2 for k in margins)
+
+    eps = s.epsilon if epsilon is None else float(epsilon)
+    if eps is None:
+        eps = float(np.sqrt(kappa * c2_state))
+    c2_input = eps**2 / kappa
+    c2v = s.c2 if c2 is None else float(c2)
+    if c2v is None:
+        c2v = s.c2_fraction * min(c2_input, c2_state)
+    c1v = s.c1 if c1 is None else float(c1)
+    if c1v is None:
+        c1v = s.c1_fraction * c2v
+    mu_star = min_ratio_on_ellipsoid(P, Q, PB)
+    s_max = sigma_bound(kappa, mu_star, eps, D, c1v, c2v)
+    budget = u_M - d_bar - s_max
+
+    # Lemma 2 (with the estimation error bound D when the integrator is used)
+    lam_max_P = float(np.linalg.eigvalsh(P)[-1])
+    lam_min_Q = float(np.linalg.eigvalsh(Q)[0])
+    Qinv = np.linalg.inv(Q)
+    c3 = float(4 * lam_max_P * (PB @ Qinv @ Qinv @ PB) * D**2 / lam_min_Q)
+    ss_bound = float(np.sqrt(min(c2v, c3)) * np.sqrt(model.C[0] @ P_inv @ model.C[0]))
+
+    ev = np.linalg.eigvals(A_cl)
+    checks = [
+        Check("assumption_1", d, u_M, "<", "Assumption 1 (12): d < u_M"),
+        Check("closed_loop_hurwitz", float(ev.real.max()), 0.0, "<",
+              "Step 1: A - BK Hurwitz (largest real part < 0)"),
+        Check("lyapunov_residual", residual, LYAPUNOV_RESIDUAL_LIMIT, "<=",
+              "||A_cl^T P + P A_cl + Q|| / ||Q||"),
+        Check("lyapunov_positive_definite", float(np.linalg.eigvalsh(P)[0]), 0.0, ">",
+              "lambda_min(P) > 0"),
+        Check("epsilon_positive", eps, 0.0, ">", "Step 2: epsilon > 0"),
+        Check("c1_below_c2", c1v, c2v, "<", "(17): 0 < c1 < c2"),
+        Check("c2_input", c2v, c2_input, "<",
+              "(19) first line: c2 < eps^2 / (K P^-1 K^T), so |Kz| < eps in Omega"),
+    ]
+    for k in CONSTRAINED_OUTPUTS:
+        checks.append(Check(f"margin_{k}", extents1[k] * np.sqrt(c2v), margins[k], "<=",
+                            f"(19) generalised: sqrt(c2 h^T P^-1 h) <= margin of {k} "
+                            f"between X and X'"))
+    checks.append(Check("reference_input_budget", budget, 0.0, ">",
+                        "no saturation in Omega: u_M - dbar - sup|sigma| > 0 "
+                        "(the certified |u_r| budget replacing u_M - d - eps of (27))"))
+    notes = []
+    paper_budget = u_M - d - eps
+    if s.integrator and paper_budget > budget:
+        notes.append(f"the paper's budget u_M - d - eps = {paper_budget:.6g} V would allow "
+                     f"saturation with the integrator; the certified budget is {budget:.6g} V")
+    if c1v <= 0 or c2v <= 0:
+        raise DesignError(f"c1 = {c1v!r}, c2 = {c2v!r}: must be > 0")
+    return InnerDesign(
+        model=model, K=K, Q=Q, P=P, PB=PB, epsilon=eps, c1=c1v, c2=c2v, disturbance_bound=d,
+        integrator=s.integrator, integrator_gain=s.integrator_gain, integrator_bound=d_bar,
+        sigma_disturbance=D, input_limit=u_M, kappa=kappa, mu_star=mu_star,
+        reference_input_limit=budget, c2_limit_input=c2_input, c2_limit_state=c2_state, c3=c3,
+        steady_state_bound=ss_bound, lyapunov_residual=residual, sample_rate=s.sample_rate,
+        certificate=Certificate(tuple(checks), tuple(notes)),
+    )
+
+
+def certify(cfg: Config) -> InnerDesign:
+    """Alias of :func:`design_inner` with the configuration's own values."""
+    return design_inner(cfg)
+
+
+def proposal(cfg: Config, design: InnerDesign) -> InnerDesign:
+    """Steps 2-3 redone with the same K and Q: epsilon, c1, c2 chosen to pass.
+
+    Used to propose values when a given set fails; it may itself fail (then no choice of
+    epsilon, c1, c2 certifies this K with this d and u_M).
+    """
+    inner = replace(cfg.inner, epsilon=None, c1=None, c2=None)
+    return design_inner(replace(cfg, inner=inner), K=design.K, model=design.model)

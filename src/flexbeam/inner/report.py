@@ -1,0 +1,88 @@
+"""The inner-loop design report: certificate, spillover, and a proposal when a check fails."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..config import Config
+from ..model.plant import state_space
+from .certificate import Check
+from .design import InnerDesign, design_inner, proposal
+from .spillover import SpilloverResult, spillover
+
+__all__ = ["DesignReport", "design_report"]
+
+
+@dataclass(frozen=True)
+class DesignReport:
+    """A design, its spillover check on the truth plant, and (if it fails) a proposal."""
+
+    design: InnerDesign
+    spillover: SpilloverResult
+    truth_modes: int
+    proposal: InnerDesign | None
+
+    @property
+    def checks(self) -> tuple[Check, ...]:
+        sp = self.spillover
+        extra = (
+            Check("spillover_continuous", sp.least_stable_continuous.real, 0.0, "<",
+                  f"Remark 3: linear region on the {self.truth_modes}-mode plant, q1 = w/phi1(L): "
+                  "largest real part < 0"),
+            Check("spillover_discrete", abs(sp.least_stable_discrete), 1.0, "<",
+                  "the same loop sampled at the inner rate: largest |z| < 1"),
+        )
+        return self.design.certificate.checks + extra
+
+    @property
+    def certified(self) -> bool:
+        return all(c.ok for c in self.checks)
+
+    def text(self, source: str) -> str:
+        d, sp = self.design, self.spillover
+        out = [f"flexbeam design: {source}  ->  {'CERTIFIED' if self.certified else 'NOT CERTIFIED'}",
+               f"  K = {np.array2string(d.K, precision=6)}",
+               "  closed-loop poles (A - BK): " + ", ".join(
+                   f"{p.real:.5g}{p.imag:+.5g}j" for p in d.closed_loop_poles),
+               f"  PB = {np.array2string(d.PB, precision=6)}",
+               f"  epsilon = {d.epsilon:.6g}, c1 = {d.c1:.6g}, c2 = {d.c2:.6g}; "
+               f"c2 limits: input {d.c2_limit_input:.6g}, state {d.c2_limit_state:.6g}",
+               f"  D in (18) = {d.sigma_disturbance:.6g} V (d = {d.disturbance_bound:.6g}"
+               + (f", integrator bound {d.integrator_bound:.6g})" if d.integrator else ", no integrator)"),
+               f"  certified reference budget |u_r| <= {d.reference_input_limit:.6g} V",
+               f"  Lemma 2 steady-state bound |e_r| <= {d.steady_state_bound:.6g} m",
+               f"  spillover ({self.truth_modes} modes): least stable {sp.least_stable_continuous:.5g}"
+               f" (continuous), |z| = {abs(sp.least_stable_discrete):.8f} (discrete)",
+               "", f"  {'check':<30} {'value':>14} {'':2} {'limit':>14}  result"]
+        for c in self.checks:
+            out.append(f"  {c.name:<30} {c.value:14.6g} {c.relation:2} {c.limit:14.6g}  "
+                       f"{'ok' if c.ok else 'FAIL'}")
+        for n in d.certificate.notes:
+            out.append(f"  note: {n}")
+        if not self.certified:
+            out.append("")
+            for c in self.checks:
+                if not c.ok:
+                    out.append(f"  FAILED {c.name}: {c.description} "
+                               f"({c.value:.6g} {c.relation} {c.limit:.6g} does not hold)")
+            if self.proposal is not None:
+                p = self.proposal
+                status = "certifies" if p.certified else "still fails: " + ", ".join(
+                    c.name for c in p.certificate.failed)
+                out.append(f"  proposal (same K, Q): epsilon = {p.epsilon:.6g}, c1 = {p.c1:.6g}, "
+                           f"c2 = {p.c2:.6g}, budget {p.reference_input_limit:.6g} V -> {status}")
+            if not self.spillover.stable:
+                out.append("  spillover: add structural damping to [beam] damping_ratios, lower "
+                           "the modal gains of K, or filter the deflection measurement")
+        return "\n".join(out)
+
+
+def design_report(cfg: Config) -> DesignReport:
+    """Design, certify, check spillover on ``[inner] spillover_modes`` modes, propose a fix."""
+    d = design_inner(cfg)
+    modes = max(cfg.inner.spillover_modes, cfg.modes)
+    sp = spillover(d, state_space(cfg, modes))
+    prop = None if d.certified else proposal(cfg, d)
+    return DesignReport(design=d, spillover=sp, truth_modes=modes, proposal=prop)

@@ -1,0 +1,115 @@
+"""The inner-loop law: C runtime vs Python reference, special cases, the discrete projection."""
+
+import numpy as np
+import pytest
+from hypothesis import given, settings, strategies as st
+
+from flexbeam import runtime
+from flexbeam.inner.design import design_inner
+from flexbeam.inner.law import (STATUS_NONFINITE_INPUT, STATUS_OK, STATUS_OUTSIDE_OMEGA,
+                                STATUS_SATURATED, inner_step, law_parameters, sigma)
+from flexbeam.testvectors import inner_cases
+
+
+@pytest.fixture(scope="module")
+def params(hiwin):
+    return law_parameters(design_inner(hiwin))
+
+
+def test_c_agrees_with_python_on_1e5_states(params):
+    x, x_r, u_r, dh = inner_cases(params, 100_000, seed=2024)
+    ref = inner_step(params, dh, x, x_r, u_r)
+    law = runtime.InnerLaw(params)
+    u_c = np.empty(len(x))
+    dh_c = np.empty(len(x))
+    st_c = np.empty(len(x), dtype=int)
+    for k in range(len(x)):
+        law.delta_hat = dh[k]
+        u_c[k], st_c[k] = law.step(x[k], x_r[k], u_r[k])
+        dh_c[k] = law.delta_hat
+    scale = abs(params.epsilon) + params.sigma_disturbance + 10
+    assert np.all(np.isfinite(u_c))
+    np.testing.assert_allclose(u_c, ref.u, rtol=1e-12, atol=1e-12 * scale)
+    np.testing.assert_allclose(dh_c, ref.delta_hat, rtol=1e-12, atol=1e-15)
+    np.testing.assert_array_equal(st_c, ref.status)
+    # the seeded cases do hit the shells and the zero crossings of z^T P B
+    V = ref.V
+    assert np.sum(np.abs(V / params.c1 - 1) < 1e-5) > 10_000
+    assert np.sum(np.abs(V / params.c2 - 1) < 1e-3) > 10_000
+    zPB = ref.zPB
+    assert np.sum(np.abs(zPB) < 1e-3 * np.abs(x - x_r) @ np.abs(params.PB)) > 10_000
+
+
+def test_zero_zPB_and_origin(params):
+    n = params.n
+    pb = params.PB
+    z = np.zeros(n)
+    z[1] = 1.0
+    z -= (z @ pb) / (pb @ pb) * pb          # z^T P B = 0 (up to rounding)
+    z *= np.sqrt(1.2 * params.c2 / (z @ params.P @ z))
+    sig, V, zPB, Kz, _ = sigma(params, z[None, :])
+    assert abs(zPB[0]) < 1e-9 * np.abs(z) @ np.abs(pb)
+    # outside Omega with z^T P B ~ 0: sigma = sigma_1 = 0 (zQz >> 2|zPB| D')
+    assert sig[0] == 0.0 and V[0] > params.c2
+    r = inner_step(params, 0.0, np.zeros(n), np.zeros(n), 0.7)
+    assert r.u[0] == 0.7 and r.status[0] == STATUS_OK
+
+
+def test_nonfinite_inputs_give_safe_output(params):
+    n = params.n
+    law = runtime.InnerLaw(params, delta_hat=0.3)
+    for x, xr, ur in [(np.full(n, np.nan), np.zeros(n), 0.0), (np.zeros(n), np.zeros(n), np.inf),
+                      (np.zeros(n), np.r_[np.zeros(n - 1), -np.inf], 1.0)]:
+        u, status = law.step(x, xr, ur)
+        assert u == 0.0 and status == STATUS_NONFINITE_INPUT and law.delta_hat == 0.3
+        r = inner_step(params, 0.3, x, xr, ur)
+        assert r.u[0] == 0.0 and r.status[0] == STATUS_NONFINITE_INPUT and r.delta_hat[0] == 0.3
+
+
+def test_discrete_projection_keeps_the_estimate_in_bounds(params):
+    rng = np.random.default_rng(9)
+    n = params.n
+    law = runtime.InnerLaw(params)
+    dbar = params.integrator_bound
+    seen_upper = seen_lower = False
+    zdir = params.PB / np.linalg.norm(params.PB)
+    for k in range(20_000):
+        sign = 1.0 if (k // 5000) % 2 == 0 else -1.0
+        z = sign * 1e-4 * zdir + rng.normal(0, 1e-9, n)
+        law.step(z, np.zeros(n), 0.0)
+        assert -dbar <= law.delta_hat <= dbar
+        seen_upper |= law.delta_hat == dbar
+        seen_lower |= law.delta_hat == -dbar
+    assert seen_upper and seen_lower
+    # at the bound and pushed outward it stays there exactly (26)
+    law.delta_hat = dbar
+    law.step(1e-3 * zdir, np.zeros(n), 0.0)
+    assert law.delta_hat == dbar
+
+
+def test_status_flags(params):
+    n = params.n
+    z = np.linalg.solve(params.P, params.K)
+    z *= np.sqrt(2.0 * params.c2 / (z @ params.P @ z))
+    r = inner_step(params, 0.0, z, np.zeros(n), 0.0)
+    assert r.status[0] & STATUS_OUTSIDE_OMEGA
+    r = inner_step(params, 0.0, np.zeros(n), np.zeros(n), 12.0)
+    assert r.status[0] == STATUS_SATURATED and r.u[0] == 12.0   # flagged, not clipped
+    law = runtime.InnerLaw(params)
+    u, status = law.step(np.zeros(n), np.zeros(n), 12.0)
+    assert status == STATUS_SATURATED and u == 12.0
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.lists(st.floats(-1e3, 1e3, allow_nan=False), min_size=4, max_size=4),
+       st.floats(-20, 20), st.floats(-1, 1))
+def test_property_c_equals_python_and_bounded(params, zlist, ur, frac):
+    z = np.array(zlist) * np.r_[1e-4, 1e-3, 1e-5, 1e-3] * 1e-3
+    dh = frac * params.integrator_bound
+    ref = inner_step(params, dh, z, np.zeros(4), ur)
+    law = runtime.InnerLaw(params, delta_hat=dh)
+    u, status = law.step(z, np.zeros(4), ur)
+    assert np.isfinite(u) and status == ref.status[0]
+    assert u == pytest.approx(ref.u[0], rel=1e-12, abs=1e-12)
+    # |sigma| never exceeds max(|Kz|, D + eps), whatever the state
+    assert abs(ref.sigma[0]) <= max(abs(ref.Kz[0]), params.sigma_disturbance + params.epsilon) + 1e-12
