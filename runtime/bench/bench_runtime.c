@@ -1,0 +1,82 @@
+/* bench_runtime.c - time the runtime's real-time functions on the reference vectors.
+ * Prints one line per function: name, ns per call (median of 7 repeats). */
+#define _POSIX_C_SOURCE 199309L
+#include <time.h>
+
+#include "flexbeam.h"
+#include "../tests/vectors.h"
+
+static double now_ns(void)
+{
+    struct timespec t;
+    clock_gettime(CLOCK_MONOTONIC, &t);
+    return (double)t.tv_sec * 1e9 + (double)t.tv_nsec;
+}
+
+static int cmp(const void *a, const void *b)
+{
+    double x = *(const double *)a, y = *(const double *)b;
+    return (x > y) - (x < y);
+}
+
+static flexbeam_inner_params params;
+
+int main(int argc, char **argv)
+{
+    const char *dir = argc > 1 ? argv[1] : "vectors";
+    long iters = argc > 2 ? atol(argv[2]) : 2000000;
+    long count, i, n, cases, pos, k;
+    int r;
+    double t[7], sink = 0.0;
+    double *v = read_vectors(dir, "inner.bin", &count);
+    flexbeam_inner_state st = {0.0};
+    flexbeam_inner_output out;
+    double Ad[16], Bd[4];
+
+    n = (long)v[0];
+    cases = (long)v[1];
+    params.n = (int)n;
+    params.integrator = (int)v[2];
+    pos = 3;
+    for (i = 0; i < n; ++i) params.K[i] = v[pos++];
+    for (i = 0; i < n * n; ++i) params.P[i] = v[pos++];
+    for (i = 0; i < n * n; ++i) params.Q[i] = v[pos++];
+    for (i = 0; i < n; ++i) params.PB[i] = v[pos++];
+    params.c1 = v[pos++];
+    params.c2 = v[pos++];
+    params.epsilon = v[pos++];
+    params.sigma_disturbance = v[pos++];
+    params.integrator_bound = v[pos++];
+    params.integrator_gain = v[pos++];
+    params.dt = v[pos++];
+    params.input_limit = v[pos++];
+    for (i = 0; i < 16; ++i) Ad[i] = (i % 5 == 0) ? 0.999 : 1e-4;
+    for (i = 0; i < 4; ++i) Bd[i] = 1e-5;
+
+    for (r = 0; r < 7; ++r) {
+        double t0 = now_ns();
+        for (k = 0; k < iters; ++k) {
+            const double *c = v + pos + (k % cases) * (2 * n + 7);
+            flexbeam_inner_step(&params, &st, c, c + n, c[2 * n], &out);
+            sink += out.u;
+        }
+        t[r] = (now_ns() - t0) / (double)iters;
+    }
+    qsort(t, 7, sizeof t[0], cmp);
+    printf("flexbeam_inner_step %.3f\n", t[3]);
+
+    for (r = 0; r < 7; ++r) {
+        double x[4] = {1e-4, 1e-3, 0.1, 0.2};
+        double t0 = now_ns();
+        for (k = 0; k < iters; ++k) {
+            flexbeam_propagate(4, Ad, Bd, (double)(k & 7), x);
+        }
+        sink += x[0];
+        t[r] = (now_ns() - t0) / (double)iters;
+    }
+    qsort(t, 7, sizeof t[0], cmp);
+    printf("flexbeam_propagate_n4 %.3f\n", t[3]);
+    fprintf(stderr, "sink %g\n", sink);
+    free(v);
+    return 0;
+}
