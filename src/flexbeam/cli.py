@@ -1,4 +1,4 @@
-"""Command line: flexbeam model | design."""
+"""Command line: flexbeam model | design | plan."""
 
 from __future__ import annotations
 
@@ -116,6 +116,63 @@ def cmd_design(args) -> int:
     return 0 if rep.certified else 1
 
 
+# -------------------------------------------------------------------------------------- plan
+def _state(text: str, n: int) -> np.ndarray:
+    try:
+        v = np.array([float(t) for t in text.split(",")])
+    except ValueError:
+        raise UsageError(f"--from = {text!r}: must be {n} comma-separated numbers") from None
+    if v.size != n or not np.all(np.isfinite(v)):
+        raise UsageError(f"--from = {text!r}: must be {n} finite comma-separated numbers "
+                         f"(q1, q1', ..., p_b, p_b')")
+    return v
+
+
+def cmd_plan(args) -> int:
+    from .outer.setup import planner_for
+
+    cfg = load_config(args.config)
+    Ts = args.sample_period or cfg.outer.sample_period
+    if not Ts > 0:
+        raise UsageError(f"--sample-period = {Ts!r}: must be > 0")
+    planner, design = planner_for(cfg, sample_period=Ts)
+    if not design.certified:
+        print("flexbeam: warning: the inner-loop design is not certified; planning with its "
+              f"budget {design.reference_input_limit:.6g} V anyway", file=sys.stderr)
+    g = planner.grid
+    if not g.lower[2] <= args.target <= g.upper[2]:
+        raise UsageError(f"--target = {args.target!r}: must lie in X' for the base position, "
+                         f"[{g.lower[2]:.6g}, {g.upper[2]:.6g}] (after the inter-sample margin)")
+    x0 = _state(args.from_state, g.n) if args.from_state else g.rest_state(0.0)
+    plan = planner.solve(x0, args.target)
+    t, y = g.dense_outputs(plan.x[0], plan.u, per_step=40)
+    from .config import CONSTRAINED_OUTPUTS
+
+    peak = {k: float(np.max(np.abs(y[:, i]))) for i, k in enumerate(CONSTRAINED_OUTPUTS)}
+    if args.plot:
+        from .analysis.figures import plot_plan
+
+        plot_plan(plan, g, args.plot)
+    if args.json:
+        _print_json({"t_f": plan.t_f, "steps": plan.steps, "sample_period": plan.sample_period,
+                     "solve_time_s": plan.solve_time_s, "status": plan.status,
+                     "message": plan.message, "u_r": plan.u, "x_r": plan.x, "peak": peak})
+        return 0
+    print(f"flexbeam plan: {args.config}: x_r(0) = {np.array2string(x0, precision=6)} -> "
+          f"p_ed = {args.target:g} m")
+    print(f"  status {plan.status}{(' (' + plan.message + ')') if plan.message else ''}")
+    print(f"  t_f = {plan.t_f:.4g} s ({plan.steps} steps of {plan.sample_period * 1e3:g} ms), "
+          f"|u_r| <= {g.budget:.6g} V, solved in {plan.solve_time_s * 1e3:.2f} ms "
+          f"({plan.solves} horizon problems)")
+    lo, hi = g.raw_lower, g.raw_upper
+    for i, k in enumerate(CONSTRAINED_OUTPUTS):
+        lim = max(abs(lo[i]), abs(hi[i]))
+        print(f"  peak |{k}| = {peak[k]:.6g} (X' bound {lim:.6g}, {100 * peak[k] / lim:.1f} %)")
+    if args.plot:
+        print(f"  plotted to {args.plot}")
+    return 0
+
+
 # -------------------------------------------------------------------------------------- main
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="flexbeam", description=__doc__)
@@ -132,6 +189,16 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("config", help="TOML configuration")
     d.add_argument("--json", action="store_true", help="print one JSON object")
     d.set_defaults(func=cmd_design)
+
+    pl = sub.add_parser("plan", help="time-optimal reference (28) from a state to a target")
+    pl.add_argument("config", help="TOML configuration")
+    pl.add_argument("--target", type=float, required=True, help="tip target p_ed (m)")
+    pl.add_argument("--from", dest="from_state", metavar="STATE",
+                    help="start state q1,q1',...,p_b,p_b' (default: at rest at 0)")
+    pl.add_argument("--sample-period", type=float, help="planning grid Ts (s), e.g. 0.005")
+    pl.add_argument("--json", action="store_true", help="print one JSON object")
+    pl.add_argument("--plot", metavar="FILE.png", help="plot the plan")
+    pl.set_defaults(func=cmd_plan)
     return p
 
 

@@ -8,7 +8,7 @@ import numpy as np
 
 from ..model.beam import BeamModes
 
-__all__ = ["plot_mode_shapes"]
+__all__ = ["plot_mode_shapes", "plot_plan"]
 
 
 def _pyplot():
@@ -41,5 +41,33 @@ def plot_mode_shapes(modes: BeamModes, path: str | Path, count: int | None = Non
     ax.legend(fontsize=8)
     ax.grid(alpha=0.3)
     fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
+
+
+def plot_plan(plan, grid, path: str | Path) -> Path:
+    """Plot a time-optimal plan: u_r and the four constrained outputs against X'."""
+    from ..config import CONSTRAINED_OUTPUTS
+
+    plt = _pyplot()
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    t, y = grid.dense_outputs(plan.x[0], plan.u, per_step=20)
+    fig, axes = plt.subplots(5, 1, figsize=(7, 9), sharex=True, constrained_layout=True)
+    tu = np.arange(plan.steps + 1) * plan.sample_period
+    axes[0].step(tu, np.r_[plan.u, plan.u[-1:] if plan.steps else [0.0]], where="post")
+    axes[0].axhline(grid.budget, color="r", ls="--", lw=0.8)
+    axes[0].axhline(-grid.budget, color="r", ls="--", lw=0.8)
+    axes[0].set_ylabel("$u_r$ (V)")
+    units = ["m", "m/s", "m", "m/s"]
+    for i, name in enumerate(CONSTRAINED_OUTPUTS):
+        ax = axes[i + 1]
+        ax.plot(t, y[:, i])
+        ax.axhline(grid.raw_upper[i], color="r", ls="--", lw=0.8)
+        ax.axhline(grid.raw_lower[i], color="r", ls="--", lw=0.8)
+        ax.set_ylabel(f"{name.replace('_', ' ')}\n({units[i]})", fontsize=8)
+    axes[-1].set_xlabel("time (s)")
+    axes[0].set_title(f"time-optimal reference: t_f = {plan.t_f:.3f} s, status {plan.status}")
+    fig.savefig(path, dpi=110)
     plt.close(fig)
     return path

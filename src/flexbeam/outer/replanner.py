@@ -1,0 +1,127 @@
+"""The online replanning algorithm (30)-(31): every period T, propagate x_r and fetch the next u_r."""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .timeoptimal import Plan, PlanStatus, TimeOptimalPlanner
+
+__all__ = ["Segment", "Replanner"]
+
+
+@dataclass(frozen=True)
+class Segment:
+    r"""The reference over one outer period :math:`[kT, (k+1)T]`.
+
+    Attributes
+    ----------
+    k : int
+        Period index.
+    x_start : ndarray (n,)
+        :math:`x_r(kT)`.
+    u : ndarray (T/T_s,)
+        :math:`u_r` on each planning interval of the period (V).
+    target : float
+        :math:`p_{ed}` the segment heads for.
+    status : str
+        Status of the plan it was taken from (:class:`~flexbeam.outer.timeoptimal.PlanStatus`).
+    latency_s : float
+        Time spent producing it (0 for a plain continuation).
+    """
+
+    k: int
+    x_start: np.ndarray
+    u: np.ndarray
+    target: float
+    status: str
+    latency_s: float = 0.0
+    message: str = ""
+
+
+class Replanner:
+    r"""The outer loop of section VI at period :math:`T`.
+
+    * Initialisation: :math:`u_r = 0` on :math:`[0, T]`, :math:`x_r(0) = x(0)`.
+    * Period :math:`k`: (30) propagate :math:`x_r` exactly over :math:`[kT, (k+1)T]` with the
+      current segment; (31) fetch :math:`u_r` on :math:`[(k+1)T, (k+2)T]` for
+      :math:`x_r((k+1)T)` and :math:`p_{ed}`.
+
+    The fetch reuses the tail of the last optimal plan while the target is unchanged (Bellman:
+    the tail of a minimum-time plan is a minimum-time plan from where it has arrived), so the
+    LP search runs only when the target changes or the last plan was a fallback. After the
+    plan ends, :math:`u_r = 0` holds the reference at rest at :math:`x_d`.
+
+    Parameters
+    ----------
+    planner : TimeOptimalPlanner
+    period : float
+        :math:`T`, a whole multiple of the planner's :math:`T_s`.
+    """
+
+    def __init__(self, planner: TimeOptimalPlanner, period: float):
+        Ts = planner.grid.Ts
+        ratio = period / Ts
+        if abs(ratio - round(ratio)) > 1e-9 * ratio or round(ratio) < 1:
+            raise ValueError(f"period = {period!r}: must be a whole multiple of the planning "
+                             f"sample period {Ts!r}")
+        self.planner = planner
+        self.period = float(period)
+        self.steps_per_period = int(round(ratio))
+        self.k = 0
+        self.x_r: np.ndarray | None = None
+        self.plan: Plan | None = None
+        self.segment: Segment | None = None
+        self.latencies: list[float] = []
+
+    def start(self, x0, target: float) -> Segment:
+        """Begin at :math:`x_r(0) = x_0` with :math:`u_r = 0` on the first period."""
+        self.k = 0
+        self.x_r = np.array(x0, dtype=float)
+        self.plan = None
+        self.latencies = []
+        self.segment = Segment(k=0, x_start=self.x_r.copy(), u=np.zeros(self.steps_per_period),
+                               target=float(target), status="initial")
+        return self.segment
+
+    def propagate(self, x, u) -> np.ndarray:
+        """(30) on the planning grid: :math:`x_r` after the inputs ``u``."""
+        g = self.planner.grid
+        for uk in u:
+            x = g.Ad @ x + g.Bd * uk
+        return x
+
+    def advance(self, target: float) -> Segment:
+        """Move to the next period and return its segment (never raises, never NaN)."""
+        t0 = time.perf_counter()
+        seg = self.segment
+        x_next = self.propagate(self.x_r, seg.u)
+        self.k += 1
+        target = float(target)
+        plan = self.plan
+        m = self.steps_per_period
+        reuse = (plan is not None and plan.target == target
+                 and plan.status in (PlanStatus.OPTIMAL, PlanStatus.TAIL, PlanStatus.AT_TARGET))
+        if not reuse:       # the stored plan begins at x_next; otherwise search a new one
+            plan = self.planner.solve(x_next, target)
+        u = np.zeros(m)
+        take = min(m, plan.steps)
+        u[:take] = plan.u[:take]
+        if plan.status in (PlanStatus.FALLBACK_HOLD, PlanStatus.FALLBACK_BRAKE):
+            # replan next period from scratch (the target may have come within reach)
+            self.plan = Plan(u=plan.u, x=plan.x, sample_period=plan.sample_period,
+                             target=np.nan, status=plan.status, message=plan.message)
+        else:
+            self.plan = plan
+        self.x_r = x_next
+        latency = time.perf_counter() - t0
+        self.latencies.append(latency)
+        self.segment = Segment(k=self.k, x_start=x_next.copy(), u=u, target=target,
+                               status=plan.status if not reuse else PlanStatus.TAIL,
+                               latency_s=latency, message=plan.message)
+        # keep the invariant: the stored plan begins where this segment ends
+        if self.plan is not None:
+            self.plan = self.plan.tail(take)
+        return self.segment

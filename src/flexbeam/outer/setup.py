@@ -1,0 +1,23 @@
+"""Build the outer loop from a configuration: certified budget, grid, planner."""
+
+from __future__ import annotations
+
+from ..config import Config
+from ..inner.design import InnerDesign, design_inner
+from .reference import reference_grid
+from .timeoptimal import TimeOptimalPlanner
+
+__all__ = ["planner_for"]
+
+
+def planner_for(cfg: Config, *, sample_period: float | None = None, solver: str = "daqp",
+                design: InnerDesign | None = None) -> tuple[TimeOptimalPlanner, InnerDesign]:
+    """The planner of ``cfg`` on its grid ``[outer] sample_period`` (or ``sample_period``),
+    with the inner design's certified budget ``reference_input_limit`` and the set X'."""
+    design = design or design_inner(cfg)
+    Ts = cfg.outer.sample_period if sample_period is None else sample_period
+    grid = reference_grid(cfg, design.model, design.reference_input_limit, Ts)
+    planner = TimeOptimalPlanner(grid, cfg.outer.max_horizon,
+                                 force_constant=cfg.stage.force_constant,
+                                 viscous_friction=cfg.stage.viscous_friction, solver=solver)
+    return planner, design

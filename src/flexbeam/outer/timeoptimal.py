@@ -1,0 +1,371 @@
+"""The time-optimal replanning problem (28) on a ZOH grid: feasibility, horizon search, warm start."""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from .reference import ReferenceGrid
+
+__all__ = ["Plan", "PlanStatus", "TimeOptimalPlanner", "SOLVERS"]
+
+#: Back ends of the horizon problem: ``"daqp"`` (dual active-set QP, the fast default) and
+#: ``"highs"`` (HiGHS LP feasibility + the same QP objective by HiGHS's QP solver).
+SOLVERS = ("daqp", "highs")
+
+
+class PlanStatus:
+    """Status strings of a :class:`Plan` (what the caller sees; never an exception)."""
+
+    OPTIMAL = "optimal"                #: minimum-time plan found by the horizon search
+    TAIL = "tail"                      #: tail of the previous optimal plan (optimal by Bellman)
+    AT_TARGET = "at_target"            #: already at the target: u_r = 0
+    FALLBACK_BRAKE = "fallback_brake"  #: target unreachable: fastest stop at a rest state in X'
+    FALLBACK_HOLD = "fallback_hold"    #: nothing feasible (or solver failure): u_r = 0 for a step
+
+
+@dataclass(frozen=True)
+class Plan:
+    r"""A reference input sequence on the grid and its states.
+
+    .. math:: x_{k+1} = A_d x_k + B_d u_k,\quad |u_k| \le \bar u,\quad x(t) \in X',\quad x_N = x_d
+
+    Attributes
+    ----------
+    u : ndarray (N,)
+        :math:`u_r` on each grid interval (V).
+    x : ndarray (N+1, n)
+        Grid states :math:`x_0 .. x_N`.
+    sample_period : float
+        :math:`T_s`.
+    target : float
+        :math:`p_{ed}` (m); for a brake plan, the rest position reached.
+    status : str
+        One of :class:`PlanStatus`.
+    solve_time_s : float
+        Wall time of this plan's computation.
+    solves : int
+        Horizon problems solved for it.
+    message : str
+        Why a fallback was taken.
+    """
+
+    u: np.ndarray
+    x: np.ndarray
+    sample_period: float
+    target: float
+    status: str
+    solve_time_s: float = 0.0
+    solves: int = 0
+    message: str = ""
+
+    @property
+    def steps(self) -> int:
+        return len(self.u)
+
+    @property
+    def t_f(self) -> float:
+        return self.steps * self.sample_period
+
+    @property
+    def feasible(self) -> bool:
+        return self.status in (PlanStatus.OPTIMAL, PlanStatus.TAIL, PlanStatus.AT_TARGET)
+
+    def tail(self, k: int) -> "Plan":
+        """The plan after ``k`` steps (status :attr:`PlanStatus.TAIL` when it was optimal)."""
+        st = PlanStatus.TAIL if self.status in (PlanStatus.OPTIMAL, PlanStatus.TAIL) else self.status
+        return Plan(u=self.u[k:], x=self.x[k:], sample_period=self.sample_period,
+                    target=self.target, status=st, message=self.message)
+
+
+class _Condensed:
+    r"""Prediction matrices for horizons up to ``capacity``.
+
+    Row block :math:`(k, j)`: :math:`y = H(E_j x_k + F_j u_k) = R_{kj} u + O_{kj} x_0`, and the
+    terminal state :math:`x_N = \Phi_N x_0 + \Gamma_N u`. A horizon :math:`N` uses the leading
+    ``N m p`` rows and ``N`` columns.
+    """
+
+    def __init__(self, grid: ReferenceGrid, capacity: int):
+        g = grid
+        n, m, p = g.n, g.substeps, g.H.shape[0]
+        self.capacity = capacity
+        Phi = np.empty((capacity + 1, n, n))
+        Gam = np.zeros((capacity + 1, n, capacity))
+        Phi[0] = np.eye(n)
+        for k in range(capacity):
+            Phi[k + 1] = g.Ad @ Phi[k]
+            Gam[k + 1] = g.Ad @ Gam[k]
+            Gam[k + 1][:, k] += g.Bd
+        HE = np.einsum("pi,jin->jpn", g.H, g.E)               # (m, p, n)
+        HF = g.H @ g.F.T                                       # (p, m)
+        R = np.einsum("jpn,knc->kjpc", HE, Gam[:capacity])     # (cap, m, p, cap)
+        for j in range(m):
+            R[np.arange(capacity), j, :, np.arange(capacity)] += HF[:, j]
+        self.R = R.reshape(capacity * m * p, capacity)
+        self.O = np.einsum("jpn,kni->kjpi", HE, Phi[:capacity]).reshape(capacity * m * p, n)
+        self.Phi, self.Gam = Phi, Gam
+        self.rows_per_step = m * p
+        self.lower = np.tile(g.lower, capacity * m)
+        self.upper = np.tile(g.upper, capacity * m)
+        half = 0.5 * (g.upper - g.lower)
+        self.row_scale = np.tile(1.0 / half, capacity * m)
+
+
+class TimeOptimalPlanner:
+    r"""Minimum-time plans for (28) on a :class:`ReferenceGrid`.
+
+    For a horizon :math:`N` the problem in the inputs :math:`u_0..u_{N-1}` is
+
+    .. math::
+
+        \min \tfrac12\|u\|^2 \ \text{s.t.}\ |u_k| \le \bar u,\
+        \text{lower} \le R_N u + O_N x_0 \le \text{upper},\ \Gamma_N u = x_d - \Phi_N x_0
+
+    (every constrained output at every sub-step, :class:`_Condensed`). Feasibility is monotone
+    in :math:`N` because :math:`x_d` is an equilibrium, so the minimum horizon is found by
+    bisection between a horizon known to be infeasible (the centre-of-mass bound below, or the
+    last infeasible one) and a feasible one, starting from a guess: the previous minimum, which
+    costs two solves when it is right. The quadratic cost makes the optimiser at the minimum
+    horizon unique (the least-effort minimum-time plan); its solution is the plan, so the
+    search needs no extra solve.
+
+    Lower bound: the centre of mass of stage and beam moves under :math:`ku - b\dot p_b` only,
+    so for a rest-to-rest move of length :math:`D` the time is at least :math:`2\sqrt{D/a}`,
+    :math:`a = (k\bar u + b v_{\max})/M_b`.
+
+    Parameters
+    ----------
+    grid : ReferenceGrid
+    max_horizon : int
+        Largest horizon searched; beyond it the target counts as unreachable.
+    force_constant, viscous_friction : float, optional
+        ``k`` and ``b`` for the lower bound (without them the search starts at 0).
+    solver : {"daqp", "highs"}
+    """
+
+    def __init__(self, grid: ReferenceGrid, max_horizon: int = 400, *,
+                 force_constant: float | None = None, viscous_friction: float = 0.0,
+                 solver: str = "daqp"):
+        if solver not in SOLVERS:
+            raise ValueError(f"solver = {solver!r}: must be one of {SOLVERS}")
+        if max_horizon < 1:
+            raise ValueError(f"max_horizon = {max_horizon!r}: must be >= 1")
+        self.grid = grid
+        self.max_horizon = int(max_horizon)
+        self.solver = solver
+        self._k = force_constant
+        self._b = viscous_friction
+        self._cond: _Condensed | None = None
+        self._last_steps: int | None = None
+        self.solves = 0
+
+    # ------------------------------------------------------------------------- one horizon
+    def _condensed(self, N: int) -> _Condensed:
+        if self._cond is None or self._cond.capacity < N:
+            cap = min(self.max_horizon, max(N, 2 * (self._cond.capacity if self._cond else 64)))
+            self._cond = _Condensed(self.grid, max(cap, N))
+        return self._cond
+
+    def horizon_problem(self, x0, xd, N: int, free_position: bool = False):
+        """The matrices of the horizon-``N`` problem: ``(R, lower, upper, T, t_lo, t_hi)``
+        with ``lower <= R u <= upper`` and ``t_lo <= T u <= t_hi`` (terminal state)."""
+        c = self._condensed(N)
+        r = N * c.rows_per_step
+        R = c.R[:r, :N]
+        off = c.O[:r] @ x0
+        T = c.Gam[N][:, :N]
+        free = c.Phi[N] @ x0
+        t_lo = xd - free
+        t_hi = t_lo.copy()
+        if free_position:
+            t_lo[-2] = self.grid.lower[2] - free[-2]
+            t_hi[-2] = self.grid.upper[2] - free[-2]
+        return R, c.lower[:r] - off, c.upper[:r] - off, T, t_lo, t_hi, c.row_scale[:r]
+
+    def solve_horizon(self, x0, xd, N: int, free_position: bool = False):
+        """Solve the horizon-``N`` problem; returns ``(status, u)`` with status
+        ``"feasible"``, ``"infeasible"`` or ``"failed: ..."``.
+
+        Rows are added lazily (cutting planes): the problem is solved with the terminal rows
+        and the output rows found active before, the full set of output rows is checked, the
+        violated ones are added, and so on. An infeasible relaxation proves the full problem
+        infeasible; a relaxed optimum that satisfies every row is the full optimum.
+        """
+        self.solves += 1
+        R, lo, hi, T, t_lo, t_hi, scale = self.horizon_problem(x0, xd, N, free_position)
+        ub = self.grid.budget
+        Rs, lo_s, hi_s = R * scale[:, None], lo * scale, hi * scale
+        tscale = 1.0 / np.maximum(np.abs(T).max(axis=1), 1e-300)
+        Ts_, tl, th = T * tscale[:, None], t_lo * tscale, t_hi * tscale
+        rows = self._seed_rows(Rs, lo_s, hi_s, N)
+        for _ in range(50):
+            A = np.vstack([Rs[rows], Ts_])
+            blo, bhi = np.r_[lo_s[rows], tl], np.r_[hi_s[rows], th]
+            status = "failed"
+            if self.solver == "daqp":
+                status, u = self._daqp(A, blo, bhi, N, ub, equal=(tl == th))
+            if status.startswith("failed"):      # HiGHS decides what DAQP could not
+                status, u = self._highs(A, blo, bhi, N, ub)
+            if status != "feasible":
+                return status, None
+            y = Rs @ u
+            viol = np.maximum(y - hi_s, lo_s - y)
+            bad = np.flatnonzero(viol > 1e-7)
+            if bad.size == 0:
+                break
+            rows = np.union1d(rows, bad)
+        else:
+            return "failed: row generation did not converge", None
+        self._active_hint = (N, np.flatnonzero(np.abs(viol) < 1e-3))
+        tv = np.max(np.abs(Ts_ @ u - np.clip(Ts_ @ u, tl, th)), initial=0.0)
+        if not np.all(np.isfinite(u)) or tv > 1e-6 or np.max(np.abs(u)) > ub * (1 + 1e-6):
+            return f"failed: solution violates the constraints (terminal {tv:.3g})", None
+        return status, np.clip(u, -ub, ub)
+
+    def _seed_rows(self, Rs, lo_s, hi_s, N):
+        """Initial rows: those near-active in the last solve (same step index), else none."""
+        hint = getattr(self, "_active_hint", None)
+        if hint is None:
+            return np.zeros(0, dtype=int)
+        return hint[1][hint[1] < len(lo_s)]
+
+    @staticmethod
+    def _daqp(A, lo, hi, N, ub, equal):
+        import daqp
+        from ctypes import c_int
+
+        m = A.shape[0]
+        sense = np.zeros(N + m, dtype=c_int)
+        sense[N + m - len(equal):][equal] = 5            # equality rows
+        bu = np.r_[np.full(N, ub), hi]
+        bl = np.r_[np.full(N, -ub), lo]
+        u, _, exitflag, _ = daqp.solve(np.eye(N), np.zeros(N), np.ascontiguousarray(A), bu, bl,
+                                       sense, primal_tol=1e-9, iter_limit=20000)
+        if exitflag in (1, 2):
+            return "feasible", np.asarray(u, dtype=float)
+        if exitflag == -1:
+            return "infeasible", None
+        return f"failed: daqp exit flag {exitflag}", None
+
+    @staticmethod
+    def _highs(A, lo, hi, N, ub):
+        from scipy.optimize import linprog
+
+        eq = lo == hi
+        res = linprog(np.zeros(N), A_ub=np.vstack([A[~eq], -A[~eq]]), b_ub=np.r_[hi[~eq], -lo[~eq]],
+                      A_eq=A[eq] if eq.any() else None, b_eq=lo[eq] if eq.any() else None,
+                      bounds=(-ub, ub), method="highs")
+        if res.status == 2:
+            return "infeasible", None
+        if res.status != 0:
+            return f"failed: HiGHS {res.message}", None
+        return "feasible", np.asarray(res.x, dtype=float)
+
+    # ------------------------------------------------------------------------------ search
+    def lower_bound_steps(self, x0: np.ndarray, xd: np.ndarray) -> int:
+        """A horizon proven infeasible (0 if none is known), from the centre-of-mass bound."""
+        if self._k is None:
+            return 0
+        D = abs(xd[-2] - x0[-2])
+        if D == 0 or np.any(x0[:-2] != 0) or x0[-1] != 0:
+            return 0                       # the bound is for rest-to-rest moves
+        vmax = max(abs(self.grid.raw_lower[3]), abs(self.grid.raw_upper[3]))
+        a = (self._k * self.grid.budget + self._b * vmax) / self.grid.model.modes.Mb
+        return max(0, int(np.ceil(2 * np.sqrt(D / a) / self.grid.Ts - 1e-9)) - 1)
+
+    def solve(self, x0, target: float, guess: int | None = None) -> Plan:
+        """Minimum-time plan from ``x0`` to the rest state at ``target``.
+
+        Never raises for an infeasible start or a failed solve: the plan's ``status`` says what
+        happened (:attr:`PlanStatus.FALLBACK_BRAKE` or ``FALLBACK_HOLD``, with ``message``).
+        """
+        t0 = time.perf_counter()
+        s0 = self.solves
+        g = self.grid
+        x0 = np.asarray(x0, dtype=float)
+        if not (np.all(np.isfinite(x0)) and np.isfinite(target)):
+            plan = self.hold(np.where(np.isfinite(x0), x0, 0.0), target, "non-finite state or target")
+            return self._timed(plan, t0, s0)
+        xd = g.rest_state(target)
+        if not g.lower[2] <= target <= g.upper[2]:
+            return self._timed(self.brake(x0, f"target {target!r} outside X' (base position "
+                                              f"[{g.lower[2]:.6g}, {g.upper[2]:.6g}])"), t0, s0)
+        if np.all(np.abs(x0 - xd) <= 1e-12 * (1 + np.abs(xd))):
+            return self._timed(Plan(u=np.zeros(0), x=xd[None, :], sample_period=g.Ts,
+                                    target=target, status=PlanStatus.AT_TARGET), t0, s0)
+        lo = self.lower_bound_steps(x0, xd)
+        guess = int(min(max(guess or self._last_steps or lo + 1, lo + 1), self.max_horizon))
+        hi, best = None, None
+        status, u = self.solve_horizon(x0, xd, guess)
+        if status.startswith("failed"):
+            return self._timed(self.hold(x0, target, status), t0, s0)
+        if status == "feasible":
+            hi, best = guess, u
+            if guess - 1 > lo:
+                s2, u2 = self.solve_horizon(x0, xd, guess - 1)
+                if s2 == "feasible":
+                    hi, best = guess - 1, u2
+                elif s2 == "infeasible":
+                    lo = guess - 1
+        else:
+            lo, step = guess, max(2, guess // 8)
+            while hi is None:
+                N = min(lo + step, self.max_horizon)
+                s, u = self.solve_horizon(x0, xd, N)
+                if s == "feasible":
+                    hi, best = N, u
+                elif s.startswith("failed"):
+                    return self._timed(self.hold(x0, target, s), t0, s0)
+                elif N >= self.max_horizon:
+                    return self._timed(self.brake(x0, f"target {target!r} not reachable within "
+                                                      f"{self.max_horizon} steps"), t0, s0)
+                else:
+                    lo, step = N, 2 * step
+        while hi - lo > 1:
+            mid = (lo + hi) // 2
+            s, u = self.solve_horizon(x0, xd, mid)
+            if s == "feasible":
+                hi, best = mid, u
+            elif s == "infeasible":
+                lo = mid
+            else:
+                break                      # keep the feasible plan found so far
+        self._last_steps = hi
+        plan = Plan(u=best, x=self.states(x0, best), sample_period=g.Ts, target=target,
+                    status=PlanStatus.OPTIMAL)
+        return self._timed(plan, t0, s0)
+
+    def states(self, x0, u) -> np.ndarray:
+        """Grid states :math:`x_k = \Phi_k x_0 + \Gamma_k u` for ``k = 0..N``."""
+        N = len(u)
+        c = self._condensed(max(N, 1))
+        return np.einsum("kij,j->ki", c.Phi[:N + 1], x0) + c.Gam[:N + 1, :, :N] @ u
+
+    def _timed(self, plan: Plan, t0: float, s0: int) -> Plan:
+        return Plan(u=plan.u, x=plan.x, sample_period=plan.sample_period, target=plan.target,
+                    status=plan.status, solve_time_s=time.perf_counter() - t0,
+                    solves=self.solves - s0, message=plan.message)
+
+    # ------------------------------------------------------------------------- fallbacks
+    def brake(self, x0, why: str) -> Plan:
+        """The target is out of reach: the fastest stop at any rest state inside X' (free
+        position, found by the same search), else :meth:`hold`."""
+        g = self.grid
+        x0 = np.asarray(x0, dtype=float)
+        for N in sorted({min(N, self.max_horizon) for N in (2, 4, 8, 16, 32, 64, 128, 256)}):
+            s, u = self.solve_horizon(x0, g.rest_state(0.0), N, free_position=True)
+            if s == "feasible":
+                x = g.simulate(x0, u)
+                return Plan(u=u, x=x, sample_period=g.Ts, target=float(x[-1, -2]),
+                            status=PlanStatus.FALLBACK_BRAKE, message=why)
+        return self.hold(x0, float(x0[-2]), why + "; no rest state reachable either")
+
+    def hold(self, x0, target: float, why: str) -> Plan:
+        """Last resort: one step of :math:`u_r = 0` (the inner loop keeps tracking x_r)."""
+        g = self.grid
+        x0 = np.asarray(x0, dtype=float)
+        return Plan(u=np.zeros(1), x=np.vstack([x0, g.Ad @ x0]), sample_period=g.Ts,
+                    target=target, status=PlanStatus.FALLBACK_HOLD, message=why)

@@ -1,0 +1,144 @@
+"""Time-optimal planner (28): minimality cross-checked by two solvers, constraints between samples,
+the paper's reference figures, warm start, fallbacks, and the online algorithm (30)-(31)."""
+
+from collections import Counter
+
+import numpy as np
+import pytest
+
+from flexbeam.inner.design import design_inner
+from flexbeam.outer import PlanStatus, TimeOptimalPlanner, reference_grid
+from flexbeam.outer.replanner import Replanner
+
+
+@pytest.fixture(scope="module")
+def design(hiwin):
+    return design_inner(hiwin)
+
+
+def _planner(cfg, design, Ts, budget=None, solver="daqp"):
+    g = reference_grid(cfg, design.model, budget or design.reference_input_limit, Ts)
+    return TimeOptimalPlanner(g, 400, force_constant=cfg.stage.force_constant,
+                              viscous_friction=cfg.stage.viscous_friction, solver=solver)
+
+
+def check_plan(plan, grid, target):
+    assert plan.feasible and np.all(np.isfinite(plan.u)) and np.all(np.isfinite(plan.x))
+    assert np.max(np.abs(plan.u)) <= grid.budget * (1 + 1e-12)
+    np.testing.assert_allclose(plan.x[-1], grid.rest_state(target), atol=1e-9)
+    y = plan.x @ grid.H.T
+    assert np.all(y >= grid.lower - 1e-9 * (grid.upper - grid.lower))
+    assert np.all(y <= grid.upper + 1e-9 * (grid.upper - grid.lower))
+    # continuous time: 40 points per interval stay inside the (untightened) X'
+    _, yc = grid.dense_outputs(plan.x[0], plan.u, per_step=40)
+    assert np.all(yc >= grid.raw_lower - 1e-9) and np.all(yc <= grid.raw_upper + 1e-9)
+    return yc
+
+
+@pytest.mark.parametrize("Ts,expected", [(0.02, 0.46), (0.005, 0.435)])
+def test_paper_reference_figures(hiwin, design, Ts, expected):
+    """Paper's budget u_M - d - eps = 6.125 V and X': about 0.44 s at 20 ms, 0.43 s at 5 ms;
+    our inter-sample constraint makes the 20 ms plan one step longer. Binding: deflection rate."""
+    pl = _planner(hiwin, design, Ts, budget=6.125)
+    plan = pl.solve(pl.grid.rest_state(0.0), 0.4)
+    assert plan.status == PlanStatus.OPTIMAL
+    assert plan.t_f == pytest.approx(expected, abs=1e-9)
+    yc = check_plan(plan, pl.grid, 0.4)
+    usage = np.abs(yc).max(axis=0) / np.maximum(np.abs(pl.grid.raw_lower), pl.grid.raw_upper)
+    assert np.argmax(usage[[0, 1, 3]]) == 1 and usage[1] > 0.99   # tip deflection rate binds
+
+
+def test_certified_budget_plan(hiwin, design):
+    pl = _planner(hiwin, design, 0.005)
+    plan = pl.solve(pl.grid.rest_state(0.0), 0.4)
+    check_plan(plan, pl.grid, 0.4)
+    assert 0.40 < plan.t_f < 0.55          # 0.45 s with the 4.12 V budget
+
+
+def test_minimal_horizon_cross_checked_by_highs(hiwin, design):
+    rng = np.random.default_rng(21)
+    pd = _planner(hiwin, design, 0.02)
+    ph = _planner(hiwin, design, 0.02, solver="highs")
+    for _ in range(6):
+        p0, p1 = rng.uniform(0.0, 0.4, 2)
+        x0 = pd.grid.rest_state(p0)
+        x0[1] = rng.uniform(-0.3, 0.3) * 0.05 / design.model.modes.phi_tip[0]
+        plan = pd.solve(x0, p1)
+        check_plan(plan, pd.grid, p1)
+        N = plan.steps
+        assert ph.solve_horizon(x0, pd.grid.rest_state(p1), N)[0] == "feasible"
+        assert ph.solve_horizon(x0, pd.grid.rest_state(p1), N - 1)[0] == "infeasible"
+        assert ph.solve(x0, p1).steps == N
+
+
+def test_feasibility_is_monotone_and_lower_bound_is_infeasible(hiwin, design):
+    pl = _planner(hiwin, design, 0.02)
+    x0, xd = pl.grid.rest_state(0.0), pl.grid.rest_state(0.4)
+    N = pl.solve(x0, 0.4).steps
+    verdicts = [pl.solve_horizon(x0, xd, k)[0] for k in range(N - 4, N + 5)]
+    assert verdicts == ["infeasible"] * 4 + ["feasible"] * 5
+    lb = pl.lower_bound_steps(x0, xd)
+    assert 0 < lb < N and pl.solve_horizon(x0, xd, lb)[0] == "infeasible"
+
+
+def test_tail_of_an_optimal_plan_is_optimal(hiwin, design):
+    pl = _planner(hiwin, design, 0.02)
+    plan = pl.solve(pl.grid.rest_state(0.0), 0.4)
+    for k in (1, 5, 10):
+        again = pl.solve(plan.x[k], 0.4, guess=3)
+        assert again.steps == plan.steps - k
+
+
+def test_fallbacks_never_raise_or_return_nan(hiwin, design):
+    pl = _planner(hiwin, design, 0.02)
+    g = pl.grid
+    phi = design.model.modes.phi_tip[0]
+    bad = g.rest_state(0.2)
+    bad[0] = 0.0049 / phi                      # deflection outside X' (0.0048): X_c excludes it
+    p = pl.solve(bad, 0.3)
+    assert p.status in (PlanStatus.FALLBACK_BRAKE, PlanStatus.FALLBACK_HOLD) and p.message
+    assert np.all(np.isfinite(p.u)) and np.all(np.isfinite(p.x))
+    p = pl.solve(g.rest_state(0.1), 0.5)       # target outside X'
+    assert p.status == PlanStatus.FALLBACK_BRAKE and "outside X'" in p.message
+    assert abs(p.target - 0.1) < 1e-6 and np.all(np.isfinite(p.u))
+    p = pl.solve(np.full(4, np.nan), 0.2)
+    assert p.status == PlanStatus.FALLBACK_HOLD and np.all(np.isfinite(p.u))
+    moving = g.rest_state(0.39)
+    moving[3] = 1.9                             # too fast to stop before the X' base limit?
+    p = pl.solve(moving, 0.4)
+    assert np.all(np.isfinite(p.u)) and p.status in (PlanStatus.OPTIMAL, PlanStatus.FALLBACK_BRAKE,
+                                                      PlanStatus.FALLBACK_HOLD)
+
+
+def test_replanner_square_wave(hiwin, design):
+    pl = _planner(hiwin, design, 0.005)
+    r = Replanner(pl, 0.02)
+    r.start(pl.grid.rest_state(0.0), 0.4)
+    states, statuses = [], []
+    for k in range(1, 1500):                   # 30 s: 0 -> 0.4 -> 0 every 15 s
+        target = 0.4 if (k * 0.02) % 30 < 15 else 0.0
+        seg = r.advance(target)
+        statuses.append(seg.status)
+        states.append(seg.x_start)
+        assert np.all(np.isfinite(seg.u)) and np.max(np.abs(seg.u)) <= pl.grid.budget + 1e-12
+    X = np.array(states)
+    y = X @ pl.grid.H.T
+    assert np.all(y >= pl.grid.raw_lower - 1e-9) and np.all(y <= pl.grid.raw_upper + 1e-9)
+    c = Counter(statuses)
+    assert c[PlanStatus.OPTIMAL] == 2 and c[PlanStatus.TAIL] == 1497
+    t = np.arange(1, 1500) * 0.02
+    assert np.all(np.abs(X[(t > 1.0) & (t < 15)][:, 2] - 0.4) < 1e-9)
+    assert np.all(np.abs(X[t > 16.0][:, 2]) < 1e-9)
+
+
+def test_replanner_target_change_mid_move(hiwin, design):
+    pl = _planner(hiwin, design, 0.02)
+    r = Replanner(pl, 0.02)
+    r.start(pl.grid.rest_state(0.0), 0.4)
+    for k in range(8):
+        r.advance(0.4)
+    seg = r.advance(0.1)                       # reverse while moving
+    assert seg.status == PlanStatus.OPTIMAL
+    for k in range(100):
+        seg = r.advance(0.1)
+    np.testing.assert_allclose(seg.x_start, pl.grid.rest_state(0.1), atol=1e-9)
