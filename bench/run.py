@@ -2,8 +2,9 @@
 
     python bench/run.py            (or: make bench)
 
-Rows: the C inner-loop step (goal <= 100 ns), against the baseline of the same run, a 4-state
-ZOH mat-vec in C; and the same law through the Python reference and through ctypes.
+Rows: the C inner-loop step (goal <= 100 ns) and the C explicit-law evaluation (goal <= 2 us),
+against the baseline of the same run, a 4-state ZOH mat-vec in C; the same inner law through
+the Python reference and ctypes; and the outer loop's replanning latency over a square wave.
 """
 
 from __future__ import annotations
@@ -60,13 +61,42 @@ def python_timings() -> dict[str, float]:
             "inner step, Python reference (vectorised, per state)": t_vec}
 
 
+def replan_timings() -> dict[str, float]:
+    """Outer loop: a 60 s square wave 0 <-> 0.4 m every 15 s at T = 20 ms, Ts = 5 ms."""
+    from flexbeam import load_config
+    from flexbeam.outer.replanner import Replanner
+    from flexbeam.outer.setup import planner_for
+
+    cfg = load_config(ROOT / "configs" / "hiwin.toml")
+    planner, _ = planner_for(cfg, sample_period=0.005)
+    r = Replanner(planner, 0.02)
+    r.start(planner.grid.rest_state(0.0), 0.4)
+    changes = []
+    for k in range(1, 3000):
+        target = 0.4 if (k * 0.02) % 30 < 15 else 0.0
+        seg = r.advance(target)
+        if seg.status == "optimal":
+            changes.append(seg.latency_s)
+    lat = np.array(r.latencies) * 1e9
+    return {"replan per period, median (goal <= 1 ms)": float(np.median(lat)),
+            "replan per period, p99": float(np.percentile(lat, 99)),
+            "replan per period, max (goal <= 5 ms)": float(lat.max()),
+            "replan at a target change, first (cold)": changes[0] * 1e9,
+            "replan at a target change, later (median)": float(np.median(changes[1:])) * 1e9}
+
+
 def main() -> int:
     exe = build_c()
     c = c_timings(exe)
     base = c["flexbeam_propagate_n4"]
     rows = [("baseline: C ZOH step, 4 states", base),
-            ("C flexbeam_inner_step (goal <= 100 ns)", c["flexbeam_inner_step"])]
+            ("C flexbeam_inner_step (goal <= 100 ns)", c["flexbeam_inner_step"]),
+            (f"C explicit law, median ({int(c['flexbeam_pwa_regions'])} regions; goal <= 2 us)",
+             c["flexbeam_pwa_evaluate_median"]),
+            ("C explicit law, 99.9th percentile", c["flexbeam_pwa_evaluate_p999"]),
+            ("C explicit law, worst (includes OS preemption)", c["flexbeam_pwa_evaluate_max"])]
     rows += list(python_timings().items())
+    rows += list(replan_timings().items())
     w = max(len(r[0]) for r in rows)
     print(f"{'benchmark':<{w}}  {'ns/call':>12}  {'x baseline':>11}")
     for name, t in rows:

@@ -59,3 +59,32 @@ def test_inner_vectors_match_python_law():
     V = rows[:, 2 * n + 5]
     assert (V <= p.c1).sum() > 100 and ((V > p.c1) & (V <= p.c2)).sum() > 100
     assert (V > p.c2).sum() > 50 and (rows[:, 2 * n + 4] == 4).sum() > 50
+
+
+def test_pwa_vectors_match_python_locator():
+    from flexbeam.outer.explicit import ExplicitLaw, Region
+    from flexbeam.testvectors import PWA_DBL_KEYS, PWA_INT_KEYS
+
+    v = _load("pwa.bin")
+    p, tol, nq = int(v[0]), v[1], int(v[2])
+    pos, arrays = 3, {}
+    for k in PWA_INT_KEYS + PWA_DBL_KEYS:
+        n = int(v[pos])
+        arrays[k] = v[pos + 1:pos + 1 + n]
+        pos += 1 + n
+    rs = arrays["row_start"].astype(int)
+    A = arrays["A_rows"].reshape(-1, p)
+    regions = [Region(A=A[rs[i]:rs[i + 1]], b=arrays["b"][rs[i]:rs[i + 1]],
+                      f=arrays["gain"].reshape(-1, p)[i], g=arrays["offset"][i],
+                      horizon=int(arrays["horizon"][i]), active=()) for i in range(len(rs) - 1)]
+    tree = {k: arrays[k].astype(int) for k in ("node_dim", "node_left", "node_right", "leaf_items")}
+    tree["node_split"] = arrays["node_split"]
+    law = ExplicitLaw(regions=regions, lower=arrays["lower"], upper=arrays["upper"],
+                      sample_period=0.02, budget=0.0, tree=tree)
+    rows = v[pos:].reshape(nq, p + 3)
+    inside = 0
+    for row in rows:
+        u, region = law.evaluate(row[:p])
+        assert region == int(row[p + 1]) and abs(u - row[p]) <= 1e-12 * (1 + abs(u))
+        inside += region >= 0
+    assert inside > 10 and (rows[:, p + 1] < 0).sum() > 10

@@ -76,7 +76,54 @@ int main(int argc, char **argv)
     }
     qsort(t, 7, sizeof t[0], cmp);
     printf("flexbeam_propagate_n4 %.3f\n", t[3]);
-    fprintf(stderr, "sink %g\n", sink);
     free(v);
+
+    /* explicit law: per-call times over the reference queries (timer overhead included) */
+    {
+        long pp, nq, q, len, rep, total = 0;
+        int k, ireg, *ints[6];
+        double *dbls[7], uu, *times;
+        flexbeam_pwa law;
+        double *w = read_vectors(dir, "pwa.bin", &count);
+        pp = (long)w[0];
+        law.n_params = (int)pp;
+        law.tolerance = w[1];
+        nq = (long)w[2];
+        pos = 3;
+        for (k = 0; k < 6; ++k) {
+            len = (long)w[pos++];
+            ints[k] = (int *)malloc((size_t)(len + 1) * sizeof(int));
+            for (i = 0; i < len; ++i) ints[k][i] = (int)w[pos + i];
+            pos += len;
+            if (k == 0) law.n_regions = (int)len - 1;
+        }
+        for (k = 0; k < 7; ++k) {
+            len = (long)w[pos++];
+            dbls[k] = w + pos;
+            pos += len;
+        }
+        law.row_start = ints[0]; law.horizon = ints[1]; law.node_dim = ints[2];
+        law.node_left = ints[3]; law.node_right = ints[4]; law.leaf_items = ints[5];
+        law.A_rows = dbls[0]; law.b = dbls[1]; law.gain = dbls[2]; law.offset = dbls[3];
+        law.lower = dbls[4]; law.upper = dbls[5]; law.node_split = dbls[6];
+        times = (double *)malloc((size_t)(nq * 200) * sizeof(double));
+        for (rep = 0; rep < 200; ++rep) {
+            for (q = 0; q < nq; ++q) {
+                double t0 = now_ns();
+                flexbeam_pwa_evaluate(&law, w + pos + q * (pp + 3), &uu, &ireg);
+                times[total++] = now_ns() - t0;
+                sink += uu;
+            }
+        }
+        qsort(times, (size_t)total, sizeof times[0], cmp);
+        printf("flexbeam_pwa_evaluate_median %.3f\n", times[total / 2]);
+        printf("flexbeam_pwa_evaluate_p999 %.3f\n", times[(long)(0.999 * (double)total)]);
+        printf("flexbeam_pwa_evaluate_max %.3f\n", times[total - 1]);
+        printf("flexbeam_pwa_regions %d\n", law.n_regions);
+        for (k = 0; k < 6; ++k) free(ints[k]);
+        free(times);
+        free(w);
+    }
+    fprintf(stderr, "sink %g\n", sink);
     return 0;
 }

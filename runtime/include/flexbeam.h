@@ -107,6 +107,45 @@ int flexbeam_inner_step(const flexbeam_inner_params *p, flexbeam_inner_state *s,
                         const double *x, const double *x_r, double u_r,
                         flexbeam_inner_output *out);
 
+/**
+ * @brief A piecewise-affine explicit law u = f_i' theta + g_i on polytopes {A_i theta <= b_i}.
+ *
+ * All arrays are caller-owned and read-only. Region i owns the rows row_start[i] to
+ * row_start[i+1]-1 of A_rows (n_params doubles each) and b. The kd-tree: node k is a leaf when
+ * node_dim[k] < 0, and then leaf_items[node_left[k] .. node_right[k]-1] are its candidate
+ * regions, sorted by horizon; otherwise theta[node_dim[k]] <= node_split[k] goes to node_left[k],
+ * else to node_right[k]. Node 0 is the root.
+ */
+typedef struct {
+    int n_params;              /**< Parameter dimension p. */
+    int n_regions;             /**< Number of regions. */
+    const int *row_start;      /**< n_regions + 1 row offsets. */
+    const double *A_rows;      /**< Half-space normals, row-major, p per row. */
+    const double *b;           /**< Half-space offsets. */
+    const double *gain;        /**< f_i, p per region. */
+    const double *offset;      /**< g_i. */
+    const int *horizon;        /**< Plan length N of each region (informational). */
+    const double *lower;       /**< Parameter box, p values. */
+    const double *upper;       /**< Parameter box, p values. */
+    const int *node_dim;       /**< Split dimension, or -1 for a leaf. */
+    const double *node_split;  /**< Split value. */
+    const int *node_left;      /**< Left child, or first leaf item. */
+    const int *node_right;     /**< Right child, or end of leaf items. */
+    const int *leaf_items;     /**< Region indices of the leaves. */
+    double tolerance;          /**< Containment tolerance on A theta <= b (rows have unit norm). */
+} flexbeam_pwa;
+
+/**
+ * @brief Evaluate an explicit law: locate theta and apply the region's affine gain.
+ * @param law     The law.
+ * @param theta   Parameter (reference state and target), n_params values.
+ * @param u       Output: u_r (V); 0 outside the partition.
+ * @param region  Output: region index, or -1 outside the partition.
+ * @return ::FLEXBEAM_OK, ::FLEXBEAM_OUTSIDE_PARTITION (no region contains theta, or theta is
+ *         outside the box), or ::FLEXBEAM_NONFINITE_INPUT.
+ */
+int flexbeam_pwa_evaluate(const flexbeam_pwa *law, const double *theta, double *u, int *region);
+
 /** Index of a layout fact for ::flexbeam_layout_info. */
 typedef enum {
     FLEXBEAM_LAYOUT_VERSION_INFO = 0,   /**< ::FLEXBEAM_LAYOUT_VERSION */
@@ -115,7 +154,9 @@ typedef enum {
     FLEXBEAM_LAYOUT_INNER_PARAMS_C1 = 3,        /**< offsetof(flexbeam_inner_params, c1) */
     FLEXBEAM_LAYOUT_INNER_PARAMS_LIMIT = 4,     /**< offsetof(..., input_limit) */
     FLEXBEAM_LAYOUT_INNER_STATE_SIZE = 5,
-    FLEXBEAM_LAYOUT_INNER_OUTPUT_SIZE = 6
+    FLEXBEAM_LAYOUT_INNER_OUTPUT_SIZE = 6,
+    FLEXBEAM_LAYOUT_PWA_SIZE = 7,
+    FLEXBEAM_LAYOUT_PWA_TOLERANCE = 8   /**< offsetof(flexbeam_pwa, tolerance) */
 } flexbeam_layout_item;
 
 /**

@@ -20,6 +20,10 @@ long flexbeam_layout_info(int which)
         return (long)sizeof(flexbeam_inner_state);
     case FLEXBEAM_LAYOUT_INNER_OUTPUT_SIZE:
         return (long)sizeof(flexbeam_inner_output);
+    case FLEXBEAM_LAYOUT_PWA_SIZE:
+        return (long)sizeof(flexbeam_pwa);
+    case FLEXBEAM_LAYOUT_PWA_TOLERANCE:
+        return (long)offsetof(flexbeam_pwa, tolerance);
     default:
         return -1;
     }

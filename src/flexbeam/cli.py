@@ -1,4 +1,4 @@
-"""Command line: flexbeam model | design | plan."""
+"""Command line: flexbeam model | design | plan | explicit."""
 
 from __future__ import annotations
 
@@ -173,6 +173,46 @@ def cmd_plan(args) -> int:
     return 0
 
 
+# ---------------------------------------------------------------------------------- explicit
+def cmd_explicit_build(args) -> int:
+    from .outer.explicit import build_explicit_law
+    from .outer.setup import planner_for
+
+    cfg = load_config(args.config)
+    if args.samples < 0 or args.moves < 0:
+        raise UsageError(f"--samples = {args.samples}, --moves = {args.moves}: must be >= 0")
+    planner, design = planner_for(cfg, sample_period=cfg.outer.period)
+    law = build_explicit_law(planner, samples=args.samples, trajectory_moves=args.moves,
+                             seed=args.seed, progress=sys.stderr.isatty() or args.progress,
+                             meta={"config": str(args.config), "certified": design.certified})
+    law.save(args.out)
+    m = law.meta
+    print(f"flexbeam explicit build: {len(law.regions)} regions, {law.storage_bytes()} bytes, "
+          f"built in {law.build_time_s:.1f} s from {m['samples']} samples "
+          f"({m['infeasible']} infeasible, {m['covered']} already covered, "
+          f"{m['degenerate']} degenerate) -> {args.out}")
+    return 0
+
+
+def cmd_explicit_info(args) -> int:
+    from .outer.explicit import ExplicitLaw
+
+    try:
+        law = ExplicitLaw.load(args.law)
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
+    info = {"regions": len(law.regions), "bytes": law.storage_bytes(),
+            "parameters": law.parameters, "build_time_s": law.build_time_s,
+            "sample_period": law.sample_period, "budget": law.budget,
+            "horizons": sorted({r.horizon for r in law.regions})}
+    if args.json:
+        _print_json(info)
+    else:
+        for k, v in info.items():
+            print(f"{k:>14}: {v}")
+    return 0
+
+
 # -------------------------------------------------------------------------------------- main
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="flexbeam", description=__doc__)
@@ -199,6 +239,21 @@ def build_parser() -> argparse.ArgumentParser:
     pl.add_argument("--json", action="store_true", help="print one JSON object")
     pl.add_argument("--plot", metavar="FILE.png", help="plot the plan")
     pl.set_defaults(func=cmd_plan)
+
+    ex = sub.add_parser("explicit", help="the explicit piecewise-affine law (29)")
+    exs = ex.add_subparsers(dest="explicit_command", required=True)
+    b = exs.add_parser("build", help="compute the law offline (multi-parametric QP)")
+    b.add_argument("config", help="TOML configuration")
+    b.add_argument("--out", required=True, metavar="LAW", help="output file (.npz)")
+    b.add_argument("--samples", type=int, default=2000, help="uniform parameter samples")
+    b.add_argument("--moves", type=int, default=40, help="rest-to-rest moves sampled")
+    b.add_argument("--seed", type=int, default=0)
+    b.add_argument("--progress", action="store_true", help="progress bar even when piped")
+    b.set_defaults(func=cmd_explicit_build)
+    i = exs.add_parser("info", help="size of a stored law")
+    i.add_argument("law", help="file written by 'explicit build'")
+    i.add_argument("--json", action="store_true")
+    i.set_defaults(func=cmd_explicit_info)
     return p
 
 

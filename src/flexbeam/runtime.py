@@ -12,7 +12,7 @@ import numpy as np
 
 __all__ = ["RuntimeError_", "load_library", "LAYOUT_VERSION", "MAX_STATES", "saturate",
            "propagate", "as_c_double_array", "InnerParams", "InnerState", "InnerOutput",
-           "inner_params", "InnerLaw"]
+           "inner_params", "InnerLaw", "PwaStruct", "PwaLaw"]
 
 #: Must equal ``FLEXBEAM_LAYOUT_VERSION`` in ``runtime/include/flexbeam.h``.
 LAYOUT_VERSION = 1
@@ -58,6 +58,28 @@ class InnerOutput(ctypes.Structure):
 
 class RuntimeError_(RuntimeError):
     """The C runtime is missing, mismatched, or reported a failure."""
+
+
+_ip = ctypes.POINTER(ctypes.c_int)
+
+
+class PwaStruct(ctypes.Structure):
+    """Mirror of ``flexbeam_pwa`` (pointers into arrays that :class:`PwaLaw` keeps alive)."""
+
+    _fields_ = [("n_params", ctypes.c_int), ("n_regions", ctypes.c_int),
+                ("row_start", ctypes.POINTER(ctypes.c_int)),
+                ("A_rows", ctypes.POINTER(ctypes.c_double)), ("b", ctypes.POINTER(ctypes.c_double)),
+                ("gain", ctypes.POINTER(ctypes.c_double)),
+                ("offset", ctypes.POINTER(ctypes.c_double)),
+                ("horizon", ctypes.POINTER(ctypes.c_int)),
+                ("lower", ctypes.POINTER(ctypes.c_double)),
+                ("upper", ctypes.POINTER(ctypes.c_double)),
+                ("node_dim", ctypes.POINTER(ctypes.c_int)),
+                ("node_split", ctypes.POINTER(ctypes.c_double)),
+                ("node_left", ctypes.POINTER(ctypes.c_int)),
+                ("node_right", ctypes.POINTER(ctypes.c_int)),
+                ("leaf_items", ctypes.POINTER(ctypes.c_int)),
+                ("tolerance", ctypes.c_double)]
 
 
 def _library_name() -> str:
@@ -120,6 +142,8 @@ def _declare(lib: ctypes.CDLL) -> None:
     lib.flexbeam_inner_step.argtypes = [ctypes.POINTER(InnerParams), ctypes.POINTER(InnerState),
                                         _dp, _dp, ctypes.c_double, ctypes.POINTER(InnerOutput)]
     lib.flexbeam_inner_step.restype = ctypes.c_int
+    lib.flexbeam_pwa_evaluate.argtypes = [ctypes.POINTER(PwaStruct), _dp, _dp, _ip]
+    lib.flexbeam_pwa_evaluate.restype = ctypes.c_int
 
 
 def _check_structs(lib: ctypes.CDLL) -> None:
@@ -130,6 +154,8 @@ def _check_structs(lib: ctypes.CDLL) -> None:
         4: InnerParams.input_limit.offset,
         5: ctypes.sizeof(InnerState),
         6: ctypes.sizeof(InnerOutput),
+        7: ctypes.sizeof(PwaStruct),
+        8: PwaStruct.tolerance.offset,
     }
     for item, value in expected.items():
         got = lib.flexbeam_layout_info(item)
@@ -231,3 +257,46 @@ class InnerLaw:
                                                self._xp, self._xrp, float(u_r),
                                                ctypes.byref(self.output))
         return self.output.u, status
+
+
+class PwaLaw:
+    """The C point location of an explicit law: ``u, region, status = law.evaluate(theta)``.
+
+    Parameters
+    ----------
+    flat : dict
+        :meth:`flexbeam.outer.explicit.ExplicitLaw.flat` (indices are converted to C ints).
+    tolerance : float
+        Containment tolerance (rows have unit norm).
+    """
+
+    _INT = ("row_start", "horizon", "node_dim", "node_left", "node_right", "leaf_items")
+    _DBL = ("A_rows", "b", "gain", "offset", "lower", "upper", "node_split")
+
+    def __init__(self, flat: dict, tolerance: float = 1e-9):
+        self._lib = load_library()
+        self._arrays = {}
+        c = PwaStruct()
+        for k in self._INT:
+            a = np.ascontiguousarray(flat[k], dtype=np.intc)
+            self._arrays[k] = a
+            setattr(c, k, a.ctypes.data_as(_ip))
+        for k in self._DBL:
+            a = np.ascontiguousarray(flat[k], dtype=np.float64)
+            self._arrays[k] = a
+            setattr(c, k, a.ctypes.data_as(_dp))
+        c.n_params = int(len(flat["lower"]))
+        c.n_regions = int(len(flat["row_start"]) - 1)
+        c.tolerance = float(tolerance)
+        self._c = c
+        self._theta = np.zeros(c.n_params)
+        self._u = ctypes.c_double()
+        self._region = ctypes.c_int()
+
+    def evaluate(self, theta) -> tuple[float, int, int]:
+        """``(u_r, region, status)``; region -1 and status 8 outside the partition."""
+        self._theta[:] = theta
+        status = self._lib.flexbeam_pwa_evaluate(ctypes.byref(self._c),
+                                                 self._theta.ctypes.data_as(_dp),
+                                                 ctypes.byref(self._u), ctypes.byref(self._region))
+        return self._u.value, self._region.value, status

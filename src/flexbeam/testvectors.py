@@ -135,9 +135,45 @@ def write_all(folder: str | Path) -> list[Path]:
     return written
 
 
+PWA_INT_KEYS = ("row_start", "horizon", "node_dim", "node_left", "node_right", "leaf_items")
+PWA_DBL_KEYS = ("A_rows", "b", "gain", "offset", "lower", "upper", "node_split")
+
+
+def pwa_vectors(seed: int = 4) -> np.ndarray:
+    """A small explicit law of :data:`REFERENCE_RIG` (T = 20 ms) and queries with the Python
+    locator's answers ``(u, region, status)``. Layout: ``[p, tolerance, queries]``, then for each
+    array of :data:`PWA_INT_KEYS` + :data:`PWA_DBL_KEYS` its length and values, then per query
+    ``theta (p), u, region, status``."""
+    from .config import parse_config
+    from .outer.explicit import _TOL, build_explicit_law
+    from .outer.setup import planner_for
+
+    cfg = parse_config(REFERENCE_RIG, source="REFERENCE_RIG")
+    planner, _ = planner_for(cfg, sample_period=0.02)
+    law = build_explicit_law(planner, samples=40, trajectory_moves=4, seed=seed, progress=False)
+    flat = law.flat()
+    rng = np.random.default_rng(seed)
+    g = planner.grid
+    queries = []
+    for _ in range(3):
+        a, b = rng.uniform(g.lower[2], g.upper[2], 2)
+        plan = planner.solve(g.rest_state(a), b)
+        queries += [np.r_[x, b] for x in plan.x[:-1]]
+    queries += list(rng.uniform(law.lower, law.upper, (100, law.parameters)))
+    queries.append(law.upper + 1.0)
+    out = [float(law.parameters), _TOL, float(len(queries))]
+    for k in PWA_INT_KEYS + PWA_DBL_KEYS:
+        v = np.asarray(flat[k], dtype=float).ravel()
+        out += [float(v.size)] + list(v)
+    for q in queries:
+        u, region = law.evaluate(q)
+        out += list(q) + [u, float(region), 0.0 if region >= 0 else 8.0]
+    return np.array(out)
+
+
 #: File name -> generator, for ``write_all`` and the freshness test.
 VECTOR_FILES = {"saturate.bin": saturate_vectors, "propagate.bin": propagate_vectors,
-                "inner.bin": inner_vectors}
+                "inner.bin": inner_vectors, "pwa.bin": pwa_vectors}
 
 
 def main(argv=None) -> int:

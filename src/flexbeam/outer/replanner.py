@@ -59,9 +59,13 @@ class Replanner:
     planner : TimeOptimalPlanner
     period : float
         :math:`T`, a whole multiple of the planner's :math:`T_s`.
+    law : ExplicitLaw, optional
+        The explicit law (29) on the grid :math:`T_s = T`: then (31) is
+        :math:`u_r = f(x_r((k+1)T), p_{ed})` evaluated by the C point location every period,
+        with the online planner as the fallback outside the partition.
     """
 
-    def __init__(self, planner: TimeOptimalPlanner, period: float):
+    def __init__(self, planner: TimeOptimalPlanner, period: float, law=None):
         Ts = planner.grid.Ts
         ratio = period / Ts
         if abs(ratio - round(ratio)) > 1e-9 * ratio or round(ratio) < 1:
@@ -75,6 +79,15 @@ class Replanner:
         self.plan: Plan | None = None
         self.segment: Segment | None = None
         self.latencies: list[float] = []
+        self.law = None
+        self.explicit_hits = 0
+        if law is not None:
+            if abs(law.sample_period - period) > 1e-12 or abs(Ts - period) > 1e-12:
+                raise ValueError(f"the explicit law's grid {law.sample_period!r} and the "
+                                 f"planner's {Ts!r} must both equal the period {period!r}")
+            from ..runtime import PwaLaw
+
+            self.law = PwaLaw(law.flat())
 
     def start(self, x0, target: float) -> Segment:
         """Begin at :math:`x_r(0) = x_0` with :math:`u_r = 0` on the first period."""
@@ -102,9 +115,21 @@ class Replanner:
         target = float(target)
         plan = self.plan
         m = self.steps_per_period
-        reuse = (plan is not None and plan.target == target
+        reuse = (plan is not None and plan.target == target and self.law is None
                  and plan.status in (PlanStatus.OPTIMAL, PlanStatus.TAIL, PlanStatus.AT_TARGET))
-        if not reuse:       # the stored plan begins at x_next; otherwise search a new one
+        if self.law is not None:
+            u_e, region, _ = self.law.evaluate(np.r_[x_next, target])
+            at_rest = np.all(np.abs(x_next - self.planner.grid.rest_state(target)) <= 1e-12)
+            if region >= 0 or at_rest:
+                self.explicit_hits += region >= 0
+                plan = Plan(u=np.array([u_e if region >= 0 else 0.0]),
+                            x=np.vstack([x_next, self.propagate(x_next, [u_e if region >= 0 else 0.0])]),
+                            sample_period=self.planner.grid.Ts, target=target,
+                            status=PlanStatus.OPTIMAL if region >= 0 else PlanStatus.AT_TARGET,
+                            message="explicit law" if region >= 0 else "")
+            else:
+                plan = self.planner.solve(x_next, target)
+        elif not reuse:     # the stored plan begins at x_next; otherwise search a new one
             plan = self.planner.solve(x_next, target)
         u = np.zeros(m)
         take = min(m, plan.steps)

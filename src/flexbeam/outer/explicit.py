@@ -1,0 +1,486 @@
+"""The explicit law (29): minimum-time u_r as a piecewise-affine function, by multi-parametric QP."""
+
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+from scipy.optimize import linprog
+
+from .timeoptimal import TimeOptimalPlanner
+
+__all__ = ["Region", "ExplicitLaw", "build_explicit_law", "FORMAT_VERSION", "locate_python"]
+
+#: Version of the stored law file; :meth:`ExplicitLaw.load` refuses other versions.
+FORMAT_VERSION = 1
+
+_TOL = 1e-9
+
+
+@dataclass(frozen=True)
+class Region:
+    r"""One critical region of the horizon-``N`` multi-parametric QP.
+
+    With the parameter :math:`\theta = (x_r, p_{ed})` (the reference state and the target of
+    (29)), on the polytope :math:`\{\theta : A\theta \le b\}` the optimal active set is
+    ``active`` and the first input of the least-effort ``N``-step plan is affine:
+
+    .. math:: u_r^*(\theta) = f^T\theta + g
+
+    Attributes
+    ----------
+    A, b : ndarray
+        H-representation, rows normalised to unit norm, redundant rows removed.
+    f : ndarray
+        Gain of the first input.
+    g : float
+        Offset of the first input.
+    horizon : int
+        ``N``: the number of steps of the plan (its minimum time is ``N T``).
+    active : tuple of int
+        Indices of the active inequality rows (for identification).
+    """
+
+    A: np.ndarray
+    b: np.ndarray
+    f: np.ndarray
+    g: float
+    horizon: int
+    active: tuple[int, ...]
+    box_lo: np.ndarray | None = None
+    box_hi: np.ndarray | None = None
+
+    def contains(self, theta, tol: float = _TOL) -> bool:
+        return bool(np.all(self.A @ theta <= self.b + tol))
+
+
+@dataclass
+class ExplicitLaw:
+    r"""A piecewise-affine explicit law :math:`u_r = f_i^T\theta + g_i` on regions :math:`i`.
+
+    Point location picks, among the regions containing :math:`\theta`, one of the smallest
+    horizon (the minimum-time one); a kd-tree over the regions' bounding boxes narrows the
+    candidates (:attr:`tree`).
+
+    Attributes
+    ----------
+    regions : list of Region
+    lower, upper : ndarray
+        The parameter box the law was built on (X' and the target range).
+    sample_period : float
+        Grid of the law (= the outer period T).
+    budget : float
+        :math:`|u_r|` limit it was built with.
+    build_time_s : float
+    meta : dict
+        Provenance (config source, sample counts, coverage).
+    """
+
+    regions: list[Region]
+    lower: np.ndarray
+    upper: np.ndarray
+    sample_period: float
+    budget: float
+    build_time_s: float = 0.0
+    meta: dict = field(default_factory=dict)
+    tree: dict | None = None
+
+    @property
+    def parameters(self) -> int:
+        return len(self.lower)
+
+    # ------------------------------------------------------------------------ flat arrays
+    def flat(self) -> dict[str, np.ndarray]:
+        """The law as flat arrays, the layout the C point location reads.
+
+        ``row_start[i]..row_start[i+1]`` index the rows ``A_rows``/``b`` of region ``i``;
+        ``gain`` is ``(regions, p)``, ``offset``/``horizon`` per region. The tree arrays:
+        ``node_dim`` (-1 for a leaf), ``node_split``, ``node_left``, ``node_right`` (child node
+        indices, or for a leaf ``node_left`` = start and ``node_right`` = end in ``leaf_items``),
+        ``leaf_items`` (region indices sorted by horizon).
+        """
+        if self.tree is None:
+            self.tree = _build_tree(self)
+        p = self.parameters
+        starts = np.zeros(len(self.regions) + 1, dtype=np.int64)
+        for i, r in enumerate(self.regions):
+            starts[i + 1] = starts[i] + len(r.b)
+        A = np.concatenate([r.A for r in self.regions]) if self.regions else np.zeros((0, p))
+        b = np.concatenate([r.b for r in self.regions]) if self.regions else np.zeros(0)
+        return {
+            "row_start": starts, "A_rows": A, "b": b,
+            "gain": np.array([r.f for r in self.regions]).reshape(-1, p),
+            "offset": np.array([r.g for r in self.regions]),
+            "horizon": np.array([r.horizon for r in self.regions], dtype=np.int64),
+            "lower": self.lower, "upper": self.upper, **self.tree,
+        }
+
+    def storage_bytes(self) -> int:
+        """Bytes of the arrays that an embedded target stores (doubles and 32-bit indices)."""
+        f = self.flat()
+        doubles = sum(f[k].size for k in ("A_rows", "b", "gain", "offset", "lower", "upper",
+                                          "node_split"))
+        ints = sum(f[k].size for k in ("row_start", "horizon", "node_dim", "node_left",
+                                       "node_right", "leaf_items"))
+        return int(8 * doubles + 4 * ints)
+
+    # --------------------------------------------------------------------------- storage
+    def save(self, path: str | Path) -> Path:
+        """Write a versioned ``.npz`` (arrays + JSON metadata)."""
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        f = self.flat()
+        meta = dict(self.meta, format_version=FORMAT_VERSION, sample_period=self.sample_period,
+                    budget=self.budget, build_time_s=self.build_time_s,
+                    actives=[list(r.active) for r in self.regions])
+        with open(path, "wb") as fh:
+            np.savez_compressed(fh, meta=np.frombuffer(json.dumps(meta).encode(), dtype=np.uint8),
+                                **f)
+        return path
+
+    @classmethod
+    def load(cls, path: str | Path) -> "ExplicitLaw":
+        """Read a law written by :meth:`save`.
+
+        Raises
+        ------
+        ValueError
+            If the file is not a law of this format version.
+        """
+        try:
+            d = np.load(path, allow_pickle=False)
+            meta = json.loads(bytes(d["meta"]).decode())
+        except (OSError, KeyError, ValueError) as exc:
+            raise ValueError(f"{path}: not an explicit-law file ({exc})") from None
+        if meta.get("format_version") != FORMAT_VERSION:
+            raise ValueError(f"{path}: format_version = {meta.get('format_version')!r}: this "
+                             f"flexbeam reads version {FORMAT_VERSION}")
+        rs = d["row_start"]
+        regions = [Region(A=d["A_rows"][rs[i]:rs[i + 1]], b=d["b"][rs[i]:rs[i + 1]],
+                          f=d["gain"][i], g=float(d["offset"][i]), horizon=int(d["horizon"][i]),
+                          active=tuple(meta["actives"][i])) for i in range(len(rs) - 1)]
+        tree = {k: d[k] for k in ("node_dim", "node_split", "node_left", "node_right",
+                                  "leaf_items")}
+        law = cls(regions=regions, lower=d["lower"], upper=d["upper"],
+                  sample_period=meta["sample_period"], budget=meta["budget"],
+                  build_time_s=meta["build_time_s"], meta=meta, tree=tree)
+        return law
+
+    def evaluate(self, theta) -> tuple[float, int]:
+        """Python point location: ``(u_r, region)``; region -1 when outside the partition."""
+        return locate_python(self, np.asarray(theta, dtype=float))
+
+
+# -------------------------------------------------------------------------------- tree
+def _build_tree(law: ExplicitLaw, leaf_size: int = 8, max_depth: int = 20) -> dict:
+    """kd-tree over region bounding boxes: split the widest side of a cell at the median of the
+    box centres; a leaf lists the regions whose boxes meet it, sorted by horizon."""
+    p = law.parameters
+    boxes = [(r.box_lo, r.box_hi) if r.box_lo is not None else _bounding_box(r, law.lower, law.upper)
+             for r in law.regions]
+    order = np.argsort([r.horizon for r in law.regions], kind="stable")
+    rank = np.empty(len(order), dtype=int)
+    rank[order] = np.arange(len(order))
+    dims, splits, lefts, rights, items = [], [], [], [], []
+
+    def node(lo, hi, ids, depth):
+        me = len(dims)
+        dims.append(-1), splits.append(0.0), lefts.append(0), rights.append(0)
+        if len(ids) <= leaf_size or depth >= max_depth:
+            ids = sorted(ids, key=lambda i: rank[i])
+            lefts[me], rights[me] = len(items), len(items) + len(ids)
+            items.extend(ids)
+            return me
+        d = int(np.argmax(hi - lo))
+        centres = np.array([0.5 * (boxes[i][0][d] + boxes[i][1][d]) for i in ids])
+        s = float(np.clip(np.median(centres), lo[d], hi[d]))
+        if not lo[d] < s < hi[d]:
+            s = 0.5 * (lo[d] + hi[d])
+        left = [i for i in ids if boxes[i][0][d] <= s]
+        right = [i for i in ids if boxes[i][1][d] >= s]
+        if max(len(left), len(right)) > 0.85 * len(ids):     # the split does not separate
+            ids = sorted(ids, key=lambda i: rank[i])
+            lefts[me], rights[me] = len(items), len(items) + len(ids)
+            items.extend(ids)
+            return me
+        dims[me], splits[me] = d, s
+        hl, lr = hi.copy(), lo.copy()
+        hl[d], lr[d] = s, s
+        lefts[me] = node(lo, hl, left, depth + 1)
+        rights[me] = node(lr, hi, right, depth + 1)
+        return me
+
+    node(np.array(law.lower, float), np.array(law.upper, float), list(range(len(law.regions))), 0)
+    return {"node_dim": np.array(dims, dtype=np.int64), "node_split": np.array(splits),
+            "node_left": np.array(lefts, dtype=np.int64),
+            "node_right": np.array(rights, dtype=np.int64),
+            "leaf_items": np.array(items, dtype=np.int64)}
+
+
+def _bounding_box(r: Region, lower, upper):
+    p = len(lower)
+    lo, hi = np.empty(p), np.empty(p)
+    bounds = list(zip(lower, upper))
+    for d in range(p):
+        c = np.zeros(p)
+        c[d] = 1.0
+        a = linprog(c, A_ub=r.A, b_ub=r.b, bounds=bounds, method="highs")
+        z = linprog(-c, A_ub=r.A, b_ub=r.b, bounds=bounds, method="highs")
+        lo[d] = a.fun if a.status == 0 else lower[d]
+        hi[d] = -z.fun if z.status == 0 else upper[d]
+    return lo - 1e-9, hi + 1e-9
+
+
+def locate_python(law: ExplicitLaw, theta: np.ndarray) -> tuple[float, int]:
+    """Reference point location (the C runtime does the same walk)."""
+    if not np.all(np.isfinite(theta)):
+        return 0.0, -1
+    if np.any(theta < law.lower - _TOL) or np.any(theta > law.upper + _TOL):
+        return 0.0, -1
+    if law.tree is None:
+        law.tree = _build_tree(law)
+    t = law.tree
+    if not law.regions:
+        return 0.0, -1
+    k = 0
+    while t["node_dim"][k] >= 0:
+        d = t["node_dim"][k]
+        k = t["node_left"][k] if theta[d] <= t["node_split"][k] else t["node_right"][k]
+    for i in t["leaf_items"][t["node_left"][k]:t["node_right"][k]]:
+        r = law.regions[i]
+        if np.all(r.A @ theta <= r.b + _TOL):
+            return float(r.f @ theta + r.g), int(i)
+    return 0.0, -1
+
+
+# ------------------------------------------------------------------------------ builder
+def _parametric_rows(planner: TimeOptimalPlanner, N: int):
+    r"""The horizon-``N`` QP in the parameter :math:`\theta = (x_0, p)`:
+    ``G u <= w + S theta`` (outputs at sub-steps, then the input bounds) and
+    ``E u = F theta`` (terminal state)."""
+    g = planner.grid
+    n = g.n
+    c = planner._condensed(N)
+    r = N * c.rows_per_step
+    R, O = c.R[:r, :N], c.O[:r]
+    lo, hi = c.lower[:r], c.upper[:r]
+    p = n + 1
+    # R u + O x0 <= hi ;  -R u - O x0 <= -lo
+    G = np.vstack([R, -R, np.eye(N), -np.eye(N)])
+    w = np.r_[hi, -lo, np.full(2 * N, g.budget)]
+    S = np.zeros((len(w), p))
+    S[:r, :n] = -O
+    S[r:2 * r, :n] = O
+    # terminal: Gam u = xd(p) - Phi x0, xd(p) = p e_{n-2}
+    E = c.Gam[N][:, :N]
+    F = np.zeros((n, p))
+    F[:, :n] = -c.Phi[N]
+    F[n - 2, n] = 1.0
+    # scale: output rows by their half-widths, input rows by the budget (slack is relative)
+    sc = np.r_[c.row_scale[:r], c.row_scale[:r], np.full(2 * N, 1.0 / g.budget)]
+    return G * sc[:, None], w * sc, S * sc[:, None], E, F
+
+
+def _critical_region(G, w, S, E, F, active, lower, upper):
+    """Affine first input and H-rep of the region of ``active`` (None if degenerate)."""
+    N = G.shape[1]
+    GA = G[active]
+    M = np.vstack([GA, E])                       # rows with lambda/nu multipliers
+    k = M.shape[0]
+    if k > N:
+        return None
+    MMt = M @ M.T
+    try:
+        inv = np.linalg.inv(MMt)
+    except np.linalg.LinAlgError:
+        return None
+    if np.linalg.cond(MMt) > 1e12:
+        return None
+    # min 1/2|u|^2 s.t. M u = c(theta):  u = M^T (M M^T)^-1 c,  multipliers mu = -(M M^T)^-1 c
+    cA = np.hstack([w[active][:, None], S[active]])            # [const | theta]
+    cE = np.hstack([np.zeros((E.shape[0], 1)), F])
+    C = np.vstack([cA, cE])                                    # c(theta) = C [1; theta]
+    U = M.T @ inv @ C                                          # u = U [1; theta]
+    lam = -(inv @ C)[:len(active)]                             # >= 0 for the inequalities
+    inactive = np.setdiff1d(np.arange(G.shape[0]), active)
+    # primal: G_I u <= w_I + S_I theta ; dual: lam >= 0
+    P = G[inactive] @ U - np.hstack([w[inactive][:, None], S[inactive]])
+    rows = np.vstack([P, -lam])                                # rows @ [1; theta] <= 0
+    A = rows[:, 1:]
+    b = -rows[:, 0]
+    pruned = _prune(A, b, lower, upper)
+    if pruned is None:
+        return None
+    return (U[0, 1:].copy(), float(U[0, 0])) + pruned
+
+
+def _prune(A, b, lower, upper):
+    """Normalise rows, drop those implied by the parameter box, then LP-redundant ones."""
+    nrm = np.linalg.norm(A, axis=1)
+    keep = nrm > 1e-12
+    if np.any(~keep & (b < -1e-9)):
+        return None                            # 0 <= b violated: empty region
+    A, b = A[keep] / nrm[keep, None], b[keep] / nrm[keep]
+    mid, half = 0.5 * (lower + upper), 0.5 * (upper - lower)
+    box_max = A @ mid + np.abs(A) @ half
+    keep = box_max > b + 1e-12
+    A, b = A[keep], b[keep]
+    if len(b) == 0:
+        return np.zeros((0, len(lower))), np.zeros(0), lower.copy(), upper.copy()
+    # interior point (Chebyshev centre of region and box); empty or flat regions are dropped
+    p = len(lower)
+    scale = upper - lower
+    Ab = np.vstack([A, np.eye(p), -np.eye(p)])
+    bb = np.r_[b, upper, -lower]
+    nb = np.linalg.norm(Ab, axis=1)
+    cheb = linprog(np.r_[np.zeros(p), -1.0], A_ub=np.hstack([Ab, nb[:, None]]), b_ub=bb,
+                   bounds=[(None, None)] * p + [(0, None)], method="highs")
+    if cheb.status != 0 or -cheb.fun < 1e-9 * np.min(scale):
+        return None
+    return _nonredundant(A, b, cheb.x[:-1], lower, upper)
+
+
+def _nonredundant(A, b, centre, lower, upper):
+    r"""Drop redundant rows by polarity: with :math:`s_i = b_i - a_i^Tc > 0` for an interior
+    point :math:`c`, row :math:`i` is irredundant iff :math:`a_i/s_i` is a vertex of the convex
+    hull of all :math:`a_j/s_j` and of the box rows' points (Qhull). Rows Qhull cannot decide
+    (a flat point set) are all kept, which is safe."""
+    from scipy.spatial import ConvexHull, QhullError
+
+    p = len(lower)
+    box_A = np.vstack([np.eye(p), -np.eye(p)])
+    box_b = np.r_[upper, -lower]
+    allA, allb = np.vstack([A, box_A]), np.r_[b, box_b]
+    s = allb - allA @ centre
+    q = allA / s[:, None]
+    try:
+        hull = ConvexHull(q)
+    except (QhullError, ValueError):
+        return A, b, lower.copy(), upper.copy()
+    keep = np.zeros(len(allb), dtype=bool)
+    keep[hull.vertices] = True
+    keep = keep[:len(b)]
+    # facets n.q + off = 0 of the polar hull are the vertices c - n/off of the region
+    eq = hull.equations
+    verts = centre - eq[:, :-1] / eq[:, -1:]
+    lo = np.maximum(verts.min(axis=0) - 1e-9 * (upper - lower), lower)
+    hi = np.minimum(verts.max(axis=0) + 1e-9 * (upper - lower), upper)
+    return A[keep], b[keep], lo, hi
+
+
+def build_explicit_law(planner: TimeOptimalPlanner, *, samples: int = 2000, seed: int = 0,
+                       trajectory_moves: int = 40, progress: bool = True,
+                       meta: dict | None = None) -> ExplicitLaw:
+    r"""Compute the explicit minimum-time law on the planner's grid (use T as ``Ts``).
+
+    For each sample parameter :math:`\theta` the minimum horizon :math:`N` and the optimal
+    active set come from the online solver; the active set's critical region and affine law
+    follow exactly from the KKT conditions of the horizon-:math:`N` QP (the least-effort
+    minimum-time plan), so every stored region is exact. Samples are the grid states of
+    minimum-time moves between rest states (where the replanner queries the law) and uniform
+    draws in the parameter box; a sample already inside a region of its minimum horizon adds
+    nothing. Coverage of the feasible set is therefore measured, not assumed: points in no
+    region get the status "outside the partition".
+
+    Parameters
+    ----------
+    planner : TimeOptimalPlanner
+    samples : int
+        Uniform random parameter samples.
+    trajectory_moves : int
+        Random rest-to-rest moves whose grid states are sampled.
+    progress : bool
+        Show a progress bar (tqdm) on standard error.
+    """
+    from tqdm import tqdm
+
+    t0 = time.perf_counter()
+    g = planner.grid
+    n = g.n
+    rng = np.random.default_rng(seed)
+    H = g.H
+    if H.shape[0] != H.shape[1]:
+        raise ValueError(f"the explicit law needs a one-mode reference model (the four "
+                         f"constrained outputs fix the state); this one has {n} states")
+    # parameter box: the state box implied by X' (for l = 1, H is invertible) and the target
+    Hinv = np.linalg.pinv(H)
+    corners = np.array(np.meshgrid(*[[lo, hi] for lo, hi in zip(g.lower, g.upper)])).reshape(len(H), -1).T
+    xs = corners @ Hinv.T
+    lower = np.r_[xs.min(axis=0), g.lower[2]]
+    upper = np.r_[xs.max(axis=0), g.upper[2]]
+
+    thetas = []
+    for _ in range(trajectory_moves):
+        a, b_ = rng.uniform(g.lower[2], g.upper[2], 2)
+        plan = planner.solve(g.rest_state(a), b_)
+        if plan.feasible:
+            thetas += [np.r_[x, b_] for x in plan.x[:-1]]
+    for _ in range(samples):
+        y = rng.uniform(g.lower, g.upper)
+        thetas.append(np.r_[Hinv @ y, rng.uniform(g.lower[2], g.upper[2])])
+    rng.shuffle(thetas)
+
+    regions: list[Region] = []
+    by_key: dict = {}
+    rows_cache: dict = {}
+    stats = {"samples": len(thetas), "infeasible": 0, "covered": 0, "degenerate": 0}
+    bar = tqdm(thetas, desc="explicit law", unit="sample", disable=not progress, leave=False)
+    for theta in bar:
+        x0, p = theta[:n], theta[n]
+        known = [r.horizon for r in regions if r.contains(theta)]
+        plan = planner.solve(x0, p, guess=min(known) if known else None)
+        if not plan.feasible or plan.steps == 0:
+            stats["infeasible"] += 1
+            continue
+        N = plan.steps
+        if any(r.horizon == N and r.contains(theta) for r in regions):
+            stats["covered"] += 1
+            continue
+        if N not in rows_cache:
+            rows_cache[N] = _parametric_rows(planner, N)
+        G, w, S, E, F = rows_cache[N]
+        active = _active_set(G, w + S @ theta, E, F @ theta)
+        if active is None:
+            stats["degenerate"] += 1
+            continue
+        key = (N, active)
+        if key in by_key:
+            stats["covered"] += 1
+            continue
+        res = _critical_region(G, w, S, E, F, list(active), lower, upper)
+        if res is None or not np.all(res[2] @ theta <= res[3] + 1e-7):
+            stats["degenerate"] += 1
+            by_key[key] = None
+            continue
+        f, g0, A, b, blo, bhi = res
+        regions.append(Region(A=A, b=b, f=f, g=g0, horizon=N, active=active, box_lo=blo,
+                              box_hi=bhi))
+        by_key[key] = len(regions) - 1
+        bar.set_postfix(regions=len(regions))
+    bar.close()
+    law = ExplicitLaw(regions=regions, lower=lower, upper=upper, sample_period=g.Ts,
+                      budget=g.budget, build_time_s=time.perf_counter() - t0,
+                      meta=dict(meta or {}, **stats))
+    law.tree = _build_tree(law)
+    return law
+
+
+def _active_set(G, h, E, e):
+    """Active set of min 1/2|u|^2 s.t. G u <= h, E u = e, from DAQP's working set (linearly
+    independent by construction): the inequality rows with a positive multiplier."""
+    import daqp
+    from ctypes import c_int
+
+    N = G.shape[1]
+    A = np.ascontiguousarray(np.vstack([G, E]))
+    sense = np.zeros(A.shape[0], dtype=c_int)
+    sense[G.shape[0]:] = 5
+    u, _, flag, info = daqp.solve(np.eye(N), np.zeros(N), A, np.r_[h, e],
+                                  np.r_[np.full(len(h), -1e30), e], sense, primal_tol=1e-10)
+    if flag not in (1, 2):
+        return None
+    lam = np.asarray(info["lam"])[:G.shape[0]]
+    return tuple(int(i) for i in np.flatnonzero(lam > 1e-12))

@@ -1,0 +1,140 @@
+"""The explicit law (29): exact regions, C point location, agreement with the online planner."""
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from conftest import CONFIGS, slow_scale
+from flexbeam import runtime
+from flexbeam.outer import PlanStatus
+from flexbeam.outer.explicit import ExplicitLaw, build_explicit_law
+from flexbeam.outer.replanner import Replanner
+from flexbeam.outer.setup import planner_for
+
+
+@pytest.fixture(scope="module")
+def setup(hiwin):
+    planner, design = planner_for(hiwin, sample_period=0.02)
+    law = build_explicit_law(planner, samples=60, trajectory_moves=6, seed=7, progress=False)
+    return planner, law
+
+
+def _queries(planner, law, rng, count):
+    g = planner.grid
+    out = []
+    while len(out) < count // 2:
+        a, b = rng.uniform(g.lower[2], g.upper[2], 2)
+        plan = planner.solve(g.rest_state(a), b)
+        out += [np.r_[x, b] for x in plan.x[:-1]]
+    out += list(rng.uniform(law.lower, law.upper, (count - len(out), law.parameters)))
+    return np.array(out[:count])
+
+
+def test_regions_are_exact_at_their_chebyshev_points(setup):
+    planner, law = setup
+    assert len(law.regions) > 20
+    for r in law.regions[:15]:
+        # a point well inside: average of the box corners pulled into the region by LP
+        from scipy.optimize import linprog
+        p = law.parameters
+        nb = np.linalg.norm(r.A, axis=1)
+        res = linprog(np.r_[np.zeros(p), -1.0], A_ub=np.hstack([r.A, nb[:, None]]), b_ub=r.b,
+                      bounds=list(zip(law.lower, law.upper)) + [(0, None)], method="highs")
+        theta = res.x[:p]
+        plan = planner.solve(theta[:-1], theta[-1], guess=r.horizon)
+        if plan.steps == r.horizon:            # the region's horizon is the minimum here
+            assert abs(plan.u[0] - (r.f @ theta + r.g)) < 1e-6
+
+
+def test_c_point_location_agrees_with_online_planner(setup):
+    planner, law = setup
+    rng = np.random.default_rng(42)
+    count = max(1000, int(10_000 * slow_scale()))
+    Q = _queries(planner, law, rng, count)
+    c = runtime.PwaLaw(law.flat())
+    located = outside = agree = same_time = 0
+    for theta in Q:
+        u, region, status = c.evaluate(theta)
+        assert np.isfinite(u)
+        u_py, region_py = law.evaluate(theta)
+        assert region == region_py and (region < 0 or abs(u - u_py) <= 1e-12 * (1 + abs(u)))
+        if region < 0:
+            assert status == 8
+            outside += 1
+            continue
+        located += 1
+        if located > 400:                      # the online check is the slow part
+            continue
+        plan = planner.solve(theta[:-1], theta[-1], guess=law.regions[region].horizon)
+        if abs(plan.u[0] - u) <= 1e-6:
+            agree += 1
+        else:
+            # several optima of the min-time problem: the law's input must still reach the
+            # target in the same minimum time
+            x1 = planner.grid.Ad @ theta[:-1] + planner.grid.Bd * u
+            rest = planner.solve(x1, theta[-1], guess=plan.steps - 1)
+            same_time += rest.feasible and rest.steps == plan.steps - 1
+    checked = min(located, 400)
+    assert located > 50
+    assert agree + same_time >= 0.98 * checked, (agree, same_time, checked)
+
+
+def test_nonfinite_and_outside_box(setup):
+    _, law = setup
+    c = runtime.PwaLaw(law.flat())
+    u, region, status = c.evaluate(np.full(law.parameters, np.nan))
+    assert (u, region, status) == (0.0, -1, 2)
+    u, region, status = c.evaluate(law.upper + 1)
+    assert (u, region, status) == (0.0, -1, 8)
+
+
+def test_save_load_round_trip_and_version(setup, tmp_path):
+    _, law = setup
+    p = law.save(tmp_path / "law.npz")
+    again = ExplicitLaw.load(p)
+    assert len(again.regions) == len(law.regions) and again.storage_bytes() == law.storage_bytes()
+    rng = np.random.default_rng(1)
+    for theta in rng.uniform(law.lower, law.upper, (200, law.parameters)):
+        assert again.evaluate(theta) == law.evaluate(theta)
+    bad = tmp_path / "bad.npz"
+    np.savez(bad, meta=np.frombuffer(json.dumps({"format_version": 99}).encode(), np.uint8))
+    with pytest.raises(ValueError, match="format_version = 99"):
+        ExplicitLaw.load(bad)
+
+
+def test_replanner_with_explicit_law(setup, hiwin):
+    planner, law = setup
+    r = Replanner(planner, 0.02, law=law)
+    r.start(planner.grid.rest_state(0.0), 0.4)
+    for _ in range(60):
+        seg = r.advance(0.4)
+        assert np.all(np.isfinite(seg.u)) and np.max(np.abs(seg.u)) <= planner.grid.budget + 1e-9
+    np.testing.assert_allclose(seg.x_start, planner.grid.rest_state(0.4), atol=1e-6)
+
+
+def test_loss_of_time_optimality_of_the_20ms_grid(hiwin):
+    fine, _ = planner_for(hiwin, sample_period=0.005)
+    coarse, _ = planner_for(hiwin, sample_period=0.02)
+    t5 = fine.solve(fine.grid.rest_state(0.0), 0.4).t_f
+    t20 = coarse.solve(coarse.grid.rest_state(0.0), 0.4).t_f
+    assert t5 <= t20 <= 1.1 * t5            # 0.45 s vs 0.48 s: the law loses 6.7 %
+
+
+def test_cli_explicit(tmp_path):
+    out = tmp_path / "law.npz"
+    cli = [sys.executable, "-m", "flexbeam.cli"]
+    r = subprocess.run(cli + ["explicit", "build", str(CONFIGS / "hiwin.toml"), "--out", str(out),
+                              "--samples", "10", "--moves", "1"], capture_output=True, text=True,
+                       timeout=300)
+    assert r.returncode == 0, r.stderr
+    assert "regions" in r.stdout
+    r = subprocess.run(cli + ["explicit", "info", str(out), "--json"], capture_output=True,
+                       text=True, timeout=60)
+    d = json.loads(r.stdout)
+    assert {"regions", "bytes", "parameters", "build_time_s"} <= set(d) and d["parameters"] == 5
+    r = subprocess.run(cli + ["explicit", "info", str(tmp_path / "none.npz")], capture_output=True,
+                       text=True, timeout=60)
+    assert r.returncode == 2 and "not an explicit-law file" in r.stderr
