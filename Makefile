@@ -18,7 +18,11 @@ $(STAMP): $(SOURCES) | $(PY)
 demo: $(STAMP)
 	mkdir -p results
 	$(VENV)/bin/flexbeam model configs/hiwin.toml --modes 3 --plot results/mode_shapes.png
-	@echo "wrote results/mode_shapes.png"
+	$(VENV)/bin/flexbeam design configs/hiwin.toml | tee results/design.txt
+	-$(VENV)/bin/flexbeam design configs/hiwin-paper.toml > results/design-paper.txt
+	$(VENV)/bin/flexbeam plan configs/hiwin.toml --target 0.4 --plot results/plan.png
+	$(VENV)/bin/flexbeam plan configs/hiwin.toml --target 0.4 --json > results/plan.json
+	@echo "wrote results/: mode_shapes.png, design.txt, design-paper.txt, plan.png, plan.json"
 
 test-c: $(STAMP)
 	$(VENV)/bin/cmake -S runtime -B build/runtime-tests -DFLEXBEAM_SANITIZE=ON -DCMAKE_BUILD_TYPE=Debug >/dev/null

@@ -9,7 +9,6 @@ import pytest
 
 from conftest import CONFIGS, slow_scale
 from flexbeam import runtime
-from flexbeam.outer import PlanStatus
 from flexbeam.outer.explicit import ExplicitLaw, build_explicit_law
 from flexbeam.outer.replanner import Replanner
 from flexbeam.outer.setup import planner_for

@@ -66,7 +66,7 @@ def test_pwa_vectors_match_python_locator():
     from flexbeam.testvectors import PWA_DBL_KEYS, PWA_INT_KEYS
 
     v = _load("pwa.bin")
-    p, tol, nq = int(v[0]), v[1], int(v[2])
+    p, _tol, nq = int(v[0]), v[1], int(v[2])
     pos, arrays = 3, {}
     for k in PWA_INT_KEYS + PWA_DBL_KEYS:
         n = int(v[pos])

@@ -5,7 +5,6 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-from pathlib import Path
 
 import numpy as np
 
@@ -182,8 +181,19 @@ def cmd_explicit_build(args) -> int:
     if args.samples < 0 or args.moves < 0:
         raise UsageError(f"--samples = {args.samples}, --moves = {args.moves}: must be >= 0")
     planner, design = planner_for(cfg, sample_period=cfg.outer.period)
+    try:
+        anchors = tuple(float(t) for t in args.moves_between.split(",")) if args.moves_between else ()
+    except ValueError:
+        raise UsageError(f"--moves-between = {args.moves_between!r}: must be comma-separated "
+                         "positions (m)") from None
+    g = planner.grid
+    for a in anchors:
+        if not g.lower[2] <= a <= g.upper[2]:
+            raise UsageError(f"--moves-between: position {a!r} must lie in X' "
+                             f"[{g.lower[2]:.6g}, {g.upper[2]:.6g}]")
     law = build_explicit_law(planner, samples=args.samples, trajectory_moves=args.moves,
-                             seed=args.seed, progress=sys.stderr.isatty() or args.progress,
+                             moves_between=anchors, seed=args.seed,
+                             progress=sys.stderr.isatty() or args.progress,
                              meta={"config": str(args.config), "certified": design.certified})
     law.save(args.out)
     m = law.meta
@@ -247,6 +257,8 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--out", required=True, metavar="LAW", help="output file (.npz)")
     b.add_argument("--samples", type=int, default=2000, help="uniform parameter samples")
     b.add_argument("--moves", type=int, default=40, help="rest-to-rest moves sampled")
+    b.add_argument("--moves-between", metavar="P1,P2,...",
+                   help="also sample the rest-to-rest moves between these positions")
     b.add_argument("--seed", type=int, default=0)
     b.add_argument("--progress", action="store_true", help="progress bar even when piped")
     b.set_defaults(func=cmd_explicit_build)

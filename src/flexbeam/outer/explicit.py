@@ -178,7 +178,6 @@ class ExplicitLaw:
 def _build_tree(law: ExplicitLaw, leaf_size: int = 8, max_depth: int = 20) -> dict:
     """kd-tree over region bounding boxes: split the widest side of a cell at the median of the
     box centres; a leaf lists the regions whose boxes meet it, sorted by horizon."""
-    p = law.parameters
     boxes = [(r.box_lo, r.box_hi) if r.box_lo is not None else _bounding_box(r, law.lower, law.upper)
              for r in law.regions]
     order = np.argsort([r.horizon for r in law.regions], kind="stable")
@@ -372,8 +371,8 @@ def _nonredundant(A, b, centre, lower, upper):
 
 
 def build_explicit_law(planner: TimeOptimalPlanner, *, samples: int = 2000, seed: int = 0,
-                       trajectory_moves: int = 40, progress: bool = True,
-                       meta: dict | None = None) -> ExplicitLaw:
+                       trajectory_moves: int = 40, moves_between: tuple[float, ...] = (),
+                       progress: bool = True, meta: dict | None = None) -> ExplicitLaw:
     r"""Compute the explicit minimum-time law on the planner's grid (use T as ``Ts``).
 
     For each sample parameter :math:`\theta` the minimum horizon :math:`N` and the optimal
@@ -392,6 +391,9 @@ def build_explicit_law(planner: TimeOptimalPlanner, *, samples: int = 2000, seed
         Uniform random parameter samples.
     trajectory_moves : int
         Random rest-to-rest moves whose grid states are sampled.
+    moves_between : tuple of float
+        Positions whose pairwise rest-to-rest moves are sampled too (the moves the user will
+        command, e.g. ``(0.0, 0.4)`` for the paper's square wave).
     progress : bool
         Show a progress bar (tqdm) on standard error.
     """
@@ -413,8 +415,9 @@ def build_explicit_law(planner: TimeOptimalPlanner, *, samples: int = 2000, seed
     upper = np.r_[xs.max(axis=0), g.upper[2]]
 
     thetas = []
-    for _ in range(trajectory_moves):
-        a, b_ = rng.uniform(g.lower[2], g.upper[2], 2)
+    pairs = [(a, b_) for a in moves_between for b_ in moves_between if a != b_]
+    pairs += [tuple(rng.uniform(g.lower[2], g.upper[2], 2)) for _ in range(trajectory_moves)]
+    for a, b_ in pairs:
         plan = planner.solve(g.rest_state(a), b_)
         if plan.feasible:
             thetas += [np.r_[x, b_] for x in plan.x[:-1]]

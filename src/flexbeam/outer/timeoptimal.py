@@ -160,6 +160,7 @@ class TimeOptimalPlanner:
         self._b = viscous_friction
         self._cond: _Condensed | None = None
         self._last_steps: int | None = None
+        self._active_hint: np.ndarray | None = None   # rows near-active in the last solve
         self.solves = 0
 
     # ------------------------------------------------------------------------- one horizon
@@ -200,7 +201,7 @@ class TimeOptimalPlanner:
         Rs, lo_s, hi_s = R * scale[:, None], lo * scale, hi * scale
         tscale = 1.0 / np.maximum(np.abs(T).max(axis=1), 1e-300)
         Ts_, tl, th = T * tscale[:, None], t_lo * tscale, t_hi * tscale
-        rows = self._seed_rows(Rs, lo_s, hi_s, N)
+        rows = self._seed_rows(len(lo_s))
         for _ in range(50):
             A = np.vstack([Rs[rows], Ts_])
             blo, bhi = np.r_[lo_s[rows], tl], np.r_[hi_s[rows], th]
@@ -219,18 +220,17 @@ class TimeOptimalPlanner:
             rows = np.union1d(rows, bad)
         else:
             return "failed: row generation did not converge", None
-        self._active_hint = (N, np.flatnonzero(np.abs(viol) < 1e-3))
+        self._active_hint = np.flatnonzero(np.abs(viol) < 1e-3)
         tv = np.max(np.abs(Ts_ @ u - np.clip(Ts_ @ u, tl, th)), initial=0.0)
         if not np.all(np.isfinite(u)) or tv > 1e-6 or np.max(np.abs(u)) > ub * (1 + 1e-6):
             return f"failed: solution violates the constraints (terminal {tv:.3g})", None
         return status, np.clip(u, -ub, ub)
 
-    def _seed_rows(self, Rs, lo_s, hi_s, N):
+    def _seed_rows(self, n_rows: int) -> np.ndarray:
         """Initial rows: those near-active in the last solve (same step index), else none."""
-        hint = getattr(self, "_active_hint", None)
-        if hint is None:
+        if self._active_hint is None:
             return np.zeros(0, dtype=int)
-        return hint[1][hint[1] < len(lo_s)]
+        return self._active_hint[self._active_hint < n_rows]
 
     @staticmethod
     def _daqp(A, lo, hi, N, ub, equal):
