@@ -1,5 +1,7 @@
 """Beam modes (section II) against textbook roots, asymptotes, a finite-element beam, closed forms."""
 
+import copy
+
 import numpy as np
 import pytest
 from scipy.linalg import eigh
@@ -7,6 +9,7 @@ from scipy.linalg import eigh
 from flexbeam.config import parse_config
 from flexbeam.model import beam_modes, frequency_function, frequency_roots
 from flexbeam.model.beam import mode_shape_unscaled
+from flexbeam.testvectors import REFERENCE_RIG
 
 TEXTBOOK = [1.87510407, 4.69409113, 7.85475744, 10.99554073, 14.13716839]
 
@@ -72,18 +75,11 @@ def test_roots_with_tip_mass_match_finite_elements(mu):
 
 
 def _rig(tip_mass=0.0, damping=(0.0,), measured=None):
-    d = {
-        "stage": {"mass": 15.0, "force_constant": 45.0, "viscous_friction": 32.0, "input_limit": 10.0},
-        "beam": {"length": 0.4, "width": 3.98e-2, "thickness": 2.4e-3, "youngs_modulus": 71.7e9,
-                 "density": 2.7e3, "tip_mass": tip_mass, "damping_ratios": list(damping)},
-        "model": {"modes": 1},
-        "constraints": {"tip_deflection": [-0.005, 0.005], "tip_deflection_rate": [-0.08, 0.08],
-                        "base_position": [-0.05, 0.45], "base_velocity": [-2.05, 2.05]},
-        "reference_constraints": {"tip_deflection": [-0.0048, 0.0048],
-                                  "tip_deflection_rate": [-0.05, 0.05],
-                                  "base_position": [-0.01, 0.41], "base_velocity": [-2.0, 2.0]},
-        "disturbance": {"bound": 2.0},
-    }
+    """The reference rig of the test vectors with a given tip mass, damping, measured omega."""
+    d = copy.deepcopy(REFERENCE_RIG)
+    d["beam"].update(tip_mass=tip_mass, damping_ratios=list(damping))
+    d["beam"].pop("measured_frequencies", None)
+    d.pop("inner", None)
     if measured:
         d["beam"]["measured_frequencies"] = list(measured)
     return parse_config(d)

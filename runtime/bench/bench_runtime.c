@@ -35,21 +35,7 @@ int main(int argc, char **argv)
 
     n = (long)v[0];
     cases = (long)v[1];
-    params.n = (int)n;
-    params.integrator = (int)v[2];
-    pos = 3;
-    for (i = 0; i < n; ++i) params.K[i] = v[pos++];
-    for (i = 0; i < n * n; ++i) params.P[i] = v[pos++];
-    for (i = 0; i < n * n; ++i) params.Q[i] = v[pos++];
-    for (i = 0; i < n; ++i) params.PB[i] = v[pos++];
-    params.c1 = v[pos++];
-    params.c2 = v[pos++];
-    params.epsilon = v[pos++];
-    params.sigma_disturbance = v[pos++];
-    params.integrator_bound = v[pos++];
-    params.integrator_gain = v[pos++];
-    params.dt = v[pos++];
-    params.input_limit = v[pos++];
+    pos = load_inner_params(v, &params);
     for (i = 0; i < 16; ++i) Ad[i] = (i % 5 == 0) ? 0.999 : 1e-4;
     for (i = 0; i < 4; ++i) Bd[i] = 1e-5;
 
@@ -80,32 +66,14 @@ int main(int argc, char **argv)
 
     /* explicit law: per-call times over the reference queries (timer overhead included) */
     {
-        long pp, nq, q, len, rep, total = 0;
+        long pp, nq, q, rep, total = 0;
         int k, ireg, *ints[6];
-        double *dbls[7], uu, *times;
+        double uu, *times;
         flexbeam_pwa law;
         double *w = read_vectors(dir, "pwa.bin", &count);
         pp = (long)w[0];
-        law.n_params = (int)pp;
-        law.tolerance = w[1];
         nq = (long)w[2];
-        pos = 3;
-        for (k = 0; k < 6; ++k) {
-            len = (long)w[pos++];
-            ints[k] = (int *)malloc((size_t)(len + 1) * sizeof(int));
-            for (i = 0; i < len; ++i) ints[k][i] = (int)w[pos + i];
-            pos += len;
-            if (k == 0) law.n_regions = (int)len - 1;
-        }
-        for (k = 0; k < 7; ++k) {
-            len = (long)w[pos++];
-            dbls[k] = w + pos;
-            pos += len;
-        }
-        law.row_start = ints[0]; law.horizon = ints[1]; law.node_dim = ints[2];
-        law.node_left = ints[3]; law.node_right = ints[4]; law.leaf_items = ints[5];
-        law.A_rows = dbls[0]; law.b = dbls[1]; law.gain = dbls[2]; law.offset = dbls[3];
-        law.lower = dbls[4]; law.upper = dbls[5]; law.node_split = dbls[6];
+        pos = load_pwa(w, &law, ints);
         times = (double *)malloc((size_t)(nq * 200) * sizeof(double));
         for (rep = 0; rep < 200; ++rep) {
             for (q = 0; q < nq; ++q) {

@@ -8,28 +8,14 @@ int main(int argc, char **argv)
 {
     const char *dir = argc > 1 ? argv[1] : "vectors";
     int failures = 0, status;
-    long count, k, i, n, cases, pos, checked = 0;
+    long count, k, n, cases, pos, checked = 0;
     flexbeam_inner_state st;
     flexbeam_inner_output out;
     double *v = read_vectors(dir, "inner.bin", &count);
 
     n = (long)v[0];
     cases = (long)v[1];
-    params.n = (int)n;
-    params.integrator = (int)v[2];
-    pos = 3;
-    for (i = 0; i < n; ++i) params.K[i] = v[pos++];
-    for (i = 0; i < n * n; ++i) params.P[i] = v[pos++];
-    for (i = 0; i < n * n; ++i) params.Q[i] = v[pos++];
-    for (i = 0; i < n; ++i) params.PB[i] = v[pos++];
-    params.c1 = v[pos++];
-    params.c2 = v[pos++];
-    params.epsilon = v[pos++];
-    params.sigma_disturbance = v[pos++];
-    params.integrator_bound = v[pos++];
-    params.integrator_gain = v[pos++];
-    params.dt = v[pos++];
-    params.input_limit = v[pos++];
+    pos = load_inner_params(v, &params);
     CHECK(count == pos + cases * (2 * n + 7), "inner.bin has %ld doubles", count);
 
     for (k = 0; k < cases; ++k) {

@@ -3,49 +3,20 @@
 #include "vectors.h"
 
 #define N_INT 6
-#define N_DBL 7
 
 int main(int argc, char **argv)
 {
     const char *dir = argc > 1 ? argv[1] : "vectors";
     int failures = 0, status, region, k, inside = 0;
-    long count, pos, len, i, q, nq;
+    long count, pos, q, nq;
     double *v = read_vectors(dir, "pwa.bin", &count);
     int *ints[N_INT];
-    double *dbls[N_DBL];
     flexbeam_pwa law;
     double u;
     int p = (int)v[0];
 
-    law.n_params = p;
-    law.tolerance = v[1];
     nq = (long)v[2];
-    pos = 3;
-    for (k = 0; k < N_INT; ++k) {
-        len = (long)v[pos++];
-        ints[k] = (int *)malloc((size_t)(len + 1) * sizeof(int));
-        for (i = 0; i < len; ++i) ints[k][i] = (int)v[pos + i];
-        pos += len;
-        if (k == 0) law.n_regions = (int)len - 1;
-    }
-    for (k = 0; k < N_DBL; ++k) {
-        len = (long)v[pos++];
-        dbls[k] = v + pos;
-        pos += len;
-    }
-    law.row_start = ints[0];
-    law.horizon = ints[1];
-    law.node_dim = ints[2];
-    law.node_left = ints[3];
-    law.node_right = ints[4];
-    law.leaf_items = ints[5];
-    law.A_rows = dbls[0];
-    law.b = dbls[1];
-    law.gain = dbls[2];
-    law.offset = dbls[3];
-    law.lower = dbls[4];
-    law.upper = dbls[5];
-    law.node_split = dbls[6];
+    pos = load_pwa(v, &law, ints);
     CHECK(count == pos + nq * (p + 3), "pwa.bin has %ld doubles, expected %ld", count, pos + nq * (p + 3));
     for (q = 0; q < nq; ++q) {
         const double *c = v + pos + q * (p + 3);

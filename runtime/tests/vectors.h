@@ -7,6 +7,8 @@
 #include <stdlib.h>
 #include <string.h>
 
+#include "flexbeam.h"
+
 /* Read dir/name into a malloc'ed array of doubles; *count receives the number of doubles. */
 static double *read_vectors(const char *dir, const char *name, long *count)
 {
@@ -52,5 +54,63 @@ static int close_enough(double a, double b, double rtol, double atol)
             ++failures;                                                                          \
         }                                                                                        \
     } while (0)
+
+/* Fill the inner-law parameters from the head of inner.bin; returns the index after it. */
+static long load_inner_params(const double *v, flexbeam_inner_params *p)
+{
+    long i, n = (long)v[0], pos = 3;
+    p->n = (int)n;
+    p->integrator = (int)v[2];
+    for (i = 0; i < n; ++i) p->K[i] = v[pos++];
+    for (i = 0; i < n * n; ++i) p->P[i] = v[pos++];
+    for (i = 0; i < n * n; ++i) p->Q[i] = v[pos++];
+    for (i = 0; i < n; ++i) p->PB[i] = v[pos++];
+    p->c1 = v[pos++];
+    p->c2 = v[pos++];
+    p->epsilon = v[pos++];
+    p->sigma_disturbance = v[pos++];
+    p->integrator_bound = v[pos++];
+    p->integrator_gain = v[pos++];
+    p->dt = v[pos++];
+    p->input_limit = v[pos++];
+    return pos;
+}
+
+/* Point a flexbeam_pwa at the arrays of pwa.bin (integer arrays are converted into ints[],
+ * which the caller frees); returns the index of the first query. */
+static long load_pwa(const double *v, flexbeam_pwa *law, int *ints[6])
+{
+    const double *dbls[7];
+    long pos = 3, len, i;
+    int k;
+    law->n_params = (int)v[0];
+    law->tolerance = v[1];
+    for (k = 0; k < 6; ++k) {
+        len = (long)v[pos++];
+        ints[k] = (int *)malloc((size_t)(len + 1) * sizeof(int));
+        for (i = 0; i < len; ++i) ints[k][i] = (int)v[pos + i];
+        pos += len;
+        if (k == 0) law->n_regions = (int)len - 1;
+    }
+    for (k = 0; k < 7; ++k) {
+        len = (long)v[pos++];
+        dbls[k] = v + pos;
+        pos += len;
+    }
+    law->row_start = ints[0];
+    law->horizon = ints[1];
+    law->node_dim = ints[2];
+    law->node_left = ints[3];
+    law->node_right = ints[4];
+    law->leaf_items = ints[5];
+    law->A_rows = dbls[0];
+    law->b = dbls[1];
+    law->gain = dbls[2];
+    law->offset = dbls[3];
+    law->lower = dbls[4];
+    law->upper = dbls[5];
+    law->node_split = dbls[6];
+    return pos;
+}
 
 #endif
