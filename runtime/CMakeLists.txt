@@ -8,7 +8,7 @@ set(CMAKE_C_EXTENSIONS OFF)
 option(FLEXBEAM_SANITIZE "Build tests with -fsanitize=address,undefined" OFF)
 option(FLEXBEAM_TESTS "Build the C tests" ON)
 
-set(FLEXBEAM_SOURCES src/plant.c src/inner.c src/locate.c src/layout.c)
+set(FLEXBEAM_SOURCES src/plant.c src/inner.c src/locate.c src/sim.c src/layout.c)
 set(FLEXBEAM_WARNINGS -Wall -Wextra -Wpedantic -Wshadow -Wconversion -Wno-sign-conversion)
 
 add_library(flexbeam_runtime SHARED ${FLEXBEAM_SOURCES})

@@ -146,6 +146,63 @@ typedef struct {
  */
 int flexbeam_pwa_evaluate(const flexbeam_pwa *law, const double *theta, double *u, int *region);
 
+/**
+ * @brief The simulator's fast loop: truth plant, sensors and reference at the inner rate.
+ *
+ * Matrices are row-major in fixed-size arrays (leading block used). One step: sensors
+ * (quantised tip and base positions, velocities by backward differences), the inner law,
+ * saturation S(u), Coulomb friction, the exact ZOH step of the truth plant with
+ * S(u) + Delta' + friction held over the step, and the exact ZOH step of the reference model.
+ */
+typedef struct {
+    int n_truth;               /**< States of the truth plant (2L+2). */
+    int n_ref;                 /**< States of the reference/controller model (2l+2 = 4). */
+    double Ad[FLEXBEAM_MAX_STATES * FLEXBEAM_MAX_STATES];     /**< Truth ZOH matrix. */
+    double Bd[FLEXBEAM_MAX_STATES];                           /**< Truth ZOH input column. */
+    double tip_row[FLEXBEAM_MAX_STATES];                      /**< p_e = tip_row x. */
+    double Ad_ref[FLEXBEAM_MAX_STATES * FLEXBEAM_MAX_STATES]; /**< Reference ZOH matrix. */
+    double Bd_ref[FLEXBEAM_MAX_STATES];                       /**< Reference ZOH input. */
+    double phi1_tip;           /**< phi_1(L): q1 is measured as w / phi_1(L). */
+    double quantum;            /**< Position sensor resolution (m); 0: exact. */
+    double coulomb;            /**< Coulomb friction (V equivalent: F_c / k); 0: none. */
+    double stick_velocity;     /**< |p_b'| below which a stage with too little drive sticks. */
+    double input_limit;        /**< u_M of (2). */
+    double dt;                 /**< Inner sample period (s). */
+    double adversarial;        /**< > 0: add Delta' = adversarial sign(z'PB) (pushes V up). */
+    int exact_velocity;        /**< 1: velocities from the true state, not by differencing. */
+} flexbeam_sim_params;
+
+/** Mutable state of the fast loop. */
+typedef struct {
+    double x[FLEXBEAM_MAX_STATES];      /**< Truth plant state. */
+    double x_ref[FLEXBEAM_MAX_STATES];  /**< Reference state x_r. */
+    double last_tip;                    /**< Last measured tip position (m). */
+    double last_base;                   /**< Last measured base position (m). */
+    int primed;                         /**< 0 until the first measurement (zero velocities). */
+    int stuck;                          /**< 1 while static friction holds the stage. */
+} flexbeam_sim_state;
+
+/** Number of values logged per fast-loop step by ::flexbeam_sim_run. */
+#define FLEXBEAM_SIM_LOG 9
+
+/**
+ * @brief Run `steps` inner samples of the closed loop (one outer period, typically).
+ * @param sp       Plant, sensors and reference model.
+ * @param ip       Inner-law parameters.
+ * @param is       Inner-law state (Delta_hat).
+ * @param st       Fast-loop state, updated.
+ * @param steps    Number of inner samples.
+ * @param u_r      Reference input for each sample (V).
+ * @param delta    Disturbance Delta' for each sample (V).
+ * @param log      steps x ::FLEXBEAM_SIM_LOG values at the start of each sample: u (command),
+ *                 S(u), true tip position, tip deflection, tip deflection rate, base position,
+ *                 base velocity, V = z'Pz, inner status. May be NULL.
+ * @return The OR of the inner statuses of all samples; ::FLEXBEAM_BAD_SIZE on bad sizes.
+ */
+int flexbeam_sim_run(const flexbeam_sim_params *sp, const flexbeam_inner_params *ip,
+                     flexbeam_inner_state *is, flexbeam_sim_state *st, int steps,
+                     const double *u_r, const double *delta, double *log);
+
 /** Index of a layout fact for ::flexbeam_layout_info. */
 typedef enum {
     FLEXBEAM_LAYOUT_VERSION_INFO = 0,   /**< ::FLEXBEAM_LAYOUT_VERSION */
@@ -156,7 +213,9 @@ typedef enum {
     FLEXBEAM_LAYOUT_INNER_STATE_SIZE = 5,
     FLEXBEAM_LAYOUT_INNER_OUTPUT_SIZE = 6,
     FLEXBEAM_LAYOUT_PWA_SIZE = 7,
-    FLEXBEAM_LAYOUT_PWA_TOLERANCE = 8   /**< offsetof(flexbeam_pwa, tolerance) */
+    FLEXBEAM_LAYOUT_PWA_TOLERANCE = 8,  /**< offsetof(flexbeam_pwa, tolerance) */
+    FLEXBEAM_LAYOUT_SIM_PARAMS_SIZE = 9,
+    FLEXBEAM_LAYOUT_SIM_STATE_SIZE = 10
 } flexbeam_layout_item;
 
 /**

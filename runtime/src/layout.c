@@ -24,6 +24,10 @@ long flexbeam_layout_info(int which)
         return (long)sizeof(flexbeam_pwa);
     case FLEXBEAM_LAYOUT_PWA_TOLERANCE:
         return (long)offsetof(flexbeam_pwa, tolerance);
+    case FLEXBEAM_LAYOUT_SIM_PARAMS_SIZE:
+        return (long)sizeof(flexbeam_sim_params);
+    case FLEXBEAM_LAYOUT_SIM_STATE_SIZE:
+        return (long)sizeof(flexbeam_sim_state);
     default:
         return -1;
     }

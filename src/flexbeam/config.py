@@ -16,6 +16,7 @@ __all__ = [
     "Constraints",
     "InnerSettings",
     "OuterSettings",
+    "SimulationSettings",
     "Config",
     "CONSTRAINED_OUTPUTS",
     "load_config",
@@ -160,6 +161,17 @@ class OuterSettings:
 
 
 @dataclass(frozen=True)
+class SimulationSettings:
+    """Truth plant and sensors of the simulator (section VIII): ``truth_modes`` modes,
+    Coulomb friction (N), position-sensor resolution (m), sticking velocity (m/s)."""
+
+    truth_modes: int = 3
+    coulomb_friction: float = 0.0
+    sensor_resolution: float = 0.5e-6
+    stick_velocity: float = 1e-4
+
+
+@dataclass(frozen=True)
 class Config:
     """A whole validated configuration."""
 
@@ -170,6 +182,7 @@ class Config:
     disturbance_bound: float
     inner: InnerSettings = field(default_factory=InnerSettings)
     outer: OuterSettings = field(default_factory=OuterSettings)
+    simulation: SimulationSettings = field(default_factory=SimulationSettings)
     source: str = "<dict>"
 
 
@@ -332,9 +345,19 @@ def parse_config(data: dict, source: str = "<dict>") -> Config:
     if abs(ratio - round(ratio)) > 1e-9 * ratio:
         r.fail("outer.sample_period", outer.sample_period,
                f"must divide outer.period = {outer.period!r} into a whole number of steps")
-    r.table(data, "simulation", set(), required=False)
+    t = r.table(data, "simulation", {"truth_modes", "coulomb_friction", "sensor_resolution",
+                                     "stick_velocity"}, required=False)
+    sim = SimulationSettings(
+        truth_modes=r.number(t, "simulation", "truth_modes", default=3, integer=True, minimum=1),
+        coulomb_friction=r.number(t, "simulation", "coulomb_friction", default=0.0, nonneg=True),
+        sensor_resolution=r.number(t, "simulation", "sensor_resolution", default=0.5e-6,
+                                   nonneg=True),
+        stick_velocity=r.number(t, "simulation", "stick_velocity", default=1e-4, nonneg=True),
+    )
+    if sim.truth_modes > 20:
+        r.fail("simulation.truth_modes", sim.truth_modes, "must be <= 20")
     return Config(stage=stage, beam=beam, modes=modes, constraints=Constraints(X, Xp),
-                  disturbance_bound=d, inner=inner, outer=outer, source=source)
+                  disturbance_bound=d, inner=inner, outer=outer, simulation=sim, source=source)
 
 
 def _parse_inner(r: _Reader, data: dict, modes: int) -> InnerSettings:

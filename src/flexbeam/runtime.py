@@ -12,7 +12,8 @@ import numpy as np
 
 __all__ = ["RuntimeError_", "load_library", "LAYOUT_VERSION", "MAX_STATES", "saturate",
            "propagate", "as_c_double_array", "InnerParams", "InnerState", "InnerOutput",
-           "inner_params", "InnerLaw", "PwaStruct", "PwaLaw"]
+           "inner_params", "InnerLaw", "PwaStruct", "PwaLaw", "SimParams", "SimState",
+           "FastLoop", "SIM_LOG_FIELDS"]
 
 #: Must equal ``FLEXBEAM_LAYOUT_VERSION`` in ``runtime/include/flexbeam.h``.
 LAYOUT_VERSION = 1
@@ -61,6 +62,30 @@ class RuntimeError_(RuntimeError):
 
 
 _ip = ctypes.POINTER(ctypes.c_int)
+_M2 = ctypes.c_double * (MAX_STATES * MAX_STATES)
+_M1 = ctypes.c_double * MAX_STATES
+
+#: Values logged per fast-loop step (``FLEXBEAM_SIM_LOG``), in order.
+SIM_LOG_FIELDS = ("u", "u_applied", "tip_position", "tip_deflection", "tip_deflection_rate",
+                  "base_position", "base_velocity", "V", "status")
+
+
+class SimParams(ctypes.Structure):
+    """Mirror of ``flexbeam_sim_params``."""
+
+    _fields_ = [("n_truth", ctypes.c_int), ("n_ref", ctypes.c_int), ("Ad", _M2), ("Bd", _M1),
+                ("tip_row", _M1), ("Ad_ref", _M2), ("Bd_ref", _M1), ("phi1_tip", ctypes.c_double),
+                ("quantum", ctypes.c_double), ("coulomb", ctypes.c_double),
+                ("stick_velocity", ctypes.c_double), ("input_limit", ctypes.c_double),
+                ("dt", ctypes.c_double), ("adversarial", ctypes.c_double),
+                ("exact_velocity", ctypes.c_int)]
+
+
+class SimState(ctypes.Structure):
+    """Mirror of ``flexbeam_sim_state``."""
+
+    _fields_ = [("x", _M1), ("x_ref", _M1), ("last_tip", ctypes.c_double),
+                ("last_base", ctypes.c_double), ("primed", ctypes.c_int), ("stuck", ctypes.c_int)]
 
 
 class PwaStruct(ctypes.Structure):
@@ -144,6 +169,10 @@ def _declare(lib: ctypes.CDLL) -> None:
     lib.flexbeam_inner_step.restype = ctypes.c_int
     lib.flexbeam_pwa_evaluate.argtypes = [ctypes.POINTER(PwaStruct), _dp, _dp, _ip]
     lib.flexbeam_pwa_evaluate.restype = ctypes.c_int
+    lib.flexbeam_sim_run.argtypes = [ctypes.POINTER(SimParams), ctypes.POINTER(InnerParams),
+                                     ctypes.POINTER(InnerState), ctypes.POINTER(SimState),
+                                     ctypes.c_int, _dp, _dp, _dp]
+    lib.flexbeam_sim_run.restype = ctypes.c_int
 
 
 def _check_structs(lib: ctypes.CDLL) -> None:
@@ -156,6 +185,8 @@ def _check_structs(lib: ctypes.CDLL) -> None:
         6: ctypes.sizeof(InnerOutput),
         7: ctypes.sizeof(PwaStruct),
         8: PwaStruct.tolerance.offset,
+        9: ctypes.sizeof(SimParams),
+        10: ctypes.sizeof(SimState),
     }
     for item, value in expected.items():
         got = lib.flexbeam_layout_info(item)
@@ -300,3 +331,78 @@ class PwaLaw:
                                                  self._theta.ctypes.data_as(_dp),
                                                  ctypes.byref(self._u), ctypes.byref(self._region))
         return self._u.value, self._region.value, status
+
+
+def _fill(dst, values) -> None:
+    vals = [float(v) for v in np.asarray(values, dtype=float).ravel()]
+    dst[:len(vals)] = vals
+
+
+class FastLoop:
+    """The C fast loop (``flexbeam_sim_run``) with its state.
+
+    Parameters
+    ----------
+    Ad, Bd : truth ZOH pair at the inner rate; tip_row : p_e row of the truth.
+    Ad_ref, Bd_ref : reference-model ZOH pair at the inner rate.
+    inner : InnerLawParameters
+    x0 : initial truth state; x_ref0 : initial reference state.
+    phi1_tip, quantum, coulomb, stick_velocity, input_limit, dt, adversarial : floats
+        As in ``flexbeam_sim_params``.
+    """
+
+    def __init__(self, *, Ad, Bd, tip_row, Ad_ref, Bd_ref, inner, x0, x_ref0, phi1_tip,
+                 quantum, coulomb, stick_velocity, input_limit, dt, adversarial=0.0,
+                 exact_velocity=False):
+        self._lib = load_library()
+        n, nr = len(x0), len(x_ref0)
+        if not (4 <= n <= MAX_STATES and nr == inner.n):
+            raise RuntimeError_(f"fast loop sizes: truth {n}, reference {nr}, law {inner.n}")
+        sp = SimParams()
+        sp.n_truth, sp.n_ref = n, nr
+        _fill(sp.Ad, Ad)
+        _fill(sp.Bd, Bd)
+        _fill(sp.tip_row, tip_row)
+        _fill(sp.Ad_ref, Ad_ref)
+        _fill(sp.Bd_ref, Bd_ref)
+        for k, v in (("phi1_tip", phi1_tip), ("quantum", quantum), ("coulomb", coulomb),
+                     ("stick_velocity", stick_velocity), ("input_limit", input_limit),
+                     ("dt", dt), ("adversarial", adversarial)):
+            setattr(sp, k, float(v))
+        sp.exact_velocity = 1 if exact_velocity else 0
+        self.params = sp
+        self.inner = inner_params(inner)
+        self.inner_state = InnerState(0.0)
+        st = SimState()
+        _fill(st.x, x0)
+        _fill(st.x_ref, x_ref0)
+        self.state = st
+        self.n, self.n_ref = n, nr
+
+    @property
+    def x(self) -> np.ndarray:
+        return np.array(self.state.x[:self.n])
+
+    @property
+    def x_ref(self) -> np.ndarray:
+        return np.array(self.state.x_ref[:self.n_ref])
+
+    def set_reference(self, x_ref) -> None:
+        """Overwrite x_r (the outer loop's exact propagation is the authority each period)."""
+        _fill(self.state.x_ref, x_ref)
+
+    def run(self, u_r, delta) -> tuple[np.ndarray, int]:
+        """Run ``len(u_r)`` inner samples; returns the log (steps x 9) and the OR of statuses."""
+        u_r = np.ascontiguousarray(u_r, dtype=float)
+        delta = np.ascontiguousarray(delta, dtype=float)
+        steps = len(u_r)
+        if len(delta) != steps:
+            raise ValueError(f"delta has {len(delta)} samples, u_r {steps}")
+        log = np.empty((steps, len(SIM_LOG_FIELDS)))
+        status = self._lib.flexbeam_sim_run(
+            ctypes.byref(self.params), ctypes.byref(self.inner), ctypes.byref(self.inner_state),
+            ctypes.byref(self.state), steps, u_r.ctypes.data_as(_dp), delta.ctypes.data_as(_dp),
+            log.ctypes.data_as(_dp))
+        if status == _STATUS_BAD_SIZE:
+            raise RuntimeError_("flexbeam_sim_run refused the sizes")
+        return log, status

@@ -1,0 +1,113 @@
+"""Simulator core: C fast loop vs Python, exact ZOH vs solve_ivp, energy balance, Lemma 1 in closed loop."""
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+from scipy.integrate import solve_ivp
+
+from flexbeam.model import state_space
+from flexbeam.model.plant import state_space_from_modes, zoh
+from flexbeam.simulation import parse_disturbance, parse_target, simulate_c1
+
+
+def _exact(cfg, modes=1, fs=None, quantum=0.0):
+    sim = replace(cfg.simulation, sensor_resolution=quantum, coulomb_friction=0.0,
+                  truth_modes=modes)
+    inner = cfg.inner if fs is None else replace(cfg.inner, sample_rate=fs)
+    return replace(cfg, simulation=sim, inner=inner)
+
+
+@pytest.mark.parametrize("spec,modes,samples,rtol", [("none", 1, 3000, 1e-9),
+                                                     ("sine:1.5@3", 1, 300, 1e-6)])
+def test_c_fast_loop_equals_python_step_loop(hiwin, spec, modes, samples, rtol):
+    """Same arithmetic in C and Python. Where sigma_1 is active near z'PB = 0 the law is very
+    sensitive (its ratio term divides by z'PB), so rounding differences of 1e-16 grow over a
+    run; the comparison covers a whole move in the smooth case and 60 ms in the other."""
+    cfg = _exact(hiwin, modes=modes)
+    kw = dict(duration=0.6, target=parse_target("0.4"),
+              disturbance=parse_disturbance(spec, hiwin.disturbance_bound))
+    c = simulate_c1(cfg, engine="c", **kw)
+    py = simulate_c1(cfg, engine="python", **kw)
+    for key in ("u", "tip_position", "tip_deflection_rate", "base_velocity", "V"):
+        a, b = c.log[key][:samples], py.log[key][:samples]
+        assert np.all(np.isfinite(a))
+        np.testing.assert_allclose(a, b, rtol=rtol, atol=rtol * np.abs(b).max())
+    np.testing.assert_array_equal(c.log["status"][:samples], py.log["status"][:samples])
+
+
+def test_truth_plant_zoh_matches_solve_ivp(hiwin):
+    truth = state_space(hiwin, 3)
+    dt = 2e-4
+    Ad, Bd = zoh(truth.A, truth.B, dt)
+    rng = np.random.default_rng(4)
+    u = rng.uniform(-10, 10, 200)
+    x = np.zeros(truth.n_states)
+    xs = [x]
+    for uk in u:
+        x = Ad @ x + Bd[:, 0] * uk
+        xs.append(x)
+
+    def f(t, y):
+        k = min(int(t / dt), len(u) - 1)
+        return truth.A @ y + truth.B[:, 0] * u[k]
+
+    sol = solve_ivp(f, (0, dt * len(u)), np.zeros(truth.n_states), method="DOP853",
+                    t_eval=dt * np.arange(len(u) + 1), rtol=1e-11, atol=1e-14,
+                    max_step=dt / 4)
+    scale = np.abs(sol.y).max(axis=1) + 1e-12
+    assert np.max(np.abs(np.array(xs).T - sol.y) / scale[:, None]) < 1e-6
+
+
+def test_energy_balance_of_the_undamped_beam(hiwin):
+    """xi = 0, b = 0: E = 1/2 eta'^T M eta' + 1/2 eta^T K eta changes by the work k u dp_b."""
+    bm = replace(state_space(hiwin, 3).modes, damping=np.zeros(3))
+    m = state_space_from_modes(bm, hiwin.stage.force_constant, 0.0)
+    Ad, Bd = zoh(m.A, m.B, 2e-4)
+
+    def energy(x):
+        eta, deta = x[0::2], x[1::2]
+        return 0.5 * deta @ m.mass @ deta + 0.5 * eta @ m.stiffness @ eta
+
+    x = np.zeros(m.n_states)
+    x[0], x[2] = 1e-3, -2e-4                     # initial modal deflection
+    e0, p0 = energy(x), x[-2]
+    u = 0.7
+    for _ in range(10_000):
+        x = Ad @ x + Bd[:, 0] * u
+    work = hiwin.stage.force_constant * u * (x[-2] - p0)
+    assert energy(x) - e0 == pytest.approx(work, rel=1e-8)
+
+
+def test_c1_keeps_z_in_omega_on_the_one_mode_plant_with_adversarial_disturbance(hiwin):
+    """Lemma 1 in closed loop: |Delta'| = d with the sign that pushes V up, exact state
+    feedback; the inner law sampled at 25 kHz (at the paper's 5 kHz the sampled loop exceeds
+    c2 by about 6 %, docs/paper-notes.md N20)."""
+    cfg = _exact(hiwin, modes=1, fs=25_000.0)
+    r = simulate_c1(cfg, duration=2.0, target=parse_target("square:0,0.4@1"),
+                    disturbance=parse_disturbance("adversarial", hiwin.disturbance_bound),
+                    exact_velocity=True)
+    assert r.design.certified
+    assert np.all(np.isfinite(r.log["V"]))
+    assert r.log["V"].max() <= r.design.c2
+    assert np.all(np.abs(r.log["u"]) <= hiwin.stage.input_limit)
+    X = hiwin.constraints.state
+    for k in ("tip_deflection", "tip_deflection_rate", "base_position", "base_velocity"):
+        lo, hi = X.bounds(k)
+        assert np.all((r.log[k] >= lo) & (r.log[k] <= hi)), k
+    e = np.abs(r.log["tip_position"] - r.log["target"])
+    assert e[(r.t > 0.6) & (r.t < 1.0)].max() < 1e-4      # settled within 0.6 s
+
+
+def test_disturbance_and_target_specs():
+    d = parse_disturbance("sine:2@5", 2.2)
+    np.testing.assert_allclose(d.samples(np.array([0.05])), [2 * np.sin(2 * np.pi * 0.25)])
+    assert parse_disturbance("adversarial", 2.2).adversarial == 2.2
+    r = parse_disturbance("random:1", 2.2, seed=3).samples(np.linspace(0, 1, 1000))
+    assert np.all(np.abs(r) <= 1) and np.ptp(r) > 1
+    with pytest.raises(ValueError, match="--disturbance = 'sine:x'"):
+        parse_disturbance("sine:x", 2.2)
+    f = parse_target("square:0,0.4@15")
+    assert f(0) == 0.4 and f(15.5) == 0.0 and f(31) == 0.4
+    with pytest.raises(ValueError, match="--target"):
+        parse_target("square:0@1")
