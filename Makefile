@@ -22,7 +22,9 @@ demo: $(STAMP)
 	-$(VENV)/bin/flexbeam design configs/hiwin-paper.toml > results/design-paper.txt
 	$(VENV)/bin/flexbeam plan configs/hiwin.toml --target 0.4 --plot results/plan.png
 	$(VENV)/bin/flexbeam plan configs/hiwin.toml --target 0.4 --json > results/plan.json
-	@echo "wrote results/: mode_shapes.png, design.txt, design-paper.txt, plan.png, plan.json"
+	$(VENV)/bin/flexbeam compare configs/hiwin.toml --out results/compare
+	@echo "wrote results/: mode_shapes.png, design.txt, design-paper.txt, plan.png, plan.json,"
+	@echo "      compare/report.html with the table and figures 5, 6, 7, 10"
 
 test-c: $(STAMP)
 	$(VENV)/bin/cmake -S runtime -B build/runtime-tests -DFLEXBEAM_SANITIZE=ON -DCMAKE_BUILD_TYPE=Debug >/dev/null

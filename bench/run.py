@@ -85,6 +85,52 @@ def replan_timings() -> dict[str, float]:
             "replan at a target change, later (median)": float(np.median(changes[1:])) * 1e9}
 
 
+def closed_loop_timings() -> list[tuple[str, float, float]]:
+    """30 s runs on the 3-mode plant: C1 with the fast loop in C, C1 step by step from Python,
+    and C3 by scipy solve_ivp (the plant under the PID as one ODE). Returns (name, wall s,
+    real-time ratio)."""
+    from scipy.integrate import solve_ivp
+
+    from flexbeam import load_config
+    from flexbeam.inner.design import design_inner
+    from flexbeam.simulation import parse_disturbance, parse_target, simulate_c1
+    from flexbeam.simulation.truth import truth_model
+
+    cfg = load_config(ROOT / "configs" / "hiwin.toml")
+    design = design_inner(cfg)
+    target = parse_target("square:0,0.4@15")
+    none = parse_disturbance("none", cfg.disturbance_bound)
+    rows = []
+    for engine, name in (("c", "C1 30 s, fast loop in C (goal >= 500x real time)"),
+                         ("python", "C1 30 s, fast loop step by step from Python")):
+        t0 = time.perf_counter()
+        simulate_c1(cfg, duration=30.0, target=target, disturbance=none, engine=engine,
+                    design=design)
+        wall = time.perf_counter() - t0
+        rows.append((name, wall, 30.0 / wall))
+    # C3 as one ODE: PID with the trapezoid reference, exact state, solve_ivp (RK45)
+    from flexbeam.baselines.profiles import trapezoid
+
+    m = truth_model(cfg)
+    M, k = cfg.stage.mass, cfg.stage.force_constant
+    ref_up = trapezoid(0.0, 0.4, 0.0, 2.0, 14.0)
+    ref_dn = trapezoid(0.4, 0.0, 15.0, 2.0, 14.0)
+
+    def rhs(t, y):
+        x, integ = y[:-1], y[-1]
+        p, v, a = ref_up(t) if t < 15 else ref_dn(t)
+        e = x[-2] - p
+        u = M / k * a - 12000 * e - 10000 * integ - 150 * (x[-1] - v)
+        u = min(max(u, -cfg.stage.input_limit), cfg.stage.input_limit)
+        return np.r_[m.A @ x + m.B[:, 0] * u, e]
+
+    t0 = time.perf_counter()
+    solve_ivp(rhs, (0, 30), np.zeros(m.n_states + 1), rtol=1e-8, atol=1e-11, max_step=1e-3)
+    wall = time.perf_counter() - t0
+    rows.append(("C3 30 s, scipy solve_ivp (RK45, rtol 1e-8)", wall, 30.0 / wall))
+    return rows
+
+
 def main() -> int:
     exe = build_c()
     c = c_timings(exe)
@@ -101,6 +147,12 @@ def main() -> int:
     print(f"{'benchmark':<{w}}  {'ns/call':>12}  {'x baseline':>11}")
     for name, t in rows:
         print(f"{name:<{w}}  {t:12.1f}  {t / base:11.2f}")
+    cl = closed_loop_timings()
+    base_wall = cl[0][1]
+    print()
+    print(f"{'closed loop':<{w}}  {'wall (s)':>12}  {'x real time':>11}  {'x C loop':>9}")
+    for name, wall, ratio in cl:
+        print(f"{name:<{w}}  {wall:12.3f}  {ratio:11.1f}  {wall / base_wall:9.2f}")
     return 0
 
 

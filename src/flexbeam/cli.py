@@ -1,10 +1,11 @@
-"""Command line: flexbeam model | design | plan | explicit."""
+"""Command line: flexbeam model | design | plan | explicit | simulate | compare."""
 
 from __future__ import annotations
 
 import argparse
 import json
 import sys
+from pathlib import Path
 
 import numpy as np
 
@@ -223,6 +224,118 @@ def cmd_explicit_info(args) -> int:
     return 0
 
 
+# ---------------------------------------------------------------------------- simulate/compare
+def _specs(cfg, args):
+    from .simulation import parse_disturbance, parse_target
+
+    if not args.duration > 0:
+        raise UsageError(f"--duration = {args.duration!r}: must be > 0")
+    try:
+        target = parse_target(args.target)
+        dist = parse_disturbance(args.disturbance, cfg.disturbance_bound, seed=args.seed)
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
+    return target, dist
+
+
+def _write_timeseries(result, path: Path, mat: bool) -> None:
+    import csv
+
+    keys = ["u", "u_applied", "u_r", "target", "tip_position", "tip_deflection",
+            "tip_deflection_rate", "base_position", "base_velocity", "V", "status"]
+    with open(path.with_suffix(".csv"), "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(["t"] + keys)
+        cols = [result.t] + [result.log[k] for k in keys]
+        for row in zip(*cols):
+            w.writerow([repr(float(v)) for v in row])
+    if mat:
+        from scipy.io import savemat
+
+        savemat(path.with_suffix(".mat"), {"t": result.t, **{k: result.log[k] for k in keys}})
+
+
+def _summary(m: dict) -> dict:
+    return {k: v for k, v in m.items() if k != "moves"}
+
+
+def cmd_simulate(args) -> int:
+    from .analysis.metrics import run_metrics
+    from .simulation.run import CONTROLLER_NAMES, simulate
+
+    cfg = load_config(args.config)
+    if args.controller not in CONTROLLER_NAMES:
+        raise UsageError(f"--controller = {args.controller!r}: must be one of "
+                         f"{', '.join(CONTROLLER_NAMES)}")
+    target, dist = _specs(cfg, args)
+    try:
+        r = simulate(cfg, args.controller, duration=args.duration, target=target,
+                     disturbance=dist)
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
+    m = run_metrics(r, cfg)
+    if args.out:
+        out = Path(args.out)
+        out.mkdir(parents=True, exist_ok=True)
+        _write_timeseries(r, out / f"{args.controller}_timeseries", args.mat)
+        (out / f"{args.controller}_metrics.json").write_text(json.dumps(m, indent=1))
+    if args.json:
+        _print_json(_summary(m))
+        return 0
+    from .analysis.report import table_text
+
+    print(f"flexbeam simulate: {args.controller} on {args.config}, {args.duration:g} s, "
+          f"target {args.target}, disturbance {args.disturbance} (wall {r.wall_time_s:.2f} s)")
+    print(table_text({args.controller: m}, {}))
+    return 0
+
+
+def cmd_compare(args) -> int:
+    from .analysis.figures import comparison_figures
+    from .analysis.metrics import run_metrics
+    from .analysis.report import table_text, write_csv, write_html
+    from .baselines import BASELINES
+    from .inner.design import design_inner
+    from .simulation.run import CONTROLLER_NAMES, simulate
+
+    cfg = load_config(args.config)
+    target, dist = _specs(cfg, args)
+    design = design_inner(cfg)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    results, metrics = {}, {}
+    from tqdm import tqdm
+
+    for name in tqdm(CONTROLLER_NAMES, desc="compare", disable=not sys.stderr.isatty(),
+                     leave=False):
+        r = simulate(cfg, name, duration=args.duration, target=target, disturbance=dist,
+                     design=design)
+        results[name] = r
+        metrics[name] = run_metrics(r, cfg)
+    labels = {"c1": "C1 two-loop (this paper)"}
+    labels.update({k: v.label for k, v in BASELINES.items()})
+    summary = {k: _summary(v) for k, v in metrics.items()}
+    (out / "metrics.json").write_text(json.dumps(metrics, indent=1))
+    write_csv(summary, out / "metrics.csv")
+    figs = comparison_figures(results, cfg, out)
+    notes = [f"configuration {args.config}; target {args.target}; disturbance {args.disturbance}; "
+             f"{args.duration:g} s; inner loop {design.sample_rate:g} Hz, outer period "
+             f"{cfg.outer.period:g} s; truth plant {cfg.simulation.truth_modes} modes",
+             f"C1 certified: {design.certified}; reference budget "
+             f"{design.reference_input_limit:.4g} V",
+             "settling: |p_e - p_ed| < 1e-4 m and stays until the next target change "
+             "('never' if it does not); outside X: samples summed over the four constraints"]
+    write_html(summary, labels, figs, out / "report.html", "flexbeam: the paper's comparison",
+               notes)
+    if args.json:
+        _print_json(summary)
+    else:
+        print(table_text(summary, labels))
+        print(f"wrote {out}/metrics.json, metrics.csv, report.html and "
+              f"{len(figs)} figure files")
+    return 0
+
+
 # -------------------------------------------------------------------------------------- main
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="flexbeam", description=__doc__)
@@ -266,6 +379,27 @@ def build_parser() -> argparse.ArgumentParser:
     i.add_argument("law", help="file written by 'explicit build'")
     i.add_argument("--json", action="store_true")
     i.set_defaults(func=cmd_explicit_info)
+
+    for cmd, hlp in (("simulate", "closed-loop run of one controller on the truth plant"),
+                     ("compare", "all controllers: metrics table, figures 5-7 and 10, report")):
+        sp = sub.add_parser(cmd, help=hlp)
+        sp.add_argument("config", help="TOML configuration")
+        if cmd == "simulate":
+            sp.add_argument("--controller", required=True,
+                            help="c1, c2, c3, c4, zv, zvd or ruckig")
+            sp.add_argument("--mat", action="store_true", help="also write a .mat file")
+            sp.add_argument("--out", help="folder for the time series and metrics")
+        else:
+            sp.add_argument("--out", required=True, help="folder for the report")
+        sp.add_argument("--duration", type=float, default=30.0, help="seconds (default 30)")
+        sp.add_argument("--target", default="square:0,0.4@15",
+                        help="square:P0,P1@H | step:P | P (default the paper's square wave)")
+        sp.add_argument("--disturbance", default="none",
+                        help="none | constant:A | step:A@T | sine:A@F | square:A@F | random:A | "
+                             "adversarial[:A]")
+        sp.add_argument("--seed", type=int, default=0)
+        sp.add_argument("--json", action="store_true")
+        sp.set_defaults(func=cmd_simulate if cmd == "simulate" else cmd_compare)
     return p
 
 

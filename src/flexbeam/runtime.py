@@ -169,9 +169,11 @@ def _declare(lib: ctypes.CDLL) -> None:
     lib.flexbeam_inner_step.restype = ctypes.c_int
     lib.flexbeam_pwa_evaluate.argtypes = [ctypes.POINTER(PwaStruct), _dp, _dp, _ip]
     lib.flexbeam_pwa_evaluate.restype = ctypes.c_int
+    # the three arrays go as raw addresses (c_void_p): cheaper per call than pointer casts
     lib.flexbeam_sim_run.argtypes = [ctypes.POINTER(SimParams), ctypes.POINTER(InnerParams),
                                      ctypes.POINTER(InnerState), ctypes.POINTER(SimState),
-                                     ctypes.c_int, _dp, _dp, _dp]
+                                     ctypes.c_int, ctypes.c_void_p, ctypes.c_void_p,
+                                     ctypes.c_void_p]
     lib.flexbeam_sim_run.restype = ctypes.c_int
 
 
@@ -378,6 +380,8 @@ class FastLoop:
         _fill(st.x_ref, x_ref0)
         self.state = st
         self.n, self.n_ref = n, nr
+        self._refs = (ctypes.byref(self.params), ctypes.byref(self.inner),
+                      ctypes.byref(self.inner_state), ctypes.byref(self.state))
 
     @property
     def x(self) -> np.ndarray:
@@ -391,18 +395,23 @@ class FastLoop:
         """Overwrite x_r (the outer loop's exact propagation is the authority each period)."""
         _fill(self.state.x_ref, x_ref)
 
-    def run(self, u_r, delta) -> tuple[np.ndarray, int]:
-        """Run ``len(u_r)`` inner samples; returns the log (steps x 9) and the OR of statuses."""
+    def run(self, u_r, delta, log: np.ndarray | None = None) -> tuple[np.ndarray, int]:
+        """Run ``len(u_r)`` inner samples; returns the log (steps x 9) and the OR of statuses.
+
+        ``log`` may be a C-contiguous float64 view of shape (steps, 9) to write into.
+        """
         u_r = np.ascontiguousarray(u_r, dtype=float)
         delta = np.ascontiguousarray(delta, dtype=float)
         steps = len(u_r)
         if len(delta) != steps:
             raise ValueError(f"delta has {len(delta)} samples, u_r {steps}")
-        log = np.empty((steps, len(SIM_LOG_FIELDS)))
+        if log is None:
+            log = np.empty((steps, len(SIM_LOG_FIELDS)))
+        elif log.shape != (steps, len(SIM_LOG_FIELDS)) or not log.flags.c_contiguous:
+            raise ValueError("log must be a C-contiguous (steps, 9) float64 array")
         status = self._lib.flexbeam_sim_run(
-            ctypes.byref(self.params), ctypes.byref(self.inner), ctypes.byref(self.inner_state),
-            ctypes.byref(self.state), steps, u_r.ctypes.data_as(_dp), delta.ctypes.data_as(_dp),
-            log.ctypes.data_as(_dp))
+            self._refs[0], self._refs[1], self._refs[2], self._refs[3], steps,
+            u_r.ctypes.data, delta.ctypes.data, log.ctypes.data)
         if status == _STATUS_BAD_SIZE:
             raise RuntimeError_("flexbeam_sim_run refused the sizes")
         return log, status

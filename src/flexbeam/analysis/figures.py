@@ -8,7 +8,7 @@ import numpy as np
 
 from ..model.beam import BeamModes
 
-__all__ = ["plot_mode_shapes", "plot_plan"]
+__all__ = ["plot_mode_shapes", "plot_plan", "comparison_figures"]
 
 
 def _pyplot():
@@ -71,3 +71,76 @@ def plot_plan(plan, grid, path: str | Path) -> Path:
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
+
+
+COLORS = {"c1": "C0", "c2": "C1", "c3": "C2", "c4": "C3", "zv": "C4", "zvd": "C5", "ruckig": "C6"}
+
+
+def _save(fig, out: Path, stem: str) -> list[Path]:
+    paths = []
+    for ext in ("png", "svg"):
+        p = out / f"{stem}.{ext}"
+        fig.savefig(p, dpi=110)
+        paths.append(p)
+    return paths
+
+
+def comparison_figures(results: dict, cfg, out: str | Path, transient: float = 1.5) -> list[Path]:
+    """The paper's figures 5 (tip positions), 6 (inputs), 7 (deflections) for all controllers,
+    and 10 (C1's constrained outputs against X), as PNG and SVG in ``out``."""
+    plt = _pyplot()
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    paths = []
+    fig, ax = plt.subplots(figsize=(8, 4), constrained_layout=True)
+    for name, r in results.items():
+        ax.plot(r.t, r.log["tip_position"], label=name.upper(), color=COLORS.get(name), lw=1)
+    first = next(iter(results.values()))
+    ax.plot(first.t, first.log["target"], "k--", lw=0.8, label="target")
+    ax.set_xlabel("time (s)")
+    ax.set_ylabel("tip position $p_e$ (m)")
+    ax.set_title("Fig. 5: tip positions")
+    ax.legend(ncol=4, fontsize=8)
+    paths += _save(fig, out, "fig5_tip_positions")
+    plt.close(fig)
+    for key, stem, title, unit in (("u", "fig6_inputs", "Fig. 6: control inputs", "u (V)"),
+                                   ("tip_deflection", "fig7_deflections",
+                                    "Fig. 7: beam deflections", "w(L) (m)")):
+        fig, ax = plt.subplots(figsize=(8, 4), constrained_layout=True)
+        for name, r in results.items():
+            m = r.t <= transient
+            ax.plot(r.t[m], r.log[key][m], label=name.upper(), color=COLORS.get(name), lw=1)
+        if key == "tip_deflection":
+            lo, hi = cfg.constraints.state.bounds("tip_deflection")
+            ax.axhline(lo, color="r", ls="--", lw=0.8)
+            ax.axhline(hi, color="r", ls="--", lw=0.8, label="X")
+        else:
+            ax.axhline(cfg.stage.input_limit, color="r", ls="--", lw=0.8, label="$u_M$")
+            ax.axhline(-cfg.stage.input_limit, color="r", ls="--", lw=0.8)
+        ax.set_xlabel("time (s)")
+        ax.set_ylabel(unit)
+        ax.set_title(title + " (transient)")
+        ax.legend(ncol=4, fontsize=8)
+        paths += _save(fig, out, stem)
+        plt.close(fig)
+    if "c1" in results:
+        from ..config import CONSTRAINED_OUTPUTS
+
+        r = results["c1"]
+        m = r.t <= transient
+        fig, axes = plt.subplots(4, 1, figsize=(8, 8), sharex=True, constrained_layout=True)
+        units = ["m", "m/s", "m", "m/s"]
+        for ax, k, unit in zip(axes, CONSTRAINED_OUTPUTS, units):
+            ax.plot(r.t[m], r.log[k][m], color="C0", lw=1)
+            lo, hi = cfg.constraints.state.bounds(k)
+            plo, phi = cfg.constraints.reference.bounds(k)
+            ax.axhline(lo, color="r", ls="--", lw=0.8)
+            ax.axhline(hi, color="r", ls="--", lw=0.8)
+            ax.axhline(plo, color="orange", ls=":", lw=0.8)
+            ax.axhline(phi, color="orange", ls=":", lw=0.8)
+            ax.set_ylabel(f"{k.replace('_', ' ')}\n({unit})", fontsize=8)
+        axes[0].set_title("Fig. 10: C1's constrained outputs, X (red) and X' (orange)")
+        axes[-1].set_xlabel("time (s)")
+        paths += _save(fig, out, "fig10_c1_constraints")
+        plt.close(fig)
+    return paths

@@ -79,6 +79,14 @@ class Replanner:
         self.plan: Plan | None = None
         self.segment: Segment | None = None
         self.latencies: list[float] = []
+        # (30) over one period as one map: x((k+1)T) = A_T x(kT) + G_T u
+        g = planner.grid
+        m = self.steps_per_period
+        powers = [np.eye(g.n)]
+        for _ in range(m):
+            powers.append(g.Ad @ powers[-1])
+        self._A_T = powers[m]
+        self._G_T = np.column_stack([powers[m - 1 - j] @ g.Bd for j in range(m)])
         self.law = None
         self.explicit_hits = 0
         if law is not None:
@@ -101,6 +109,8 @@ class Replanner:
 
     def propagate(self, x, u) -> np.ndarray:
         """(30) on the planning grid: :math:`x_r` after the inputs ``u``."""
+        if len(u) == self.steps_per_period:
+            return self._A_T @ x + self._G_T @ np.asarray(u, dtype=float)
         g = self.planner.grid
         for uk in u:
             x = g.Ad @ x + g.Bd * uk

@@ -1,0 +1,73 @@
+"""Closed-loop metrics per move: settling, peaks, constraint violations, saturation, errors."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..config import CONSTRAINED_OUTPUTS, Config
+
+__all__ = ["SETTLING_BAND", "move_metrics", "run_metrics"]
+
+#: Settling band of the tip position (m): |p_e - p_ed| < 1e-4 and stays.
+SETTLING_BAND = 1e-4
+
+
+def move_metrics(t, log, start: int, stop: int, cfg: Config) -> dict:
+    """Metrics of samples ``start:stop`` (one move: from a target change to the next)."""
+    sl = slice(start, stop)
+    tt = t[sl]
+    e = log["tip_position"][sl] - log["target"][sl]
+    outside = np.flatnonzero(np.abs(e) >= SETTLING_BAND)
+    if len(outside) == 0:
+        settling = 0.0
+    elif outside[-1] + 1 < len(e):
+        settling = float(tt[outside[-1] + 1] - tt[0])
+    else:
+        settling = None                               # never settles within the move
+    X = cfg.constraints.state
+    violations = {}
+    for k in CONSTRAINED_OUTPUTS:
+        lo, hi = X.bounds(k)
+        v = log[k][sl]
+        violations[k] = int(np.sum((v < lo) | (v > hi)))
+    u = log["u"][sl]
+    dt = float(t[1] - t[0]) if len(t) > 1 else 0.0
+    tail = max(1, len(e) // 10)
+    return {
+        "start_time": float(tt[0]), "target": float(log["target"][start]),
+        "settling_time": settling,
+        "peak_tip_deflection": float(np.max(np.abs(log["tip_deflection"][sl]))),
+        "peak_tip_deflection_rate": float(np.max(np.abs(log["tip_deflection_rate"][sl]))),
+        "peak_base_velocity": float(np.max(np.abs(log["base_velocity"][sl]))),
+        "violations": violations,
+        "max_abs_input": float(np.max(np.abs(u))),
+        "saturated_samples": int(np.sum(np.abs(u) > cfg.stage.input_limit)),
+        "steady_state_error": float(np.mean(np.abs(e[-tail:]))),
+        "iae": float(np.sum(np.abs(e)) * dt),
+    }
+
+
+def run_metrics(result, cfg: Config) -> dict:
+    """Per-move metrics and the run's summary (worst move; violations summed)."""
+    t, log = result.t, result.log
+    tgt = log["target"]
+    changes = np.r_[0, np.flatnonzero(np.diff(tgt) != 0) + 1, len(t)]
+    moves = [move_metrics(t, log, a, b, cfg) for a, b in zip(changes[:-1], changes[1:]) if b > a]
+    for m in moves:
+        for k, v in m.items():
+            if isinstance(v, float) and not np.isfinite(v):
+                raise FloatingPointError(f"metric {k} is {v}")
+    settle = [m["settling_time"] for m in moves]
+    summary = {
+        "settling_time": None if any(s is None for s in settle) else max(settle),
+        "peak_tip_deflection": max(m["peak_tip_deflection"] for m in moves),
+        "peak_tip_deflection_rate": max(m["peak_tip_deflection_rate"] for m in moves),
+        "peak_base_velocity": max(m["peak_base_velocity"] for m in moves),
+        "violations": {k: sum(m["violations"][k] for m in moves) for k in CONSTRAINED_OUTPUTS},
+        "max_abs_input": max(m["max_abs_input"] for m in moves),
+        "saturated_samples": sum(m["saturated_samples"] for m in moves),
+        "steady_state_error": max(m["steady_state_error"] for m in moves),
+        "iae": sum(m["iae"] for m in moves),
+        "moves": moves,
+    }
+    return summary

@@ -1,0 +1,74 @@
+"""The comparison report: a metrics table (terminal, CSV, JSON) and a self-contained HTML page."""
+
+from __future__ import annotations
+
+import base64
+import csv
+import html
+import json
+from pathlib import Path
+
+__all__ = ["SUMMARY_KEYS", "table_text", "write_csv", "write_html"]
+
+SUMMARY_KEYS = ("settling_time", "peak_tip_deflection", "peak_tip_deflection_rate",
+                "peak_base_velocity", "violations", "max_abs_input", "saturated_samples",
+                "steady_state_error")
+
+
+def _fmt(v) -> str:
+    if v is None:
+        return "never"
+    if isinstance(v, dict):
+        return str(sum(v.values()))
+    if isinstance(v, float):
+        return f"{v:.4g}"
+    return str(v)
+
+
+def table_text(metrics: dict, labels: dict) -> str:
+    """A fixed-width table, one row per controller."""
+    head = ["controller", "settle (s)", "|w| (m)", "|w'| (m/s)", "|pb'| (m/s)", "outside X",
+            "max|u| (V)", "saturated", "ss error (m)"]
+    rows = [[labels.get(n, n)] + [_fmt(m[k]) for k in SUMMARY_KEYS] for n, m in metrics.items()]
+    w = [max(len(r[i]) for r in rows + [head]) for i in range(len(head))]
+    line = lambda r: "  ".join(c.rjust(w[i]) if i else c.ljust(w[i]) for i, c in enumerate(r))
+    return "\n".join([line(head), line(["-" * x for x in w])] + [line(r) for r in rows])
+
+
+def write_csv(metrics: dict, path: Path) -> Path:
+    with open(path, "w", newline="") as f:
+        wr = csv.writer(f)
+        wr.writerow(["controller", *SUMMARY_KEYS[:4], "violations_total",
+                     *[f"violations_{k}" for k in next(iter(metrics.values()))["violations"]],
+                     *SUMMARY_KEYS[5:]])
+        for n, m in metrics.items():
+            v = m["violations"]
+            wr.writerow([n, *[m[k] for k in SUMMARY_KEYS[:4]], sum(v.values()), *v.values(),
+                         *[m[k] for k in SUMMARY_KEYS[5:]]])
+    return path
+
+
+def write_html(metrics: dict, labels: dict, figures: list[Path], path: Path, title: str,
+               notes: list[str]) -> Path:
+    """One self-contained page: the table and the PNG figures embedded as data URIs."""
+    rows = []
+    for n, m in metrics.items():
+        cells = "".join(f"<td>{html.escape(_fmt(m[k]))}</td>" for k in SUMMARY_KEYS)
+        rows.append(f"<tr><th>{html.escape(labels.get(n, n))}</th>{cells}</tr>")
+    head = "".join(f"<th>{html.escape(k.replace('_', ' '))}</th>" for k in SUMMARY_KEYS)
+    imgs = []
+    for p in figures:
+        if p.suffix == ".png":
+            data = base64.b64encode(p.read_bytes()).decode()
+            imgs.append(f'<figure><img src="data:image/png;base64,{data}" alt="{p.stem}">'
+                        f"<figcaption>{html.escape(p.stem)}</figcaption></figure>")
+    note_html = "".join(f"<li>{html.escape(n)}</li>" for n in notes)
+    page = f"""<!doctype html><html><head><meta charset="utf-8"><title>{html.escape(title)}</title>
+<style>body{{font-family:sans-serif;max-width:1000px;margin:2em auto}}table{{border-collapse:collapse}}
+td,th{{border:1px solid #ccc;padding:4px 8px;text-align:right}}img{{max-width:100%}}</style></head>
+<body><h1>{html.escape(title)}</h1><ul>{note_html}</ul>
+<table><tr><th>controller</th>{head}</tr>{''.join(rows)}</table>{''.join(imgs)}
+<details><summary>metrics (JSON)</summary><pre>{html.escape(json.dumps(metrics, indent=1))}</pre></details>
+</body></html>"""
+    path.write_text(page, encoding="utf-8")
+    return path

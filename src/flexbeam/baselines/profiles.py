@@ -1,0 +1,117 @@
+"""Base reference profiles: trapezoidal (time-optimal for a double integrator), chopped ramp,
+input-shaped (ZV/ZVD) and jerk-limited (Ruckig)."""
+
+from __future__ import annotations
+
+from typing import Callable
+
+import numpy as np
+
+__all__ = ["Profile", "trapezoid", "chopped_ramp", "shaped", "zv_impulses", "zvd_impulses",
+           "jerk_limited"]
+
+#: t -> (position, velocity, acceleration)
+Profile = Callable[[float], tuple[float, float, float]]
+
+
+def trapezoid(p0: float, p1: float, t0: float, vmax: float, amax: float) -> Profile:
+    r"""Rest-to-rest move with :math:`|\dot p| \le v_{max}`, :math:`|\ddot p| \le a_{max}`:
+    accelerate, coast, decelerate (triangular when the distance is short); the time-optimal
+    profile for a double integrator with these limits ([30] of the paper)."""
+    D = p1 - p0
+    s = 1.0 if D >= 0 else -1.0
+    D = abs(D)
+    ta = min(vmax / amax, np.sqrt(D / amax))
+    va = amax * ta
+    tc = (D - amax * ta**2) / va if va > 0 else 0.0
+    T = 2 * ta + tc
+
+    def f(t: float):
+        tau = t - t0
+        if tau <= 0:
+            return p0, 0.0, 0.0
+        if tau >= T:
+            return p1, 0.0, 0.0
+        if tau < ta:
+            return p0 + s * 0.5 * amax * tau**2, s * amax * tau, s * amax
+        if tau < ta + tc:
+            return p0 + s * (0.5 * amax * ta**2 + va * (tau - ta)), s * va, 0.0
+        r = T - tau
+        return p1 - s * 0.5 * amax * r**2, s * amax * r, -s * amax
+    f.duration = T
+    return f
+
+
+def chopped_ramp(p0: float, p1: float, t0: float, slope: float) -> Profile:
+    """The C2 command: a ramp of ``slope`` m/s from p0 to p1, then held."""
+    T = abs(p1 - p0) / slope
+    s = np.sign(p1 - p0)
+
+    def f(t: float):
+        tau = t - t0
+        if tau <= 0:
+            return p0, 0.0, 0.0
+        if tau >= T:
+            return p1, 0.0, 0.0
+        return p0 + s * slope * tau, s * slope, 0.0
+    f.duration = T
+    return f
+
+
+def zv_impulses(omega: float, zeta: float) -> tuple[np.ndarray, np.ndarray]:
+    r"""Zero-vibration shaper: amplitudes :math:`[1, K]/(1+K)` at :math:`[0, T_d/2]`,
+    :math:`K = e^{-\zeta\pi/\sqrt{1-\zeta^2}}`, :math:`T_d = 2\pi/(\omega\sqrt{1-\zeta^2})`."""
+    K = np.exp(-zeta * np.pi / np.sqrt(1 - zeta**2))
+    Td = 2 * np.pi / (omega * np.sqrt(1 - zeta**2))
+    return np.array([1.0, K]) / (1 + K), np.array([0.0, Td / 2])
+
+
+def zvd_impulses(omega: float, zeta: float) -> tuple[np.ndarray, np.ndarray]:
+    """Zero-vibration-derivative shaper: :math:`[1, 2K, K^2]/(1+K)^2` at :math:`[0, T_d/2, T_d]`."""
+    K = np.exp(-zeta * np.pi / np.sqrt(1 - zeta**2))
+    Td = 2 * np.pi / (omega * np.sqrt(1 - zeta**2))
+    return np.array([1.0, 2 * K, K**2]) / (1 + K) ** 2, np.array([0.0, Td / 2, Td])
+
+
+def shaped(base: Profile, amplitudes: np.ndarray, delays: np.ndarray) -> Profile:
+    """Convolve a profile with an impulse sequence (the sum of delayed, scaled copies)."""
+    p_start = base(-np.inf)[0]
+
+    def f(t: float):
+        p = v = a = 0.0
+        for A, d in zip(amplitudes, delays):
+            pi, vi, ai = base(t - d)
+            p += A * (pi - p_start)
+            v += A * vi
+            a += A * ai
+        return p_start + p, v, a
+    f.duration = getattr(base, "duration", 0.0) + float(delays[-1])
+    return f
+
+
+def jerk_limited(p0: float, p1: float, t0: float, vmax: float, amax: float, jmax: float
+                 ) -> Profile:
+    """Time-optimal jerk-limited rest-to-rest move computed by Ruckig."""
+    from ruckig import InputParameter, Result, Ruckig, Trajectory
+
+    otg = Ruckig(1)
+    inp = InputParameter(1)
+    inp.current_position, inp.current_velocity, inp.current_acceleration = [p0], [0.0], [0.0]
+    inp.target_position, inp.target_velocity, inp.target_acceleration = [p1], [0.0], [0.0]
+    inp.max_velocity, inp.max_acceleration, inp.max_jerk = [vmax], [amax], [jmax]
+    traj = Trajectory(1)
+    res = otg.calculate(inp, traj)
+    if res not in (Result.Working, Result.Finished):
+        raise RuntimeError(f"Ruckig could not plan {p0} -> {p1}: {res}")
+    T = traj.duration
+
+    def f(t: float):
+        tau = t - t0
+        if tau <= 0:
+            return p0, 0.0, 0.0
+        if tau >= T:
+            return p1, 0.0, 0.0
+        p, v, a = traj.at_time(tau)
+        return p[0], v[0], a[0]
+    f.duration = T
+    return f

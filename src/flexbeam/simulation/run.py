@@ -1,0 +1,82 @@
+"""Run any controller by name on the truth plant: C1 by the C fast loop, baselines in Python."""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from .. import runtime
+from ..config import Config
+from ..inner.design import InnerDesign, design_inner
+from .closed_loop import SimulationResult, simulate_c1
+from .disturbance import Disturbance
+from .truth import TruthSimulator
+
+__all__ = ["CONTROLLER_NAMES", "simulate", "simulate_baseline"]
+
+#: Every controller ``flexbeam simulate --controller`` accepts, in the order of the comparison.
+CONTROLLER_NAMES = ("c1", "c2", "c3", "c4", "zv", "zvd", "ruckig")
+
+
+def simulate_baseline(cfg: Config, controller, *, duration: float, target,
+                      disturbance: Disturbance, x0=None, design: InnerDesign | None = None
+                      ) -> SimulationResult:
+    """Simulate a :class:`~flexbeam.baselines.Controller` (Python fast loop, same plant and
+    sensors as the C loop; adversarial disturbances need C1's z and are not available)."""
+    from ..baselines import Context
+
+    if disturbance.kind == "adversarial":
+        raise ValueError("--disturbance adversarial needs C1's z^T P B; use it with c1")
+    t0 = time.perf_counter()
+    design = design or design_inner(cfg)
+    dt = 1.0 / design.sample_rate
+    tr = TruthSimulator(cfg, dt, x0=x0)
+    controller.start(Context(cfg=cfg, design=design, dt=dt), tr.x)
+    n = int(round(duration / dt))
+    t = dt * np.arange(n)
+    delta = disturbance.samples(t)
+    log = np.zeros((n, len(runtime.SIM_LOG_FIELDS)))
+    targets = np.empty(n)
+    u_max = cfg.stage.input_limit
+    for k in range(n):
+        meas = tr.measure()
+        p = target(t[k])
+        u = float(controller.command(t[k], meas, p))
+        if not np.isfinite(u):
+            raise FloatingPointError(f"controller {controller.name} returned u = {u} at t = {t[k]}")
+        s_u = tr.saturate(u)
+        log[k, :7] = (u, s_u) + tr.true_outputs()
+        log[k, 8] = runtime_status(u, u_max)
+        targets[k] = p
+        tr.step(s_u + delta[k])
+    out = {name: log[:, i] for i, name in enumerate(runtime.SIM_LOG_FIELDS)}
+    out["status"] = out["status"].astype(int)
+    out["target"] = targets
+    out["u_r"] = np.zeros(n)
+    return SimulationResult(t=t, log=out, x_ref=np.zeros((0, 4)), wall_time_s=time.perf_counter() - t0,
+                            design=design)
+
+
+def runtime_status(u: float, u_max: float) -> int:
+    return 16 if abs(u) > u_max else 0
+
+
+def simulate(cfg: Config, name: str, *, duration: float, target, disturbance: Disturbance,
+             design: InnerDesign | None = None) -> SimulationResult:
+    """Simulate the controller ``name`` (one of :data:`CONTROLLER_NAMES`).
+
+    Raises
+    ------
+    ValueError
+        For an unknown name.
+    """
+    from ..baselines import BASELINES
+
+    if name == "c1":
+        return simulate_c1(cfg, duration=duration, target=target, disturbance=disturbance,
+                           design=design)
+    if name not in BASELINES:
+        raise ValueError(f"--controller = {name!r}: must be one of {', '.join(CONTROLLER_NAMES)}")
+    return simulate_baseline(cfg, BASELINES[name](), duration=duration, target=target,
+                             disturbance=disturbance, design=design)

@@ -1,0 +1,92 @@
+"""All controllers on the shipped configuration: finite runs, C1 inside X, the paper's picture."""
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from conftest import CONFIGS, slow_scale
+from flexbeam.analysis.metrics import run_metrics
+from flexbeam.inner.design import design_inner
+from flexbeam.simulation import parse_disturbance, parse_target
+from flexbeam.simulation.run import CONTROLLER_NAMES, simulate
+
+KEYS = {"settling_time", "peak_tip_deflection", "peak_tip_deflection_rate", "peak_base_velocity",
+        "violations", "max_abs_input", "saturated_samples", "steady_state_error"}
+
+
+@pytest.fixture(scope="module")
+def runs(hiwin):
+    design = design_inner(hiwin)
+    out = {}
+    for name in CONTROLLER_NAMES:
+        r = simulate(hiwin, name, duration=3.0, target=parse_target("square:0,0.4@15"),
+                     disturbance=parse_disturbance("none", hiwin.disturbance_bound),
+                     design=design)
+        out[name] = (r, run_metrics(r, hiwin))
+    return out
+
+
+def test_every_run_is_finite_and_has_the_metric_keys(runs):
+    for name, (r, m) in runs.items():
+        for k, v in r.log.items():
+            assert np.all(np.isfinite(v)), (name, k)
+        assert KEYS <= set(m)
+        assert set(m["violations"]) == {"tip_deflection", "tip_deflection_rate",
+                                        "base_position", "base_velocity"}
+
+
+def test_c1_stays_inside_x_and_settles(runs):
+    r, m = runs["c1"]
+    assert sum(m["violations"].values()) == 0
+    assert m["saturated_samples"] == 0
+    assert 0.40 < m["settling_time"] < 0.55          # the paper: about 0.44 s
+
+
+def test_the_paper_picture(runs):
+    """C3 rings far outside the deflection bound, ZV/ZVD hold |w| but exceed the rate bound,
+    C1 keeps both (section VIII.C and the issue's reference sketch)."""
+    c3, zv, zvd, c1 = (runs[k][1] for k in ("c3", "zv", "zvd", "c1"))
+    assert c3["peak_tip_deflection"] > 0.010 and c3["settling_time"] is None
+    for m in (zv, zvd):
+        assert m["peak_tip_deflection"] < 0.005 and m["peak_tip_deflection_rate"] > 0.08
+    assert c1["peak_tip_deflection"] < 0.005 and c1["peak_tip_deflection_rate"] < 0.08
+
+
+def test_cli_simulate_json_and_files(tmp_path):
+    r = subprocess.run([sys.executable, "-m", "flexbeam.cli", "simulate", str(CONFIGS / "hiwin.toml"),
+                        "--controller", "c3", "--duration", "1", "--out", str(tmp_path), "--json",
+                        "--mat"], capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    d = json.loads(r.stdout)
+    assert KEYS <= set(d)
+    assert (tmp_path / "c3_timeseries.csv").stat().st_size > 1000
+    assert (tmp_path / "c3_timeseries.mat").exists() and (tmp_path / "c3_metrics.json").exists()
+    bad = subprocess.run([sys.executable, "-m", "flexbeam.cli", "simulate",
+                          str(CONFIGS / "hiwin.toml"), "--controller", "c9"],
+                         capture_output=True, text=True, timeout=60)
+    assert bad.returncode == 2 and "--controller = 'c9'" in bad.stderr
+    bad = subprocess.run([sys.executable, "-m", "flexbeam.cli", "simulate",
+                          str(CONFIGS / "hiwin.toml"), "--controller", "c1", "--disturbance",
+                          "wobble"], capture_output=True, text=True, timeout=60)
+    assert bad.returncode == 2 and "--disturbance = 'wobble'" in bad.stderr
+
+
+@pytest.mark.slow
+def test_cli_compare_report(tmp_path):
+    duration = max(3.0, 30.0 * slow_scale())
+    r = subprocess.run([sys.executable, "-m", "flexbeam.cli", "compare", str(CONFIGS / "hiwin.toml"),
+                        "--out", str(tmp_path), "--duration", str(duration), "--json"],
+                       capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stderr
+    d = json.loads(r.stdout)
+    assert set(d) == set(CONTROLLER_NAMES)
+    assert all(KEYS <= set(v) for v in d.values())
+    for stem in ("fig5_tip_positions", "fig6_inputs", "fig7_deflections", "fig10_c1_constraints"):
+        assert (tmp_path / f"{stem}.png").stat().st_size > 10_000
+        assert (tmp_path / f"{stem}.svg").exists()
+    page = (tmp_path / "report.html").read_text()
+    assert page.count("data:image/png;base64,") == 4 and "C1 two-loop" in page
+    assert (tmp_path / "metrics.csv").read_text().count("\n") == 8
