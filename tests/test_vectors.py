@@ -88,3 +88,11 @@ def test_pwa_vectors_match_python_locator():
         assert region == int(row[p + 1]) and abs(u - row[p]) <= 1e-12 * (1 + abs(u))
         inside += region >= 0
     assert inside > 10 and (rows[:, p + 1] < 0).sum() > 10
+
+
+def test_sim_vectors_are_fresh():
+    """sim.bin holds what the Python step loop computes now (regenerate: make vectors)."""
+    committed = _load("sim.bin")
+    fresh = np.asarray(testvectors.sim_vectors(), dtype="<f8")
+    assert committed.shape == fresh.shape
+    np.testing.assert_allclose(committed, fresh, rtol=1e-6, atol=1e-12)

@@ -171,9 +171,52 @@ def pwa_vectors(seed: int = 4) -> np.ndarray:
     return np.array(out)
 
 
+SIM_STEPS = 1500
+
+
+def sim_vectors(seed: int = 5) -> np.ndarray:
+    """The simulator's fast loop on the 1-mode truth of :data:`REFERENCE_RIG` (no quantisation,
+    velocities by differencing): 1500 samples of a minimum-time move without disturbance, so
+    that the law stays in its linear region and rounding differences stay at rounding level
+    (once sigma_1 acts they grow: it divides by z'PB; see tests/test_simulation.py), computed
+    by the Python step loop. Layout: ``[n, nr, steps]``, Ad, Bd, tip_row, Ad_ref,
+    Bd_ref, ``phi1, quantum, coulomb, stick, u_M, dt, adversarial, exact``, x0, x_ref0, u_r,
+    delta, then the log (steps x 9). The law's parameters are those of ``inner.bin``."""
+    import copy
+
+    from .config import parse_config
+    from .model.plant import state_space, zoh
+    from .outer.setup import planner_for
+    from .simulation.closed_loop import python_fast_loop
+
+    rig = copy.deepcopy(REFERENCE_RIG)
+    rig["simulation"] = {"truth_modes": 1, "sensor_resolution": 0.0}
+    cfg = parse_config(rig, source="REFERENCE_RIG")
+    law = reference_law()
+    planner, design = planner_for(cfg, sample_period=0.005)
+    plan = planner.solve(planner.grid.rest_state(0.0), 0.3)
+    dt = law.dt
+    u_r = np.repeat(plan.u, int(round(0.005 / dt)))[:SIM_STEPS]
+    u_r = np.r_[u_r, np.zeros(SIM_STEPS - len(u_r))]
+    delta = np.zeros(SIM_STEPS)
+    truth = state_space(cfg, 1)
+    Ad, Bd = zoh(truth.A, truth.B, dt)
+    Adr, Bdr = zoh(design.model.A, design.model.B, dt)
+    n = truth.n_states
+    x0, xr0 = np.zeros(n), np.zeros(design.model.n_states)
+    consts = [float(design.model.modes.phi_tip[0]), 0.0, 0.0, 1e-4, 10.0, dt, 0.0, 0.0]
+    loop = python_fast_loop(cfg, inner=law, x0=x0, x_ref0=xr0, Ad_ref=Adr, Bd_ref=Bdr[:, 0],
+                            phi1_tip=consts[0], dt=dt)
+    log, _ = loop.run(u_r, delta)
+    head = [float(n), float(len(xr0)), float(SIM_STEPS)]
+    body = [Ad.ravel(), Bd[:, 0], truth.output("tip_position"), Adr.ravel(), Bdr[:, 0],
+            consts, x0, xr0, u_r, delta, log.ravel()]
+    return np.concatenate([head] + [np.asarray(b, dtype=float) for b in body])
+
+
 #: File name -> generator, for ``write_all`` and the freshness test.
 VECTOR_FILES = {"saturate.bin": saturate_vectors, "propagate.bin": propagate_vectors,
-                "inner.bin": inner_vectors, "pwa.bin": pwa_vectors}
+                "inner.bin": inner_vectors, "pwa.bin": pwa_vectors, "sim.bin": sim_vectors}
 
 
 def main(argv=None) -> int:
