@@ -111,3 +111,18 @@ def test_disturbance_and_target_specs():
     assert f(0) == 0.4 and f(15.5) == 0.0 and f(31) == 0.4
     with pytest.raises(ValueError, match="--target"):
         parse_target("square:0@1")
+
+
+def test_position_noise_is_seeded_and_shared_by_both_loops(hiwin):
+    cfg = replace(hiwin, simulation=replace(hiwin.simulation, position_noise=2e-6, truth_modes=1))
+    kw = dict(duration=0.2, target=parse_target("0.1"),
+              disturbance=parse_disturbance("none", hiwin.disturbance_bound))
+    a = simulate_c1(cfg, noise_seed=1, **kw)
+    b = simulate_c1(cfg, noise_seed=1, **kw)
+    c = simulate_c1(cfg, noise_seed=2, **kw)
+    quiet = simulate_c1(replace(cfg, simulation=replace(cfg.simulation, position_noise=0.0)), **kw)
+    np.testing.assert_array_equal(a.log["u"], b.log["u"])
+    assert np.max(np.abs(a.log["u"] - c.log["u"])) > 1e-3
+    assert np.max(np.abs(a.log["u"] - quiet.log["u"])) > 1e-3
+    py = simulate_c1(cfg, noise_seed=1, engine="python", **kw)
+    np.testing.assert_allclose(py.log["u"][:50], a.log["u"][:50], rtol=1e-9, atol=1e-9)

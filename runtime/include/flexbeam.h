@@ -194,6 +194,8 @@ typedef struct {
  * @param steps    Number of inner samples.
  * @param u_r      Reference input for each sample (V).
  * @param delta    Disturbance Delta' for each sample (V).
+ * @param noise    Sensor noise added to the tip and base positions before quantisation,
+ *                 steps x 2 values (m); NULL for none.
  * @param log      steps x ::FLEXBEAM_SIM_LOG values at the start of each sample: u (command),
  *                 S(u), true tip position, tip deflection, tip deflection rate, base position,
  *                 base velocity, V = z'Pz, inner status. May be NULL.
@@ -201,7 +203,8 @@ typedef struct {
  */
 int flexbeam_sim_run(const flexbeam_sim_params *sp, const flexbeam_inner_params *ip,
                      flexbeam_inner_state *is, flexbeam_sim_state *st, int steps,
-                     const double *u_r, const double *delta, double *log);
+                     const double *u_r, const double *delta, const double *noise,
+                     double *log);
 
 /** Index of a layout fact for ::flexbeam_layout_info. */
 typedef enum {

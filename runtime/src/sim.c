@@ -20,7 +20,8 @@ static double dot(int n, const double *a, const double *b)
 
 int flexbeam_sim_run(const flexbeam_sim_params *sp, const flexbeam_inner_params *ip,
                      flexbeam_inner_state *is, flexbeam_sim_state *st, int steps,
-                     const double *u_r, const double *delta, double *log)
+                     const double *u_r, const double *delta, const double *noise,
+                     double *log)
 {
     const int n = sp->n_truth, nr = sp->n_ref;
     const int ib = n - 2, iv = n - 1;            /* base position / velocity in the truth */
@@ -32,11 +33,17 @@ int flexbeam_sim_run(const flexbeam_sim_params *sp, const flexbeam_inner_params 
         return FLEXBEAM_BAD_SIZE;
     }
     for (k = 0; k < steps; ++k) {
-        double tip = quantise(dot(n, sp->tip_row, st->x), sp->quantum);
-        double base = quantise(st->x[ib], sp->quantum);
-        double w = tip - base, w_rate = 0.0, v_base = 0.0;
+        double tip = dot(n, sp->tip_row, st->x), base = st->x[ib];
+        double w, w_rate = 0.0, v_base = 0.0;
         double u, s_u, drive, fric = 0.0, v_before = st->x[iv], p_before = st->x[ib];
         int status, i;
+        if (noise) {
+            tip += noise[2 * k];
+            base += noise[2 * k + 1];
+        }
+        tip = quantise(tip, sp->quantum);
+        base = quantise(base, sp->quantum);
+        w = tip - base;
         if (sp->exact_velocity) {
             for (i = 0; i + 1 < ib; i += 2) {
                 w_rate += sp->tip_row[i] * st->x[i + 1];

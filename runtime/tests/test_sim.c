@@ -43,7 +43,7 @@ int main(int argc, char **argv)
     want = delta + steps;
     CHECK(count == (want - v) + steps * FLEXBEAM_SIM_LOG, "sim.bin has %ld doubles", count);
     log = (double *)malloc((size_t)(steps * FLEXBEAM_SIM_LOG) * sizeof(double));
-    status = flexbeam_sim_run(&sp, &ip, &is, &st, (int)steps, u_r, delta, log);
+    status = flexbeam_sim_run(&sp, &ip, &is, &st, (int)steps, u_r, delta, NULL, log);
     CHECK(status != FLEXBEAM_BAD_SIZE, "sizes refused");
     for (i = 0; i < steps; ++i) {
         for (j = 0; j < FLEXBEAM_SIM_LOG; ++j) {
@@ -52,7 +52,7 @@ int main(int argc, char **argv)
         }
     }
     sp.n_truth = 2;
-    CHECK(flexbeam_sim_run(&sp, &ip, &is, &st, 1, u_r, delta, log) == FLEXBEAM_BAD_SIZE, "n = 2");
+    CHECK(flexbeam_sim_run(&sp, &ip, &is, &st, 1, u_r, delta, NULL, log) == FLEXBEAM_BAD_SIZE, "n = 2");
     free(log);
     free(v);
     free(iv);

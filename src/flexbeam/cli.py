@@ -270,7 +270,7 @@ def cmd_simulate(args) -> int:
     target, dist = _specs(cfg, args)
     try:
         r = simulate(cfg, args.controller, duration=args.duration, target=target,
-                     disturbance=dist)
+                     disturbance=dist, seed=args.seed)
     except ValueError as exc:
         raise UsageError(str(exc)) from None
     m = run_metrics(r, cfg)
@@ -309,7 +309,7 @@ def cmd_compare(args) -> int:
     for name in tqdm(CONTROLLER_NAMES, desc="compare", disable=not sys.stderr.isatty(),
                      leave=False):
         r = simulate(cfg, name, duration=args.duration, target=target, disturbance=dist,
-                     design=design)
+                     design=design, seed=args.seed)
         results[name] = r
         metrics[name] = run_metrics(r, cfg)
     labels = {"c1": "C1 two-loop (this paper)"}

@@ -163,12 +163,14 @@ class OuterSettings:
 @dataclass(frozen=True)
 class SimulationSettings:
     """Truth plant and sensors of the simulator (section VIII): ``truth_modes`` modes,
-    Coulomb friction (N), position-sensor resolution (m), sticking velocity (m/s)."""
+    Coulomb friction (N), position-sensor resolution (m), sticking velocity (m/s), and the
+    standard deviation of white noise on the measured positions (m; 0: none)."""
 
     truth_modes: int = 3
     coulomb_friction: float = 0.0
     sensor_resolution: float = 0.5e-6
     stick_velocity: float = 1e-4
+    position_noise: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -346,13 +348,14 @@ def parse_config(data: dict, source: str = "<dict>") -> Config:
         r.fail("outer.sample_period", outer.sample_period,
                f"must divide outer.period = {outer.period!r} into a whole number of steps")
     t = r.table(data, "simulation", {"truth_modes", "coulomb_friction", "sensor_resolution",
-                                     "stick_velocity"}, required=False)
+                                     "stick_velocity", "position_noise"}, required=False)
     sim = SimulationSettings(
         truth_modes=r.number(t, "simulation", "truth_modes", default=3, integer=True, minimum=1),
         coulomb_friction=r.number(t, "simulation", "coulomb_friction", default=0.0, nonneg=True),
         sensor_resolution=r.number(t, "simulation", "sensor_resolution", default=0.5e-6,
                                    nonneg=True),
         stick_velocity=r.number(t, "simulation", "stick_velocity", default=1e-4, nonneg=True),
+        position_noise=r.number(t, "simulation", "position_noise", default=0.0, nonneg=True),
     )
     if sim.truth_modes > 20:
         r.fail("simulation.truth_modes", sim.truth_modes, "must be <= 20")

@@ -173,7 +173,7 @@ def _declare(lib: ctypes.CDLL) -> None:
     lib.flexbeam_sim_run.argtypes = [ctypes.POINTER(SimParams), ctypes.POINTER(InnerParams),
                                      ctypes.POINTER(InnerState), ctypes.POINTER(SimState),
                                      ctypes.c_int, ctypes.c_void_p, ctypes.c_void_p,
-                                     ctypes.c_void_p]
+                                     ctypes.c_void_p, ctypes.c_void_p]
     lib.flexbeam_sim_run.restype = ctypes.c_int
 
 
@@ -395,10 +395,12 @@ class FastLoop:
         """Overwrite x_r (the outer loop's exact propagation is the authority each period)."""
         _fill(self.state.x_ref, x_ref)
 
-    def run(self, u_r, delta, log: np.ndarray | None = None) -> tuple[np.ndarray, int]:
+    def run(self, u_r, delta, log: np.ndarray | None = None, noise=None
+            ) -> tuple[np.ndarray, int]:
         """Run ``len(u_r)`` inner samples; returns the log (steps x 9) and the OR of statuses.
 
-        ``log`` may be a C-contiguous float64 view of shape (steps, 9) to write into.
+        ``log`` may be a C-contiguous float64 view of shape (steps, 9) to write into;
+        ``noise`` (steps x 2: tip and base position, m) is added before quantisation.
         """
         u_r = np.ascontiguousarray(u_r, dtype=float)
         delta = np.ascontiguousarray(delta, dtype=float)
@@ -409,9 +411,14 @@ class FastLoop:
             log = np.empty((steps, len(SIM_LOG_FIELDS)))
         elif log.shape != (steps, len(SIM_LOG_FIELDS)) or not log.flags.c_contiguous:
             raise ValueError("log must be a C-contiguous (steps, 9) float64 array")
+        if noise is not None:
+            noise = np.ascontiguousarray(noise, dtype=float)
+            if noise.shape != (steps, 2):
+                raise ValueError(f"noise must have shape ({steps}, 2), not {noise.shape}")
         status = self._lib.flexbeam_sim_run(
             self._refs[0], self._refs[1], self._refs[2], self._refs[3], steps,
-            u_r.ctypes.data, delta.ctypes.data, log.ctypes.data)
+            u_r.ctypes.data, delta.ctypes.data, None if noise is None else noise.ctypes.data,
+            log.ctypes.data)
         if status == _STATUS_BAD_SIZE:
             raise RuntimeError_("flexbeam_sim_run refused the sizes")
         return log, status

@@ -66,7 +66,8 @@ def _truth_and_loop(cfg: Config, design: InnerDesign, disturbance: Disturbance, 
 
 def simulate_c1(cfg: Config, *, duration: float, target, disturbance: Disturbance,
                 x0=None, engine: str = "c", design: InnerDesign | None = None,
-                exact_velocity: bool = False, progress: bool = False) -> SimulationResult:
+                exact_velocity: bool = False, noise_seed: int = 0,
+                progress: bool = False) -> SimulationResult:
     r"""Simulate C1 (inner law + replanner) on the truth plant of ``cfg``.
 
     Every outer period :math:`T`: the replanner gives the segment of :math:`u_r`; the fast loop
@@ -82,6 +83,8 @@ def simulate_c1(cfg: Config, *, duration: float, target, disturbance: Disturbanc
         Python (the inner law still in C): a cross-check and the benchmark's comparison.
     exact_velocity : bool
         Velocities from the true state instead of differencing the (quantised) positions.
+    noise_seed : int
+        Seed of the position noise (``[simulation] position_noise``).
     """
     if engine not in ("c", "python"):
         raise ValueError(f"engine = {engine!r}: must be 'c' or 'python'")
@@ -102,6 +105,9 @@ def simulate_c1(cfg: Config, *, duration: float, target, disturbance: Disturbanc
     total = periods * per_period
     t = dt * np.arange(total)
     delta = disturbance.samples(t)
+    sigma_n = cfg.simulation.position_noise
+    noise = (np.random.default_rng(noise_seed).normal(0.0, sigma_n, (total, 2))
+             if sigma_n > 0 else None)
     log = np.empty((total, len(runtime.SIM_LOG_FIELDS)))
     u_rs = np.empty(total)
     targets = np.empty(total)
@@ -113,7 +119,7 @@ def simulate_c1(cfg: Config, *, duration: float, target, disturbance: Disturbanc
         sl = slice(k * per_period, (k + 1) * per_period)
         u_r = np.repeat(seg.u, hold)[:per_period]
         loop.set_reference(seg.x_start)
-        loop.run(u_r, delta[sl], log[sl])
+        loop.run(u_r, delta[sl], log[sl], None if noise is None else noise[sl])
         u_rs[sl] = u_r
         targets[sl] = seg.target
         xrefs.append(seg.x_start)
@@ -148,13 +154,14 @@ class python_fast_loop:  # noqa: N801 - mirrors runtime.FastLoop
     def set_reference(self, x_ref) -> None:
         self.x_ref = np.array(x_ref, dtype=float)
 
-    def run(self, u_r, delta, log=None):
+    def run(self, u_r, delta, log=None, noise=None):
         tr = self.truth
         if log is None:
             log = np.empty((len(u_r), len(runtime.SIM_LOG_FIELDS)))
+        zero = (0.0, 0.0)
         status_all = 0
         for k in range(len(u_r)):
-            meas = tr.measure().controller_state(self.phi1)
+            meas = tr.measure(zero if noise is None else noise[k]).controller_state(self.phi1)
             u, status = self.law.step(meas, self.x_ref, u_r[k])
             status_all |= status
             zpb = self.law.output.zPB

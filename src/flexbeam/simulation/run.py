@@ -20,8 +20,8 @@ CONTROLLER_NAMES = ("c1", "c2", "c3", "c4", "zv", "zvd", "ruckig")
 
 
 def simulate_baseline(cfg: Config, controller, *, duration: float, target,
-                      disturbance: Disturbance, x0=None, design: InnerDesign | None = None
-                      ) -> SimulationResult:
+                      disturbance: Disturbance, x0=None, design: InnerDesign | None = None,
+                      noise_seed: int = 0) -> SimulationResult:
     """Simulate a :class:`~flexbeam.baselines.Controller` (Python fast loop, same plant and
     sensors as the C loop; adversarial disturbances need C1's z and are not available)."""
     from ..baselines import Context
@@ -36,11 +36,14 @@ def simulate_baseline(cfg: Config, controller, *, duration: float, target,
     n = int(round(duration / dt))
     t = dt * np.arange(n)
     delta = disturbance.samples(t)
+    sigma_n = cfg.simulation.position_noise
+    noise = (np.random.default_rng(noise_seed).normal(0.0, sigma_n, (n, 2)) if sigma_n > 0
+             else np.zeros((n, 2)))
     log = np.zeros((n, len(runtime.SIM_LOG_FIELDS)))
     targets = np.empty(n)
     u_max = cfg.stage.input_limit
     for k in range(n):
-        meas = tr.measure()
+        meas = tr.measure(noise[k])
         p = target(t[k])
         u = float(controller.command(t[k], meas, p))
         if not np.isfinite(u):
@@ -63,7 +66,7 @@ def runtime_status(u: float, u_max: float) -> int:
 
 
 def simulate(cfg: Config, name: str, *, duration: float, target, disturbance: Disturbance,
-             design: InnerDesign | None = None) -> SimulationResult:
+             design: InnerDesign | None = None, seed: int = 0) -> SimulationResult:
     """Simulate the controller ``name`` (one of :data:`CONTROLLER_NAMES`).
 
     Raises
@@ -75,8 +78,8 @@ def simulate(cfg: Config, name: str, *, duration: float, target, disturbance: Di
 
     if name == "c1":
         return simulate_c1(cfg, duration=duration, target=target, disturbance=disturbance,
-                           design=design)
+                           design=design, noise_seed=seed)
     if name not in BASELINES:
         raise ValueError(f"--controller = {name!r}: must be one of {', '.join(CONTROLLER_NAMES)}")
     return simulate_baseline(cfg, BASELINES[name](), duration=duration, target=target,
-                             disturbance=disturbance, design=design)
+                             disturbance=disturbance, design=design, noise_seed=seed)

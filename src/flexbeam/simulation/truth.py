@@ -66,11 +66,13 @@ class TruthSimulator:
     def _quant(self, v: float) -> float:
         return self.q * np.floor(v / self.q + 0.5) if self.q > 0 else v
 
-    def measure(self) -> Measurement:
+    def measure(self, noise=(0.0, 0.0)) -> Measurement:
+        """Sensor readings now; ``noise`` (m) is added to the tip and base positions before
+        quantisation."""
         x = self.x
         ib, iv = len(x) - 2, len(x) - 1
-        tip = self._quant(self.tip_row @ x)
-        base = self._quant(x[ib])
+        tip = self._quant(self.tip_row @ x + noise[0])
+        base = self._quant(x[ib] + noise[1])
         w = tip - base
         w_rate = v_base = 0.0
         if self.exact:
