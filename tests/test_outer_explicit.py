@@ -22,13 +22,18 @@ def setup(hiwin):
 
 
 def _queries(planner, law, rng, count):
+    """Rows (x_r, p_ed): half along minimum-time moves, half uniform in the box."""
     g = planner.grid
     out = []
     while len(out) < count // 2:
         a, b = rng.uniform(g.lower[2], g.upper[2], 2)
         plan = planner.solve(g.rest_state(a), b)
         out += [np.r_[x, b] for x in plan.x[:-1]]
-    out += list(rng.uniform(law.lower, law.upper, (count - len(out), law.parameters)))
+    while len(out) < count:
+        q = rng.uniform(law.lower, law.upper)
+        b = rng.uniform(g.lower[2], g.upper[2])
+        q[2] += b
+        out.append(np.r_[q, b])
     return np.array(out[:count])
 
 
@@ -43,7 +48,10 @@ def test_regions_are_exact_at_their_chebyshev_points(setup):
         res = linprog(np.r_[np.zeros(p), -1.0], A_ub=np.hstack([r.A, nb[:, None]]), b_ub=r.b,
                       bounds=list(zip(law.lower, law.upper)) + [(0, None)], method="highs")
         theta = res.x[:p]
-        plan = planner.solve(theta[:-1], theta[-1], guess=r.horizon)
+        target = float(np.clip(0.2, law.base_lower - r.base_lo, law.base_upper - r.base_hi))
+        x = theta.copy()
+        x[2] += target
+        plan = planner.solve(x, target, guess=r.horizon)
         if plan.steps == r.horizon:            # the region's horizon is the minimum here
             assert abs(plan.u[0] - (r.f @ theta + r.g)) < 1e-6
 
@@ -56,9 +64,9 @@ def test_c_point_location_agrees_with_online_planner(setup):
     c = runtime.PwaLaw(law.flat())
     located = outside = agree = same_time = 0
     for theta in Q:
-        u, region, status = c.evaluate(theta)
+        u, region, status = c.evaluate(theta[:-1], theta[-1])
         assert np.isfinite(u)
-        u_py, region_py = law.evaluate(theta)
+        u_py, region_py = law.evaluate(theta[:-1], theta[-1])
         assert region == region_py and (region < 0 or abs(u - u_py) <= 1e-12 * (1 + abs(u)))
         if region < 0:
             assert status == 8
@@ -84,9 +92,9 @@ def test_c_point_location_agrees_with_online_planner(setup):
 def test_nonfinite_and_outside_box(setup):
     _, law = setup
     c = runtime.PwaLaw(law.flat())
-    u, region, status = c.evaluate(np.full(law.parameters, np.nan))
+    u, region, status = c.evaluate(np.full(law.parameters, np.nan), 0.2)
     assert (u, region, status) == (0.0, -1, 2)
-    u, region, status = c.evaluate(law.upper + 1)
+    u, region, status = c.evaluate(law.upper + 1, 0.0)
     assert (u, region, status) == (0.0, -1, 8)
 
 
@@ -97,7 +105,7 @@ def test_save_load_round_trip_and_version(setup, tmp_path):
     assert len(again.regions) == len(law.regions) and again.storage_bytes() == law.storage_bytes()
     rng = np.random.default_rng(1)
     for theta in rng.uniform(law.lower, law.upper, (200, law.parameters)):
-        assert again.evaluate(theta) == law.evaluate(theta)
+        assert again.evaluate(theta, 0.2) == law.evaluate(theta, 0.2)
     bad = tmp_path / "bad.npz"
     np.savez(bad, meta=np.frombuffer(json.dumps({"format_version": 99}).encode(), np.uint8))
     with pytest.raises(ValueError, match="format_version = 99"):
@@ -133,7 +141,7 @@ def test_cli_explicit(tmp_path):
     r = subprocess.run(cli + ["explicit", "info", str(out), "--json"], capture_output=True,
                        text=True, timeout=60)
     d = json.loads(r.stdout)
-    assert {"regions", "bytes", "parameters", "build_time_s"} <= set(d) and d["parameters"] == 5
+    assert {"regions", "bytes", "parameters", "build_time_s"} <= set(d) and d["parameters"] == 4
     r = subprocess.run(cli + ["explicit", "info", str(tmp_path / "none.npz")], capture_output=True,
                        text=True, timeout=60)
     assert r.returncode == 2 and "not an explicit-law file" in r.stderr

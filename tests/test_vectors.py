@@ -79,15 +79,19 @@ def test_pwa_vectors_match_python_locator():
                       horizon=int(arrays["horizon"][i]), active=()) for i in range(len(rs) - 1)]
     tree = {k: arrays[k].astype(int) for k in ("node_dim", "node_left", "node_right", "leaf_items")}
     tree["node_split"] = arrays["node_split"]
+    regions = [Region(A=r.A, b=r.b, f=r.f, g=r.g, horizon=r.horizon, active=(),
+                      base_lo=float(arrays["base_lo"][i]), base_hi=float(arrays["base_hi"][i]))
+               for i, r in enumerate(regions)]
     law = ExplicitLaw(regions=regions, lower=arrays["lower"], upper=arrays["upper"],
-                      sample_period=0.02, budget=0.0, tree=tree)
-    rows = v[pos:].reshape(nq, p + 3)
+                      sample_period=0.02, budget=0.0, base_lower=arrays["base_limits"][0],
+                      base_upper=arrays["base_limits"][1], tree=tree)
+    rows = v[pos:].reshape(nq, p + 4)
     inside = 0
     for row in rows:
-        u, region = law.evaluate(row[:p])
-        assert region == int(row[p + 1]) and abs(u - row[p]) <= 1e-12 * (1 + abs(u))
+        u, region = law.evaluate(row[:p], row[p])
+        assert region == int(row[p + 2]) and abs(u - row[p + 1]) <= 1e-12 * (1 + abs(u))
         inside += region >= 0
-    assert inside > 10 and (rows[:, p + 1] < 0).sum() > 10
+    assert inside > 10 and (rows[:, p + 2] < 0).sum() > 10
 
 
 def test_sim_vectors_are_fresh():

@@ -78,7 +78,8 @@ int main(int argc, char **argv)
         for (rep = 0; rep < 200; ++rep) {
             for (q = 0; q < nq; ++q) {
                 double t0 = now_ns();
-                flexbeam_pwa_evaluate(&law, w + pos + q * (pp + 3), &uu, &ireg);
+                const double *c = w + pos + q * (pp + 4);
+                flexbeam_pwa_reference_input(&law, c, c[pp], &uu, &ireg);
                 times[total++] = now_ns() - t0;
                 sink += uu;
             }

@@ -132,6 +132,11 @@ typedef struct {
     const int *node_left;      /**< Left child, or first leaf item. */
     const int *node_right;     /**< Right child, or end of leaf items. */
     const int *leaf_items;     /**< Region indices of the leaves. */
+    const double *base_lo;     /**< Per region: lowest p_b - p_ed along its plans. */
+    const double *base_hi;     /**< Per region: highest p_b - p_ed along its plans. */
+    double base_lower;         /**< Base-position limits of X' for the target check. */
+    double base_upper;
+    int base_index;            /**< Index of p_b in the state (the translated coordinate). */
     double tolerance;          /**< Containment tolerance on A theta <= b (rows have unit norm). */
 } flexbeam_pwa;
 
@@ -145,6 +150,16 @@ typedef struct {
  *         outside the box), or ::FLEXBEAM_NONFINITE_INPUT.
  */
 int flexbeam_pwa_evaluate(const flexbeam_pwa *law, const double *theta, double *u, int *region);
+
+/**
+ * @brief The explicit law (31) for a reference state and a target: u_r = f(x_r, p_ed).
+ *
+ * Forms theta = x_r - p_ed e_{base_index}, locates it, and accepts the region only if its plans
+ * keep the base inside [base_lower, base_upper] for this target.
+ * @return As ::flexbeam_pwa_evaluate.
+ */
+int flexbeam_pwa_reference_input(const flexbeam_pwa *law, const double *x_r, double target,
+                                 double *u, int *region);
 
 /**
  * @brief The simulator's fast loop: truth plant, sensors and reference at the inner rate.

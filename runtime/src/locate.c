@@ -53,3 +53,30 @@ int flexbeam_pwa_evaluate(const flexbeam_pwa *law, const double *theta, double *
     }
     return FLEXBEAM_OUTSIDE_PARTITION;
 }
+
+int flexbeam_pwa_reference_input(const flexbeam_pwa *law, const double *x_r, double target,
+                                 double *u, int *region)
+{
+    double theta[FLEXBEAM_MAX_STATES];
+    int j, status, p = law->n_params;
+    *u = 0.0;
+    *region = -1;
+    if (p < 1 || p > FLEXBEAM_MAX_STATES || law->base_index < 0 || law->base_index >= p) {
+        return FLEXBEAM_BAD_SIZE;
+    }
+    if (!isfinite(target)) {
+        return FLEXBEAM_NONFINITE_INPUT;
+    }
+    for (j = 0; j < p; ++j) {
+        theta[j] = x_r[j];
+    }
+    theta[law->base_index] -= target;
+    status = flexbeam_pwa_evaluate(law, theta, u, region);
+    if (status == FLEXBEAM_OK && !(law->base_lower <= target + law->base_lo[*region] &&
+                                   target + law->base_hi[*region] <= law->base_upper)) {
+        *u = 0.0;
+        *region = -1;
+        return FLEXBEAM_OUTSIDE_PARTITION;
+    }
+    return status;
+}

@@ -80,7 +80,7 @@ static long load_inner_params(const double *v, flexbeam_inner_params *p)
  * which the caller frees); returns the index of the first query. */
 static long load_pwa(const double *v, flexbeam_pwa *law, int *ints[6])
 {
-    const double *dbls[7];
+    const double *dbls[10];
     long pos = 3, len, i;
     int k;
     law->n_params = (int)v[0];
@@ -92,7 +92,7 @@ static long load_pwa(const double *v, flexbeam_pwa *law, int *ints[6])
         pos += len;
         if (k == 0) law->n_regions = (int)len - 1;
     }
-    for (k = 0; k < 7; ++k) {
+    for (k = 0; k < 10; ++k) {
         len = (long)v[pos++];
         dbls[k] = v + pos;
         pos += len;
@@ -110,6 +110,11 @@ static long load_pwa(const double *v, flexbeam_pwa *law, int *ints[6])
     law->lower = dbls[4];
     law->upper = dbls[5];
     law->node_split = dbls[6];
+    law->base_lo = dbls[7];
+    law->base_hi = dbls[8];
+    law->base_lower = dbls[9][0];
+    law->base_upper = dbls[9][1];
+    law->base_index = 2;
     return pos;
 }
 

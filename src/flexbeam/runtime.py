@@ -104,6 +104,10 @@ class PwaStruct(ctypes.Structure):
                 ("node_left", ctypes.POINTER(ctypes.c_int)),
                 ("node_right", ctypes.POINTER(ctypes.c_int)),
                 ("leaf_items", ctypes.POINTER(ctypes.c_int)),
+                ("base_lo", ctypes.POINTER(ctypes.c_double)),
+                ("base_hi", ctypes.POINTER(ctypes.c_double)),
+                ("base_lower", ctypes.c_double), ("base_upper", ctypes.c_double),
+                ("base_index", ctypes.c_int),
                 ("tolerance", ctypes.c_double)]
 
 
@@ -169,6 +173,9 @@ def _declare(lib: ctypes.CDLL) -> None:
     lib.flexbeam_inner_step.restype = ctypes.c_int
     lib.flexbeam_pwa_evaluate.argtypes = [ctypes.POINTER(PwaStruct), _dp, _dp, _ip]
     lib.flexbeam_pwa_evaluate.restype = ctypes.c_int
+    lib.flexbeam_pwa_reference_input.argtypes = [ctypes.POINTER(PwaStruct), _dp, ctypes.c_double,
+                                                 _dp, _ip]
+    lib.flexbeam_pwa_reference_input.restype = ctypes.c_int
     # the three arrays go as raw addresses (c_void_p): cheaper per call than pointer casts
     lib.flexbeam_sim_run.argtypes = [ctypes.POINTER(SimParams), ctypes.POINTER(InnerParams),
                                      ctypes.POINTER(InnerState), ctypes.POINTER(SimState),
@@ -304,7 +311,8 @@ class PwaLaw:
     """
 
     _INT = ("row_start", "horizon", "node_dim", "node_left", "node_right", "leaf_items")
-    _DBL = ("A_rows", "b", "gain", "offset", "lower", "upper", "node_split")
+    _DBL = ("A_rows", "b", "gain", "offset", "lower", "upper", "node_split", "base_lo",
+            "base_hi")
 
     def __init__(self, flat: dict, tolerance: float = 1e-9):
         self._lib = load_library()
@@ -321,17 +329,20 @@ class PwaLaw:
         c.n_params = int(len(flat["lower"]))
         c.n_regions = int(len(flat["row_start"]) - 1)
         c.tolerance = float(tolerance)
+        c.base_lower, c.base_upper = (float(v) for v in flat["base_limits"])
+        c.base_index = int(flat.get("base_index", 2))
         self._c = c
         self._theta = np.zeros(c.n_params)
         self._u = ctypes.c_double()
         self._region = ctypes.c_int()
 
-    def evaluate(self, theta) -> tuple[float, int, int]:
-        """``(u_r, region, status)``; region -1 and status 8 outside the partition."""
-        self._theta[:] = theta
-        status = self._lib.flexbeam_pwa_evaluate(ctypes.byref(self._c),
-                                                 self._theta.ctypes.data_as(_dp),
-                                                 ctypes.byref(self._u), ctypes.byref(self._region))
+    def evaluate(self, x_r, target: float) -> tuple[float, int, int]:
+        """(31): ``(u_r, region, status)`` for the reference state and the target; region -1
+        and status 8 outside the partition."""
+        self._theta[:] = x_r
+        status = self._lib.flexbeam_pwa_reference_input(
+            ctypes.byref(self._c), self._theta.ctypes.data_as(_dp), float(target),
+            ctypes.byref(self._u), ctypes.byref(self._region))
         return self._u.value, self._region.value, status
 
 

@@ -136,14 +136,15 @@ def write_all(folder: str | Path) -> list[Path]:
 
 
 PWA_INT_KEYS = ("row_start", "horizon", "node_dim", "node_left", "node_right", "leaf_items")
-PWA_DBL_KEYS = ("A_rows", "b", "gain", "offset", "lower", "upper", "node_split")
+PWA_DBL_KEYS = ("A_rows", "b", "gain", "offset", "lower", "upper", "node_split", "base_lo",
+                "base_hi", "base_limits")
 
 
 def pwa_vectors(seed: int = 4) -> np.ndarray:
     """A small explicit law of :data:`REFERENCE_RIG` (T = 20 ms) and queries with the Python
     locator's answers ``(u, region, status)``. Layout: ``[p, tolerance, queries]``, then for each
     array of :data:`PWA_INT_KEYS` + :data:`PWA_DBL_KEYS` its length and values, then per query
-    ``theta (p), u, region, status``."""
+    ``x_r (p), target, u, region, status``."""
     from .config import parse_config
     from .outer.explicit import _TOL, build_explicit_law
     from .outer.setup import planner_for
@@ -159,14 +160,18 @@ def pwa_vectors(seed: int = 4) -> np.ndarray:
         a, b = rng.uniform(g.lower[2], g.upper[2], 2)
         plan = planner.solve(g.rest_state(a), b)
         queries += [np.r_[x, b] for x in plan.x[:-1]]
-    queries += list(rng.uniform(law.lower, law.upper, (100, law.parameters)))
-    queries.append(law.upper + 1.0)
+    for _ in range(100):
+        q = rng.uniform(law.lower, law.upper)
+        b = rng.uniform(g.lower[2], g.upper[2])
+        q[2] += b
+        queries.append(np.r_[q, b])
+    queries.append(np.r_[law.upper + 1.0, 0.2])
     out = [float(law.parameters), _TOL, float(len(queries))]
     for k in PWA_INT_KEYS + PWA_DBL_KEYS:
         v = np.asarray(flat[k], dtype=float).ravel()
         out += [float(v.size)] + list(v)
     for q in queries:
-        u, region = law.evaluate(q)
+        u, region = law.evaluate(q[:-1], q[-1])
         out += list(q) + [u, float(region), 0.0 if region >= 0 else 8.0]
     return np.array(out)
 

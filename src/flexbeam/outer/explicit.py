@@ -19,16 +19,30 @@ FORMAT_VERSION = 1
 
 _TOL = 1e-9
 
+#: Index of the base position in the state (and in the parameter): the translated coordinate.
+BASE_INDEX = 2
+
+#: Base-position bounds of the relaxed problem (the limits are checked per region instead).
+_FREE = 1e6
+
 
 @dataclass(frozen=True)
 class Region:
     r"""One critical region of the horizon-``N`` multi-parametric QP.
 
-    With the parameter :math:`\theta = (x_r, p_{ed})` (the reference state and the target of
-    (29)), on the polytope :math:`\{\theta : A\theta \le b\}` the optimal active set is
-    ``active`` and the first input of the least-effort ``N``-step plan is affine:
+    The parameter is the reference state relative to the target,
+    :math:`\theta = x_r - p_{ed}e_{p_b}` (A has no :math:`p_b` column, so (29) depends on
+    :math:`p_b` and :math:`p_{ed}` only through :math:`p_b - p_{ed}`, except for the base-position
+    limits). On the polytope :math:`\{\theta : A\theta \le b\}` the optimal active set of
+    the problem without base-position rows is ``active`` and the first input of the
+    least-effort ``N``-step plan is affine:
 
     .. math:: u_r^*(\theta) = f^T\theta + g
+
+    Over the region, the plan's base position relative to the target stays within
+    ``[base_lo, base_hi]`` (from the region's vertices: it is affine in :math:`\theta`), so the
+    region's plan respects the base-position limits of X' for every target with
+    :math:`p_{min} \le p_{ed} + \text{base\_lo}` and :math:`p_{ed} + \text{base\_hi} \le p_{max}`.
 
     Attributes
     ----------
@@ -42,6 +56,8 @@ class Region:
         ``N``: the number of steps of the plan (its minimum time is ``N T``).
     active : tuple of int
         Indices of the active inequality rows (for identification).
+    base_lo, base_hi : float
+        Range of :math:`p_b - p_{ed}` along the region's plans.
     """
 
     A: np.ndarray
@@ -52,6 +68,8 @@ class Region:
     active: tuple[int, ...]
     box_lo: np.ndarray | None = None
     box_hi: np.ndarray | None = None
+    base_lo: float = -np.inf
+    base_hi: float = np.inf
 
     def contains(self, theta, tol: float = _TOL) -> bool:
         return bool(np.all(self.A @ theta <= self.b + tol))
@@ -59,7 +77,8 @@ class Region:
 
 @dataclass
 class ExplicitLaw:
-    r"""A piecewise-affine explicit law :math:`u_r = f_i^T\theta + g_i` on regions :math:`i`.
+    r"""A piecewise-affine explicit law :math:`u_r = f_i^T\theta + g_i` on regions :math:`i`,
+    :math:`\theta = x_r - p_{ed}e_{p_b}` (:class:`Region`).
 
     Point location picks, among the regions containing :math:`\theta`, one of the smallest
     horizon (the minimum-time one); a kd-tree over the regions' bounding boxes narrows the
@@ -69,7 +88,9 @@ class ExplicitLaw:
     ----------
     regions : list of Region
     lower, upper : ndarray
-        The parameter box the law was built on (X' and the target range).
+        The parameter box the law was built on (X' in relative coordinates).
+    base_lower, base_upper : float
+        The base-position limits of X' (tightened by the inter-sample margin).
     sample_period : float
         Grid of the law (= the outer period T).
     budget : float
@@ -84,6 +105,8 @@ class ExplicitLaw:
     upper: np.ndarray
     sample_period: float
     budget: float
+    base_lower: float = -np.inf
+    base_upper: float = np.inf
     build_time_s: float = 0.0
     meta: dict = field(default_factory=dict)
     tree: dict | None = None
@@ -114,6 +137,9 @@ class ExplicitLaw:
             "row_start": starts, "A_rows": A, "b": b,
             "gain": np.array([r.f for r in self.regions]).reshape(-1, p),
             "offset": np.array([r.g for r in self.regions]),
+            "base_lo": np.array([r.base_lo for r in self.regions]),
+            "base_hi": np.array([r.base_hi for r in self.regions]),
+            "base_limits": np.array([self.base_lower, self.base_upper]),
             "horizon": np.array([r.horizon for r in self.regions], dtype=np.int64),
             "lower": self.lower, "upper": self.upper, **self.tree,
         }
@@ -122,7 +148,7 @@ class ExplicitLaw:
         """Bytes of the arrays that an embedded target stores (doubles and 32-bit indices)."""
         f = self.flat()
         doubles = sum(f[k].size for k in ("A_rows", "b", "gain", "offset", "lower", "upper",
-                                          "node_split"))
+                                          "node_split", "base_lo", "base_hi", "base_limits"))
         ints = sum(f[k].size for k in ("row_start", "horizon", "node_dim", "node_left",
                                        "node_right", "leaf_items"))
         return int(8 * doubles + 4 * ints)
@@ -161,17 +187,28 @@ class ExplicitLaw:
         rs = d["row_start"]
         regions = [Region(A=d["A_rows"][rs[i]:rs[i + 1]], b=d["b"][rs[i]:rs[i + 1]],
                           f=d["gain"][i], g=float(d["offset"][i]), horizon=int(d["horizon"][i]),
-                          active=tuple(meta["actives"][i])) for i in range(len(rs) - 1)]
+                          active=tuple(meta["actives"][i]), base_lo=float(d["base_lo"][i]),
+                          base_hi=float(d["base_hi"][i])) for i in range(len(rs) - 1)]
         tree = {k: d[k] for k in ("node_dim", "node_split", "node_left", "node_right",
                                   "leaf_items")}
         law = cls(regions=regions, lower=d["lower"], upper=d["upper"],
                   sample_period=meta["sample_period"], budget=meta["budget"],
+                  base_lower=float(d["base_limits"][0]), base_upper=float(d["base_limits"][1]),
                   build_time_s=meta["build_time_s"], meta=meta, tree=tree)
         return law
 
-    def evaluate(self, theta) -> tuple[float, int]:
-        """Python point location: ``(u_r, region)``; region -1 when outside the partition."""
-        return locate_python(self, np.asarray(theta, dtype=float))
+    def evaluate(self, x_r, target: float) -> tuple[float, int]:
+        """(31): ``(u_r, region)`` for the reference state ``x_r`` and target ``p_ed``;
+        region -1 outside the partition or where the region's plan would leave the
+        base-position limits for this target."""
+        theta = np.array(x_r, dtype=float)
+        theta[BASE_INDEX] -= target
+        u, i = locate_python(self, theta)
+        if i >= 0:
+            r = self.regions[i]
+            if not (self.base_lower <= target + r.base_lo and target + r.base_hi <= self.base_upper):
+                return 0.0, -1
+        return u, i
 
 
 # -------------------------------------------------------------------------------- tree
@@ -257,30 +294,25 @@ def locate_python(law: ExplicitLaw, theta: np.ndarray) -> tuple[float, int]:
 
 # ------------------------------------------------------------------------------ builder
 def _parametric_rows(planner: TimeOptimalPlanner, N: int):
-    r"""The horizon-``N`` QP in the parameter :math:`\theta = (x_0, p)`:
-    ``G u <= w + S theta`` (outputs at sub-steps, then the input bounds) and
-    ``E u = F theta`` (terminal state)."""
+    r"""The horizon-``N`` QP in the parameter :math:`\theta = x_0 - p e_{p_b}` without the
+    base-position rows: ``G u <= w + S theta`` (outputs at sub-steps, then the input bounds),
+    ``E u = F theta`` (terminal state 0), and the base-position rows ``Rb u + Ob theta``."""
     g = planner.grid
-    n = g.n
     c = planner._condensed(N)
     r = N * c.rows_per_step
+    p_out = g.H.shape[0]
+    keep = (np.arange(r) % p_out) != BASE_INDEX
     R, O = c.R[:r, :N], c.O[:r]
-    lo, hi = c.lower[:r], c.upper[:r]
-    p = n + 1
-    # R u + O x0 <= hi ;  -R u - O x0 <= -lo
-    G = np.vstack([R, -R, np.eye(N), -np.eye(N)])
+    lo, hi, sc = c.lower[:r][keep], c.upper[:r][keep], c.row_scale[:r][keep]
+    Rk, Ok = R[keep], O[keep]
+    G = np.vstack([Rk, -Rk, np.eye(N), -np.eye(N)])
     w = np.r_[hi, -lo, np.full(2 * N, g.budget)]
-    S = np.zeros((len(w), p))
-    S[:r, :n] = -O
-    S[r:2 * r, :n] = O
-    # terminal: Gam u = xd(p) - Phi x0, xd(p) = p e_{n-2}
+    S = np.vstack([-Ok, Ok, np.zeros((2 * N, g.n))])
     E = c.Gam[N][:, :N]
-    F = np.zeros((n, p))
-    F[:, :n] = -c.Phi[N]
-    F[n - 2, n] = 1.0
+    F = -c.Phi[N]
     # scale: output rows by their half-widths, input rows by the budget (slack is relative)
-    sc = np.r_[c.row_scale[:r], c.row_scale[:r], np.full(2 * N, 1.0 / g.budget)]
-    return G * sc[:, None], w * sc, S * sc[:, None], E, F
+    scale = np.r_[sc, sc, np.full(2 * N, 1.0 / g.budget)]
+    return G * scale[:, None], w * scale, S * scale[:, None], E, F, R[~keep], O[~keep]
 
 
 def _critical_region(G, w, S, E, F, active, lower, upper):
@@ -313,7 +345,7 @@ def _critical_region(G, w, S, E, F, active, lower, upper):
     pruned = _prune(A, b, lower, upper)
     if pruned is None:
         return None
-    return (U[0, 1:].copy(), float(U[0, 0])) + pruned
+    return (U[0, 1:].copy(), float(U[0, 0])) + pruned + (U,)
 
 
 def _prune(A, b, lower, upper):
@@ -328,7 +360,8 @@ def _prune(A, b, lower, upper):
     keep = box_max > b + 1e-12
     A, b = A[keep], b[keep]
     if len(b) == 0:
-        return np.zeros((0, len(lower))), np.zeros(0), lower.copy(), upper.copy()
+        return (np.zeros((0, len(lower))), np.zeros(0), lower.copy(), upper.copy(),
+                _box_vertices(lower, upper))
     # interior point (Chebyshev centre of region and box); empty or flat regions are dropped
     p = len(lower)
     scale = upper - lower
@@ -340,6 +373,10 @@ def _prune(A, b, lower, upper):
     if cheb.status != 0 or -cheb.fun < 1e-9 * np.min(scale):
         return None
     return _nonredundant(A, b, cheb.x[:-1], lower, upper)
+
+
+def _box_vertices(lower, upper):
+    return np.array(np.meshgrid(*zip(lower, upper))).reshape(len(lower), -1).T
 
 
 def _nonredundant(A, b, centre, lower, upper):
@@ -358,7 +395,7 @@ def _nonredundant(A, b, centre, lower, upper):
     try:
         hull = ConvexHull(q)
     except (QhullError, ValueError):
-        return A, b, lower.copy(), upper.copy()
+        return A, b, lower.copy(), upper.copy(), None
     keep = np.zeros(len(allb), dtype=bool)
     keep[hull.vertices] = True
     keep = keep[:len(b)]
@@ -367,7 +404,7 @@ def _nonredundant(A, b, centre, lower, upper):
     verts = centre - eq[:, :-1] / eq[:, -1:]
     lo = np.maximum(verts.min(axis=0) - 1e-9 * (upper - lower), lower)
     hi = np.minimum(verts.max(axis=0) + 1e-9 * (upper - lower), upper)
-    return A[keep], b[keep], lo, hi
+    return A[keep], b[keep], lo, hi, verts
 
 
 def build_explicit_law(planner: TimeOptimalPlanner, *, samples: int = 2000, seed: int = 0,
@@ -407,12 +444,21 @@ def build_explicit_law(planner: TimeOptimalPlanner, *, samples: int = 2000, seed
     if H.shape[0] != H.shape[1]:
         raise ValueError(f"the explicit law needs a one-mode reference model (the four "
                          f"constrained outputs fix the state); this one has {n} states")
-    # parameter box: the state box implied by X' (for l = 1, H is invertible) and the target
-    Hinv = np.linalg.pinv(H)
-    corners = np.array(np.meshgrid(*[[lo, hi] for lo, hi in zip(g.lower, g.upper)])).reshape(len(H), -1).T
-    xs = corners @ Hinv.T
-    lower = np.r_[xs.min(axis=0), g.lower[2]]
-    upper = np.r_[xs.max(axis=0), g.upper[2]]
+    # the relaxed planner: the same problem without base-position limits (checked per region)
+    from dataclasses import replace as _replace
+
+    lo_free, hi_free = g.lower.copy(), g.upper.copy()
+    lo_free[BASE_INDEX], hi_free[BASE_INDEX] = -_FREE, _FREE
+    relaxed = TimeOptimalPlanner(_replace(g, lower=lo_free, upper=hi_free), planner.max_horizon,
+                                 force_constant=planner._k, viscous_friction=planner._b,
+                                 solver=planner.solver)
+    # parameter box: the state box implied by X' (H is invertible for one mode), relative p_b
+    Hinv = np.linalg.inv(H)
+    span = g.upper[BASE_INDEX] - g.lower[BASE_INDEX]
+    box_lo, box_hi = g.lower.copy(), g.upper.copy()
+    box_lo[BASE_INDEX], box_hi[BASE_INDEX] = -span, span
+    xs = _box_vertices(box_lo, box_hi) @ Hinv.T
+    lower, upper = xs.min(axis=0), xs.max(axis=0)
 
     thetas = []
     pairs = [(a, b_) for a in moves_between for b_ in moves_between if a != b_]
@@ -420,10 +466,8 @@ def build_explicit_law(planner: TimeOptimalPlanner, *, samples: int = 2000, seed
     for a, b_ in pairs:
         plan = planner.solve(g.rest_state(a), b_)
         if plan.feasible:
-            thetas += [np.r_[x, b_] for x in plan.x[:-1]]
-    for _ in range(samples):
-        y = rng.uniform(g.lower, g.upper)
-        thetas.append(np.r_[Hinv @ y, rng.uniform(g.lower[2], g.upper[2])])
+            thetas += [x - b_ * np.eye(n)[BASE_INDEX] for x in plan.x[:-1]]
+    thetas += list(rng.uniform(box_lo, box_hi, (samples, n)) @ Hinv.T)
     rng.shuffle(thetas)
 
     regions: list[Region] = []
@@ -432,9 +476,8 @@ def build_explicit_law(planner: TimeOptimalPlanner, *, samples: int = 2000, seed
     stats = {"samples": len(thetas), "infeasible": 0, "covered": 0, "degenerate": 0}
     bar = tqdm(thetas, desc="explicit law", unit="sample", disable=not progress, leave=False)
     for theta in bar:
-        x0, p = theta[:n], theta[n]
         known = [r.horizon for r in regions if r.contains(theta)]
-        plan = planner.solve(x0, p, guess=min(known) if known else None)
+        plan = relaxed.solve(theta, 0.0, guess=min(known) if known else None)
         if not plan.feasible or plan.steps == 0:
             stats["infeasible"] += 1
             continue
@@ -443,8 +486,8 @@ def build_explicit_law(planner: TimeOptimalPlanner, *, samples: int = 2000, seed
             stats["covered"] += 1
             continue
         if N not in rows_cache:
-            rows_cache[N] = _parametric_rows(planner, N)
-        G, w, S, E, F = rows_cache[N]
+            rows_cache[N] = _parametric_rows(relaxed, N)
+        G, w, S, E, F, Rb, Ob = rows_cache[N]
         active = _active_set(G, w + S @ theta, E, F @ theta)
         if active is None:
             stats["degenerate"] += 1
@@ -454,19 +497,24 @@ def build_explicit_law(planner: TimeOptimalPlanner, *, samples: int = 2000, seed
             stats["covered"] += 1
             continue
         res = _critical_region(G, w, S, E, F, list(active), lower, upper)
-        if res is None or not np.all(res[2] @ theta <= res[3] + 1e-7):
+        if res is None or res[6] is None or not np.all(res[2] @ theta <= res[3] + 1e-7):
             stats["degenerate"] += 1
             by_key[key] = None
             continue
-        f, g0, A, b, blo, bhi = res
+        f, g0, A, b, blo, bhi, verts, U = res
+        # base position along the plans, relative to the target, at the region's vertices
+        ub = verts @ U[:, 1:].T + U[:, 0]                       # (vertices, N)
+        yb = ub @ Rb.T + verts @ Ob.T                           # (vertices, base rows)
         regions.append(Region(A=A, b=b, f=f, g=g0, horizon=N, active=active, box_lo=blo,
-                              box_hi=bhi))
+                              box_hi=bhi, base_lo=float(min(yb.min(), verts[:, BASE_INDEX].min())),
+                              base_hi=float(max(yb.max(), verts[:, BASE_INDEX].max()))))
         by_key[key] = len(regions) - 1
         bar.set_postfix(regions=len(regions))
     bar.close()
     law = ExplicitLaw(regions=regions, lower=lower, upper=upper, sample_period=g.Ts,
-                      budget=g.budget, build_time_s=time.perf_counter() - t0,
-                      meta=dict(meta or {}, **stats))
+                      budget=g.budget, base_lower=float(g.lower[BASE_INDEX]),
+                      base_upper=float(g.upper[BASE_INDEX]),
+                      build_time_s=time.perf_counter() - t0, meta=dict(meta or {}, **stats))
     law.tree = _build_tree(law)
     return law
 

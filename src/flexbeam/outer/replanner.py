@@ -128,7 +128,7 @@ class Replanner:
         reuse = (plan is not None and plan.target == target and self.law is None
                  and plan.status in (PlanStatus.OPTIMAL, PlanStatus.TAIL, PlanStatus.AT_TARGET))
         if self.law is not None:
-            u_e, region, _ = self.law.evaluate(np.r_[x_next, target])
+            u_e, region, _ = self.law.evaluate(x_next, target)
             at_rest = np.all(np.abs(x_next - self.planner.grid.rest_state(target)) <= 1e-12)
             if region >= 0 or at_rest:
                 self.explicit_hits += region >= 0
