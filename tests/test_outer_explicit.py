@@ -9,7 +9,7 @@ import pytest
 
 from conftest import CONFIGS, slow_scale
 from flexbeam import runtime
-from flexbeam.outer.explicit import ExplicitLaw, build_explicit_law
+from flexbeam.outer.explicit import ExplicitLaw, base_limits_hold, build_explicit_law
 from flexbeam.outer.replanner import Replanner
 from flexbeam.outer.setup import planner_for
 
@@ -48,11 +48,12 @@ def test_regions_are_exact_at_their_chebyshev_points(setup):
         res = linprog(np.r_[np.zeros(p), -1.0], A_ub=np.hstack([r.A, nb[:, None]]), b_ub=r.b,
                       bounds=list(zip(law.lower, law.upper)) + [(0, None)], method="highs")
         theta = res.x[:p]
-        target = float(np.clip(0.2, law.base_lower - r.base_lo, law.base_upper - r.base_hi))
+        target = 0.2
         x = theta.copy()
         x[2] += target
         plan = planner.solve(x, target, guess=r.horizon)
-        if plan.steps == r.horizon:            # the region's horizon is the minimum here
+        ok = base_limits_hold(r, x[2], target, law.base_lower, law.base_upper)
+        if ok and plan.steps == r.horizon:     # the region's horizon is the minimum here
             assert abs(plan.u[0] - (r.f @ theta + r.g)) < 1e-6
 
 

@@ -80,7 +80,8 @@ def test_pwa_vectors_match_python_locator():
     tree = {k: arrays[k].astype(int) for k in ("node_dim", "node_left", "node_right", "leaf_items")}
     tree["node_split"] = arrays["node_split"]
     regions = [Region(A=r.A, b=r.b, f=r.f, g=r.g, horizon=r.horizon, active=(),
-                      base_lo=float(arrays["base_lo"][i]), base_hi=float(arrays["base_hi"][i]))
+                      base_lo=float(arrays["base_lo"][i]), base_hi=float(arrays["base_hi"][i]),
+                      travel_lo=float(arrays["travel_lo"][i]), travel_hi=float(arrays["travel_hi"][i]))
                for i, r in enumerate(regions)]
     law = ExplicitLaw(regions=regions, lower=arrays["lower"], upper=arrays["upper"],
                       sample_period=0.02, budget=0.0, base_lower=arrays["base_limits"][0],

@@ -134,6 +134,8 @@ typedef struct {
     const int *leaf_items;     /**< Region indices of the leaves. */
     const double *base_lo;     /**< Per region: lowest p_b - p_ed along its plans. */
     const double *base_hi;     /**< Per region: highest p_b - p_ed along its plans. */
+    const double *travel_lo;   /**< Per region: lowest p_b(t) - p_b(0) along its plans. */
+    const double *travel_hi;   /**< Per region: highest p_b(t) - p_b(0) along its plans. */
     double base_lower;         /**< Base-position limits of X' for the target check. */
     double base_upper;
     int base_index;            /**< Index of p_b in the state (the translated coordinate). */
@@ -155,7 +157,8 @@ int flexbeam_pwa_evaluate(const flexbeam_pwa *law, const double *theta, double *
  * @brief The explicit law (31) for a reference state and a target: u_r = f(x_r, p_ed).
  *
  * Forms theta = x_r - p_ed e_{base_index}, locates it, and accepts the region only if its plans
- * keep the base inside [base_lower, base_upper] for this target.
+ * keep the base inside [base_lower, base_upper]: the highest base position is bounded by both
+ * p_ed + base_hi and p_b + travel_hi (the lowest likewise).
  * @return As ::flexbeam_pwa_evaluate.
  */
 int flexbeam_pwa_reference_input(const flexbeam_pwa *law, const double *x_r, double target,

@@ -72,8 +72,14 @@ int flexbeam_pwa_reference_input(const flexbeam_pwa *law, const double *x_r, dou
     }
     theta[law->base_index] -= target;
     status = flexbeam_pwa_evaluate(law, theta, u, region);
-    if (status == FLEXBEAM_OK && !(law->base_lower <= target + law->base_lo[*region] &&
-                                   target + law->base_hi[*region] <= law->base_upper)) {
+    if (status == FLEXBEAM_OK) {
+        double pb = x_r[law->base_index];
+        double hi1 = target + law->base_hi[*region], hi2 = pb + law->travel_hi[*region];
+        double lo1 = target + law->base_lo[*region], lo2 = pb + law->travel_lo[*region];
+        double hi = hi1 < hi2 ? hi1 : hi2, lo = lo1 > lo2 ? lo1 : lo2;
+        if (law->base_lower <= lo && hi <= law->base_upper) {
+            return status;
+        }
         *u = 0.0;
         *region = -1;
         return FLEXBEAM_OUTSIDE_PARTITION;

@@ -80,7 +80,7 @@ static long load_inner_params(const double *v, flexbeam_inner_params *p)
  * which the caller frees); returns the index of the first query. */
 static long load_pwa(const double *v, flexbeam_pwa *law, int *ints[6])
 {
-    const double *dbls[10];
+    const double *dbls[12];
     long pos = 3, len, i;
     int k;
     law->n_params = (int)v[0];
@@ -92,7 +92,7 @@ static long load_pwa(const double *v, flexbeam_pwa *law, int *ints[6])
         pos += len;
         if (k == 0) law->n_regions = (int)len - 1;
     }
-    for (k = 0; k < 10; ++k) {
+    for (k = 0; k < 12; ++k) {
         len = (long)v[pos++];
         dbls[k] = v + pos;
         pos += len;
@@ -112,8 +112,10 @@ static long load_pwa(const double *v, flexbeam_pwa *law, int *ints[6])
     law->node_split = dbls[6];
     law->base_lo = dbls[7];
     law->base_hi = dbls[8];
-    law->base_lower = dbls[9][0];
-    law->base_upper = dbls[9][1];
+    law->travel_lo = dbls[9];
+    law->travel_hi = dbls[10];
+    law->base_lower = dbls[11][0];
+    law->base_upper = dbls[11][1];
     law->base_index = 2;
     return pos;
 }

@@ -106,6 +106,8 @@ class PwaStruct(ctypes.Structure):
                 ("leaf_items", ctypes.POINTER(ctypes.c_int)),
                 ("base_lo", ctypes.POINTER(ctypes.c_double)),
                 ("base_hi", ctypes.POINTER(ctypes.c_double)),
+                ("travel_lo", ctypes.POINTER(ctypes.c_double)),
+                ("travel_hi", ctypes.POINTER(ctypes.c_double)),
                 ("base_lower", ctypes.c_double), ("base_upper", ctypes.c_double),
                 ("base_index", ctypes.c_int),
                 ("tolerance", ctypes.c_double)]
@@ -312,7 +314,7 @@ class PwaLaw:
 
     _INT = ("row_start", "horizon", "node_dim", "node_left", "node_right", "leaf_items")
     _DBL = ("A_rows", "b", "gain", "offset", "lower", "upper", "node_split", "base_lo",
-            "base_hi")
+            "base_hi", "travel_lo", "travel_hi")
 
     def __init__(self, flat: dict, tolerance: float = 1e-9):
         self._lib = load_library()

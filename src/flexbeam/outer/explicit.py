@@ -58,6 +58,9 @@ class Region:
         Indices of the active inequality rows (for identification).
     base_lo, base_hi : float
         Range of :math:`p_b - p_{ed}` along the region's plans.
+    travel_lo, travel_hi : float
+        Range of :math:`p_b(t) - p_b(0)` along the region's plans (a second bound, tighter for
+        states far from the target: the limits hold if either bound says so).
     """
 
     A: np.ndarray
@@ -70,6 +73,8 @@ class Region:
     box_hi: np.ndarray | None = None
     base_lo: float = -np.inf
     base_hi: float = np.inf
+    travel_lo: float = -np.inf
+    travel_hi: float = np.inf
 
     def contains(self, theta, tol: float = _TOL) -> bool:
         return bool(np.all(self.A @ theta <= self.b + tol))
@@ -139,6 +144,8 @@ class ExplicitLaw:
             "offset": np.array([r.g for r in self.regions]),
             "base_lo": np.array([r.base_lo for r in self.regions]),
             "base_hi": np.array([r.base_hi for r in self.regions]),
+            "travel_lo": np.array([r.travel_lo for r in self.regions]),
+            "travel_hi": np.array([r.travel_hi for r in self.regions]),
             "base_limits": np.array([self.base_lower, self.base_upper]),
             "horizon": np.array([r.horizon for r in self.regions], dtype=np.int64),
             "lower": self.lower, "upper": self.upper, **self.tree,
@@ -148,7 +155,8 @@ class ExplicitLaw:
         """Bytes of the arrays that an embedded target stores (doubles and 32-bit indices)."""
         f = self.flat()
         doubles = sum(f[k].size for k in ("A_rows", "b", "gain", "offset", "lower", "upper",
-                                          "node_split", "base_lo", "base_hi", "base_limits"))
+                                          "node_split", "base_lo", "base_hi", "travel_lo",
+                                          "travel_hi", "base_limits"))
         ints = sum(f[k].size for k in ("row_start", "horizon", "node_dim", "node_left",
                                        "node_right", "leaf_items"))
         return int(8 * doubles + 4 * ints)
@@ -188,7 +196,8 @@ class ExplicitLaw:
         regions = [Region(A=d["A_rows"][rs[i]:rs[i + 1]], b=d["b"][rs[i]:rs[i + 1]],
                           f=d["gain"][i], g=float(d["offset"][i]), horizon=int(d["horizon"][i]),
                           active=tuple(meta["actives"][i]), base_lo=float(d["base_lo"][i]),
-                          base_hi=float(d["base_hi"][i])) for i in range(len(rs) - 1)]
+                          base_hi=float(d["base_hi"][i]), travel_lo=float(d["travel_lo"][i]),
+                          travel_hi=float(d["travel_hi"][i])) for i in range(len(rs) - 1)]
         tree = {k: d[k] for k in ("node_dim", "node_split", "node_left", "node_right",
                                   "leaf_items")}
         law = cls(regions=regions, lower=d["lower"], upper=d["upper"],
@@ -204,11 +213,19 @@ class ExplicitLaw:
         theta = np.array(x_r, dtype=float)
         theta[BASE_INDEX] -= target
         u, i = locate_python(self, theta)
-        if i >= 0:
-            r = self.regions[i]
-            if not (self.base_lower <= target + r.base_lo and target + r.base_hi <= self.base_upper):
-                return 0.0, -1
+        if i >= 0 and not base_limits_hold(self.regions[i], float(x_r[BASE_INDEX]), target,
+                                           self.base_lower, self.base_upper):
+            return 0.0, -1
         return u, i
+
+
+def base_limits_hold(r: Region, p_b: float, target: float, lower: float, upper: float) -> bool:
+    """Whether the region's plan from ``p_b`` to ``target`` keeps the base in [lower, upper]:
+    the highest (lowest) base position is at most (least) both ``target + base_hi`` and
+    ``p_b + travel_hi`` (``target + base_lo``, ``p_b + travel_lo``)."""
+    hi = min(target + r.base_hi, p_b + r.travel_hi)
+    lo = max(target + r.base_lo, p_b + r.travel_lo)
+    return lower <= lo and hi <= upper
 
 
 # -------------------------------------------------------------------------------- tree
@@ -505,9 +522,13 @@ def build_explicit_law(planner: TimeOptimalPlanner, *, samples: int = 2000, seed
         # base position along the plans, relative to the target, at the region's vertices
         ub = verts @ U[:, 1:].T + U[:, 0]                       # (vertices, N)
         yb = ub @ Rb.T + verts @ Ob.T                           # (vertices, base rows)
+        e0 = verts[:, BASE_INDEX]
+        travel = yb - e0[:, None]                                # p_b(t) - p_b(0)
         regions.append(Region(A=A, b=b, f=f, g=g0, horizon=N, active=active, box_lo=blo,
-                              box_hi=bhi, base_lo=float(min(yb.min(), verts[:, BASE_INDEX].min())),
-                              base_hi=float(max(yb.max(), verts[:, BASE_INDEX].max()))))
+                              box_hi=bhi, base_lo=float(min(yb.min(), e0.min())),
+                              base_hi=float(max(yb.max(), e0.max())),
+                              travel_lo=float(min(travel.min(), 0.0)),
+                              travel_hi=float(max(travel.max(), 0.0))))
         by_key[key] = len(regions) - 1
         bar.set_postfix(regions=len(regions))
     bar.close()
