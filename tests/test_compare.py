@@ -90,3 +90,19 @@ def test_cli_compare_report(tmp_path):
     page = (tmp_path / "report.html").read_text()
     assert page.count("data:image/png;base64,") == 4 and "C1 two-loop" in page
     assert (tmp_path / "metrics.csv").read_text().count("\n") == 8
+
+
+def test_profiles_respect_their_limits_and_end_at_rest():
+    from flexbeam.baselines.profiles import chopped_ramp, jerk_limited, trapezoid
+
+    for f, vmax, amax in ((trapezoid(0.0, 0.4, 1.0, 2.0, 14.0), 2.0, 14.0),
+                          (jerk_limited(0.4, 0.0, 0.5, 2.0, 14.0, 500.0), 2.0, 14.0),
+                          (chopped_ramp(0.0, 0.4, 0.0, 0.5), 0.5, 0.0)):
+        t = np.linspace(-1, 3, 4001)
+        pva = np.array([f(x) for x in t])
+        assert np.all(np.abs(pva[:, 1]) <= vmax + 1e-9) and np.all(np.abs(pva[:, 2]) <= amax + 1e-9)
+        assert pva[-1, 1] == 0.0 and pva[0, 1] == 0.0
+        # position is the integral of velocity
+        assert abs(np.trapezoid(pva[:, 1], t) - (pva[-1, 0] - pva[0, 0])) < 2e-3
+    f = trapezoid(0.0, 0.4, 0.0, 2.0, 14.0)
+    assert f.duration == pytest.approx(2 * 2.0 / 14.0 + (0.4 - 14.0 * (2 / 14) ** 2) / 2.0)

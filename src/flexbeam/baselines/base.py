@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from abc import ABC, abstractmethod
 from dataclasses import dataclass
 
 import numpy as np
@@ -31,7 +32,7 @@ class Context:
         return float(self.design.model.modes.phi_tip[0])
 
 
-class Controller:
+class Controller(ABC):
     """Base class: ``start`` once, then ``command`` every inner sample (returns u in volts)."""
 
     name = "controller"
@@ -40,8 +41,9 @@ class Controller:
     def start(self, ctx: Context, x0: np.ndarray) -> None:
         self.ctx = ctx
 
+    @abstractmethod
     def command(self, t: float, meas: Measurement, target: float) -> float:
-        raise NotImplementedError  # pragma: no cover - abstract
+        """The input u (V) at time ``t`` from the measurement and the target."""
 
 
 class TrackingController(Controller):

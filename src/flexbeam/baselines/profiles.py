@@ -14,6 +14,20 @@ __all__ = ["Profile", "trapezoid", "chopped_ramp", "shaped", "zv_impulses", "zvd
 Profile = Callable[[float], tuple[float, float, float]]
 
 
+def _rest_to_rest(p0: float, p1: float, t0: float, T: float, moving) -> Profile:
+    """A profile at rest at ``p0`` before ``t0`` and at ``p1`` after ``t0 + T``; in between
+    ``moving(tau)`` with ``tau = t - t0``."""
+    def f(t: float):
+        tau = t - t0
+        if tau <= 0:
+            return p0, 0.0, 0.0
+        if tau >= T:
+            return p1, 0.0, 0.0
+        return moving(tau)
+    f.duration = T
+    return f
+
+
 def trapezoid(p0: float, p1: float, t0: float, vmax: float, amax: float) -> Profile:
     r"""Rest-to-rest move with :math:`|\dot p| \le v_{max}`, :math:`|\ddot p| \le a_{max}`:
     accelerate, coast, decelerate (triangular when the distance is short); the time-optimal
@@ -26,36 +40,21 @@ def trapezoid(p0: float, p1: float, t0: float, vmax: float, amax: float) -> Prof
     tc = (D - amax * ta**2) / va if va > 0 else 0.0
     T = 2 * ta + tc
 
-    def f(t: float):
-        tau = t - t0
-        if tau <= 0:
-            return p0, 0.0, 0.0
-        if tau >= T:
-            return p1, 0.0, 0.0
+    def moving(tau: float):
         if tau < ta:
             return p0 + s * 0.5 * amax * tau**2, s * amax * tau, s * amax
         if tau < ta + tc:
             return p0 + s * (0.5 * amax * ta**2 + va * (tau - ta)), s * va, 0.0
         r = T - tau
         return p1 - s * 0.5 * amax * r**2, s * amax * r, -s * amax
-    f.duration = T
-    return f
+    return _rest_to_rest(p0, p1, t0, T, moving)
 
 
 def chopped_ramp(p0: float, p1: float, t0: float, slope: float) -> Profile:
     """The C2 command: a ramp of ``slope`` m/s from p0 to p1, then held."""
     T = abs(p1 - p0) / slope
     s = np.sign(p1 - p0)
-
-    def f(t: float):
-        tau = t - t0
-        if tau <= 0:
-            return p0, 0.0, 0.0
-        if tau >= T:
-            return p1, 0.0, 0.0
-        return p0 + s * slope * tau, s * slope, 0.0
-    f.duration = T
-    return f
+    return _rest_to_rest(p0, p1, t0, T, lambda tau: (p0 + s * slope * tau, s * slope, 0.0))
 
 
 def zv_impulses(omega: float, zeta: float) -> tuple[np.ndarray, np.ndarray]:
@@ -103,15 +102,7 @@ def jerk_limited(p0: float, p1: float, t0: float, vmax: float, amax: float, jmax
     res = otg.calculate(inp, traj)
     if res not in (Result.Working, Result.Finished):
         raise RuntimeError(f"Ruckig could not plan {p0} -> {p1}: {res}")
-    T = traj.duration
-
-    def f(t: float):
-        tau = t - t0
-        if tau <= 0:
-            return p0, 0.0, 0.0
-        if tau >= T:
-            return p1, 0.0, 0.0
+    def moving(tau: float):
         p, v, a = traj.at_time(tau)
         return p[0], v[0], a[0]
-    f.duration = T
-    return f
+    return _rest_to_rest(p0, p1, t0, traj.duration, moving)
