@@ -42,7 +42,9 @@ def test_c1_stays_inside_x_and_settles(runs):
     r, m = runs["c1"]
     assert sum(m["violations"].values()) == 0
     assert m["saturated_samples"] == 0
-    assert 0.40 < m["settling_time"] < 0.55          # the paper: about 0.44 s
+    # the paper: about 0.44 s without Coulomb friction; with the shipped 5 N the stage sticks
+    # short of the 0.1 mm band and the integrator frees it (0.46 s without friction, N22)
+    assert 0.40 < m["settling_time"] < 1.0
 
 
 def test_the_paper_picture(runs):

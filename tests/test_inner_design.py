@@ -174,7 +174,7 @@ def test_min_ratio_is_exact_against_sampling():
 def test_sigma_is_continuous_across_c1_and_c2(hiwin):
     d = design_inner(hiwin)
     p = law_parameters(d)
-    for level in (d.c1, d.c2):
+    for level in (d.c1, d.c2, d.c_relax):
         z = shell_points(d, level, 2000, seed=3)
         for delta in (1e-6, 1e-9):
             lo = sigma(p, z * np.sqrt(1 - delta))[0]

@@ -49,8 +49,16 @@ def test_zero_zPB_and_origin(params):
     z *= np.sqrt(1.2 * params.c2 / (z @ params.P @ z))
     sig, V, zPB, Kz, _ = sigma(params, z[None, :])
     assert abs(zPB[0]) < 1e-9 * np.abs(z) @ np.abs(pb)
-    # outside Omega with z^T P B ~ 0: sigma = sigma_1 = 0 (zQz >> 2|zPB| D')
-    assert sig[0] == 0.0 and V[0] > params.c2
+    # outside Omega with z^T P B ~ 0: sigma_1 = 0 (zQz >> 2|zPB| D'), and sigma is on its
+    # way back to Kz (c2 < V < c_relax)
+    assert V[0] > params.c2 and V[0] < params.c_relax
+    expect = (V[0] - params.c2) * Kz[0] / (params.c_relax - params.c2)
+    assert sig[0] == pytest.approx(expect, rel=1e-12)
+    from dataclasses import replace
+    paper = replace(params, c_relax=0.0)           # the paper: sigma_1 everywhere outside
+    assert sigma(paper, z[None, :])[0][0] == 0.0
+    far = z * np.sqrt(2 * params.c_relax / V[0])
+    assert sigma(params, far[None, :])[0][0] == pytest.approx(params.K @ far, rel=1e-12)
     r = inner_step(params, 0.0, np.zeros(n), np.zeros(n), 0.7)
     assert r.u[0] == 0.7 and r.status[0] == STATUS_OK
 

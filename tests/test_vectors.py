@@ -39,8 +39,9 @@ def parse_inner(v):
     P = v[k:k + n * n].reshape(n, n); k += n * n
     Q = v[k:k + n * n].reshape(n, n); k += n * n
     PB = v[k:k + n]; k += n
-    c1, c2, eps, D, dbar, gamma, dt, umax = v[k:k + 8]; k += 8
-    p = InnerLawParameters(K=K, P=P, Q=Q, PB=PB, c1=c1, c2=c2, epsilon=eps, sigma_disturbance=D,
+    c1, c2, c_relax, eps, D, dbar, gamma, dt, umax = v[k:k + 9]; k += 9
+    p = InnerLawParameters(K=K, P=P, Q=Q, PB=PB, c1=c1, c2=c2, c_relax=c_relax, epsilon=eps,
+                           sigma_disturbance=D,
                            integrator=integ, integrator_bound=dbar, integrator_gain=gamma, dt=dt,
                            input_limit=umax)
     rows = v[k:].reshape(cases, 2 * n + 7)

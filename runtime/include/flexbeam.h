@@ -20,7 +20,7 @@ extern "C" {
 /** Largest state dimension 2l+2 handled by the runtime (l <= 20 modes). */
 #define FLEXBEAM_MAX_STATES 42
 /** Version of the shared data layouts; Python refuses a library with another value. */
-#define FLEXBEAM_LAYOUT_VERSION 1
+#define FLEXBEAM_LAYOUT_VERSION 2
 /**@}*/
 
 /** Status codes returned by runtime functions (bit flags may be combined). */
@@ -66,6 +66,8 @@ typedef struct {
     double PB[FLEXBEAM_MAX_STATES];                      /**< P B. */
     double c1;                 /**< Inner level c1 of (17). */
     double c2;                 /**< Invariant level c2 of (17), Omega = {V <= c2}. */
+    double c_relax;            /**< Beyond Omega, sigma returns from sigma_1 (V = c2) to Kz
+                                    (V >= c_relax); c_relax <= c2: sigma_1 everywhere outside. */
     double epsilon;            /**< epsilon of (18). */
     double sigma_disturbance;  /**< D of (18): d, or d + dbar with the integrator. */
     double integrator_bound;   /**< Projection bound dbar of (26), |Delta_hat| <= dbar. */
@@ -92,8 +94,10 @@ typedef struct {
  * @brief One sample of the inner-loop law.
  *
  * With z = x - x_r: u = u_r - sigma(Kz) - Delta_hat (24), sigma of (17) with sigma_1 of (18)
- * (sigma_1 = 0 when z^T P B = 0 or z^T Q z >= 2 |z^T P B| D'; D' = D + epsilon), and for
- * V > c2 (outside Omega) sigma = sigma_1, the continuous extension of (17) at V = c2.
+ * (sigma_1 = 0 when z^T P B = 0 or z^T Q z >= 2 |z^T P B| D'; D' = D + epsilon). Outside
+ * Omega (V > c2): sigma = ((c_relax - V) sigma_1 + (V - c2) Kz) / (c_relax - c2) up to
+ * V = c_relax and Kz beyond (continuous; no relay far from Omega), or sigma_1 everywhere
+ * outside when c_relax <= c2.
  * Then Delta_hat <- clip(Delta_hat + dt 2 gamma z^T P B, -dbar, dbar), the discrete
  * projection (25)-(26) (only when p->integrator).
  *

@@ -65,8 +65,14 @@ int flexbeam_inner_step(const flexbeam_inner_params *p, flexbeam_inner_state *s,
         if (V <= p->c2) {
             sig = ((V - p->c1) * s1 + (p->c2 - V) * Kz) / (p->c2 - p->c1);
         } else {
-            sig = s1;
             status |= FLEXBEAM_OUTSIDE_OMEGA;
+            if (p->c_relax <= p->c2) {
+                sig = s1;
+            } else if (V < p->c_relax) {
+                sig = ((p->c_relax - V) * s1 + (V - p->c2) * Kz) / (p->c_relax - p->c2);
+            } else {
+                sig = Kz;
+            }
         }
     }
     u = u_r - sig;

@@ -67,6 +67,7 @@ static long load_inner_params(const double *v, flexbeam_inner_params *p)
     for (i = 0; i < n; ++i) p->PB[i] = v[pos++];
     p->c1 = v[pos++];
     p->c2 = v[pos++];
+    p->c_relax = v[pos++];
     p->epsilon = v[pos++];
     p->sigma_disturbance = v[pos++];
     p->integrator_bound = v[pos++];

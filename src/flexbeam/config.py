@@ -132,6 +132,8 @@ class InnerSettings:
     LQR state weight, with ``lqr_input_weight``) selects K; ``epsilon``, ``c1``, ``c2`` are
     chosen by Steps 1-3 when absent. ``integrator_gain`` is :math:`\gamma` of (25);
     ``integrator_bound`` is the projection bound :math:`\bar d` of (26) (default: ``d``).
+    ``relax_factor``: outside Omega the law returns to the linear one at
+    ``relax_factor * c2`` (0: the paper's :math:`\sigma_1` everywhere outside).
     """
 
     gains: tuple[float, ...] | None = None
@@ -144,6 +146,7 @@ class InnerSettings:
     c2: float | None = None
     c1_fraction: float = 0.8
     c2_fraction: float = 0.95
+    relax_factor: float = 4.0
     integrator_gain: float = 0.0
     integrator: bool = True
     integrator_bound: float | None = None
@@ -365,8 +368,8 @@ def parse_config(data: dict, source: str = "<dict>") -> Config:
 
 def _parse_inner(r: _Reader, data: dict, modes: int) -> InnerSettings:
     keys = {"gains", "poles", "lqr_weights", "lqr_input_weight", "lyapunov_weights", "epsilon",
-            "c1", "c2", "c1_fraction", "c2_fraction", "integrator_gain", "integrator",
-            "integrator_bound", "sample_rate", "spillover_modes"}
+            "c1", "c2", "c1_fraction", "c2_fraction", "relax_factor", "integrator_gain",
+            "integrator", "integrator_bound", "sample_rate", "spillover_modes"}
     t = r.table(data, "inner", keys, required=False)
     n = 2 * modes + 2
     gains = r.number_list(t, "inner", "gains", required=False, length=n)
@@ -394,6 +397,7 @@ def _parse_inner(r: _Reader, data: dict, modes: int) -> InnerSettings:
         c2=r.number(t, "inner", "c2", positive=True) if "c2" in t else None,
         c1_fraction=r.number(t, "inner", "c1_fraction", default=0.8, positive=True),
         c2_fraction=r.number(t, "inner", "c2_fraction", default=0.95, positive=True),
+        relax_factor=r.number(t, "inner", "relax_factor", default=4.0, nonneg=True),
         integrator_gain=r.number(t, "inner", "integrator_gain", default=0.0, nonneg=True),
         integrator=integ,
         integrator_bound=(r.number(t, "inner", "integrator_bound", nonneg=True)
@@ -404,6 +408,9 @@ def _parse_inner(r: _Reader, data: dict, modes: int) -> InnerSettings:
     for key in ("c1_fraction", "c2_fraction"):
         if not getattr(s, key) < 1:
             r.fail(f"inner.{key}", getattr(s, key), "must be < 1")
+    if 0 < s.relax_factor <= 1:
+        r.fail("inner.relax_factor", s.relax_factor, "must be 0 (sigma_1 everywhere outside "
+               "Omega) or > 1")
     if s.c1 is not None and s.c2 is not None and not s.c1 < s.c2:
         r.fail("inner.c1", s.c1, f"must be < inner.c2 = {s.c2!r}")
     return s

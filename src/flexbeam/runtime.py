@@ -16,7 +16,7 @@ __all__ = ["RuntimeError_", "load_library", "LAYOUT_VERSION", "MAX_STATES", "sat
            "FastLoop", "SIM_LOG_FIELDS"]
 
 #: Must equal ``FLEXBEAM_LAYOUT_VERSION`` in ``runtime/include/flexbeam.h``.
-LAYOUT_VERSION = 1
+LAYOUT_VERSION = 2
 #: Must equal ``FLEXBEAM_MAX_STATES``.
 MAX_STATES = 42
 
@@ -35,6 +35,7 @@ class InnerParams(ctypes.Structure):
         ("PB", ctypes.c_double * MAX_STATES),
         ("c1", ctypes.c_double),
         ("c2", ctypes.c_double),
+        ("c_relax", ctypes.c_double),
         ("epsilon", ctypes.c_double),
         ("sigma_disturbance", ctypes.c_double),
         ("integrator_bound", ctypes.c_double),
@@ -255,7 +256,7 @@ def inner_params(p) -> InnerParams:
     c.PB[:n] = [float(v) for v in p.PB]
     c.P[:n * n] = [float(v) for v in np.asarray(p.P, float).ravel()]
     c.Q[:n * n] = [float(v) for v in np.asarray(p.Q, float).ravel()]
-    for name in ("c1", "c2", "epsilon", "sigma_disturbance", "integrator_bound",
+    for name in ("c1", "c2", "c_relax", "epsilon", "sigma_disturbance", "integrator_bound",
                  "integrator_gain", "dt", "input_limit"):
         setattr(c, name, float(getattr(p, name)))
     return c

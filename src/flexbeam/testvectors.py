@@ -58,7 +58,7 @@ def inner_cases(p, count: int, seed: int):
     level = np.where(kind == 0, rng.uniform(0, p.c1, count),
                      np.where(kind == 1, p.c1 * (1 + rel),
                               np.where(kind == 2, p.c2 * (1 + 100 * rel),
-                                       rng.uniform(0, 1.5 * p.c2, count))))
+                                       rng.uniform(0, 1.5 * max(p.c2, p.c_relax), count))))
     z = z * np.sqrt(level)[:, None]
     cross = kind == 3
     pb = p.PB / (p.PB @ p.PB)
@@ -82,7 +82,7 @@ def inner_vectors(seed: int = 3, cases: int = 1000) -> np.ndarray:
     r = inner_step(p, dh, x, x_r, u_r)
     n = p.n
     head = [float(n), float(cases), float(p.integrator)] + list(p.K) + list(p.P.ravel()) \
-        + list(p.Q.ravel()) + list(p.PB) + [p.c1, p.c2, p.epsilon, p.sigma_disturbance,
+        + list(p.Q.ravel()) + list(p.PB) + [p.c1, p.c2, p.c_relax, p.epsilon, p.sigma_disturbance,
                                             p.integrator_bound, p.integrator_gain, p.dt,
                                             p.input_limit]
     rows = np.column_stack([x, x_r, u_r, dh, r.u, r.delta_hat, r.status, r.V, r.sigma])

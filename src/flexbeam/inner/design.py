@@ -45,6 +45,8 @@ class InnerDesign:
         Lyapunov weight and solution; ``PB`` = :math:`PB`.
     epsilon, c1, c2 : float
         :math:`\varepsilon`, :math:`c_1 < c_2` of (17)-(18).
+    c_relax : float
+        Level beyond Omega where the law is linear again (``<= c2``: never).
     disturbance_bound : float
         :math:`d` of (12) (V).
     integrator, integrator_gain, integrator_bound : bool, float, float
@@ -77,6 +79,7 @@ class InnerDesign:
     epsilon: float
     c1: float
     c2: float
+    c_relax: float
     disturbance_bound: float
     integrator: bool
     integrator_gain: float
@@ -260,7 +263,8 @@ def design_inner(cfg: Config, *, K=None, epsilon=None, c1=None, c2=None,
     if c1v <= 0 or c2v <= 0:
         raise DesignError(f"c1 = {c1v!r}, c2 = {c2v!r}: must be > 0")
     return InnerDesign(
-        model=model, K=K, Q=Q, P=P, PB=PB, epsilon=eps, c1=c1v, c2=c2v, disturbance_bound=d,
+        model=model, K=K, Q=Q, P=P, PB=PB, epsilon=eps, c1=c1v, c2=c2v,
+        c_relax=s.relax_factor * c2v, disturbance_bound=d,
         integrator=s.integrator, integrator_gain=s.integrator_gain, integrator_bound=d_bar,
         sigma_disturbance=D, input_limit=u_M, kappa=kappa, mu_star=mu_star,
         reference_input_limit=budget, c2_limit_input=c2_input, c2_limit_state=c2_state, c3=c3,

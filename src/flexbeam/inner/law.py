@@ -34,6 +34,9 @@ class InnerLawParameters:
         Gain, Lyapunov solution and weight, :math:`PB`.
     c1, c2, epsilon : float
         Levels and margin of (17)-(18).
+    c_relax : float
+        Beyond Omega, :math:`\sigma` returns from :math:`\sigma_1` to :math:`Kz` at this level
+        (``<= c2``: :math:`\sigma_1` everywhere outside).
     sigma_disturbance : float
         :math:`D` of (18).
     integrator : bool
@@ -51,6 +54,7 @@ class InnerLawParameters:
     PB: np.ndarray
     c1: float
     c2: float
+    c_relax: float
     epsilon: float
     sigma_disturbance: float
     integrator: bool
@@ -69,6 +73,7 @@ def law_parameters(design, dt: float | None = None) -> InnerLawParameters:
     return InnerLawParameters(
         K=np.array(design.K, float), P=np.array(design.P, float), Q=np.array(design.Q, float),
         PB=np.array(design.PB, float), c1=float(design.c1), c2=float(design.c2),
+        c_relax=float(design.c_relax),
         epsilon=float(design.epsilon), sigma_disturbance=float(design.sigma_disturbance),
         integrator=bool(design.integrator), integrator_bound=float(design.integrator_bound),
         integrator_gain=float(design.integrator_gain),
@@ -93,8 +98,12 @@ def sigma(p: InnerLawParameters, z):
 
         \sigma = \begin{cases} Kz & V \le c_1 \\
         \frac{(V-c_1)\sigma_1 + (c_2-V)Kz}{c_2-c_1} & c_1 < V \le c_2 \\
-        \sigma_1 & V > c_2 \ (\text{outside }\Omega\text{: the continuous extension})
+        \frac{(c_r-V)\sigma_1 + (V-c_2)Kz}{c_r-c_2} & c_2 < V < c_r\ (\text{outside }\Omega) \\
+        Kz & V \ge c_r
         \end{cases}
+
+    with :math:`c_r` = ``c_relax`` (:math:`\sigma = \sigma_1` everywhere outside when
+    :math:`c_r \le c_2`; docs/paper-notes.md N13).
     """
     z = np.atleast_2d(np.asarray(z, float))
     V = np.einsum("ki,ij,kj->k", z, p.P, z)
@@ -103,7 +112,12 @@ def sigma(p: InnerLawParameters, z):
     Kz = z @ p.K
     s1 = sigma_1(zQz, zPB, p.sigma_disturbance + p.epsilon)
     blend = ((V - p.c1) * s1 + (p.c2 - V) * Kz) / (p.c2 - p.c1)
-    sig = np.where(V <= p.c1, Kz, np.where(V <= p.c2, blend, s1))
+    if p.c_relax <= p.c2:
+        outside = s1
+    else:
+        back = ((p.c_relax - V) * s1 + (V - p.c2) * Kz) / (p.c_relax - p.c2)
+        outside = np.where(V < p.c_relax, back, Kz)
+    sig = np.where(V <= p.c1, Kz, np.where(V <= p.c2, blend, outside))
     return sig, V, zPB, Kz, zQz
 
 
