@@ -13,7 +13,7 @@ set(FLEXBEAM_WARNINGS -Wall -Wextra -Wpedantic -Wshadow -Wconversion -Wno-sign-c
 
 add_library(flexbeam_runtime SHARED ${FLEXBEAM_SOURCES})
 target_include_directories(flexbeam_runtime PUBLIC include)
-target_compile_options(flexbeam_runtime PRIVATE ${FLEXBEAM_WARNINGS} -O2)
+target_compile_options(flexbeam_runtime PRIVATE ${FLEXBEAM_WARNINGS} -O3)
 target_link_libraries(flexbeam_runtime PRIVATE m)
 
 if(SKBUILD)
