@@ -135,10 +135,10 @@ def test_replanner_target_change_mid_move(hiwin, design):
     pl = _planner(hiwin, design, 0.02)
     r = Replanner(pl, 0.02)
     r.start(pl.grid.rest_state(0.0), 0.4)
-    for k in range(8):
+    for _k in range(8):
         r.advance(0.4)
     seg = r.advance(0.1)                       # reverse while moving
     assert seg.status == PlanStatus.OPTIMAL
-    for k in range(100):
+    for _k in range(100):
         seg = r.advance(0.1)
     np.testing.assert_allclose(seg.x_start, pl.grid.rest_state(0.1), atol=1e-9)

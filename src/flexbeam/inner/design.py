@@ -13,7 +13,7 @@ from ..model.plant import StateSpaceModel, state_space
 from .certificate import Certificate, Check, ellipsoid_extent, min_ratio_on_ellipsoid, sigma_bound
 
 __all__ = ["DesignError", "InnerDesign", "feedback_gain", "lyapunov_matrix", "design_inner",
-           "certify", "OUTPUT_ROWS"]
+           "proposal", "OUTPUT_ROWS"]
 
 #: Constrained output name -> row name of :attr:`StateSpaceModel.outputs`.
 OUTPUT_ROWS = {"tip_deflection": "tip_deflection", "tip_deflection_rate": "tip_deflection_rate",
@@ -271,11 +271,6 @@ def design_inner(cfg: Config, *, K=None, epsilon=None, c1=None, c2=None,
         steady_state_bound=ss_bound, lyapunov_residual=residual, sample_rate=s.sample_rate,
         certificate=Certificate(tuple(checks), tuple(notes)),
     )
-
-
-def certify(cfg: Config) -> InnerDesign:
-    """Alias of :func:`design_inner` with the configuration's own values."""
-    return design_inner(cfg)
 
 
 def proposal(cfg: Config, design: InnerDesign) -> InnerDesign:
