@@ -81,8 +81,8 @@ def test_energy_balance_of_the_undamped_beam(hiwin):
 
 def test_c1_keeps_z_in_omega_on_the_one_mode_plant_with_adversarial_disturbance(hiwin):
     """Lemma 1 in closed loop: |Delta'| = d with the sign that pushes V up, exact state
-    feedback; the inner law sampled at 25 kHz (at the paper's 5 kHz the sampled loop exceeds
-    c2 by about 6 %, docs/paper-notes.md N20)."""
+    feedback; the inner law sampled at 25 kHz, where the sampled loop is close to the continuous
+    theory (at the paper's 5 kHz it leaves Omega: tests/test_inner_sampled.py, N20)."""
     cfg = _exact(hiwin, modes=1, fs=25_000.0)
     r = simulate_c1(cfg, duration=2.0, target=parse_target("square:0,0.4@1"),
                     disturbance=parse_disturbance("adversarial", hiwin.disturbance_bound),

@@ -101,6 +101,8 @@ def cmd_design(args) -> int:
             "epsilon": d.epsilon, "c1": d.c1, "c2": d.c2, "c2_limit_input": d.c2_limit_input,
             "c2_limit_state": d.c2_limit_state, "reference_input_limit": d.reference_input_limit,
             "steady_state_bound": d.steady_state_bound,
+            "sampled_level_ratio": d.sampled.ratio,
+            "continuous_reference_input_limit": d.continuous_reference_input_limit,
             "spillover_poles": _pairs(rep.spillover.continuous),
             "spillover_poles_discrete": _pairs(rep.spillover.discrete),
             "certified": rep.certified,
