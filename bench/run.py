@@ -93,6 +93,7 @@ def closed_loop_timings() -> list[tuple[str, float, float]]:
 
     from flexbeam import load_config
     from flexbeam.inner.design import design_inner
+    from flexbeam.outer.setup import planner_for
     from flexbeam.simulation import parse_disturbance, parse_target, simulate_c1
     from flexbeam.simulation.truth import truth_model
 
@@ -108,6 +109,15 @@ def closed_loop_timings() -> list[tuple[str, float, float]]:
                     design=design)
         wall = time.perf_counter() - t0
         rows.append((name, wall, 30.0 / wall))
+    planner, _ = planner_for(cfg, design=design)
+    simulate_c1(cfg, duration=1.0, target=target, disturbance=none, design=design,
+                planner=planner)                  # warm the caches of the planner's grid
+    t0 = time.perf_counter()
+    simulate_c1(cfg, duration=30.0, target=target, disturbance=none, design=design,
+                planner=planner)
+    wall = time.perf_counter() - t0
+    rows.append(("C1 30 s, fast loop in C, planner built beforehand (as in a campaign)", wall,
+                 30.0 / wall))
     # C3 as one ODE: PID with the trapezoid reference, exact state, solve_ivp (RK45)
     from flexbeam.baselines.profiles import trapezoid
 

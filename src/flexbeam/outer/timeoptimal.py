@@ -186,6 +186,12 @@ class TimeOptimalPlanner:
             t_hi[-2] = self.grid.upper[2] - free[-2]
         return R, c.lower[:r] - off, c.upper[:r] - off, T, t_lo, t_hi, c.row_scale[:r]
 
+    def reset(self) -> None:
+        """Forget the warm-start hints (last horizon, active rows) so that a new run starts as
+        from a freshly built planner: results then do not depend on earlier runs."""
+        self._last_steps = None
+        self._active_hint = None
+
     def solve_horizon(self, x0, xd, N: int, free_position: bool = False):
         """Solve the horizon-``N`` problem; returns ``(status, u)`` with status
         ``"feasible"``, ``"infeasible"`` or ``"failed: ..."``.

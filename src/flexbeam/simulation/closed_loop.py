@@ -67,7 +67,7 @@ def _truth_and_loop(cfg: Config, design: InnerDesign, disturbance: Disturbance, 
 def simulate_c1(cfg: Config, *, duration: float, target, disturbance: Disturbance,
                 x0=None, engine: str = "c", design: InnerDesign | None = None,
                 exact_velocity: bool = False, noise_seed: int = 0,
-                progress: bool = False) -> SimulationResult:
+                progress: bool = False, planner=None) -> SimulationResult:
     r"""Simulate C1 (inner law + replanner) on the truth plant of ``cfg``.
 
     Every outer period :math:`T`: the replanner gives the segment of :math:`u_r`; the fast loop
@@ -85,6 +85,10 @@ def simulate_c1(cfg: Config, *, duration: float, target, disturbance: Disturbanc
         Velocities from the true state instead of differencing the (quantised) positions.
     noise_seed : int
         Seed of the position noise (``[simulation] position_noise``).
+    design, planner : optional
+        The controller built beforehand (:func:`~flexbeam.inner.design.design_inner`,
+        :func:`~flexbeam.outer.setup.planner_for` with that design): campaigns and benchmarks
+        build it once for many runs.
     """
     if engine not in ("c", "python"):
         raise ValueError(f"engine = {engine!r}: must be 'c' or 'python'")
@@ -92,7 +96,9 @@ def simulate_c1(cfg: Config, *, duration: float, target, disturbance: Disturbanc
         raise ValueError(f"duration = {duration!r}: must be > 0")
     t0 = time.perf_counter()
     design = design or design_inner(cfg)
-    planner, _ = planner_for(cfg, design=design)
+    if planner is None:
+        planner, _ = planner_for(cfg, design=design)
+    planner.reset()
     T = cfg.outer.period
     replanner = Replanner(planner, T)
     truth, kw = _truth_and_loop(cfg, design, disturbance, x0, exact_velocity)
