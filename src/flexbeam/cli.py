@@ -1,4 +1,4 @@
-"""Command line: flexbeam model | design | plan | explicit | simulate | compare."""
+"""Command line: flexbeam model | design | plan | explicit | simulate | compare | campaign."""
 
 from __future__ import annotations
 
@@ -269,12 +269,16 @@ def cmd_simulate(args) -> int:
     if args.controller not in CONTROLLER_NAMES:
         raise UsageError(f"--controller = {args.controller!r}: must be one of "
                          f"{', '.join(CONTROLLER_NAMES)}")
-    target, dist = _specs(cfg, args)
-    try:
-        r = simulate(cfg, args.controller, duration=args.duration, target=target,
-                     disturbance=dist, seed=args.seed)
-    except ValueError as exc:
-        raise UsageError(str(exc)) from None
+    if args.case_of:
+        r, what = _replay(args)
+        args.duration, args.target, args.disturbance = r.t[-1] + r.t[1], what[0], what[1]
+    else:
+        target, dist = _specs(cfg, args)
+        try:
+            r = simulate(cfg, args.controller, duration=args.duration, target=target,
+                         disturbance=dist, seed=args.seed)
+        except ValueError as exc:
+            raise UsageError(str(exc)) from None
     m = run_metrics(r, cfg)
     if args.out:
         out = Path(args.out)
@@ -289,6 +293,95 @@ def cmd_simulate(args) -> int:
     print(f"flexbeam simulate: {args.controller} on {args.config}, {args.duration:g} s, "
           f"target {args.target}, disturbance {args.disturbance} (wall {r.wall_time_s:.2f} s)")
     print(table_text({args.controller: m}, {}))
+    return 0
+
+
+def _replay(args):
+    """``simulate --case-of DIR ID``: the case of a campaign, from its seed."""
+    from .campaign import Controllers, sample_case, spec_from_dict
+    from .campaign.cases import simulate_case
+
+    folder, case_text = args.case_of
+    meta_path = Path(folder) / "campaign.json"
+    try:
+        meta = json.loads(meta_path.read_text())
+    except FileNotFoundError:
+        raise UsageError(f"--case-of {folder}: no campaign.json there (run flexbeam campaign "
+                         f"--out {folder} first)") from None
+    try:
+        case_id = int(case_text)
+    except ValueError:
+        raise UsageError(f"--case-of ID = {case_text!r}: must be an integer") from None
+    if not 0 <= case_id < meta["cases"]:
+        raise UsageError(f"--case-of ID = {case_id}: the campaign has cases 0..{meta['cases'] - 1}")
+    text = Path(args.config).read_text()
+    if text != meta["config_text"]:
+        raise UsageError(f"CONFIG = {args.config!r}: differs from the configuration of the "
+                         f"campaign in {folder} (its copy is campaign.json's config_text)")
+    spec = spec_from_dict(meta["spec"])
+    ctl = Controllers.build(load_config(args.config))
+    modes = max(spec.truth_modes or ctl.cfg.simulation.truth_modes, ctl.cfg.modes)
+    case = sample_case(spec, meta["seed"], case_id, modes)
+    r, _, shape = simulate_case(ctl, case, args.controller, spec.duration)
+    return r, (f"{case.target} from {case.start}", f"{shape}:{case.level:.4g} d (case {case_id})")
+
+
+def cmd_campaign(args) -> int:
+    from .campaign import load_spec, run_campaign, summarise, write_report, write_table
+    from .simulation.run import CONTROLLER_NAMES
+
+    cfg = load_config(args.config)
+    text = Path(args.config).read_text()
+    controllers = [c.strip() for c in args.controllers.split(",") if c.strip()]
+    bad = [c for c in controllers if c not in CONTROLLER_NAMES]
+    if bad or not controllers:
+        raise UsageError(f"--controllers = {args.controllers!r}: each must be one of "
+                         f"{', '.join(CONTROLLER_NAMES)}")
+    if len(set(controllers)) != len(controllers):
+        raise UsageError(f"--controllers = {args.controllers!r}: a controller is repeated")
+    spec = load_spec(args.spec)
+    if spec.truth_modes is not None and spec.truth_modes < cfg.modes:
+        raise UsageError(f"[campaign] truth_modes = {spec.truth_modes}: must be >= the "
+                         f"model's {cfg.modes} modes")
+    lo, hi = cfg.constraints.reference.bounds("base_position")
+    for key in ("start", "target"):
+        a, b = getattr(spec, key)
+        if a < lo or b > hi:
+            raise UsageError(f"[campaign] {key} = [{a}, {b}]: must lie in X' base position "
+                             f"[{lo}, {hi}]")
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    try:
+        run = run_campaign(text, str(args.config), spec, cases=args.cases, seed=args.seed,
+                           controllers=controllers, scheduler=args.scheduler,
+                           workers=args.workers, batch_size=args.batch_size,
+                           progress=not args.json and sys.stderr.isatty() or args.progress)
+    except ConnectionError as exc:
+        raise UsageError(str(exc)) from None
+    table = write_table(run.rows, out / "results.csv")
+    (out / "campaign.json").write_text(json.dumps({
+        "cases": args.cases, "seed": args.seed, "controllers": controllers,
+        "spec": spec.as_dict(), "config": str(args.config), "config_text": text}, indent=1))
+    summary = summarise(run.rows, controllers, cases_per_second=run.cases_per_second,
+                        results=table, extra={"seed": args.seed, "where": run.where,
+                                              "workers": run.workers,
+                                              "wall_time_s": run.wall_time_s,
+                                              "batch_size": run.batch_size})
+    write_report(run.rows, summary, controllers, out)
+    if args.json:
+        _print_json(summary)
+        return 0
+    print(f"flexbeam campaign: {args.cases} cases x {', '.join(controllers)} on {args.config} "
+          f"({run.where}, {run.workers} workers, {run.cases_per_second:.1f} cases/s)")
+    print(f"{'controller':>10} {'held':>6} {'viol|held':>10} {'viol|not':>10} "
+          f"{'settle p50':>11} {'p99':>8}")
+    for c in controllers:
+        st = summary["controllers"][c]
+        p = st["settling_time"]
+        print(f"{c:>10} {st['assumptions_held']:>6} {st['cases_with_violations_when_held']:>10} "
+              f"{st['cases_with_violations_when_not_held']:>10} {p.get('p50', float('nan')):>11.3f} "
+              f"{p.get('p99', float('nan')):>8.3f}")
+    print(f"table: {table}\nreport: {out / 'campaign.html'}")
     return 0
 
 
@@ -391,6 +484,9 @@ def build_parser() -> argparse.ArgumentParser:
                             help="c1, c2, c3, c4, zv, zvd or ruckig")
             sp.add_argument("--mat", action="store_true", help="also write a .mat file")
             sp.add_argument("--out", help="folder for the time series and metrics")
+            sp.add_argument("--case-of", nargs=2, metavar=("DIR", "ID"),
+                            help="replay case ID of the campaign in DIR (its seed, truth, "
+                                 "disturbance and move)")
         else:
             sp.add_argument("--out", required=True, help="folder for the report")
         sp.add_argument("--duration", type=float, default=30.0, help="seconds (default 30)")
@@ -402,6 +498,22 @@ def build_parser() -> argparse.ArgumentParser:
         sp.add_argument("--seed", type=int, default=0)
         sp.add_argument("--json", action="store_true")
         sp.set_defaults(func=cmd_simulate if cmd == "simulate" else cmd_compare)
+    c = sub.add_parser("campaign", help="robustness campaign: seeded Monte Carlo cases, "
+                                        "locally or on a Dask cluster")
+    c.add_argument("config", help="TOML configuration")
+    c.add_argument("--cases", type=_positive_int("--cases"), required=True)
+    c.add_argument("--seed", type=int, default=0)
+    c.add_argument("--spec", metavar="FILE.toml", help="[campaign] table: what varies, ranges")
+    c.add_argument("--controllers", default="c1", help="comma-separated (default c1)")
+    c.add_argument("--scheduler", metavar="tcp://HOST:PORT", help="a Dask scheduler")
+    c.add_argument("--workers", type=_positive_int("--workers"),
+                   help="local processes (default: all CPUs)")
+    c.add_argument("--batch-size", type=_positive_int("--batch-size"),
+                   help="cases per task (default: about 0.5 s of work)")
+    c.add_argument("--out", default="results/campaign", help="folder (default results/campaign)")
+    c.add_argument("--progress", action="store_true", help="progress bar even when piped")
+    c.add_argument("--json", action="store_true", help="print the summary object")
+    c.set_defaults(func=cmd_campaign)
     return p
 
 

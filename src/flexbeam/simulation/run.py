@@ -21,18 +21,24 @@ CONTROLLER_NAMES = ("c1", "c2", "c3", "c4", "zv", "zvd", "ruckig")
 
 def simulate_baseline(cfg: Config, controller, *, duration: float, target,
                       disturbance: Disturbance, x0=None, design: InnerDesign | None = None,
-                      noise_seed: int = 0) -> SimulationResult:
+                      noise_seed: int = 0, controller_cfg: Config | None = None
+                      ) -> SimulationResult:
     """Simulate a :class:`~flexbeam.baselines.Controller` (Python fast loop, same plant and
-    sensors as the C loop; adversarial disturbances need C1's z and are not available)."""
+    sensors as the C loop; adversarial disturbances need C1's z and are not available).
+
+    ``cfg`` is the truth (plant, friction, sensors); the controller is tuned on
+    ``controller_cfg`` (default ``cfg``), so that a campaign can perturb the one and not the
+    other."""
     from ..baselines import Context
 
     if disturbance.kind == "adversarial":
         raise ValueError("--disturbance adversarial needs C1's z^T P B; use it with c1")
     t0 = time.perf_counter()
-    design = design or design_inner(cfg)
+    ccfg = controller_cfg or cfg
+    design = design or design_inner(ccfg)
     dt = 1.0 / design.sample_rate
     tr = TruthSimulator(cfg, dt, x0=x0)
-    controller.start(Context(cfg=cfg, design=design, dt=dt), tr.x)
+    controller.start(Context(cfg=ccfg, design=design, dt=dt), tr.x)
     n = int(round(duration / dt))
     t = dt * np.arange(n)
     delta = disturbance.samples(t)
@@ -66,8 +72,12 @@ def runtime_status(u: float, u_max: float) -> int:
 
 
 def simulate(cfg: Config, name: str, *, duration: float, target, disturbance: Disturbance,
-             design: InnerDesign | None = None, seed: int = 0) -> SimulationResult:
+             design: InnerDesign | None = None, seed: int = 0,
+             controller_cfg: Config | None = None, planner=None, x0=None) -> SimulationResult:
     """Simulate the controller ``name`` (one of :data:`CONTROLLER_NAMES`).
+
+    ``cfg`` gives the truth plant and sensors; ``controller_cfg`` (default ``cfg``), or the
+    prebuilt ``design`` and ``planner``, the controller. ``x0`` is the truth's start state.
 
     Raises
     ------
@@ -77,9 +87,12 @@ def simulate(cfg: Config, name: str, *, duration: float, target, disturbance: Di
     from ..baselines import BASELINES
 
     if name == "c1":
+        if design is None and controller_cfg is not None:
+            design = design_inner(controller_cfg)
         return simulate_c1(cfg, duration=duration, target=target, disturbance=disturbance,
-                           design=design, noise_seed=seed)
+                           design=design, noise_seed=seed, planner=planner, x0=x0)
     if name not in BASELINES:
         raise ValueError(f"--controller = {name!r}: must be one of {', '.join(CONTROLLER_NAMES)}")
     return simulate_baseline(cfg, BASELINES[name](), duration=duration, target=target,
-                             disturbance=disturbance, design=design, noise_seed=seed)
+                             disturbance=disturbance, design=design, noise_seed=seed,
+                             controller_cfg=controller_cfg, x0=x0)

@@ -1,0 +1,150 @@
+"""One campaign case: the perturbed truth, the certificate's assumptions for it, the run, its row."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from ..analysis.metrics import run_metrics
+from ..config import CONSTRAINED_OUTPUTS, Config
+from ..inner.design import InnerDesign, design_inner
+from ..inner.spillover import spillover
+from ..model.plant import state_space
+from ..outer.setup import planner_for
+from ..simulation.disturbance import Disturbance
+from ..simulation.run import CONTROLLER_NAMES, simulate
+from .spec import Case
+
+__all__ = ["Controllers", "truth_config", "assumptions", "disturbance_of", "run_case",
+           "simulate_case",
+           "ASSUMPTION_KEYS", "METRIC_KEYS"]
+
+ASSUMPTION_KEYS = ("disturbance_within_bound", "model_matches", "spillover_stable",
+                   "assumptions_held")
+METRIC_KEYS = ("settling_time", "peak_tip_deflection", "peak_tip_deflection_rate",
+               "peak_base_velocity", "max_abs_input", "saturated_samples", "steady_state_error",
+               "iae")
+
+
+@dataclass
+class Controllers:
+    """The nominal controller built once per process: design, planner, config."""
+
+    cfg: Config
+    design: InnerDesign
+    planner: object
+
+    @classmethod
+    def build(cls, cfg: Config) -> Controllers:
+        design = design_inner(cfg)
+        planner, _ = planner_for(cfg, design=design)
+        return cls(cfg=cfg, design=design, planner=planner)
+
+
+def truth_config(cfg: Config, case: Case) -> Config:
+    """The truth of ``case``: mode frequencies times :math:`1+\\delta_i`, the tip mass scaled,
+    its friction and sensors. The controller keeps ``cfg``."""
+    modes = max(len(case.mismatch), cfg.modes)
+    nominal = state_space(cfg, modes).modes.omega
+    mism = np.zeros(modes)
+    mism[:min(modes, len(case.mismatch))] = case.mismatch[:modes]
+    beam = replace(cfg.beam, tip_mass=cfg.beam.tip_mass * case.tip_mass_scale,
+                   measured_frequencies=tuple(float(w) for w in nominal * (1.0 + mism)))
+    sim = replace(cfg.simulation, truth_modes=modes, coulomb_friction=case.coulomb_friction,
+                  sensor_resolution=case.sensor_resolution, position_noise=case.position_noise)
+    return replace(cfg, beam=beam, simulation=sim)
+
+
+def disturbance_of(case: Case, bound: float, controller: str) -> tuple[Disturbance, str]:
+    """The case's :math:`\\Delta'(t)`; for the baselines (no :math:`z^TPB`) the adversarial
+    shape becomes a square wave at the case's frequency. Returns it and the shape used."""
+    A = case.level * bound
+    shape = case.shape
+    if shape == "adversarial" and controller != "c1":
+        shape = "square"
+    if shape == "none" or A == 0.0:
+        return Disturbance("none"), shape
+    if shape == "adversarial":
+        return Disturbance("adversarial", A), shape
+    if shape in ("constant", "random"):
+        return Disturbance(shape, A, seed=case.seed), shape
+    return Disturbance(shape, A, case.frequency, seed=case.seed), shape
+
+
+def assumptions(ctl: Controllers, truth_cfg: Config, case: Case, tolerance: float = 0.0
+                ) -> dict:
+    r"""Whether the certificate's assumptions hold for this case (docs/paper-notes.md N25).
+
+    - ``disturbance_within_bound``: Assumption 1 (12) for the lumped matched disturbance,
+      :math:`\max|\Delta'| + F_c/k \le d`.
+    - ``model_matches``: the truth is the certificate's model: as many modes, every frequency
+      within ``tolerance`` (relative) and the tip mass within it too. A frequency or mass
+      error is not a matched input disturbance, so Lemma 1 says nothing about it.
+    - ``spillover_stable``: the linear-region loop on the case's truth plant, sampled at the
+      inner rate, is stable (Remark 3).
+
+    The sensors (quantisation, differencing, noise) are not an assumption of the paper's
+    certificate (it assumes the state); their effect is what the campaign measures.
+    """
+    d = ctl.design
+    k = ctl.cfg.stage.force_constant
+    level = case.level * ctl.cfg.disturbance_bound if case.shape != "none" else 0.0
+    within = level + case.coulomb_friction / k <= ctl.cfg.disturbance_bound
+    truth_modes = max(truth_cfg.simulation.truth_modes, truth_cfg.modes)
+    matches = (truth_modes == d.model.modes.count
+               and all(abs(m) <= tolerance for m in case.mismatch)
+               and abs(case.tip_mass_scale - 1.0) <= tolerance)
+    truth = state_space(truth_cfg, truth_modes)
+    sp = spillover(d, truth)
+    return {"disturbance_within_bound": bool(within), "model_matches": bool(matches),
+            "spillover_stable": bool(sp.stable),
+            "assumptions_held": bool(within and matches and sp.stable)}
+
+
+def simulate_case(ctl: Controllers, case: Case, controller: str = "c1",
+                  duration: float = 1.5):
+    """The closed-loop run of ``case``: ``(result, truth_config, shape_used)``."""
+    if controller not in CONTROLLER_NAMES:
+        raise ValueError(f"controller = {controller!r}: must be one of "
+                         f"{', '.join(CONTROLLER_NAMES)}")
+    tcfg = truth_config(ctl.cfg, case)
+    dist, shape_used = disturbance_of(case, ctl.cfg.disturbance_bound, controller)
+    x0 = np.zeros(2 * max(tcfg.simulation.truth_modes, tcfg.modes) + 2)
+    x0[-2] = case.start
+
+    def target(t, p=case.target):
+        return p
+
+    r = simulate(tcfg, controller, duration=duration, target=target, disturbance=dist,
+                 design=ctl.design, seed=case.seed, controller_cfg=ctl.cfg,
+                 planner=ctl.planner, x0=x0)
+    return r, tcfg, shape_used
+
+
+def run_case(ctl: Controllers, case: Case, controller: str = "c1", duration: float = 1.5,
+             tolerance: float = 0.0) -> dict:
+    """Run ``case`` with ``controller`` for ``duration`` s; the row: parameters, assumptions,
+    metrics.
+
+    Never returns NaN: a run that fails numerically raises, naming the case.
+    """
+    try:
+        r, tcfg, shape_used = simulate_case(ctl, case, controller, duration)
+        m = run_metrics(r, ctl.cfg)
+    except FloatingPointError as exc:
+        raise FloatingPointError(f"case {case.case_id} (seed {case.seed}), {controller}: "
+                                 f"{exc}") from None
+    row = {"controller": controller, **case.row(), "shape_used": shape_used,
+           "level_volts": case.level * ctl.cfg.disturbance_bound}
+    row.update(assumptions(ctl, tcfg, case, tolerance))
+    for key in METRIC_KEYS:
+        row[key] = m[key]
+    total = 0
+    for key in CONSTRAINED_OUTPUTS:
+        row[f"violations_{key}"] = m["violations"][key]
+        total += m["violations"][key]
+    row["violations"] = total
+    row["peak_V_ratio"] = (float(np.max(r.log["V"]) / ctl.design.c2) if controller == "c1"
+                           else None)
+    return row

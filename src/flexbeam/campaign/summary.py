@@ -1,0 +1,200 @@
+"""Campaign results: the table (CSV), the summary (JSON), histograms and scatter plots, an HTML page."""
+
+from __future__ import annotations
+
+import base64
+import csv
+import html
+import io
+import json
+from pathlib import Path
+
+import numpy as np
+
+__all__ = ["summarise", "write_table", "read_table", "write_report", "WORST_CASES"]
+
+#: Worst cases listed in the summary, per controller.
+WORST_CASES = 5
+
+
+def _fmt(v) -> str:
+    if v is None:
+        return ""
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, float):
+        return repr(v)                 # round-trips exactly
+    return str(v)
+
+
+def write_table(rows: list[dict], path: Path) -> Path:
+    """One row per case and controller, floats written to round-trip exactly."""
+    keys = list(rows[0])
+    with open(path, "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(keys)
+        for r in rows:
+            w.writerow([_fmt(r[k]) for k in keys])
+    return path
+
+
+def read_table(path: Path) -> list[dict]:
+    """The rows of :func:`write_table` back, with numbers and booleans parsed."""
+    def parse(v: str):
+        if v == "":
+            return None
+        if v in ("true", "false"):
+            return v == "true"
+        try:
+            return int(v)
+        except ValueError:
+            pass
+        try:
+            return float(v)
+        except ValueError:
+            return v
+
+    with open(path, newline="") as f:
+        return [{k: parse(v) for k, v in r.items()} for r in csv.DictReader(f)]
+
+
+def _stats(rows: list[dict]) -> dict:
+    held = [r for r in rows if r["assumptions_held"]]
+    not_held = [r for r in rows if not r["assumptions_held"]]
+    settle = np.array([r["settling_time"] for r in rows if r["settling_time"] is not None])
+    worst = sorted(rows, key=lambda r: (r["violations"], r["peak_tip_deflection_rate"]),
+                   reverse=True)[:WORST_CASES]
+    pct = {f"p{q}": float(np.percentile(settle, q)) for q in (50, 90, 99)} if len(settle) else {}
+    return {
+        "cases": len(rows),
+        "assumptions_held": len(held),
+        "cases_with_violations_when_held": sum(r["violations"] > 0 for r in held),
+        "cases_with_violations_when_not_held": sum(r["violations"] > 0 for r in not_held),
+        "violation_rate_when_held": (sum(r["violations"] > 0 for r in held) / len(held)
+                                     if held else None),
+        "violation_rate_when_not_held": (sum(r["violations"] > 0 for r in not_held)
+                                         / len(not_held) if not_held else None),
+        "never_settled": sum(r["settling_time"] is None for r in rows),
+        "settling_time": {"max": float(settle.max()) if len(settle) else None, **pct},
+        "worst_cases": [{"case_id": r["case_id"], "seed": r["seed"],
+                         "violations": r["violations"],
+                         "peak_tip_deflection_rate": r["peak_tip_deflection_rate"],
+                         "assumptions_held": r["assumptions_held"]} for r in worst],
+    }
+
+
+def summarise(rows: list[dict], controllers: list[str], *, cases_per_second: float,
+              results: Path, extra: dict | None = None) -> dict:
+    """The summary object: the first controller's figures at the top level (the keys of
+    ``flexbeam campaign --json``), every controller's under ``controllers``."""
+    per = {c: _stats([r for r in rows if r["controller"] == c]) for c in controllers}
+    top = dict(per[controllers[0]])
+    top.update(cases_per_second=float(cases_per_second), results=str(results),
+               controller=controllers[0], controllers=per, **(extra or {}))
+    return top
+
+
+def _png(fig) -> str:
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=110, bbox_inches="tight")
+    return base64.b64encode(buf.getvalue()).decode()
+
+
+def write_report(rows: list[dict], summary: dict, controllers: list[str], out: Path) -> Path:
+    """Histograms, scatter plots (PNG files) and one self-contained ``campaign.html``."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    figs = {}
+    fig, ax = plt.subplots(figsize=(6, 3.4))
+    for c in controllers:
+        s = [r["settling_time"] for r in rows if r["controller"] == c and r["settling_time"]
+             is not None]
+        if s:
+            ax.hist(s, bins=40, alpha=0.6, label=c)
+    ax.set_xlabel("settling time of the tip (s)")
+    ax.set_ylabel("cases")
+    ax.legend()
+    figs["settling_histogram"] = fig
+
+    fig, axes = plt.subplots(1, len(controllers), figsize=(4.2 * len(controllers), 3.4),
+                             squeeze=False, sharey=True)
+    for ax, c in zip(axes[0], controllers):
+        rs = [r for r in rows if r["controller"] == c]
+        for held, col, lab in ((True, "tab:blue", "assumptions held"),
+                               (False, "tab:orange", "not held")):
+            pts = [(r["level"], r["peak_tip_deflection_rate"]) for r in rs
+                   if r["assumptions_held"] == held]
+            if pts:
+                x, y = zip(*pts)
+                ax.scatter(x, y, s=6, c=col, label=lab, alpha=0.6)
+        ax.axhline(0.08, color="k", lw=0.8, ls="--")
+        ax.set_title(c)
+        ax.set_xlabel("disturbance level / d")
+    axes[0][0].set_ylabel("peak |w'| (m/s); bound dashed")
+    axes[0][0].legend(fontsize=7)
+    figs["rate_vs_level"] = fig
+
+    fig, axes = plt.subplots(1, len(controllers), figsize=(4.2 * len(controllers), 3.4),
+                             squeeze=False, sharey=True)
+    for ax, c in zip(axes[0], controllers):
+        rs = [r for r in rows if r["controller"] == c]
+        x = [max(abs(r.get("mismatch_1", 0.0)), 0.0) for r in rs]
+        y = [r["peak_tip_deflection"] * 1e3 for r in rs]
+        col = ["tab:red" if r["violations"] else "tab:green" for r in rs]
+        ax.scatter(x, y, s=6, c=col, alpha=0.6)
+        ax.set_title(f"{c}: red = samples outside X")
+        ax.set_xlabel("|mode-1 frequency mismatch|")
+    axes[0][0].set_ylabel("peak |w| (mm)")
+    figs["deflection_vs_mismatch"] = fig
+
+    imgs = {}
+    for name, f in figs.items():
+        f.savefig(out / f"{name}.png", dpi=110, bbox_inches="tight")
+        imgs[name] = _png(f)
+        plt.close(f)
+
+    def table():
+        head = ("controller", "cases", "assumptions held", "with violations (held)",
+                "with violations (not held)", "never settled", "settling p50 (s)",
+                "settling p99 (s)")
+        body = []
+        for c in controllers:
+            s = summary["controllers"][c]
+            st = s["settling_time"]
+            body.append((c, s["cases"], s["assumptions_held"],
+                         s["cases_with_violations_when_held"],
+                         s["cases_with_violations_when_not_held"], s["never_settled"],
+                         f"{st.get('p50', float('nan')):.3f}", f"{st.get('p99', float('nan')):.3f}"))
+        th = "".join(f"<th>{html.escape(h)}</th>" for h in head)
+        trs = "".join("<tr>" + "".join(f"<td>{html.escape(str(v))}</td>" for v in row) + "</tr>"
+                      for row in body)
+        return f"<table><tr>{th}</tr>{trs}</table>"
+
+    worst = "".join(
+        f"<li>{html.escape(c)}: case {w['case_id']} (seed {w['seed']}), {w['violations']} "
+        f"samples outside X, peak |w'| {w['peak_tip_deflection_rate']:.4f} m/s, assumptions "
+        f"{'held' if w['assumptions_held'] else 'not held'} &mdash; replay: <code>flexbeam "
+        f"simulate CONFIG --case-of {html.escape(str(out))} {w['case_id']} --controller "
+        f"{html.escape(c)}</code></li>"
+        for c in controllers for w in summary["controllers"][c]["worst_cases"])
+    page = f"""<!doctype html><html><head><meta charset="utf-8"><title>flexbeam campaign</title>
+<style>body{{font-family:sans-serif;max-width:70em;margin:2em auto}}table{{border-collapse:collapse}}
+td,th{{border:1px solid #bbb;padding:3px 8px;text-align:right}}</style></head><body>
+<h1>flexbeam robustness campaign</h1>
+<p>{summary['cases']} cases, seed {summary.get('seed')}, {summary['cases_per_second']:.1f} cases/s
+({html.escape(str(summary.get('where')))}, {summary.get('workers')} workers). Assumptions: the
+lumped disturbance within d, the nominal Lyapunov function decreasing on the case's plant, and a
+stable linear loop on the case's truth (docs/paper-notes.md N25).</p>
+{table()}
+<h2>Worst cases</h2><ul>{worst}</ul>
+<h2>Settling time</h2><img src="data:image/png;base64,{imgs['settling_histogram']}">
+<h2>Deflection rate against disturbance level</h2><img src="data:image/png;base64,{imgs['rate_vs_level']}">
+<h2>Deflection against frequency mismatch</h2><img src="data:image/png;base64,{imgs['deflection_vs_mismatch']}">
+</body></html>"""
+    path = out / "campaign.html"
+    path.write_text(page)
+    (out / "summary.json").write_text(json.dumps(summary, indent=1, allow_nan=False))
+    return path

@@ -1,0 +1,190 @@
+"""Campaigns: seeded cases, the same table whatever the workers, replay, Dask (with a killed worker)."""
+
+import json
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from flexbeam.campaign import (CampaignSpec, Controllers, load_spec, run_campaign, run_case,
+                               sample_case, spec_from_dict, write_table)
+from flexbeam.cli import main
+from flexbeam.config import ConfigError
+
+CONFIG = Path(__file__).resolve().parents[1] / "configs" / "hiwin.toml"
+TEXT = CONFIG.read_text()
+SMALL = spec_from_dict({"duration": 0.6})
+
+
+def _table(run, path):
+    write_table(run.rows, path)
+    return path.read_text()
+
+
+def test_cases_are_seeded_per_case_and_within_the_spec():
+    a = [sample_case(CampaignSpec(), 7, i, 3) for i in range(200)]
+    b = [sample_case(CampaignSpec(), 7, i, 3) for i in reversed(range(200))][::-1]
+    assert a == b
+    assert sample_case(CampaignSpec(), 8, 0, 3) != a[0]
+    s = CampaignSpec()
+    for c in a:
+        assert c.shape in s.shapes and s.level[0] <= c.level <= s.level[1]
+        assert all(abs(m) <= s.frequency_mismatch for m in c.mismatch) and len(c.mismatch) == 3
+        assert s.coulomb_friction[0] <= c.coulomb_friction <= s.coulomb_friction[1]
+        assert s.start[0] <= c.start <= s.start[1] and np.isfinite(c.seed)
+    assert len({c.shape for c in a}) == len(s.shapes)
+
+
+@pytest.mark.parametrize("table,message", [
+    ({"level": [2.0, 1.0]}, "level = [2.0, 1.0]: must be [min, max]"),
+    ({"shapes": ["sine", "gust"]}, "shapes = ['sine', 'gust']: must be a non-empty list"),
+    ({"frequency_mismatch": 1.5}, "frequency_mismatch = 1.5: must be in [0, 1)"),
+    ({"duration": 0}, "duration = 0: must be > 0 s"),
+    ({"levels": [0, 1]}, "campaign.levels = [0, 1]: unknown key"),
+    ({"truth_modes": 0}, "truth_modes = 0: must be an integer in [1, 20]"),
+])
+def test_bad_spec_names_key_value_and_rule(table, message):
+    with pytest.raises(ConfigError, match=message.replace("[", r"\[").replace("]", r"\]")
+                       .replace("(", r"\(").replace(")", r"\)")):
+        spec_from_dict(table)
+
+
+def test_the_table_does_not_depend_on_workers_or_batches(tmp_path):
+    kw = dict(cases=6, seed=3, controllers=["c1", "zvd"], progress=False)
+    one = run_campaign(TEXT, str(CONFIG), SMALL, workers=1, batch_size=6, **kw)
+    two = run_campaign(TEXT, str(CONFIG), SMALL, workers=2, batch_size=1, **kw)
+    assert _table(one, tmp_path / "a.csv") == _table(two, tmp_path / "b.csv")
+    assert [(r["case_id"], r["controller"]) for r in one.rows] == [
+        (i, c) for i in range(6) for c in ("c1", "zvd")]
+    for r in one.rows:
+        for k in ("peak_tip_deflection", "peak_tip_deflection_rate", "max_abs_input", "iae"):
+            assert np.isfinite(r[k]), k
+        assert r["violations"] == sum(r[f"violations_{k}"] for k in (
+            "tip_deflection", "tip_deflection_rate", "base_position", "base_velocity"))
+
+
+def test_assumptions_follow_the_disturbance_level_and_the_model():
+    ctl = Controllers.build(__import__("flexbeam").load_config(CONFIG))
+    exact = spec_from_dict({"duration": 0.3, "frequency_mismatch": 0.0, "truth_modes": 1,
+                            "tip_mass_scale": [1.0, 1.0], "coulomb_friction": [0.0, 0.0],
+                            "shapes": ["constant"], "level": [0.5, 0.5]})
+    row = run_case(ctl, sample_case(exact, 0, 0, 1), "c1", 0.3)
+    assert row["assumptions_held"] and row["model_matches"] and row["disturbance_within_bound"]
+    over = spec_from_dict({**exact.as_dict(), "level": [1.2, 1.2]})
+    row = run_case(ctl, sample_case(over, 0, 0, 1), "c1", 0.3)
+    assert not row["disturbance_within_bound"] and not row["assumptions_held"]
+    mism = spec_from_dict({**exact.as_dict(), "frequency_mismatch": 0.05})
+    row = run_case(ctl, sample_case(mism, 0, 0, 1), "c1", 0.3)
+    assert not row["model_matches"] and not row["assumptions_held"]
+    three = spec_from_dict({**exact.as_dict(), "truth_modes": 3})
+    assert run_case(ctl, sample_case(three, 0, 0, 3), "c1", 0.3)["model_matches"] is False
+
+
+def test_cli_json_summary_replay_and_bad_input(tmp_path, capsys):
+    spec = tmp_path / "spec.toml"
+    spec.write_text("[campaign]\nduration = 0.6\n")
+    out = tmp_path / "camp"
+    assert main(["campaign", str(CONFIG), "--cases", "4", "--seed", "5", "--spec", str(spec),
+                 "--out", str(out), "--workers", "1", "--json"]) == 0
+    s = json.loads(capsys.readouterr().out)
+    for k in ("cases", "assumptions_held", "cases_with_violations_when_held",
+              "cases_with_violations_when_not_held", "cases_per_second", "results"):
+        assert k in s, k
+    assert s["cases"] == 4 and Path(s["results"]).exists() and s["cases_per_second"] > 0
+    assert (out / "campaign.html").read_text().count("data:image/png;base64") == 3
+    # replay a case from its seed: the same metrics as its row
+    from flexbeam.campaign import read_table
+
+    row = read_table(out / "results.csv")[2]
+    assert main(["simulate", str(CONFIG), "--controller", "c1", "--case-of", str(out), "2",
+                 "--json"]) == 0
+    m = json.loads(capsys.readouterr().out)
+    for k in ("peak_tip_deflection", "peak_tip_deflection_rate", "max_abs_input"):
+        assert m[k] == row[k], k
+    assert sum(m["violations"].values()) == row["violations"]
+    # bad input: exit 2 with the parameter named
+    assert main(["campaign", str(CONFIG), "--cases", "2", "--controllers", "c1,c9",
+                 "--out", str(out)]) == 2
+    assert "--controllers = 'c1,c9'" in capsys.readouterr().err
+    spec.write_text("[campaign]\nlevel = [1, 0]\n")
+    assert main(["campaign", str(CONFIG), "--cases", "2", "--spec", str(spec),
+                 "--out", str(out)]) == 2
+    assert "level = [1, 0]" in capsys.readouterr().err
+    assert main(["simulate", str(CONFIG), "--controller", "c1", "--case-of", str(out),
+                 "99"]) == 2
+    assert "cases 0..3" in capsys.readouterr().err
+    assert load_spec(None) == CampaignSpec()
+
+
+# ---------------------------------------------------------------------- Dask on 127.0.0.1
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.fixture
+def dask_cluster(tmp_path):
+    """A real scheduler and two single-threaded workers (no nanny: killing one kills it)."""
+    dask = str(Path(sys.executable).parent / "dask")
+    port = _free_port()
+    addr = f"tcp://127.0.0.1:{port}"
+    procs = [subprocess.Popen([dask, "scheduler", "--host", "127.0.0.1", "--port", str(port),
+                               "--no-dashboard"], stdout=subprocess.DEVNULL,
+                              stderr=subprocess.DEVNULL, cwd=tmp_path)]
+    workers = []
+    try:
+        from distributed import Client
+
+        for _ in range(60):
+            try:
+                with socket.create_connection(("127.0.0.1", port), timeout=0.5):
+                    break
+            except OSError:
+                time.sleep(0.25)
+        for _ in range(2):
+            workers.append(subprocess.Popen(
+                [dask, "worker", addr, "--nthreads", "1", "--no-nanny", "--no-dashboard"],
+                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, cwd=tmp_path))
+        with Client(addr, timeout="20s") as c:
+            c.wait_for_workers(2, timeout=60)
+        yield addr, workers
+    finally:
+        for p in workers + procs:
+            p.kill()
+            p.wait(timeout=30)
+
+
+def test_dask_cluster_gives_the_local_table_even_when_a_worker_dies(dask_cluster, tmp_path):
+    addr, workers = dask_cluster
+    kw = dict(cases=16, seed=11, controllers=["c1"], progress=False, batch_size=1)
+    local = run_campaign(TEXT, str(CONFIG), SMALL, workers=1, **kw)
+    remote = run_campaign(TEXT, str(CONFIG), SMALL, scheduler=addr, **kw)
+    assert remote.workers == 2 and remote.where == addr
+    assert _table(local, tmp_path / "l.csv") == _table(remote, tmp_path / "r.csv")
+    # kill one worker while the campaign runs: its tasks are run again on the other
+    killed_at = []
+
+    def kill(done, total):
+        if done >= 4 and not killed_at:
+            workers[0].kill()
+            workers[0].wait(timeout=30)
+            killed_at.append(done)
+
+    again = run_campaign(TEXT, str(CONFIG), SMALL, scheduler=addr, on_progress=kill,
+                         **{**kw, "seed": 12, "cases": 40})
+    assert killed_at and killed_at[0] < 40, "the worker was not killed during the campaign"
+    assert workers[0].poll() is not None
+    ref = run_campaign(TEXT, str(CONFIG), SMALL, workers=1, **{**kw, "seed": 12, "cases": 40})
+    assert _table(again, tmp_path / "k.csv") == _table(ref, tmp_path / "kr.csv")
+
+
+def test_unreachable_scheduler_is_a_usage_error(tmp_path, capsys):
+    port = _free_port()
+    assert main(["campaign", str(CONFIG), "--cases", "1", "--scheduler",
+                 f"tcp://127.0.0.1:{port}", "--out", str(tmp_path)]) == 2
+    assert f"--scheduler = 'tcp://127.0.0.1:{port}'" in capsys.readouterr().err
