@@ -261,14 +261,25 @@ def _summary(m: dict) -> dict:
     return {k: v for k, v in m.items() if k != "moves"}
 
 
+def _controllers(text: str, option: str) -> list[str]:
+    """Controller names from ``--controller``/``--controllers``; a UsageError names the bad one."""
+    from .simulation.run import CONTROLLER_NAMES
+
+    names = [c.strip() for c in text.split(",") if c.strip()]
+    if not names or any(c not in CONTROLLER_NAMES for c in names):
+        raise UsageError(f"{option} = {text!r}: each must be one of {', '.join(CONTROLLER_NAMES)}")
+    if len(set(names)) != len(names):
+        raise UsageError(f"{option} = {text!r}: a controller is repeated")
+    return names
+
+
 def cmd_simulate(args) -> int:
     from .analysis.metrics import run_metrics
-    from .simulation.run import CONTROLLER_NAMES, simulate
+    from .simulation.run import simulate
 
     cfg = load_config(args.config)
-    if args.controller not in CONTROLLER_NAMES:
-        raise UsageError(f"--controller = {args.controller!r}: must be one of "
-                         f"{', '.join(CONTROLLER_NAMES)}")
+    if len(_controllers(args.controller, "--controller")) != 1:
+        raise UsageError(f"--controller = {args.controller!r}: give one controller")
     if args.case_of:
         r, what = _replay(args)
         args.duration, args.target, args.disturbance = r.t[-1] + r.t[1], what[0], what[1]
@@ -328,17 +339,10 @@ def _replay(args):
 
 def cmd_campaign(args) -> int:
     from .campaign import load_spec, run_campaign, summarise, write_report, write_table
-    from .simulation.run import CONTROLLER_NAMES
 
     cfg = load_config(args.config)
     text = Path(args.config).read_text()
-    controllers = [c.strip() for c in args.controllers.split(",") if c.strip()]
-    bad = [c for c in controllers if c not in CONTROLLER_NAMES]
-    if bad or not controllers:
-        raise UsageError(f"--controllers = {args.controllers!r}: each must be one of "
-                         f"{', '.join(CONTROLLER_NAMES)}")
-    if len(set(controllers)) != len(controllers):
-        raise UsageError(f"--controllers = {args.controllers!r}: a controller is repeated")
+    controllers = _controllers(args.controllers, "--controllers")
     spec = load_spec(args.spec)
     if spec.truth_modes is not None and spec.truth_modes < cfg.modes:
         raise UsageError(f"[campaign] truth_modes = {spec.truth_modes}: must be >= the "

@@ -17,7 +17,7 @@ from ..simulation.run import CONTROLLER_NAMES, simulate
 from .spec import Case
 
 __all__ = ["Controllers", "truth_config", "assumptions", "disturbance_of", "run_case",
-           "simulate_case",
+           "case_rows", "simulate_case",
            "ASSUMPTION_KEYS", "METRIC_KEYS"]
 
 ASSUMPTION_KEYS = ("disturbance_within_bound", "model_matches", "spillover_stable",
@@ -103,12 +103,13 @@ def assumptions(ctl: Controllers, truth_cfg: Config, case: Case, tolerance: floa
 
 
 def simulate_case(ctl: Controllers, case: Case, controller: str = "c1",
-                  duration: float = 1.5):
-    """The closed-loop run of ``case``: ``(result, truth_config, shape_used)``."""
+                  duration: float = 1.5, truth: Config | None = None):
+    """The closed-loop run of ``case``: ``(result, truth_config, shape_used)``; ``truth`` is
+    :func:`truth_config` of the case when the caller has it already."""
     if controller not in CONTROLLER_NAMES:
         raise ValueError(f"controller = {controller!r}: must be one of "
                          f"{', '.join(CONTROLLER_NAMES)}")
-    tcfg = truth_config(ctl.cfg, case)
+    tcfg = truth or truth_config(ctl.cfg, case)
     dist, shape_used = disturbance_of(case, ctl.cfg.disturbance_bound, controller)
     x0 = np.zeros(2 * max(tcfg.simulation.truth_modes, tcfg.modes) + 2)
     x0[-2] = case.start
@@ -122,29 +123,37 @@ def simulate_case(ctl: Controllers, case: Case, controller: str = "c1",
     return r, tcfg, shape_used
 
 
-def run_case(ctl: Controllers, case: Case, controller: str = "c1", duration: float = 1.5,
-             tolerance: float = 0.0) -> dict:
-    """Run ``case`` with ``controller`` for ``duration`` s; the row: parameters, assumptions,
-    metrics.
+def case_rows(ctl: Controllers, case: Case, controllers, duration: float = 1.5,
+              tolerance: float = 0.0) -> list[dict]:
+    """Run ``case`` with each controller for ``duration`` s; one row each: parameters,
+    assumptions (they depend on the case only, so they are worked out once), metrics.
 
     Never returns NaN: a run that fails numerically raises, naming the case.
     """
-    try:
-        r, tcfg, shape_used = simulate_case(ctl, case, controller, duration)
-        m = run_metrics(r, ctl.cfg)
-    except FloatingPointError as exc:
-        raise FloatingPointError(f"case {case.case_id} (seed {case.seed}), {controller}: "
-                                 f"{exc}") from None
-    row = {"controller": controller, **case.row(), "shape_used": shape_used,
-           "level_volts": case.level * ctl.cfg.disturbance_bound}
-    row.update(assumptions(ctl, tcfg, case, tolerance))
-    for key in METRIC_KEYS:
-        row[key] = m[key]
-    total = 0
-    for key in CONSTRAINED_OUTPUTS:
-        row[f"violations_{key}"] = m["violations"][key]
-        total += m["violations"][key]
-    row["violations"] = total
-    row["peak_V_ratio"] = (float(np.max(r.log["V"]) / ctl.design.c2) if controller == "c1"
-                           else None)
-    return row
+    tcfg = truth_config(ctl.cfg, case)
+    held = assumptions(ctl, tcfg, case, tolerance)
+    rows = []
+    for controller in controllers:
+        try:
+            r, _, shape_used = simulate_case(ctl, case, controller, duration, truth=tcfg)
+            m = run_metrics(r, ctl.cfg)
+        except FloatingPointError as exc:
+            raise FloatingPointError(f"case {case.case_id} (seed {case.seed}), {controller}: "
+                                     f"{exc}") from None
+        row = {"controller": controller, **case.row(), "shape_used": shape_used,
+               "level_volts": case.level * ctl.cfg.disturbance_bound, **held}
+        for key in METRIC_KEYS:
+            row[key] = m[key]
+        for key in CONSTRAINED_OUTPUTS:
+            row[f"violations_{key}"] = m["violations"][key]
+        row["violations"] = sum(m["violations"][key] for key in CONSTRAINED_OUTPUTS)
+        row["peak_V_ratio"] = (float(np.max(r.log["V"]) / ctl.design.c2)
+                               if controller == "c1" else None)
+        rows.append(row)
+    return rows
+
+
+def run_case(ctl: Controllers, case: Case, controller: str = "c1", duration: float = 1.5,
+             tolerance: float = 0.0) -> dict:
+    """The row of ``case`` with one controller (:func:`case_rows`)."""
+    return case_rows(ctl, case, [controller], duration, tolerance)[0]

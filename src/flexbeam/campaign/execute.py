@@ -9,7 +9,7 @@ from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
 
 from ..config import parse_config
-from .cases import Controllers, run_case
+from .cases import Controllers, case_rows
 from .spec import CampaignSpec, sample_case, spec_from_dict
 
 __all__ = ["CampaignRun", "run_campaign", "run_batch", "batches", "BATCH_SECONDS"]
@@ -40,8 +40,7 @@ def run_batch(config_text: str, source: str, spec: dict, seed: int, case_ids: li
     rows = []
     for cid in case_ids:
         case = sample_case(sp, seed, cid, modes)
-        for name in controllers:
-            rows.append(run_case(ctl, case, name, sp.duration, sp.assumed_mismatch))
+        rows.extend(case_rows(ctl, case, controllers, sp.duration, sp.assumed_mismatch))
     return rows
 
 
