@@ -113,11 +113,7 @@ def test_steps_1_to_3_choose_passing_values(hiwin):
     d = design_inner(cfg)
     assert d.certified
     assert d.epsilon == pytest.approx(np.sqrt(d.kappa * d.c2_limit_state))
-    # Step 3 at the real rate: room for the sampled excursion rho (N20)
-    rho = d.sampled.ratio
-    assert rho > 1
-    assert d.c2 <= 0.95 * d.c2_limit_input * (1 + 1e-12)
-    assert rho * d.c2 <= d.c2_limit_state < rho * d.c2 / 0.9    # shrunk, but not far
+    assert d.c2 == pytest.approx(0.95 * min(d.c2_limit_input, d.c2_limit_state))
     assert d.c1 == pytest.approx(0.8 * d.c2)
 
 

@@ -8,7 +8,7 @@ import pytest
 from flexbeam import runtime
 from flexbeam.inner.design import design_inner
 from flexbeam.inner.law import law_parameters
-from flexbeam.inner.sampled import sampled_invariant_level
+from flexbeam.inner.sampled import resonant_disturbance, sampled_invariant_level
 from flexbeam.model.plant import zoh
 from flexbeam.simulation import parse_disturbance, parse_target, simulate_c1
 
@@ -24,7 +24,7 @@ def test_the_excursion_shrinks_to_the_continuous_certificate_as_the_rate_grows(h
         assert np.isfinite(d.sampled.ratio) and d.sampled.sample_period == 1 / fs
         ratios.append(d.sampled.ratio)
     assert ratios == sorted(ratios, reverse=True)
-    assert ratios[0] > 1.1                       # 5 kHz: 1.22 (docs/paper-notes.md N20)
+    assert ratios[0] > 100                       # 5 kHz: ~570, a resonant square wave (N20)
     assert ratios[-1] < 1.002                    # 100 kHz: Lemma 1 up to one tiny step
 
 
@@ -35,40 +35,58 @@ def test_the_search_is_seeded_and_the_design_carries_it(hiwin):
     b = sampled_invariant_level(p, d.model.A, d.model.B, d.disturbance_bound, starts=300)
     assert a.ratio == b.ratio and np.array_equal(a.worst_z0, b.worst_z0)
     assert d.sampled.ratio >= a.ratio            # the bigger search finds at least as much
-    chk = d.certificate.check("sampled_state_margins")
-    assert chk.value == pytest.approx(max(1.0, d.sampled.ratio)) and chk.ok
-    assert any("leaves Omega" in n for n in d.certificate.notes)
+    chk = d.sampled_certificate.check("sampled_state_margins")
+    assert chk.value == pytest.approx(max(1.0, d.sampled.ratio)) and not chk.ok
+    assert d.certified and not d.sampled_certified          # Lemma 1 holds, 5 kHz does not
+    assert any("not certified" in n for n in d.certificate.notes)
+    fast = design_inner(_at(hiwin, 25_000.0))
+    assert fast.sampled_certified and fast.sampled.ratio < fast.c2_limit_state / fast.c2
     with pytest.raises(ValueError, match="sample_period"):
         sampled_invariant_level(p, d.model.A, d.model.B, 1.0, sample_period=0.0)
 
 
-def test_the_worst_trajectory_replayed_with_the_c_law_reaches_the_same_level(hiwin):
-    """Independent replay: the C inner law (runtime) and a fine ZOH of the model, from the
-    worst start the search found."""
-    d = design_inner(hiwin)
-    s = d.sampled
+def _replay(d, s, steps, points):
+    """The C inner law (runtime) and a fine ZOH of the model, from the search's worst start
+    with its worst disturbance."""
     law = runtime.InnerLaw(law_parameters(d), delta_hat=s.worst_delta_hat0)
     T = s.sample_period
     A, B = d.model.A, d.model.B
-    fine = [zoh(A, B, T * j / 40) for j in range(1, 41)]
+    fine = [zoh(A, B, T * j / points) for j in range(1, points + 1)]
     z = s.worst_z0.copy()
     peak = z @ d.P @ z
     zero = np.zeros_like(z)
-    for _ in range(int(np.ceil(s.worst_time / T)) + 2):
+    for k in range(steps):
         u, _ = law.step(z, zero, 0.0)
-        zpb = z @ d.PB
-        drive = u + d.disturbance_bound * np.sign(zpb)
+        if s.worst_kind == "adversarial":
+            dist = d.disturbance_bound * np.sign(z @ d.PB)
+        else:
+            dist = float(resonant_disturbance(s.worst_kind, d.disturbance_bound,
+                                              s.worst_frequency, s.worst_phase, k * T))
         for Ph, Ga in fine:
-            zz = Ph @ z + Ga[:, 0] * drive
+            zz = Ph @ z + Ga[:, 0] * (u + dist)
             peak = max(peak, zz @ d.P @ zz)
         z = zz
-    assert peak / d.c2 == pytest.approx(s.ratio, rel=2e-3)   # 4 vs 40 points per sample
+    return peak / d.c2
+
+
+def test_the_worst_trajectories_replayed_with_the_c_law_reach_the_same_level(hiwin):
+    d = design_inner(hiwin)                       # 5 kHz: a resonant disturbance
+    s = d.sampled
+    assert s.worst_kind in ("sine", "square") and 11 < s.worst_frequency < 12.5
+    steps = int(np.ceil(s.worst_time / s.sample_period)) + 1
+    # thousands of samples of a chattering sigma_1: C and numpy rounding drift apart a little
+    assert _replay(d, s, steps, 1) == pytest.approx(s.ratio, rel=2e-2)
+    fast = design_inner(_at(hiwin, 50_000.0))     # 50 kHz: the greedy adversary near the shell
+    f = fast.sampled
+    assert f.worst_kind == "adversarial"
+    steps = int(np.ceil(f.worst_time / f.sample_period)) + 2
+    assert _replay(fast, f, steps, 40) == pytest.approx(f.ratio, rel=2e-3)  # 4 vs 40 points
 
 
 def test_c1_at_5khz_stays_within_the_sampled_level_with_adversarial_disturbance(hiwin):
-    """The paper's rate: the closed loop leaves Omega (N20) but stays below rho c2, inside X,
-    unsaturated: what the sampled certificate claims. The search is the harder adversary
-    (any start in the band), so the run must not exceed it."""
+    """The paper's rate: with the greedy adversary the closed loop leaves Omega (N20) but stays
+    below rho c2, inside X, unsaturated; the search (any start in the band, and the resonant
+    family) is the harder adversary, so the run must not exceed it."""
     cfg = replace(hiwin, simulation=replace(hiwin.simulation, sensor_resolution=0.0,
                                             coulomb_friction=0.0, truth_modes=1))
     r = simulate_c1(cfg, duration=2.0, target=parse_target("square:0,0.4@1"),
@@ -86,9 +104,8 @@ def test_c1_at_5khz_stays_within_the_sampled_level_with_adversarial_disturbance(
         assert np.all((r.log[k] >= lo) & (r.log[k] <= hi)), k
 
 
-def test_a_slow_inner_loop_is_not_certified_and_says_why(hiwin):
+def test_a_slow_inner_loop_is_not_sampled_certified_and_says_why(hiwin):
     d = design_inner(_at(hiwin, 2_000.0))       # V grows by two orders of magnitude
-    assert not d.certified
-    failed = {c.name for c in d.certificate.failed}
-    assert "sampled_state_margins" in failed and "reference_input_budget" in failed
-    assert d.certificate.check("margin_tip_deflection_rate").ok  # the continuous ones hold
+    assert d.certified and not d.sampled_certified
+    failed = {c.name for c in d.sampled_certificate.failed}
+    assert failed == {"sampled_state_margins", "sampled_no_saturation"}

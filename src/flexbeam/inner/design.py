@@ -22,8 +22,6 @@ OUTPUT_ROWS = {"tip_deflection": "tip_deflection", "tip_deflection_rate": "tip_d
                "base_position": "base_position", "base_velocity": "base_velocity"}
 
 LYAPUNOV_RESIDUAL_LIMIT = 1e-9
-#: Rounds of Step 3 that shrink an automatic c2 for the sampled excursion.
-SAMPLED_STEP3_ITERATIONS = 4
 
 
 class DesignError(ValueError):
@@ -65,14 +63,13 @@ class InnerDesign:
     mu_star : float
         :func:`~flexbeam.inner.certificate.min_ratio_on_ellipsoid`.
     reference_input_limit : float
-        Certified budget for :math:`|u_r|` of the loop sampled at ``sample_rate``:
-        :math:`u_M - \bar d - \sup|\sigma|` over :math:`\{V \le \rho c_2\}`, with
-        :math:`\rho` = ``sampled.ratio`` (docs/paper-notes.md N20).
-    continuous_reference_input_limit : float
-        The same over :math:`\Omega` (:math:`\rho = 1`): the budget of the continuous-time
-        Lemma 1.
+        Certified budget for :math:`|u_r|`: :math:`u_M - \bar d - \sup_\Omega|\sigma|`.
     sampled : SampledInvariance
-        Worst excursion of :math:`V/c_2` found for the law sampled at ``sample_rate``.
+        Worst excursion :math:`\rho` of :math:`V/c_2` found for the law sampled at
+        ``sample_rate`` (docs/paper-notes.md N20).
+    sampled_certificate : Certificate
+        The checks of the sampled loop: the state margins and the budget on
+        :math:`V \le \rho c_2`. Not part of ``certificate`` (the continuous-time Lemma 1).
     c2_limit_input, c2_limit_state : float
         :math:`\varepsilon^2/\kappa` and :math:`\min_h (\text{margin}_h^2 / h^TP^{-1}h)`.
     steady_state_bound : float
@@ -100,8 +97,8 @@ class InnerDesign:
     kappa: float
     mu_star: float
     reference_input_limit: float
-    continuous_reference_input_limit: float
     sampled: SampledInvariance
+    sampled_certificate: Certificate
     c2_limit_input: float
     c2_limit_state: float
     c3: float
@@ -119,6 +116,11 @@ class InnerDesign:
     @property
     def certified(self) -> bool:
         return self.certificate.certified
+
+    @property
+    def sampled_certified(self) -> bool:
+        """The checks of :attr:`sampled_certificate` hold at ``sample_rate``."""
+        return self.sampled_certificate.certified
 
     @property
     def P_inv(self) -> np.ndarray:
@@ -230,35 +232,30 @@ def design_inner(cfg: Config, *, K=None, epsilon=None, c1=None, c2=None,
     if eps is None:
         eps = float(np.sqrt(kappa * c2_state))
     c2_input = eps**2 / kappa
-    c2_auto = (s.c2 if c2 is None else c2) is None
     c2v = s.c2 if c2 is None else float(c2)
     if c2v is None:
         c2v = s.c2_fraction * min(c2_input, c2_state)
-    c1_auto = (s.c1 if c1 is None else c1) is None
     c1v = s.c1 if c1 is None else float(c1)
     if c1v is None:
         c1v = s.c1_fraction * c2v
     mu_star = min_ratio_on_ellipsoid(P, Q, PB)
-
-    def sampled_for(c1_, c2_):
-        law = InnerLawParameters(
-            K=K, P=P, Q=Q, PB=PB, c1=c1_, c2=c2_, c_relax=s.relax_factor * c2_, epsilon=eps,
-            sigma_disturbance=D, integrator=s.integrator, integrator_bound=d_bar,
-            integrator_gain=s.integrator_gain, dt=1.0 / s.sample_rate, input_limit=u_M)
-        return _sampled(law, model, d)
-
-    sampled = sampled_for(c1v, c2v)
-    # Step 3 at the real rate: an automatic c2 leaves room for the sampled excursion rho
-    for _ in range(SAMPLED_STEP3_ITERATIONS if c2_auto else 0):
-        if sampled.ratio * c2v <= c2_state:
-            break
-        c2v = s.c2_fraction * min(c2_input, c2_state / sampled.ratio)
-        c1v = s.c1_fraction * c2v if c1_auto else c1v
-        sampled = sampled_for(c1v, c2v)
     s_max = sigma_bound(kappa, mu_star, eps, D, c1v, c2v)
-    budget_continuous = u_M - d_bar - s_max
+    budget = u_M - d_bar - s_max
+    law = InnerLawParameters(
+        K=K, P=P, Q=Q, PB=PB, c1=c1v, c2=c2v, c_relax=s.relax_factor * c2v, epsilon=eps,
+        sigma_disturbance=D, integrator=s.integrator, integrator_bound=d_bar,
+        integrator_gain=s.integrator_gain, dt=1.0 / s.sample_rate, input_limit=u_M)
+    sampled = _sampled(law, model, d)
     rho = max(1.0, sampled.ratio)
-    budget = u_M - d_bar - sigma_bound(kappa, mu_star, eps, D, c1v, rho * c2v)
+    s_max_sampled = sigma_bound(kappa, mu_star, eps, D, c1v, rho * c2v)
+    sampled_certificate = Certificate((
+        Check("sampled_state_margins", rho, c2_state / c2v, "<=",
+              f"sampled at {s.sample_rate:g} Hz, V reaches rho c2 (seeded worst-case search, "
+              f"{sampled.starts} trajectories, worst: {sampled.worst_disturbance}): rho c2 <= "
+              f"the c2 limit of the state margins"),
+        Check("sampled_no_saturation", s_max_sampled, u_M - d_bar - budget, "<=",
+              "sup|sigma| on V <= rho c2 leaves the certified |u_r| budget unsaturated"),
+    ))
 
     # Lemma 2 (with the estimation error bound D when the integrator is used)
     lam_max_P = float(np.linalg.eigvalsh(P)[-1])
@@ -285,24 +282,18 @@ def design_inner(cfg: Config, *, K=None, epsilon=None, c1=None, c2=None,
         checks.append(Check(f"margin_{k}", extents1[k] * np.sqrt(c2v), margins[k], "<=",
                             f"(19) generalised: sqrt(c2 h^T P^-1 h) <= margin of {k} "
                             f"between X and X'"))
-    checks.append(Check("sampled_state_margins", rho, c2_state / c2v, "<=",
-                        f"sampled at {s.sample_rate:g} Hz, V reaches rho c2 (seeded worst-case "
-                        f"search, {sampled.starts} trajectories): rho c2 <= c2 limit of the "
-                        f"state margins"))
     checks.append(Check("reference_input_budget", budget, 0.0, ">",
-                        "no saturation where the sampled loop goes: u_M - dbar - sup|sigma| > 0 "
-                        "on V <= rho c2 (the certified |u_r| budget replacing u_M - d - eps of "
-                        "(27))"))
+                        "no saturation in Omega: u_M - dbar - sup|sigma| > 0 "
+                        "(the certified |u_r| budget replacing u_M - d - eps of (27))"))
     notes = []
     paper_budget = u_M - d - eps
     if s.integrator and paper_budget > budget:
         notes.append(f"the paper's budget u_M - d - eps = {paper_budget:.6g} V would allow "
                      f"saturation with the integrator; the certified budget is {budget:.6g} V")
-    if sampled.ratio > 1.0:
-        notes.append(f"sampled at {s.sample_rate:g} Hz the loop leaves Omega: V reaches "
-                     f"{sampled.ratio:.4g} c2 in the worst case found; constraints and budget "
-                     f"are certified on V <= {rho:.4g} c2 (the continuous-time budget is "
-                     f"{budget_continuous:.6g} V)")
+    if not sampled_certificate.certified:
+        notes.append(f"sampled at {s.sample_rate:g} Hz the loop is not certified: V reaches "
+                     f"{sampled.ratio:.4g} c2 ({sampled.worst_disturbance}); the certificate "
+                     f"above is the continuous-time Lemma 1")
     if c1v <= 0 or c2v <= 0:
         raise DesignError(f"c1 = {c1v!r}, c2 = {c2v!r}: must be > 0")
     return InnerDesign(
@@ -310,8 +301,8 @@ def design_inner(cfg: Config, *, K=None, epsilon=None, c1=None, c2=None,
         c_relax=s.relax_factor * c2v, disturbance_bound=d,
         integrator=s.integrator, integrator_gain=s.integrator_gain, integrator_bound=d_bar,
         sigma_disturbance=D, input_limit=u_M, kappa=kappa, mu_star=mu_star,
-        reference_input_limit=budget, continuous_reference_input_limit=budget_continuous,
-        sampled=sampled, c2_limit_input=c2_input, c2_limit_state=c2_state, c3=c3,
+        reference_input_limit=budget, sampled=sampled,
+        sampled_certificate=sampled_certificate, c2_limit_input=c2_input, c2_limit_state=c2_state, c3=c3,
         steady_state_bound=ss_bound, lyapunov_residual=residual, sample_rate=s.sample_rate,
         certificate=Certificate(tuple(checks), tuple(notes)),
     )

@@ -59,6 +59,13 @@ class DesignReport:
         for c in self.checks:
             out.append(f"  {c.name:<30} {c.value:14.6g} {c.relation:2} {c.limit:14.6g}  "
                        f"{'ok' if c.ok else 'FAIL'}")
+        sc = d.sampled_certificate
+        out.append(f"  sampled at {d.sample_rate:g} Hz (not part of Lemma 1): V reaches "
+                   f"{d.sampled.ratio:.4g} c2 ({d.sampled.worst_disturbance}) -> "
+                   f"{'certified' if sc.certified else 'NOT CERTIFIED'}")
+        for c in sc.checks:
+            out.append(f"  {c.name:<30} {c.value:14.6g} {c.relation:2} {c.limit:14.6g}  "
+                       f"{'ok' if c.ok else 'FAIL'}")
         for n in d.certificate.notes:
             out.append(f"  note: {n}")
         if not self.certified:

@@ -9,14 +9,19 @@ import numpy as np
 from ..model.plant import zoh
 from .law import InnerLawParameters, sigma
 
-__all__ = ["SampledInvariance", "sampled_invariant_level", "SAMPLED_STARTS", "SAMPLED_HORIZON",
-           "SAMPLED_SUBSTEPS", "SAMPLED_REFINE_ROUNDS"]
+__all__ = ["SampledInvariance", "sampled_invariant_level", "resonant_disturbance",
+           "SAMPLED_STARTS", "SAMPLED_HORIZON", "SAMPLED_SUBSTEPS", "SAMPLED_REFINE_ROUNDS",
+           "SAMPLED_RESONANT_TIME"]
 
 #: Defaults of the search (one place).
 SAMPLED_STARTS = 3000
 SAMPLED_HORIZON = 60          # inner samples followed from each start (12 ms at 5 kHz)
 SAMPLED_SUBSTEPS = 4          # V is also evaluated at these points inside each sample
 SAMPLED_REFINE_ROUNDS = 3     # local refinements around the worst starts
+SAMPLED_RESONANT_TIME = 1.0   # s of persistent resonant disturbance followed from rest
+SAMPLED_RESONANT_MAX_SAMPLES = 25_000
+SAMPLED_RESONANT_FACTORS = (0.85, 0.9, 0.95, 1.0, 1.05, 1.1, 1.15)
+SAMPLED_RESONANT_PHASES = 4
 
 
 @dataclass(frozen=True)
@@ -29,12 +34,17 @@ class SampledInvariance:
             \frac{V(z(kT+\tau))}{c_2},\qquad c_1 \le V(z_0) \le c_2,\ |\hat\Delta_0|\le\bar d
 
     along the exact ZOH solution of :math:`\dot z = Az + B(-\sigma(z_k) - \hat\Delta_k +
-    \Delta'_k)` with the law held over each sample and the adversarial disturbance
-    :math:`\Delta'_k = d\,\operatorname{sign}(z_k^TPB)` (the one that pushes :math:`V` up).
-    Every trajectory that leaves :math:`\Omega` crosses the band :math:`[c_1, c_2]` at a
-    sample, and the state :math:`(z, \hat\Delta)` is all the loop remembers, so the band is the
-    set to search. :math:`\rho` is a lower estimate of the true supremum (a search, not a
-    proof); the refinement rounds perturb the worst starts to tighten it.
+    \Delta'_k)` with the law held over each sample, for two families of disturbances:
+
+    - the greedy adversary :math:`\Delta'_k = d\,\operatorname{sign}(z_k^TPB)`, from starts in
+      the band :math:`[c_1, c_2]` (every excursion crosses it at a sample), followed a few
+      milliseconds;
+    - persistent resonant disturbances, :math:`d\sin` and :math:`d\,\operatorname{sign}\sin`
+      at frequencies around the lightly damped closed-loop pair, from rest, followed about a
+      second. They pump the sampled loop over many cycles, which the greedy one does not
+      (docs/paper-notes.md N20).
+
+    :math:`\rho` is a lower estimate of the true supremum (a search, not a proof).
 
     Attributes
     ----------
@@ -45,6 +55,10 @@ class SampledInvariance:
     worst_delta_hat0 : float
     worst_time : float
         When the maximum is reached after the start (s).
+    worst_disturbance : str
+        ``"adversarial"`` or e.g. ``"square 11.52 Hz, phase 1.571"``.
+    worst_frequency, worst_phase : float
+        Of the worst resonant disturbance (``nan`` for the adversarial family).
     sample_period : float
     starts : int
         Trajectories followed in total.
@@ -56,15 +70,27 @@ class SampledInvariance:
     worst_time: float
     sample_period: float
     starts: int
+    worst_disturbance: str = "adversarial"
+    worst_kind: str = "adversarial"
+    worst_frequency: float = float("nan")
+    worst_phase: float = float("nan")
 
 
-def _run(p: InnerLawParameters, Phi, Gam, d, z, dh, horizon, substeps):
-    """Follow the rows of ``z``; return the peak V of each and its time index."""
+def resonant_disturbance(kind: str, amplitude: float, frequency: float, phase: float, t):
+    """:math:`A\sin(2\pi f t + \varphi)` (``"sine"``) or its sign times A (``"square"``)."""
+    s = np.sin(2 * np.pi * frequency * np.asarray(t, float) + phase)
+    return amplitude * (s if kind == "sine" else np.sign(s))
+
+
+def _run(p: InnerLawParameters, Phi, Gam, d, z, dh, horizon, substeps, forcing=None):
+    """Follow the rows of ``z``; return the peak V of each and its time index. The
+    disturbance is ``d sign(z'PB)``, or ``forcing[k]`` (one value per row) when given."""
     peak = np.einsum("ki,ij,kj->k", z, p.P, z)
     when = np.zeros(len(z))
     for k in range(horizon):
         sig, _, zPB, _, _ = sigma(p, z)
-        u = -sig - (dh if p.integrator else 0.0) + d * np.sign(zPB)
+        dist = d * np.sign(zPB) if forcing is None else forcing[k]
+        u = -sig - (dh if p.integrator else 0.0) + dist
         for j, (Ph, Ga) in enumerate(zip(Phi, Gam)):
             zj = z @ Ph.T + np.outer(u, Ga)
             Vj = np.einsum("ki,ij,kj->k", zj, p.P, zj)
@@ -143,9 +169,35 @@ def sampled_invariant_level(p: InnerLawParameters, A, B, disturbance_bound: floa
         peak, when = np.concatenate([peak, pc]), np.concatenate([when, wc])
         total += len(zc)
         scale *= 0.5
-    i = int(np.argmax(peak))
     if not np.all(np.isfinite(peak)):
         raise FloatingPointError("sampled_invariant_level: a trajectory is not finite")
-    return SampledInvariance(ratio=float(peak[i] / p.c2), worst_z0=z0[i].copy(),
-                             worst_delta_hat0=float(dh0[i]), worst_time=float(when[i] * T),
-                             sample_period=T, starts=total)
+    i = int(np.argmax(peak))
+    best = dict(ratio=float(peak[i] / p.c2), worst_z0=z0[i].copy(),
+                worst_delta_hat0=float(dh0[i]), worst_time=float(when[i] * T))
+
+    # persistent resonant disturbances from rest
+    ev = np.linalg.eigvals(A - B @ p.K[None, :])
+    pairs = ev[ev.imag > 0]
+    if len(pairs):
+        w = float(np.abs(pairs[np.argmin(np.abs(pairs.real / np.abs(pairs)))]))
+        freqs = w / (2 * np.pi) * np.asarray(SAMPLED_RESONANT_FACTORS)
+        phases = np.linspace(0, 2 * np.pi, SAMPLED_RESONANT_PHASES, endpoint=False)
+        grid = [(kind, f, ph) for kind in ("sine", "square") for f in freqs for ph in phases]
+        steps = int(min(SAMPLED_RESONANT_MAX_SAMPLES, np.ceil(SAMPLED_RESONANT_TIME / T)))
+        t = T * np.arange(steps)
+        forcing = np.stack([resonant_disturbance(kind, disturbance_bound, f, ph, t)
+                            for kind, f, ph in grid], axis=1)
+        zr = np.zeros((len(grid), n))
+        pr, wr = _run(p, Phi[-1:], Gam[-1:], disturbance_bound, zr, np.zeros(len(grid)), steps,
+                      1, forcing)
+        if not np.all(np.isfinite(pr)):
+            raise FloatingPointError("sampled_invariant_level: a trajectory is not finite")
+        total += len(grid)
+        j = int(np.argmax(pr))
+        if pr[j] / p.c2 > best["ratio"]:
+            kind, f, ph = grid[j]
+            best = dict(ratio=float(pr[j] / p.c2), worst_z0=zr[j].copy(), worst_delta_hat0=0.0,
+                        worst_time=float(wr[j] * T), worst_kind=kind,
+                        worst_disturbance=f"{kind} {f:.4g} Hz, phase {ph:.4g}",
+                        worst_frequency=float(f), worst_phase=float(ph))
+    return SampledInvariance(sample_period=T, starts=total, **best)
