@@ -33,7 +33,19 @@ def _controllers(config_text: str, source: str) -> Controllers:
 
 def run_batch(config_text: str, source: str, spec: dict, seed: int, case_ids: list[int],
               controllers: list[str]) -> list[dict]:
-    """Run a batch of cases (a Dask task or a pool job): plain data in, plain rows out."""
+    """Run a batch of cases (a Dask task or a pool job): plain data in, plain rows out.
+
+    The BLAS thread pool is held at one thread, as Dask does for its workers: the matrices
+    are tiny, and one pool per process on every core oversubscribes the machine (2.5x fewer
+    cases per second on 2 cores).
+    """
+    from threadpoolctl import threadpool_limits
+
+    with threadpool_limits(limits=1):
+        return _run_batch(config_text, source, spec, seed, case_ids, controllers)
+
+
+def _run_batch(config_text, source, spec, seed, case_ids, controllers):
     ctl = _controllers(config_text, source)
     sp = spec_from_dict(spec)
     modes = max(sp.truth_modes or ctl.cfg.simulation.truth_modes, ctl.cfg.modes)
