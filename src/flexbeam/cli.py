@@ -421,8 +421,11 @@ def cmd_compare(args) -> int:
     notes = [f"configuration {args.config}; target {args.target}; disturbance {args.disturbance}; "
              f"{args.duration:g} s; inner loop {design.sample_rate:g} Hz, outer period "
              f"{cfg.outer.period:g} s; truth plant {cfg.simulation.truth_modes} modes",
-             f"C1 certified: {design.certified}; reference budget "
-             f"{design.reference_input_limit:.4g} V",
+             f"C1 certified (Lemma 1, continuous time): {design.certified}; reference budget "
+             f"{design.reference_input_limit:.4g} V; sampled at {design.sample_rate:g} Hz: "
+             f"{'certified' if design.sampled_certified else 'not certified'} (V reaches "
+             f"{design.sampled.ratio:.3g} c2 with {design.sampled.worst_disturbance}; "
+             f"docs/paper-notes.md N20)",
              "settling: |p_e - p_ed| < 1e-4 m and stays until the next target change "
              "('never' if it does not); outside X: samples summed over the four constraints"]
     write_html(summary, labels, figs, out / "report.html", "flexbeam: the paper's comparison",
