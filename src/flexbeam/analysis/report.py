@@ -8,7 +8,7 @@ import html
 import json
 from pathlib import Path
 
-__all__ = ["SUMMARY_KEYS", "table_text", "write_csv", "write_html"]
+__all__ = ["SUMMARY_KEYS", "table_text", "write_csv", "write_html", "html_page", "embedded_png"]
 
 SUMMARY_KEYS = ("settling_time", "peak_tip_deflection", "peak_tip_deflection_rate",
                 "peak_base_velocity", "violations", "max_abs_input", "saturated_samples",
@@ -56,19 +56,26 @@ def write_html(metrics: dict, labels: dict, figures: list[Path], path: Path, tit
         cells = "".join(f"<td>{html.escape(_fmt(m[k]))}</td>" for k in SUMMARY_KEYS)
         rows.append(f"<tr><th>{html.escape(labels.get(n, n))}</th>{cells}</tr>")
     head = "".join(f"<th>{html.escape(k.replace('_', ' '))}</th>" for k in SUMMARY_KEYS)
-    imgs = []
-    for p in figures:
-        if p.suffix == ".png":
-            data = base64.b64encode(p.read_bytes()).decode()
-            imgs.append(f'<figure><img src="data:image/png;base64,{data}" alt="{p.stem}">'
-                        f"<figcaption>{html.escape(p.stem)}</figcaption></figure>")
+    imgs = [embedded_png(p) for p in figures if p.suffix == ".png"]
     note_html = "".join(f"<li>{html.escape(n)}</li>" for n in notes)
-    page = f"""<!doctype html><html><head><meta charset="utf-8"><title>{html.escape(title)}</title>
+    body = (f"<ul>{note_html}</ul><table><tr><th>controller</th>{head}</tr>{''.join(rows)}"
+            f"</table>{''.join(imgs)}<details><summary>metrics (JSON)</summary><pre>"
+            f"{html.escape(json.dumps(metrics, indent=1))}</pre></details>")
+    path.write_text(html_page(title, body), encoding="utf-8")
+    return path
+
+
+def embedded_png(path: Path, caption: str | None = None) -> str:
+    """A ``<figure>`` with the PNG at ``path`` inside it as a data URI."""
+    data = base64.b64encode(Path(path).read_bytes()).decode()
+    cap = html.escape(caption if caption is not None else Path(path).stem)
+    return (f'<figure><img src="data:image/png;base64,{data}" alt="{html.escape(Path(path).stem)}">'
+            f"<figcaption>{cap}</figcaption></figure>")
+
+
+def html_page(title: str, body: str) -> str:
+    """The self-contained page shell of flexbeam's reports (``body`` is HTML)."""
+    return f"""<!doctype html><html><head><meta charset="utf-8"><title>{html.escape(title)}</title>
 <style>body{{font-family:sans-serif;max-width:1000px;margin:2em auto}}table{{border-collapse:collapse}}
 td,th{{border:1px solid #ccc;padding:4px 8px;text-align:right}}img{{max-width:100%}}</style></head>
-<body><h1>{html.escape(title)}</h1><ul>{note_html}</ul>
-<table><tr><th>controller</th>{head}</tr>{''.join(rows)}</table>{''.join(imgs)}
-<details><summary>metrics (JSON)</summary><pre>{html.escape(json.dumps(metrics, indent=1))}</pre></details>
-</body></html>"""
-    path.write_text(page, encoding="utf-8")
-    return path
+<body><h1>{html.escape(title)}</h1>{body}</body></html>"""

@@ -2,10 +2,8 @@
 
 from __future__ import annotations
 
-import base64
 import csv
 import html
-import io
 import json
 from pathlib import Path
 
@@ -94,12 +92,6 @@ def summarise(rows: list[dict], controllers: list[str], *, cases_per_second: flo
     return top
 
 
-def _png(fig) -> str:
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=110, bbox_inches="tight")
-    return base64.b64encode(buf.getvalue()).decode()
-
-
 def write_report(rows: list[dict], summary: dict, controllers: list[str], out: Path) -> Path:
     """Histograms, scatter plots (PNG files) and one self-contained ``campaign.html``."""
     import matplotlib
@@ -150,11 +142,16 @@ def write_report(rows: list[dict], summary: dict, controllers: list[str], out: P
     axes[0][0].set_ylabel("peak |w| (mm)")
     figs["deflection_vs_mismatch"] = fig
 
+    from ..analysis.report import embedded_png, html_page
+
+    captions = {"settling_histogram": "Settling time",
+                "rate_vs_level": "Deflection rate against disturbance level",
+                "deflection_vs_mismatch": "Deflection against frequency mismatch"}
     imgs = {}
     for name, f in figs.items():
         f.savefig(out / f"{name}.png", dpi=110, bbox_inches="tight")
-        imgs[name] = _png(f)
         plt.close(f)
+        imgs[name] = embedded_png(out / f"{name}.png", captions[name])
 
     def table():
         head = ("controller", "cases", "assumptions held", "with violations (held)",
@@ -180,20 +177,14 @@ def write_report(rows: list[dict], summary: dict, controllers: list[str], out: P
         f"simulate CONFIG --case-of {html.escape(str(out))} {w['case_id']} --controller "
         f"{html.escape(c)}</code></li>"
         for c in controllers for w in summary["controllers"][c]["worst_cases"])
-    page = f"""<!doctype html><html><head><meta charset="utf-8"><title>flexbeam campaign</title>
-<style>body{{font-family:sans-serif;max-width:70em;margin:2em auto}}table{{border-collapse:collapse}}
-td,th{{border:1px solid #bbb;padding:3px 8px;text-align:right}}</style></head><body>
-<h1>flexbeam robustness campaign</h1>
-<p>{summary['cases']} cases, seed {summary.get('seed')}, {summary['cases_per_second']:.1f} cases/s
-({html.escape(str(summary.get('where')))}, {summary.get('workers')} workers). Assumptions: the
-lumped disturbance within d, the nominal Lyapunov function decreasing on the case's plant, and a
-stable linear loop on the case's truth (docs/paper-notes.md N25).</p>
+    body = f"""<p>{summary['cases']} cases, seed {summary.get('seed')}, {summary['cases_per_second']:.1f}
+cases/s ({html.escape(str(summary.get('where')))}, {summary.get('workers')} workers). Assumptions: the
+lumped disturbance within d, the truth equal to the certificate's model, and a stable linear
+loop on the case's truth (docs/paper-notes.md N25).</p>
 {table()}
 <h2>Worst cases</h2><ul>{worst}</ul>
-<h2>Settling time</h2><img src="data:image/png;base64,{imgs['settling_histogram']}">
-<h2>Deflection rate against disturbance level</h2><img src="data:image/png;base64,{imgs['rate_vs_level']}">
-<h2>Deflection against frequency mismatch</h2><img src="data:image/png;base64,{imgs['deflection_vs_mismatch']}">
-</body></html>"""
+{''.join(imgs.values())}"""
+    page = html_page("flexbeam robustness campaign", body)
     path = out / "campaign.html"
     path.write_text(page)
     (out / "summary.json").write_text(json.dumps(summary, indent=1, allow_nan=False))
