@@ -18,10 +18,8 @@ from .spec import Case
 
 __all__ = ["Controllers", "truth_config", "assumptions", "disturbance_of", "run_case",
            "case_rows", "simulate_case",
-           "ASSUMPTION_KEYS", "METRIC_KEYS"]
+           "METRIC_KEYS"]
 
-ASSUMPTION_KEYS = ("disturbance_within_bound", "model_matches", "spillover_stable",
-                   "assumptions_held")
 METRIC_KEYS = ("settling_time", "peak_tip_deflection", "peak_tip_deflection_rate",
                "peak_base_velocity", "max_abs_input", "saturated_samples", "steady_state_error",
                "iae")
