@@ -126,3 +126,54 @@ def test_position_noise_is_seeded_and_shared_by_both_loops(hiwin):
     assert np.max(np.abs(a.log["u"] - quiet.log["u"])) > 1e-3
     py = simulate_c1(cfg, noise_seed=1, engine="python", **kw)
     np.testing.assert_allclose(py.log["u"][:50], a.log["u"][:50], rtol=1e-9, atol=1e-9)
+
+
+def _friction_cfg(cfg, coulomb):
+    sim = replace(cfg.simulation, sensor_resolution=0.0, coulomb_friction=coulomb, truth_modes=1)
+    return replace(cfg, simulation=sim)
+
+
+def test_c_fast_loop_equals_python_with_friction_reversals(hiwin):
+    """The friction model is the same in C and Python, also when the stage reverses inside a
+    step (a constant push against the move makes the stage stop and come back)."""
+    cfg = _friction_cfg(hiwin, 5.0)
+    kw = dict(duration=0.2, target=parse_target("0.4"),
+              disturbance=parse_disturbance("square:2.0@9", hiwin.disturbance_bound))
+    c = simulate_c1(cfg, engine="c", **kw)
+    py = simulate_c1(cfg, engine="python", **kw)
+    v = c.log["base_velocity"][:300]
+    assert np.any(v[1:] * v[:-1] < 0), "no reversal in the compared window"
+    for key in ("u", "base_velocity", "tip_deflection_rate"):
+        a, b = c.log[key][:300], py.log[key][:300]
+        np.testing.assert_allclose(a, b, rtol=1e-6, atol=1e-6 * np.abs(b).max())
+
+
+def test_friction_force_never_exceeds_the_coulomb_level(hiwin):
+    """Seeded random states and drives: the force the friction model applies over a step,
+    recovered from the state change, is at most F_c (the matched-disturbance bound the
+    certificate relies on, docs/paper-notes.md N22), including steps in which the stage
+    reverses; a stage only stops and holds when its drive is below F_c."""
+    from flexbeam.simulation.truth import TruthSimulator
+
+    cfg = _friction_cfg(hiwin, 5.0)
+    fc = 5.0 / hiwin.stage.force_constant
+    rng = np.random.default_rng(11)
+    reversals = stops = 0
+    for _ in range(3000):
+        x0 = rng.normal(size=4) * np.array([1e-4, 1e-2, 0.01, 0.0])
+        x0[3] = rng.choice([-1, 1]) * 10 ** rng.uniform(-5, -2)
+        ts = TruthSimulator(cfg, 2e-4, x0=x0)
+        drive = rng.uniform(-10, 10)
+        ts.step(drive)
+        x1 = ts.x
+        if ts.stuck:
+            assert abs(drive) <= fc + 1e-15 or abs(x0[3]) < ts.stick_velocity
+            assert x1[3] == 0.0
+            stops += 1
+            continue
+        f = ts.Bd @ (x1 - ts.Ad @ x0 - ts.Bd * drive) / (ts.Bd @ ts.Bd)
+        np.testing.assert_allclose(x1, ts.Ad @ x0 + ts.Bd * (drive + f), atol=1e-12)
+        assert abs(f) <= fc * (1 + 1e-9), (drive, x0, f)
+        if x1[3] * x0[3] < 0:
+            reversals += 1
+    assert reversals > 50 and stops > 10

@@ -25,7 +25,7 @@ int flexbeam_sim_run(const flexbeam_sim_params *sp, const flexbeam_inner_params 
 {
     const int n = sp->n_truth, nr = sp->n_ref;
     const int ib = n - 2, iv = n - 1;            /* base position / velocity in the truth */
-    double meas[FLEXBEAM_MAX_STATES];
+    double meas[FLEXBEAM_MAX_STATES], x_before[FLEXBEAM_MAX_STATES];
     flexbeam_inner_output out;
     int k, status_all = FLEXBEAM_OK;
 
@@ -89,7 +89,8 @@ int flexbeam_sim_run(const flexbeam_sim_params *sp, const flexbeam_inner_params 
             row[8] = (double)status;
         }
         /* Coulomb friction, in volts: opposes the velocity; holds a slow stage whose drive
-         * is below it (the modal coupling is neglected in that test) */
+         * is below it (the modal coupling is neglected in that test). Its force never exceeds
+         * the Coulomb level, so the friction stays a matched disturbance |F| <= F_c. */
         if (sp->coulomb > 0.0) {
             if (st->stuck || fabs(v_before) < sp->stick_velocity) {
                 if (fabs(drive) <= sp->coulomb) {
@@ -103,14 +104,28 @@ int flexbeam_sim_run(const flexbeam_sim_params *sp, const flexbeam_inner_params 
                 fric = v_before > 0.0 ? -sp->coulomb : sp->coulomb;
             }
         }
+        for (i = 0; i < n; ++i) {
+            x_before[i] = st->x[i];
+        }
         flexbeam_propagate(n, sp->Ad, sp->Bd, drive + fric, st->x);
         if (sp->coulomb > 0.0) {
             if (st->stuck) {
                 st->x[iv] = 0.0;                /* a stuck stage stays stuck */
                 st->x[ib] = p_before;
             } else if (v_before != 0.0 && st->x[iv] * v_before < 0.0) {
-                st->x[iv] = 0.0;                /* friction cannot reverse the motion */
-                st->stuck = 1;
+                if (fabs(drive) <= sp->coulomb) {
+                    st->x[iv] = 0.0;            /* friction stops the stage and holds it */
+                    st->stuck = 1;
+                } else {
+                    /* the stage reverses within the step: the friction changes sign at the
+                     * crossing (fraction theta of the step); redo the step with its mean */
+                    double theta = v_before / (v_before - st->x[iv]);
+                    fric = (v_before > 0.0 ? sp->coulomb : -sp->coulomb) * (1.0 - 2.0 * theta);
+                    for (i = 0; i < n; ++i) {
+                        st->x[i] = x_before[i];
+                    }
+                    flexbeam_propagate(n, sp->Ad, sp->Bd, drive + fric, st->x);
+                }
             }
         }
         flexbeam_propagate(nr, sp->Ad_ref, sp->Bd_ref, u_r[k], st->x_ref);

@@ -38,7 +38,8 @@ class TruthSimulator:
 
     Tip and base positions quantised to the sensor resolution, velocities by backward
     differences (or exact), :math:`S(u)` (2), Coulomb friction that opposes the motion and holds
-    a slow stage whose drive is below it, and the exact ZOH step with the input held.
+    a slow stage whose drive is below it (never more than the Coulomb level,
+    also when the stage reverses within a step), and the exact ZOH step with the input held.
     The base strain :math:`\varepsilon = \tfrac{t}{2} w''(0, t)` (for C4) is exact.
     """
 
@@ -109,7 +110,12 @@ class TruthSimulator:
             if self.stuck:
                 self.x[iv], self.x[ib] = 0.0, p_before
             elif v_before != 0 and self.x[iv] * v_before < 0:
-                self.x[iv], self.stuck = 0.0, True
+                if abs(drive) <= self.coulomb:
+                    self.x[iv], self.stuck = 0.0, True
+                else:   # reverses within the step: the mean friction over it
+                    theta = v_before / (v_before - self.x[iv])
+                    fric = (self.coulomb if v_before > 0 else -self.coulomb) * (1 - 2 * theta)
+                    self.x = self.Ad @ x + self.Bd * (drive + fric)
 
     def saturate(self, u: float) -> float:
         return min(max(u, -self.u_max), self.u_max)
