@@ -67,6 +67,26 @@ def test_the_table_does_not_depend_on_workers_or_batches(tmp_path):
             "tip_deflection", "tip_deflection_rate", "base_position", "base_velocity"))
 
 
+@pytest.mark.slow
+def test_c1_keeps_every_case_with_the_assumptions_inside_x():
+    """The issue's goal at test size: C1 on configs/hiwin.toml with the committed held spec
+    (1-mode truth, disturbance and friction within d, the sensors varied) has no sample
+    outside X in any case whose assumptions hold, while C3 on the same cases leaves X in most
+    of them (the cases are demanding). The closing note has the 10^4-case run."""
+    from conftest import slow_scale
+
+    spec = load_spec(CONFIG.parent / "campaigns" / "held.toml")
+    n = max(40, int(1000 * slow_scale()))
+    run = run_campaign(TEXT, str(CONFIG), spec, cases=n, seed=11, controllers=["c1", "c3"],
+                       progress=False)
+    c1 = [r for r in run.rows if r["controller"] == "c1" and r["assumptions_held"]]
+    c3 = [r for r in run.rows if r["controller"] == "c3" and r["assumptions_held"]]
+    assert len(c1) >= 0.9 * n and len(c3) == len(c1)
+    assert [r["case_id"] for r in c1 if r["violations"]] == []
+    assert max(r["peak_tip_deflection_rate"] for r in c1) <= 0.08
+    assert sum(r["violations"] > 0 for r in c3) > 0.5 * len(c3)
+
+
 def test_assumptions_follow_the_disturbance_level_and_the_model():
     ctl = Controllers.build(__import__("flexbeam").load_config(CONFIG))
     exact = spec_from_dict({"duration": 0.3, "frequency_mismatch": 0.0, "truth_modes": 1,

@@ -172,7 +172,7 @@ def test_min_ratio_is_exact_against_sampling():
 
 
 def test_sigma_is_continuous_across_c1_and_c2(hiwin):
-    d = design_inner(hiwin)
+    d = design_inner(replace(hiwin, inner=replace(hiwin.inner, relax_factor=4.0)))
     p = law_parameters(d)
     for level in (d.c1, d.c2, d.c_relax):
         z = shell_points(d, level, 2000, seed=3)

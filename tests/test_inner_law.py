@@ -50,12 +50,14 @@ def test_zero_zPB_and_origin(params):
     sig, V, zPB, Kz, _ = sigma(params, z[None, :])
     assert abs(zPB[0]) < 1e-9 * np.abs(z) @ np.abs(pb)
     # outside Omega with z^T P B ~ 0: sigma_1 = 0 (zQz >> 2|zPB| D'), and sigma is on its
-    # way back to Kz (c2 < V < c_relax)
+    # way back to Kz (c2 < V < c_relax) when the law relaxes outside Omega
+    from dataclasses import replace
+    paper, params = params, replace(params, c_relax=4.0 * params.c2)
+    sig, V, zPB, Kz, _ = sigma(params, z[None, :])
     assert V[0] > params.c2 and V[0] < params.c_relax
     expect = (V[0] - params.c2) * Kz[0] / (params.c_relax - params.c2)
     assert sig[0] == pytest.approx(expect, rel=1e-12)
-    from dataclasses import replace
-    paper = replace(params, c_relax=0.0)           # the paper: sigma_1 everywhere outside
+    assert paper.c_relax == 0.0                    # the paper: sigma_1 everywhere outside
     assert sigma(paper, z[None, :])[0][0] == 0.0
     far = z * np.sqrt(2 * params.c_relax / V[0])
     assert sigma(params, far[None, :])[0][0] == pytest.approx(params.K @ far, rel=1e-12)

@@ -24,8 +24,17 @@ def test_the_excursion_shrinks_to_the_continuous_certificate_as_the_rate_grows(h
         assert np.isfinite(d.sampled.ratio) and d.sampled.sample_period == 1 / fs
         ratios.append(d.sampled.ratio)
     assert ratios == sorted(ratios, reverse=True)
-    assert ratios[0] > 100                       # 5 kHz: ~570, a resonant square wave (N20)
+    assert ratios[0] > 3                         # 5 kHz: ~4.9, a resonant square wave (N20)
     assert ratios[-1] < 1.002                    # 100 kHz: Lemma 1 up to one tiny step
+
+
+def test_relaxing_to_kz_outside_omega_is_far_worse_when_sampled(hiwin):
+    """The evidence for relax_factor = 0 (N13): with the blend back to Kz at 4 c2, the
+    resonant square wave at 5 kHz escapes to the weak linear loop (V ~570 c2)."""
+    paper = design_inner(hiwin)
+    blend = design_inner(replace(hiwin, inner=replace(hiwin.inner, relax_factor=4.0)))
+    assert paper.c_relax == 0.0
+    assert blend.sampled.ratio > 100 > 20 * paper.sampled.ratio
 
 
 def test_the_search_is_seeded_and_the_design_carries_it(hiwin):

@@ -133,7 +133,8 @@ class InnerSettings:
     chosen by Steps 1-3 when absent. ``integrator_gain`` is :math:`\gamma` of (25);
     ``integrator_bound`` is the projection bound :math:`\bar d` of (26) (default: ``d``).
     ``relax_factor``: outside Omega the law returns to the linear one at
-    ``relax_factor * c2`` (0: the paper's :math:`\sigma_1` everywhere outside).
+    ``relax_factor * c2`` (0, the default: the paper's :math:`\sigma_1` everywhere outside;
+    docs/paper-notes.md N13).
     """
 
     gains: tuple[float, ...] | None = None
@@ -146,7 +147,7 @@ class InnerSettings:
     c2: float | None = None
     c1_fraction: float = 0.8
     c2_fraction: float = 0.95
-    relax_factor: float = 4.0
+    relax_factor: float = 0.0
     integrator_gain: float = 0.0
     integrator: bool = True
     integrator_bound: float | None = None
@@ -397,7 +398,7 @@ def _parse_inner(r: _Reader, data: dict, modes: int) -> InnerSettings:
         c2=r.number(t, "inner", "c2", positive=True) if "c2" in t else None,
         c1_fraction=r.number(t, "inner", "c1_fraction", default=0.8, positive=True),
         c2_fraction=r.number(t, "inner", "c2_fraction", default=0.95, positive=True),
-        relax_factor=r.number(t, "inner", "relax_factor", default=4.0, nonneg=True),
+        relax_factor=r.number(t, "inner", "relax_factor", default=0.0, nonneg=True),
         integrator_gain=r.number(t, "inner", "integrator_gain", default=0.0, nonneg=True),
         integrator=integ,
         integrator_bound=(r.number(t, "inner", "integrator_bound", nonneg=True)

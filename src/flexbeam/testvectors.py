@@ -27,7 +27,7 @@ REFERENCE_RIG = {
     "inner": {"gains": [38.0, 38.0, 12000.0, 150.0],
               "lyapunov_weights": [38.774117, 0.38774117, 1.0e11, 1.0e6],
               "epsilon": 1.653, "integrator": True, "integrator_gain": 0.0024,
-              "integrator_bound": 1.0},
+              "integrator_bound": 1.0, "relax_factor": 4.0},   # the C tests cover the blend too
 }
 
 
