@@ -208,3 +208,26 @@ def test_unreachable_scheduler_is_a_usage_error(tmp_path, capsys):
     assert main(["campaign", str(CONFIG), "--cases", "1", "--scheduler",
                  f"tcp://127.0.0.1:{port}", "--out", str(tmp_path)]) == 2
     assert f"--scheduler = 'tcp://127.0.0.1:{port}'" in capsys.readouterr().err
+
+
+def test_degradation_groups_partition_the_cases():
+    from flexbeam.campaign.summary import degradation
+
+    rows = []
+    for i, (level, within, matches) in enumerate([(0.0, True, True), (0.5, True, True),
+                                                  (1.0, True, False), (1.2, False, True),
+                                                  (1.5, False, False), (0.7, True, True)]):
+        rows.append(dict(case_id=i, level=level, disturbance_within_bound=within,
+                         model_matches=matches, spillover_stable=True,
+                         assumptions_held=within and matches, violations=i % 2,
+                         peak_tip_deflection_rate=0.01 * (i + 1),
+                         peak_tip_deflection=1e-3 * (i + 1)))
+    g = degradation(rows)
+    assert {k: v["cases"] for k, v in g["by_assumption"].items()} == {
+        "held": 3, "model differs": 1, "disturbance above d": 1,
+        "disturbance above d + model differs": 1}
+    assert {k: v["cases"] for k, v in g["by_level"].items()} == {
+        "0-0.5 d": 2, "0.5-1 d": 2, "1-1.25 d": 1, "> 1.25 d": 1}
+    held = g["by_assumption"]["held"]
+    assert held["with_violations"] == 2 and held["violation_rate"] == pytest.approx(2 / 3)
+    assert held["peak_tip_deflection_rate_p50"] == pytest.approx(0.02)

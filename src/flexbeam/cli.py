@@ -372,7 +372,8 @@ def cmd_campaign(args) -> int:
                                               "workers": run.workers,
                                               "wall_time_s": run.wall_time_s,
                                               "batch_size": run.batch_size})
-    write_report(run.rows, summary, controllers, out)
+    write_report(run.rows, summary, controllers, out,
+                 rate_bound=max(abs(b) for b in cfg.constraints.state.bounds("tip_deflection_rate")))
     if args.json:
         _print_json(summary)
         return 0

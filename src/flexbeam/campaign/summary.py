@@ -9,7 +9,8 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["summarise", "write_table", "read_table", "write_report", "WORST_CASES"]
+__all__ = ["summarise", "degradation", "write_table", "read_table", "write_report", "WORST_CASES",
+           "LEVEL_BINS"]
 
 #: Worst cases listed in the summary, per controller.
 WORST_CASES = 5
@@ -56,6 +57,50 @@ def read_table(path: Path) -> list[dict]:
         return [{k: parse(v) for k, v in r.items()} for r in csv.DictReader(f)]
 
 
+#: Disturbance-level bins (multiples of d) of :func:`degradation`.
+LEVEL_BINS = ((0.0, 0.5), (0.5, 1.0), (1.0, 1.25), (1.25, np.inf))
+
+
+def _reason(r: dict) -> str:
+    if r["assumptions_held"]:
+        return "held"
+    broken = [name for key, name in (("disturbance_within_bound", "disturbance above d"),
+                                     ("model_matches", "model differs"),
+                                     ("spillover_stable", "spillover unstable"))
+              if not r[key]]
+    return " + ".join(broken)
+
+
+def _group(rows: list[dict]) -> dict:
+    viol = [r for r in rows if r["violations"] > 0]
+    rate = np.array([r["peak_tip_deflection_rate"] for r in rows])
+    return {"cases": len(rows), "with_violations": len(viol),
+            "violation_rate": len(viol) / len(rows),
+            "peak_tip_deflection_rate_p50": float(np.median(rate)),
+            "peak_tip_deflection_rate_p90": float(np.percentile(rate, 90)),
+            "peak_tip_deflection_p90": float(np.percentile(
+                [r["peak_tip_deflection"] for r in rows], 90))}
+
+
+def degradation(rows: list[dict]) -> dict:
+    r"""How far the cases degrade, grouped two ways: by which assumptions they break
+    (``"held"``, ``"disturbance above d"``, ``"model differs"``, combinations) and by the
+    disturbance level in multiples of :math:`d` (:data:`LEVEL_BINS`, each ``(lo, hi]``, the first
+    with 0). Each group: cases, cases
+    with a sample outside X, their rate, and percentiles of the peak :math:`|w'|` and
+    :math:`|w|`."""
+    by_reason: dict[str, list] = {}
+    for r in rows:
+        by_reason.setdefault(_reason(r), []).append(r)
+    by_level = {}
+    for lo, hi in LEVEL_BINS:
+        g = [r for r in rows if lo < r["level"] <= hi or (lo == 0.0 and r["level"] == 0.0)]
+        if g:
+            by_level[f"{lo:g}-{hi:g} d" if np.isfinite(hi) else f"> {lo:g} d"] = _group(g)
+    return {"by_assumption": {k: _group(v) for k, v in sorted(by_reason.items())},
+            "by_level": by_level}
+
+
 def _stats(rows: list[dict]) -> dict:
     held = [r for r in rows if r["assumptions_held"]]
     not_held = [r for r in rows if not r["assumptions_held"]]
@@ -78,6 +123,7 @@ def _stats(rows: list[dict]) -> dict:
                          "violations": r["violations"],
                          "peak_tip_deflection_rate": r["peak_tip_deflection_rate"],
                          "assumptions_held": r["assumptions_held"]} for r in worst],
+        "degradation": degradation(rows) if rows else {},
     }
 
 
@@ -92,8 +138,10 @@ def summarise(rows: list[dict], controllers: list[str], *, cases_per_second: flo
     return top
 
 
-def write_report(rows: list[dict], summary: dict, controllers: list[str], out: Path) -> Path:
-    """Histograms, scatter plots (PNG files) and one self-contained ``campaign.html``."""
+def write_report(rows: list[dict], summary: dict, controllers: list[str], out: Path, *,
+                 rate_bound: float = 0.08) -> Path:
+    """Histograms, scatter plots (PNG files) and one self-contained ``campaign.html``;
+    ``rate_bound`` is the deflection-rate bound of X drawn on the scatter plot (m/s)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -122,7 +170,7 @@ def write_report(rows: list[dict], summary: dict, controllers: list[str], out: P
             if pts:
                 x, y = zip(*pts)
                 ax.scatter(x, y, s=6, c=col, label=lab, alpha=0.6)
-        ax.axhline(0.08, color="k", lw=0.8, ls="--")
+        ax.axhline(rate_bound, color="k", lw=0.8, ls="--")
         ax.set_title(c)
         ax.set_xlabel("disturbance level / d")
     axes[0][0].set_ylabel("peak |w'| (m/s); bound dashed")
@@ -170,6 +218,24 @@ def write_report(rows: list[dict], summary: dict, controllers: list[str], out: P
                       for row in body)
         return f"<table><tr>{th}</tr>{trs}</table>"
 
+    def degradation_table():
+        head = ("controller", "group", "cases", "with violations", "rate",
+                "peak |w'| p50 (m/s)", "peak |w'| p90 (m/s)", "peak |w| p90 (mm)")
+        body = []
+        for c in controllers:
+            deg = summary["controllers"][c].get("degradation", {})
+            for part in ("by_assumption", "by_level"):
+                for name, g in deg.get(part, {}).items():
+                    body.append((c, name, g["cases"], g["with_violations"],
+                                 f"{g['violation_rate']:.3f}",
+                                 f"{g['peak_tip_deflection_rate_p50']:.4f}",
+                                 f"{g['peak_tip_deflection_rate_p90']:.4f}",
+                                 f"{1e3 * g['peak_tip_deflection_p90']:.2f}"))
+        th = "".join(f"<th>{html.escape(h)}</th>" for h in head)
+        trs = "".join("<tr>" + "".join(f"<td>{html.escape(str(v))}</td>" for v in row) + "</tr>"
+                      for row in body)
+        return f"<table><tr>{th}</tr>{trs}</table>"
+
     worst = "".join(
         f"<li>{html.escape(c)}: case {w['case_id']} (seed {w['seed']}), {w['violations']} "
         f"samples outside X, peak |w'| {w['peak_tip_deflection_rate']:.4f} m/s, assumptions "
@@ -182,6 +248,9 @@ cases/s ({html.escape(str(summary.get('where')))}, {summary.get('workers')} work
 lumped disturbance within d, the truth equal to the certificate's model, and a stable linear
 loop on the case's truth (docs/paper-notes.md N25).</p>
 {table()}
+<h2>How far it degrades</h2>
+<p>By the assumptions a case breaks, then by the disturbance level.</p>
+{degradation_table()}
 <h2>Worst cases</h2><ul>{worst}</ul>
 {''.join(imgs.values())}"""
     page = html_page("flexbeam robustness campaign", body)
