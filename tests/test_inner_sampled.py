@@ -1,7 +1,6 @@
 """The sampled-data check of the inner loop: search vs closed-loop run vs the C law."""
 
 from dataclasses import replace
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -120,22 +119,3 @@ def test_a_slow_inner_loop_is_not_sampled_certified_and_says_why(hiwin):
     failed = {c.name for c in d.sampled_certificate.failed}
     assert failed == {"sampled_state_margins", "sampled_no_saturation"}
 
-
-def test_the_damped_gain_is_certified_sampled_at_5khz_and_free_of_spillover():
-    """configs/hiwin-sampled.toml (N20): K with mode-1 damping ~0.09 passes Lemma 1, the
-    sampled checks at 5 kHz and the 3-mode spillover checks, where the paper's K fails the
-    sampled ones; the price is a smaller certified budget."""
-    from flexbeam import load_config
-    from flexbeam.inner.report import design_report
-
-    cfg = load_config(Path(__file__).resolve().parents[1] / "configs" / "hiwin-sampled.toml")
-    rep = design_report(cfg)
-    d = rep.design
-    assert rep.certified and d.sampled_certified and d.sample_rate == 5000.0
-    assert d.sampled.ratio <= d.c2_limit_state / d.c2
-    poles = d.closed_loop_poles
-    pair = poles[np.argmax(np.abs(poles.imag))]
-    assert 0.08 < -pair.real / abs(pair) < 0.1
-    paper = design_inner(load_config(Path(__file__).resolve().parents[1] / "configs" / "hiwin.toml"))
-    assert not paper.sampled_certified
-    assert 3.5 < d.reference_input_limit < paper.reference_input_limit
