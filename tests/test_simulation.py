@@ -177,3 +177,51 @@ def test_friction_force_never_exceeds_the_coulomb_level(hiwin):
         if x1[3] * x0[3] < 0:
             reversals += 1
     assert reversals > 50 and stops > 10
+
+
+@pytest.mark.parametrize("name", ["c3", "zvd", "ruckig"])
+def test_baseline_pid_on_the_c_loop_equals_the_python_loop(hiwin, name):
+    """C3, ZVD and the jerk-limited move run their motor PID on the C fast loop
+    (flexbeam_pid_run); the Python truth plant is the reference. Exact sensors and no Coulomb
+    friction: agreement to rounding over the whole run. With the rig's quantum, friction and
+    noise, rounding differences (1e-13 after 300 steps: differenced positions and the integral)
+    eventually flip a quantisation step or a stick decision: agreement to rounding for the
+    first 200 steps, then the same peaks."""
+    from flexbeam.baselines import BASELINES
+    from flexbeam.simulation.run import simulate_baseline
+
+    kw = dict(duration=0.8, target=parse_target("0.3"),
+              disturbance=parse_disturbance("square:1.5@7", hiwin.disturbance_bound))
+    exact = replace(hiwin, simulation=replace(hiwin.simulation, sensor_resolution=0.0,
+                                              coulomb_friction=0.0))
+    c = simulate_baseline(exact, BASELINES[name](), engine="c", **kw)
+    py = simulate_baseline(exact, BASELINES[name](), engine="python", **kw)
+    for key in ("u", "tip_position", "tip_deflection_rate", "base_velocity"):
+        a, b = c.log[key], py.log[key]
+        assert np.all(np.isfinite(a))
+        np.testing.assert_allclose(a, b, rtol=1e-9, atol=1e-9 * np.abs(b).max())
+    np.testing.assert_array_equal(c.log["status"], py.log["status"])
+    np.testing.assert_array_equal(c.log["status"] == 16,
+                                  np.abs(c.log["u"]) > hiwin.stage.input_limit)
+
+    rig = replace(hiwin, simulation=replace(hiwin.simulation, position_noise=2e-7))
+    c = simulate_baseline(rig, BASELINES[name](), engine="c", noise_seed=3, **kw)
+    py = simulate_baseline(rig, BASELINES[name](), engine="python", noise_seed=3, **kw)
+    np.testing.assert_allclose(c.log["u"][:200], py.log["u"][:200], rtol=1e-9, atol=1e-9)
+    for key in ("tip_deflection", "tip_deflection_rate", "base_velocity"):
+        assert np.abs(c.log[key]).max() == pytest.approx(np.abs(py.log[key]).max(), rel=0.02)
+
+
+def test_c2_and_c4_keep_the_python_loop(hiwin):
+    """C2 (state feedback) and C4 (strain feedback) are not the plain motor PID: both engines
+    give the same run because both use the Python truth plant."""
+    from flexbeam.baselines import BASELINES
+    from flexbeam.simulation.run import simulate_baseline
+
+    kw = dict(duration=0.1, target=parse_target("0.3"), disturbance=parse_disturbance("none", 1.0))
+    for name in ("c2", "c4"):
+        a = simulate_baseline(hiwin, BASELINES[name](), engine="c", **kw)
+        b = simulate_baseline(hiwin, BASELINES[name](), engine="python", **kw)
+        np.testing.assert_array_equal(a.log["u"], b.log["u"])
+    with pytest.raises(ValueError, match="engine"):
+        simulate_baseline(hiwin, BASELINES["c3"](), engine="fortran", **kw)

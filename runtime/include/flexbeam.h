@@ -228,6 +228,37 @@ int flexbeam_sim_run(const flexbeam_sim_params *sp, const flexbeam_inner_params 
                      const double *u_r, const double *delta, const double *noise,
                      double *log);
 
+/** Index into the gains of ::flexbeam_pid_run. */
+typedef enum {
+    FLEXBEAM_PID_KP = 0,            /**< k_p (V/m). */
+    FLEXBEAM_PID_KI = 1,            /**< k_i (V/(m s)). */
+    FLEXBEAM_PID_KD = 2,            /**< k_d (V s/m). */
+    FLEXBEAM_PID_FEEDFORWARD = 3,   /**< M/k (V s^2/m), times the reference acceleration. */
+    FLEXBEAM_PID_GAINS = 4          /**< Number of gains. */
+} flexbeam_pid_gain;
+
+/**
+ * @brief Run `steps` samples of a baseline: the motor PID of C3, ZV, ZVD and the jerk-limited
+ *        move, tracking a base reference, on the same plant and sensors as ::flexbeam_sim_run.
+ *
+ * u = ff a_r - k_p e - k_i I - k_d (p_b' - v_r), e = p_b - p_r, I += e dt, all measured.
+ * @param sp        Plant and sensors (the reference model is not used).
+ * @param gains     ::FLEXBEAM_PID_GAINS values, indexed by ::flexbeam_pid_gain.
+ * @param integral  I, updated.
+ * @param st        Fast-loop state, updated (x_ref is not used).
+ * @param steps     Number of inner samples.
+ * @param reference steps x 3 values: p_r, v_r, a_r of each sample.
+ * @param delta     Disturbance Delta' for each sample (V).
+ * @param noise     steps x 2 position noise values (m), or NULL.
+ * @param log       steps x ::FLEXBEAM_SIM_LOG values as ::flexbeam_sim_run writes (V is 0,
+ *                  the status ::FLEXBEAM_SATURATED or 0). May be NULL.
+ * @return The OR of the statuses; ::FLEXBEAM_BAD_SIZE on bad sizes;
+ *         ::FLEXBEAM_NONFINITE_INPUT (and stop) if a command is not finite.
+ */
+int flexbeam_pid_run(const flexbeam_sim_params *sp, const double *gains, double *integral,
+                     flexbeam_sim_state *st, int steps, const double *reference,
+                     const double *delta, const double *noise, double *log);
+
 /** Index of a layout fact for ::flexbeam_layout_info. */
 typedef enum {
     FLEXBEAM_LAYOUT_VERSION_INFO = 0,   /**< ::FLEXBEAM_LAYOUT_VERSION */

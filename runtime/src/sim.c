@@ -1,5 +1,6 @@
-/* sim.c - the simulator's fast loop: sensors, inner law, saturation, friction, exact ZOH steps. */
+/* sim.c - the simulator's fast loops (C1's inner law, the baselines' motor PID): sensors, friction, exact ZOH steps. */
 #include <math.h>
+#include <stddef.h>
 
 #include "flexbeam.h"
 
@@ -18,52 +19,136 @@ static double dot(int n, const double *a, const double *b)
     return s;
 }
 
+/* The sensors: quantised tip and base positions (noise added first), velocities by backward
+ * differences (or exact); the controller's one-mode state q1 = w / phi1(L), q1', p_b, p_b'. */
+static void sense(const flexbeam_sim_params *sp, flexbeam_sim_state *st, const double *noise_k,
+                  double *meas)
+{
+    const int n = sp->n_truth, nr = sp->n_ref, ib = n - 2, iv = n - 1;
+    double tip = dot(n, sp->tip_row, st->x), base = st->x[ib];
+    double w, w_rate = 0.0, v_base = 0.0;
+    int i;
+    if (noise_k) {
+        tip += noise_k[0];
+        base += noise_k[1];
+    }
+    tip = quantise(tip, sp->quantum);
+    base = quantise(base, sp->quantum);
+    w = tip - base;
+    if (sp->exact_velocity) {
+        for (i = 0; i + 1 < ib; i += 2) {
+            w_rate += sp->tip_row[i] * st->x[i + 1];
+        }
+        v_base = st->x[iv];
+    } else if (st->primed) {
+        w_rate = (w - (st->last_tip - st->last_base)) / sp->dt;
+        v_base = (base - st->last_base) / sp->dt;
+    }
+    st->last_tip = tip;
+    st->last_base = base;
+    st->primed = 1;
+    for (i = 0; i < nr; ++i) {
+        meas[i] = 0.0;
+    }
+    meas[0] = w / sp->phi1_tip;
+    meas[1] = w_rate / sp->phi1_tip;
+    meas[nr - 2] = base;
+    meas[nr - 1] = v_base;
+}
+
+/* One log row: u, S(u), then the true tip position, deflection, its rate, base position and
+ * velocity, V and the status. */
+static void log_row(const flexbeam_sim_params *sp, const flexbeam_sim_state *st, double u,
+                    double s_u, double V, int status, double *row)
+{
+    const int n = sp->n_truth, ib = n - 2, iv = n - 1;
+    double pe = dot(n, sp->tip_row, st->x), wr = 0.0;
+    int i;
+    for (i = 0; i + 1 < ib; i += 2) {
+        wr += sp->tip_row[i] * st->x[i + 1];
+    }
+    row[0] = u;
+    row[1] = s_u;
+    row[2] = pe;
+    row[3] = pe - st->x[ib];
+    row[4] = wr;
+    row[5] = st->x[ib];
+    row[6] = st->x[iv];
+    row[7] = V;
+    row[8] = (double)status;
+}
+
+/* The truth plant over one step with `drive` = S(u) + Delta' (V) held, plus Coulomb friction,
+ * in volts: it opposes the velocity and holds a slow stage whose drive is below it (the
+ * modal coupling is neglected in that test). Its force never exceeds the Coulomb level, so
+ * the friction stays a matched disturbance |F| <= F_c. */
+static void advance(const flexbeam_sim_params *sp, flexbeam_sim_state *st, double drive)
+{
+    const int n = sp->n_truth, ib = n - 2, iv = n - 1;
+    double x_before[FLEXBEAM_MAX_STATES], fric = 0.0;
+    double v_before = st->x[iv], p_before = st->x[ib];
+    int i;
+    if (sp->coulomb > 0.0) {
+        if (st->stuck || fabs(v_before) < sp->stick_velocity) {
+            if (fabs(drive) <= sp->coulomb) {
+                fric = -drive;
+                st->stuck = 1;
+            } else {
+                fric = drive > 0.0 ? -sp->coulomb : sp->coulomb;
+                st->stuck = 0;
+            }
+        } else {
+            fric = v_before > 0.0 ? -sp->coulomb : sp->coulomb;
+        }
+    }
+    for (i = 0; i < n; ++i) {
+        x_before[i] = st->x[i];
+    }
+    flexbeam_propagate(n, sp->Ad, sp->Bd, drive + fric, st->x);
+    if (sp->coulomb > 0.0) {
+        if (st->stuck) {
+            st->x[iv] = 0.0;                /* a stuck stage stays stuck */
+            st->x[ib] = p_before;
+        } else if (v_before != 0.0 && st->x[iv] * v_before < 0.0) {
+            if (fabs(drive) <= sp->coulomb) {
+                st->x[iv] = 0.0;            /* friction stops the stage and holds it */
+                st->stuck = 1;
+            } else {
+                /* the stage reverses within the step: the friction changes sign at the
+                 * crossing (fraction theta of the step); redo the step with its mean */
+                double theta = v_before / (v_before - st->x[iv]);
+                fric = (v_before > 0.0 ? sp->coulomb : -sp->coulomb) * (1.0 - 2.0 * theta);
+                for (i = 0; i < n; ++i) {
+                    st->x[i] = x_before[i];
+                }
+                flexbeam_propagate(n, sp->Ad, sp->Bd, drive + fric, st->x);
+            }
+        }
+    }
+}
+
+static int sizes_ok(const flexbeam_sim_params *sp, int steps)
+{
+    return sp->n_truth >= 4 && sp->n_truth <= FLEXBEAM_MAX_STATES && sp->n_ref >= 4
+           && sp->n_ref <= FLEXBEAM_MAX_STATES && steps >= 0;
+}
+
 int flexbeam_sim_run(const flexbeam_sim_params *sp, const flexbeam_inner_params *ip,
                      flexbeam_inner_state *is, flexbeam_sim_state *st, int steps,
                      const double *u_r, const double *delta, const double *noise,
                      double *log)
 {
-    const int n = sp->n_truth, nr = sp->n_ref;
-    const int ib = n - 2, iv = n - 1;            /* base position / velocity in the truth */
-    double meas[FLEXBEAM_MAX_STATES], x_before[FLEXBEAM_MAX_STATES];
+    double meas[FLEXBEAM_MAX_STATES];
     flexbeam_inner_output out;
     int k, status_all = FLEXBEAM_OK;
 
-    if (n < 4 || n > FLEXBEAM_MAX_STATES || nr != ip->n || nr < 4 || steps < 0) {
+    if (!sizes_ok(sp, steps) || sp->n_ref != ip->n) {
         return FLEXBEAM_BAD_SIZE;
     }
     for (k = 0; k < steps; ++k) {
-        double tip = dot(n, sp->tip_row, st->x), base = st->x[ib];
-        double w, w_rate = 0.0, v_base = 0.0;
-        double u, s_u, drive, fric = 0.0, v_before = st->x[iv], p_before = st->x[ib];
-        int status, i;
-        if (noise) {
-            tip += noise[2 * k];
-            base += noise[2 * k + 1];
-        }
-        tip = quantise(tip, sp->quantum);
-        base = quantise(base, sp->quantum);
-        w = tip - base;
-        if (sp->exact_velocity) {
-            for (i = 0; i + 1 < ib; i += 2) {
-                w_rate += sp->tip_row[i] * st->x[i + 1];
-            }
-            v_base = st->x[iv];
-        } else if (st->primed) {
-            w_rate = (w - (st->last_tip - st->last_base)) / sp->dt;
-            v_base = (base - st->last_base) / sp->dt;
-        }
-        st->last_tip = tip;
-        st->last_base = base;
-        st->primed = 1;
-        /* the controller's state: q1 = w / phi1(L), q1' = w' / phi1(L), p_b, p_b' */
-        for (i = 0; i < nr; ++i) {
-            meas[i] = 0.0;
-        }
-        meas[0] = w / sp->phi1_tip;
-        meas[1] = w_rate / sp->phi1_tip;
-        meas[nr - 2] = base;
-        meas[nr - 1] = v_base;
+        double u, s_u, drive;
+        int status;
+        sense(sp, st, noise ? noise + 2 * k : NULL, meas);
         status = flexbeam_inner_step(ip, is, meas, st->x_ref, u_r[k], &out);
         status_all |= status;
         u = out.u;
@@ -73,62 +158,46 @@ int flexbeam_sim_run(const flexbeam_sim_params *sp, const flexbeam_inner_params 
             drive += out.zPB > 0.0 ? sp->adversarial : -sp->adversarial;
         }
         if (log) {
-            double *row = log + (long)k * FLEXBEAM_SIM_LOG;
-            double pe = dot(n, sp->tip_row, st->x), wr = 0.0;
-            for (i = 0; i + 1 < ib; i += 2) {
-                wr += sp->tip_row[i] * st->x[i + 1];
-            }
-            row[0] = u;
-            row[1] = s_u;
-            row[2] = pe;
-            row[3] = pe - st->x[ib];
-            row[4] = wr;
-            row[5] = st->x[ib];
-            row[6] = st->x[iv];
-            row[7] = out.V;
-            row[8] = (double)status;
+            log_row(sp, st, u, s_u, out.V, status, log + (long)k * FLEXBEAM_SIM_LOG);
         }
-        /* Coulomb friction, in volts: opposes the velocity; holds a slow stage whose drive
-         * is below it (the modal coupling is neglected in that test). Its force never exceeds
-         * the Coulomb level, so the friction stays a matched disturbance |F| <= F_c. */
-        if (sp->coulomb > 0.0) {
-            if (st->stuck || fabs(v_before) < sp->stick_velocity) {
-                if (fabs(drive) <= sp->coulomb) {
-                    fric = -drive;
-                    st->stuck = 1;
-                } else {
-                    fric = drive > 0.0 ? -sp->coulomb : sp->coulomb;
-                    st->stuck = 0;
-                }
-            } else {
-                fric = v_before > 0.0 ? -sp->coulomb : sp->coulomb;
-            }
+        advance(sp, st, drive);
+        flexbeam_propagate(sp->n_ref, sp->Ad_ref, sp->Bd_ref, u_r[k], st->x_ref);
+    }
+    return status_all;
+}
+
+int flexbeam_pid_run(const flexbeam_sim_params *sp, const double *gains, double *integral,
+                     flexbeam_sim_state *st, int steps, const double *reference,
+                     const double *delta, const double *noise, double *log)
+{
+    double meas[FLEXBEAM_MAX_STATES];
+    const int nr = sp->n_ref;
+    int k, status_all = FLEXBEAM_OK;
+
+    if (!sizes_ok(sp, steps)) {
+        return FLEXBEAM_BAD_SIZE;
+    }
+    for (k = 0; k < steps; ++k) {
+        const double *r = reference + 3 * k;
+        double e, u, s_u;
+        int status = FLEXBEAM_OK;
+        sense(sp, st, noise ? noise + 2 * k : NULL, meas);
+        e = meas[nr - 2] - r[0];
+        *integral += e * sp->dt;
+        u = gains[FLEXBEAM_PID_FEEDFORWARD] * r[2] - gains[FLEXBEAM_PID_KP] * e
+            - gains[FLEXBEAM_PID_KI] * *integral - gains[FLEXBEAM_PID_KD] * (meas[nr - 1] - r[1]);
+        if (!isfinite(u)) {
+            return FLEXBEAM_NONFINITE_INPUT;
         }
-        for (i = 0; i < n; ++i) {
-            x_before[i] = st->x[i];
+        s_u = flexbeam_saturate(u, sp->input_limit);
+        if (fabs(u) > sp->input_limit) {
+            status = FLEXBEAM_SATURATED;
         }
-        flexbeam_propagate(n, sp->Ad, sp->Bd, drive + fric, st->x);
-        if (sp->coulomb > 0.0) {
-            if (st->stuck) {
-                st->x[iv] = 0.0;                /* a stuck stage stays stuck */
-                st->x[ib] = p_before;
-            } else if (v_before != 0.0 && st->x[iv] * v_before < 0.0) {
-                if (fabs(drive) <= sp->coulomb) {
-                    st->x[iv] = 0.0;            /* friction stops the stage and holds it */
-                    st->stuck = 1;
-                } else {
-                    /* the stage reverses within the step: the friction changes sign at the
-                     * crossing (fraction theta of the step); redo the step with its mean */
-                    double theta = v_before / (v_before - st->x[iv]);
-                    fric = (v_before > 0.0 ? sp->coulomb : -sp->coulomb) * (1.0 - 2.0 * theta);
-                    for (i = 0; i < n; ++i) {
-                        st->x[i] = x_before[i];
-                    }
-                    flexbeam_propagate(n, sp->Ad, sp->Bd, drive + fric, st->x);
-                }
-            }
+        status_all |= status;
+        if (log) {
+            log_row(sp, st, u, s_u, 0.0, status, log + (long)k * FLEXBEAM_SIM_LOG);
         }
-        flexbeam_propagate(nr, sp->Ad_ref, sp->Bd_ref, u_r[k], st->x_ref);
+        advance(sp, st, s_u + delta[k]);
     }
     return status_all;
 }

@@ -1,10 +1,66 @@
-/* test_sim.c - replay the Python step loop of the simulator's fast loop (sim.bin). */
+/* test_sim.c - replay the Python step loop of the simulator's fast loop (sim.bin); the PID loop. */
 #include "flexbeam.h"
 #include "vectors.h"
 
 static flexbeam_inner_params ip;
 static flexbeam_sim_params sp;
 static flexbeam_sim_state st;
+
+/* The PID loop on the same plant, exact velocities: (1) feedforward only, with a_r = u_r, is
+ * the open-loop plant driven by u_r + delta (checked against flexbeam_propagate); (2) the PID
+ * law, recomputed here from the logged true base position and velocity; (3) errors. */
+static int check_pid(flexbeam_sim_params *p, const double *x0, const double *u_r,
+                     const double *delta, long steps, double *log)
+{
+    int failures = 0, status;
+    long i, k;
+    double *ref = (double *)malloc((size_t)(3 * steps) * sizeof(double));
+    double x[FLEXBEAM_MAX_STATES], integral = 0.0, I = 0.0;
+    double ff_only[FLEXBEAM_PID_GAINS] = {0.0, 0.0, 0.0, 1.0};
+    double pid[FLEXBEAM_PID_GAINS] = {2000.0, 3000.0, 50.0, 0.25};
+    flexbeam_sim_state s;
+
+    p->exact_velocity = 1;
+    for (k = 0; k < steps; ++k) {
+        ref[3 * k] = 1e-3 * (double)k / (double)steps;
+        ref[3 * k + 1] = 1e-3 / ((double)steps * p->dt);
+        ref[3 * k + 2] = u_r[k];
+    }
+    memset(&s, 0, sizeof s);
+    for (i = 0; i < p->n_truth; ++i) s.x[i] = x[i] = x0[i];
+    status = flexbeam_pid_run(p, ff_only, &integral, &s, (int)steps, ref, delta, NULL, log);
+    CHECK((status & ~FLEXBEAM_SATURATED) == 0, "feedforward run: status %d", status);
+    for (k = 0; k < steps; ++k) {
+        double drive = flexbeam_saturate(u_r[k], p->input_limit) + delta[k];
+        CHECK(log[k * FLEXBEAM_SIM_LOG] == u_r[k], "ff step %ld: u %a vs %a", k,
+              log[k * FLEXBEAM_SIM_LOG], u_r[k]);
+        flexbeam_propagate(p->n_truth, p->Ad, p->Bd, drive, x);
+    }
+    for (i = 0; i < p->n_truth; ++i) {
+        CHECK(close_enough(s.x[i], x[i], 1e-12, 1e-15), "ff state %ld: %a vs %a", i, s.x[i], x[i]);
+    }
+    memset(&s, 0, sizeof s);
+    for (i = 0; i < p->n_truth; ++i) s.x[i] = x0[i];
+    integral = 0.0;
+    flexbeam_pid_run(p, pid, &integral, &s, (int)steps, ref, delta, NULL, log);
+    for (k = 0; k < steps; ++k) {
+        const double *row = log + k * FLEXBEAM_SIM_LOG;
+        double e = row[5] - ref[3 * k], u;
+        I += e * p->dt;
+        u = pid[3] * ref[3 * k + 2] - pid[0] * e - pid[1] * I - pid[2] * (row[6] - ref[3 * k + 1]);
+        CHECK(close_enough(row[0], u, 1e-12, 1e-12), "pid step %ld: u %a vs %a", k, row[0], u);
+        CHECK(row[8] == (fabs(u) > p->input_limit ? FLEXBEAM_SATURATED : 0), "status %ld", k);
+    }
+    CHECK(close_enough(integral, I, 1e-12, 1e-15), "integral %a vs %a", integral, I);
+    pid[1] = NAN;
+    CHECK(flexbeam_pid_run(p, pid, &integral, &s, 3, ref, delta, NULL, log)
+          == FLEXBEAM_NONFINITE_INPUT, "non-finite gain");
+    p->n_truth = 2;
+    CHECK(flexbeam_pid_run(p, pid, &integral, &s, 3, ref, delta, NULL, log) == FLEXBEAM_BAD_SIZE,
+          "n = 2");
+    free(ref);
+    return failures;
+}
 
 int main(int argc, char **argv)
 {
@@ -53,6 +109,8 @@ int main(int argc, char **argv)
     }
     sp.n_truth = 2;
     CHECK(flexbeam_sim_run(&sp, &ip, &is, &st, 1, u_r, delta, NULL, log) == FLEXBEAM_BAD_SIZE, "n = 2");
+    sp.n_truth = (int)n;
+    failures += check_pid(&sp, u_r - nr - n, u_r, delta, steps, log);   /* x0 precedes x_ref0 */
     free(log);
     free(v);
     free(iv);

@@ -13,7 +13,7 @@ import numpy as np
 __all__ = ["RuntimeError_", "load_library", "LAYOUT_VERSION", "MAX_STATES", "saturate",
            "propagate", "as_c_double_array", "InnerParams", "InnerState", "InnerOutput",
            "inner_params", "InnerLaw", "PwaStruct", "PwaLaw", "SimParams", "SimState",
-           "FastLoop", "SIM_LOG_FIELDS"]
+           "FastLoop", "PidLoop", "SIM_LOG_FIELDS"]
 
 #: Must equal ``FLEXBEAM_LAYOUT_VERSION`` in ``runtime/include/flexbeam.h``.
 LAYOUT_VERSION = 2
@@ -21,6 +21,7 @@ LAYOUT_VERSION = 2
 MAX_STATES = 42
 
 _STATUS_BAD_SIZE = 1
+_STATUS_NONFINITE = 2
 
 
 class InnerParams(ctypes.Structure):
@@ -185,6 +186,10 @@ def _declare(lib: ctypes.CDLL) -> None:
                                      ctypes.c_int, ctypes.c_void_p, ctypes.c_void_p,
                                      ctypes.c_void_p, ctypes.c_void_p]
     lib.flexbeam_sim_run.restype = ctypes.c_int
+    lib.flexbeam_pid_run.argtypes = [ctypes.POINTER(SimParams), _dp, _dp,
+                                     ctypes.POINTER(SimState), ctypes.c_int, ctypes.c_void_p,
+                                     ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p]
+    lib.flexbeam_pid_run.restype = ctypes.c_int
 
 
 def _check_structs(lib: ctypes.CDLL) -> None:
@@ -435,4 +440,82 @@ class FastLoop:
             log.ctypes.data)
         if status == _STATUS_BAD_SIZE:
             raise RuntimeError_("flexbeam_sim_run refused the sizes")
+        return log, status
+
+
+class PidLoop:
+    r"""The baselines' motor PID on the C fast loop (``flexbeam_pid_run``), with its state.
+
+    .. math::
+
+        u = \frac{M}{k} a_r - k_p e - k_i \textstyle\int e - k_d(\dot p_b - v_r),
+        \qquad e = p_b - p_r
+
+    with the measured :math:`p_b, \dot p_b` of the same sensors, friction and plant as
+    :class:`FastLoop`; the reference :math:`(p_r, v_r, a_r)` is given per sample.
+
+    Parameters
+    ----------
+    Ad, Bd, tip_row, x0 : the truth's ZOH pair at the inner rate, p_e row and start state.
+    kp, ki, kd, feedforward : float
+        Gains (V/m, V/(m s), V s/m) and :math:`M/k`.
+    phi1_tip, quantum, coulomb, stick_velocity, input_limit, dt : floats
+        As in ``flexbeam_sim_params``.
+    """
+
+    def __init__(self, *, Ad, Bd, tip_row, x0, kp, ki, kd, feedforward, phi1_tip, quantum,
+                 coulomb, stick_velocity, input_limit, dt):
+        self._lib = load_library()
+        n = len(x0)
+        if not 4 <= n <= MAX_STATES:
+            raise RuntimeError_(f"PID loop sizes: truth {n}")
+        sp = SimParams()
+        sp.n_truth, sp.n_ref = n, 4
+        _fill(sp.Ad, Ad)
+        _fill(sp.Bd, Bd)
+        _fill(sp.tip_row, tip_row)
+        for k, v in (("phi1_tip", phi1_tip), ("quantum", quantum), ("coulomb", coulomb),
+                     ("stick_velocity", stick_velocity), ("input_limit", input_limit),
+                     ("dt", dt)):
+            setattr(sp, k, float(v))
+        self.params = sp
+        self.gains = (ctypes.c_double * 4)(float(kp), float(ki), float(kd), float(feedforward))
+        self.integral = ctypes.c_double(0.0)
+        st = SimState()
+        _fill(st.x, x0)
+        self.state = st
+        self.n = n
+
+    @property
+    def x(self) -> np.ndarray:
+        return np.array(self.state.x[:self.n])
+
+    def run(self, reference, delta, noise=None) -> tuple[np.ndarray, int]:
+        """Run ``len(reference)`` samples (``reference``: steps x 3, p_r, v_r, a_r); returns
+        the log (steps x 9, as :class:`FastLoop`) and the OR of the statuses.
+
+        Raises
+        ------
+        FloatingPointError
+            If a command is not finite.
+        """
+        ref = np.ascontiguousarray(reference, dtype=float)
+        delta = np.ascontiguousarray(delta, dtype=float)
+        steps = len(ref)
+        if ref.shape != (steps, 3) or delta.shape != (steps,):
+            raise ValueError(f"reference must be (steps, 3) and delta (steps,), not "
+                             f"{ref.shape} and {delta.shape}")
+        if noise is not None:
+            noise = np.ascontiguousarray(noise, dtype=float)
+            if noise.shape != (steps, 2):
+                raise ValueError(f"noise must have shape ({steps}, 2), not {noise.shape}")
+        log = np.zeros((steps, len(SIM_LOG_FIELDS)))
+        status = self._lib.flexbeam_pid_run(
+            ctypes.byref(self.params), self.gains, ctypes.byref(self.integral),
+            ctypes.byref(self.state), steps, ref.ctypes.data, delta.ctypes.data,
+            None if noise is None else noise.ctypes.data, log.ctypes.data)
+        if status == _STATUS_BAD_SIZE:
+            raise RuntimeError_("flexbeam_pid_run refused the sizes")
+        if status & _STATUS_NONFINITE:
+            raise FloatingPointError("flexbeam_pid_run: a command is not finite")
         return log, status

@@ -21,15 +21,18 @@ CONTROLLER_NAMES = ("c1", "c2", "c3", "c4", "zv", "zvd", "ruckig")
 
 def simulate_baseline(cfg: Config, controller, *, duration: float, target,
                       disturbance: Disturbance, x0=None, design: InnerDesign | None = None,
-                      noise_seed: int = 0, controller_cfg: Config | None = None
-                      ) -> SimulationResult:
-    """Simulate a :class:`~flexbeam.baselines.Controller` (Python fast loop, same plant and
-    sensors as the C loop; adversarial disturbances need C1's z and are not available).
+                      noise_seed: int = 0, controller_cfg: Config | None = None,
+                      engine: str = "c") -> SimulationResult:
+    """Simulate a :class:`~flexbeam.baselines.Controller` on the same plant and sensors as
+    C1's loop (adversarial disturbances need C1's z and are not available).
 
     ``cfg`` is the truth (plant, friction, sensors); the controller is tuned on
     ``controller_cfg`` (default ``cfg``), so that a campaign can perturb the one and not the
-    other."""
-    from ..baselines import Context
+    other. With ``engine="c"``, a controller that is the plain motor PID of
+    :class:`~flexbeam.baselines.TrackingController` (C3, ZV, ZVD, the jerk-limited move) runs
+    on the C fast loop (``flexbeam_pid_run``), its reference computed first; the others (C2,
+    C4) and ``engine="python"`` step the Python truth plant, the reference of the C path."""
+    from ..baselines import Context, TrackingController
 
     if disturbance.kind == "adversarial":
         raise ValueError("--disturbance adversarial needs C1's z^T P B; use it with c1")
@@ -45,6 +48,24 @@ def simulate_baseline(cfg: Config, controller, *, duration: float, target,
     sigma_n = cfg.simulation.position_noise
     noise = (np.random.default_rng(noise_seed).normal(0.0, sigma_n, (n, 2)) if sigma_n > 0
              else np.zeros((n, 2)))
+    if engine not in ("c", "python"):
+        raise ValueError(f"engine = {engine!r}: must be 'c' or 'python'")
+    plain_pid = (isinstance(controller, TrackingController)
+                 and type(controller).command is TrackingController.command)
+    if engine == "c" and plain_pid:
+        targets = np.array([target(tk) for tk in t], dtype=float)
+        ref = np.array([controller.reference(tk, pk) for tk, pk in zip(t, targets)], dtype=float)
+        g = controller.gains
+        loop = runtime.PidLoop(Ad=tr.Ad, Bd=tr.Bd, tip_row=tr.tip_row, x0=tr.x, kp=g["kp"],
+                               ki=g["ki"], kd=g["kd"], feedforward=controller.ff, phi1_tip=1.0,
+                               quantum=tr.q, coulomb=tr.coulomb,
+                               stick_velocity=tr.stick_velocity, input_limit=tr.u_max, dt=dt)
+        try:
+            log, _ = loop.run(ref.reshape(n, 3), delta, noise)
+        except FloatingPointError:
+            raise FloatingPointError(f"controller {controller.name} returned a non-finite u"
+                                     ) from None
+        return _result(t, log, targets, design, t0)
     log = np.zeros((n, len(runtime.SIM_LOG_FIELDS)))
     targets = np.empty(n)
     u_max = cfg.stage.input_limit
@@ -59,10 +80,14 @@ def simulate_baseline(cfg: Config, controller, *, duration: float, target,
         log[k, 8] = runtime_status(u, u_max)
         targets[k] = p
         tr.step(s_u + delta[k])
+    return _result(t, log, targets, design, t0)
+
+
+def _result(t, log, targets, design, t0) -> SimulationResult:
     out = {name: log[:, i] for i, name in enumerate(runtime.SIM_LOG_FIELDS)}
     out["status"] = out["status"].astype(int)
     out["target"] = targets
-    out["u_r"] = np.zeros(n)
+    out["u_r"] = np.zeros(len(t))
     return SimulationResult(t=t, log=out, x_ref=np.zeros((0, 4)), wall_time_s=time.perf_counter() - t0,
                             design=design)
 
