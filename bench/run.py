@@ -87,7 +87,8 @@ def replan_timings() -> dict[str, float]:
 
 def closed_loop_timings() -> list[tuple[str, float, float]]:
     """30 s runs on the 3-mode plant: C1 with the fast loop in C, C1 step by step from Python,
-    and C3 by scipy solve_ivp (the plant under the PID as one ODE). Returns (name, wall s,
+    C3 by scipy solve_ivp (the plant under the PID as one ODE), and C3 as the simulator runs it
+    (the PID on the C fast loop, and on the Python truth plant). Returns (name, wall s,
     real-time ratio)."""
     from scipy.integrate import solve_ivp
 
@@ -138,6 +139,17 @@ def closed_loop_timings() -> list[tuple[str, float, float]]:
     solve_ivp(rhs, (0, 30), np.zeros(m.n_states + 1), rtol=1e-8, atol=1e-11, max_step=1e-3)
     wall = time.perf_counter() - t0
     rows.append(("C3 30 s, scipy solve_ivp (RK45, rtol 1e-8)", wall, 30.0 / wall))
+    # C3 as the simulator runs it: the motor PID on the C fast loop, and on the Python loop
+    from flexbeam.baselines import BASELINES
+    from flexbeam.simulation.run import simulate_baseline
+
+    for engine, name in (("c", "C3 30 s, PID on the C fast loop (flexbeam_pid_run)"),
+                         ("python", "C3 30 s, PID on the Python truth plant")):
+        t0 = time.perf_counter()
+        simulate_baseline(cfg, BASELINES["c3"](), duration=30.0, target=target,
+                          disturbance=none, design=design, engine=engine)
+        wall = time.perf_counter() - t0
+        rows.append((name, wall, 30.0 / wall))
     return rows
 
 
