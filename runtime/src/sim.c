@@ -101,8 +101,10 @@ static void advance(const flexbeam_sim_params *sp, flexbeam_sim_state *st, doubl
             fric = v_before > 0.0 ? -sp->coulomb : sp->coulomb;
         }
     }
-    for (i = 0; i < n; ++i) {
-        x_before[i] = st->x[i];
+    if (sp->coulomb > 0.0) {
+        for (i = 0; i < n; ++i) {
+            x_before[i] = st->x[i];     /* for a step redone after a reversal */
+        }
     }
     flexbeam_propagate(n, sp->Ad, sp->Bd, drive + fric, st->x);
     if (sp->coulomb > 0.0) {
