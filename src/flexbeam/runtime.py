@@ -359,6 +359,36 @@ def _fill(dst, values) -> None:
     dst[:len(vals)] = vals
 
 
+def _sim_params(*, n_ref, Ad, Bd, tip_row, phi1_tip, quantum, coulomb, stick_velocity,
+                input_limit, dt, Ad_ref=None, Bd_ref=None, adversarial=0.0,
+                exact_velocity=False) -> SimParams:
+    """``flexbeam_sim_params`` of a truth plant and its sensors (and the reference model)."""
+    sp = SimParams()
+    sp.n_truth, sp.n_ref = len(Bd), n_ref
+    _fill(sp.Ad, Ad)
+    _fill(sp.Bd, Bd)
+    _fill(sp.tip_row, tip_row)
+    if Ad_ref is not None:
+        _fill(sp.Ad_ref, Ad_ref)
+        _fill(sp.Bd_ref, Bd_ref)
+    for k, v in (("phi1_tip", phi1_tip), ("quantum", quantum), ("coulomb", coulomb),
+                 ("stick_velocity", stick_velocity), ("input_limit", input_limit),
+                 ("dt", dt), ("adversarial", adversarial)):
+        setattr(sp, k, float(v))
+    sp.exact_velocity = 1 if exact_velocity else 0
+    return sp
+
+
+def _noise(noise, steps: int):
+    """The position noise as a C-contiguous (steps, 2) array, or None."""
+    if noise is None:
+        return None
+    noise = np.ascontiguousarray(noise, dtype=float)
+    if noise.shape != (steps, 2):
+        raise ValueError(f"noise must have shape ({steps}, 2), not {noise.shape}")
+    return noise
+
+
 class FastLoop:
     """The C fast loop (``flexbeam_sim_run``) with its state.
 
@@ -379,19 +409,11 @@ class FastLoop:
         n, nr = len(x0), len(x_ref0)
         if not (4 <= n <= MAX_STATES and nr == inner.n):
             raise RuntimeError_(f"fast loop sizes: truth {n}, reference {nr}, law {inner.n}")
-        sp = SimParams()
-        sp.n_truth, sp.n_ref = n, nr
-        _fill(sp.Ad, Ad)
-        _fill(sp.Bd, Bd)
-        _fill(sp.tip_row, tip_row)
-        _fill(sp.Ad_ref, Ad_ref)
-        _fill(sp.Bd_ref, Bd_ref)
-        for k, v in (("phi1_tip", phi1_tip), ("quantum", quantum), ("coulomb", coulomb),
-                     ("stick_velocity", stick_velocity), ("input_limit", input_limit),
-                     ("dt", dt), ("adversarial", adversarial)):
-            setattr(sp, k, float(v))
-        sp.exact_velocity = 1 if exact_velocity else 0
-        self.params = sp
+        self.params = _sim_params(
+            n_ref=nr, Ad=Ad, Bd=Bd, tip_row=tip_row, Ad_ref=Ad_ref, Bd_ref=Bd_ref,
+            phi1_tip=phi1_tip, quantum=quantum, coulomb=coulomb, stick_velocity=stick_velocity,
+            input_limit=input_limit, dt=dt, adversarial=adversarial,
+            exact_velocity=exact_velocity)
         self.inner = inner_params(inner)
         self.inner_state = InnerState(0.0)
         st = SimState()
@@ -430,10 +452,7 @@ class FastLoop:
             log = np.empty((steps, len(SIM_LOG_FIELDS)))
         elif log.shape != (steps, len(SIM_LOG_FIELDS)) or not log.flags.c_contiguous:
             raise ValueError("log must be a C-contiguous (steps, 9) float64 array")
-        if noise is not None:
-            noise = np.ascontiguousarray(noise, dtype=float)
-            if noise.shape != (steps, 2):
-                raise ValueError(f"noise must have shape ({steps}, 2), not {noise.shape}")
+        noise = _noise(noise, steps)
         status = self._lib.flexbeam_sim_run(
             self._refs[0], self._refs[1], self._refs[2], self._refs[3], steps,
             u_r.ctypes.data, delta.ctypes.data, None if noise is None else noise.ctypes.data,
@@ -469,16 +488,9 @@ class PidLoop:
         n = len(x0)
         if not 4 <= n <= MAX_STATES:
             raise RuntimeError_(f"PID loop sizes: truth {n}")
-        sp = SimParams()
-        sp.n_truth, sp.n_ref = n, 4
-        _fill(sp.Ad, Ad)
-        _fill(sp.Bd, Bd)
-        _fill(sp.tip_row, tip_row)
-        for k, v in (("phi1_tip", phi1_tip), ("quantum", quantum), ("coulomb", coulomb),
-                     ("stick_velocity", stick_velocity), ("input_limit", input_limit),
-                     ("dt", dt)):
-            setattr(sp, k, float(v))
-        self.params = sp
+        self.params = _sim_params(
+            n_ref=4, Ad=Ad, Bd=Bd, tip_row=tip_row, phi1_tip=phi1_tip, quantum=quantum,
+            coulomb=coulomb, stick_velocity=stick_velocity, input_limit=input_limit, dt=dt)
         self.gains = (ctypes.c_double * 4)(float(kp), float(ki), float(kd), float(feedforward))
         self.integral = ctypes.c_double(0.0)
         st = SimState()
@@ -505,10 +517,7 @@ class PidLoop:
         if ref.shape != (steps, 3) or delta.shape != (steps,):
             raise ValueError(f"reference must be (steps, 3) and delta (steps,), not "
                              f"{ref.shape} and {delta.shape}")
-        if noise is not None:
-            noise = np.ascontiguousarray(noise, dtype=float)
-            if noise.shape != (steps, 2):
-                raise ValueError(f"noise must have shape ({steps}, 2), not {noise.shape}")
+        noise = _noise(noise, steps)
         log = np.zeros((steps, len(SIM_LOG_FIELDS)))
         status = self._lib.flexbeam_pid_run(
             ctypes.byref(self.params), self.gains, ctypes.byref(self.integral),

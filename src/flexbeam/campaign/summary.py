@@ -138,6 +138,13 @@ def summarise(rows: list[dict], controllers: list[str], *, cases_per_second: flo
     return top
 
 
+def _html_table(head, body) -> str:
+    th = "".join(f"<th>{html.escape(h)}</th>" for h in head)
+    trs = "".join("<tr>" + "".join(f"<td>{html.escape(str(v))}</td>" for v in row) + "</tr>"
+                  for row in body)
+    return f"<table><tr>{th}</tr>{trs}</table>"
+
+
 def write_report(rows: list[dict], summary: dict, controllers: list[str], out: Path, *,
                  rate_bound: float = 0.08) -> Path:
     """Histograms, scatter plots (PNG files) and one self-contained ``campaign.html``;
@@ -213,10 +220,7 @@ def write_report(rows: list[dict], summary: dict, controllers: list[str], out: P
                          s["cases_with_violations_when_held"],
                          s["cases_with_violations_when_not_held"], s["never_settled"],
                          f"{st.get('p50', float('nan')):.3f}", f"{st.get('p99', float('nan')):.3f}"))
-        th = "".join(f"<th>{html.escape(h)}</th>" for h in head)
-        trs = "".join("<tr>" + "".join(f"<td>{html.escape(str(v))}</td>" for v in row) + "</tr>"
-                      for row in body)
-        return f"<table><tr>{th}</tr>{trs}</table>"
+        return _html_table(head, body)
 
     def degradation_table():
         head = ("controller", "group", "cases", "with violations", "rate",
@@ -231,10 +235,7 @@ def write_report(rows: list[dict], summary: dict, controllers: list[str], out: P
                                  f"{g['peak_tip_deflection_rate_p50']:.4f}",
                                  f"{g['peak_tip_deflection_rate_p90']:.4f}",
                                  f"{1e3 * g['peak_tip_deflection_p90']:.2f}"))
-        th = "".join(f"<th>{html.escape(h)}</th>" for h in head)
-        trs = "".join("<tr>" + "".join(f"<td>{html.escape(str(v))}</td>" for v in row) + "</tr>"
-                      for row in body)
-        return f"<table><tr>{th}</tr>{trs}</table>"
+        return _html_table(head, body)
 
     worst = "".join(
         f"<li>{html.escape(c)}: case {w['case_id']} (seed {w['seed']}), {w['violations']} "
