@@ -20,7 +20,7 @@ extern "C" {
 /** Largest state dimension 2l+2 handled by the runtime (l <= 20 modes). */
 #define FLEXBEAM_MAX_STATES 42
 /** Version of the shared data layouts; Python refuses a library with another value. */
-#define FLEXBEAM_LAYOUT_VERSION 2
+#define FLEXBEAM_LAYOUT_VERSION 3
 /**@}*/
 
 /** Status codes returned by runtime functions (bit flags may be combined). */
@@ -110,6 +110,57 @@ typedef struct {
 int flexbeam_inner_step(const flexbeam_inner_params *p, flexbeam_inner_state *s,
                         const double *x, const double *x_r, double u_r,
                         flexbeam_inner_output *out);
+
+/** Number of measured signals of the modal state estimator: tip deflection w(L), base p_b. */
+#define FLEXBEAM_ESTIMATOR_OUTPUTS 2
+
+/**
+ * @brief A discrete-time modal state estimator (steady-state Kalman filter, current form) for
+ *        the inner law: the controller's state and the matched disturbance estimated from the
+ *        measured tip deflection and base position, with the beam's higher modes in its model.
+ *
+ * Estimator state xh (n values): the estimator model's modal and stage states and, at
+ * disturbance_index, the matched disturbance Delta' (V). One sample, with y = (w, p_b):
+ *   xh_k|k   = xh_k|k-1 + L (y - C xh_k|k-1)
+ *   xh_k+1|k = A xh_k|k + B S(u_k)
+ * The inner law uses z_i = xh_k|k[ref_index[i]] - x_r[i] and Delta_hat =
+ * clip(xh_k|k[disturbance_index], -dbar, dbar) in place of the projection integrator.
+ */
+typedef struct {
+    int n;                     /**< Estimator states (modal, stage and disturbance), <= max. */
+    int n_ref;                 /**< Controller states, equal to the inner law's n. */
+    int ref_index[FLEXBEAM_MAX_STATES];  /**< Estimator index of each controller state. */
+    int disturbance_index;     /**< Estimator index of the disturbance state. */
+    double A[FLEXBEAM_MAX_STATES * FLEXBEAM_MAX_STATES]; /**< ZOH matrix, row-major n x n. */
+    double B[FLEXBEAM_MAX_STATES];                       /**< ZOH input column. */
+    double C[FLEXBEAM_ESTIMATOR_OUTPUTS * FLEXBEAM_MAX_STATES]; /**< Rows of w and p_b (stride n). */
+    double L[FLEXBEAM_MAX_STATES * FLEXBEAM_ESTIMATOR_OUTPUTS]; /**< Gain, n x 2 row-major. */
+    double input_limit;        /**< u_M: the prediction uses the applied S(u). */
+} flexbeam_estimator_params;
+
+/** Mutable state of the estimator: the prediction xh_k|k-1. */
+typedef struct {
+    double x[FLEXBEAM_MAX_STATES];       /**< Predicted estimator state. */
+} flexbeam_estimator_state;
+
+/**
+ * @brief One sample of the inner law (16)-(18), (24) on the estimated state.
+ *
+ * The estimator corrects its prediction with y, the law of ::flexbeam_inner_step is applied to
+ * z = xh[ref_index] - x_r with Delta_hat = clip(xh[disturbance_index], -dbar, dbar) (dbar =
+ * ip->integrator_bound; ip->integrator is not used), and the estimator predicts the next
+ * sample with S(u). s->delta_hat receives the Delta_hat used.
+ *
+ * Non-finite y, x_r or u_r: out->u = 0, the estimator state unchanged, status
+ * ::FLEXBEAM_NONFINITE_INPUT.
+ * @return As ::flexbeam_inner_step; ::FLEXBEAM_BAD_SIZE if ep->n_ref != ip->n or a size or an
+ *         index is out of range.
+ */
+int flexbeam_estimated_inner_step(const flexbeam_inner_params *ip,
+                                  const flexbeam_estimator_params *ep,
+                                  flexbeam_estimator_state *es, flexbeam_inner_state *s,
+                                  const double *y, const double *x_r, double u_r,
+                                  flexbeam_inner_output *out);
 
 /**
  * @brief A piecewise-affine explicit law u = f_i' theta + g_i on polytopes {A_i theta <= b_i}.
@@ -228,6 +279,17 @@ int flexbeam_sim_run(const flexbeam_sim_params *sp, const flexbeam_inner_params 
                      const double *u_r, const double *delta, const double *noise,
                      double *log);
 
+/**
+ * @brief ::flexbeam_sim_run with the inner law on the estimated state
+ *        (::flexbeam_estimated_inner_step): the estimator reads the quantised tip deflection
+ *        and base position; no differencing. Same log, same plant, sensors and friction.
+ */
+int flexbeam_sim_run_estimated(const flexbeam_sim_params *sp, const flexbeam_inner_params *ip,
+                               const flexbeam_estimator_params *ep,
+                               flexbeam_estimator_state *es, flexbeam_inner_state *is,
+                               flexbeam_sim_state *st, int steps, const double *u_r,
+                               const double *delta, const double *noise, double *log);
+
 /** Index into the gains of ::flexbeam_pid_run. */
 typedef enum {
     FLEXBEAM_PID_KP = 0,            /**< k_p (V/m). */
@@ -271,7 +333,10 @@ typedef enum {
     FLEXBEAM_LAYOUT_PWA_SIZE = 7,
     FLEXBEAM_LAYOUT_PWA_TOLERANCE = 8,  /**< offsetof(flexbeam_pwa, tolerance) */
     FLEXBEAM_LAYOUT_SIM_PARAMS_SIZE = 9,
-    FLEXBEAM_LAYOUT_SIM_STATE_SIZE = 10
+    FLEXBEAM_LAYOUT_SIM_STATE_SIZE = 10,
+    FLEXBEAM_LAYOUT_ESTIMATOR_PARAMS_SIZE = 11,
+    FLEXBEAM_LAYOUT_ESTIMATOR_PARAMS_LIMIT = 12, /**< offsetof(flexbeam_estimator_params, input_limit) */
+    FLEXBEAM_LAYOUT_ESTIMATOR_STATE_SIZE = 13
 } flexbeam_layout_item;
 
 /**

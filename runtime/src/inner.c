@@ -24,28 +24,12 @@ static double sigma_1(double zQz, double zPB, double d_total)
     return (zPB > 0.0 ? d_total : -d_total) - zQz / (2.0 * zPB);
 }
 
-int flexbeam_inner_step(const flexbeam_inner_params *p, flexbeam_inner_state *s,
-                        const double *x, const double *x_r, double u_r,
-                        flexbeam_inner_output *out)
+/* sigma(Kz) of (17) for z = x - x_r, with V, z'PB and Kz; sets FLEXBEAM_OUTSIDE_OMEGA. */
+static int law_sigma(const flexbeam_inner_params *p, const double *z, flexbeam_inner_output *out)
 {
-    double z[FLEXBEAM_MAX_STATES];
-    double V = 0.0, zQz = 0.0, zPB = 0.0, Kz = 0.0, sig, u;
+    double V = 0.0, zQz = 0.0, zPB = 0.0, Kz = 0.0, sig;
     int n = p->n, i, j, status = FLEXBEAM_OK;
 
-    out->u = 0.0;
-    out->V = 0.0;
-    out->sigma = 0.0;
-    out->zPB = 0.0;
-    out->Kz = 0.0;
-    if (n < 1 || n > FLEXBEAM_MAX_STATES) {
-        return FLEXBEAM_BAD_SIZE;
-    }
-    if (!all_finite(n, x) || !all_finite(n, x_r) || !isfinite(u_r)) {
-        return FLEXBEAM_NONFINITE_INPUT;
-    }
-    for (i = 0; i < n; ++i) {
-        z[i] = x[i] - x_r[i];
-    }
     for (i = 0; i < n; ++i) {
         const double *Pi = p->P + i * n, *Qi = p->Q + i * n;
         double pz = 0.0, qz = 0.0;
@@ -75,11 +59,46 @@ int flexbeam_inner_step(const flexbeam_inner_params *p, flexbeam_inner_state *s,
             }
         }
     }
-    u = u_r - sig;
+    out->V = V;
+    out->sigma = sig;
+    out->zPB = zPB;
+    out->Kz = Kz;
+    return status;
+}
+
+static void clear_output(flexbeam_inner_output *out)
+{
+    out->u = 0.0;
+    out->V = 0.0;
+    out->sigma = 0.0;
+    out->zPB = 0.0;
+    out->Kz = 0.0;
+}
+
+int flexbeam_inner_step(const flexbeam_inner_params *p, flexbeam_inner_state *s,
+                        const double *x, const double *x_r, double u_r,
+                        flexbeam_inner_output *out)
+{
+    double z[FLEXBEAM_MAX_STATES];
+    double u;
+    int n = p->n, i, status;
+
+    clear_output(out);
+    if (n < 1 || n > FLEXBEAM_MAX_STATES) {
+        return FLEXBEAM_BAD_SIZE;
+    }
+    if (!all_finite(n, x) || !all_finite(n, x_r) || !isfinite(u_r)) {
+        return FLEXBEAM_NONFINITE_INPUT;
+    }
+    for (i = 0; i < n; ++i) {
+        z[i] = x[i] - x_r[i];
+    }
+    status = law_sigma(p, z, out);
+    u = u_r - out->sigma;
     if (p->integrator) {
         double dh;
         u -= s->delta_hat;
-        dh = s->delta_hat + p->dt * 2.0 * p->integrator_gain * zPB;
+        dh = s->delta_hat + p->dt * 2.0 * p->integrator_gain * out->zPB;
         if (dh > p->integrator_bound) {
             dh = p->integrator_bound;
         } else if (dh < -p->integrator_bound) {
@@ -91,9 +110,77 @@ int flexbeam_inner_step(const flexbeam_inner_params *p, flexbeam_inner_state *s,
         status |= FLEXBEAM_SATURATED;
     }
     out->u = u;
-    out->V = V;
-    out->sigma = sig;
-    out->zPB = zPB;
-    out->Kz = Kz;
+    return status;
+}
+
+static int estimator_ok(const flexbeam_inner_params *ip, const flexbeam_estimator_params *ep)
+{
+    int i;
+    if (ip->n < 1 || ip->n > FLEXBEAM_MAX_STATES || ep->n < 1 || ep->n > FLEXBEAM_MAX_STATES
+        || ep->n_ref != ip->n || ep->disturbance_index < 0 || ep->disturbance_index >= ep->n) {
+        return 0;
+    }
+    for (i = 0; i < ep->n_ref; ++i) {
+        if (ep->ref_index[i] < 0 || ep->ref_index[i] >= ep->n) {
+            return 0;
+        }
+    }
+    return 1;
+}
+
+int flexbeam_estimated_inner_step(const flexbeam_inner_params *ip,
+                                  const flexbeam_estimator_params *ep,
+                                  flexbeam_estimator_state *es, flexbeam_inner_state *s,
+                                  const double *y, const double *x_r, double u_r,
+                                  flexbeam_inner_output *out)
+{
+    double xh[FLEXBEAM_MAX_STATES], z[FLEXBEAM_MAX_STATES];
+    double innov[FLEXBEAM_ESTIMATOR_OUTPUTS], u, dh, s_u, dbar = ip->integrator_bound;
+    const int n = ep->n;
+    int i, j, status;
+
+    clear_output(out);
+    if (!estimator_ok(ip, ep)) {
+        return FLEXBEAM_BAD_SIZE;
+    }
+    if (!all_finite(FLEXBEAM_ESTIMATOR_OUTPUTS, y) || !all_finite(ip->n, x_r) || !isfinite(u_r)) {
+        return FLEXBEAM_NONFINITE_INPUT;
+    }
+    for (j = 0; j < FLEXBEAM_ESTIMATOR_OUTPUTS; ++j) {
+        const double *Cj = ep->C + j * n;
+        double c = 0.0;
+        for (i = 0; i < n; ++i) {
+            c += Cj[i] * es->x[i];
+        }
+        innov[j] = y[j] - c;
+    }
+    for (i = 0; i < n; ++i) {
+        xh[i] = es->x[i] + ep->L[2 * i] * innov[0] + ep->L[2 * i + 1] * innov[1];
+    }
+    for (i = 0; i < ip->n; ++i) {
+        z[i] = xh[ep->ref_index[i]] - x_r[i];
+    }
+    status = law_sigma(ip, z, out);
+    dh = xh[ep->disturbance_index];
+    if (dh > dbar) {
+        dh = dbar;
+    } else if (dh < -dbar) {
+        dh = -dbar;
+    }
+    s->delta_hat = dh;
+    u = u_r - out->sigma - dh;
+    if (fabs(u) > ip->input_limit) {
+        status |= FLEXBEAM_SATURATED;
+    }
+    out->u = u;
+    s_u = flexbeam_saturate(u, ep->input_limit);
+    for (i = 0; i < n; ++i) {
+        const double *Ai = ep->A + i * n;
+        double a = 0.0;
+        for (j = 0; j < n; ++j) {
+            a += Ai[j] * xh[j];
+        }
+        es->x[i] = a + ep->B[i] * s_u;
+    }
     return status;
 }

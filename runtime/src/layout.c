@@ -28,6 +28,12 @@ long flexbeam_layout_info(int which)
         return (long)sizeof(flexbeam_sim_params);
     case FLEXBEAM_LAYOUT_SIM_STATE_SIZE:
         return (long)sizeof(flexbeam_sim_state);
+    case FLEXBEAM_LAYOUT_ESTIMATOR_PARAMS_SIZE:
+        return (long)sizeof(flexbeam_estimator_params);
+    case FLEXBEAM_LAYOUT_ESTIMATOR_PARAMS_LIMIT:
+        return (long)offsetof(flexbeam_estimator_params, input_limit);
+    case FLEXBEAM_LAYOUT_ESTIMATOR_STATE_SIZE:
+        return (long)sizeof(flexbeam_estimator_state);
     default:
         return -1;
     }

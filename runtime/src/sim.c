@@ -22,7 +22,7 @@ static double dot(int n, const double *a, const double *b)
 /* The sensors: quantised tip and base positions (noise added first), velocities by backward
  * differences (or exact); the controller's one-mode state q1 = w / phi1(L), q1', p_b, p_b'. */
 static void sense(const flexbeam_sim_params *sp, flexbeam_sim_state *st, const double *noise_k,
-                  double *meas)
+                  double *meas, double *y)
 {
     const int n = sp->n_truth, nr = sp->n_ref, ib = n - 2, iv = n - 1;
     double tip = dot(n, sp->tip_row, st->x), base = st->x[ib];
@@ -54,6 +54,8 @@ static void sense(const flexbeam_sim_params *sp, flexbeam_sim_state *st, const d
     meas[1] = w_rate / sp->phi1_tip;
     meas[nr - 2] = base;
     meas[nr - 1] = v_base;
+    y[0] = w;
+    y[1] = base;
 }
 
 /* One log row: u, S(u), then the true tip position, deflection, its rate, base position and
@@ -135,12 +137,14 @@ static int sizes_ok(const flexbeam_sim_params *sp, int steps)
            && sp->n_ref <= FLEXBEAM_MAX_STATES && steps >= 0;
 }
 
-int flexbeam_sim_run(const flexbeam_sim_params *sp, const flexbeam_inner_params *ip,
-                     flexbeam_inner_state *is, flexbeam_sim_state *st, int steps,
-                     const double *u_r, const double *delta, const double *noise,
-                     double *log)
+/* The fast loop of C1: the inner law on the differenced measurements (ep == NULL) or on the
+ * estimated state (ep, es). */
+static int run_c1(const flexbeam_sim_params *sp, const flexbeam_inner_params *ip,
+                  const flexbeam_estimator_params *ep, flexbeam_estimator_state *es,
+                  flexbeam_inner_state *is, flexbeam_sim_state *st, int steps,
+                  const double *u_r, const double *delta, const double *noise, double *log)
 {
-    double meas[FLEXBEAM_MAX_STATES];
+    double meas[FLEXBEAM_MAX_STATES], y[FLEXBEAM_ESTIMATOR_OUTPUTS];
     flexbeam_inner_output out;
     int k, status_all = FLEXBEAM_OK;
 
@@ -150,8 +154,15 @@ int flexbeam_sim_run(const flexbeam_sim_params *sp, const flexbeam_inner_params 
     for (k = 0; k < steps; ++k) {
         double u, s_u, drive;
         int status;
-        sense(sp, st, noise ? noise + 2 * k : NULL, meas);
-        status = flexbeam_inner_step(ip, is, meas, st->x_ref, u_r[k], &out);
+        sense(sp, st, noise ? noise + 2 * k : NULL, meas, y);
+        if (ep) {
+            status = flexbeam_estimated_inner_step(ip, ep, es, is, y, st->x_ref, u_r[k], &out);
+            if (status & FLEXBEAM_BAD_SIZE) {
+                return FLEXBEAM_BAD_SIZE;
+            }
+        } else {
+            status = flexbeam_inner_step(ip, is, meas, st->x_ref, u_r[k], &out);
+        }
         status_all |= status;
         u = out.u;
         s_u = flexbeam_saturate(u, sp->input_limit);
@@ -168,11 +179,31 @@ int flexbeam_sim_run(const flexbeam_sim_params *sp, const flexbeam_inner_params 
     return status_all;
 }
 
+int flexbeam_sim_run(const flexbeam_sim_params *sp, const flexbeam_inner_params *ip,
+                     flexbeam_inner_state *is, flexbeam_sim_state *st, int steps,
+                     const double *u_r, const double *delta, const double *noise,
+                     double *log)
+{
+    return run_c1(sp, ip, NULL, NULL, is, st, steps, u_r, delta, noise, log);
+}
+
+int flexbeam_sim_run_estimated(const flexbeam_sim_params *sp, const flexbeam_inner_params *ip,
+                               const flexbeam_estimator_params *ep,
+                               flexbeam_estimator_state *es, flexbeam_inner_state *is,
+                               flexbeam_sim_state *st, int steps, const double *u_r,
+                               const double *delta, const double *noise, double *log)
+{
+    if (!ep || !es) {
+        return FLEXBEAM_BAD_SIZE;
+    }
+    return run_c1(sp, ip, ep, es, is, st, steps, u_r, delta, noise, log);
+}
+
 int flexbeam_pid_run(const flexbeam_sim_params *sp, const double *gains, double *integral,
                      flexbeam_sim_state *st, int steps, const double *reference,
                      const double *delta, const double *noise, double *log)
 {
-    double meas[FLEXBEAM_MAX_STATES];
+    double meas[FLEXBEAM_MAX_STATES], y[FLEXBEAM_ESTIMATOR_OUTPUTS];
     const int nr = sp->n_ref;
     int k, status_all = FLEXBEAM_OK;
 
@@ -183,7 +214,7 @@ int flexbeam_pid_run(const flexbeam_sim_params *sp, const double *gains, double 
         const double *r = reference + 3 * k;
         double e, u, s_u;
         int status = FLEXBEAM_OK;
-        sense(sp, st, noise ? noise + 2 * k : NULL, meas);
+        sense(sp, st, noise ? noise + 2 * k : NULL, meas, y);
         e = meas[nr - 2] - r[0];
         *integral += e * sp->dt;
         u = gains[FLEXBEAM_PID_FEEDFORWARD] * r[2] - gains[FLEXBEAM_PID_KP] * e

@@ -305,6 +305,8 @@ def cmd_simulate(args) -> int:
     print(f"flexbeam simulate: {args.controller} on {args.config}, {args.duration:g} s, "
           f"target {args.target}, disturbance {args.disturbance} (wall {r.wall_time_s:.2f} s)")
     print(table_text({args.controller: m}, {}))
+    if "peak_V_over_c2" in m:
+        print(f"peak V/c2 = {m['peak_V_over_c2']:.4g} (Omega: V <= c2)")
     return 0
 
 

@@ -19,6 +19,7 @@ __all__ = [
     "SimulationSettings",
     "Config",
     "CONSTRAINED_OUTPUTS",
+    "ESTIMATORS",
     "load_config",
     "parse_config",
 ]
@@ -135,6 +136,17 @@ class InnerSettings:
     ``relax_factor``: outside Omega the law returns to the linear one at
     ``relax_factor * c2`` (0, the default: the paper's :math:`\sigma_1` everywhere outside;
     docs/paper-notes.md N13).
+
+    ``estimator``: ``"differencing"`` (the paper: :math:`q_1 = w/\varphi_1(L)`, velocities by
+    backward differences, :math:`\hat\Delta` by the projection integrator (25)-(26)) or
+    ``"kalman"`` (a steady-state Kalman filter on the measured :math:`w` and :math:`p_b` with
+    ``estimator_modes`` beam modes and a matched-disturbance state; :math:`z` is its estimate
+    of the controller's states and :math:`\hat\Delta` its disturbance estimate clipped to
+    :math:`\pm\bar d`; docs/paper-notes.md N26). Its process noise: ``estimator_mode_noise``
+    and ``estimator_stage_noise`` (m/s^2, per sample on each modal and the stage velocity),
+    ``estimator_disturbance_noise`` (V/sqrt(s), random walk of the disturbance);
+    ``estimator_measurement_noise`` (m, standard deviation; default 0.5 um / sqrt(12), the
+    quantisation of the rig's sensors).
     """
 
     gains: tuple[float, ...] | None = None
@@ -153,6 +165,16 @@ class InnerSettings:
     integrator_bound: float | None = None
     sample_rate: float = 5000.0
     spillover_modes: int = 3
+    estimator: str = "differencing"
+    estimator_modes: int = 3
+    estimator_mode_noise: float = 3.0
+    estimator_stage_noise: float = 0.3
+    estimator_disturbance_noise: float = 20.0
+    estimator_measurement_noise: float = 1.4433756729740645e-07
+
+
+#: Values of ``[inner] estimator``: how the law's state z and Delta_hat are obtained.
+ESTIMATORS = ("differencing", "kalman")
 
 
 @dataclass(frozen=True)
@@ -370,7 +392,9 @@ def parse_config(data: dict, source: str = "<dict>") -> Config:
 def _parse_inner(r: _Reader, data: dict, modes: int) -> InnerSettings:
     keys = {"gains", "poles", "lqr_weights", "lqr_input_weight", "lyapunov_weights", "epsilon",
             "c1", "c2", "c1_fraction", "c2_fraction", "relax_factor", "integrator_gain",
-            "integrator", "integrator_bound", "sample_rate", "spillover_modes"}
+            "integrator", "integrator_bound", "sample_rate", "spillover_modes", "estimator",
+            "estimator_modes", "estimator_mode_noise", "estimator_stage_noise",
+            "estimator_disturbance_noise", "estimator_measurement_noise"}
     t = r.table(data, "inner", keys, required=False)
     n = 2 * modes + 2
     gains = r.number_list(t, "inner", "gains", required=False, length=n)
@@ -405,7 +429,23 @@ def _parse_inner(r: _Reader, data: dict, modes: int) -> InnerSettings:
                           if "integrator_bound" in t else None),
         sample_rate=r.number(t, "inner", "sample_rate", default=5000.0, positive=True),
         spillover_modes=r.number(t, "inner", "spillover_modes", default=3, integer=True, minimum=1),
+        estimator=t.get("estimator", "differencing"),
+        estimator_modes=r.number(t, "inner", "estimator_modes", default=3, integer=True,
+                                 minimum=1),
+        estimator_mode_noise=r.number(t, "inner", "estimator_mode_noise", default=3.0,
+                                      positive=True),
+        estimator_stage_noise=r.number(t, "inner", "estimator_stage_noise", default=0.3,
+                                       positive=True),
+        estimator_disturbance_noise=r.number(t, "inner", "estimator_disturbance_noise",
+                                             default=20.0, positive=True),
+        estimator_measurement_noise=r.number(t, "inner", "estimator_measurement_noise",
+                                             default=0.5e-6 / 12**0.5, positive=True),
     )
+    if s.estimator not in ESTIMATORS:
+        r.fail("inner.estimator", s.estimator, f"must be one of {', '.join(ESTIMATORS)}")
+    if s.estimator_modes < modes or s.estimator_modes > 20:
+        r.fail("inner.estimator_modes", s.estimator_modes,
+               f"must be >= model.modes = {modes} and <= 20")
     for key in ("c1_fraction", "c2_fraction"):
         if not getattr(s, key) < 1:
             r.fail(f"inner.{key}", getattr(s, key), "must be < 1")

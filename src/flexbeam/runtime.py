@@ -13,10 +13,11 @@ import numpy as np
 __all__ = ["RuntimeError_", "load_library", "LAYOUT_VERSION", "MAX_STATES", "saturate",
            "propagate", "as_c_double_array", "InnerParams", "InnerState", "InnerOutput",
            "inner_params", "InnerLaw", "PwaStruct", "PwaLaw", "SimParams", "SimState",
-           "FastLoop", "PidLoop", "SIM_LOG_FIELDS"]
+           "FastLoop", "PidLoop", "SIM_LOG_FIELDS", "EstimatorParams", "EstimatorState",
+           "estimator_params", "EstimatedInnerLaw"]
 
 #: Must equal ``FLEXBEAM_LAYOUT_VERSION`` in ``runtime/include/flexbeam.h``.
-LAYOUT_VERSION = 2
+LAYOUT_VERSION = 3
 #: Must equal ``FLEXBEAM_MAX_STATES``.
 MAX_STATES = 42
 
@@ -57,6 +58,32 @@ class InnerOutput(ctypes.Structure):
 
     _fields_ = [("u", ctypes.c_double), ("V", ctypes.c_double), ("sigma", ctypes.c_double),
                 ("zPB", ctypes.c_double), ("Kz", ctypes.c_double)]
+
+
+#: Must equal ``FLEXBEAM_ESTIMATOR_OUTPUTS``.
+ESTIMATOR_OUTPUTS = 2
+
+
+class EstimatorParams(ctypes.Structure):
+    """Mirror of ``flexbeam_estimator_params``."""
+
+    _fields_ = [
+        ("n", ctypes.c_int),
+        ("n_ref", ctypes.c_int),
+        ("ref_index", ctypes.c_int * MAX_STATES),
+        ("disturbance_index", ctypes.c_int),
+        ("A", ctypes.c_double * (MAX_STATES * MAX_STATES)),
+        ("B", ctypes.c_double * MAX_STATES),
+        ("C", ctypes.c_double * (ESTIMATOR_OUTPUTS * MAX_STATES)),
+        ("L", ctypes.c_double * (MAX_STATES * ESTIMATOR_OUTPUTS)),
+        ("input_limit", ctypes.c_double),
+    ]
+
+
+class EstimatorState(ctypes.Structure):
+    """Mirror of ``flexbeam_estimator_state``."""
+
+    _fields_ = [("x", ctypes.c_double * MAX_STATES)]
 
 
 class RuntimeError_(RuntimeError):
@@ -190,6 +217,16 @@ def _declare(lib: ctypes.CDLL) -> None:
                                      ctypes.POINTER(SimState), ctypes.c_int, ctypes.c_void_p,
                                      ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p]
     lib.flexbeam_pid_run.restype = ctypes.c_int
+    lib.flexbeam_estimated_inner_step.argtypes = [
+        ctypes.POINTER(InnerParams), ctypes.POINTER(EstimatorParams),
+        ctypes.POINTER(EstimatorState), ctypes.POINTER(InnerState), _dp, _dp, ctypes.c_double,
+        ctypes.POINTER(InnerOutput)]
+    lib.flexbeam_estimated_inner_step.restype = ctypes.c_int
+    lib.flexbeam_sim_run_estimated.argtypes = [
+        ctypes.POINTER(SimParams), ctypes.POINTER(InnerParams), ctypes.POINTER(EstimatorParams),
+        ctypes.POINTER(EstimatorState), ctypes.POINTER(InnerState), ctypes.POINTER(SimState),
+        ctypes.c_int, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p]
+    lib.flexbeam_sim_run_estimated.restype = ctypes.c_int
 
 
 def _check_structs(lib: ctypes.CDLL) -> None:
@@ -204,6 +241,9 @@ def _check_structs(lib: ctypes.CDLL) -> None:
         8: PwaStruct.tolerance.offset,
         9: ctypes.sizeof(SimParams),
         10: ctypes.sizeof(SimState),
+        11: ctypes.sizeof(EstimatorParams),
+        12: EstimatorParams.input_limit.offset,
+        13: ctypes.sizeof(EstimatorState),
     }
     for item, value in expected.items():
         got = lib.flexbeam_layout_info(item)
@@ -307,6 +347,73 @@ class InnerLaw:
         return self.output.u, status
 
 
+def estimator_params(est) -> EstimatorParams:
+    """Fill a ``flexbeam_estimator_params`` from
+    :class:`~flexbeam.inner.estimator.ModalEstimator`.
+
+    Raises
+    ------
+    RuntimeError_
+        If the estimator has more than ``MAX_STATES`` states.
+    """
+    n = est.n
+    if not 1 <= n <= MAX_STATES:
+        raise RuntimeError_(f"estimator states n = {n}: must be in 1..{MAX_STATES}")
+    c = EstimatorParams()
+    c.n, c.n_ref = n, len(est.ref_index)
+    c.ref_index[:c.n_ref] = [int(i) for i in est.ref_index]
+    c.disturbance_index = int(est.disturbance_index)
+    _fill(c.A, est.A)
+    _fill(c.B, est.B)
+    _fill(c.C, est.C)
+    _fill(c.L, est.L)
+    c.input_limit = float(est.input_limit)
+    return c
+
+
+class EstimatedInnerLaw:
+    """The C inner law on the estimated state, with its state:
+    ``u, status = law.step(y, x_r, u_r)`` for ``y = (w, p_b)`` measured.
+
+    Parameters
+    ----------
+    params : InnerLawParameters
+    estimator : ModalEstimator
+    x_pred : initial prediction of the estimator state.
+    """
+
+    def __init__(self, params, estimator, x_pred):
+        self._lib = load_library()
+        self._c = inner_params(params)
+        self._e = estimator_params(estimator)
+        self._es = EstimatorState()
+        _fill(self._es.x, x_pred)
+        self._state = InnerState(0.0)
+        self.output = InnerOutput()
+        self._n = estimator.n
+        self._y = np.zeros(ESTIMATOR_OUTPUTS)
+        self._xr = np.zeros(params.n)
+
+    @property
+    def x_pred(self) -> np.ndarray:
+        return np.array(self._es.x[:self._n])
+
+    @property
+    def delta_hat(self) -> float:
+        return self._state.delta_hat
+
+    def step(self, y, x_r, u_r: float) -> tuple[float, int]:
+        self._y[:] = y
+        self._xr[:] = x_r
+        status = self._lib.flexbeam_estimated_inner_step(
+            ctypes.byref(self._c), ctypes.byref(self._e), ctypes.byref(self._es),
+            ctypes.byref(self._state), self._y.ctypes.data_as(_dp),
+            self._xr.ctypes.data_as(_dp), float(u_r), ctypes.byref(self.output))
+        if status == _STATUS_BAD_SIZE:
+            raise RuntimeError_("flexbeam_estimated_inner_step refused the sizes")
+        return self.output.u, status
+
+
 class PwaLaw:
     """The C point location of an explicit law: ``u, region, status = law.evaluate(theta)``.
 
@@ -400,11 +507,14 @@ class FastLoop:
     x0 : initial truth state; x_ref0 : initial reference state.
     phi1_tip, quantum, coulomb, stick_velocity, input_limit, dt, adversarial : floats
         As in ``flexbeam_sim_params``.
+    estimator : ModalEstimator, optional
+        Run the law on its estimated state (``flexbeam_sim_run_estimated``), starting from
+        ``estimator.initial_state(x_ref0)``.
     """
 
     def __init__(self, *, Ad, Bd, tip_row, Ad_ref, Bd_ref, inner, x0, x_ref0, phi1_tip,
                  quantum, coulomb, stick_velocity, input_limit, dt, adversarial=0.0,
-                 exact_velocity=False):
+                 exact_velocity=False, estimator=None):
         self._lib = load_library()
         n, nr = len(x0), len(x_ref0)
         if not (4 <= n <= MAX_STATES and nr == inner.n):
@@ -423,6 +533,12 @@ class FastLoop:
         self.n, self.n_ref = n, nr
         self._refs = (ctypes.byref(self.params), ctypes.byref(self.inner),
                       ctypes.byref(self.inner_state), ctypes.byref(self.state))
+        self.estimator = None
+        if estimator is not None:
+            self.estimator = estimator_params(estimator)
+            self.estimator_state = EstimatorState()
+            _fill(self.estimator_state.x, estimator.initial_state(x_ref0))
+            self._est_refs = (ctypes.byref(self.estimator), ctypes.byref(self.estimator_state))
 
     @property
     def x(self) -> np.ndarray:
@@ -450,13 +566,21 @@ class FastLoop:
             raise ValueError(f"delta has {len(delta)} samples, u_r {steps}")
         if log is None:
             log = np.empty((steps, len(SIM_LOG_FIELDS)))
-        elif log.shape != (steps, len(SIM_LOG_FIELDS)) or not log.flags.c_contiguous:
-            raise ValueError("log must be a C-contiguous (steps, 9) float64 array")
+        elif (not isinstance(log, np.ndarray) or log.dtype != np.float64
+              or log.shape != (steps, len(SIM_LOG_FIELDS)) or not log.flags.c_contiguous
+              or not log.flags.writeable):
+            raise ValueError("log must be a writable C-contiguous (steps, 9) float64 array")
         noise = _noise(noise, steps)
-        status = self._lib.flexbeam_sim_run(
-            self._refs[0], self._refs[1], self._refs[2], self._refs[3], steps,
-            u_r.ctypes.data, delta.ctypes.data, None if noise is None else noise.ctypes.data,
-            log.ctypes.data)
+        if self.estimator is not None:
+            status = self._lib.flexbeam_sim_run_estimated(
+                self._refs[0], self._refs[1], self._est_refs[0], self._est_refs[1],
+                self._refs[2], self._refs[3], steps, u_r.ctypes.data, delta.ctypes.data,
+                None if noise is None else noise.ctypes.data, log.ctypes.data)
+        else:
+            status = self._lib.flexbeam_sim_run(
+                self._refs[0], self._refs[1], self._refs[2], self._refs[3], steps,
+                u_r.ctypes.data, delta.ctypes.data, None if noise is None else noise.ctypes.data,
+                log.ctypes.data)
         if status == _STATUS_BAD_SIZE:
             raise RuntimeError_("flexbeam_sim_run refused the sizes")
         return log, status

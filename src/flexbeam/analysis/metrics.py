@@ -6,10 +6,35 @@ import numpy as np
 
 from ..config import CONSTRAINED_OUTPUTS, Config
 
-__all__ = ["SETTLING_BAND", "move_metrics", "run_metrics"]
+__all__ = ["SETTLING_BAND", "HIGH_FREQUENCY_CUTOFF", "input_smoothness", "move_metrics",
+           "run_metrics"]
 
 #: Settling band of the tip position (m): |p_e - p_ed| < 1e-4 and stays.
 SETTLING_BAND = 1e-4
+#: Frequency (Hz) above which the input's energy counts as chatter (issue 11's measure).
+HIGH_FREQUENCY_CUTOFF = 150.0
+
+
+def input_smoothness(t, u, window: float = 1.0, cutoff: float = HIGH_FREQUENCY_CUTOFF
+                     ) -> dict:
+    r"""How smooth the applied input is over the first ``window`` seconds.
+
+    Returns ``total_variation_rate`` :math:`\sum|u_{k+1}-u_k| / \text{window}` (V/s) and
+    ``high_frequency_share``: the energy of the spectrum of :math:`u - \bar u` above
+    ``cutoff`` over the whole (0 for a constant input).
+    """
+    t = np.asarray(t, float)
+    u = np.asarray(u, float)
+    k = int(np.searchsorted(t, t[0] + window - 1e-12))
+    k = max(2, min(k, len(u)))
+    seg = u[:k]
+    dt = float(t[1] - t[0])
+    tv = float(np.sum(np.abs(np.diff(seg))) / (k * dt))
+    spec = np.abs(np.fft.rfft(seg - seg.mean())) ** 2
+    f = np.fft.rfftfreq(k, dt)
+    total = float(spec.sum())
+    share = float(spec[f > cutoff].sum() / total) if total > 0 else 0.0
+    return {"total_variation_rate": tv, "high_frequency_share": share}
 
 
 def move_metrics(t, log, start: int, stop: int, cfg: Config) -> dict:
@@ -70,4 +95,8 @@ def run_metrics(result, cfg: Config) -> dict:
         "iae": sum(m["iae"] for m in moves),
         "moves": moves,
     }
+    summary.update(input_smoothness(t, log["u_applied"] if "u_applied" in log else log["u"]))
+    design = getattr(result, "design", None)
+    if design is not None and "V" in log:
+        summary["peak_V_over_c2"] = float(np.max(log["V"]) / design.c2)
     return summary

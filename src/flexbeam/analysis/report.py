@@ -12,7 +12,7 @@ __all__ = ["SUMMARY_KEYS", "table_text", "write_csv", "write_html", "html_page",
 
 SUMMARY_KEYS = ("settling_time", "peak_tip_deflection", "peak_tip_deflection_rate",
                 "peak_base_velocity", "violations", "max_abs_input", "saturated_samples",
-                "steady_state_error")
+                "steady_state_error", "total_variation_rate", "high_frequency_share")
 
 
 def _fmt(v) -> str:
@@ -28,7 +28,7 @@ def _fmt(v) -> str:
 def table_text(metrics: dict, labels: dict) -> str:
     """A fixed-width table, one row per controller."""
     head = ["controller", "settle (s)", "|w| (m)", "|w'| (m/s)", "|pb'| (m/s)", "outside X",
-            "max|u| (V)", "saturated", "ss error (m)"]
+            "max|u| (V)", "saturated", "ss error (m)", "u TV 0-1s (V/s)", "u >150Hz"]
     rows = [[labels.get(n, n)] + [_fmt(m[k]) for k in SUMMARY_KEYS] for n, m in metrics.items()]
     w = [max(len(r[i]) for r in rows + [head]) for i in range(len(head))]
     line = lambda r: "  ".join(c.rjust(w[i]) if i else c.ljust(w[i]) for i, c in enumerate(r))

@@ -11,6 +11,7 @@ from scipy.signal import place_poles
 from ..config import CONSTRAINED_OUTPUTS, Config, InnerSettings
 from ..model.plant import StateSpaceModel, state_space
 from .certificate import Certificate, Check, ellipsoid_extent, min_ratio_on_ellipsoid, sigma_bound
+from .estimator import ModalEstimator, design_estimator
 from .law import InnerLawParameters
 from .sampled import SampledInvariance, sampled_invariant_level
 
@@ -77,6 +78,9 @@ class InnerDesign:
     sample_rate : float
         Inner-loop rate (Hz).
     certificate : Certificate
+    estimator : ModalEstimator or None
+        The Kalman filter of ``[inner] estimator = "kalman"`` (None: the paper's differencing
+        and projection integrator).
     """
 
     model: StateSpaceModel
@@ -106,6 +110,7 @@ class InnerDesign:
     lyapunov_residual: float
     sample_rate: float
     certificate: Certificate
+    estimator: ModalEstimator | None = None
 
     @property
     def closed_loop_poles(self) -> np.ndarray:
@@ -221,7 +226,10 @@ def design_inner(cfg: Config, *, K=None, epsilon=None, c1=None, c2=None,
     PB = (P @ model.B)[:, 0]
     kappa = float(K @ P_inv @ K)
     d = cfg.disturbance_bound
-    d_bar = (s.integrator_bound if s.integrator_bound is not None else d) if s.integrator else 0.0
+    kalman = s.estimator == "kalman"
+    # with the Kalman filter, Delta_hat is its disturbance estimate clipped to +-dbar
+    d_bar = ((s.integrator_bound if s.integrator_bound is not None else d)
+             if (s.integrator or kalman) else 0.0)
     D = d + d_bar
     u_M = cfg.stage.input_limit
     margins = _margins(cfg)
@@ -243,7 +251,7 @@ def design_inner(cfg: Config, *, K=None, epsilon=None, c1=None, c2=None,
     budget = u_M - d_bar - s_max
     law = InnerLawParameters(
         K=K, P=P, Q=Q, PB=PB, c1=c1v, c2=c2v, c_relax=s.relax_factor * c2v, epsilon=eps,
-        sigma_disturbance=D, integrator=s.integrator, integrator_bound=d_bar,
+        sigma_disturbance=D, integrator=s.integrator or kalman, integrator_bound=d_bar,
         integrator_gain=s.integrator_gain, dt=1.0 / s.sample_rate, input_limit=u_M)
     sampled = _sampled(law, model, d)
     rho = max(1.0, sampled.ratio)
@@ -299,12 +307,13 @@ def design_inner(cfg: Config, *, K=None, epsilon=None, c1=None, c2=None,
     return InnerDesign(
         model=model, K=K, Q=Q, P=P, PB=PB, epsilon=eps, c1=c1v, c2=c2v,
         c_relax=s.relax_factor * c2v, disturbance_bound=d,
-        integrator=s.integrator, integrator_gain=s.integrator_gain, integrator_bound=d_bar,
-        sigma_disturbance=D, input_limit=u_M, kappa=kappa, mu_star=mu_star,
+        integrator=s.integrator or kalman, integrator_gain=s.integrator_gain,
+        integrator_bound=d_bar, sigma_disturbance=D, input_limit=u_M, kappa=kappa, mu_star=mu_star,
         reference_input_limit=budget, sampled=sampled,
         sampled_certificate=sampled_certificate, c2_limit_input=c2_input, c2_limit_state=c2_state, c3=c3,
         steady_state_bound=ss_bound, lyapunov_residual=residual, sample_rate=s.sample_rate,
         certificate=Certificate(tuple(checks), tuple(notes)),
+        estimator=design_estimator(cfg, model) if kalman else None,
     )
 
 

@@ -61,6 +61,8 @@ def _truth_and_loop(cfg: Config, design: InnerDesign, disturbance: Disturbance, 
               coulomb=sim.coulomb_friction / cfg.stage.force_constant,
               stick_velocity=sim.stick_velocity, input_limit=cfg.stage.input_limit, dt=dt,
               adversarial=disturbance.adversarial, exact_velocity=exact_velocity)
+    if design.estimator is not None:
+        kw["estimator"] = design.estimator
     return truth, kw
 
 
@@ -150,9 +152,11 @@ class python_fast_loop:  # noqa: N801 - mirrors runtime.FastLoop
     """
 
     def __init__(self, cfg: Config, *, inner, x0, x_ref0, Ad_ref, Bd_ref, phi1_tip, dt,
-                 adversarial=0.0, exact_velocity=False, **_ignored):
+                 adversarial=0.0, exact_velocity=False, estimator=None, **_ignored):
         self.truth = TruthSimulator(cfg, dt, x0=x0, exact_velocity=exact_velocity)
-        self.law = runtime.InnerLaw(inner)
+        self.estimated = estimator is not None
+        self.law = (runtime.EstimatedInnerLaw(inner, estimator, estimator.initial_state(x_ref0))
+                    if self.estimated else runtime.InnerLaw(inner))
         self.x_ref = np.array(x_ref0, dtype=float)
         self.Ad_ref, self.Bd_ref = Ad_ref, Bd_ref
         self.phi1, self.adv = phi1_tip, adversarial
@@ -167,7 +171,9 @@ class python_fast_loop:  # noqa: N801 - mirrors runtime.FastLoop
         zero = (0.0, 0.0)
         status_all = 0
         for k in range(len(u_r)):
-            meas = tr.measure(zero if noise is None else noise[k]).controller_state(self.phi1)
+            m = tr.measure(zero if noise is None else noise[k])
+            meas = ((m.tip_deflection, m.base_position) if self.estimated
+                    else m.controller_state(self.phi1))
             u, status = self.law.step(meas, self.x_ref, u_r[k])
             status_all |= status
             zpb = self.law.output.zPB

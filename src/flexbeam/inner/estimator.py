@@ -1,0 +1,153 @@
+"""Modal state estimator of the inner loop: a steady-state Kalman filter with the beam's higher modes."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.linalg import solve_discrete_are
+
+from ..config import Config
+from ..model.plant import StateSpaceModel, state_space, zoh
+from .law import InnerLawParameters, sigma
+
+__all__ = ["ModalEstimator", "EstimatedStep", "design_estimator", "estimated_inner_step"]
+
+
+@dataclass(frozen=True)
+class ModalEstimator:
+    r"""A discrete-time steady-state Kalman filter (current form) for the inner law.
+
+    State :math:`\hat x = [q_1, \dot q_1, \dots, q_{l_e}, \dot q_{l_e}, p_b, \dot p_b, \Delta']`:
+    the estimator model's modes and stage and the matched disturbance (V, a random walk).
+    With the measured :math:`y = (w(L), p_b)`:
+
+    .. math::
+
+        \hat x_{k|k} = \hat x_{k|k-1} + L\,(y_k - C\hat x_{k|k-1}),\qquad
+        \hat x_{k+1|k} = A\,\hat x_{k|k} + B\,S(u_k)
+
+    with :math:`(A, B)` the exact ZOH of the model and the disturbance (which enters like the
+    input). The inner law uses :math:`z = \hat x_{k|k}[\text{ref\_index}] - x_r` and
+    :math:`\hat\Delta = \operatorname{clip}(\hat x_{k|k}[\text{disturbance\_index}],
+    \pm\bar d)`.
+
+    Attributes
+    ----------
+    model : StateSpaceModel
+        The estimator's model (``[inner] estimator_modes`` modes).
+    A, B, C, L : ndarray
+        :math:`(n, n)`, :math:`(n,)`, :math:`(2, n)`, :math:`(n, 2)` with :math:`n = 2l_e+3`.
+    ref_index : ndarray of int
+        Estimator index of each state of the controller model (``2l+2`` values).
+    disturbance_index : int
+    input_limit : float
+        :math:`u_M`: the prediction uses the applied :math:`S(u)`.
+    poles : ndarray
+        Eigenvalues of the error dynamics :math:`(I - LC)A` (inside the unit circle).
+    """
+
+    model: StateSpaceModel
+    A: np.ndarray
+    B: np.ndarray
+    C: np.ndarray
+    L: np.ndarray
+    ref_index: np.ndarray
+    disturbance_index: int
+    input_limit: float
+    poles: np.ndarray
+
+    @property
+    def n(self) -> int:
+        return self.A.shape[0]
+
+    def initial_state(self, x0_controller) -> np.ndarray:
+        """The prediction at the first sample for a known controller-model state (the
+        higher modes and the disturbance at 0)."""
+        x = np.zeros(self.n)
+        x[self.ref_index] = np.asarray(x0_controller, float)
+        return x
+
+
+def design_estimator(cfg: Config, controller_model: StateSpaceModel) -> ModalEstimator:
+    r"""The Kalman filter of ``[inner] estimator_*`` for ``cfg`` at ``[inner] sample_rate``.
+
+    Process noise (per sample, on the velocity rows): :math:`(a_m T)^2` on every modal
+    velocity, :math:`(a_s T)^2` on the stage velocity, :math:`r^2 T` on the disturbance;
+    measurement noise :math:`\sigma^2 I` on :math:`(w, p_b)`. The gain is the steady-state
+    solution of the discrete Riccati equation.
+
+    Raises
+    ------
+    ValueError
+        If the Riccati equation has no stabilising solution.
+    """
+    s = cfg.inner
+    le, l = s.estimator_modes, controller_model.n_modes
+    model = state_space(cfg, le)
+    T = 1.0 / s.sample_rate
+    Ad, Bd = zoh(model.A, model.B, T)
+    n = model.n_states
+    A = np.zeros((n + 1, n + 1))
+    A[:n, :n], A[:n, n] = Ad, Bd[:, 0]
+    A[n, n] = 1.0
+    B = np.r_[Bd[:, 0], 0.0]
+    C = np.zeros((2, n + 1))
+    C[0, :n] = model.output("tip_deflection")
+    C[1, :n] = model.output("base_position")
+    W = np.zeros((n + 1, n + 1))
+    for i in range(le):
+        W[2 * i + 1, 2 * i + 1] = (s.estimator_mode_noise * T) ** 2
+    W[n - 1, n - 1] = (s.estimator_stage_noise * T) ** 2
+    W[n, n] = s.estimator_disturbance_noise**2 * T
+    R = s.estimator_measurement_noise**2 * np.eye(2)
+    try:
+        S = solve_discrete_are(A.T, C.T, W, R)
+    except (ValueError, np.linalg.LinAlgError) as exc:
+        raise ValueError(f"inner.estimator: the Kalman filter's Riccati equation has no "
+                         f"stabilising solution ({exc})") from None
+    L = S @ C.T @ np.linalg.inv(C @ S @ C.T + R)
+    poles = np.linalg.eigvals((np.eye(n + 1) - L @ C) @ A)
+    if not np.all(np.abs(poles) < 1.0):
+        raise ValueError("inner.estimator: the Kalman filter's error dynamics are not stable")
+    ref_index = np.r_[np.arange(2 * l), n - 2, n - 1].astype(int)
+    return ModalEstimator(model=model, A=A, B=B, C=C, L=L, ref_index=ref_index,
+                          disturbance_index=n, input_limit=cfg.stage.input_limit, poles=poles)
+
+
+@dataclass(frozen=True)
+class EstimatedStep:
+    """Result of :func:`estimated_inner_step`."""
+
+    u: float
+    status: int
+    V: float
+    sigma: float
+    zPB: float
+    delta_hat: float
+    x_pred: np.ndarray
+
+
+def estimated_inner_step(p: InnerLawParameters, est: ModalEstimator, x_pred, y, x_r, u_r
+                         ) -> EstimatedStep:
+    """One sample of the inner law on the estimated state (the Python reference of
+    ``flexbeam_estimated_inner_step``): correct, apply (17)-(18), (24), predict."""
+    from .law import STATUS_NONFINITE_INPUT, STATUS_OUTSIDE_OMEGA, STATUS_SATURATED
+
+    x_pred = np.asarray(x_pred, float)
+    y = np.asarray(y, float)
+    x_r = np.asarray(x_r, float)
+    if not (np.all(np.isfinite(y)) and np.all(np.isfinite(x_r)) and np.isfinite(u_r)):
+        return EstimatedStep(0.0, STATUS_NONFINITE_INPUT, 0.0, 0.0, 0.0, 0.0, x_pred.copy())
+    innov = y - est.C @ x_pred
+    xh = x_pred + est.L @ innov
+    z = xh[est.ref_index] - x_r
+    sig, V, zPB, _, _ = sigma(p, z)
+    dh = float(np.clip(xh[est.disturbance_index], -p.integrator_bound, p.integrator_bound))
+    u = float(u_r - sig[0] - dh)
+    status = STATUS_OUTSIDE_OMEGA if V[0] > p.c2 else 0
+    if abs(u) > p.input_limit:
+        status |= STATUS_SATURATED
+    s_u = min(max(u, -est.input_limit), est.input_limit)
+    return EstimatedStep(u, status, float(V[0]), float(sig[0]), float(zPB[0]), dh,
+                         est.A @ xh + est.B * s_u)
