@@ -124,7 +124,8 @@ int flexbeam_inner_step(const flexbeam_inner_params *p, flexbeam_inner_state *s,
  *   xh_k|k   = xh_k|k-1 + L (y - C xh_k|k-1)
  *   xh_k+1|k = A xh_k|k + B S(u_k)
  * The inner law uses z_i = xh_k|k[ref_index[i]] - x_r[i] and Delta_hat =
- * clip(xh_k|k[disturbance_index], -dbar, dbar) in place of the projection integrator.
+ * clip(xh_k|k[disturbance_index], -dbar, dbar) in place of the projection integrator, and
+ * adds the active damping -K_modes xh_k|k of the modes that the controller model leaves out.
  */
 typedef struct {
     int n;                     /**< Estimator states (modal, stage and disturbance), <= max. */
@@ -135,6 +136,7 @@ typedef struct {
     double B[FLEXBEAM_MAX_STATES];                       /**< ZOH input column. */
     double C[FLEXBEAM_ESTIMATOR_OUTPUTS * FLEXBEAM_MAX_STATES]; /**< Rows of w and p_b (stride n). */
     double L[FLEXBEAM_MAX_STATES * FLEXBEAM_ESTIMATOR_OUTPUTS]; /**< Gain, n x 2 row-major. */
+    double K_modes[FLEXBEAM_MAX_STATES]; /**< Damping of the higher modes: u -= K_modes xh. */
     double input_limit;        /**< u_M: the prediction uses the applied S(u). */
 } flexbeam_estimator_params;
 

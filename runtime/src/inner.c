@@ -169,6 +169,9 @@ int flexbeam_estimated_inner_step(const flexbeam_inner_params *ip,
     }
     s->delta_hat = dh;
     u = u_r - out->sigma - dh;
+    for (i = 0; i < n; ++i) {
+        u -= ep->K_modes[i] * xh[i];
+    }
     if (fabs(u) > ip->input_limit) {
         status |= FLEXBEAM_SATURATED;
     }

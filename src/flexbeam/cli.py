@@ -92,9 +92,12 @@ def _pairs(ev) -> list[list[float]]:
 def cmd_design(args) -> int:
     from .inner.report import design_report
 
+    from .inner.falsify import falsify_on_truth
+
     cfg = load_config(args.config)
     rep = design_report(cfg)
     d = rep.design
+    search = falsify_on_truth(cfg, d) if rep.certified else None
     if args.json:
         _print_json({
             "K": d.K, "closed_loop_poles": _pairs(d.closed_loop_poles), "P": d.P, "PB": d.PB,
@@ -113,10 +116,38 @@ def cmd_design(args) -> int:
                 "epsilon": rep.proposal.epsilon, "c1": rep.proposal.c1, "c2": rep.proposal.c2,
                 "reference_input_limit": rep.proposal.reference_input_limit,
                 "certified": rep.proposal.certified},
+            "truth_search": None if search is None else {
+                "passed": search.passed,
+                "trials": [t.__dict__ for t in search.trials]},
         })
     else:
         print(rep.text(args.config))
+        if search is not None:
+            print(_truth_search_text(cfg, search))
     return 0 if rep.certified else 1
+
+
+def _truth_search_text(cfg, search) -> str:
+    """The falsification search on the declared truth, as lines for ``flexbeam design``."""
+    n = len(search.trials)
+    left_x = sum(t.samples_outside_x > 0 for t in search.trials)
+    left_o = sum(t.peak_V_over_c2 > 1.0 for t in search.trials)
+    w, o = search.worst_V, search.worst_outside
+    est = cfg.inner.estimator
+    lines = [f"  the loop as it runs ({est}; {cfg.simulation.truth_modes}-mode truth, friction, "
+             f"sensors, {cfg.inner.sample_rate:g} Hz), falsification search of {n} runs of "
+             f"{search.duration:g} s: " + ("PASSED (not a proof)" if search.passed
+                                            else "COUNTEREXAMPLES FOUND"),
+             f"    {left_o} runs leave Omega, {left_x} leave X",
+             f"    worst V: {w.peak_V_over_c2:.4g} c2 with {w.disturbance}, frequency scale "
+             f"{list(w.scale)}",
+             f"    worst X: {o.samples_outside_x} samples outside X, peak |w'| "
+             f"{o.peak_tip_deflection_rate:.4g} m/s with {o.disturbance}, frequency scale "
+             f"{list(o.scale)}"]
+    if all(v == 1.0 for v in o.scale) and o.samples_outside_x:
+        lines.append(f"    replay: flexbeam simulate CONFIG --controller c1 --duration "
+                     f"{search.duration:g} --target 0.4 --disturbance {o.disturbance}")
+    return "\n".join(lines)
 
 
 # -------------------------------------------------------------------------------------- plan

@@ -146,7 +146,8 @@ class InnerSettings:
     and ``estimator_stage_noise`` (m/s^2, per sample on each modal and the stage velocity),
     ``estimator_disturbance_noise`` (V/sqrt(s), random walk of the disturbance);
     ``estimator_measurement_noise`` (m, standard deviation; default 0.5 um / sqrt(12), the
-    quantisation of the rig's sensors).
+    quantisation of the rig's sensors); ``estimator_mode_damping``: damping ratio added to the
+    estimated modes beyond the controller's by velocity feedback (0: none).
     """
 
     gains: tuple[float, ...] | None = None
@@ -171,6 +172,7 @@ class InnerSettings:
     estimator_stage_noise: float = 0.3
     estimator_disturbance_noise: float = 20.0
     estimator_measurement_noise: float = 1.4433756729740645e-07
+    estimator_mode_damping: float = 0.0
 
 
 #: Values of ``[inner] estimator``: how the law's state z and Delta_hat are obtained.
@@ -394,7 +396,8 @@ def _parse_inner(r: _Reader, data: dict, modes: int) -> InnerSettings:
             "c1", "c2", "c1_fraction", "c2_fraction", "relax_factor", "integrator_gain",
             "integrator", "integrator_bound", "sample_rate", "spillover_modes", "estimator",
             "estimator_modes", "estimator_mode_noise", "estimator_stage_noise",
-            "estimator_disturbance_noise", "estimator_measurement_noise"}
+            "estimator_disturbance_noise", "estimator_measurement_noise",
+            "estimator_mode_damping"}
     t = r.table(data, "inner", keys, required=False)
     n = 2 * modes + 2
     gains = r.number_list(t, "inner", "gains", required=False, length=n)
@@ -440,6 +443,8 @@ def _parse_inner(r: _Reader, data: dict, modes: int) -> InnerSettings:
                                              default=20.0, positive=True),
         estimator_measurement_noise=r.number(t, "inner", "estimator_measurement_noise",
                                              default=0.5e-6 / 12**0.5, positive=True),
+        estimator_mode_damping=r.number(t, "inner", "estimator_mode_damping", default=0.0,
+                                        nonneg=True),
     )
     if s.estimator not in ESTIMATORS:
         r.fail("inner.estimator", s.estimator, f"must be one of {', '.join(ESTIMATORS)}")

@@ -76,6 +76,7 @@ class EstimatorParams(ctypes.Structure):
         ("B", ctypes.c_double * MAX_STATES),
         ("C", ctypes.c_double * (ESTIMATOR_OUTPUTS * MAX_STATES)),
         ("L", ctypes.c_double * (MAX_STATES * ESTIMATOR_OUTPUTS)),
+        ("K_modes", ctypes.c_double * MAX_STATES),
         ("input_limit", ctypes.c_double),
     ]
 
@@ -367,6 +368,7 @@ def estimator_params(est) -> EstimatorParams:
     _fill(c.B, est.B)
     _fill(c.C, est.C)
     _fill(c.L, est.L)
+    _fill(c.K_modes, est.K_modes)
     c.input_limit = float(est.input_limit)
     return c
 

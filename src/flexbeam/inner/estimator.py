@@ -38,6 +38,12 @@ class ModalEstimator:
         The estimator's model (``[inner] estimator_modes`` modes).
     A, B, C, L : ndarray
         :math:`(n, n)`, :math:`(n,)`, :math:`(2, n)`, :math:`(n, 2)` with :math:`n = 2l_e+3`.
+    K_modes : ndarray (n,)
+        Active damping of the modes beyond the controller's: :math:`u \mathrel{-}=
+        K_\text{modes}\hat x_{k|k}`, velocity feedback :math:`g_i \hat{\dot q}_i` with
+        :math:`g_i = 2\zeta_a\omega_i / b_i` (:math:`b_i` the input coefficient of mode
+        :math:`i`, :math:`\zeta_a` = ``[inner] estimator_mode_damping``), which adds about
+        :math:`\zeta_a` to the damping ratio of mode :math:`i`.
     ref_index : ndarray of int
         Estimator index of each state of the controller model (``2l+2`` values).
     disturbance_index : int
@@ -52,6 +58,7 @@ class ModalEstimator:
     B: np.ndarray
     C: np.ndarray
     L: np.ndarray
+    K_modes: np.ndarray
     ref_index: np.ndarray
     disturbance_index: int
     input_limit: float
@@ -111,7 +118,12 @@ def design_estimator(cfg: Config, controller_model: StateSpaceModel) -> ModalEst
     if not np.all(np.abs(poles) < 1.0):
         raise ValueError("inner.estimator: the Kalman filter's error dynamics are not stable")
     ref_index = np.r_[np.arange(2 * l), n - 2, n - 1].astype(int)
-    return ModalEstimator(model=model, A=A, B=B, C=C, L=L, ref_index=ref_index,
+    K_modes = np.zeros(n + 1)
+    for i in range(l, le):
+        b = model.B[2 * i + 1, 0]
+        if s.estimator_mode_damping > 0 and b != 0:
+            K_modes[2 * i + 1] = 2.0 * s.estimator_mode_damping * model.modes.omega[i] / b
+    return ModalEstimator(model=model, A=A, B=B, C=C, L=L, K_modes=K_modes, ref_index=ref_index,
                           disturbance_index=n, input_limit=cfg.stage.input_limit, poles=poles)
 
 
@@ -144,7 +156,7 @@ def estimated_inner_step(p: InnerLawParameters, est: ModalEstimator, x_pred, y, 
     z = xh[est.ref_index] - x_r
     sig, V, zPB, _, _ = sigma(p, z)
     dh = float(np.clip(xh[est.disturbance_index], -p.integrator_bound, p.integrator_bound))
-    u = float(u_r - sig[0] - dh)
+    u = float(u_r - sig[0] - dh - est.K_modes @ xh)
     status = STATUS_OUTSIDE_OMEGA if V[0] > p.c2 else 0
     if abs(u) > p.input_limit:
         status |= STATUS_SATURATED

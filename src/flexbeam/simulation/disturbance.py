@@ -28,6 +28,15 @@ class Disturbance:
     def adversarial(self) -> float:
         return self.amplitude if self.kind == "adversarial" else 0.0
 
+    @property
+    def spec(self) -> str:
+        """The spec string that :func:`parse_disturbance` turns back into this disturbance."""
+        if self.kind == "none":
+            return "none"
+        if self.kind in ("constant", "random", "adversarial"):
+            return f"{self.kind}:{self.amplitude!r}"
+        return f"{self.kind}:{self.amplitude!r}@{self.parameter!r}"
+
     def samples(self, t: np.ndarray) -> np.ndarray:
         """Values at the times ``t`` (0 for the adversarial kind, which the fast loop applies)."""
         t = np.asarray(t, dtype=float)
