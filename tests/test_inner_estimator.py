@@ -1,0 +1,139 @@
+"""The inner law on the state of the modal Kalman filter: C against Python, bad input, the loop as it runs."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from flexbeam import runtime
+from flexbeam.analysis.metrics import input_smoothness
+from flexbeam.config import load_config
+from flexbeam.inner.design import design_inner
+from flexbeam.inner.estimator import estimated_inner_step
+from flexbeam.inner.falsify import falsify_on_truth
+from flexbeam.inner.law import STATUS_NONFINITE_INPUT, law_parameters
+from flexbeam.simulation.closed_loop import simulate_c1
+from flexbeam.simulation.disturbance import Disturbance
+
+HIWIN = Path(__file__).resolve().parents[1] / "configs" / "hiwin.toml"
+
+
+@pytest.fixture(scope="module")
+def kalman_design():
+    cfg = load_config(HIWIN)
+    assert cfg.inner.estimator == "kalman"
+    return cfg, design_inner(cfg)
+
+
+def test_estimator_is_stable_and_has_the_declared_modes(kalman_design):
+    cfg, d = kalman_design
+    est = d.estimator
+    assert est.n == 2 * cfg.inner.estimator_modes + 3
+    assert np.all(np.abs(est.poles) < 1.0)
+    # the controller's states sit where the reference expects them: q1, q1', p_b, p_b'
+    assert list(est.ref_index) == [0, 1, est.n - 3, est.n - 2]
+    # damping only on the modes the controller leaves out (their velocity rows)
+    assert np.all(est.K_modes[:2] == 0) and np.all(est.K_modes[est.n - 3:] == 0)
+    assert np.count_nonzero(est.K_modes) == cfg.inner.estimator_modes - cfg.modes
+
+
+def test_c_equals_python_on_seeded_points(kalman_design):
+    """2000 seeded samples inside and far outside Omega, with the clip active: C == Python."""
+    _, d = kalman_design
+    p, est = law_parameters(d), d.estimator
+    rng = np.random.default_rng(11)
+    x_pred = est.initial_state(np.zeros(4))
+    law = runtime.EstimatedInnerLaw(p, est, x_pred)
+    worst_u = worst_x = 0.0
+    for k in range(2000):
+        scale = 10.0 ** rng.uniform(-7, -3)
+        y = rng.normal(0, scale, 2)
+        x_r = rng.normal(0, scale, 4) * np.array([1.0 / 6.2, 100.0, 1.0, 100.0])
+        u_r = rng.uniform(-4, 4)
+        py = estimated_inner_step(p, est, x_pred, y, x_r, u_r)
+        u, status = law.step(y, x_r, u_r)
+        assert status == py.status
+        worst_u = max(worst_u, abs(u - py.u) / max(1.0, abs(py.u)))
+        worst_x = max(worst_x, float(np.max(np.abs(law.x_pred - py.x_pred))
+                                     / max(1.0, np.max(np.abs(py.x_pred)))))
+        assert law.delta_hat == pytest.approx(py.delta_hat, abs=1e-12)
+        x_pred = py.x_pred
+        if k % 97 == 0:       # keep both on the same trajectory, also when it grows
+            x_pred = rng.normal(0, 1e-4, est.n)
+            law = runtime.EstimatedInnerLaw(p, est, x_pred)
+    assert worst_u < 1e-12 and worst_x < 1e-12
+
+
+def test_nonfinite_measurement_gives_no_force_and_keeps_the_estimate(kalman_design):
+    _, d = kalman_design
+    p, est = law_parameters(d), d.estimator
+    x0 = est.initial_state(np.array([0.0, 0.0, 0.1, 0.0]))
+    law = runtime.EstimatedInnerLaw(p, est, x0)
+    u, status = law.step([np.nan, 0.1], np.array([0.0, 0.0, 0.1, 0.0]), 1.0)
+    assert u == 0.0 and status == STATUS_NONFINITE_INPUT
+    assert np.array_equal(law.x_pred, x0)
+    py = estimated_inner_step(p, est, x0, [np.inf, 0.1], np.zeros(4), 1.0)
+    assert py.u == 0.0 and py.status == STATUS_NONFINITE_INPUT
+
+
+def test_bad_sizes_are_refused(kalman_design):
+    _, d = kalman_design
+    p, est = law_parameters(d), d.estimator
+    law = runtime.EstimatedInnerLaw(p, est, est.initial_state(np.zeros(4)))
+    law._e.ref_index[0] = est.n          # an index past the estimator state
+    with pytest.raises(runtime.RuntimeError_):
+        law.step([0.0, 0.0], np.zeros(4), 0.0)
+    law._e.ref_index[0] = 0
+    law._e.n_ref = 3                     # not the law's state dimension
+    with pytest.raises(runtime.RuntimeError_):
+        law.step([0.0, 0.0], np.zeros(4), 0.0)
+
+
+def test_demo_move_stays_in_omega_and_x_with_a_smooth_input(kalman_design):
+    """Issue 11's demo move on the 3-mode truth with friction and 0.5 um sensors."""
+    cfg, d = kalman_design
+    r = simulate_c1(cfg, duration=2.0, target=lambda t: 0.4,
+                    disturbance=Disturbance("none", 0.0), design=d)
+    assert np.max(r.log["V"]) <= d.c2
+    X = cfg.constraints.state
+    for k in ("tip_deflection", "tip_deflection_rate", "base_position", "base_velocity"):
+        lo, hi = X.bounds(k)
+        assert np.all((r.log[k] >= lo) & (r.log[k] <= hi)), k
+    sm = input_smoothness(r.t, r.log["u_applied"])
+    assert sm["high_frequency_share"] <= 0.15
+    assert np.all(np.abs(r.log["u"]) <= cfg.stage.input_limit)
+
+
+def test_c_loop_equals_python_plant_loop_with_the_estimator(kalman_design):
+    cfg, d = kalman_design
+    kw = dict(duration=0.4, target=lambda t: 0.4, disturbance=Disturbance("sine", 1.0, 9.0),
+              design=d)
+    a = simulate_c1(cfg, engine="c", **kw)
+    b = simulate_c1(cfg, engine="python", **kw)
+    assert np.max(np.abs(a.log["u"] - b.log["u"])) < 1e-6
+
+
+def test_input_smoothness_measures():
+    t = np.arange(5000) / 5000.0
+    slow = np.sin(2 * np.pi * 5 * t)
+    fast = np.sign(np.sin(2 * np.pi * 1000 * t + 0.1))
+    assert input_smoothness(t, slow)["high_frequency_share"] < 1e-3
+    assert input_smoothness(t, fast)["high_frequency_share"] > 0.95
+    assert input_smoothness(t, slow)["total_variation_rate"] == pytest.approx(20.0, rel=1e-3)
+    assert input_smoothness(t, np.ones_like(t))["high_frequency_share"] == 0.0
+
+
+def test_search_finds_the_known_counterexample_of_the_paper_law():
+    """The paper's law (differencing, integrator) on the 3-mode truth at 5 kHz leaves Omega
+    with no disturbance at all (issue 11: V up to 9.5 c2), and the search reports it."""
+    from dataclasses import replace
+
+    cfg = load_config(HIWIN)
+    cfg = replace(cfg, inner=replace(cfg.inner, estimator="differencing"))
+    s = falsify_on_truth(cfg, uncertainty=0.0, frequencies=(11.74,), duration=0.5)
+    none = [t for t in s.trials if t.disturbance == "none"][0]
+    assert none.peak_V_over_c2 > 2.0
+    assert none.high_frequency_share > 0.25     # the Kalman law: about 0.02
+    assert not s.passed
