@@ -96,8 +96,10 @@ def test_c1_at_5khz_stays_within_the_sampled_level_with_adversarial_disturbance(
     """The paper's rate: with the greedy adversary the closed loop leaves Omega (N20) but stays
     below rho c2, inside X, unsaturated; the search (any start in the band, and the resonant
     family) is the harder adversary, so the run must not exceed it."""
+    # the search is of the paper's law on the exact state: run that law (N20, N26)
     cfg = replace(hiwin, simulation=replace(hiwin.simulation, sensor_resolution=0.0,
-                                            coulomb_friction=0.0, truth_modes=1))
+                                            coulomb_friction=0.0, truth_modes=1),
+                  inner=replace(hiwin.inner, estimator="differencing"))
     r = simulate_c1(cfg, duration=2.0, target=parse_target("square:0,0.4@1"),
                     disturbance=parse_disturbance("adversarial", hiwin.disturbance_bound),
                     exact_velocity=True)

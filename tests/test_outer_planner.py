@@ -36,10 +36,14 @@ def check_plan(plan, grid, target):
 
 
 @pytest.mark.parametrize("Ts,expected", [(0.02, 0.46), (0.005, 0.435)])
-def test_paper_reference_figures(hiwin, design, Ts, expected):
+def test_paper_reference_figures(hiwin, hiwin_paper, design, Ts, expected):
     """Paper's budget u_M - d - eps = 6.125 V and X': about 0.44 s at 20 ms, 0.43 s at 5 ms;
-    our inter-sample constraint makes the 20 ms plan one step longer. Binding: deflection rate."""
-    pl = _planner(hiwin, design, Ts, budget=6.125)
+    our inter-sample constraint makes the 20 ms plan one step longer. Binding: deflection rate.
+    (The paper's X'; configs/hiwin.toml tightens it, N26.)"""
+    from dataclasses import replace
+
+    cfg = replace(hiwin, constraints=hiwin_paper.constraints)
+    pl = _planner(cfg, design, Ts, budget=6.125)
     plan = pl.solve(pl.grid.rest_state(0.0), 0.4)
     assert plan.status == PlanStatus.OPTIMAL
     assert plan.t_f == pytest.approx(expected, abs=1e-9)

@@ -135,8 +135,11 @@ def _friction_cfg(cfg, coulomb):
 
 def test_c_fast_loop_equals_python_with_friction_reversals(hiwin):
     """The friction model is the same in C and Python, also when the stage reverses inside a
-    step (a constant push against the move makes the stage stop and come back)."""
+    step (a constant push against the move makes the stage stop and come back). The paper's
+    differencing law: with exact sensors the Kalman law's command is continuous in the state, so
+    the 1e-9 difference of the two plants' arithmetic can take the other friction branch."""
     cfg = _friction_cfg(hiwin, 5.0)
+    cfg = replace(cfg, inner=replace(cfg.inner, estimator="differencing"))
     kw = dict(duration=0.2, target=parse_target("0.4"),
               disturbance=parse_disturbance("square:2.0@9", hiwin.disturbance_bound))
     c = simulate_c1(cfg, engine="c", **kw)
