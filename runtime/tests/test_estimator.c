@@ -1,0 +1,93 @@
+/* test_estimator.c - the inner law on the estimated state: bad sizes, bad indices, non-finite input. */
+#include <math.h>
+#include <stdio.h>
+#include <string.h>
+
+#include "flexbeam.h"
+
+static int failures = 0;
+
+#define CHECK(cond)                                                                  \
+    do {                                                                             \
+        if (!(cond)) {                                                               \
+            fprintf(stderr, "%s:%d: check failed: %s\n", __FILE__, __LINE__, #cond); \
+            ++failures;                                                              \
+        }                                                                            \
+    } while (0)
+
+int main(void)
+{
+    static flexbeam_inner_params ip;
+    static flexbeam_estimator_params ep;
+    flexbeam_estimator_state es;
+    flexbeam_inner_state s = {0.0};
+    flexbeam_inner_output out;
+    double y[2] = {1e-6, 1e-3}, x_r[4] = {0.0, 0.0, 0.0, 0.0}, before[5];
+    int i, status;
+
+    memset(&ip, 0, sizeof ip);
+    memset(&ep, 0, sizeof ep);
+    memset(&es, 0, sizeof es);
+    ip.n = 4;
+    ip.c1 = 1.0;
+    ip.c2 = 2.0;
+    ip.integrator_bound = 0.5;
+    ip.input_limit = 10.0;
+    for (i = 0; i < 4; ++i) {
+        ip.P[i * 4 + i] = 1.0;
+        ip.Q[i * 4 + i] = 1.0;
+        ip.K[i] = 1.0;
+    }
+    ep.n = 5;
+    ep.n_ref = 4;
+    ep.disturbance_index = 4;
+    for (i = 0; i < 4; ++i) {
+        ep.ref_index[i] = i;
+    }
+    for (i = 0; i < 5; ++i) {
+        ep.A[i * 5 + i] = 1.0;
+    }
+    ep.C[0] = 1.0;          /* w = xh[0] */
+    ep.C[5 + 2] = 1.0;      /* p_b = xh[2] */
+    ep.L[0] = 1.0;          /* xh[0] takes the measured w */
+    ep.L[2 * 2 + 1] = 1.0;  /* xh[2] takes the measured p_b */
+    ep.input_limit = 10.0;
+    es.x[4] = 3.0;          /* a disturbance estimate beyond dbar: clipped */
+
+    status = flexbeam_estimated_inner_step(&ip, &ep, &es, &s, y, x_r, 1.0, &out);
+    CHECK(status == FLEXBEAM_OK);
+    /* linear region: u = u_r - K z - clip(3, 0.5) = 1 - (1e-6 + 1e-3) - 0.5 */
+    CHECK(fabs(out.u - (1.0 - 1e-6 - 1e-3 - 0.5)) < 1e-15);
+    CHECK(s.delta_hat == 0.5);
+    CHECK(fabs(es.x[0] - 1e-6) < 1e-18 && fabs(es.x[2] - 1e-3) < 1e-18);
+
+    memcpy(before, es.x, sizeof before);
+    y[0] = NAN;
+    status = flexbeam_estimated_inner_step(&ip, &ep, &es, &s, y, x_r, 1.0, &out);
+    CHECK(status == FLEXBEAM_NONFINITE_INPUT && out.u == 0.0);
+    CHECK(memcmp(before, es.x, sizeof before) == 0);
+    y[0] = 0.0;
+
+    ep.ref_index[1] = 5;    /* past the estimator state */
+    CHECK(flexbeam_estimated_inner_step(&ip, &ep, &es, &s, y, x_r, 1.0, &out)
+          == FLEXBEAM_BAD_SIZE);
+    ep.ref_index[1] = 1;
+    ep.disturbance_index = -1;
+    CHECK(flexbeam_estimated_inner_step(&ip, &ep, &es, &s, y, x_r, 1.0, &out)
+          == FLEXBEAM_BAD_SIZE);
+    ep.disturbance_index = 4;
+    ep.n_ref = 3;
+    CHECK(flexbeam_estimated_inner_step(&ip, &ep, &es, &s, y, x_r, 1.0, &out)
+          == FLEXBEAM_BAD_SIZE);
+    ep.n_ref = 4;
+    ep.n = FLEXBEAM_MAX_STATES + 1;
+    CHECK(flexbeam_estimated_inner_step(&ip, &ep, &es, &s, y, x_r, 1.0, &out)
+          == FLEXBEAM_BAD_SIZE);
+    CHECK(flexbeam_sim_run_estimated(NULL, &ip, NULL, NULL, &s, NULL, 0, NULL, NULL, NULL,
+                                     NULL) == FLEXBEAM_BAD_SIZE);
+    if (failures) {
+        fprintf(stderr, "%d failures\n", failures);
+        return 1;
+    }
+    return 0;
+}
