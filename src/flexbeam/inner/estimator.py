@@ -9,7 +9,8 @@ from scipy.linalg import solve_discrete_are
 
 from ..config import Config
 from ..model.plant import StateSpaceModel, state_space, zoh
-from .law import InnerLawParameters, sigma
+from .law import (STATUS_NONFINITE_INPUT, STATUS_OUTSIDE_OMEGA, STATUS_SATURATED,
+                  InnerLawParameters, sigma)
 
 __all__ = ["ModalEstimator", "EstimatedStep", "design_estimator", "estimated_inner_step"]
 
@@ -144,8 +145,6 @@ def estimated_inner_step(p: InnerLawParameters, est: ModalEstimator, x_pred, y, 
                          ) -> EstimatedStep:
     """One sample of the inner law on the estimated state (the Python reference of
     ``flexbeam_estimated_inner_step``): correct, apply (17)-(18), (24), predict."""
-    from .law import STATUS_NONFINITE_INPUT, STATUS_OUTSIDE_OMEGA, STATUS_SATURATED
-
     x_pred = np.asarray(x_pred, float)
     y = np.asarray(y, float)
     x_r = np.asarray(x_r, float)
