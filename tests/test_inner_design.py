@@ -12,6 +12,15 @@ from flexbeam.inner.law import law_parameters, sigma
 from flexbeam.inner.spillover import spillover
 from flexbeam.model import state_space
 
+@pytest.fixture(scope="module")
+def hiwin(hiwin):
+    """These tests are of the paper's switching term sigma_1 of (18); configs/hiwin.toml runs
+    the one-step form (docs/paper-notes.md N27)."""
+    from dataclasses import replace as _replace
+
+    return _replace(hiwin, inner=_replace(hiwin.inner, switching="paper"))
+
+
 
 def shell_points(design, level, count, seed):
     rng = np.random.default_rng(seed)

@@ -131,7 +131,7 @@ def test_search_finds_the_known_counterexample_of_the_paper_law():
     from dataclasses import replace
 
     cfg = load_config(HIWIN)
-    cfg = replace(cfg, inner=replace(cfg.inner, estimator="differencing"))
+    cfg = replace(cfg, inner=replace(cfg.inner, estimator="differencing", switching="paper"))
     s = falsify_on_truth(cfg, uncertainty=0.0, frequencies=(11.74,), duration=0.5)
     none = [t for t in s.trials if t.disturbance == "none"][0]
     assert none.peak_V_over_c2 > 2.0

@@ -13,7 +13,62 @@ from flexbeam.testvectors import inner_cases
 
 @pytest.fixture(scope="module")
 def params(hiwin):
-    return law_parameters(design_inner(hiwin))
+    """The paper's switching term sigma_1 of (18) (configs/hiwin.toml runs one_step, N27)."""
+    from dataclasses import replace
+
+    return replace(law_parameters(design_inner(hiwin)), switching="paper")
+
+
+@pytest.fixture(scope="module")
+def params_one_step(hiwin):
+    p = law_parameters(design_inner(hiwin))
+    assert p.switching == "one_step"
+    return p
+
+
+def test_one_step_switching_c_equals_python_on_1e5_states(params_one_step):
+    p = params_one_step
+    x, x_r, u_r, dh = inner_cases(p, 100_000, seed=7)
+    ref = inner_step(p, dh, x, x_r, u_r)
+    law = runtime.InnerLaw(p)
+    u_c = np.empty(len(x))
+    for k in range(len(x)):
+        law.delta_hat = dh[k]
+        u_c[k], _ = law.step(x[k], x_r[k], u_r[k])
+    np.testing.assert_allclose(u_c, ref.u, rtol=1e-12,
+                               atol=1e-12 * (p.epsilon + p.sigma_disturbance + 10))
+
+
+def test_one_step_switching_is_clipped_and_continuous_at_c1(params_one_step):
+    """Beyond c1 the term is clip(r z, +-D'); at V = c1 sigma = Kz (continuous); r z is
+    nearly proportional to z'PB (a relay with a linear band, of the sign of sigma_1), and
+    unclipped it minimises V one step ahead."""
+    from flexbeam.model.plant import zoh
+
+    p = params_one_step
+    Dp = p.sigma_disturbance + p.epsilon
+    rng = np.random.default_rng(5)
+    z = rng.normal(size=(2000, p.n)) * np.array([1e-4, 1e-2, 1e-5, 1e-3])
+    V = np.einsum("ki,ij,kj->k", z, p.P, z)
+    z_c1 = z * np.sqrt(p.c1 / V)[:, None]
+    sig, V1, _, Kz, _ = sigma(p, z_c1)
+    np.testing.assert_allclose(sig, Kz, rtol=1e-9, atol=1e-12)
+    z_out = z * np.sqrt(3.0 * p.c2 / V)[:, None]
+    sig, _, zPB, _, _ = sigma(p, z_out)
+    rz = z_out @ p.step_row
+    assert np.all(np.abs(sig) <= Dp * (1 + 1e-12))
+    np.testing.assert_allclose(sig, np.clip(rz, -Dp, Dp), rtol=1e-12)
+    clipped = np.abs(sig) == Dp
+    assert 0 < clipped.sum() < len(sig)
+    assert np.all(np.sign(sig[clipped]) == np.sign(zPB[clipped]))
+    assert np.corrcoef(rz, zPB)[0, 1] > 0.999
+    # unclipped, r z minimises V(A_d z - B_d sigma) over sigma
+    k = np.flatnonzero(np.abs(rz) < Dp)[0]
+    model_A, model_B = _model(p)
+    Ad, Bd = zoh(model_A, model_B, p.dt)
+    zk = z_out[k]
+    Vn = lambda s: (Ad @ zk - Bd[:, 0] * s) @ p.P @ (Ad @ zk - Bd[:, 0] * s)
+    assert Vn(rz[k]) <= min(Vn(rz[k] + 1e-3), Vn(rz[k] - 1e-3))
 
 
 def test_c_agrees_with_python_on_1e5_states(params):
@@ -123,3 +178,13 @@ def test_property_c_equals_python_and_bounded(params, zlist, ur, frac):
     assert u == pytest.approx(ref.u[0], rel=1e-12, abs=1e-12)
     # |sigma| never exceeds max(|Kz|, D + eps), whatever the state
     assert abs(ref.sigma[0]) <= max(abs(ref.Kz[0]), params.sigma_disturbance + params.epsilon) + 1e-12
+
+
+def _model(p):
+    from pathlib import Path
+
+    from flexbeam import load_config
+    from flexbeam.model.plant import state_space
+
+    m = state_space(load_config(Path(__file__).resolve().parents[1] / "configs" / "hiwin.toml"))
+    return m.A, m.B

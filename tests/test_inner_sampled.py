@@ -12,6 +12,15 @@ from flexbeam.inner.sampled import resonant_disturbance, sampled_invariant_level
 from flexbeam.model.plant import zoh
 from flexbeam.simulation import parse_disturbance, parse_target, simulate_c1
 
+@pytest.fixture(scope="module")
+def hiwin(hiwin):
+    """These tests are of the paper's switching term sigma_1 of (18); configs/hiwin.toml runs
+    the one-step form (docs/paper-notes.md N27)."""
+    from dataclasses import replace as _replace
+
+    return _replace(hiwin, inner=_replace(hiwin.inner, switching="paper"))
+
+
 
 def _at(cfg, fs):
     return replace(cfg, inner=replace(cfg.inner, sample_rate=fs))

@@ -74,7 +74,17 @@ typedef struct {
     double integrator_gain;    /**< gamma of (25). */
     double dt;                 /**< Inner-loop sample period (s). */
     double input_limit;        /**< u_M (V), used only to flag ::FLEXBEAM_SATURATED. */
+    double step_row[FLEXBEAM_MAX_STATES]; /**< One-step switching: B_d'P A_d / (B_d'P B_d). */
+    int switching;             /**< ::FLEXBEAM_SWITCHING_PAPER or ::FLEXBEAM_SWITCHING_ONE_STEP. */
 } flexbeam_inner_params;
+
+/** The switching term that (17) uses beyond c1. */
+typedef enum {
+    FLEXBEAM_SWITCHING_PAPER = 0,   /**< sigma_1 of (18), a relay of amplitude D'. */
+    FLEXBEAM_SWITCHING_ONE_STEP = 1 /**< clip(step_row z, -D', D'): the input that minimises V
+                                         one sample ahead on the sampled model, so the relay
+                                         cannot overshoot z'PB = 0 within a sample. */
+} flexbeam_switching;
 
 /** Mutable state of the inner loop: the disturbance estimate of (25). */
 typedef struct {
@@ -125,7 +135,8 @@ int flexbeam_inner_step(const flexbeam_inner_params *p, flexbeam_inner_state *s,
  *   xh_k+1|k = A xh_k|k + B S(u_k)
  * The inner law uses z_i = xh_k|k[ref_index[i]] - x_r[i] and Delta_hat =
  * clip(xh_k|k[disturbance_index], -dbar, dbar) in place of the projection integrator, and
- * adds the active damping -K_modes xh_k|k of the modes that the controller model leaves out.
+ * adds the active damping -clip(K_modes xh_k|k, +-modes_limit) of the modes that the
+ * controller model leaves out.
  */
 typedef struct {
     int n;                     /**< Estimator states (modal, stage and disturbance), <= max. */
@@ -136,7 +147,8 @@ typedef struct {
     double B[FLEXBEAM_MAX_STATES];                       /**< ZOH input column. */
     double C[FLEXBEAM_ESTIMATOR_OUTPUTS * FLEXBEAM_MAX_STATES]; /**< Rows of w and p_b (stride n). */
     double L[FLEXBEAM_MAX_STATES * FLEXBEAM_ESTIMATOR_OUTPUTS]; /**< Gain, n x 2 row-major. */
-    double K_modes[FLEXBEAM_MAX_STATES]; /**< Damping of the higher modes: u -= K_modes xh. */
+    double K_modes[FLEXBEAM_MAX_STATES]; /**< Damping of the higher modes: u -= K_modes xh, */
+    double modes_limit;        /**< clipped to +-modes_limit (V), which the budget reserves. */
     double input_limit;        /**< u_M: the prediction uses the applied S(u). */
 } flexbeam_estimator_params;
 

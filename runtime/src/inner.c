@@ -45,7 +45,16 @@ static int law_sigma(const flexbeam_inner_params *p, const double *z, flexbeam_i
     if (V <= p->c1) {
         sig = Kz;
     } else {
-        double s1 = sigma_1(zQz, zPB, p->sigma_disturbance + p->epsilon);
+        double d_total = p->sigma_disturbance + p->epsilon, s1;
+        if (p->switching == FLEXBEAM_SWITCHING_ONE_STEP) {
+            s1 = 0.0;
+            for (i = 0; i < n; ++i) {
+                s1 += p->step_row[i] * z[i];
+            }
+            s1 = s1 > d_total ? d_total : (s1 < -d_total ? -d_total : s1);
+        } else {
+            s1 = sigma_1(zQz, zPB, d_total);
+        }
         if (V <= p->c2) {
             sig = ((V - p->c1) * s1 + (p->c2 - V) * Kz) / (p->c2 - p->c1);
         } else {
@@ -169,8 +178,17 @@ int flexbeam_estimated_inner_step(const flexbeam_inner_params *ip,
     }
     s->delta_hat = dh;
     u = u_r - out->sigma - dh;
-    for (i = 0; i < n; ++i) {
-        u -= ep->K_modes[i] * xh[i];
+    {
+        double damp = 0.0;
+        for (i = 0; i < n; ++i) {
+            damp += ep->K_modes[i] * xh[i];
+        }
+        if (damp > ep->modes_limit) {
+            damp = ep->modes_limit;
+        } else if (damp < -ep->modes_limit) {
+            damp = -ep->modes_limit;
+        }
+        u -= damp;
     }
     if (fabs(u) > ip->input_limit) {
         status |= FLEXBEAM_SATURATED;

@@ -20,6 +20,7 @@ __all__ = [
     "Config",
     "CONSTRAINED_OUTPUTS",
     "ESTIMATORS",
+    "SWITCHINGS",
     "load_config",
     "parse_config",
 ]
@@ -147,7 +148,10 @@ class InnerSettings:
     ``estimator_disturbance_noise`` (V/sqrt(s), random walk of the disturbance);
     ``estimator_measurement_noise`` (m, standard deviation; default 0.5 um / sqrt(12), the
     quantisation of the rig's sensors); ``estimator_mode_damping``: damping ratio added to the
-    estimated modes beyond the controller's by velocity feedback (0: none).
+    estimated modes beyond the controller's by velocity feedback (0: none), clipped to
+    ``estimator_mode_damping_limit`` (V), which the reference budget reserves.
+    ``switching``: ``"paper"`` (:math:`\sigma_1` of (18)) or ``"one_step"`` (the input that
+    minimises V one sample ahead, clipped to :math:`\pm D'`; docs/paper-notes.md N27).
     """
 
     gains: tuple[float, ...] | None = None
@@ -173,7 +177,12 @@ class InnerSettings:
     estimator_disturbance_noise: float = 20.0
     estimator_measurement_noise: float = 1.4433756729740645e-07
     estimator_mode_damping: float = 0.0
+    estimator_mode_damping_limit: float = 0.2
+    switching: str = "paper"
 
+
+#: Values of ``[inner] switching``: the term of (17) beyond c1.
+SWITCHINGS = ("paper", "one_step")
 
 #: Values of ``[inner] estimator``: how the law's state z and Delta_hat are obtained.
 ESTIMATORS = ("differencing", "kalman")
@@ -397,7 +406,7 @@ def _parse_inner(r: _Reader, data: dict, modes: int) -> InnerSettings:
             "integrator", "integrator_bound", "sample_rate", "spillover_modes", "estimator",
             "estimator_modes", "estimator_mode_noise", "estimator_stage_noise",
             "estimator_disturbance_noise", "estimator_measurement_noise",
-            "estimator_mode_damping"}
+            "estimator_mode_damping", "estimator_mode_damping_limit", "switching"}
     t = r.table(data, "inner", keys, required=False)
     n = 2 * modes + 2
     gains = r.number_list(t, "inner", "gains", required=False, length=n)
@@ -445,7 +454,12 @@ def _parse_inner(r: _Reader, data: dict, modes: int) -> InnerSettings:
                                              default=0.5e-6 / 12**0.5, positive=True),
         estimator_mode_damping=r.number(t, "inner", "estimator_mode_damping", default=0.0,
                                         nonneg=True),
+        estimator_mode_damping_limit=r.number(t, "inner", "estimator_mode_damping_limit",
+                                              default=0.2, nonneg=True),
+        switching=t.get("switching", "paper"),
     )
+    if s.switching not in SWITCHINGS:
+        r.fail("inner.switching", s.switching, f"must be one of {', '.join(SWITCHINGS)}")
     if s.estimator not in ESTIMATORS:
         r.fail("inner.estimator", s.estimator, f"must be one of {', '.join(ESTIMATORS)}")
     if s.estimator_modes < modes or s.estimator_modes > 20:

@@ -44,7 +44,12 @@ class InnerParams(ctypes.Structure):
         ("integrator_gain", ctypes.c_double),
         ("dt", ctypes.c_double),
         ("input_limit", ctypes.c_double),
+        ("step_row", ctypes.c_double * MAX_STATES),
+        ("switching", ctypes.c_int),
     ]
+
+#: ``flexbeam_switching`` values by the name of ``[inner] switching``.
+SWITCHING = {"paper": 0, "one_step": 1}
 
 
 class InnerState(ctypes.Structure):
@@ -77,6 +82,7 @@ class EstimatorParams(ctypes.Structure):
         ("C", ctypes.c_double * (ESTIMATOR_OUTPUTS * MAX_STATES)),
         ("L", ctypes.c_double * (MAX_STATES * ESTIMATOR_OUTPUTS)),
         ("K_modes", ctypes.c_double * MAX_STATES),
+        ("modes_limit", ctypes.c_double),
         ("input_limit", ctypes.c_double),
     ]
 
@@ -305,6 +311,9 @@ def inner_params(p) -> InnerParams:
     for name in ("c1", "c2", "c_relax", "epsilon", "sigma_disturbance", "integrator_bound",
                  "integrator_gain", "dt", "input_limit"):
         setattr(c, name, float(getattr(p, name)))
+    c.switching = SWITCHING[p.switching]
+    if p.step_row is not None:
+        c.step_row[:n] = [float(v) for v in p.step_row]
     return c
 
 
@@ -369,6 +378,7 @@ def estimator_params(est) -> EstimatorParams:
     _fill(c.C, est.C)
     _fill(c.L, est.L)
     _fill(c.K_modes, est.K_modes)
+    c.modes_limit = float(est.modes_limit)
     c.input_limit = float(est.input_limit)
     return c
 

@@ -9,7 +9,7 @@ from scipy.linalg import solve_continuous_are, solve_continuous_lyapunov
 from scipy.signal import place_poles
 
 from ..config import CONSTRAINED_OUTPUTS, Config, InnerSettings
-from ..model.plant import StateSpaceModel, state_space
+from ..model.plant import StateSpaceModel, state_space, zoh
 from .certificate import Certificate, Check, ellipsoid_extent, min_ratio_on_ellipsoid, sigma_bound
 from .estimator import ModalEstimator, design_estimator
 from .law import InnerLawParameters
@@ -64,7 +64,8 @@ class InnerDesign:
     mu_star : float
         :func:`~flexbeam.inner.certificate.min_ratio_on_ellipsoid`.
     reference_input_limit : float
-        Certified budget for :math:`|u_r|`: :math:`u_M - \bar d - \sup_\Omega|\sigma|`.
+        Certified budget for :math:`|u_r|`: :math:`u_M - \bar d - \sup_\Omega|\sigma|`, less
+        the clip of the higher-mode damping with the Kalman filter.
     sampled : SampledInvariance
         Worst excursion :math:`\rho` of :math:`V/c_2` found for the law sampled at
         ``sample_rate`` (docs/paper-notes.md N20).
@@ -81,6 +82,10 @@ class InnerDesign:
     estimator : ModalEstimator or None
         The Kalman filter of ``[inner] estimator = "kalman"`` (None: the paper's differencing
         and projection integrator).
+    switching : str
+        ``[inner] switching``.
+    step_row : ndarray (n,)
+        :math:`B_d^TPA_d / B_d^TPB_d` at ``sample_rate`` (the one-step switching term).
     """
 
     model: StateSpaceModel
@@ -111,6 +116,8 @@ class InnerDesign:
     sample_rate: float
     certificate: Certificate
     estimator: ModalEstimator | None = None
+    switching: str = "paper"
+    step_row: np.ndarray | None = None
 
     @property
     def closed_loop_poles(self) -> np.ndarray:
@@ -247,12 +254,18 @@ def design_inner(cfg: Config, *, K=None, epsilon=None, c1=None, c2=None,
     if c1v is None:
         c1v = s.c1_fraction * c2v
     mu_star = min_ratio_on_ellipsoid(P, Q, PB)
+    Ad, Bd = zoh(model.A, model.B, 1.0 / s.sample_rate)
+    step_row = (Bd[:, 0] @ P @ Ad) / float(Bd[:, 0] @ P @ Bd[:, 0])
     s_max = sigma_bound(kappa, mu_star, eps, D, c1v, c2v)
-    budget = u_M - d_bar - s_max
+    # the damping of the estimated higher modes takes its clip out of the budget (N26)
+    damping_reserve = (s.estimator_mode_damping_limit
+                       if kalman and s.estimator_mode_damping > 0 else 0.0)
+    budget = u_M - d_bar - s_max - damping_reserve
     law = InnerLawParameters(
         K=K, P=P, Q=Q, PB=PB, c1=c1v, c2=c2v, c_relax=s.relax_factor * c2v, epsilon=eps,
         sigma_disturbance=D, integrator=s.integrator or kalman, integrator_bound=d_bar,
-        integrator_gain=s.integrator_gain, dt=1.0 / s.sample_rate, input_limit=u_M)
+        integrator_gain=s.integrator_gain, dt=1.0 / s.sample_rate, input_limit=u_M,
+        switching=s.switching, step_row=step_row)
     sampled = _sampled(law, model, d)
     rho = max(1.0, sampled.ratio)
     s_max_sampled = sigma_bound(kappa, mu_star, eps, D, c1v, rho * c2v)
@@ -261,7 +274,7 @@ def design_inner(cfg: Config, *, K=None, epsilon=None, c1=None, c2=None,
               f"sampled at {s.sample_rate:g} Hz, V reaches rho c2 (seeded worst-case search, "
               f"{sampled.starts} trajectories, worst: {sampled.worst_disturbance}): rho c2 <= "
               f"the c2 limit of the state margins"),
-        Check("sampled_no_saturation", s_max_sampled, u_M - d_bar - budget, "<=",
+        Check("sampled_no_saturation", s_max_sampled, u_M - d_bar - damping_reserve - budget, "<=",
               "sup|sigma| on V <= rho c2 leaves the certified |u_r| budget unsaturated"),
     ))
 
@@ -298,6 +311,11 @@ def design_inner(cfg: Config, *, K=None, epsilon=None, c1=None, c2=None,
     if s.integrator and paper_budget > budget:
         notes.append(f"the paper's budget u_M - d - eps = {paper_budget:.6g} V would allow "
                      f"saturation with the integrator; the certified budget is {budget:.6g} V")
+    if s.switching == "one_step":
+        notes.append("switching = one_step: beyond c1 the law uses clip(B_d'P A_d z / B_d'P B_d, "
+                     "+-D') instead of sigma_1; the budget above holds (|sigma| <= D'), but "
+                     "Lemma 1's shell argument covers it only where the clip is active, so its "
+                     "invariance rests on the sampled search (N27)")
     if not sampled_certificate.certified:
         notes.append(f"sampled at {s.sample_rate:g} Hz the loop is not certified: V reaches "
                      f"{sampled.ratio:.4g} c2 ({sampled.worst_disturbance}); the certificate "
@@ -314,6 +332,7 @@ def design_inner(cfg: Config, *, K=None, epsilon=None, c1=None, c2=None,
         steady_state_bound=ss_bound, lyapunov_residual=residual, sample_rate=s.sample_rate,
         certificate=Certificate(tuple(checks), tuple(notes)),
         estimator=design_estimator(cfg, model) if kalman else None,
+        switching=s.switching, step_row=step_row,
     )
 
 
@@ -325,7 +344,7 @@ def _sampled(law: InnerLawParameters, model: StateSpaceModel, d: float) -> Sampl
     is seeded, so equal inputs give equal results)."""
     key = (law.K.tobytes(), law.P.tobytes(), law.Q.tobytes(), model.A.tobytes(),
            model.B.tobytes(), law.c1, law.c2, law.c_relax, law.epsilon, law.sigma_disturbance,
-           law.integrator, law.integrator_bound, law.integrator_gain, law.dt, d)
+           law.integrator, law.integrator_bound, law.integrator_gain, law.dt, d, law.switching)
     if key not in _SAMPLED_CACHE:
         if len(_SAMPLED_CACHE) > 256:
             _SAMPLED_CACHE.clear()

@@ -44,7 +44,10 @@ class ModalEstimator:
         K_\text{modes}\hat x_{k|k}`, velocity feedback :math:`g_i \hat{\dot q}_i` with
         :math:`g_i = 2\zeta_a\omega_i / b_i` (:math:`b_i` the input coefficient of mode
         :math:`i`, :math:`\zeta_a` = ``[inner] estimator_mode_damping``), which adds about
-        :math:`\zeta_a` to the damping ratio of mode :math:`i`.
+        :math:`\zeta_a` to the damping ratio of mode :math:`i`; clipped to
+        :math:`\pm` ``modes_limit`` (V, ``[inner] estimator_mode_damping_limit``), which the
+        certified reference budget reserves.
+    modes_limit : float
     ref_index : ndarray of int
         Estimator index of each state of the controller model (``2l+2`` values).
     disturbance_index : int
@@ -60,6 +63,7 @@ class ModalEstimator:
     C: np.ndarray
     L: np.ndarray
     K_modes: np.ndarray
+    modes_limit: float
     ref_index: np.ndarray
     disturbance_index: int
     input_limit: float
@@ -124,7 +128,9 @@ def design_estimator(cfg: Config, controller_model: StateSpaceModel) -> ModalEst
         b = model.B[2 * i + 1, 0]
         if s.estimator_mode_damping > 0 and b != 0:
             K_modes[2 * i + 1] = 2.0 * s.estimator_mode_damping * model.modes.omega[i] / b
-    return ModalEstimator(model=model, A=A, B=B, C=C, L=L, K_modes=K_modes, ref_index=ref_index,
+    limit = s.estimator_mode_damping_limit if np.any(K_modes) else 0.0
+    return ModalEstimator(model=model, A=A, B=B, C=C, L=L, K_modes=K_modes, modes_limit=limit,
+                          ref_index=ref_index,
                           disturbance_index=n, input_limit=cfg.stage.input_limit, poles=poles)
 
 
@@ -155,7 +161,8 @@ def estimated_inner_step(p: InnerLawParameters, est: ModalEstimator, x_pred, y, 
     z = xh[est.ref_index] - x_r
     sig, V, zPB, _, _ = sigma(p, z)
     dh = float(np.clip(xh[est.disturbance_index], -p.integrator_bound, p.integrator_bound))
-    u = float(u_r - sig[0] - dh - est.K_modes @ xh)
+    damp = float(np.clip(est.K_modes @ xh, -est.modes_limit, est.modes_limit))
+    u = float(u_r - sig[0] - dh - damp)
     status = STATUS_OUTSIDE_OMEGA if V[0] > p.c2 else 0
     if abs(u) > p.input_limit:
         status |= STATUS_SATURATED

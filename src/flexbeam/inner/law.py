@@ -46,6 +46,12 @@ class InnerLawParameters:
         Inner sample period (s).
     input_limit : float
         :math:`u_M`, only to flag saturation.
+    switching : {"paper", "one_step"}
+        The switching term beyond :math:`c_1`: :math:`\sigma_1` of (18), or
+        :math:`\operatorname{clip}(r z, \pm D')` with ``step_row`` :math:`r =
+        B_d^TPA_d / B_d^TPB_d`, the input that minimises :math:`V` one sample ahead on the
+        sampled model (docs/paper-notes.md N27).
+    step_row : ndarray or None
     """
 
     K: np.ndarray
@@ -62,6 +68,8 @@ class InnerLawParameters:
     integrator_gain: float
     dt: float
     input_limit: float
+    switching: str = "paper"
+    step_row: np.ndarray | None = None
 
     @property
     def n(self) -> int:
@@ -78,7 +86,8 @@ def law_parameters(design, dt: float | None = None) -> InnerLawParameters:
         integrator=bool(design.integrator), integrator_bound=float(design.integrator_bound),
         integrator_gain=float(design.integrator_gain),
         dt=float(1.0 / design.sample_rate if dt is None else dt),
-        input_limit=float(design.input_limit))
+        input_limit=float(design.input_limit), switching=design.switching,
+        step_row=None if design.step_row is None else np.array(design.step_row, float))
 
 
 def sigma_1(zQz, zPB, d_total):
@@ -110,7 +119,11 @@ def sigma(p: InnerLawParameters, z):
     zQz = np.einsum("ki,ij,kj->k", z, p.Q, z)
     zPB = z @ p.PB
     Kz = z @ p.K
-    s1 = sigma_1(zQz, zPB, p.sigma_disturbance + p.epsilon)
+    d_total = p.sigma_disturbance + p.epsilon
+    if p.switching == "one_step":
+        s1 = np.clip(z @ p.step_row, -d_total, d_total)
+    else:
+        s1 = sigma_1(zQz, zPB, d_total)
     blend = ((V - p.c1) * s1 + (p.c2 - V) * Kz) / (p.c2 - p.c1)
     if p.c_relax <= p.c2:
         outside = s1
