@@ -231,3 +231,22 @@ def test_degradation_groups_partition_the_cases():
     held = g["by_assumption"]["held"]
     assert held["with_violations"] == 2 and held["violation_rate"] == pytest.approx(2 / 3)
     assert held["peak_tip_deflection_rate_p50"] == pytest.approx(0.02)
+
+
+@pytest.mark.slow
+def test_c1_on_the_rig_as_it_is_rarely_leaves_x():
+    """configs/campaigns/rig.toml (3 modes, +-10 % per mode, disturbances of every shape up to
+    d): no certificate covers these cases (docs/paper-notes.md N26), so this pins the measured
+    rate: C1 leaves X in under 10 % of them (the paper's law with differencing: 55 %), ZVD
+    on the same cases in over 90 %. The closing note has the 10^4-case run."""
+    from conftest import slow_scale
+
+    spec = load_spec(CONFIG.parent / "campaigns" / "rig.toml")
+    n = max(60, int(400 * slow_scale()))
+    run = run_campaign(TEXT, str(CONFIG), spec, cases=n, seed=3, controllers=["c1", "zvd"],
+                       progress=False)
+    c1 = [r for r in run.rows if r["controller"] == "c1"]
+    zvd = [r for r in run.rows if r["controller"] == "zvd"]
+    assert len(c1) == len(zvd) == n
+    assert sum(r["violations"] > 0 for r in c1) < 0.10 * n
+    assert sum(r["violations"] > 0 for r in zvd) > 0.90 * n
