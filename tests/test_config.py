@@ -29,6 +29,14 @@ BAD = [
     (("beam", "tip_mass"), True, "beam.tip_mass = True: must be a number"),
     (("stage", "colour"), "red", "stage.colour = 'red': unknown key"),
     (("inner", "gains"), [1.0, 2.0], "inner.gains = [1.0, 2.0]: must have exactly 4 entries"),
+    (("inner", "estimator"), "luenberger",
+     "inner.estimator = 'luenberger': must be one of differencing, kalman"),
+    (("inner", "switching"), "relay", "inner.switching = 'relay': must be one of paper, one_step"),
+    (("inner", "estimator_modes"), 0, "inner.estimator_modes = 0: must be >= 1"),
+    (("inner", "estimator_modes"), 30, "inner.estimator_modes = 30: must be >= model.modes"),
+    (("inner", "estimator_mode_noise"), 0.0, "inner.estimator_mode_noise = 0.0: must be > 0"),
+    (("inner", "estimator_mode_damping_limit"), -0.1,
+     "inner.estimator_mode_damping_limit = -0.1: must be >= 0"),
 ]
 
 
