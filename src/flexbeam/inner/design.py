@@ -322,6 +322,10 @@ def design_inner(cfg: Config, *, K=None, epsilon=None, c1=None, c2=None,
                      f"above is the continuous-time Lemma 1")
     if c1v <= 0 or c2v <= 0:
         raise DesignError(f"c1 = {c1v!r}, c2 = {c2v!r}: must be > 0")
+    try:
+        estimator = design_estimator(cfg, model) if kalman else None
+    except ValueError as exc:
+        raise DesignError(str(exc)) from None
     return InnerDesign(
         model=model, K=K, Q=Q, P=P, PB=PB, epsilon=eps, c1=c1v, c2=c2v,
         c_relax=s.relax_factor * c2v, disturbance_bound=d,
@@ -331,7 +335,7 @@ def design_inner(cfg: Config, *, K=None, epsilon=None, c1=None, c2=None,
         sampled_certificate=sampled_certificate, c2_limit_input=c2_input, c2_limit_state=c2_state, c3=c3,
         steady_state_bound=ss_bound, lyapunov_residual=residual, sample_rate=s.sample_rate,
         certificate=Certificate(tuple(checks), tuple(notes)),
-        estimator=design_estimator(cfg, model) if kalman else None,
+        estimator=estimator,
         switching=s.switching, step_row=step_row,
     )
 
