@@ -10,7 +10,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from flexbeam.campaign import (CampaignSpec, Controllers, load_spec, run_campaign, run_case,
+from flexbeam.campaign import (CampaignSpec, Controllers, assumptions, load_spec, run_campaign,
+                               run_case, truth_config,
                                sample_case, spec_from_dict, write_table)
 from flexbeam.cli import main
 from flexbeam.config import ConfigError
@@ -97,11 +98,24 @@ def test_assumptions_follow_the_disturbance_level_and_the_model():
     over = spec_from_dict({**exact.as_dict(), "level": [1.2, 1.2]})
     row = run_case(ctl, sample_case(over, 0, 0, 1), "c1", 0.3)
     assert not row["disturbance_within_bound"] and not row["assumptions_held"]
-    mism = spec_from_dict({**exact.as_dict(), "frequency_mismatch": 0.05})
-    row = run_case(ctl, sample_case(mism, 0, 0, 1), "c1", 0.3)
-    assert not row["model_matches"] and not row["assumptions_held"]
-    three = spec_from_dict({**exact.as_dict(), "truth_modes": 3})
-    assert run_case(ctl, sample_case(three, 0, 0, 3), "c1", 0.3)["model_matches"] is False
+    # hiwin.toml declares 3 truth modes, each within +-10 %, and the tip mass within +-10 %
+    small = spec_from_dict({**exact.as_dict(), "frequency_mismatch": 0.05, "truth_modes": 3,
+                            "tip_mass_scale": [0.95, 1.05]})
+    for i in range(5):
+        case = sample_case(small, 0, i, 3)
+        assert max(abs(m) for m in case.mismatch) <= 0.05
+        assert assumptions(ctl, truth_config(ctl.cfg, case), case)["model_matches"]
+    big = spec_from_dict({**exact.as_dict(), "frequency_mismatch": 0.3, "truth_modes": 3})
+    cases = [sample_case(big, 0, i, 3) for i in range(20)]
+    for case in cases:
+        expect = all(abs(m) <= 0.10 for m in case.mismatch)
+        assert assumptions(ctl, truth_config(ctl.cfg, case), case)["model_matches"] is expect
+    assert any(not all(abs(m) <= 0.10 for m in c.mismatch) for c in cases)
+    heavy = spec_from_dict({**exact.as_dict(), "tip_mass_scale": [1.2, 1.2]})
+    case = sample_case(heavy, 0, 0, 1)
+    assert not assumptions(ctl, truth_config(ctl.cfg, case), case)["model_matches"]
+    four = spec_from_dict({**exact.as_dict(), "truth_modes": 4})
+    assert run_case(ctl, sample_case(four, 0, 0, 4), "c1", 0.3)["model_matches"] is False
 
 
 def test_cli_json_summary_replay_and_bad_input(tmp_path, capsys):

@@ -37,6 +37,10 @@ BAD = [
     (("inner", "estimator_mode_noise"), 0.0, "inner.estimator_mode_noise = 0.0: must be > 0"),
     (("inner", "estimator_mode_damping_limit"), -0.1,
      "inner.estimator_mode_damping_limit = -0.1: must be >= 0"),
+    (("beam", "frequency_uncertainty"), [0.1, -0.05], "every entry must be >= 0"),
+    (("beam", "frequency_uncertainty"), [0.6],
+     "beam.frequency_uncertainty = [0.6]: every entry must be < 0.5"),
+    (("beam", "tip_mass_uncertainty"), 1.5, "beam.tip_mass_uncertainty = 1.5: must be < 1"),
 ]
 
 
@@ -127,3 +131,14 @@ def _to_toml(d) -> str:
         out.append(f"[{sec}]")
         out += [f"{k} = {val(v)}" for k, v in table.items()]
     return "\n".join(out) + "\n"
+
+
+def test_config_error_survives_pickling():
+    """A worker process's ConfigError reaches the parent intact (not a TypeError)."""
+    import pickle
+
+    e = ConfigError("a.toml", "stage.mass", -1.0, "must be > 0")
+    back = pickle.loads(pickle.dumps(e))
+    assert type(back) is ConfigError and str(back) == str(e)
+    assert (back.source, back.key, back.value, back.condition) == (
+        "a.toml", "stage.mass", -1.0, "must be > 0")

@@ -51,6 +51,10 @@ class ConfigError(ValueError):
         self.source, self.key, self.value, self.condition = source, key, value, condition
         super().__init__(f"{source}: {key} = {value!r}: {condition}")
 
+    def __reduce__(self):
+        # picklable, so that an error raised in a campaign worker reaches the parent intact
+        return (type(self), (self.source, self.key, self.value, self.condition))
+
 
 @dataclass(frozen=True)
 class Stage:
@@ -79,6 +83,8 @@ class Beam:
     tip_mass: float
     damping_ratios: tuple[float, ...]
     measured_frequencies: tuple[float, ...] = ()
+    frequency_uncertainty: tuple[float, ...] = (0.0,)
+    tip_mass_uncertainty: float = 0.0
 
     @property
     def linear_density(self) -> float:
@@ -96,6 +102,13 @@ class Beam:
     def damping_ratio(self, i: int) -> float:
         """Damping ratio of mode ``i`` (0-based); the last listed value repeats."""
         r = self.damping_ratios
+        return r[min(i, len(r) - 1)]
+
+    def frequency_uncertainty_of(self, i: int) -> float:
+        """Declared relative frequency uncertainty :math:`\\delta_i` of truth mode ``i``
+        (0-based): the truth's :math:`\\omega_i` lies in :math:`[1-\\delta_i, 1+\\delta_i]`
+        times the nominal; the last listed value repeats."""
+        r = self.frequency_uncertainty
         return r[min(i, len(r) - 1)]
 
 
@@ -334,13 +347,20 @@ def parse_config(data: dict, source: str = "<dict>") -> Config:
     )
 
     b = r.table(data, "beam", {"length", "width", "thickness", "youngs_modulus", "density",
-                               "tip_mass", "damping_ratios", "measured_frequencies"})
+                               "tip_mass", "damping_ratios", "measured_frequencies",
+                               "frequency_uncertainty", "tip_mass_uncertainty"})
     measured = r.number_list(b, "beam", "measured_frequencies", required=False, positive=True)
     if measured is not None and any(measured[i] >= measured[i + 1] for i in range(len(measured) - 1)):
         r.fail("beam.measured_frequencies", list(measured), "must be strictly increasing")
     damping = r.number_list(b, "beam", "damping_ratios", nonneg=True)
     if any(x >= 1 for x in damping):
         r.fail("beam.damping_ratios", list(damping), "every entry must be < 1 (underdamped modes)")
+    freq_unc = r.number_list(b, "beam", "frequency_uncertainty", required=False, nonneg=True)
+    if freq_unc is not None and any(x >= 0.5 for x in freq_unc):
+        r.fail("beam.frequency_uncertainty", list(freq_unc), "every entry must be < 0.5")
+    mass_unc = r.number(b, "beam", "tip_mass_uncertainty", default=0.0, nonneg=True)
+    if mass_unc >= 1.0:
+        r.fail("beam.tip_mass_uncertainty", mass_unc, "must be < 1")
     beam = Beam(
         length=r.number(b, "beam", "length", positive=True),
         width=r.number(b, "beam", "width", positive=True),
@@ -350,6 +370,8 @@ def parse_config(data: dict, source: str = "<dict>") -> Config:
         tip_mass=r.number(b, "beam", "tip_mass", nonneg=True),
         damping_ratios=damping,
         measured_frequencies=measured or (),
+        frequency_uncertainty=tuple(freq_unc) if freq_unc else (0.0,),
+        tip_mass_uncertainty=mass_unc,
     )
 
     m = r.table(data, "model", {"modes"})

@@ -72,27 +72,34 @@ def disturbance_of(case: Case, bound: float, controller: str) -> tuple[Disturban
 
 def assumptions(ctl: Controllers, truth_cfg: Config, case: Case, tolerance: float = 0.0
                 ) -> dict:
-    r"""Whether the certificate's assumptions hold for this case (docs/paper-notes.md N25).
+    r"""Whether the certificate's assumptions hold for this case (docs/paper-notes.md N25, N28).
 
     - ``disturbance_within_bound``: Assumption 1 (12) for the lumped matched disturbance,
       :math:`\max|\Delta'| + F_c/k \le d`.
-    - ``model_matches``: the truth is the certificate's model: as many modes, every frequency
-      within ``tolerance`` (relative) and the tip mass within it too. A frequency or mass
-      error is not a matched input disturbance, so Lemma 1 says nothing about it.
+    - ``model_matches``: the truth is within the declared truth of the controller's config: at
+      most ``[simulation] truth_modes`` modes (and at least the controller's model), each
+      frequency within :math:`1 \pm \delta_i` of nominal (``[beam] frequency_uncertainty``)
+      and the tip mass within :math:`1 \pm` ``[beam] tip_mass_uncertainty``, each widened by
+      ``tolerance`` (relative). With no declared uncertainty this is the paper's certificate:
+      the truth is the model.
     - ``spillover_stable``: the linear-region loop on the case's truth plant, sampled at the
       inner rate, is stable (Remark 3).
 
-    The sensors (quantisation, differencing, noise) are not an assumption of the paper's
-    certificate (it assumes the state); their effect is what the campaign measures.
+    The sensors (quantisation, differencing, noise) are not an assumption of the certificate;
+    their effect is what the campaign measures.
     """
     d = ctl.design
-    k = ctl.cfg.stage.force_constant
-    level = case.level * ctl.cfg.disturbance_bound if case.shape != "none" else 0.0
-    within = level + case.coulomb_friction / k <= ctl.cfg.disturbance_bound
+    cfg = ctl.cfg
+    k = cfg.stage.force_constant
+    level = case.level * cfg.disturbance_bound if case.shape != "none" else 0.0
+    within = level + case.coulomb_friction / k <= cfg.disturbance_bound
     truth_modes = max(truth_cfg.simulation.truth_modes, truth_cfg.modes)
-    matches = (truth_modes == d.model.modes.count
-               and all(abs(m) <= tolerance for m in case.mismatch)
-               and abs(case.tip_mass_scale - 1.0) <= tolerance)
+    declared_modes = max(cfg.simulation.truth_modes, d.model.modes.count)
+    mism = list(case.mismatch[:truth_modes])
+    matches = (d.model.modes.count <= truth_modes <= declared_modes
+               and all(abs(m) <= cfg.beam.frequency_uncertainty_of(i) + tolerance
+                       for i, m in enumerate(mism))
+               and abs(case.tip_mass_scale - 1.0) <= cfg.beam.tip_mass_uncertainty + tolerance)
     truth = state_space(truth_cfg, truth_modes)
     sp = spillover(d, truth)
     return {"disturbance_within_bound": bool(within), "model_matches": bool(matches),

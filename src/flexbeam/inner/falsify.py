@@ -57,15 +57,18 @@ def _scaled(cfg: Config, scale) -> Config:
     return replace(cfg, beam=replace(cfg.beam, measured_frequencies=tuple(map(float, omega))))
 
 
-def falsify_on_truth(cfg: Config, design=None, planner=None, *, uncertainty: float = 0.10,
+def falsify_on_truth(cfg: Config, design=None, planner=None, *, uncertainty=None,
                      duration: float = 1.0, target: float = 0.4,
                      frequencies=DEFAULT_SQUARE_FREQUENCIES) -> TruthSearch:
     r"""Attack the loop as it runs: the demo move (rest at 0 to ``target``) on the truth of
     ``cfg`` (``[simulation] truth_modes`` modes, its friction and sensors) at the inner rate,
-    with the mode frequencies at their nominal values and scaled by :math:`1 \pm`
-    ``uncertainty`` (mode 1 alone, modes 2 and up together), under: no disturbance, a constant
+    with the mode frequencies at their nominal values and scaled by :math:`1 \pm \delta`
+    (mode 1 alone, modes 2 and up together), under: no disturbance, a constant
     ``d``, the greedy adversary :math:`d\,\mathrm{sign}(z^TPB)`, and square waves of size ``d``
     at ``frequencies``.
+
+    ``uncertainty`` is :math:`\delta`: one number, or one per truth mode; by default the
+    declared ``[beam] frequency_uncertainty`` of ``cfg``.
 
     This is a search, not a proof: a trial that leaves Omega or X is a counterexample, which
     ``flexbeam simulate --disturbance SPEC`` replays on the nominal truth.
@@ -81,14 +84,21 @@ def falsify_on_truth(cfg: Config, design=None, planner=None, *, uncertainty: flo
         planner, _ = planner_for(cfg, design=design)
     d = cfg.disturbance_bound
     modes = max(cfg.simulation.truth_modes, cfg.modes)
+    if uncertainty is None:
+        delta = np.array([cfg.beam.frequency_uncertainty_of(i) for i in range(modes)])
+    else:
+        delta = np.broadcast_to(np.asarray(uncertainty, float), (modes,)).copy()
+    if not (np.all(np.isfinite(delta)) and np.all((delta >= 0) & (delta < 0.5))):
+        raise ValueError(f"uncertainty = {uncertainty!r}: every entry must be in [0, 0.5)")
     scales = [np.ones(modes)]
-    for s in (1 - uncertainty, 1 + uncertainty):
-        one = np.ones(modes)
-        one[0] = s
-        scales.append(one)
-        if modes > 1:
+    for sign in (-1.0, 1.0):
+        if delta[0] > 0:
+            one = np.ones(modes)
+            one[0] = 1 + sign * delta[0]
+            scales.append(one)
+        if modes > 1 and np.any(delta[1:] > 0):
             rest = np.ones(modes)
-            rest[1:] = s
+            rest[1:] = 1 + sign * delta[1:]
             scales.append(rest)
     dists = [Disturbance("none", 0.0), Disturbance("constant", d), Disturbance("adversarial", d)]
     dists += [Disturbance("square", d, float(f)) for f in frequencies]
