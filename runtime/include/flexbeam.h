@@ -20,7 +20,7 @@ extern "C" {
 /** Largest state dimension 2l+2 handled by the runtime (l <= 20 modes). */
 #define FLEXBEAM_MAX_STATES 42
 /** Version of the shared data layouts; Python refuses a library with another value. */
-#define FLEXBEAM_LAYOUT_VERSION 3
+#define FLEXBEAM_LAYOUT_VERSION 4
 /**@}*/
 
 /** Status codes returned by runtime functions (bit flags may be combined). */
@@ -30,8 +30,17 @@ typedef enum {
     FLEXBEAM_NONFINITE_INPUT = 2,   /**< A non-finite input was replaced by the safe output. */
     FLEXBEAM_OUTSIDE_OMEGA = 4,     /**< The tracking error left Omega (V > c2). */
     FLEXBEAM_OUTSIDE_PARTITION = 8, /**< A point lies outside the explicit law's partition. */
-    FLEXBEAM_SATURATED = 16         /**< The command exceeds u_M; the actuator applies S(u). */
+    FLEXBEAM_SATURATED = 16,        /**< The command exceeds u_M; the actuator applies S(u). */
+    FLEXBEAM_BAD_LAW = 32           /**< The explicit law's data are inconsistent; u = 0. */
 } flexbeam_status;
+
+/**
+ * @brief A message for a status: for a combination of flags, the message of the most severe
+ *        (BAD_SIZE, BAD_LAW, NONFINITE_INPUT, OUTSIDE_PARTITION, OUTSIDE_OMEGA, SATURATED).
+ * @param status A value returned by a runtime function.
+ * @return A static, NUL-terminated string (never NULL).
+ */
+const char *flexbeam_status_message(int status);
 
 /**
  * @brief Saturation S(u) of (2).
@@ -179,7 +188,11 @@ int flexbeam_estimated_inner_step(const flexbeam_inner_params *ip,
 /**
  * @brief A piecewise-affine explicit law u = f_i' theta + g_i on polytopes {A_i theta <= b_i}.
  *
- * All arrays are caller-owned and read-only. Region i owns the rows row_start[i] to
+ * All arrays are caller-owned and read-only; their lengths are n_regions + 1 (row_start),
+ * n_rows * n_params (A_rows), n_rows (b), n_regions * n_params (gain), n_regions (offset,
+ * horizon, base_lo, base_hi, travel_lo, travel_hi), n_params (lower, upper), n_nodes (node_*)
+ * and n_leaf_items (leaf_items). ::flexbeam_pwa_check verifies a law once; the evaluation
+ * checks every index it follows as well, so no data make it loop or read out of bounds. Region i owns the rows row_start[i] to
  * row_start[i+1]-1 of A_rows (n_params doubles each) and b. The kd-tree: node k is a leaf when
  * node_dim[k] < 0, and then leaf_items[node_left[k] .. node_right[k]-1] are its candidate
  * regions, sorted by horizon; otherwise theta[node_dim[k]] <= node_split[k] goes to node_left[k],
@@ -209,7 +222,20 @@ typedef struct {
     double base_upper;
     int base_index;            /**< Index of p_b in the state (the translated coordinate). */
     double tolerance;          /**< Containment tolerance on A theta <= b (rows have unit norm). */
+    int n_rows;                /**< Rows of A_rows and b. */
+    int n_nodes;               /**< Entries of the node_* arrays (>= 1). */
+    int n_leaf_items;          /**< Entries of leaf_items. */
+    double input_bound;        /**< The |u_r| budget the law was built with; a larger value is
+                                    refused (::FLEXBEAM_BAD_LAW). */
 } flexbeam_pwa;
+
+/**
+ * @brief Check an explicit law once, before it is used: sizes, finite values, row offsets,
+ *        the tree (every child index larger than its parent's, so the walk ends within
+ *        n_nodes steps; split dimensions below n_params), the leaf ranges and region indices.
+ * @return ::FLEXBEAM_OK, or ::FLEXBEAM_BAD_LAW (::FLEXBEAM_BAD_SIZE for sizes out of range).
+ */
+int flexbeam_pwa_check(const flexbeam_pwa *law);
 
 /**
  * @brief Evaluate an explicit law: locate theta and apply the region's affine gain.
@@ -218,7 +244,8 @@ typedef struct {
  * @param u       Output: u_r (V); 0 outside the partition.
  * @param region  Output: region index, or -1 outside the partition.
  * @return ::FLEXBEAM_OK, ::FLEXBEAM_OUTSIDE_PARTITION (no region contains theta, or theta is
- *         outside the box), or ::FLEXBEAM_NONFINITE_INPUT.
+ *         outside the box), ::FLEXBEAM_NONFINITE_INPUT, or ::FLEXBEAM_BAD_LAW (an index out
+ *         of range, a walk longer than n_nodes, or |u| above input_bound: u = 0, region -1).
  */
 int flexbeam_pwa_evaluate(const flexbeam_pwa *law, const double *theta, double *u, int *region);
 
@@ -350,7 +377,8 @@ typedef enum {
     FLEXBEAM_LAYOUT_SIM_STATE_SIZE = 10,
     FLEXBEAM_LAYOUT_ESTIMATOR_PARAMS_SIZE = 11,
     FLEXBEAM_LAYOUT_ESTIMATOR_PARAMS_LIMIT = 12, /**< offsetof(flexbeam_estimator_params, input_limit) */
-    FLEXBEAM_LAYOUT_ESTIMATOR_STATE_SIZE = 13
+    FLEXBEAM_LAYOUT_ESTIMATOR_STATE_SIZE = 13,
+    FLEXBEAM_LAYOUT_PWA_INPUT_BOUND = 14   /**< offsetof(flexbeam_pwa, input_bound) */
 } flexbeam_layout_item;
 
 /**

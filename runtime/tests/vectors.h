@@ -81,7 +81,8 @@ static long load_inner_params(const double *v, flexbeam_inner_params *p)
  * which the caller frees); returns the index of the first query. */
 static long load_pwa(const double *v, flexbeam_pwa *law, int *ints[6])
 {
-    const double *dbls[12];
+    const double *dbls[13];
+    long lens[13];
     long pos = 3, len, i;
     int k;
     law->n_params = (int)v[0];
@@ -92,9 +93,11 @@ static long load_pwa(const double *v, flexbeam_pwa *law, int *ints[6])
         for (i = 0; i < len; ++i) ints[k][i] = (int)v[pos + i];
         pos += len;
         if (k == 0) law->n_regions = (int)len - 1;
+        if (k == 5) law->n_leaf_items = (int)len;
     }
-    for (k = 0; k < 12; ++k) {
+    for (k = 0; k < 13; ++k) {
         len = (long)v[pos++];
+        lens[k] = len;
         dbls[k] = v + pos;
         pos += len;
     }
@@ -118,6 +121,9 @@ static long load_pwa(const double *v, flexbeam_pwa *law, int *ints[6])
     law->base_lower = dbls[11][0];
     law->base_upper = dbls[11][1];
     law->base_index = 2;
+    law->n_rows = (int)lens[1];
+    law->n_nodes = (int)lens[6];
+    law->input_bound = dbls[12][0];
     return pos;
 }
 

@@ -14,15 +14,17 @@ __all__ = ["RuntimeError_", "load_library", "LAYOUT_VERSION", "MAX_STATES", "sat
            "propagate", "as_c_double_array", "InnerParams", "InnerState", "InnerOutput",
            "inner_params", "InnerLaw", "PwaStruct", "PwaLaw", "SimParams", "SimState",
            "FastLoop", "PidLoop", "SIM_LOG_FIELDS", "EstimatorParams", "EstimatorState",
-           "estimator_params", "EstimatedInnerLaw"]
+           "estimator_params", "EstimatedInnerLaw", "c_array", "status_message",
+           "check_pwa"]
 
 #: Must equal ``FLEXBEAM_LAYOUT_VERSION`` in ``runtime/include/flexbeam.h``.
-LAYOUT_VERSION = 3
+LAYOUT_VERSION = 4
 #: Must equal ``FLEXBEAM_MAX_STATES``.
 MAX_STATES = 42
 
 _STATUS_BAD_SIZE = 1
 _STATUS_NONFINITE = 2
+_STATUS_BAD_LAW = 32
 
 
 class InnerParams(ctypes.Structure):
@@ -146,7 +148,9 @@ class PwaStruct(ctypes.Structure):
                 ("travel_hi", ctypes.POINTER(ctypes.c_double)),
                 ("base_lower", ctypes.c_double), ("base_upper", ctypes.c_double),
                 ("base_index", ctypes.c_int),
-                ("tolerance", ctypes.c_double)]
+                ("tolerance", ctypes.c_double),
+                ("n_rows", ctypes.c_int), ("n_nodes", ctypes.c_int),
+                ("n_leaf_items", ctypes.c_int), ("input_bound", ctypes.c_double)]
 
 
 def _library_name() -> str:
@@ -209,6 +213,10 @@ def _declare(lib: ctypes.CDLL) -> None:
     lib.flexbeam_inner_step.argtypes = [ctypes.POINTER(InnerParams), ctypes.POINTER(InnerState),
                                         _dp, _dp, ctypes.c_double, ctypes.POINTER(InnerOutput)]
     lib.flexbeam_inner_step.restype = ctypes.c_int
+    lib.flexbeam_status_message.argtypes = [ctypes.c_int]
+    lib.flexbeam_status_message.restype = ctypes.c_char_p
+    lib.flexbeam_pwa_check.argtypes = [ctypes.POINTER(PwaStruct)]
+    lib.flexbeam_pwa_check.restype = ctypes.c_int
     lib.flexbeam_pwa_evaluate.argtypes = [ctypes.POINTER(PwaStruct), _dp, _dp, _ip]
     lib.flexbeam_pwa_evaluate.restype = ctypes.c_int
     lib.flexbeam_pwa_reference_input.argtypes = [ctypes.POINTER(PwaStruct), _dp, ctypes.c_double,
@@ -251,6 +259,7 @@ def _check_structs(lib: ctypes.CDLL) -> None:
         11: ctypes.sizeof(EstimatorParams),
         12: EstimatorParams.input_limit.offset,
         13: ctypes.sizeof(EstimatorState),
+        14: PwaStruct.input_bound.offset,
     }
     for item, value in expected.items():
         got = lib.flexbeam_layout_info(item)
@@ -259,10 +268,55 @@ def _check_structs(lib: ctypes.CDLL) -> None:
                                 "rebuild the runtime")
 
 
+def c_array(value, name: str, shape: tuple, *, dtype=np.float64, out: bool = False
+            ) -> np.ndarray:
+    """The one gate of arrays on their way to C: an array of exactly ``shape`` and ``dtype``,
+    C-contiguous (``-1`` in ``shape`` matches any length).
+
+    An input (``out=False``) is converted (a copy where needed: lists, other dtypes, strides);
+    an output buffer (``out=True``) is written in place, so it must already be a writable,
+    aligned, C-contiguous ndarray of the dtype: it is never copied.
+
+    Raises
+    ------
+    ValueError
+        Naming ``name``, what it is and what it must be.
+    """
+    dtype = np.dtype(dtype)
+    if out:
+        if not isinstance(value, np.ndarray):
+            raise ValueError(f"{name}: must be a numpy array, not {type(value).__name__}")
+        if value.dtype != dtype:
+            raise ValueError(f"{name}: dtype {value.dtype} must be {dtype}")
+        if not (value.flags.c_contiguous and value.flags.aligned):
+            raise ValueError(f"{name}: must be C-contiguous and aligned")
+        if not value.flags.writeable:
+            raise ValueError(f"{name}: must be writable (it is read-only)")
+        arr = value
+    else:
+        try:
+            arr = np.asarray(value, dtype=dtype)      # ascontiguousarray would make 0-d 1-d
+        except (TypeError, ValueError) as exc:
+            raise ValueError(f"{name}: cannot be read as {dtype} ({exc})") from None
+        if dtype.kind == "i" and isinstance(value, np.ndarray) and value.dtype.kind not in "iu":
+            raise ValueError(f"{name}: must hold integers, not {value.dtype}")
+    if arr.ndim != len(shape) or any(want not in (-1, got) for want, got in
+                                     zip(shape, arr.shape)):
+        want = "(" + ", ".join("any" if v == -1 else str(v) for v in shape) + \
+            ("," if len(shape) == 1 else "") + ")"
+        raise ValueError(f"{name}: shape {arr.shape} must be {want}")
+    return arr if out else np.ascontiguousarray(arr)
+
+
 def as_c_double_array(a) -> tuple[np.ndarray, ctypes.POINTER]:
     """Contiguous float64 copy of ``a`` and a ``double*`` to it (keep the array alive)."""
     arr = np.ascontiguousarray(a, dtype=np.float64)
     return arr, arr.ctypes.data_as(_dp)
+
+
+def status_message(status: int) -> str:
+    """The C runtime's message for a status (``flexbeam_status_message``)."""
+    return load_library().flexbeam_status_message(int(status)).decode()
 
 
 def saturate(u: float, u_max: float) -> float:
@@ -278,13 +332,13 @@ def propagate(Ad, Bd, u: float, x) -> np.ndarray:
     RuntimeError_
         If the state dimension is outside ``1..MAX_STATES``.
     """
-    x_arr, xp = as_c_double_array(np.array(x, dtype=float).ravel())
+    x_arr = np.array(c_array(x, "x", (-1,)))          # a fresh array: C writes into it
     n = x_arr.size
-    Ad_arr, Adp = as_c_double_array(np.asarray(Ad).reshape(n, n))
-    Bd_arr, Bdp = as_c_double_array(np.asarray(Bd).ravel())
-    if Bd_arr.size != n:
-        raise ValueError(f"Bd has {Bd_arr.size} entries, expected {n}")
-    status = load_library().flexbeam_propagate(n, Adp, Bdp, float(u), xp)
+    Ad_arr = c_array(Ad, "Ad", (n, n))
+    Bd_arr = c_array(np.asarray(Bd, dtype=float).reshape(-1), "Bd", (n,))   # a column too
+    status = load_library().flexbeam_propagate(n, Ad_arr.ctypes.data_as(_dp),
+                                               Bd_arr.ctypes.data_as(_dp), float(u),
+                                               x_arr.ctypes.data_as(_dp))
     if status == _STATUS_BAD_SIZE:
         raise RuntimeError_(f"state dimension n = {n}: must be in 1..{MAX_STATES}")
     return x_arr
@@ -348,9 +402,12 @@ class InnerLaw:
         self._state.delta_hat = float(value)
 
     def step(self, x, x_r, u_r: float) -> tuple[float, int]:
-        """One inner sample; returns ``(u, status)`` and updates :attr:`delta_hat`."""
-        self._x[:] = x
-        self._xr[:] = x_r
+        """One inner sample; returns ``(u, status)`` and updates :attr:`delta_hat`.
+
+        ``x`` and ``x_r`` must each have the law's ``n`` entries (no broadcasting)."""
+        n = self.params.n
+        self._x[:] = c_array(x, "x", (n,))
+        self._xr[:] = c_array(x_r, "x_r", (n,))
         status = self._lib.flexbeam_inner_step(ctypes.byref(self._c), ctypes.byref(self._state),
                                                self._xp, self._xrp, float(u_r),
                                                ctypes.byref(self.output))
@@ -415,8 +472,9 @@ class EstimatedInnerLaw:
         return self._state.delta_hat
 
     def step(self, y, x_r, u_r: float) -> tuple[float, int]:
-        self._y[:] = y
-        self._xr[:] = x_r
+        """One inner sample from the measurement ``y = (w, p_b)``; ``(u, status)``."""
+        self._y[:] = c_array(y, "y", (ESTIMATOR_OUTPUTS,))
+        self._xr[:] = c_array(x_r, "x_r", (len(self._xr),))
         status = self._lib.flexbeam_estimated_inner_step(
             ctypes.byref(self._c), ctypes.byref(self._e), ctypes.byref(self._es),
             ctypes.byref(self._state), self._y.ctypes.data_as(_dp),
@@ -445,19 +503,42 @@ class PwaLaw:
         self._lib = load_library()
         self._arrays = {}
         c = PwaStruct()
-        for k in self._INT:
-            a = np.ascontiguousarray(flat[k], dtype=np.intc)
+        lower = c_array(flat["lower"], "lower", (-1,))
+        p = lower.size
+        if not 1 <= p <= MAX_STATES:
+            raise ValueError(f"lower: {p} parameters, must be in 1..{MAX_STATES}")
+        row_start = c_array(flat["row_start"], "row_start", (-1,), dtype=np.intc)
+        regions = row_start.size - 1
+        b = c_array(flat["b"], "b", (-1,))
+        shapes = {"row_start": (regions + 1,), "horizon": (regions,), "node_dim": (-1,),
+                  "node_left": (-1,), "node_right": (-1,), "leaf_items": (-1,),
+                  "A_rows": (b.size, p), "b": (b.size,), "gain": (regions, p),
+                  "offset": (regions,), "lower": (p,), "upper": (p,), "node_split": (-1,),
+                  "base_lo": (regions,), "base_hi": (regions,), "travel_lo": (regions,),
+                  "travel_hi": (regions,)}
+        for k in self._INT + self._DBL:
+            if k not in flat:
+                raise ValueError(f"explicit law: array {k!r} is missing")
+            a = c_array(flat[k], k, shapes[k], dtype=np.intc if k in self._INT else np.float64)
             self._arrays[k] = a
-            setattr(c, k, a.ctypes.data_as(_ip))
-        for k in self._DBL:
-            a = np.ascontiguousarray(flat[k], dtype=np.float64)
-            self._arrays[k] = a
-            setattr(c, k, a.ctypes.data_as(_dp))
-        c.n_params = int(len(flat["lower"]))
-        c.n_regions = int(len(flat["row_start"]) - 1)
+            setattr(c, k, a.ctypes.data_as(_ip if k in self._INT else _dp))
+        nodes = self._arrays["node_dim"].size
+        for k in ("node_split", "node_left", "node_right"):
+            if self._arrays[k].size != nodes:
+                raise ValueError(f"{k}: {self._arrays[k].size} entries, node_dim has {nodes}")
+        c.n_params, c.n_regions = p, regions
+        c.n_rows, c.n_nodes = b.size, nodes
+        c.n_leaf_items = self._arrays["leaf_items"].size
         c.tolerance = float(tolerance)
-        c.base_lower, c.base_upper = (float(v) for v in flat["base_limits"])
+        limits = c_array(flat["base_limits"], "base_limits", (2,))
+        c.base_lower, c.base_upper = float(limits[0]), float(limits[1])
         c.base_index = int(flat.get("base_index", 2))
+        c.input_bound = float(c_array(flat["budget"], "budget", (1,))[0]) if "budget" in flat \
+            else float("inf")
+        status = self._lib.flexbeam_pwa_check(ctypes.byref(c))
+        if status:
+            raise ValueError(f"explicit law refused by flexbeam_pwa_check: "
+                             f"{status_message(status)}")
         self._c = c
         self._theta = np.zeros(c.n_params)
         self._u = ctypes.c_double()
@@ -466,7 +547,7 @@ class PwaLaw:
     def evaluate(self, x_r, target: float) -> tuple[float, int, int]:
         """(31): ``(u_r, region, status)`` for the reference state and the target; region -1
         and status 8 outside the partition."""
-        self._theta[:] = x_r
+        self._theta[:] = c_array(x_r, "x_r", (self._c.n_params,))
         status = self._lib.flexbeam_pwa_reference_input(
             ctypes.byref(self._c), self._theta.ctypes.data_as(_dp), float(target),
             ctypes.byref(self._u), ctypes.byref(self._region))
@@ -475,6 +556,8 @@ class PwaLaw:
 
 def _fill(dst, values) -> None:
     vals = [float(v) for v in np.asarray(values, dtype=float).ravel()]
+    if len(vals) > len(dst):
+        raise ValueError(f"{len(vals)} values do not fit a C array of {len(dst)}")
     dst[:len(vals)] = vals
 
 
@@ -502,10 +585,7 @@ def _noise(noise, steps: int):
     """The position noise as a C-contiguous (steps, 2) array, or None."""
     if noise is None:
         return None
-    noise = np.ascontiguousarray(noise, dtype=float)
-    if noise.shape != (steps, 2):
-        raise ValueError(f"noise must have shape ({steps}, 2), not {noise.shape}")
-    return noise
+    return c_array(noise, "noise", (steps, 2))
 
 
 class FastLoop:
@@ -571,17 +651,13 @@ class FastLoop:
         ``log`` may be a C-contiguous float64 view of shape (steps, 9) to write into;
         ``noise`` (steps x 2: tip and base position, m) is added before quantisation.
         """
-        u_r = np.ascontiguousarray(u_r, dtype=float)
-        delta = np.ascontiguousarray(delta, dtype=float)
+        u_r = c_array(u_r, "u_r", (-1,))
         steps = len(u_r)
-        if len(delta) != steps:
-            raise ValueError(f"delta has {len(delta)} samples, u_r {steps}")
+        delta = c_array(delta, "delta", (steps,))
         if log is None:
             log = np.empty((steps, len(SIM_LOG_FIELDS)))
-        elif (not isinstance(log, np.ndarray) or log.dtype != np.float64
-              or log.shape != (steps, len(SIM_LOG_FIELDS)) or not log.flags.c_contiguous
-              or not log.flags.writeable):
-            raise ValueError("log must be a writable C-contiguous (steps, 9) float64 array")
+        else:
+            log = c_array(log, "log", (steps, len(SIM_LOG_FIELDS)), out=True)
         noise = _noise(noise, steps)
         if self.estimator is not None:
             status = self._lib.flexbeam_sim_run_estimated(
@@ -647,12 +723,9 @@ class PidLoop:
         FloatingPointError
             If a command is not finite.
         """
-        ref = np.ascontiguousarray(reference, dtype=float)
-        delta = np.ascontiguousarray(delta, dtype=float)
+        ref = c_array(reference, "reference", (-1, 3))
         steps = len(ref)
-        if ref.shape != (steps, 3) or delta.shape != (steps,):
-            raise ValueError(f"reference must be (steps, 3) and delta (steps,), not "
-                             f"{ref.shape} and {delta.shape}")
+        delta = c_array(delta, "delta", (steps,))
         noise = _noise(noise, steps)
         log = np.zeros((steps, len(SIM_LOG_FIELDS)))
         status = self._lib.flexbeam_pid_run(

@@ -12,10 +12,81 @@ from scipy.optimize import linprog
 
 from .timeoptimal import TimeOptimalPlanner
 
-__all__ = ["Region", "ExplicitLaw", "build_explicit_law", "FORMAT_VERSION", "locate_python"]
+__all__ = ["Region", "ExplicitLaw", "build_explicit_law", "FORMAT_VERSION", "locate_python",
+           "LawFileError", "law_dependencies", "check_law_matches"]
 
 #: Version of the stored law file; :meth:`ExplicitLaw.load` refuses other versions.
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
+
+#: Arrays of a law file, with their dtype kind ("i" integer, "f" float).
+_FILE_ARRAYS = {"row_start": "i", "horizon": "i", "node_dim": "i", "node_left": "i",
+                "node_right": "i", "leaf_items": "i", "A_rows": "f", "b": "f", "gain": "f",
+                "offset": "f", "lower": "f", "upper": "f", "node_split": "f", "base_lo": "f",
+                "base_hi": "f", "travel_lo": "f", "travel_hi": "f", "base_limits": "f",
+                "budget": "f"}
+
+#: Largest law a file may declare (regions, rows, nodes): beyond, the file is refused unread.
+_MAX_ENTRIES = 10_000_000
+
+
+class LawFileError(ValueError):
+    """A law file that cannot be used: unreadable, corrupt, inconsistent, or built for
+    another design. The message names the file, the item and the violated condition."""
+
+
+def _digest(arrays: dict) -> str:
+    import hashlib
+
+    h = hashlib.sha256()
+    for k in sorted(arrays):
+        a = np.ascontiguousarray(arrays[k])
+        h.update(k.encode() + b"\0" + a.dtype.str.encode() + b"\0"
+                 + repr(a.shape).encode() + b"\0" + a.tobytes())
+    return h.hexdigest()
+
+
+def law_dependencies(planner: TimeOptimalPlanner) -> dict:
+    """What a law built with ``planner`` depends on: the grid :math:`T_s`, the budget, the
+    bounds of X' (raw and tightened), and digests of the reference model's matrices and the
+    planner's settings. :func:`check_law_matches` compares a law's copy with a planner's."""
+    g = planner.grid
+    return {"sample_period": float(g.Ts), "budget": float(g.budget),
+            "lower": [float(v) for v in g.lower], "upper": [float(v) for v in g.upper],
+            "raw_lower": [float(v) for v in g.raw_lower],
+            "raw_upper": [float(v) for v in g.raw_upper],
+            "reference_model": _digest({"Ad": g.Ad, "Bd": g.Bd, "E": g.E, "F": g.F, "H": g.H}),
+            "max_horizon": int(planner.max_horizon),
+            "force_constant": None if planner._k is None else float(planner._k),
+            "viscous_friction": float(planner._b)}
+
+
+def check_law_matches(law: "ExplicitLaw", planner: TimeOptimalPlanner, source: str = "law"
+                      ) -> None:
+    """Refuse a law built for another design: every item of :func:`law_dependencies` must be
+    equal (floats to 1e-12 relative).
+
+    Raises
+    ------
+    LawFileError
+        Naming the first item that differs, with both values.
+    """
+    want = law_dependencies(planner)
+    have = law.meta.get("depends_on")
+    if not isinstance(have, dict):
+        raise LawFileError(f"{source}: the law records no design fingerprint (depends_on); "
+                           "rebuild it with `flexbeam explicit build`")
+    for k, v in want.items():
+        h = have.get(k)
+        same = h == v
+        if not same and isinstance(v, (float, list)) and h is not None:
+            try:
+                same = bool(np.allclose(np.asarray(h, float), np.asarray(v, float),
+                                        rtol=1e-12, atol=0.0))
+            except (TypeError, ValueError):
+                same = False
+        if not same:
+            raise LawFileError(f"{source}: built for another design: {k} = {h!r} in the law, "
+                               f"{v!r} for this config; rebuild the law for this config")
 
 _TOL = 1e-9
 
@@ -148,7 +219,8 @@ class ExplicitLaw:
             "travel_hi": np.array([r.travel_hi for r in self.regions]),
             "base_limits": np.array([self.base_lower, self.base_upper]),
             "horizon": np.array([r.horizon for r in self.regions], dtype=np.int64),
-            "lower": self.lower, "upper": self.upper, **self.tree,
+            "lower": self.lower, "upper": self.upper, "budget": np.array([self.budget]),
+            **self.tree,
         }
 
     def storage_bytes(self) -> int:
@@ -156,7 +228,7 @@ class ExplicitLaw:
         f = self.flat()
         doubles = sum(f[k].size for k in ("A_rows", "b", "gain", "offset", "lower", "upper",
                                           "node_split", "base_lo", "base_hi", "travel_lo",
-                                          "travel_hi", "base_limits"))
+                                          "travel_hi", "base_limits", "budget"))
         ints = sum(f[k].size for k in ("row_start", "horizon", "node_dim", "node_left",
                                        "node_right", "leaf_items"))
         return int(8 * doubles + 4 * ints)
@@ -167,44 +239,156 @@ class ExplicitLaw:
         path = Path(path)
         path.parent.mkdir(parents=True, exist_ok=True)
         f = self.flat()
+        f = {k: np.asarray(v, dtype=np.int64 if _FILE_ARRAYS[k] == "i" else np.float64)
+             for k, v in f.items()}
         meta = dict(self.meta, format_version=FORMAT_VERSION, sample_period=self.sample_period,
                     budget=self.budget, build_time_s=self.build_time_s,
-                    actives=[list(r.active) for r in self.regions])
-        with open(path, "wb") as fh:
+                    actives=[list(r.active) for r in self.regions], content_sha256=_digest(f))
+        from ..files import atomic_write
+
+        with atomic_write(path, "wb") as fh:
             np.savez_compressed(fh, meta=np.frombuffer(json.dumps(meta).encode(), dtype=np.uint8),
                                 **f)
         return path
 
     @classmethod
     def load(cls, path: str | Path) -> "ExplicitLaw":
-        """Read a law written by :meth:`save`.
+        """Read a law written by :meth:`save` and check it completely: the format version
+        (an integer), the content digest (any corrupted byte is refused), every array's
+        dtype, size and finiteness, the row offsets, the tree (children after their parent,
+        split dimensions in range, leaf ranges, region indices), the metadata; and the C
+        runtime's own check (``flexbeam_pwa_check``) of the same arrays.
 
         Raises
         ------
-        ValueError
-            If the file is not a law of this format version.
+        LawFileError
+            Naming the file, the item and the violated condition.
         """
+        import zipfile
+        import zlib
+
+        def bad(what):
+            raise LawFileError(f"{path}: {what}")
+
         try:
-            d = np.load(path, allow_pickle=False)
-            meta = json.loads(bytes(d["meta"]).decode())
-        except (OSError, KeyError, ValueError) as exc:
-            raise ValueError(f"{path}: not an explicit-law file ({exc})") from None
-        if meta.get("format_version") != FORMAT_VERSION:
-            raise ValueError(f"{path}: format_version = {meta.get('format_version')!r}: this "
-                             f"flexbeam reads version {FORMAT_VERSION}")
-        rs = d["row_start"]
-        regions = [Region(A=d["A_rows"][rs[i]:rs[i + 1]], b=d["b"][rs[i]:rs[i + 1]],
-                          f=d["gain"][i], g=float(d["offset"][i]), horizon=int(d["horizon"][i]),
-                          active=tuple(meta["actives"][i]), base_lo=float(d["base_lo"][i]),
-                          base_hi=float(d["base_hi"][i]), travel_lo=float(d["travel_lo"][i]),
-                          travel_hi=float(d["travel_hi"][i])) for i in range(len(rs) - 1)]
-        tree = {k: d[k] for k in ("node_dim", "node_split", "node_left", "node_right",
-                                  "leaf_items")}
-        law = cls(regions=regions, lower=d["lower"], upper=d["upper"],
-                  sample_period=meta["sample_period"], budget=meta["budget"],
-                  base_lower=float(d["base_limits"][0]), base_upper=float(d["base_limits"][1]),
-                  build_time_s=meta["build_time_s"], meta=meta, tree=tree)
+            with np.load(path, allow_pickle=False) as d:
+                names = set(d.files)
+                if "meta" not in names:
+                    bad("not an explicit-law file (no meta)")
+                meta = json.loads(bytes(d["meta"]).decode())
+                if not isinstance(meta, dict):
+                    bad("meta is not a JSON object")
+                version = meta.get("format_version")
+                if isinstance(version, bool) or not isinstance(version, int):
+                    bad(f"format_version = {version!r}: must be an integer")
+                if version != FORMAT_VERSION:
+                    bad(f"format_version = {version!r}: this flexbeam reads version "
+                        f"{FORMAT_VERSION}; rebuild the law")
+                missing = sorted(set(_FILE_ARRAYS) - names)
+                if missing:
+                    bad(f"arrays missing: {', '.join(missing)}")
+                arrays = {}
+                for k, kind in _FILE_ARRAYS.items():
+                    a = d[k]
+                    if a.size > _MAX_ENTRIES:
+                        bad(f"{k} has {a.size} entries: more than {_MAX_ENTRIES}")
+                    if a.dtype.kind != kind and not (kind == "i" and a.dtype.kind == "u"):
+                        bad(f"{k}: dtype {a.dtype} must be {'integer' if kind == 'i' else 'float'}")
+                    arrays[k] = np.asarray(a, dtype=np.int64 if kind == "i" else np.float64)
+        except LawFileError:
+            raise
+        except (OSError, KeyError, ValueError, EOFError, zipfile.BadZipFile, zlib.error,
+                TypeError, RecursionError) as exc:
+            raise LawFileError(f"{path}: not an explicit-law file ({exc})") from None
+        if meta.get("content_sha256") != _digest(arrays):
+            bad("content digest mismatch: the file is corrupt or was edited")
+        law = cls._from_arrays(arrays, meta, bad)
+        from ..runtime import PwaLaw
+
+        try:
+            PwaLaw(law.flat())
+        except ValueError as exc:
+            bad(str(exc))
         return law
+
+    @classmethod
+    def _from_arrays(cls, a: dict, meta: dict, bad) -> "ExplicitLaw":
+        """The law of checked arrays; ``bad(message)`` raises."""
+        lower, upper = a["lower"], a["upper"]
+        p = lower.size
+        if lower.ndim != 1 or not 1 <= p <= 42 or upper.shape != lower.shape:
+            bad(f"lower/upper: shapes {lower.shape}, {upper.shape}: must be equal, 1..42 entries")
+        for k, v in a.items():
+            if _FILE_ARRAYS[k] == "f" and k not in ("base_lo", "base_hi", "travel_lo",
+                                                     "travel_hi") and not np.all(np.isfinite(v)):
+                bad(f"{k}: holds a non-finite value")
+            if k in ("base_lo", "base_hi", "travel_lo", "travel_hi") and np.any(np.isnan(v)):
+                bad(f"{k}: holds NaN")
+        if not np.all(lower < upper):
+            bad("lower < upper fails for some parameter")
+        rs = a["row_start"]
+        if rs.ndim != 1 or rs.size < 1:
+            bad("row_start: must be a non-empty vector")
+        nreg = rs.size - 1
+        nrow = a["b"].size
+        if rs[0] != 0 or rs[-1] != nrow or np.any(np.diff(rs) < 0):
+            bad(f"row_start: must rise from 0 to the {nrow} rows of b")
+        shapes = {"A_rows": (nrow, p), "b": (nrow,), "gain": (nreg, p), "offset": (nreg,),
+                  "horizon": (nreg,), "base_lo": (nreg,), "base_hi": (nreg,),
+                  "travel_lo": (nreg,), "travel_hi": (nreg,), "base_limits": (2,),
+                  "budget": (1,)}
+        for k, shp in shapes.items():
+            if a[k].shape != shp:
+                bad(f"{k}: shape {a[k].shape} must be {shp}")
+        nd = a["node_dim"]
+        nodes = nd.size
+        for k in ("node_split", "node_left", "node_right"):
+            if a[k].shape != (nodes,):
+                bad(f"{k}: shape {a[k].shape} must be ({nodes},) like node_dim")
+        if nodes < 1:
+            bad("node_dim: the tree has no node")
+        idx = np.arange(nodes)
+        leaf = nd < 0
+        L, R, items = a["node_left"], a["node_right"], a["leaf_items"]
+        if np.any(nd[leaf] != -1) or np.any(nd[~leaf] >= p):
+            bad(f"node_dim: entries must be -1 (leaf) or a dimension below {p}")
+        if np.any((L[~leaf] <= idx[~leaf]) | (R[~leaf] <= idx[~leaf])
+                  | (L[~leaf] >= nodes) | (R[~leaf] >= nodes)):
+            bad("node_left/node_right: a child index is out of range or not after its parent "
+                "(a cycle)")
+        if np.any((L[leaf] < 0) | (L[leaf] > R[leaf]) | (R[leaf] > items.size)):
+            bad("node_left/node_right: a leaf's range lies outside leaf_items")
+        if items.size and (items.min() < 0 or items.max() >= nreg):
+            bad(f"leaf_items: region indices must lie in 0..{nreg - 1}")
+        if np.any(a["horizon"] < 0):
+            bad("horizon: must be >= 0")
+        budget = float(a["budget"][0])
+        for k in ("sample_period", "budget", "build_time_s"):
+            v = meta.get(k)
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not np.isfinite(v) \
+                    or v < 0 or (k != "build_time_s" and v == 0):
+                bad(f"meta {k} = {v!r}: must be a finite number > 0")
+        if float(meta["budget"]) != budget:
+            bad(f"meta budget {meta['budget']!r} differs from the budget array {budget!r}")
+        actives = meta.get("actives")
+        if not isinstance(actives, list) or len(actives) != nreg or not all(
+                isinstance(x, list) and all(isinstance(i, int) and not isinstance(i, bool)
+                                            for i in x) for x in actives):
+            bad(f"meta actives: must be {nreg} lists of integers")
+        lo_b, hi_b = (float(v) for v in a["base_limits"])
+        if not lo_b < hi_b:
+            bad(f"base_limits = [{lo_b}, {hi_b}]: must be [min, max] with min < max")
+        regions = [Region(A=a["A_rows"][rs[i]:rs[i + 1]], b=a["b"][rs[i]:rs[i + 1]],
+                          f=a["gain"][i], g=float(a["offset"][i]), horizon=int(a["horizon"][i]),
+                          active=tuple(actives[i]), base_lo=float(a["base_lo"][i]),
+                          base_hi=float(a["base_hi"][i]), travel_lo=float(a["travel_lo"][i]),
+                          travel_hi=float(a["travel_hi"][i])) for i in range(nreg)]
+        tree = {k: a[k] for k in ("node_dim", "node_split", "node_left", "node_right",
+                                  "leaf_items")}
+        return cls(regions=regions, lower=lower, upper=upper,
+                   sample_period=float(meta["sample_period"]), budget=budget,
+                   base_lower=lo_b, base_upper=hi_b, build_time_s=float(meta["build_time_s"]),
+                   meta=meta, tree=tree)
 
     def evaluate(self, x_r, target: float) -> tuple[float, int]:
         """(31): ``(u_r, region)`` for the reference state ``x_r`` and target ``p_ed``;
@@ -535,7 +719,8 @@ def build_explicit_law(planner: TimeOptimalPlanner, *, samples: int = 2000, seed
     law = ExplicitLaw(regions=regions, lower=lower, upper=upper, sample_period=g.Ts,
                       budget=g.budget, base_lower=float(g.lower[BASE_INDEX]),
                       base_upper=float(g.upper[BASE_INDEX]),
-                      build_time_s=time.perf_counter() - t0, meta=dict(meta or {}, **stats))
+                      build_time_s=time.perf_counter() - t0,
+                      meta=dict(meta or {}, **stats, depends_on=law_dependencies(planner)))
     law.tree = _build_tree(law)
     return law
 

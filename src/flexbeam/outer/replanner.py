@@ -94,7 +94,9 @@ class Replanner:
                 raise ValueError(f"the explicit law's grid {law.sample_period!r} and the "
                                  f"planner's {Ts!r} must both equal the period {period!r}")
             from ..runtime import PwaLaw
+            from .explicit import check_law_matches
 
+            check_law_matches(law, planner)
             self.law = PwaLaw(law.flat())
 
     def start(self, x0, target: float) -> Segment:
