@@ -305,3 +305,184 @@ def test_atomic_write_leaves_the_old_file_on_an_interruption(tmp_path):
     with atomic_write(p) as f:
         f.write("new\n")
     assert p.read_text() == "new\n" and len(list(tmp_path.iterdir())) == 1
+
+
+# ----------------------------------------------------------------------- campaign folders
+def _campaign(out, *extra, cases=3, seed=5, timeout=300, **kw):
+    spec = out.parent / "spec.toml"
+    spec.write_text("[campaign]\nduration = 0.3\n")
+    cmd = [sys.executable, "-m", "flexbeam.cli", "campaign", str(CONFIGS / "hiwin.toml"),
+           "--cases", str(cases), "--seed", str(seed), "--spec", str(spec), "--out", str(out),
+           "--workers", "1", *extra]
+    return subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, **kw)
+
+
+def test_campaign_folder_holds_one_run(tmp_path):
+    from flexbeam.campaign.store import read_run
+
+    out = tmp_path / "camp"
+    r = _campaign(out)
+    assert r.returncode == 0, r.stderr
+    first = read_run(out)
+    assert first["partial"] is None and set(first["files"]) >= {"results.csv", "summary.json"}
+    r = _campaign(out, seed=6)                           # another run into the same folder
+    assert r.returncode == 2 and "holds another campaign run" in r.stderr
+    assert read_run(out)["run_id"] == first["run_id"]
+    r = _campaign(out, "--force", seed=6)
+    assert r.returncode == 0, r.stderr
+    second = read_run(out)
+    assert second["run_id"] != first["run_id"] and second["seed"] == 6
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["seed"] == 6
+    # a file of another run beside the manifest: the replay refuses it
+    (out / "results.csv").write_text((out / "results.csv").read_text() + "\n")
+    cmd = [sys.executable, "-m", "flexbeam.cli", "simulate", str(CONFIGS / "hiwin.toml"),
+           "--case-of", str(out), "0", "--controller", "c1", "--out", str(tmp_path / "replay")]
+    r = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
+    assert r.returncode == 2 and "results.csv is not the file of run" in r.stderr
+    (out / "campaign.json").write_text("{not json")
+    r = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
+    assert r.returncode == 2 and "not a readable campaign manifest" in r.stderr
+    assert "Traceback" not in r.stderr
+
+
+@pytest.mark.parametrize("bad, message", [
+    (["--seed", "-1"], "--seed = -1: must be >= 0"),
+    (["--scheduler", "foo"], "--scheduler = 'foo': must be tcp://HOST:PORT"),
+    (["--workers", "300"], "--workers = 300: more than 4 x"),
+])
+def test_campaign_options_are_checked_before_any_work(tmp_path, bad, message):
+    r = _campaign(tmp_path / "c", *bad)
+    assert r.returncode == 2 and message in r.stderr and "Traceback" not in r.stderr
+
+
+def test_campaign_out_is_checked_before_any_work(tmp_path):
+    f = tmp_path / "a_file"
+    f.write_text("x")
+    r = _campaign(f)
+    assert r.returncode == 2 and "is a file, not a folder" in r.stderr
+    r = _campaign(tmp_path / "c", cases=10 ** 9)
+    assert r.returncode == 2 and "GB" in r.stderr and "Traceback" not in r.stderr
+
+
+@pytest.mark.parametrize("delay", [2.5, 4.0, 6.0, 9.0])   # after the imports (about 2 s)
+def test_campaign_interrupted_leaves_the_old_run_or_a_marked_partial_one(tmp_path, delay):
+    """SIGINT at several moments of a --force run over a complete one: afterwards the folder
+    holds a verified complete run (the old one, or the new one if it finished) or a verified
+    run marked partial, never a mix; the process ends promptly with 130 (or 0 if done)."""
+    import os
+    import time
+
+    from flexbeam.campaign.store import read_run
+
+    out = tmp_path / "camp"
+    assert _campaign(out, cases=2).returncode == 0
+    old = read_run(out)["run_id"]
+    spec = tmp_path / "spec.toml"
+    cmd = [sys.executable, "-m", "flexbeam.cli", "campaign", str(CONFIGS / "hiwin.toml"),
+           "--cases", "400", "--seed", "9", "--spec", str(spec), "--out", str(out),
+           "--workers", "2", "--batch-size", "2", "--force"]
+    p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    time.sleep(delay)
+    p.send_signal(signal.SIGINT)
+    t0 = time.monotonic()
+    _, err = p.communicate(timeout=60)
+    waited = time.monotonic() - t0
+    assert p.returncode in (130, 0), err
+    assert "Traceback" not in err
+    assert waited < 15, f"{waited:.1f} s to stop"
+    meta = read_run(out)                                 # verifies every file's digest
+    if meta["run_id"] == old:
+        assert meta["partial"] is None
+    else:
+        assert meta["seed"] == 9
+        # a Ctrl-C that comes while the files are written is held until they are complete:
+        # a complete run, exit 130
+        assert meta["partial"] in (None, "interrupted")
+        assert meta["partial"] is None or p.returncode == 130
+        rows = read_table_rows(out)
+        assert len({r["case_id"] for r in rows}) == meta["cases_done"]
+
+
+def read_table_rows(out):
+    from flexbeam.campaign import read_table
+
+    return read_table(out / "results.csv")
+
+
+# ------------------------------------------------------------- CLI numbers and disturbances
+NUMBERS = ["nan", "inf", "-inf", "1e308", "-1e308", "-1", "0", "1e-4", "0.4", "1", "11.74",
+           "3000", "1e9", "abc", ""]
+
+
+@settings(max_examples=300, deadline=None, derandomize=True)
+@given(kind=st.sampled_from(["none", "constant", "step", "sine", "square", "random",
+                             "adversarial", "bogus"]),
+       a=st.sampled_from(NUMBERS), b=st.sampled_from(NUMBERS),
+       form=st.sampled_from(["{k}", "{k}:{a}", "{k}:{a}@{b}", "{k}:{a},{b}@1"]))
+def test_fuzz_disturbance_specs(kind, a, b, form):
+    """Any spec gives a disturbance with finite, sane fields, or a ValueError naming the spec;
+    never another exception, NaN or a value of 1e308."""
+    from flexbeam.simulation import parse_disturbance
+
+    spec = form.format(k=kind, a=a, b=b)
+    try:
+        d = parse_disturbance(spec, 2.2)
+    except ValueError as exc:
+        assert repr(spec) in str(exc)
+        return
+    try:
+        d.check_sample_rate(5000.0)
+    except ValueError as exc:
+        assert "Nyquist" in str(exc)
+        return
+    assert np.isfinite(d.amplitude) and 0 <= d.amplitude <= 1000
+    assert np.isfinite(d.parameter) and (d.kind not in ("sine", "square") or d.parameter < 2500)
+    assert np.all(np.isfinite(d.samples(np.linspace(0, 1, 101))))
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["--duration", "inf"], "--duration = inf: must lie in"),
+    (["--duration", "1e-4"], "--duration = 0.0001: must lie in"),
+    (["--duration", "1e7"], "--duration = 10000000.0: must lie in"),
+    (["--disturbance", "square:nan@1"], "amplitude A = nan"),
+    (["--disturbance", "constant:1e308"], "amplitude A = 1e+308"),
+    (["--disturbance", "constant:inf"], "amplitude A = inf"),
+    (["--disturbance", "random:nan"], "amplitude A = nan"),
+    (["--disturbance", "random:-1"], "amplitude A = -1.0: must be finite, in [0, 1000] V"),
+    (["--disturbance", "adversarial:-1"], "amplitude A = -1.0"),
+    (["--disturbance", "adversarial:nan"], "amplitude A = nan"),
+    (["--disturbance", "square:1@nan"], "frequency F = nan"),
+    (["--disturbance", "sine:1@1e9"], "below the Nyquist frequency 2500 Hz"),
+    (["--target", "square:nan,0.4@1"], "--target = 'square:nan,0.4@1'"),
+    (["--target", "1e9"], "position 1000000000.0 must lie in the X' base-position range"),
+    (["--seed", "-1"], "--seed = -1: must be >= 0"),
+])
+def test_simulate_refuses_bad_numbers_without_a_traceback(argv, message, capsys):
+    from flexbeam.cli import main
+
+    code = main(["simulate", str(CONFIGS / "hiwin.toml"), "--controller", "c1", *argv])
+    err = capsys.readouterr().err
+    assert code == 2 and message in err, err
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["--sample-period", "0"], "--sample-period = 0.0: must lie in (0, 0.02]"),
+    (["--sample-period", "inf"], "--sample-period = inf"),
+    (["--sample-period", "nan"], "--sample-period = nan"),
+    (["--plot", "x.xyz"], "--plot = 'x.xyz': the format '.xyz' must be one of"),
+])
+def test_plan_refuses_bad_numbers(argv, message, capsys):
+    from flexbeam.cli import main
+
+    code = main(["plan", str(CONFIGS / "hiwin.toml"), "--target", "0.4", *argv])
+    err = capsys.readouterr().err
+    assert code == 2 and message in err, err
+
+
+def test_model_plot_reports_the_file_it_writes(tmp_path, capsys):
+    from flexbeam.cli import main
+
+    assert main(["model", str(CONFIGS / "hiwin.toml"), "--plot", str(tmp_path / "mplot")]) == 0
+    out = capsys.readouterr().out
+    assert (tmp_path / "mplot.png").is_file() and str(tmp_path / "mplot.png") in out

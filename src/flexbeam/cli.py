@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
+import re
 import sys
 from pathlib import Path
 
@@ -19,6 +21,10 @@ class UsageError(ValueError):
     """A command-line argument violates a condition (exit code 2)."""
 
 
+#: Longest simulation a command accepts (s).
+MAX_DURATION = 3600.0
+
+
 def _positive_int(name):
     def parse(text):
         try:
@@ -29,6 +35,26 @@ def _positive_int(name):
             raise argparse.ArgumentTypeError(f"{name} = {v}: must be >= 1")
         return v
     return parse
+
+
+#: Figure formats the plotting commands write.
+PLOT_FORMATS = (".png", ".pdf", ".svg")
+
+
+def _plot_path(text: str | None) -> Path | None:
+    """``--plot FILE``: a .png/.pdf/.svg path (``.png`` added when there is no suffix), whose
+    folder exists; checked before any computation."""
+    if text is None:
+        return None
+    p = Path(text)
+    if p.suffix == "":
+        p = p.with_suffix(".png")
+    if p.suffix.lower() not in PLOT_FORMATS:
+        raise UsageError(f"--plot = {text!r}: the format {p.suffix!r} must be one of "
+                         f"{', '.join(PLOT_FORMATS)}")
+    if p.is_dir() or not (p.parent.is_dir() and os.access(p.parent, os.W_OK)):
+        raise UsageError(f"--plot = {text!r}: not a writable file path")
+    return p
 
 
 def _jsonable(x):
@@ -54,6 +80,7 @@ def cmd_model(args) -> int:
         raise UsageError(f"--modes = {n}: must be <= 40")
     model = state_space(cfg, modes=n)
     bm = model.modes
+    args.plot = _plot_path(args.plot)
     if args.plot:
         from .analysis.figures import plot_mode_shapes
 
@@ -166,9 +193,10 @@ def cmd_plan(args) -> int:
     from .outer.setup import planner_for
 
     cfg = load_config(args.config)
-    Ts = args.sample_period or cfg.outer.sample_period
-    if not Ts > 0:
-        raise UsageError(f"--sample-period = {Ts!r}: must be > 0")
+    Ts = cfg.outer.sample_period if args.sample_period is None else args.sample_period
+    if not 0 < Ts <= cfg.outer.period:
+        raise UsageError(f"--sample-period = {Ts!r}: must lie in (0, {cfg.outer.period:g}] s "
+                         "(at most the outer period)")
     planner, design = planner_for(cfg, sample_period=Ts)
     if not design.certified:
         print("flexbeam: warning: the inner-loop design is not certified; planning with its "
@@ -183,6 +211,7 @@ def cmd_plan(args) -> int:
     from .config import CONSTRAINED_OUTPUTS
 
     peak = {k: float(np.max(np.abs(y[:, i]))) for i, k in enumerate(CONSTRAINED_OUTPUTS)}
+    args.plot = _plot_path(args.plot)
     if args.plot:
         from .analysis.figures import plot_plan
 
@@ -262,13 +291,27 @@ def cmd_explicit_info(args) -> int:
 def _specs(cfg, args):
     from .simulation import parse_disturbance, parse_target
 
-    if not args.duration > 0:
-        raise UsageError(f"--duration = {args.duration!r}: must be > 0")
+    T = cfg.outer.period
+    if not (T <= args.duration <= MAX_DURATION):
+        raise UsageError(f"--duration = {args.duration!r}: must lie in [{T:g}, {MAX_DURATION:g}] "
+                         f"s (one outer period to an hour; a run keeps about 0.6 MB per "
+                         "simulated second)")
+    if args.seed < 0:
+        raise UsageError(f"--seed = {args.seed}: must be >= 0")
     try:
         target = parse_target(args.target)
         dist = parse_disturbance(args.disturbance, cfg.disturbance_bound, seed=args.seed)
     except ValueError as exc:
         raise UsageError(str(exc)) from None
+    try:
+        dist.check_sample_rate(cfg.inner.sample_rate)
+    except ValueError as exc:
+        raise UsageError(f"--disturbance = {args.disturbance!r}: {exc}") from None
+    lo, hi = cfg.constraints.reference.bounds("base_position")
+    for p in getattr(target, "positions", ()):
+        if not lo <= p <= hi:
+            raise UsageError(f"--target = {args.target!r}: position {p!r} must lie in the X' "
+                             f"base-position range [{lo:g}, {hi:g}] m")
     return target, dist
 
 
@@ -346,13 +389,13 @@ def _replay(args):
     from .campaign import Controllers, sample_case, spec_from_dict
     from .campaign.cases import simulate_case
 
+    from .campaign.store import read_run
+
     folder, case_text = args.case_of
-    meta_path = Path(folder) / "campaign.json"
     try:
-        meta = json.loads(meta_path.read_text())
-    except FileNotFoundError:
-        raise UsageError(f"--case-of {folder}: no campaign.json there (run flexbeam campaign "
-                         f"--out {folder} first)") from None
+        meta = read_run(folder)
+    except ValueError as exc:
+        raise UsageError(f"--case-of {folder}: {exc}") from None
     try:
         case_id = int(case_text)
     except ValueError:
@@ -387,8 +430,26 @@ def cmd_campaign(args) -> int:
         if a < lo or b > hi:
             raise UsageError(f"[campaign] {key} = [{a}, {b}]: must lie in X' base position "
                              f"[{lo}, {hi}]")
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
+    from .campaign.execute import check_campaign_size
+    from .campaign.store import prepare_out, write_run
+
+    if args.seed < 0:
+        raise UsageError(f"--seed = {args.seed}: must be >= 0")
+    if args.scheduler is not None and not re.fullmatch(r"(tcp|tls)://[^\s/:]+:\d{1,5}",
+                                                         args.scheduler):
+        raise UsageError(f"--scheduler = {args.scheduler!r}: must be tcp://HOST:PORT")
+    cpus = os.cpu_count() or 1
+    if args.workers is not None and args.workers > 4 * cpus:
+        raise UsageError(f"--workers = {args.workers}: more than 4 x the {cpus} CPUs of this "
+                         "machine")
+    try:
+        check_campaign_size(args.cases, controllers)
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
+    try:
+        out = prepare_out(args.out, force=args.force)
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
     try:
         run = run_campaign(text, str(args.config), spec, cases=args.cases, seed=args.seed,
                            controllers=controllers, scheduler=args.scheduler,
@@ -396,17 +457,36 @@ def cmd_campaign(args) -> int:
                            progress=not args.json and sys.stderr.isatty() or args.progress)
     except ConnectionError as exc:
         raise UsageError(str(exc)) from None
-    table = write_table(run.rows, out / "results.csv")
-    (out / "campaign.json").write_text(json.dumps({
-        "cases": args.cases, "seed": args.seed, "controllers": controllers,
-        "spec": spec.as_dict(), "config": str(args.config), "config_text": text}, indent=1))
-    summary = summarise(run.rows, controllers, cases_per_second=run.cases_per_second,
-                        results=table, extra={"seed": args.seed, "where": run.where,
-                                              "workers": run.workers,
-                                              "wall_time_s": run.wall_time_s,
-                                              "batch_size": run.batch_size})
-    write_report(run.rows, summary, controllers, out,
-                 rate_bound=max(abs(b) for b in cfg.constraints.state.bounds("tip_deflection_rate")))
+    if not run.rows:
+        print(f"flexbeam campaign: {run.partial or 'stopped'} before any case finished; "
+              f"nothing written to {out}", file=sys.stderr)
+        return 130 if run.partial == "interrupted" else 1
+    manifest = {"cases": args.cases, "seed": args.seed, "controllers": controllers,
+                "spec": spec.as_dict(), "config": str(args.config), "config_text": text,
+                "partial": run.partial, "cases_done": run.cases_done}
+    extra = {"seed": args.seed, "where": run.where, "workers": run.workers,
+             "wall_time_s": run.wall_time_s, "batch_size": run.batch_size,
+             "partial": run.partial, "cases_done": run.cases_done}
+    written = {}
+
+    def files(folder):
+        written["table"] = write_table(run.rows, folder / "results.csv")
+        written["summary"] = summarise(run.rows, controllers,
+                                       cases_per_second=run.cases_per_second,
+                                       results=written["table"], extra=extra)
+        write_report(run.rows, written["summary"], controllers, folder,
+                     rate_bound=max(abs(b) for b in
+                                    cfg.constraints.state.bounds("tip_deflection_rate")))
+
+    meta = write_run(out, manifest, files)
+    summary, table = dict(written["summary"], run_id=meta["run_id"]), written["table"]
+    if run.partial:
+        print(f"flexbeam campaign: {run.partial}: {run.cases_done} of {args.cases} cases "
+              f"finished; a partial run (marked partial in {out / 'campaign.json'}) was "
+              "written", file=sys.stderr)
+        if args.json:
+            _print_json(summary)
+        return 130 if run.partial == "interrupted" else 1
     if args.json:
         _print_json(summary)
         return 0
@@ -553,6 +633,8 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--batch-size", type=_positive_int("--batch-size"),
                    help="cases per task (default: about 0.5 s of work)")
     c.add_argument("--out", default="results/campaign", help="folder (default results/campaign)")
+    c.add_argument("--force", action="store_true",
+                   help="replace a run already in --out (default: refuse)")
     c.add_argument("--progress", action="store_true", help="progress bar even when piped")
     c.add_argument("--json", action="store_true", help="print the summary object")
     c.set_defaults(func=cmd_campaign)
@@ -568,6 +650,9 @@ def main(argv: list[str] | None = None) -> int:
     except (ConfigError, UsageError, DesignError) as exc:
         print(f"flexbeam: error: {exc}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        print("flexbeam: interrupted", file=sys.stderr)
+        return 130
     except BrokenPipeError:  # pragma: no cover
         return 0
 

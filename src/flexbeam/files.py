@@ -3,11 +3,13 @@
 from __future__ import annotations
 
 import os
+import signal
 import tempfile
+import threading
 from contextlib import contextmanager
 from pathlib import Path
 
-__all__ = ["atomic_write", "check_writable_folder"]
+__all__ = ["atomic_write", "check_writable_folder", "deferred_interrupt"]
 
 
 @contextmanager
@@ -66,3 +68,21 @@ def check_writable_folder(folder: str | Path, option: str) -> Path:
     if not os.access(folder, os.W_OK | os.X_OK):
         raise ValueError(f"{option} = {str(folder)!r}: is not writable")
     return folder
+
+
+@contextmanager
+def deferred_interrupt():
+    """Hold Ctrl-C (SIGINT) while a group of files is written, and deliver it afterwards as
+    ``KeyboardInterrupt``: the group is then complete or, if the writing itself failed, its
+    manifest absent. Outside the main thread it does nothing."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    caught = []
+    old = signal.signal(signal.SIGINT, lambda *a: caught.append(a))
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, old)
+    if caught:
+        raise KeyboardInterrupt

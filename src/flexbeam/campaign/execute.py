@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import signal
 import time
 import tomllib
 from concurrent.futures import ProcessPoolExecutor, as_completed
@@ -12,7 +13,8 @@ from ..config import parse_config
 from .cases import Controllers, case_rows
 from .spec import CampaignSpec, sample_case, spec_from_dict
 
-__all__ = ["CampaignRun", "run_campaign", "run_batch", "batches", "BATCH_SECONDS"]
+__all__ = ["CampaignRun", "run_campaign", "run_batch", "batches", "BATCH_SECONDS",
+           "check_campaign_size", "ROW_BYTES", "MEMORY_LIMIT"]
 
 #: Target wall time of one task: a Dask task costs about 200 us, a case tens of ms, so a
 #: batch of this length keeps the overhead below 0.1 %.
@@ -21,6 +23,26 @@ BATCH_SECONDS = 0.5
 _CASES_PER_SECOND_GUESS = 25.0
 
 _CACHE: dict[str, Controllers] = {}
+
+#: Memory of one row of the table (a dict of about 35 entries), measured: about 3 kB.
+ROW_BYTES = 3000
+#: Rows a campaign keeps in memory at most (bytes).
+MEMORY_LIMIT = 4e9
+
+
+def check_campaign_size(cases: int, controllers) -> None:
+    """Refuse, before any work, a campaign whose table would not fit :data:`MEMORY_LIMIT`.
+
+    Raises
+    ------
+    ValueError
+        With the estimate.
+    """
+    need = cases * len(controllers) * ROW_BYTES
+    if need > MEMORY_LIMIT:
+        raise ValueError(f"--cases = {cases}: the table of {len(controllers)} controller(s) "
+                         f"needs about {need / 1e9:.1f} GB, above the {MEMORY_LIMIT / 1e9:.0f} "
+                         "GB a campaign keeps in memory; run it in parts (another --seed each)")
 
 
 def _controllers(config_text: str, source: str) -> Controllers:
@@ -70,11 +92,23 @@ class CampaignRun:
     workers: int
     where: str
     batch_size: int
+    #: Why the run stopped early (``"interrupted"`` by Ctrl-C, ``"scheduler lost: ..."``), or
+    #: None for a complete run; the rows are then those of the cases that finished.
+    partial: str | None = None
+
+    @property
+    def cases_done(self) -> int:
+        return len({r["case_id"] for r in self.rows})
 
     @property
     def cases_per_second(self) -> float:
         cases = len({r["case_id"] for r in self.rows})
         return cases / self.wall_time_s if self.wall_time_s > 0 else float("inf")
+
+
+def _ignore_sigint() -> None:
+    """Pool workers leave Ctrl-C to the parent, which stops the run and keeps its rows."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
 def _sorted(rows: list[dict], controllers: list[str]) -> list[dict]:
@@ -103,11 +137,17 @@ def run_campaign(config_text: str, source: str, spec: CampaignSpec, *, cases: in
     from its own seed stream and each run starts from a fresh planner state. A task lost with
     a worker is run again by the scheduler; rows are keyed by case, and a duplicate would be
     an error, not a second count.
+
+    Ctrl-C (``KeyboardInterrupt``) stops the run within about one batch: queued batches are
+    cancelled, and the result is marked ``partial = "interrupted"`` with the rows of the
+    cases that finished. A scheduler lost mid-run gives ``partial = "scheduler lost: ..."``
+    with the rows received.
     """
     from tqdm import tqdm
 
     if cases < 1:
         raise ValueError(f"--cases = {cases}: must be >= 1")
+    check_campaign_size(cases, controllers)
     per_case = len(controllers) / _CASES_PER_SECOND_GUESS
     size = batch_size or max(1, int(BATCH_SECONDS / per_case))
     parts = batches(cases, size)
@@ -122,6 +162,7 @@ def run_campaign(config_text: str, source: str, spec: CampaignSpec, *, cases: in
         done[0] += n
         if on_progress is not None:
             on_progress(done[0], cases)
+    partial = None
     if scheduler:
         from distributed import Client
 
@@ -137,29 +178,50 @@ def run_campaign(config_text: str, source: str, spec: CampaignSpec, *, cases: in
                     for ids in parts]
             from distributed import as_completed as dask_completed
 
-            for fut in dask_completed(futs):
-                part = fut.result()
-                rows.extend(part)
-                advance(len(part) // len(controllers))
+            try:
+                for fut in dask_completed(futs):
+                    part = fut.result()
+                    rows.extend(part)
+                    advance(len(part) // len(controllers))
+            except KeyboardInterrupt:
+                partial = "interrupted"
+            except (OSError, TimeoutError) as exc:
+                partial = f"scheduler lost: {scheduler} ({type(exc).__name__}: {exc})"
         where = scheduler
     else:
         n_workers = workers or os.cpu_count() or 1
         if n_workers == 1:
-            for ids in parts:
-                rows.extend(run_batch(config_text, source, spec_d, seed, ids, controllers))
-                advance(len(ids))
+            try:
+                for ids in parts:
+                    part = run_batch(config_text, source, spec_d, seed, ids, controllers)
+                    rows.extend(part)
+                    advance(len(ids))
+            except KeyboardInterrupt:
+                partial = "interrupted"
         else:
-            with ProcessPoolExecutor(max_workers=n_workers) as pool:
+            with ProcessPoolExecutor(max_workers=n_workers, initializer=_ignore_sigint) as pool:
                 futs = {pool.submit(run_batch, config_text, source, spec_d, seed, ids,
                                     controllers): ids for ids in parts}
-                for fut in as_completed(futs):
-                    rows.extend(fut.result())
-                    advance(len(futs[fut]))
+                taken = set()
+                try:
+                    for fut in as_completed(futs):
+                        rows.extend(fut.result())
+                        taken.add(fut)
+                        advance(len(futs[fut]))
+                except KeyboardInterrupt:
+                    partial = "interrupted"
+                    pool.shutdown(wait=False, cancel_futures=True)
+            if partial:                      # batches that were running when Ctrl-C came
+                for fut in futs:
+                    if fut not in taken and fut.done() and not fut.cancelled() \
+                            and fut.exception() is None:
+                        rows.extend(fut.result())
         where = "local"
     bar.close()
     keys = [(r["case_id"], r["controller"]) for r in rows]
-    if len(set(keys)) != len(keys) or len(keys) != cases * len(controllers):
+    expected = len(keys) if partial else cases * len(controllers)
+    if len(set(keys)) != len(keys) or len(keys) != expected:
         raise RuntimeError(f"campaign: {len(keys)} rows for {cases} cases x {len(controllers)} "
                            f"controllers ({len(keys) - len(set(keys))} duplicates)")
     return CampaignRun(rows=_sorted(rows, controllers), wall_time_s=time.perf_counter() - t0,
-                       workers=n_workers, where=where, batch_size=size)
+                       workers=n_workers, where=where, batch_size=size, partial=partial)

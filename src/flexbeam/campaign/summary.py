@@ -28,8 +28,12 @@ def _fmt(v) -> str:
 
 def write_table(rows: list[dict], path: Path) -> Path:
     """One row per case and controller, floats written to round-trip exactly."""
+    from ..files import atomic_write
+
+    if not rows:
+        raise ValueError(f"{path}: no rows to write")
     keys = list(rows[0])
-    with open(path, "w", newline="") as f:
+    with atomic_write(path, "w", newline="") as f:
         w = csv.writer(f)
         w.writerow(keys)
         for r in rows:
@@ -203,8 +207,11 @@ def write_report(rows: list[dict], summary: dict, controllers: list[str], out: P
                 "rate_vs_level": "Deflection rate against disturbance level",
                 "deflection_vs_mismatch": "Deflection against frequency mismatch"}
     imgs = {}
+    from ..files import atomic_write
+
     for name, f in figs.items():
-        f.savefig(out / f"{name}.png", dpi=110, bbox_inches="tight")
+        with atomic_write(out / f"{name}.png", "wb") as fh:
+            f.savefig(fh, format="png", dpi=110, bbox_inches="tight")
         plt.close(f)
         imgs[name] = embedded_png(out / f"{name}.png", captions[name])
 
@@ -246,8 +253,9 @@ def write_report(rows: list[dict], summary: dict, controllers: list[str], out: P
         for c in controllers for w in summary["controllers"][c]["worst_cases"])
     body = f"""<p>{summary['cases']} cases, seed {summary.get('seed')}, {summary['cases_per_second']:.1f}
 cases/s ({html.escape(str(summary.get('where')))}, {summary.get('workers')} workers). Assumptions: the
-lumped disturbance within d, the truth equal to the certificate's model, and a stable linear
-loop on the case's truth (docs/paper-notes.md N25).</p>
+lumped disturbance within d, the truth within the config's declared truth (its truth modes, each
+frequency within [beam] frequency_uncertainty, the tip mass within tip_mass_uncertainty), and a
+stable linear loop on the case's truth (docs/paper-notes.md N25, N28).</p>
 {table()}
 <h2>How far it degrades</h2>
 <p>By the assumptions a case breaks, then by the disturbance level.</p>
@@ -256,6 +264,8 @@ loop on the case's truth (docs/paper-notes.md N25).</p>
 {''.join(imgs.values())}"""
     page = html_page("flexbeam robustness campaign", body)
     path = out / "campaign.html"
-    path.write_text(page)
-    (out / "summary.json").write_text(json.dumps(summary, indent=1, allow_nan=False))
+    with atomic_write(path) as fh:
+        fh.write(page)
+    with atomic_write(out / "summary.json") as fh:
+        fh.write(json.dumps(summary, indent=1, allow_nan=False))
     return path

@@ -6,7 +6,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["Disturbance", "parse_disturbance"]
+__all__ = ["Disturbance", "parse_disturbance", "KINDS", "AMPLITUDE_LIMIT"]
+
+#: Disturbance kinds.
+KINDS = ("none", "constant", "step", "sine", "square", "random", "adversarial")
+#: Largest amplitude accepted (V): ten times any actuator's range in this toolkit's scope;
+#: beyond it a run says nothing and its numbers overflow.
+AMPLITUDE_LIMIT = 1000.0
 
 
 @dataclass(frozen=True)
@@ -23,6 +29,29 @@ class Disturbance:
     amplitude: float = 0.0
     parameter: float = 0.0
     seed: int = 0
+
+    def __post_init__(self):
+        if self.kind not in KINDS:
+            raise ValueError(f"disturbance kind = {self.kind!r}: must be one of "
+                             f"{', '.join(KINDS)}")
+        A, p = self.amplitude, self.parameter
+        if not (isinstance(A, (int, float)) and np.isfinite(A) and 0 <= A <= AMPLITUDE_LIMIT):
+            raise ValueError(f"disturbance amplitude A = {A!r}: must be finite, in "
+                             f"[0, {AMPLITUDE_LIMIT:g}] V (the sign is the shape's)")
+        if self.kind in ("sine", "square") and not (np.isfinite(p) and p > 0):
+            raise ValueError(f"disturbance frequency F = {p!r}: must be finite and > 0 (Hz)")
+        if self.kind == "step" and not (np.isfinite(p) and p >= 0):
+            raise ValueError(f"disturbance step time T = {p!r}: must be finite and >= 0 (s)")
+        if isinstance(self.seed, bool) or not isinstance(self.seed, (int, np.integer)) \
+                or self.seed < 0:
+            raise ValueError(f"disturbance seed = {self.seed!r}: must be an integer >= 0")
+
+    def check_sample_rate(self, rate: float) -> None:
+        """Refuse a periodic disturbance at or above the Nyquist frequency of ``rate`` (Hz),
+        which the loop would see as another frequency (aliasing)."""
+        if self.kind in ("sine", "square") and not self.parameter < rate / 2:
+            raise ValueError(f"disturbance frequency F = {self.parameter!r} Hz: must be below "
+                             f"the Nyquist frequency {rate / 2:g} Hz of the {rate:g} Hz loop")
 
     @property
     def adversarial(self) -> float:
@@ -69,17 +98,25 @@ def parse_disturbance(spec: str, bound: float, seed: int = 0) -> Disturbance:
     """
     text = spec.strip().lower()
     kind, _, rest = text.partition(":")
+    form = (f"--disturbance = {spec!r}: must be none, constant:A, step:A@T, sine:A@F, "
+            "square:A@F, random:A or adversarial[:A] (A in volts)")
     try:
         if kind == "none" and not rest:
-            return Disturbance("none")
-        if kind == "adversarial":
-            return Disturbance("adversarial", float(rest) if rest else float(bound))
-        if kind in ("constant", "random"):
-            return Disturbance(kind, float(rest), seed=seed)
-        if kind in ("step", "sine", "square"):
-            a, _, b = rest.partition("@")
-            return Disturbance(kind, float(a), float(b), seed=seed)
+            args = ("none",)
+        elif kind == "adversarial":
+            args = ("adversarial", float(rest) if rest else float(bound))
+        elif kind in ("constant", "random"):
+            args = (kind, float(rest))
+        elif kind in ("step", "sine", "square"):
+            a, at, b = rest.partition("@")
+            if not at:
+                raise ValueError
+            args = (kind, float(a), float(b))
+        else:
+            raise ValueError
     except ValueError:
-        pass
-    raise ValueError(f"--disturbance = {spec!r}: must be none, constant:A, step:A@T, sine:A@F, "
-                     "square:A@F, random:A or adversarial[:A] (A in volts)")
+        raise ValueError(form) from None
+    try:
+        return Disturbance(*args, seed=seed)
+    except ValueError as exc:
+        raise ValueError(f"--disturbance = {spec!r}: {exc}") from None
