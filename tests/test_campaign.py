@@ -264,3 +264,67 @@ def test_c1_on_the_rig_as_it_is_rarely_leaves_x():
     assert len(c1) == len(zvd) == n
     assert sum(r["violations"] > 0 for r in c1) < 0.10 * n
     assert sum(r["violations"] > 0 for r in zvd) > 0.90 * n
+
+
+@pytest.mark.parametrize("server", ["silent", "http"])
+def test_a_scheduler_that_is_not_dask_is_refused_within_a_bounded_wait(tmp_path, server):
+    """Issue 12: a silent listener or an HTTP server on 127.0.0.1 once held the campaign
+    forever; now it is an error naming the address within the connect timeout."""
+    import http.server
+    import threading
+
+    if server == "silent":
+        srv = socket.socket()
+        srv.bind(("127.0.0.1", 0))
+        srv.listen(5)
+        port = srv.getsockname()[1]
+        stop = srv.close
+    else:
+        class Quiet(http.server.SimpleHTTPRequestHandler):
+            def log_message(self, *a):
+                pass
+        httpd = http.server.HTTPServer(("127.0.0.1", 0), Quiet)
+        port = httpd.server_address[1]
+        threading.Thread(target=httpd.serve_forever, daemon=True).start()
+        stop = httpd.shutdown
+    try:
+        t0 = time.monotonic()
+        r = subprocess.run([sys.executable, "-m", "flexbeam.cli", "campaign", str(CONFIG),
+                            "--cases", "2", "--scheduler", f"tcp://127.0.0.1:{port}",
+                            "--out", str(tmp_path / "c")], capture_output=True, text=True,
+                           timeout=90)
+        waited = time.monotonic() - t0
+    finally:
+        stop()
+    assert r.returncode == 2 and f"tcp://127.0.0.1:{port}" in r.stderr, r.stderr
+    assert "Traceback" not in r.stderr and waited < 60
+    assert not (tmp_path / "c" / "campaign.json").exists()
+
+
+def test_a_scheduler_killed_mid_run_keeps_the_rows_received(dask_cluster, tmp_path):
+    """The scheduler dies while the campaign runs: a bounded wait, then a partial run with the
+    rows received (never a traceback, never a hang)."""
+    addr, workers = dask_cluster
+    from flexbeam.campaign import run_campaign as run
+
+    procs = []
+
+    def kill(done, total):
+        if done >= 4 and not procs:
+            # the scheduler is the fixture's first process: find it by its port
+            import psutil
+
+            port = int(addr.rsplit(":", 1)[1])
+            for p in psutil.process_iter(["cmdline"]):
+                if p.info["cmdline"] and "scheduler" in " ".join(p.info["cmdline"]) \
+                        and str(port) in p.info["cmdline"]:
+                    p.kill()
+                    procs.append(p.pid)
+    t0 = time.monotonic()
+    r = run(TEXT, str(CONFIG), SMALL, cases=200, seed=4, controllers=["c1"], progress=False,
+            batch_size=1, scheduler=addr, on_progress=kill, silence=5.0)
+    assert procs, "the scheduler was not killed"
+    assert r.partial and r.partial.startswith("scheduler lost") and addr in r.partial
+    assert 4 <= r.cases_done < 200 and time.monotonic() - t0 < 120
+    keys = [(x["case_id"], x["controller"]) for x in r.rows]
+    assert len(keys) == len(set(keys))

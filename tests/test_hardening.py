@@ -2,9 +2,11 @@
 
 import io
 import json
+import os
 import signal
 import subprocess
 import sys
+import threading
 import zipfile
 from contextlib import contextmanager
 from dataclasses import replace
@@ -365,12 +367,11 @@ def test_campaign_out_is_checked_before_any_work(tmp_path):
     assert r.returncode == 2 and "GB" in r.stderr and "Traceback" not in r.stderr
 
 
-@pytest.mark.parametrize("delay", [2.5, 4.0, 6.0, 9.0])   # after the imports (about 2 s)
+@pytest.mark.parametrize("delay", [0.0, 0.5, 1.5, 3.0])   # after the first batch is done
 def test_campaign_interrupted_leaves_the_old_run_or_a_marked_partial_one(tmp_path, delay):
     """SIGINT at several moments of a --force run over a complete one: afterwards the folder
     holds a verified complete run (the old one, or the new one if it finished) or a verified
     run marked partial, never a mix; the process ends promptly with 130 (or 0 if done)."""
-    import os
     import time
 
     from flexbeam.campaign.store import read_run
@@ -381,13 +382,23 @@ def test_campaign_interrupted_leaves_the_old_run_or_a_marked_partial_one(tmp_pat
     spec = tmp_path / "spec.toml"
     cmd = [sys.executable, "-m", "flexbeam.cli", "campaign", str(CONFIGS / "hiwin.toml"),
            "--cases", "400", "--seed", "9", "--spec", str(spec), "--out", str(out),
-           "--workers", "2", "--batch-size", "2", "--force"]
-    p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+           "--workers", "2", "--batch-size", "2", "--force", "--progress"]
+    p = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    chunks = []
+    reader = threading.Thread(target=lambda: chunks.extend(iter(
+        lambda: os.read(p.stderr.fileno(), 4096), b"")), daemon=True)
+    reader.start()
+    t_start = time.monotonic()
+    while b"case/s" not in b"".join(chunks) and b"case]" not in b"".join(chunks):
+        assert p.poll() is None and time.monotonic() - t_start < 120, b"".join(chunks)
+        time.sleep(0.05)                    # the progress bar shows the first finished cases
     time.sleep(delay)
     p.send_signal(signal.SIGINT)
     t0 = time.monotonic()
-    _, err = p.communicate(timeout=60)
+    p.wait(timeout=60)
     waited = time.monotonic() - t0
+    reader.join(timeout=10)
+    err = b"".join(chunks).decode(errors="replace")
     assert p.returncode in (130, 0), err
     assert "Traceback" not in err
     assert waited < 15, f"{waited:.1f} s to stop"

@@ -14,7 +14,7 @@ import numpy as np
 from .config import ConfigError, load_config
 from .inner.design import DesignError
 
-__all__ = ["main", "UsageError"]
+__all__ = ["main", "run", "UsageError"]
 
 
 class UsageError(ValueError):
@@ -52,7 +52,10 @@ def _plot_path(text: str | None) -> Path | None:
     if p.suffix.lower() not in PLOT_FORMATS:
         raise UsageError(f"--plot = {text!r}: the format {p.suffix!r} must be one of "
                          f"{', '.join(PLOT_FORMATS)}")
-    if p.is_dir() or not (p.parent.is_dir() and os.access(p.parent, os.W_OK)):
+    base = p.parent
+    while not base.exists() and base != base.parent:    # the folders are created when plotting
+        base = base.parent
+    if p.is_dir() or not (base.is_dir() and os.access(base, os.W_OK)):
         raise UsageError(f"--plot = {text!r}: not a writable file path")
     return p
 
@@ -657,5 +660,16 @@ def main(argv: list[str] | None = None) -> int:
         return 0
 
 
+def run() -> None:
+    """The console script: :func:`main`, then exit with its code. Once the work is done and
+    its files are written, a late Ctrl-C no longer interrupts the interpreter's shutdown
+    (which joins the worker pools) into a second failure."""
+    import signal
+
+    code = main()
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    sys.exit(code)
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    run()

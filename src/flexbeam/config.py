@@ -239,6 +239,20 @@ class Config:
 
 
 # --------------------------------------------------------------------------- validation helpers
+#: Largest magnitude of any number in a config: beyond, products of a few of them overflow
+#: (a beam of length 1e308 m has no modes to compute). Physical values are far below it.
+MAGNITUDE_LIMIT = 1e15
+
+
+def _short(v):
+    """A value for an error message: a huge integer by its number of digits."""
+    if isinstance(v, int) and not isinstance(v, bool) and abs(v) > 10**30:
+        return f"<integer of {len(str(abs(v)))} digits>"
+    if isinstance(v, list):
+        return [_short(x) for x in v]
+    return v
+
+
 class _Reader:
     def __init__(self, source: str):
         self.source = source
@@ -271,8 +285,14 @@ class _Reader:
             self.fail(full, v, "must be a number")
         if integer and not isinstance(v, int):
             self.fail(full, v, "must be an integer")
+        if isinstance(v, int) and abs(v) > MAGNITUDE_LIMIT:
+            self.fail(full, _short(v), f"must be at most {MAGNITUDE_LIMIT:.0e} in magnitude")
         if not math.isfinite(v):
             self.fail(full, v, "must be finite")
+        if abs(v) > MAGNITUDE_LIMIT:
+            self.fail(full, v, f"must be at most {MAGNITUDE_LIMIT:.0e} in magnitude")
+        if v == 0:
+            v = 0 * v + 0          # -0.0 is 0.0
         if positive and not v > 0:
             self.fail(full, v, "must be > 0")
         if nonneg and not v >= 0:
@@ -299,8 +319,12 @@ class _Reader:
                     self.fail(full, v, "pole entries must be numbers or [re, im] pairs")
                 out.append(complex(x[0], x[1]))
                 continue
-            if isinstance(x, bool) or not isinstance(x, (int, float)) or not math.isfinite(x):
-                self.fail(full, v, "must be a list of finite numbers")
+            if isinstance(x, bool) or not isinstance(x, (int, float)) or (
+                    isinstance(x, int) and abs(x) > MAGNITUDE_LIMIT) or not math.isfinite(x):
+                self.fail(full, _short(v), "must be a list of finite numbers")
+            if abs(x) > MAGNITUDE_LIMIT:
+                self.fail(full, v, f"every entry must be at most {MAGNITUDE_LIMIT:.0e} in "
+                          "magnitude")
             if positive and not x > 0:
                 self.fail(full, v, "every entry must be > 0")
             if nonneg and not x >= 0:
@@ -402,6 +426,10 @@ def parse_config(data: dict, source: str = "<dict>") -> Config:
         sample_period=r.number(o, "outer", "sample_period", default=0.005, positive=True),
         max_horizon=r.number(o, "outer", "max_horizon", default=400, integer=True, minimum=1),
     )
+    if outer.period > 10.0:
+        r.fail("outer.period", outer.period, "must be <= 10 s")
+    if outer.max_horizon > 100_000:
+        r.fail("outer.max_horizon", outer.max_horizon, "must be <= 100000")
     ratio = outer.period / outer.sample_period
     if abs(ratio - round(ratio)) > 1e-9 * ratio:
         r.fail("outer.sample_period", outer.sample_period,
@@ -418,6 +446,13 @@ def parse_config(data: dict, source: str = "<dict>") -> Config:
     )
     if sim.truth_modes > 20:
         r.fail("simulation.truth_modes", sim.truth_modes, "must be <= 20")
+    if inner.sample_rate > 1e6:
+        r.fail("inner.sample_rate", inner.sample_rate, "must be <= 1e6 Hz")
+    per_period = inner.sample_rate * outer.period
+    if abs(per_period - round(per_period)) > 1e-9 * per_period or round(per_period) < 1:
+        r.fail("inner.sample_rate", inner.sample_rate,
+               f"must be a whole multiple of the outer rate 1/outer.period = "
+               f"{1 / outer.period:g} Hz (at least one inner sample per period)")
     return Config(stage=stage, beam=beam, modes=modes, constraints=Constraints(X, Xp),
                   disturbance_bound=d, inner=inner, outer=outer, simulation=sim, source=source)
 
@@ -487,6 +522,8 @@ def _parse_inner(r: _Reader, data: dict, modes: int) -> InnerSettings:
     if s.estimator_modes < modes or s.estimator_modes > 20:
         r.fail("inner.estimator_modes", s.estimator_modes,
                f"must be >= model.modes = {modes} and <= 20")
+    if s.spillover_modes > 40:
+        r.fail("inner.spillover_modes", s.spillover_modes, "must be <= 40")
     for key in ("c1_fraction", "c2_fraction"):
         if not getattr(s, key) < 1:
             r.fail(f"inner.{key}", getattr(s, key), "must be < 1")

@@ -4,9 +4,11 @@ from __future__ import annotations
 
 import os
 import signal
+import threading
 import time
 import tomllib
-from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from contextlib import contextmanager
 from dataclasses import dataclass
 
 from ..config import parse_config
@@ -14,7 +16,7 @@ from .cases import Controllers, case_rows
 from .spec import CampaignSpec, sample_case, spec_from_dict
 
 __all__ = ["CampaignRun", "run_campaign", "run_batch", "batches", "BATCH_SECONDS",
-           "check_campaign_size", "ROW_BYTES", "MEMORY_LIMIT"]
+           "check_campaign_size", "ROW_BYTES", "MEMORY_LIMIT", "probe_scheduler"]
 
 #: Target wall time of one task: a Dask task costs about 200 us, a case tens of ms, so a
 #: batch of this length keeps the overhead below 0.1 %.
@@ -111,6 +113,127 @@ def _ignore_sigint() -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
+@contextmanager
+def _stop_on_interrupt():
+    """While a campaign gathers its results, Ctrl-C sets a flag (polled between batches)
+    instead of raising inside whatever runs at that moment; outside the main thread the flag
+    is never set."""
+    stop = threading.Event()
+    if threading.current_thread() is not threading.main_thread():
+        yield stop
+        return
+    old = signal.signal(signal.SIGINT, lambda *a: stop.set())
+    try:
+        yield stop
+    finally:
+        signal.signal(signal.SIGINT, old)
+
+
+def _gather_pool(n_workers, parts, rows, advance, stop, args, controllers):
+    with ProcessPoolExecutor(max_workers=n_workers, initializer=_ignore_sigint) as pool:
+        futs = {pool.submit(run_batch, *args, ids, controllers): ids for ids in parts}
+        pending = set(futs)
+        while pending and not stop.is_set():
+            done, pending = wait(pending, timeout=0.1, return_when=FIRST_COMPLETED)
+            for fut in done:
+                rows.extend(fut.result())
+                advance(len(futs[fut]))
+        if stop.is_set():
+            pool.shutdown(wait=True, cancel_futures=True)
+            for fut in pending:              # batches that were running when Ctrl-C came
+                if fut.done() and not fut.cancelled() and fut.exception() is None:
+                    rows.extend(fut.result())
+
+
+#: Seconds without any result and without a reachable scheduler before a Dask run gives up.
+SCHEDULER_SILENCE_S = 30.0
+
+
+#: Seconds to connect to a scheduler and get its identity.
+CONNECT_TIMEOUT_S = 10.0
+
+
+def probe_scheduler(address: str, timeout: float = CONNECT_TIMEOUT_S) -> dict:
+    """Connect to ``address`` and ask for its identity, within ``timeout`` seconds in all
+    (a server that is not Dask, or a silent listener, would otherwise hold the client forever).
+
+    Raises
+    ------
+    ConnectionError
+        Naming the address: no connection, no answer in time, or not a Dask scheduler.
+    """
+    import asyncio
+
+    async def ask():
+        from distributed.comm import connect
+
+        comm = await asyncio.wait_for(connect(address, timeout=timeout), timeout)
+        try:
+            await asyncio.wait_for(comm.write({"op": "identity", "reply": True}), timeout)
+            return await asyncio.wait_for(comm.read(), timeout)
+        finally:
+            comm.abort()
+
+    try:
+        reply = asyncio.run(asyncio.wait_for(ask(), timeout))
+    except (OSError, TimeoutError, asyncio.TimeoutError) as exc:
+        raise ConnectionError(f"--scheduler = {address!r}: no Dask scheduler answered within "
+                              f"{timeout:g} s ({type(exc).__name__}: {exc})") from None
+    except Exception as exc:           # a server speaking another protocol: any decode error
+        raise ConnectionError(f"--scheduler = {address!r}: not a Dask scheduler "
+                              f"({type(exc).__name__}: {exc})") from None
+    if not isinstance(reply, dict) or reply.get("type") != "Scheduler":
+        raise ConnectionError(f"--scheduler = {address!r}: answered, but is not a Dask "
+                              f"scheduler ({str(reply)[:80]!r})")
+    return reply
+
+
+def _gather_dask(scheduler, parts, rows, advance, stop, args, controllers, silence):
+    from distributed import Client
+    from distributed import as_completed as dask_completed
+
+    probe_scheduler(scheduler)
+    try:
+        client = Client(scheduler, timeout="10s")
+    except (OSError, TimeoutError) as exc:
+        raise ConnectionError(f"--scheduler = {scheduler!r}: cannot connect ({exc})") from None
+    partial = None
+    with client:
+        try:
+            n_workers = len(client.scheduler_info().get("workers", {}))
+        except (OSError, TimeoutError) as exc:
+            raise ConnectionError(f"--scheduler = {scheduler!r}: no answer ({exc})") from None
+        config_text, source, spec_d, seed = args
+        futs = [client.submit(run_batch, *args, ids, controllers,
+                              key=f"flexbeam-campaign-{seed}-{ids[0]}-{len(ids)}-"
+                              f"{'-'.join(controllers)}", retries=3) for ids in parts]
+        ac = dask_completed(futs)
+        last = time.monotonic()
+        while not ac.is_empty() and not stop.is_set():
+            if not ac.has_ready():
+                if client.status != "running" and time.monotonic() - last > silence:
+                    partial = (f"scheduler lost: {scheduler} (no connection for "
+                               f"{silence:g} s)")
+                    break
+                time.sleep(0.05)
+                continue
+            last = time.monotonic()
+            try:
+                for fut in ac.next_batch(block=False):
+                    part = fut.result()
+                    rows.extend(part)
+                    advance(len(part) // len(controllers))
+            except (OSError, TimeoutError) as exc:
+                partial = f"scheduler lost: {scheduler} ({type(exc).__name__}: {exc})"
+                break
+        if stop.is_set() or partial:
+            try:
+                client.cancel(futs)
+            except (OSError, TimeoutError):
+                pass
+    return n_workers, partial
+
+
 def _sorted(rows: list[dict], controllers: list[str]) -> list[dict]:
     order = {c: i for i, c in enumerate(controllers)}
     return sorted(rows, key=lambda r: (r["case_id"], order[r["controller"]]))
@@ -119,7 +242,8 @@ def _sorted(rows: list[dict], controllers: list[str]) -> list[dict]:
 def run_campaign(config_text: str, source: str, spec: CampaignSpec, *, cases: int, seed: int,
                  controllers: list[str], scheduler: str | None = None,
                  workers: int | None = None, batch_size: int | None = None,
-                 progress: bool = True, on_progress=None) -> CampaignRun:
+                 progress: bool = True, on_progress=None,
+                 silence: float = SCHEDULER_SILENCE_S) -> CampaignRun:
     """Run ``cases`` cases with each of ``controllers``.
 
     Parameters
@@ -132,6 +256,9 @@ def run_campaign(config_text: str, source: str, spec: CampaignSpec, *, cases: in
         Cases per task (default: about :data:`BATCH_SECONDS` of work).
     on_progress : callable, optional
         Called as ``on_progress(cases_done, cases)`` after each batch (for a GUI or a log).
+    silence : float
+        With a scheduler: seconds without a connection and without results before the run
+        stops as ``partial = "scheduler lost: ..."``.
 
     The table does not depend on ``workers``, ``batch_size`` or where it runs: each case draws
     from its own seed stream and each run starts from a fresh planner state. A task lost with
@@ -163,60 +290,25 @@ def run_campaign(config_text: str, source: str, spec: CampaignSpec, *, cases: in
         if on_progress is not None:
             on_progress(done[0], cases)
     partial = None
-    if scheduler:
-        from distributed import Client
-
-        try:
-            client = Client(scheduler, timeout="10s")
-        except (OSError, TimeoutError) as exc:
-            raise ConnectionError(f"--scheduler = {scheduler!r}: cannot connect ({exc})") from None
-        with client:
-            n_workers = len(client.scheduler_info().get("workers", {}))
-            futs = [client.submit(run_batch, config_text, source, spec_d, seed, ids,
-                                  controllers, key=f"flexbeam-campaign-{seed}-{ids[0]}-"
-                                  f"{len(ids)}-{'-'.join(controllers)}", retries=3)
-                    for ids in parts]
-            from distributed import as_completed as dask_completed
-
-            try:
-                for fut in dask_completed(futs):
-                    part = fut.result()
-                    rows.extend(part)
-                    advance(len(part) // len(controllers))
-            except KeyboardInterrupt:
-                partial = "interrupted"
-            except (OSError, TimeoutError) as exc:
-                partial = f"scheduler lost: {scheduler} ({type(exc).__name__}: {exc})"
-        where = scheduler
-    else:
-        n_workers = workers or os.cpu_count() or 1
-        if n_workers == 1:
-            try:
-                for ids in parts:
-                    part = run_batch(config_text, source, spec_d, seed, ids, controllers)
-                    rows.extend(part)
-                    advance(len(ids))
-            except KeyboardInterrupt:
-                partial = "interrupted"
+    with _stop_on_interrupt() as stop:
+        if scheduler:
+            n_workers, partial = _gather_dask(scheduler, parts, rows, advance, stop, (
+                config_text, source, spec_d, seed), controllers, silence)
+            where = scheduler
         else:
-            with ProcessPoolExecutor(max_workers=n_workers, initializer=_ignore_sigint) as pool:
-                futs = {pool.submit(run_batch, config_text, source, spec_d, seed, ids,
-                                    controllers): ids for ids in parts}
-                taken = set()
-                try:
-                    for fut in as_completed(futs):
-                        rows.extend(fut.result())
-                        taken.add(fut)
-                        advance(len(futs[fut]))
-                except KeyboardInterrupt:
-                    partial = "interrupted"
-                    pool.shutdown(wait=False, cancel_futures=True)
-            if partial:                      # batches that were running when Ctrl-C came
-                for fut in futs:
-                    if fut not in taken and fut.done() and not fut.cancelled() \
-                            and fut.exception() is None:
-                        rows.extend(fut.result())
-        where = "local"
+            n_workers = workers or os.cpu_count() or 1
+            where = "local"
+            if n_workers == 1:
+                for ids in parts:
+                    if stop.is_set():
+                        break
+                    rows.extend(run_batch(config_text, source, spec_d, seed, ids, controllers))
+                    advance(len(ids))
+            else:
+                _gather_pool(n_workers, parts, rows, advance, stop,
+                             (config_text, source, spec_d, seed), controllers)
+        if stop.is_set():
+            partial = "interrupted"
     bar.close()
     keys = [(r["case_id"], r["controller"]) for r in rows]
     expected = len(keys) if partial else cases * len(controllers)

@@ -206,6 +206,29 @@ def _margins(cfg: Config) -> dict[str, float]:
 # -------------------------------------------------------------------------- Steps 1-3 + (19)
 def design_inner(cfg: Config, *, K=None, epsilon=None, c1=None, c2=None,
                  model: StateSpaceModel | None = None) -> InnerDesign:
+    r"""Design the inner loop from ``cfg`` (Steps 1-3) and certify it (see
+    :func:`_design_inner`).
+
+    Raises
+    ------
+    DesignError
+        When the design cannot be computed: a numerical failure (an overflow, a singular or
+        non-finite matrix) is reported with the config's name, never returned as NaN.
+    """
+    with np.errstate(over="raise", invalid="raise", divide="raise"):
+        try:
+            return _design_inner(cfg, K=K, epsilon=epsilon, c1=c1, c2=c2, model=model)
+        except DesignError:
+            raise
+        except (np.linalg.LinAlgError, OverflowError, FloatingPointError,
+                ZeroDivisionError) as exc:
+            raise DesignError(f"{cfg.source}: the inner-loop design failed numerically "
+                              f"({type(exc).__name__}: {exc}); check the magnitudes of the "
+                              "config's values") from None
+
+
+def _design_inner(cfg: Config, *, K=None, epsilon=None, c1=None, c2=None,
+                  model: StateSpaceModel | None = None) -> InnerDesign:
     r"""Design the inner loop from ``cfg`` (Steps 1-3) and certify it.
 
     K (Step 1) comes from the config unless given. :math:`\varepsilon` (Step 2), when not

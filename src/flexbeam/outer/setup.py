@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import numpy as np
+
 from ..config import Config
-from ..inner.design import InnerDesign, design_inner
+from ..inner.design import DesignError, InnerDesign, design_inner
 from .reference import reference_grid
 from .timeoptimal import TimeOptimalPlanner
 
@@ -16,7 +18,11 @@ def planner_for(cfg: Config, *, sample_period: float | None = None, solver: str 
     with the inner design's certified budget ``reference_input_limit`` and the set X'."""
     design = design or design_inner(cfg)
     Ts = cfg.outer.sample_period if sample_period is None else sample_period
-    grid = reference_grid(cfg, design.model, design.reference_input_limit, Ts)
+    try:
+        with np.errstate(over="raise", invalid="raise"):
+            grid = reference_grid(cfg, design.model, design.reference_input_limit, Ts)
+    except (ValueError, np.linalg.LinAlgError, OverflowError, FloatingPointError) as exc:
+        raise DesignError(f"{cfg.source}: the outer loop cannot be set up ({exc})") from None
     planner = TimeOptimalPlanner(grid, cfg.outer.max_horizon,
                                  force_constant=cfg.stage.force_constant,
                                  viscous_friction=cfg.stage.viscous_friction, solver=solver)
