@@ -44,13 +44,19 @@ def test_cases_are_seeded_per_case_and_within_the_spec():
     ({"level": [2.0, 1.0]}, "level = [2.0, 1.0]: must be [min, max]"),
     ({"shapes": ["sine", "gust"]}, "shapes = ['sine', 'gust']: must be a non-empty list"),
     ({"frequency_mismatch": 1.5}, "frequency_mismatch = 1.5: must be in [0, 1)"),
-    ({"duration": 0}, "duration = 0: must be > 0 s"),
+    ({"duration": 0}, "duration = 0: must be > 0 and <= 600 s"),
+    ({"duration": 1e5}, "duration = 100000.0: must be > 0 and <= 600 s"),
+    ({"duration": float("inf")}, "duration = inf: must be > 0"),
+    ({"level": [0.0, 1e308]}, "level = [0.0, 1e+308]: must lie within +-100"),
+    ({"coulomb_friction": [0.0, 1e308]}, "must lie within +-100000"),
+    ({"start": [-1e308, 0.0]}, "must lie within +-1000"),
     ({"levels": [0, 1]}, "campaign.levels = [0, 1]: unknown key"),
     ({"truth_modes": 0}, "truth_modes = 0: must be an integer in [1, 20]"),
 ])
 def test_bad_spec_names_key_value_and_rule(table, message):
-    with pytest.raises(ConfigError, match=message.replace("[", r"\[").replace("]", r"\]")
-                       .replace("(", r"\(").replace(")", r"\)")):
+    import re
+
+    with pytest.raises(ConfigError, match=re.escape(message)):
         spec_from_dict(table)
 
 
@@ -116,6 +122,15 @@ def test_assumptions_follow_the_disturbance_level_and_the_model():
     assert not assumptions(ctl, truth_config(ctl.cfg, case), case)["model_matches"]
     four = spec_from_dict({**exact.as_dict(), "truth_modes": 4})
     assert run_case(ctl, sample_case(four, 0, 0, 4), "c1", 0.3)["model_matches"] is False
+
+
+def test_spec_files_that_cannot_be_read(tmp_path):
+    bad = tmp_path / "bad.toml"
+    bad.write_bytes(b"[campaign]\nduration = 0.5 # \xff\n")
+    with pytest.raises(ConfigError, match="cannot be read as UTF-8"):
+        load_spec(bad)
+    with pytest.raises(ConfigError, match="cannot be read"):
+        load_spec(tmp_path)                              # a folder
 
 
 def test_cli_json_summary_replay_and_bad_input(tmp_path, capsys):

@@ -41,6 +41,21 @@ BAD = [
     (("beam", "frequency_uncertainty"), [0.6],
      "beam.frequency_uncertainty = [0.6]: every entry must be < 0.5"),
     (("beam", "tip_mass_uncertainty"), 1.5, "beam.tip_mass_uncertainty = 1.5: must be < 1"),
+    # issue 12: magnitudes that overflowed the design, and rates that do not fit the periods
+    (("stage", "force_constant"), 1e308, "stage.force_constant = 1e+308: must be at most 1e+15"),
+    (("beam", "length"), 1e308, "must be at most 1e+15 in magnitude"),
+    (("beam", "tip_mass"), 10 ** 300, "beam.tip_mass = '<integer of 301 digits>': must be at "
+                                      "most 1e+15"),
+    (("inner", "gains"), [1e308, 38.0, 12000.0, 150.0], "every entry must be at most 1e+15"),
+    (("inner", "epsilon"), 1e308, "inner.epsilon = 1e+308: must be at most"),
+    (("inner", "integrator_bound"), 1e308, "inner.integrator_bound = 1e+308: must be at most"),
+    (("constraints", "base_position"), [-1e308, 1e308], "every entry must be at most 1e+15"),
+    (("outer", "period"), 1e308, "outer.period = 1e+308: must be at most"),
+    (("outer", "period"), 50.0, "outer.period = 50.0: must be <= 10 s"),
+    (("inner", "sample_rate"), 5001.3, "inner.sample_rate = 5001.3: must be a whole multiple "
+                                       "of the outer rate 1/outer.period = 50 Hz"),
+    (("inner", "sample_rate"), 49.0, "must be a whole multiple of the outer rate"),
+    (("inner", "spillover_modes"), 100000, "inner.spillover_modes = 100000: must be <= 40"),
 ]
 
 
@@ -142,3 +157,23 @@ def test_config_error_survives_pickling():
     assert type(back) is ConfigError and str(back) == str(e)
     assert (back.source, back.key, back.value, back.condition) == (
         "a.toml", "stage.mass", -1.0, "must be > 0")
+
+
+def test_negative_zero_is_zero(raw_hiwin):
+    """``integrator_bound = -0.0`` once gave a traceback: it is read as 0."""
+    import math
+
+    d = copy.deepcopy(raw_hiwin)
+    d["inner"]["integrator_bound"] = -0.0
+    cfg = parse_config(d, source="x.toml")
+    assert cfg.inner.integrator_bound == 0.0
+    assert math.copysign(1.0, cfg.inner.integrator_bound) == 1.0
+
+
+def test_invalid_utf8_and_directories_are_config_errors(tmp_path):
+    p = tmp_path / "bad.toml"
+    p.write_bytes(b"[stage]\nmass = 15.0 # \xff\xfe\n")
+    with pytest.raises(ConfigError, match="cannot be read"):
+        load_config(p)
+    with pytest.raises(ConfigError, match="cannot be read"):
+        load_config(tmp_path)

@@ -497,3 +497,31 @@ def test_model_plot_reports_the_file_it_writes(tmp_path, capsys):
     assert main(["model", str(CONFIGS / "hiwin.toml"), "--plot", str(tmp_path / "mplot")]) == 0
     out = capsys.readouterr().out
     assert (tmp_path / "mplot.png").is_file() and str(tmp_path / "mplot.png") in out
+
+
+def test_case_of_refuses_run_options_it_would_ignore(tmp_path, capsys):
+    from flexbeam.cli import main
+
+    code = main(["simulate", str(CONFIGS / "hiwin.toml"), "--controller", "c1", "--case-of",
+                 str(tmp_path), "0", "--duration", "5", "--target", "0.2"])
+    err = capsys.readouterr().err
+    assert code == 2 and "do not give --duration, --target" in err
+
+
+def test_explicit_build_checks_seed_and_out_first(tmp_path, capsys):
+    from flexbeam.cli import main
+
+    code = main(["explicit", "build", str(CONFIGS / "hiwin.toml"), "--out",
+                 str(tmp_path / "l.npz"), "--seed", "-1"])
+    assert code == 2 and "--seed = -1: must be >= 0" in capsys.readouterr().err
+    code = main(["explicit", "build", str(CONFIGS / "hiwin.toml"), "--out", str(tmp_path)])
+    assert code == 2 and "not a writable file path" in capsys.readouterr().err
+
+
+def test_simulate_out_that_is_a_file_is_refused_before_the_run(tmp_path, capsys):
+    from flexbeam.cli import main
+
+    f = tmp_path / "f"
+    f.write_text("x")
+    code = main(["simulate", str(CONFIGS / "hiwin.toml"), "--controller", "c1", "--out", str(f)])
+    assert code == 2 and "is a file, not a folder" in capsys.readouterr().err

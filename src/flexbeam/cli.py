@@ -247,6 +247,16 @@ def cmd_explicit_build(args) -> int:
     cfg = load_config(args.config)
     if args.samples < 0 or args.moves < 0:
         raise UsageError(f"--samples = {args.samples}, --moves = {args.moves}: must be >= 0")
+    if args.seed < 0:
+        raise UsageError(f"--seed = {args.seed}: must be >= 0")
+    if args.samples > 10**7 or args.moves > 10**5:
+        raise UsageError(f"--samples = {args.samples}, --moves = {args.moves}: at most 1e7 "
+                         "and 1e5")
+    out_dir = Path(args.out).parent
+    if Path(args.out).is_dir() or not out_dir.exists() and not os.access(
+            next(p for p in out_dir.parents if p.exists()), os.W_OK) or (
+            out_dir.exists() and not os.access(out_dir, os.W_OK)):
+        raise UsageError(f"--out = {args.out!r}: not a writable file path")
     planner, design = planner_for(cfg, sample_period=cfg.outer.period)
     try:
         anchors = tuple(float(t) for t in args.moves_between.split(",")) if args.moves_between else ()
@@ -291,9 +301,17 @@ def cmd_explicit_info(args) -> int:
 
 
 # ---------------------------------------------------------------------------- simulate/compare
+#: Defaults of the run options of simulate and compare (None in the parser, so that
+#: ``--case-of`` can tell that the user gave none of them).
+RUN_DEFAULTS = {"duration": 30.0, "target": "square:0,0.4@15", "disturbance": "none", "seed": 0}
+
+
 def _specs(cfg, args):
     from .simulation import parse_disturbance, parse_target
 
+    for k, v in RUN_DEFAULTS.items():
+        if getattr(args, k) is None:
+            setattr(args, k, v)
     T = cfg.outer.period
     if not (T <= args.duration <= MAX_DURATION):
         raise UsageError(f"--duration = {args.duration!r}: must lie in [{T:g}, {MAX_DURATION:g}] "
@@ -323,7 +341,9 @@ def _write_timeseries(result, path: Path, mat: bool) -> None:
 
     keys = ["u", "u_applied", "u_r", "target", "tip_position", "tip_deflection",
             "tip_deflection_rate", "base_position", "base_velocity", "V", "status"]
-    with open(path.with_suffix(".csv"), "w", newline="") as f:
+    from .files import atomic_write
+
+    with atomic_write(path.with_suffix(".csv"), "w", newline="") as f:
         w = csv.writer(f)
         w.writerow(["t"] + keys)
         cols = [result.t] + [result.log[k] for k in keys]
@@ -332,7 +352,8 @@ def _write_timeseries(result, path: Path, mat: bool) -> None:
     if mat:
         from scipy.io import savemat
 
-        savemat(path.with_suffix(".mat"), {"t": result.t, **{k: result.log[k] for k in keys}})
+        with atomic_write(path.with_suffix(".mat"), "wb") as fh:
+            savemat(fh, {"t": result.t, **{k: result.log[k] for k in keys}})
 
 
 def _summary(m: dict) -> dict:
@@ -358,7 +379,19 @@ def cmd_simulate(args) -> int:
     cfg = load_config(args.config)
     if len(_controllers(args.controller, "--controller")) != 1:
         raise UsageError(f"--controller = {args.controller!r}: give one controller")
+    out = None
+    if args.out:
+        from .files import check_writable_folder
+
+        try:
+            out = check_writable_folder(args.out, "--out")
+        except ValueError as exc:
+            raise UsageError(str(exc)) from None
     if args.case_of:
+        given = [f"--{k}" for k in RUN_DEFAULTS if getattr(args, k) is not None]
+        if given:
+            raise UsageError(f"--case-of replays the case's own move, disturbance and seed: "
+                             f"do not give {', '.join(given)}")
         r, what = _replay(args)
         args.duration, args.target, args.disturbance = r.t[-1] + r.t[1], what[0], what[1]
     else:
@@ -369,11 +402,12 @@ def cmd_simulate(args) -> int:
         except ValueError as exc:
             raise UsageError(str(exc)) from None
     m = run_metrics(r, cfg)
-    if args.out:
-        out = Path(args.out)
-        out.mkdir(parents=True, exist_ok=True)
+    if out is not None:
+        from .files import atomic_write
+
         _write_timeseries(r, out / f"{args.controller}_timeseries", args.mat)
-        (out / f"{args.controller}_metrics.json").write_text(json.dumps(m, indent=1))
+        with atomic_write(out / f"{args.controller}_metrics.json") as fh:
+            fh.write(json.dumps(m, indent=1))
     if args.json:
         _print_json(_summary(m))
         return 0
@@ -614,13 +648,13 @@ def build_parser() -> argparse.ArgumentParser:
                                  "disturbance and move)")
         else:
             sp.add_argument("--out", required=True, help="folder for the report")
-        sp.add_argument("--duration", type=float, default=30.0, help="seconds (default 30)")
-        sp.add_argument("--target", default="square:0,0.4@15",
+        sp.add_argument("--duration", type=float, default=None, help="seconds (default 30)")
+        sp.add_argument("--target", default=None,
                         help="square:P0,P1@H | step:P | P (default the paper's square wave)")
-        sp.add_argument("--disturbance", default="none",
+        sp.add_argument("--disturbance", default=None,
                         help="none | constant:A | step:A@T | sine:A@F | square:A@F | random:A | "
                              "adversarial[:A]")
-        sp.add_argument("--seed", type=int, default=0)
+        sp.add_argument("--seed", type=int, default=None)
         sp.add_argument("--json", action="store_true")
         sp.set_defaults(func=cmd_simulate if cmd == "simulate" else cmd_compare)
     c = sub.add_parser("campaign", help="robustness campaign: seeded Monte Carlo cases, "

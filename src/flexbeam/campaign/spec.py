@@ -75,6 +75,13 @@ class CampaignSpec:
 _RANGES = ("level", "frequency", "coulomb_friction", "tip_mass_scale", "sensor_resolution",
            "position_noise", "start", "target")
 
+#: Largest magnitude of each range (units of the key): beyond, a case says nothing about a rig.
+RANGE_LIMITS = {"level": 100.0, "frequency": 1e5, "coulomb_friction": 1e5,
+                "tip_mass_scale": 100.0, "sensor_resolution": 1e-2, "position_noise": 1e-2,
+                "start": 1e3, "target": 1e3}
+#: Longest case (s): a case is one move.
+MAX_CASE_DURATION = 600.0
+
 
 def spec_from_dict(table: dict, where: str = "<spec>") -> CampaignSpec:
     """Validate a ``[campaign]`` table; every error names the key, its value and the rule."""
@@ -93,6 +100,8 @@ def spec_from_dict(table: dict, where: str = "<spec>") -> CampaignSpec:
                                and np.isfinite(v) for v in value) or value[0] > value[1]):
                 fail("must be [min, max] of finite numbers, min <= max")
             lo, hi = float(value[0]), float(value[1])
+            if max(abs(lo), abs(hi)) > RANGE_LIMITS[key]:
+                fail(f"must lie within +-{RANGE_LIMITS[key]:g}")
             if key != "start" and key != "target" and lo < 0:
                 fail("must be >= 0")
             if key == "tip_mass_scale" and lo <= 0:
@@ -106,8 +115,9 @@ def spec_from_dict(table: dict, where: str = "<spec>") -> CampaignSpec:
                 fail("must be a non-empty list of " + f"{', '.join(DISTURBANCE_SHAPES)}")
             kw[key] = tuple(value)
         elif key == "duration":
-            if not isinstance(value, (int, float)) or isinstance(value, bool) or not value > 0:
-                fail("must be > 0 s")
+            if (not isinstance(value, (int, float)) or isinstance(value, bool)
+                    or not 0 < value <= MAX_CASE_DURATION):
+                fail(f"must be > 0 and <= {MAX_CASE_DURATION:g} s")
             kw[key] = float(value)
         elif key == "truth_modes":
             if value is not None and (not isinstance(value, int) or isinstance(value, bool)
@@ -133,9 +143,15 @@ def load_spec(path: str | Path | None) -> CampaignSpec:
         return CampaignSpec()
     path = Path(path)
     try:
-        data = tomllib.loads(path.read_text())
+        data = tomllib.loads(path.read_text(encoding="utf-8"))
     except FileNotFoundError:
         raise ConfigError("--spec", "file", str(path), "not found") from None
+    except OSError as exc:
+        raise ConfigError("--spec", "file", str(path), f"cannot be read ({exc.strerror})") \
+            from None
+    except UnicodeDecodeError as exc:
+        raise ConfigError("--spec", "file", str(path), f"cannot be read as UTF-8 (byte "
+                          f"{exc.start}: {exc.reason})") from None
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(str(path), "(file)", str(path), f"not valid TOML ({exc})") from None
     if set(data) - {"campaign"}:
