@@ -525,3 +525,39 @@ def test_simulate_out_that_is_a_file_is_refused_before_the_run(tmp_path, capsys)
     f.write_text("x")
     code = main(["simulate", str(CONFIGS / "hiwin.toml"), "--controller", "c1", "--out", str(f)])
     assert code == 2 and "is a file, not a folder" in capsys.readouterr().err
+
+
+def test_plan_exits_3_when_the_result_is_a_fallback(capsys):
+    """The stage at 0.40 m moving at 1.9 m/s towards the 0.41 m bound cannot stop in X'."""
+    from flexbeam.cli import EXIT_FALLBACK, main
+
+    code = main(["plan", str(CONFIGS / "hiwin.toml"), "--target", "0.0", "--from",
+                 "0,0,0.40,1.9"])
+    io = capsys.readouterr()
+    assert code == EXIT_FALLBACK == 3 and "fallback" in io.out and "exit 3" in io.err
+    assert main(["plan", str(CONFIGS / "hiwin.toml"), "--target", "0.4"]) == 0
+
+
+def test_a_three_mode_lqr_config_can_be_planned():
+    """Issue 12: the inter-sample LP of a modes = 3 config failed ("infeasible": HiGHS's
+    presolve misreading an unbounded LP, since x = 0 lies in X'); it is solved again without
+    presolve, and the plan is found."""
+    import tomllib
+
+    from flexbeam.config import parse_config
+    from flexbeam.outer.reference import _second_derivative_bound
+    from flexbeam.outer.timeoptimal import PlanStatus
+
+    raw = tomllib.loads((CONFIGS / "hiwin.toml").read_text())
+    raw["model"]["modes"] = 3
+    for k in ("gains", "lyapunov_weights"):
+        del raw["inner"][k]
+    raw["inner"]["lqr_weights"] = [1e4, 1, 1e4, 1, 1e4, 1, 1e6, 1e3]
+    raw["inner"]["estimator"] = "differencing"
+    cfg = parse_config(raw, source="m3")
+    planner, design = planner_for(cfg)
+    plan = planner.solve(planner.grid.rest_state(0.0), 0.4)
+    assert plan.status == PlanStatus.OPTIMAL and 0.3 < plan.t_f < 1.0
+    g = planner.grid
+    bound = _second_derivative_bound(design.model, g.H, g.raw_lower, g.raw_upper, g.budget)
+    assert np.all(np.isinf(bound[:2]) | (bound[:2] > 0))   # unbounded rows, not a failure

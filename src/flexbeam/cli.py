@@ -124,9 +124,12 @@ def cmd_design(args) -> int:
 
     from .inner.falsify import falsify_on_truth
 
+    from .outer.setup import planner_for
+
     cfg = load_config(args.config)
     rep = design_report(cfg)
     d = rep.design
+    planner_for(cfg, design=d)          # a design that cannot be planned says so here (exit 2)
     search = falsify_on_truth(cfg, d) if rep.certified else None
     if args.json:
         _print_json({
@@ -223,7 +226,7 @@ def cmd_plan(args) -> int:
         _print_json({"t_f": plan.t_f, "steps": plan.steps, "sample_period": plan.sample_period,
                      "solve_time_s": plan.solve_time_s, "status": plan.status,
                      "message": plan.message, "u_r": plan.u, "x_r": plan.x, "peak": peak})
-        return 0
+        return _plan_exit(plan)
     print(f"flexbeam plan: {args.config}: x_r(0) = {np.array2string(x0, precision=6)} -> "
           f"p_ed = {args.target:g} m")
     print(f"  status {plan.status}{(' (' + plan.message + ')') if plan.message else ''}")
@@ -236,6 +239,21 @@ def cmd_plan(args) -> int:
         print(f"  peak |{k}| = {peak[k]:.6g} (X' bound {lim:.6g}, {100 * peak[k] / lim:.1f} %)")
     if args.plot:
         print(f"  plotted to {args.plot}")
+    return _plan_exit(plan)
+
+
+#: Exit code of ``flexbeam plan`` when the target cannot be reached and the result is the
+#: planner's safe fallback (a brake to rest, or a hold).
+EXIT_FALLBACK = 3
+
+
+def _plan_exit(plan) -> int:
+    from .outer.timeoptimal import PlanStatus
+
+    if plan.status in (PlanStatus.FALLBACK_BRAKE, PlanStatus.FALLBACK_HOLD):
+        print(f"flexbeam plan: the target is not reachable; the result is the fallback "
+              f"{plan.status!r} (exit {EXIT_FALLBACK})", file=sys.stderr)
+        return EXIT_FALLBACK
     return 0
 
 

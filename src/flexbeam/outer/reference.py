@@ -109,11 +109,20 @@ def _second_derivative_bound(model, H, lo, hi, budget) -> np.ndarray:
         for sign in (1.0, -1.0):
             res = linprog(-sign * c, A_ub=np.vstack([H, -H]), b_ub=np.r_[hi, -lo],
                           bounds=[(None, None)] * n, method="highs")
+            if res.status == 2:
+                # x = 0 lies in X', so "infeasible" is HiGHS's presolve misreading an unbounded
+                # problem (seen with 3 modes); solve it again without presolve
+                res = linprog(-sign * c, A_ub=np.vstack([H, -H]), b_ub=np.r_[hi, -lo],
+                              bounds=[(None, None)] * n, method="highs",
+                              options={"presolve": False})
             if res.status == 3:          # unbounded: X' does not bound this direction
                 best = np.inf
                 break
             if res.status != 0:
-                raise RuntimeError(f"inter-sample bound LP failed: {res.message}")
+                raise ValueError(f"the inter-sample margin of X' cannot be computed for output "
+                                 f"{i} (LP over X': {res.message}); with "
+                                 f"{model.modes.count} modes the rows of X' may be too badly "
+                                 "scaled for the LP: plan with fewer modes or rescale X'")
             best = max(best, -res.fun)
         out[i] = best + abs(h @ AB) * budget
     return out
