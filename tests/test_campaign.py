@@ -343,3 +343,28 @@ def test_a_scheduler_killed_mid_run_keeps_the_rows_received(dask_cluster, tmp_pa
     assert 4 <= r.cases_done < 200 and time.monotonic() - t0 < 120
     keys = [(x["case_id"], x["controller"]) for x in r.rows]
     assert len(keys) == len(set(keys))
+
+
+def test_campaign_with_an_explicit_law(tmp_path):
+    """`campaign --law`: the workers run C1 from the law's bytes; the rows and the summary say
+    how many periods it served; the table does not depend on the workers."""
+    from flexbeam import load_config
+    from flexbeam.outer.explicit import build_explicit_law
+    from flexbeam.outer.setup import planner_for
+
+    cfg = load_config(CONFIG)
+    planner, _ = planner_for(cfg, sample_period=cfg.outer.period)
+    law = build_explicit_law(planner, samples=30, trajectory_moves=4, seed=2, progress=False)
+    data = law.save(tmp_path / "law.npz").read_bytes()
+    kw = dict(cases=4, seed=3, controllers=["c1", "c3"], progress=False, law_bytes=data)
+    one = run_campaign(TEXT, str(CONFIG), SMALL, workers=1, **kw)
+    two = run_campaign(TEXT, str(CONFIG), SMALL, workers=2, batch_size=1, **kw)
+    assert _table(one, tmp_path / "a.csv") == _table(two, tmp_path / "b.csv")
+    c1 = [r for r in one.rows if r["controller"] == "c1"]
+    assert all(r["explicit_served"] is not None and r["explicit_served"] >= 0 for r in c1)
+    assert sum(r["explicit_served"] for r in c1) > 0
+    assert all(r["explicit_served"] is None for r in one.rows if r["controller"] == "c3")
+    from flexbeam.campaign import summarise
+
+    s = summarise(one.rows, ["c1", "c3"], cases_per_second=1.0, results=tmp_path / "a.csv")
+    assert s["controllers"]["c1"]["explicit_served"] == sum(r["explicit_served"] for r in c1)

@@ -113,14 +113,61 @@ def test_save_load_round_trip_and_version(setup, tmp_path):
         ExplicitLaw.load(bad)
 
 
-def test_replanner_with_explicit_law(setup, hiwin):
-    planner, law = setup
+@pytest.fixture(scope="module")
+def demo_law(hiwin):
+    """A law of the demo move alone (its grid states), built in seconds."""
+    planner, _ = planner_for(hiwin, sample_period=0.02)
+    law = build_explicit_law(planner, samples=0, trajectory_moves=0, moves_between=(0.0, 0.4),
+                             seed=1, progress=False)
+    return planner, law
+
+
+def test_replanner_with_explicit_law(demo_law):
+    """The law serves the periods of the move it was built for (a law that always answers
+    "outside" fails this), and its inputs are the online planner's. The sampled builder finds
+    no region at 4 of the move's grid states (their active sets are degenerate for it; issue
+    13's complete partition is to close this), where the online planner serves."""
+    planner, law = demo_law
     r = Replanner(planner, 0.02, law=law)
+    online = Replanner(planner, 0.02)
     r.start(planner.grid.rest_state(0.0), 0.4)
+    online.start(planner.grid.rest_state(0.0), 0.4)
+    moving = 0
     for _ in range(60):
         seg = r.advance(0.4)
+        ref = online.advance(0.4)
         assert np.all(np.isfinite(seg.u)) and np.max(np.abs(seg.u)) <= planner.grid.budget + 1e-9
+        np.testing.assert_allclose(seg.u, ref.u, atol=1e-9)
+        moving += bool(np.any(ref.u != 0))
     np.testing.assert_allclose(seg.x_start, planner.grid.rest_state(0.4), atol=1e-6)
+    s = r.explicit_summary
+    assert moving > 20 and s["served"] >= 0.9 * s["periods"] and s["fell_back"] <= 4, s
+    assert set(s["fallback_reasons"]) <= {"the point lies outside the explicit law's partition"}
+    empty = ExplicitLaw(regions=[], lower=law.lower, upper=law.upper,
+                        sample_period=law.sample_period, budget=law.budget,
+                        base_lower=law.base_lower, base_upper=law.base_upper, meta=law.meta)
+    r = Replanner(planner, 0.02, law=empty)
+    r.start(planner.grid.rest_state(0.0), 0.4)
+    for _ in range(60):
+        r.advance(0.4)
+    assert r.explicit_summary["served"] == 0 and r.explicit_summary["fell_back"] > 20
+
+
+def test_closed_loop_from_the_law_equals_the_online_planner(demo_law, hiwin):
+    """`simulate --law`: C1 from the law and from the online planner on the same grid give the
+    same u_r (the law is exact) and the same run; the result says the law served the move."""
+    from flexbeam.simulation.closed_loop import simulate_c1
+    from flexbeam.simulation.disturbance import Disturbance
+
+    planner, law = demo_law
+    kw = dict(duration=1.0, target=lambda t: 0.4, disturbance=Disturbance("constant", 1.0))
+    a = simulate_c1(hiwin, law=law, **kw)
+    b = simulate_c1(hiwin, planner=planner, **kw)
+    np.testing.assert_allclose(a.log["u_r"], b.log["u_r"], atol=1e-9)
+    np.testing.assert_allclose(a.log["u"], b.log["u"], atol=1e-6)
+    e = a.explicit
+    assert e["served"] + e["at_rest"] + e["fell_back"] == e["periods"] == 50
+    assert e["served"] >= 45 and e["fell_back"] <= 4 and b.explicit is None
 
 
 def test_loss_of_time_optimality_of_the_20ms_grid(hiwin):
@@ -146,3 +193,14 @@ def test_cli_explicit(tmp_path):
     r = subprocess.run(cli + ["explicit", "info", str(tmp_path / "none.npz")], capture_output=True,
                        text=True, timeout=60)
     assert r.returncode == 2 and "not an explicit-law file" in r.stderr
+    r = subprocess.run(cli + ["explicit", "check", str(out), "--samples", "20", "--seed", "2",
+                              "--json"], capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    d = json.loads(r.stdout)
+    assert {"samples", "feasible", "located", "outside", "max_deviation", "same_time"} <= set(d)
+    assert d["samples"] == 20 and d["located"] + d["outside"] == d["feasible"]
+    assert d["max_deviation"] <= 1e-6
+    r = subprocess.run(cli + ["simulate", str(CONFIGS / "hiwin.toml"), "--controller", "c1",
+                              "--duration", "1", "--target", "0.4", "--law", str(out)],
+                       capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0 and "explicit law: served" in r.stdout, r.stderr

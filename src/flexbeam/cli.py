@@ -289,13 +289,51 @@ def cmd_explicit_build(args) -> int:
     law = build_explicit_law(planner, samples=args.samples, trajectory_moves=args.moves,
                              moves_between=anchors, seed=args.seed,
                              progress=sys.stderr.isatty() or args.progress,
-                             meta={"config": str(args.config), "certified": design.certified})
+                             meta={"config": str(args.config), "certified": design.certified,
+                                   "config_text": Path(args.config).read_text()})
     law.save(args.out)
     m = law.meta
     print(f"flexbeam explicit build: {len(law.regions)} regions, {law.storage_bytes()} bytes, "
           f"built in {law.build_time_s:.1f} s from {m['samples']} samples "
           f"({m['infeasible']} infeasible, {m['covered']} already covered, "
           f"{m['degenerate']} degenerate) -> {args.out}")
+    return 0
+
+
+def cmd_explicit_check(args) -> int:
+    import tomllib
+
+    from .config import parse_config
+    from .outer.explicit import ExplicitLaw
+    from .outer.law_check import check_explicit_law
+    from .outer.setup import planner_for
+
+    if args.seed < 0:
+        raise UsageError(f"--seed = {args.seed}: must be >= 0")
+    try:
+        law = ExplicitLaw.load(args.law)
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
+    if args.config:
+        cfg = load_config(args.config)
+    else:
+        text = law.meta.get("config_text")
+        if not isinstance(text, str):
+            raise UsageError(f"{args.law}: the law stores no config; give --config")
+        cfg = parse_config(tomllib.loads(text), source=f"{args.law} (its config)")
+    planner, _ = planner_for(cfg, sample_period=cfg.outer.period)
+    try:
+        res = check_explicit_law(law, planner, samples=args.samples, seed=args.seed,
+                                 progress=sys.stderr.isatty() or args.progress)
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
+    if args.json:
+        _print_json(res.as_dict())
+        return 0
+    print(f"flexbeam explicit check: {args.law}, {res.samples} parameters (seed {res.seed})")
+    for k, v in res.as_dict().items():
+        if k not in ("samples", "seed"):
+            print(f"{k:>20}: {v:.6g}" if isinstance(v, float) else f"{k:>20}: {v}")
     return 0
 
 
@@ -378,6 +416,23 @@ def _summary(m: dict) -> dict:
     return {k: v for k, v in m.items() if k != "moves"}
 
 
+def _law(cfg, path):
+    """``--law``: the explicit law, checked completely and against this config's design
+    (a UsageError names what differs)."""
+    if path is None:
+        return None
+    from .outer.explicit import ExplicitLaw, check_law_matches
+    from .outer.setup import planner_for
+
+    try:
+        law = ExplicitLaw.load(path)
+        planner, _ = planner_for(cfg, sample_period=cfg.outer.period)
+        check_law_matches(law, planner, source=str(path))
+    except ValueError as exc:
+        raise UsageError(f"--law: {exc}") from None
+    return law
+
+
 def _controllers(text: str, option: str) -> list[str]:
     """Controller names from ``--controller``/``--controllers``; a UsageError names the bad one."""
     from .simulation.run import CONTROLLER_NAMES
@@ -407,6 +462,8 @@ def cmd_simulate(args) -> int:
             raise UsageError(str(exc)) from None
     if args.case_of:
         given = [f"--{k}" for k in RUN_DEFAULTS if getattr(args, k) is not None]
+        if args.law is not None:
+            given.append("--law (the campaign's law is used)")
         if given:
             raise UsageError(f"--case-of replays the case's own move, disturbance and seed: "
                              f"do not give {', '.join(given)}")
@@ -414,9 +471,10 @@ def cmd_simulate(args) -> int:
         args.duration, args.target, args.disturbance = r.t[-1] + r.t[1], what[0], what[1]
     else:
         target, dist = _specs(cfg, args)
+        law = _law(cfg, args.law)
         try:
             r = simulate(cfg, args.controller, duration=args.duration, target=target,
-                         disturbance=dist, seed=args.seed)
+                         disturbance=dist, seed=args.seed, law=law)
         except ValueError as exc:
             raise UsageError(str(exc)) from None
     m = run_metrics(r, cfg)
@@ -436,6 +494,11 @@ def cmd_simulate(args) -> int:
     print(table_text({args.controller: m}, {}))
     if "peak_V_over_c2" in m:
         print(f"peak V/c2 = {m['peak_V_over_c2']:.4g} (Omega: V <= c2)")
+    if "explicit_law" in m:
+        e = m["explicit_law"]
+        why = ", ".join(f"{v} {k}" for k, v in e["fallback_reasons"].items()) or "none"
+        print(f"explicit law: served {e['served']} of {e['periods']} periods, {e['at_rest']} at "
+              f"rest, {e['fell_back']} fell back to the online planner ({why})")
     return 0
 
 
@@ -462,7 +525,9 @@ def _replay(args):
         raise UsageError(f"CONFIG = {args.config!r}: differs from the configuration of the "
                          f"campaign in {folder} (its copy is campaign.json's config_text)")
     spec = spec_from_dict(meta["spec"])
-    ctl = Controllers.build(load_config(args.config))
+    cfg = load_config(args.config)
+    law_path = args.law or meta.get("law")
+    ctl = Controllers.build(cfg, _law(cfg, law_path))
     modes = max(spec.truth_modes or ctl.cfg.simulation.truth_modes, ctl.cfg.modes)
     case = sample_case(spec, meta["seed"], case_id, modes)
     r, _, shape = simulate_case(ctl, case, args.controller, spec.duration)
@@ -501,6 +566,10 @@ def cmd_campaign(args) -> int:
         check_campaign_size(args.cases, controllers)
     except ValueError as exc:
         raise UsageError(str(exc)) from None
+    law_bytes = None
+    if args.law is not None:
+        _law(cfg, args.law)
+        law_bytes = Path(args.law).read_bytes()
     try:
         out = prepare_out(args.out, force=args.force)
     except ValueError as exc:
@@ -509,7 +578,8 @@ def cmd_campaign(args) -> int:
         run = run_campaign(text, str(args.config), spec, cases=args.cases, seed=args.seed,
                            controllers=controllers, scheduler=args.scheduler,
                            workers=args.workers, batch_size=args.batch_size,
-                           progress=not args.json and sys.stderr.isatty() or args.progress)
+                           progress=not args.json and sys.stderr.isatty() or args.progress,
+                           law_bytes=law_bytes)
     except ConnectionError as exc:
         raise UsageError(str(exc)) from None
     if not run.rows:
@@ -518,7 +588,7 @@ def cmd_campaign(args) -> int:
         return 130 if run.partial == "interrupted" else 1
     manifest = {"cases": args.cases, "seed": args.seed, "controllers": controllers,
                 "spec": spec.as_dict(), "config": str(args.config), "config_text": text,
-                "partial": run.partial, "cases_done": run.cases_done}
+                "partial": run.partial, "cases_done": run.cases_done, "law": args.law}
     extra = {"seed": args.seed, "where": run.where, "workers": run.workers,
              "wall_time_s": run.wall_time_s, "batch_size": run.batch_size,
              "partial": run.partial, "cases_done": run.cases_done}
@@ -555,6 +625,10 @@ def cmd_campaign(args) -> int:
         print(f"{c:>10} {st['assumptions_held']:>6} {st['cases_with_violations_when_held']:>10} "
               f"{st['cases_with_violations_when_not_held']:>10} {p.get('p50', float('nan')):>11.3f} "
               f"{p.get('p99', float('nan')):>8.3f}")
+    st = summary["controllers"].get("c1", {})
+    if "explicit_served" in st:
+        print(f"explicit law (C1): served {st['explicit_served']} periods, "
+              f"{st['explicit_fell_back']} fell back to the online planner")
     print(f"table: {table}\nreport: {out / 'campaign.html'}")
     return 0
 
@@ -569,6 +643,7 @@ def cmd_compare(args) -> int:
 
     cfg = load_config(args.config)
     target, dist = _specs(cfg, args)
+    law = _law(cfg, args.law)
     design = design_inner(cfg)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -578,7 +653,7 @@ def cmd_compare(args) -> int:
     for name in tqdm(CONTROLLER_NAMES, desc="compare", disable=not sys.stderr.isatty(),
                      leave=False):
         r = simulate(cfg, name, duration=args.duration, target=target, disturbance=dist,
-                     design=design, seed=args.seed)
+                     design=design, seed=args.seed, law=law)
         results[name] = r
         metrics[name] = run_metrics(r, cfg)
     labels = {"c1": "C1 two-loop (this paper)"}
@@ -647,6 +722,16 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--seed", type=int, default=0)
     b.add_argument("--progress", action="store_true", help="progress bar even when piped")
     b.set_defaults(func=cmd_explicit_build)
+    ch = exs.add_parser("check", help="compare a law with the online planner on seeded "
+                        "parameters in its box")
+    ch.add_argument("law", help="file written by 'explicit build'")
+    ch.add_argument("--samples", type=_positive_int("--samples"), default=1000)
+    ch.add_argument("--seed", type=int, default=0)
+    ch.add_argument("--config", help="check against this config (default: the one the law "
+                                     "was built from, stored in the law)")
+    ch.add_argument("--progress", action="store_true", help="progress bar even when piped")
+    ch.add_argument("--json", action="store_true")
+    ch.set_defaults(func=cmd_explicit_check)
     i = exs.add_parser("info", help="size of a stored law")
     i.add_argument("law", help="file written by 'explicit build'")
     i.add_argument("--json", action="store_true")
@@ -673,6 +758,9 @@ def build_parser() -> argparse.ArgumentParser:
                         help="none | constant:A | step:A@T | sine:A@F | square:A@F | random:A | "
                              "adversarial[:A]")
         sp.add_argument("--seed", type=int, default=None)
+        sp.add_argument("--law", metavar="LAW.npz",
+                        help="run C1's outer loop from this explicit law (flexbeam explicit "
+                             "build), the online planner as its fallback")
         sp.add_argument("--json", action="store_true")
         sp.set_defaults(func=cmd_simulate if cmd == "simulate" else cmd_compare)
     c = sub.add_parser("campaign", help="robustness campaign: seeded Monte Carlo cases, "
@@ -688,6 +776,8 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--batch-size", type=_positive_int("--batch-size"),
                    help="cases per task (default: about 0.5 s of work)")
     c.add_argument("--out", default="results/campaign", help="folder (default results/campaign)")
+    c.add_argument("--law", metavar="LAW.npz",
+                   help="run C1's outer loop from this explicit law in every case")
     c.add_argument("--force", action="store_true",
                    help="replace a run already in --out (default: refuse)")
     c.add_argument("--progress", action="store_true", help="progress bar even when piped")

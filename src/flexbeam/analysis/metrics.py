@@ -99,4 +99,7 @@ def run_metrics(result, cfg: Config) -> dict:
     design = getattr(result, "design", None)
     if design is not None and "V" in log:
         summary["peak_V_over_c2"] = float(np.max(log["V"]) / design.c2)
+    explicit = getattr(result, "explicit", None)
+    if explicit is not None:
+        summary["explicit_law"] = explicit
     return summary

@@ -32,12 +32,20 @@ class Controllers:
     cfg: Config
     design: InnerDesign
     planner: object
+    law: object = None
 
     @classmethod
-    def build(cls, cfg: Config) -> Controllers:
+    def build(cls, cfg: Config, law=None) -> Controllers:
+        """With an explicit ``law``, C1's outer loop runs from it, its planner (the fallback)
+        on the law's grid :math:`T_s = T`."""
         design = design_inner(cfg)
-        planner, _ = planner_for(cfg, design=design)
-        return cls(cfg=cfg, design=design, planner=planner)
+        planner, _ = planner_for(cfg, design=design,
+                                 sample_period=cfg.outer.period if law is not None else None)
+        if law is not None:
+            from ..outer.explicit import check_law_matches
+
+            check_law_matches(law, planner)
+        return cls(cfg=cfg, design=design, planner=planner, law=law)
 
 
 def truth_config(cfg: Config, case: Case) -> Config:
@@ -124,7 +132,7 @@ def simulate_case(ctl: Controllers, case: Case, controller: str = "c1",
 
     r = simulate(tcfg, controller, duration=duration, target=target, disturbance=dist,
                  design=ctl.design, seed=case.seed, controller_cfg=ctl.cfg,
-                 planner=ctl.planner, x0=x0)
+                 planner=ctl.planner, x0=x0, law=ctl.law if controller == "c1" else None)
     return r, tcfg, shape_used
 
 
@@ -154,6 +162,10 @@ def case_rows(ctl: Controllers, case: Case, controllers, duration: float = 1.5,
         row["violations"] = sum(m["violations"][key] for key in CONSTRAINED_OUTPUTS)
         row["peak_V_ratio"] = (float(np.max(r.log["V"]) / ctl.design.c2)
                                if controller == "c1" else None)
+        if ctl.law is not None:
+            ex = r.explicit if controller == "c1" else None
+            row["explicit_served"] = None if ex is None else ex["served"]
+            row["explicit_fell_back"] = None if ex is None else ex["fell_back"]
         rows.append(row)
     return rows
 

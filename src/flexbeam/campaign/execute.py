@@ -24,7 +24,7 @@ BATCH_SECONDS = 0.5
 #: Cases per second of one C1 case of 1.5 s, for sizing batches before any was timed.
 _CASES_PER_SECOND_GUESS = 25.0
 
-_CACHE: dict[str, Controllers] = {}
+_CACHE: dict[tuple, Controllers] = {}
 
 #: Memory of one row of the table (a dict of about 35 entries), measured: about 3 kB.
 ROW_BYTES = 3000
@@ -47,16 +47,22 @@ def check_campaign_size(cases: int, controllers) -> None:
                          "GB a campaign keeps in memory; run it in parts (another --seed each)")
 
 
-def _controllers(config_text: str, source: str) -> Controllers:
-    """The nominal controller of a config, built once per process."""
-    if config_text not in _CACHE:
+def _controllers(config_text: str, source: str, law_bytes: bytes | None = None) -> Controllers:
+    """The nominal controller of a config (and explicit law), built once per process."""
+    key = (config_text, law_bytes)
+    if key not in _CACHE:
         _CACHE.clear()
-        _CACHE[config_text] = Controllers.build(parse_config(tomllib.loads(config_text), source))
-    return _CACHE[config_text]
+        law = None
+        if law_bytes is not None:
+            from ..outer.explicit import ExplicitLaw
+
+            law = ExplicitLaw.from_bytes(law_bytes, "--law")
+        _CACHE[key] = Controllers.build(parse_config(tomllib.loads(config_text), source), law)
+    return _CACHE[key]
 
 
 def run_batch(config_text: str, source: str, spec: dict, seed: int, case_ids: list[int],
-              controllers: list[str]) -> list[dict]:
+              controllers: list[str], law_bytes: bytes | None = None) -> list[dict]:
     """Run a batch of cases (a Dask task or a pool job): plain data in, plain rows out.
 
     The BLAS thread pool is held at one thread, as Dask does for its workers: the matrices
@@ -66,11 +72,11 @@ def run_batch(config_text: str, source: str, spec: dict, seed: int, case_ids: li
     from threadpoolctl import threadpool_limits
 
     with threadpool_limits(limits=1):
-        return _run_batch(config_text, source, spec, seed, case_ids, controllers)
+        return _run_batch(config_text, source, spec, seed, case_ids, controllers, law_bytes)
 
 
-def _run_batch(config_text, source, spec, seed, case_ids, controllers):
-    ctl = _controllers(config_text, source)
+def _run_batch(config_text, source, spec, seed, case_ids, controllers, law_bytes=None):
+    ctl = _controllers(config_text, source, law_bytes)
     sp = spec_from_dict(spec)
     modes = max(sp.truth_modes or ctl.cfg.simulation.truth_modes, ctl.cfg.modes)
     rows = []
@@ -129,9 +135,10 @@ def _stop_on_interrupt():
         signal.signal(signal.SIGINT, old)
 
 
-def _gather_pool(n_workers, parts, rows, advance, stop, args, controllers):
+def _gather_pool(n_workers, parts, rows, advance, stop, args, controllers, law_bytes):
     with ProcessPoolExecutor(max_workers=n_workers, initializer=_ignore_sigint) as pool:
-        futs = {pool.submit(run_batch, *args, ids, controllers): ids for ids in parts}
+        futs = {pool.submit(run_batch, *args, ids, controllers, law_bytes): ids
+                for ids in parts}
         pending = set(futs)
         while pending and not stop.is_set():
             done, pending = wait(pending, timeout=0.1, return_when=FIRST_COMPLETED)
@@ -188,7 +195,8 @@ def probe_scheduler(address: str, timeout: float = CONNECT_TIMEOUT_S) -> dict:
     return reply
 
 
-def _gather_dask(scheduler, parts, rows, advance, stop, args, controllers, silence):
+def _gather_dask(scheduler, parts, rows, advance, stop, args, controllers, silence,
+                 law_bytes=None):
     from distributed import Client
     from distributed import as_completed as dask_completed
 
@@ -204,9 +212,11 @@ def _gather_dask(scheduler, parts, rows, advance, stop, args, controllers, silen
         except (OSError, TimeoutError) as exc:
             raise ConnectionError(f"--scheduler = {scheduler!r}: no answer ({exc})") from None
         config_text, source, spec_d, seed = args
-        futs = [client.submit(run_batch, *args, ids, controllers,
+        law_future = client.scatter(law_bytes, broadcast=True) if law_bytes else None
+        futs = [client.submit(run_batch, *args, ids, controllers, law_future,
                               key=f"flexbeam-campaign-{seed}-{ids[0]}-{len(ids)}-"
-                              f"{'-'.join(controllers)}", retries=3) for ids in parts]
+                              f"{'-'.join(controllers)}-{'law' if law_bytes else 'online'}",
+                              retries=3) for ids in parts]
         ac = dask_completed(futs)
         last = time.monotonic()
         while not ac.is_empty() and not stop.is_set():
@@ -243,7 +253,8 @@ def run_campaign(config_text: str, source: str, spec: CampaignSpec, *, cases: in
                  controllers: list[str], scheduler: str | None = None,
                  workers: int | None = None, batch_size: int | None = None,
                  progress: bool = True, on_progress=None,
-                 silence: float = SCHEDULER_SILENCE_S) -> CampaignRun:
+                 silence: float = SCHEDULER_SILENCE_S, law_bytes: bytes | None = None
+                 ) -> CampaignRun:
     """Run ``cases`` cases with each of ``controllers``.
 
     Parameters
@@ -259,6 +270,9 @@ def run_campaign(config_text: str, source: str, spec: CampaignSpec, *, cases: in
     silence : float
         With a scheduler: seconds without a connection and without results before the run
         stops as ``partial = "scheduler lost: ..."``.
+    law_bytes : bytes, optional
+        The bytes of an explicit-law file: C1's outer loop runs from it in every case (the
+        rows then say how many periods it served and how many fell back).
 
     The table does not depend on ``workers``, ``batch_size`` or where it runs: each case draws
     from its own seed stream and each run starts from a fresh planner state. A task lost with
@@ -293,7 +307,7 @@ def run_campaign(config_text: str, source: str, spec: CampaignSpec, *, cases: in
     with _stop_on_interrupt() as stop:
         if scheduler:
             n_workers, partial = _gather_dask(scheduler, parts, rows, advance, stop, (
-                config_text, source, spec_d, seed), controllers, silence)
+                config_text, source, spec_d, seed), controllers, silence, law_bytes)
             where = scheduler
         else:
             n_workers = workers or os.cpu_count() or 1
@@ -302,11 +316,12 @@ def run_campaign(config_text: str, source: str, spec: CampaignSpec, *, cases: in
                 for ids in parts:
                     if stop.is_set():
                         break
-                    rows.extend(run_batch(config_text, source, spec_d, seed, ids, controllers))
+                    rows.extend(run_batch(config_text, source, spec_d, seed, ids, controllers,
+                                          law_bytes))
                     advance(len(ids))
             else:
                 _gather_pool(n_workers, parts, rows, advance, stop,
-                             (config_text, source, spec_d, seed), controllers)
+                             (config_text, source, spec_d, seed), controllers, law_bytes)
         if stop.is_set():
             partial = "interrupted"
     bar.close()

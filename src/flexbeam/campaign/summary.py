@@ -128,7 +128,18 @@ def _stats(rows: list[dict]) -> dict:
                          "peak_tip_deflection_rate": r["peak_tip_deflection_rate"],
                          "assumptions_held": r["assumptions_held"]} for r in worst],
         "degradation": degradation(rows) if rows else {},
+        **_explicit(rows),
     }
+
+
+def _explicit(rows: list[dict]) -> dict:
+    """With an explicit law: the periods it served and those that fell back, summed."""
+    served = [r.get("explicit_served") for r in rows if r.get("explicit_served") is not None]
+    if not served:
+        return {}
+    return {"explicit_served": int(sum(served)),
+            "explicit_fell_back": int(sum(r["explicit_fell_back"] for r in rows
+                                          if r.get("explicit_fell_back") is not None))}
 
 
 def summarise(rows: list[dict], controllers: list[str], *, cases_per_second: float,

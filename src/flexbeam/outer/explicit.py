@@ -252,7 +252,14 @@ class ExplicitLaw:
         return path
 
     @classmethod
-    def load(cls, path: str | Path) -> "ExplicitLaw":
+    def from_bytes(cls, data: bytes, source: str = "<law bytes>") -> "ExplicitLaw":
+        """:meth:`load` from the bytes of a law file (a campaign ships them to its workers)."""
+        import io
+
+        return cls.load(io.BytesIO(data), source=source)
+
+    @classmethod
+    def load(cls, path, source: str | None = None) -> "ExplicitLaw":
         """Read a law written by :meth:`save` and check it completely: the format version
         (an integer), the content digest (any corrupted byte is refused), every array's
         dtype, size and finiteness, the row offsets, the tree (children after their parent,
@@ -267,8 +274,10 @@ class ExplicitLaw:
         import zipfile
         import zlib
 
+        name = source or str(path)
+
         def bad(what):
-            raise LawFileError(f"{path}: {what}")
+            raise LawFileError(f"{name}: {what}")
 
         try:
             with np.load(path, allow_pickle=False) as d:
@@ -299,7 +308,7 @@ class ExplicitLaw:
             raise
         except (OSError, KeyError, ValueError, EOFError, zipfile.BadZipFile, zlib.error,
                 TypeError, RecursionError) as exc:
-            raise LawFileError(f"{path}: not an explicit-law file ({exc})") from None
+            raise LawFileError(f"{name}: not an explicit-law file ({exc})") from None
         if meta.get("content_sha256") != _digest(arrays):
             bad("content digest mismatch: the file is corrupt or was edited")
         law = cls._from_arrays(arrays, meta, bad)

@@ -89,6 +89,8 @@ class Replanner:
         self._G_T = np.column_stack([powers[m - 1 - j] @ g.Bd for j in range(m)])
         self.law = None
         self.explicit_hits = 0
+        #: Periods the law did not serve, by reason (``"outside the partition"``, ...).
+        self.explicit_misses: dict[str, int] = {}
         if law is not None:
             if abs(law.sample_period - period) > 1e-12 or abs(Ts - period) > 1e-12:
                 raise ValueError(f"the explicit law's grid {law.sample_period!r} and the "
@@ -99,9 +101,22 @@ class Replanner:
             check_law_matches(law, planner)
             self.law = PwaLaw(law.flat())
 
+    @property
+    def explicit_summary(self) -> dict | None:
+        """With a law: periods it served, periods at rest (no law needed), and the periods
+        that fell back to the online planner, by reason; None without a law."""
+        if self.law is None:
+            return None
+        missed = sum(self.explicit_misses.values())
+        return {"periods": self.k, "served": self.explicit_hits,
+                "at_rest": self.k - self.explicit_hits - missed, "fell_back": missed,
+                "fallback_reasons": dict(self.explicit_misses)}
+
     def start(self, x0, target: float) -> Segment:
         """Begin at :math:`x_r(0) = x_0` with :math:`u_r = 0` on the first period."""
         self.k = 0
+        self.explicit_hits = 0
+        self.explicit_misses = {}
         self.x_r = np.array(x0, dtype=float)
         self.plan = None
         self.latencies = []
@@ -130,8 +145,13 @@ class Replanner:
         reuse = (plan is not None and plan.target == target and self.law is None
                  and plan.status in (PlanStatus.OPTIMAL, PlanStatus.TAIL, PlanStatus.AT_TARGET))
         if self.law is not None:
-            u_e, region, _ = self.law.evaluate(x_next, target)
+            u_e, region, status = self.law.evaluate(x_next, target)
             at_rest = np.all(np.abs(x_next - self.planner.grid.rest_state(target)) <= 1e-12)
+            if region < 0 and not at_rest:
+                from ..runtime import status_message
+
+                why = status_message(status)
+                self.explicit_misses[why] = self.explicit_misses.get(why, 0) + 1
             if region >= 0 or at_rest:
                 self.explicit_hits += region >= 0
                 plan = Plan(u=np.array([u_e if region >= 0 else 0.0]),

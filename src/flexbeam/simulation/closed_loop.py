@@ -34,6 +34,9 @@ class SimulationResult:
         Reference state at each outer period start.
     replan_status : list of str
     wall_time_s : float
+    explicit : dict or None
+        C1 with an explicit law: the periods it served and those that fell back, by reason
+        (:attr:`~flexbeam.outer.replanner.Replanner.explicit_summary`).
     """
 
     t: np.ndarray
@@ -42,6 +45,7 @@ class SimulationResult:
     replan_status: list = field(default_factory=list)
     wall_time_s: float = 0.0
     design: InnerDesign | None = None
+    explicit: dict | None = None
 
 
 def _truth_and_loop(cfg: Config, design: InnerDesign, disturbance: Disturbance, x0,
@@ -69,7 +73,7 @@ def _truth_and_loop(cfg: Config, design: InnerDesign, disturbance: Disturbance, 
 def simulate_c1(cfg: Config, *, duration: float, target, disturbance: Disturbance,
                 x0=None, engine: str = "c", design: InnerDesign | None = None,
                 exact_velocity: bool = False, noise_seed: int = 0,
-                progress: bool = False, planner=None) -> SimulationResult:
+                progress: bool = False, planner=None, law=None) -> SimulationResult:
     r"""Simulate C1 (inner law + replanner) on the truth plant of ``cfg``.
 
     Every outer period :math:`T`: the replanner gives the segment of :math:`u_r`; the fast loop
@@ -91,6 +95,10 @@ def simulate_c1(cfg: Config, *, duration: float, target, disturbance: Disturbanc
         The controller built beforehand (:func:`~flexbeam.inner.design.design_inner`,
         :func:`~flexbeam.outer.setup.planner_for` with that design): campaigns and benchmarks
         build it once for many runs.
+    law : ExplicitLaw, optional
+        Run the outer loop from the explicit law (31) on the grid :math:`T_s = T`, with the
+        online planner on the same grid as its fallback; the result's ``explicit`` says how
+        many periods the law served. The law must have been built for this config.
     """
     if engine not in ("c", "python"):
         raise ValueError(f"engine = {engine!r}: must be 'c' or 'python'")
@@ -98,11 +106,12 @@ def simulate_c1(cfg: Config, *, duration: float, target, disturbance: Disturbanc
         raise ValueError(f"duration = {duration!r}: must be > 0")
     t0 = time.perf_counter()
     design = design or design_inner(cfg)
-    if planner is None:
-        planner, _ = planner_for(cfg, design=design)
-    planner.reset()
     T = cfg.outer.period
-    replanner = Replanner(planner, T)
+    if planner is None or (law is not None and abs(planner.grid.Ts - T) > 1e-12):
+        planner, _ = planner_for(cfg, design=design,
+                                 sample_period=T if law is not None else None)
+    planner.reset()
+    replanner = Replanner(planner, T, law=law)
     truth, kw = _truth_and_loop(cfg, design, disturbance, x0, exact_velocity)
     loop = runtime.FastLoop(**kw) if engine == "c" else python_fast_loop(cfg, **kw)
     dt = kw["dt"]
@@ -140,7 +149,7 @@ def simulate_c1(cfg: Config, *, duration: float, target, disturbance: Disturbanc
     n = int(round(duration / dt))
     return SimulationResult(t=t[:n], log={k: v[:n] for k, v in out.items()}, x_ref=np.array(xrefs),
                             replan_status=statuses, wall_time_s=time.perf_counter() - t0,
-                            design=design)
+                            design=design, explicit=replanner.explicit_summary)
 
 
 class python_fast_loop:  # noqa: N801 - mirrors runtime.FastLoop
