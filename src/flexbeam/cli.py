@@ -645,8 +645,12 @@ def cmd_compare(args) -> int:
     target, dist = _specs(cfg, args)
     law = _law(cfg, args.law)
     design = design_inner(cfg)
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
+    from .files import atomic_write, check_writable_folder
+
+    try:
+        out = check_writable_folder(args.out, "--out")
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
     results, metrics = {}, {}
     from tqdm import tqdm
 
@@ -659,7 +663,8 @@ def cmd_compare(args) -> int:
     labels = {"c1": "C1 two-loop (this paper)"}
     labels.update({k: v.label for k, v in BASELINES.items()})
     summary = {k: _summary(v) for k, v in metrics.items()}
-    (out / "metrics.json").write_text(json.dumps(metrics, indent=1))
+    with atomic_write(out / "metrics.json") as fh:
+        fh.write(json.dumps(metrics, indent=1))
     write_csv(summary, out / "metrics.csv")
     figs = comparison_figures(results, cfg, out)
     notes = [f"configuration {args.config}; target {args.target}; disturbance {args.disturbance}; "

@@ -11,6 +11,16 @@ from ..model.beam import BeamModes
 __all__ = ["plot_mode_shapes", "plot_plan", "comparison_figures"]
 
 
+def _write_figure(fig, path, dpi: int) -> None:
+    """Write a figure atomically (a temporary file renamed), in the format of its suffix."""
+    from ..files import atomic_write
+
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with atomic_write(path, "wb") as fh:
+        fig.savefig(fh, format=path.suffix.lstrip(".").lower() or "png", dpi=dpi)
+
+
 def _pyplot():
     import matplotlib
 
@@ -40,7 +50,7 @@ def plot_mode_shapes(modes: BeamModes, path: str | Path, count: int | None = Non
     ax.set_title("Normalised mode shapes of the clamped beam with tip mass")
     ax.legend(fontsize=8)
     ax.grid(alpha=0.3)
-    fig.savefig(path, dpi=120)
+    _write_figure(fig, path, dpi=120)
     plt.close(fig)
     return path
 
@@ -68,7 +78,7 @@ def plot_plan(plan, grid, path: str | Path) -> Path:
         ax.set_ylabel(f"{name.replace('_', ' ')}\n({units[i]})", fontsize=8)
     axes[-1].set_xlabel("time (s)")
     axes[0].set_title(f"time-optimal reference: t_f = {plan.t_f:.3f} s, status {plan.status}")
-    fig.savefig(path, dpi=110)
+    _write_figure(fig, path, dpi=110)
     plt.close(fig)
     return path
 
@@ -80,7 +90,7 @@ def _save(fig, out: Path, stem: str) -> list[Path]:
     paths = []
     for ext in ("png", "svg"):
         p = out / f"{stem}.{ext}"
-        fig.savefig(p, dpi=110)
+        _write_figure(fig, p, dpi=110)
         paths.append(p)
     return paths
 

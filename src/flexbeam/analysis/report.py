@@ -36,7 +36,9 @@ def table_text(metrics: dict, labels: dict) -> str:
 
 
 def write_csv(metrics: dict, path: Path) -> Path:
-    with open(path, "w", newline="") as f:
+    from ..files import atomic_write
+
+    with atomic_write(path, "w", newline="") as f:
         wr = csv.writer(f)
         wr.writerow(["controller", *SUMMARY_KEYS[:4], "violations_total",
                      *[f"violations_{k}" for k in next(iter(metrics.values()))["violations"]],
@@ -61,7 +63,10 @@ def write_html(metrics: dict, labels: dict, figures: list[Path], path: Path, tit
     body = (f"<ul>{note_html}</ul><table><tr><th>controller</th>{head}</tr>{''.join(rows)}"
             f"</table>{''.join(imgs)}<details><summary>metrics (JSON)</summary><pre>"
             f"{html.escape(json.dumps(metrics, indent=1))}</pre></details>")
-    path.write_text(html_page(title, body), encoding="utf-8")
+    from ..files import atomic_write
+
+    with atomic_write(path) as fh:
+        fh.write(html_page(title, body))
     return path
 
 
