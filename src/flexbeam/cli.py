@@ -316,15 +316,19 @@ def cmd_explicit_check(args) -> int:
         raise UsageError(str(exc)) from None
     if args.config:
         cfg = load_config(args.config)
+        text = Path(args.config).read_text()
     else:
         text = law.meta.get("config_text")
         if not isinstance(text, str):
             raise UsageError(f"{args.law}: the law stores no config; give --config")
         cfg = parse_config(tomllib.loads(text), source=f"{args.law} (its config)")
     planner, _ = planner_for(cfg, sample_period=cfg.outer.period)
+    workers = args.workers or 1
     try:
         res = check_explicit_law(law, planner, samples=args.samples, seed=args.seed,
-                                 progress=sys.stderr.isatty() or args.progress)
+                                 progress=sys.stderr.isatty() or args.progress,
+                                 workers=workers, config_text=text,
+                                 law_bytes=Path(args.law).read_bytes())
     except ValueError as exc:
         raise UsageError(str(exc)) from None
     if args.json:
@@ -734,6 +738,8 @@ def build_parser() -> argparse.ArgumentParser:
     ch.add_argument("--seed", type=int, default=0)
     ch.add_argument("--config", help="check against this config (default: the one the law "
                                      "was built from, stored in the law)")
+    ch.add_argument("--workers", type=_positive_int("--workers"),
+                    help="local processes (default 1)")
     ch.add_argument("--progress", action="store_true", help="progress bar even when piped")
     ch.add_argument("--json", action="store_true")
     ch.set_defaults(func=cmd_explicit_check)

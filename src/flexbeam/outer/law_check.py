@@ -7,7 +7,7 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 from .explicit import BASE_INDEX, ExplicitLaw
-from .timeoptimal import PlanStatus, TimeOptimalPlanner
+from .timeoptimal import TimeOptimalPlanner
 
 __all__ = ["LawCheck", "check_explicit_law"]
 
@@ -52,43 +52,24 @@ class LawCheck:
         return asdict(self)
 
 
-def check_explicit_law(law: ExplicitLaw, planner: TimeOptimalPlanner, *, samples: int,
-                       seed: int = 0, progress: bool = False) -> LawCheck:
-    """Draw ``samples`` seeded parameters in the law's box and compare the law's answer (the
-    C point location) with the online planner's at each (see :class:`LawCheck`).
-
-    Raises
-    ------
-    ValueError
-        For ``samples < 1``, a negative seed, or a law built for another design.
-    """
+def _compare(law: ExplicitLaw, planner: TimeOptimalPlanner, thetas, targets, progress=False):
+    """Counts and the largest deviation over the given parameters (one process)."""
     from tqdm import tqdm
 
     from ..runtime import PwaLaw
-    from .explicit import check_law_matches
 
-    if isinstance(samples, bool) or not isinstance(samples, (int, np.integer)) or samples < 1:
-        raise ValueError(f"samples = {samples!r}: must be an integer >= 1")
-    if seed < 0:
-        raise ValueError(f"seed = {seed!r}: must be >= 0")
-    check_law_matches(law, planner)
     c = PwaLaw(law.flat())
-    g = planner.grid
-    rng = np.random.default_rng(seed)
-    thetas = rng.uniform(law.lower, law.upper, (samples, law.parameters))
-    targets = rng.uniform(g.lower[BASE_INDEX], g.upper[BASE_INDEX], samples)
     horizon = np.array([r.horizon for r in law.regions])
     feasible = located = outside = located_inf = same = 0
     dev = 0.0
-    for theta, p in tqdm(zip(thetas, targets), total=samples, disable=not progress,
+    for theta, p in tqdm(zip(thetas, targets), total=len(targets), disable=not progress,
                          desc="explicit check", unit="sample", leave=False):
-        x = theta.copy()
+        x = np.array(theta, dtype=float)
         x[BASE_INDEX] += p
         u, region, _ = c.evaluate(x, p)
         planner.reset()
-        plan = planner.solve(x, p)
-        ok = plan.status in (PlanStatus.OPTIMAL, PlanStatus.AT_TARGET)
-        if not ok:
+        plan_u = planner.minimum_time(x, p)
+        if plan_u is None:
             located_inf += region >= 0
             continue
         feasible += 1
@@ -96,9 +77,78 @@ def check_explicit_law(law: ExplicitLaw, planner: TimeOptimalPlanner, *, samples
             outside += 1
             continue
         located += 1
-        u_online = float(plan.u[0]) if plan.steps > 0 else 0.0
+        u_online = float(plan_u[0]) if len(plan_u) else 0.0
         dev = max(dev, abs(u - u_online))
-        same += int(horizon[region] == plan.steps)
+        same += int(horizon[region] == len(plan_u))
+    return np.array([feasible, located, outside, located_inf, same]), dev
+
+
+def _compare_job(law_bytes, config_text, source, thetas, targets):
+    import tomllib
+
+    from threadpoolctl import threadpool_limits
+
+    from ..config import parse_config
+    from .setup import planner_for
+
+    law = ExplicitLaw.from_bytes(law_bytes)
+    cfg = parse_config(tomllib.loads(config_text), source)
+    planner, _ = planner_for(cfg, sample_period=cfg.outer.period)
+    with threadpool_limits(limits=1):
+        return _compare(law, planner, thetas, targets)
+
+
+def check_explicit_law(law: ExplicitLaw, planner: TimeOptimalPlanner, *, samples: int,
+                       seed: int = 0, progress: bool = False, workers: int = 1,
+                       config_text: str | None = None, law_bytes: bytes | None = None
+                       ) -> LawCheck:
+    """Draw ``samples`` seeded parameters in the law's box and compare the law's answer (the
+    C point location) with the online planner's minimum-time plan at each
+    (:meth:`~flexbeam.outer.timeoptimal.TimeOptimalPlanner.minimum_time`; see
+    :class:`LawCheck`).
+
+    With ``workers > 1`` the samples are split over local processes, each of which rebuilds
+    the planner from ``config_text`` and the law from ``law_bytes`` (both required then); the
+    figures do not depend on ``workers``.
+
+    Raises
+    ------
+    ValueError
+        For ``samples < 1``, a negative seed, or a law built for another design.
+    """
+    from .explicit import check_law_matches
+
+    if isinstance(samples, bool) or not isinstance(samples, (int, np.integer)) or samples < 1:
+        raise ValueError(f"samples = {samples!r}: must be an integer >= 1")
+    if seed < 0:
+        raise ValueError(f"seed = {seed!r}: must be >= 0")
+    if workers < 1:
+        raise ValueError(f"workers = {workers!r}: must be >= 1")
+    check_law_matches(law, planner)
+    g = planner.grid
+    rng = np.random.default_rng(seed)
+    thetas = rng.uniform(law.lower, law.upper, (samples, law.parameters))
+    targets = rng.uniform(g.lower[BASE_INDEX], g.upper[BASE_INDEX], samples)
+    if workers == 1:
+        counts, dev = _compare(law, planner, thetas, targets, progress)
+    else:
+        if config_text is None or law_bytes is None:
+            raise ValueError("workers > 1 needs config_text and law_bytes")
+        from concurrent.futures import ProcessPoolExecutor
+
+        from tqdm import tqdm
+
+        parts = np.array_split(np.arange(samples), 8 * workers)
+        counts, dev = np.zeros(5, dtype=int), 0.0
+        with ProcessPoolExecutor(max_workers=workers) as pool:
+            futs = [pool.submit(_compare_job, law_bytes, config_text, "config", thetas[ix],
+                                targets[ix]) for ix in parts if len(ix)]
+            for f in tqdm(futs, disable=not progress, desc="explicit check", unit="part",
+                          leave=False):
+                c, d = f.result()
+                counts += c
+                dev = max(dev, d)
+    feasible, located, outside, located_inf, same = (int(v) for v in counts)
     return LawCheck(samples=samples, feasible=feasible, located=located, outside=outside,
                     located_infeasible=located_inf, max_deviation=float(dev),
                     same_time=same / located if located else 0.0,

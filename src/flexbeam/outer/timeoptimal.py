@@ -302,12 +302,40 @@ class TimeOptimalPlanner:
         if np.all(np.abs(x0 - xd) <= 1e-12 * (1 + np.abs(xd))):
             return self._timed(Plan(u=np.zeros(0), x=xd[None, :], sample_period=g.Ts,
                                     target=target, status=PlanStatus.AT_TARGET), t0, s0)
+        best, why = self._search(x0, xd, guess)
+        if best is None:
+            if why.startswith("failed"):
+                return self._timed(self.hold(x0, target, why), t0, s0)
+            return self._timed(self.brake(x0, f"target {target!r} not reachable within "
+                                              f"{self.max_horizon} steps"), t0, s0)
+        plan = Plan(u=best, x=self.states(x0, best), sample_period=g.Ts, target=target,
+                    status=PlanStatus.OPTIMAL)
+        return self._timed(plan, t0, s0)
+
+    def minimum_time(self, x0, target: float) -> np.ndarray | None:
+        """The least-effort minimum-time input sequence from ``x0`` to rest at ``target``
+        (empty if already there), or None when none exists within ``max_horizon`` steps or
+        the solver fails: :meth:`solve` without its fallbacks (for checks, which need only
+        whether a plan exists and what it is)."""
+        g = self.grid
+        x0 = np.asarray(x0, dtype=float)
+        if not (np.all(np.isfinite(x0)) and np.isfinite(target)) \
+                or not g.lower[2] <= target <= g.upper[2]:
+            return None
+        xd = g.rest_state(target)
+        if np.all(np.abs(x0 - xd) <= 1e-12 * (1 + np.abs(xd))):
+            return np.zeros(0)
+        best, _ = self._search(x0, xd, None)
+        return best
+
+    def _search(self, x0, xd, guess):
+        """Horizon search: ``(u, "")`` for the minimum horizon, or ``(None, why)``."""
         lo = self.lower_bound_steps(x0, xd)
         guess = int(min(max(guess or self._last_steps or lo + 1, lo + 1), self.max_horizon))
         hi, best = None, None
         status, u = self.solve_horizon(x0, xd, guess)
         if status.startswith("failed"):
-            return self._timed(self.hold(x0, target, status), t0, s0)
+            return None, status
         if status == "feasible":
             hi, best = guess, u
             if guess - 1 > lo:
@@ -324,10 +352,9 @@ class TimeOptimalPlanner:
                 if s == "feasible":
                     hi, best = N, u
                 elif s.startswith("failed"):
-                    return self._timed(self.hold(x0, target, s), t0, s0)
+                    return None, s
                 elif N >= self.max_horizon:
-                    return self._timed(self.brake(x0, f"target {target!r} not reachable within "
-                                                      f"{self.max_horizon} steps"), t0, s0)
+                    return None, "infeasible"
                 else:
                     lo, step = N, 2 * step
         while hi - lo > 1:
@@ -340,9 +367,7 @@ class TimeOptimalPlanner:
             else:
                 break                      # keep the feasible plan found so far
         self._last_steps = hi
-        plan = Plan(u=best, x=self.states(x0, best), sample_period=g.Ts, target=target,
-                    status=PlanStatus.OPTIMAL)
-        return self._timed(plan, t0, s0)
+        return best, ""
 
     def states(self, x0, u) -> np.ndarray:
         """Grid states :math:`x_k = \Phi_k x_0 + \Gamma_k u` for ``k = 0..N``."""
