@@ -80,6 +80,7 @@ def test_pwa_vectors_match_python_locator():
                       horizon=int(arrays["horizon"][i]), active=()) for i in range(len(rs) - 1)]
     tree = {k: arrays[k].astype(int) for k in ("node_dim", "node_left", "node_right", "leaf_items")}
     tree["node_split"] = arrays["node_split"]
+    tree["node_normal"] = arrays["node_normal"].reshape(-1, p)
     regions = [Region(A=r.A, b=r.b, f=r.f, g=r.g, horizon=r.horizon, active=(),
                       base_lo=float(arrays["base_lo"][i]), base_hi=float(arrays["base_hi"][i]),
                       travel_lo=float(arrays["travel_lo"][i]), travel_hi=float(arrays["travel_hi"][i]))

@@ -20,7 +20,7 @@ extern "C" {
 /** Largest state dimension 2l+2 handled by the runtime (l <= 20 modes). */
 #define FLEXBEAM_MAX_STATES 42
 /** Version of the shared data layouts; Python refuses a library with another value. */
-#define FLEXBEAM_LAYOUT_VERSION 4
+#define FLEXBEAM_LAYOUT_VERSION 5
 /**@}*/
 
 /** Status codes returned by runtime functions (bit flags may be combined). */
@@ -190,13 +190,16 @@ int flexbeam_estimated_inner_step(const flexbeam_inner_params *ip,
  *
  * All arrays are caller-owned and read-only; their lengths are n_regions + 1 (row_start),
  * n_rows * n_params (A_rows), n_rows (b), n_regions * n_params (gain), n_regions (offset,
- * horizon, base_lo, base_hi, travel_lo, travel_hi), n_params (lower, upper), n_nodes (node_*)
- * and n_leaf_items (leaf_items). ::flexbeam_pwa_check verifies a law once; the evaluation
- * checks every index it follows as well, so no data make it loop or read out of bounds. Region i owns the rows row_start[i] to
- * row_start[i+1]-1 of A_rows (n_params doubles each) and b. The kd-tree: node k is a leaf when
- * node_dim[k] < 0, and then leaf_items[node_left[k] .. node_right[k]-1] are its candidate
- * regions, sorted by horizon; otherwise theta[node_dim[k]] <= node_split[k] goes to node_left[k],
- * else to node_right[k]. Node 0 is the root.
+ * horizon, base_lo, base_hi, travel_lo, travel_hi), n_params (lower, upper), n_nodes (node_dim,
+ * node_split, node_left, node_right), n_nodes * n_params (node_normal) and n_leaf_items
+ * (leaf_items). ::flexbeam_pwa_check verifies a law once; the evaluation checks every index it
+ * follows as well, so no data make it loop or read out of bounds.
+ *
+ * Region i owns the rows row_start[i] to row_start[i+1]-1 of A_rows (n_params doubles each) and
+ * b. The search tree: node k is a leaf when node_dim[k] < 0, and then
+ * leaf_items[node_left[k] .. node_right[k]-1] are the regions that meet its cell, sorted by
+ * horizon; otherwise a point with node_normal_k' theta <= node_split[k] goes to node_left[k],
+ * else to node_right[k]. Node 0 is the root; children come after their parent.
  */
 typedef struct {
     int n_params;              /**< Parameter dimension p. */
@@ -209,8 +212,8 @@ typedef struct {
     const int *horizon;        /**< Plan length N of each region (informational). */
     const double *lower;       /**< Parameter box, p values. */
     const double *upper;       /**< Parameter box, p values. */
-    const int *node_dim;       /**< Split dimension, or -1 for a leaf. */
-    const double *node_split;  /**< Split value. */
+    const int *node_dim;       /**< -1 for a leaf, 0 for a node with a hyperplane. */
+    const double *node_split;  /**< Offset of the node's hyperplane. */
     const int *node_left;      /**< Left child, or first leaf item. */
     const int *node_right;     /**< Right child, or end of leaf items. */
     const int *leaf_items;     /**< Region indices of the leaves. */
@@ -227,12 +230,13 @@ typedef struct {
     int n_leaf_items;          /**< Entries of leaf_items. */
     double input_bound;        /**< The |u_r| budget the law was built with; a larger value is
                                     refused (::FLEXBEAM_BAD_LAW). */
+    const double *node_normal; /**< Normal of each node's hyperplane, n_params per node. */
 } flexbeam_pwa;
 
 /**
  * @brief Check an explicit law once, before it is used: sizes, finite values, row offsets,
  *        the tree (every child index larger than its parent's, so the walk ends within
- *        n_nodes steps; split dimensions below n_params), the leaf ranges and region indices.
+ *        n_nodes steps; finite hyperplanes), the leaf ranges and region indices.
  * @return ::FLEXBEAM_OK, or ::FLEXBEAM_BAD_LAW (::FLEXBEAM_BAD_SIZE for sizes out of range).
  */
 int flexbeam_pwa_check(const flexbeam_pwa *law);
@@ -378,7 +382,8 @@ typedef enum {
     FLEXBEAM_LAYOUT_ESTIMATOR_PARAMS_SIZE = 11,
     FLEXBEAM_LAYOUT_ESTIMATOR_PARAMS_LIMIT = 12, /**< offsetof(flexbeam_estimator_params, input_limit) */
     FLEXBEAM_LAYOUT_ESTIMATOR_STATE_SIZE = 13,
-    FLEXBEAM_LAYOUT_PWA_INPUT_BOUND = 14   /**< offsetof(flexbeam_pwa, input_bound) */
+    FLEXBEAM_LAYOUT_PWA_INPUT_BOUND = 14,  /**< offsetof(flexbeam_pwa, input_bound) */
+    FLEXBEAM_LAYOUT_PWA_NODE_NORMAL = 15   /**< offsetof(flexbeam_pwa, node_normal) */
 } flexbeam_layout_item;
 
 /**

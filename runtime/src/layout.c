@@ -36,6 +36,8 @@ long flexbeam_layout_info(int which)
         return (long)sizeof(flexbeam_estimator_state);
     case FLEXBEAM_LAYOUT_PWA_INPUT_BOUND:
         return (long)offsetof(flexbeam_pwa, input_bound);
+    case FLEXBEAM_LAYOUT_PWA_NODE_NORMAL:
+        return (long)offsetof(flexbeam_pwa, node_normal);
     default:
         return -1;
     }

@@ -1,4 +1,5 @@
-/* locate.c - point location in the explicit piecewise-affine law (29): kd-tree, then half-spaces.
+/* locate.c - point location in the explicit piecewise-affine law (29): a search tree over the
+ * regions' hyperplanes, then the half-spaces of the leaf's regions.
  * Every index is checked where it is followed, so no data make the walk loop or leave its arrays. */
 #include <math.h>
 
@@ -61,7 +62,7 @@ int flexbeam_pwa_check(const flexbeam_pwa *law)
     nr = law->n_regions;
     np = (long)law->n_rows * p;
     if (!law->row_start || !law->lower || !law->upper || !law->node_dim || !law->node_split
-        || !law->node_left || !law->node_right
+        || !law->node_left || !law->node_right || !law->node_normal
         || (nr > 0 && (!law->gain || !law->offset || !law->horizon || !law->base_lo
                        || !law->base_hi || !law->travel_lo || !law->travel_hi))
         || (law->n_rows > 0 && (!law->A_rows || !law->b))
@@ -98,7 +99,8 @@ int flexbeam_pwa_check(const flexbeam_pwa *law)
             if (d != -1 || l < 0 || l > r || r > law->n_leaf_items) {
                 return FLEXBEAM_BAD_LAW;
             }
-        } else if (d >= p || !isfinite(law->node_split[k]) || l <= k || r <= k
+        } else if (d != 0 || !isfinite(law->node_split[k])
+                   || !all_finite(law->node_normal + (long)k * p, p) || l <= k || r <= k
                    || l >= law->n_nodes || r >= law->n_nodes) {
             return FLEXBEAM_BAD_LAW;
         }
@@ -134,10 +136,14 @@ int flexbeam_pwa_evaluate(const flexbeam_pwa *law, const double *theta, double *
     }
     /* the walk: children have larger indices than their parent, so n_nodes steps suffice */
     for (steps = 0; law->node_dim[k] >= 0; ++steps) {
-        int d = law->node_dim[k];
-        int next = theta[d < p ? d : 0] <= law->node_split[k] ? law->node_left[k]
-                                                               : law->node_right[k];
-        if (d >= p || next <= k || next >= law->n_nodes || steps >= law->n_nodes) {
+        const double *a = law->node_normal + (long)k * p;
+        double s = 0.0;
+        int next;
+        for (j = 0; j < p; ++j) {
+            s += a[j] * theta[j];
+        }
+        next = s <= law->node_split[k] ? law->node_left[k] : law->node_right[k];
+        if (next <= k || next >= law->n_nodes || steps >= law->n_nodes) {
             return FLEXBEAM_BAD_LAW;
         }
         k = next;

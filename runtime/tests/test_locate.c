@@ -63,10 +63,20 @@ static int corrupt_tables(const flexbeam_pwa *good, const double *queries, int *
         ints[4][inner] = saved;
     }
     saved = ints[2][inner];
-    ints[2][inner] = p + 5;                         /* split dimension out of range */
-    CHECK(flexbeam_pwa_check(&law) == FLEXBEAM_BAD_LAW, "split dimension accepted");
-    failures += probe(&law, queries, p, "split dimension");
+    ints[2][inner] = p + 5;                         /* a node kind that is neither -1 nor 0 */
+    CHECK(flexbeam_pwa_check(&law) == FLEXBEAM_BAD_LAW, "node kind accepted");
+    failures += probe(&law, queries, p, "node kind");
     ints[2][inner] = saved;
+    {
+        double *normal = (double *)malloc((size_t)good->n_nodes * (size_t)p * sizeof(double));
+        for (k = 0; k < good->n_nodes * p; ++k) normal[k] = good->node_normal[k];
+        normal[(long)inner * p] = NAN;              /* a NaN hyperplane */
+        law.node_normal = normal;
+        CHECK(flexbeam_pwa_check(&law) == FLEXBEAM_BAD_LAW, "NaN hyperplane accepted");
+        failures += probe(&law, queries, p, "NaN hyperplane");
+        law.node_normal = good->node_normal;
+        free(normal);
+    }
     saved = ints[0][1];
     ints[0][1] = good->n_rows + 50000;              /* row_start past the arrays */
     CHECK(flexbeam_pwa_check(&law) == FLEXBEAM_BAD_LAW, "row_start past the arrays accepted");

@@ -81,8 +81,8 @@ static long load_inner_params(const double *v, flexbeam_inner_params *p)
  * which the caller frees); returns the index of the first query. */
 static long load_pwa(const double *v, flexbeam_pwa *law, int *ints[6])
 {
-    const double *dbls[13];
-    long lens[13];
+    const double *dbls[14];
+    long lens[14];
     long pos = 3, len, i;
     int k;
     law->n_params = (int)v[0];
@@ -95,7 +95,7 @@ static long load_pwa(const double *v, flexbeam_pwa *law, int *ints[6])
         if (k == 0) law->n_regions = (int)len - 1;
         if (k == 5) law->n_leaf_items = (int)len;
     }
-    for (k = 0; k < 13; ++k) {
+    for (k = 0; k < 14; ++k) {
         len = (long)v[pos++];
         lens[k] = len;
         dbls[k] = v + pos;
@@ -124,6 +124,7 @@ static long load_pwa(const double *v, flexbeam_pwa *law, int *ints[6])
     law->n_rows = (int)lens[1];
     law->n_nodes = (int)lens[6];
     law->input_bound = dbls[12][0];
+    law->node_normal = dbls[13];
     return pos;
 }
 

@@ -18,7 +18,7 @@ __all__ = ["RuntimeError_", "load_library", "LAYOUT_VERSION", "MAX_STATES", "sat
            "check_pwa"]
 
 #: Must equal ``FLEXBEAM_LAYOUT_VERSION`` in ``runtime/include/flexbeam.h``.
-LAYOUT_VERSION = 4
+LAYOUT_VERSION = 5
 #: Must equal ``FLEXBEAM_MAX_STATES``.
 MAX_STATES = 42
 
@@ -150,7 +150,8 @@ class PwaStruct(ctypes.Structure):
                 ("base_index", ctypes.c_int),
                 ("tolerance", ctypes.c_double),
                 ("n_rows", ctypes.c_int), ("n_nodes", ctypes.c_int),
-                ("n_leaf_items", ctypes.c_int), ("input_bound", ctypes.c_double)]
+                ("n_leaf_items", ctypes.c_int), ("input_bound", ctypes.c_double),
+                ("node_normal", ctypes.POINTER(ctypes.c_double))]
 
 
 def _library_name() -> str:
@@ -260,6 +261,7 @@ def _check_structs(lib: ctypes.CDLL) -> None:
         12: EstimatorParams.input_limit.offset,
         13: ctypes.sizeof(EstimatorState),
         14: PwaStruct.input_bound.offset,
+        15: PwaStruct.node_normal.offset,
     }
     for item, value in expected.items():
         got = lib.flexbeam_layout_info(item)
@@ -497,7 +499,7 @@ class PwaLaw:
 
     _INT = ("row_start", "horizon", "node_dim", "node_left", "node_right", "leaf_items")
     _DBL = ("A_rows", "b", "gain", "offset", "lower", "upper", "node_split", "base_lo",
-            "base_hi", "travel_lo", "travel_hi")
+            "base_hi", "travel_lo", "travel_hi", "node_normal")
 
     def __init__(self, flat: dict, tolerance: float = 1e-9):
         self._lib = load_library()
@@ -515,7 +517,7 @@ class PwaLaw:
                   "A_rows": (b.size, p), "b": (b.size,), "gain": (regions, p),
                   "offset": (regions,), "lower": (p,), "upper": (p,), "node_split": (-1,),
                   "base_lo": (regions,), "base_hi": (regions,), "travel_lo": (regions,),
-                  "travel_hi": (regions,)}
+                  "travel_hi": (regions,), "node_normal": (-1, p)}
         for k in self._INT + self._DBL:
             if k not in flat:
                 raise ValueError(f"explicit law: array {k!r} is missing")
@@ -523,9 +525,9 @@ class PwaLaw:
             self._arrays[k] = a
             setattr(c, k, a.ctypes.data_as(_ip if k in self._INT else _dp))
         nodes = self._arrays["node_dim"].size
-        for k in ("node_split", "node_left", "node_right"):
-            if self._arrays[k].size != nodes:
-                raise ValueError(f"{k}: {self._arrays[k].size} entries, node_dim has {nodes}")
+        for k in ("node_split", "node_left", "node_right", "node_normal"):
+            if len(self._arrays[k]) != nodes:
+                raise ValueError(f"{k}: {len(self._arrays[k])} rows, node_dim has {nodes}")
         c.n_params, c.n_regions = p, regions
         c.n_rows, c.n_nodes = b.size, nodes
         c.n_leaf_items = self._arrays["leaf_items"].size

@@ -137,7 +137,7 @@ def write_all(folder: str | Path) -> list[Path]:
 
 PWA_INT_KEYS = ("row_start", "horizon", "node_dim", "node_left", "node_right", "leaf_items")
 PWA_DBL_KEYS = ("A_rows", "b", "gain", "offset", "lower", "upper", "node_split", "base_lo",
-                "base_hi", "travel_lo", "travel_hi", "base_limits", "budget")
+                "base_hi", "travel_lo", "travel_hi", "base_limits", "budget", "node_normal")
 
 
 def pwa_vectors(seed: int = 4) -> np.ndarray:

@@ -16,14 +16,14 @@ __all__ = ["Region", "ExplicitLaw", "build_explicit_law", "FORMAT_VERSION", "loc
            "LawFileError", "law_dependencies", "check_law_matches"]
 
 #: Version of the stored law file; :meth:`ExplicitLaw.load` refuses other versions.
-FORMAT_VERSION = 2
+FORMAT_VERSION = 3
 
 #: Arrays of a law file, with their dtype kind ("i" integer, "f" float).
 _FILE_ARRAYS = {"row_start": "i", "horizon": "i", "node_dim": "i", "node_left": "i",
                 "node_right": "i", "leaf_items": "i", "A_rows": "f", "b": "f", "gain": "f",
                 "offset": "f", "lower": "f", "upper": "f", "node_split": "f", "base_lo": "f",
                 "base_hi": "f", "travel_lo": "f", "travel_hi": "f", "base_limits": "f",
-                "budget": "f"}
+                "budget": "f", "node_normal": "f"}
 
 #: Largest law a file may declare (regions, rows, nodes): beyond, the file is refused unread.
 _MAX_ENTRIES = 10_000_000
@@ -157,7 +157,7 @@ class ExplicitLaw:
     :math:`\theta = x_r - p_{ed}e_{p_b}` (:class:`Region`).
 
     Point location picks, among the regions containing :math:`\theta`, one of the smallest
-    horizon (the minimum-time one); a kd-tree over the regions' bounding boxes narrows the
+    horizon (the minimum-time one); a search tree over the regions' hyperplanes narrows the
     candidates (:attr:`tree`).
 
     Attributes
@@ -228,7 +228,8 @@ class ExplicitLaw:
         f = self.flat()
         doubles = sum(f[k].size for k in ("A_rows", "b", "gain", "offset", "lower", "upper",
                                           "node_split", "base_lo", "base_hi", "travel_lo",
-                                          "travel_hi", "base_limits", "budget"))
+                                          "travel_hi", "base_limits", "budget",
+                                          "node_normal"))
         ints = sum(f[k].size for k in ("row_start", "horizon", "node_dim", "node_left",
                                        "node_right", "leaf_items"))
         return int(8 * doubles + 4 * ints)
@@ -354,13 +355,15 @@ class ExplicitLaw:
         for k in ("node_split", "node_left", "node_right"):
             if a[k].shape != (nodes,):
                 bad(f"{k}: shape {a[k].shape} must be ({nodes},) like node_dim")
+        if a["node_normal"].shape != (nodes, p):
+            bad(f"node_normal: shape {a['node_normal'].shape} must be ({nodes}, {p})")
         if nodes < 1:
             bad("node_dim: the tree has no node")
         idx = np.arange(nodes)
         leaf = nd < 0
         L, R, items = a["node_left"], a["node_right"], a["leaf_items"]
-        if np.any(nd[leaf] != -1) or np.any(nd[~leaf] >= p):
-            bad(f"node_dim: entries must be -1 (leaf) or a dimension below {p}")
+        if np.any(nd[leaf] != -1) or np.any(nd[~leaf] != 0):
+            bad("node_dim: entries must be -1 (leaf) or 0 (a node with a hyperplane)")
         if np.any((L[~leaf] <= idx[~leaf]) | (R[~leaf] <= idx[~leaf])
                   | (L[~leaf] >= nodes) | (R[~leaf] >= nodes)):
             bad("node_left/node_right: a child index is out of range or not after its parent "
@@ -393,7 +396,7 @@ class ExplicitLaw:
                           base_hi=float(a["base_hi"][i]), travel_lo=float(a["travel_lo"][i]),
                           travel_hi=float(a["travel_hi"][i])) for i in range(nreg)]
         tree = {k: a[k] for k in ("node_dim", "node_split", "node_left", "node_right",
-                                  "leaf_items")}
+                                  "leaf_items", "node_normal")}
         return cls(regions=regions, lower=lower, upper=upper,
                    sample_period=float(meta["sample_period"]), budget=budget,
                    base_lower=lo_b, base_upper=hi_b, build_time_s=float(meta["build_time_s"]),
@@ -422,48 +425,13 @@ def base_limits_hold(r: Region, p_b: float, target: float, lower: float, upper: 
 
 
 # -------------------------------------------------------------------------------- tree
-def _build_tree(law: ExplicitLaw, leaf_size: int = 8, max_depth: int = 20) -> dict:
-    """kd-tree over region bounding boxes: split the widest side of a cell at the median of the
-    box centres; a leaf lists the regions whose boxes meet it, sorted by horizon."""
-    boxes = [(r.box_lo, r.box_hi) if r.box_lo is not None else _bounding_box(r, law.lower, law.upper)
-             for r in law.regions]
-    order = np.argsort([r.horizon for r in law.regions], kind="stable")
-    rank = np.empty(len(order), dtype=int)
-    rank[order] = np.arange(len(order))
-    dims, splits, lefts, rights, items = [], [], [], [], []
+def _build_tree(law: ExplicitLaw) -> dict:
+    """The point-location structure of ``law``: the search tree over the regions' hyperplanes
+    of :func:`flexbeam.outer.search_tree.build_search_tree`."""
+    from .search_tree import build_search_tree
 
-    def node(lo, hi, ids, depth):
-        me = len(dims)
-        dims.append(-1), splits.append(0.0), lefts.append(0), rights.append(0)
-        if len(ids) <= leaf_size or depth >= max_depth:
-            ids = sorted(ids, key=lambda i: rank[i])
-            lefts[me], rights[me] = len(items), len(items) + len(ids)
-            items.extend(ids)
-            return me
-        d = int(np.argmax(hi - lo))
-        centres = np.array([0.5 * (boxes[i][0][d] + boxes[i][1][d]) for i in ids])
-        s = float(np.clip(np.median(centres), lo[d], hi[d]))
-        if not lo[d] < s < hi[d]:
-            s = 0.5 * (lo[d] + hi[d])
-        left = [i for i in ids if boxes[i][0][d] <= s]
-        right = [i for i in ids if boxes[i][1][d] >= s]
-        if max(len(left), len(right)) > 0.85 * len(ids):     # the split does not separate
-            ids = sorted(ids, key=lambda i: rank[i])
-            lefts[me], rights[me] = len(items), len(items) + len(ids)
-            items.extend(ids)
-            return me
-        dims[me], splits[me] = d, s
-        hl, lr = hi.copy(), lo.copy()
-        hl[d], lr[d] = s, s
-        lefts[me] = node(lo, hl, left, depth + 1)
-        rights[me] = node(lr, hi, right, depth + 1)
-        return me
-
-    node(np.array(law.lower, float), np.array(law.upper, float), list(range(len(law.regions))), 0)
-    return {"node_dim": np.array(dims, dtype=np.int64), "node_split": np.array(splits),
-            "node_left": np.array(lefts, dtype=np.int64),
-            "node_right": np.array(rights, dtype=np.int64),
-            "leaf_items": np.array(items, dtype=np.int64)}
+    return build_search_tree(law.regions, np.asarray(law.lower, float),
+                             np.asarray(law.upper, float))
 
 
 def _bounding_box(r: Region, lower, upper):
@@ -493,8 +461,8 @@ def locate_python(law: ExplicitLaw, theta: np.ndarray) -> tuple[float, int]:
         return 0.0, -1
     k = 0
     while t["node_dim"][k] >= 0:
-        d = t["node_dim"][k]
-        k = t["node_left"][k] if theta[d] <= t["node_split"][k] else t["node_right"][k]
+        side = float(np.dot(t["node_normal"][k], theta))
+        k = t["node_left"][k] if side <= t["node_split"][k] else t["node_right"][k]
     for i in t["leaf_items"][t["node_left"][k]:t["node_right"][k]]:
         r = law.regions[i]
         if np.all(r.A @ theta <= r.b + _TOL):
