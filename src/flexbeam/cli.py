@@ -348,10 +348,18 @@ def cmd_explicit_info(args) -> int:
         law = ExplicitLaw.load(args.law)
     except ValueError as exc:
         raise UsageError(str(exc)) from None
+    from .outer.search_tree import tree_cost
+
+    cost = tree_cost(law.tree, [len(r.b) for r in law.regions])
     info = {"regions": len(law.regions), "bytes": law.storage_bytes(),
+            "bytes_per_region": law.storage_bytes() / max(1, len(law.regions)),
             "parameters": law.parameters, "build_time_s": law.build_time_s,
             "sample_period": law.sample_period, "budget": law.budget,
-            "horizons": sorted({r.horizon for r in law.regions})}
+            "horizons": sorted({r.horizon for r in law.regions}),
+            "tree_nodes": cost["nodes"], "tree_depth": cost["depth"],
+            "tree_largest_leaf": cost["largest_leaf"],
+            "worst_case_dot_products": cost["worst_dot_products"],
+            "median_leaf_dot_products": cost["median_dot_products"]}
     if args.json:
         _print_json(info)
     else:
