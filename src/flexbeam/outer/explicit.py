@@ -56,8 +56,9 @@ def law_dependencies(planner: TimeOptimalPlanner) -> dict:
             "raw_upper": [float(v) for v in g.raw_upper],
             "reference_model": _digest({"Ad": g.Ad, "Bd": g.Bd, "E": g.E, "F": g.F, "H": g.H}),
             "max_horizon": int(planner.max_horizon),
-            "force_constant": None if planner._k is None else float(planner._k),
-            "viscous_friction": float(planner._b)}
+            "force_constant": (None if planner.force_constant is None
+                               else float(planner.force_constant)),
+            "viscous_friction": float(planner.viscous_friction)}
 
 
 def check_law_matches(law: "ExplicitLaw", planner: TimeOptimalPlanner, source: str = "law"
@@ -476,7 +477,7 @@ def _parametric_rows(planner: TimeOptimalPlanner, N: int):
     base-position rows: ``G u <= w + S theta`` (outputs at sub-steps, then the input bounds),
     ``E u = F theta`` (terminal state 0), and the base-position rows ``Rb u + Ob theta``."""
     g = planner.grid
-    c = planner._condensed(N)
+    c = planner.condensed(N)
     r = N * c.rows_per_step
     p_out = g.H.shape[0]
     keep = (np.arange(r) % p_out) != BASE_INDEX
@@ -628,7 +629,8 @@ def build_explicit_law(planner: TimeOptimalPlanner, *, samples: int = 2000, seed
     lo_free, hi_free = g.lower.copy(), g.upper.copy()
     lo_free[BASE_INDEX], hi_free[BASE_INDEX] = -_FREE, _FREE
     relaxed = TimeOptimalPlanner(_replace(g, lower=lo_free, upper=hi_free), planner.max_horizon,
-                                 force_constant=planner._k, viscous_friction=planner._b,
+                                 force_constant=planner.force_constant,
+                                 viscous_friction=planner.viscous_friction,
                                  solver=planner.solver)
     # parameter box: the state box implied by X' (H is invertible for one mode), relative p_b
     Hinv = np.linalg.inv(H)

@@ -164,6 +164,22 @@ class TimeOptimalPlanner:
         self.solves = 0
 
     # ------------------------------------------------------------------------- one horizon
+    @property
+    def force_constant(self) -> float | None:
+        """:math:`k` (N/V) of the stage, as given (None: not given)."""
+        return self._k
+
+    @property
+    def viscous_friction(self) -> float:
+        """:math:`b` (N s/m) of the stage, as given."""
+        return self._b
+
+    def condensed(self, N: int) -> _Condensed:
+        r"""The condensed prediction of horizon ``N`` (at least): :math:`\Phi_k`,
+        :math:`\Gamma_k` and the output rows at every sub-step, with their bounds and scales
+        (what the horizon problems and the explicit law's parametric rows are built from)."""
+        return self._condensed(N)
+
     def _condensed(self, N: int) -> _Condensed:
         if self._cond is None or self._cond.capacity < N:
             cap = min(self.max_horizon, max(N, 2 * (self._cond.capacity if self._cond else 64)))
