@@ -265,9 +265,9 @@ def test_degradation_groups_partition_the_cases():
 @pytest.mark.slow
 def test_c1_on_the_rig_as_it_is_rarely_leaves_x():
     """configs/campaigns/rig.toml (3 modes, +-10 % per mode, disturbances of every shape up to
-    d): no certificate covers these cases (docs/paper-notes.md N26), so this pins the measured
-    rate: C1 leaves X in under 10 % of them (the paper's law with differencing: 55 %), ZVD
-    on the same cases in over 90 %. The closing note has the 10^4-case run."""
+    d): at least 90 % of the cases lie within the truth that hiwin.toml declares (N28), and C1
+    leaves X in under 10 % of all cases and 6 % of the held ones (measured 3.5 % on 10^4; the
+    issue's goal, 0 held, is not reached: N28), ZVD in over 90 %."""
     from conftest import slow_scale
 
     spec = load_spec(CONFIG.parent / "campaigns" / "rig.toml")
@@ -277,7 +277,10 @@ def test_c1_on_the_rig_as_it_is_rarely_leaves_x():
     c1 = [r for r in run.rows if r["controller"] == "c1"]
     zvd = [r for r in run.rows if r["controller"] == "zvd"]
     assert len(c1) == len(zvd) == n
+    held = [r for r in c1 if r["assumptions_held"]]
+    assert len(held) >= 0.90 * n
     assert sum(r["violations"] > 0 for r in c1) < 0.10 * n
+    assert sum(r["violations"] > 0 for r in held) < 0.06 * len(held)
     assert sum(r["violations"] > 0 for r in zvd) > 0.90 * n
 
 
