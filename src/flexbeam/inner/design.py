@@ -6,7 +6,6 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 from scipy.linalg import solve_continuous_are, solve_continuous_lyapunov
-from scipy.signal import place_poles
 
 from ..config import CONSTRAINED_OUTPUTS, Config, InnerSettings
 from ..model.plant import StateSpaceModel, state_space, zoh
@@ -154,6 +153,8 @@ def feedback_gain(model: StateSpaceModel, settings: InnerSettings) -> np.ndarray
     if settings.poles is not None:
         poles = np.asarray(settings.poles, dtype=complex)
         try:
+            from scipy.signal import place_poles   # 0.75 s of import, rarely needed
+
             res = place_poles(A, B, poles)
         except ValueError as exc:
             raise DesignError(f"inner.poles = {poles.tolist()}: pole placement failed ({exc})"
