@@ -7,7 +7,6 @@ import signal
 import subprocess
 import sys
 import threading
-import zipfile
 from contextlib import contextmanager
 from dataclasses import replace
 

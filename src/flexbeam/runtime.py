@@ -14,8 +14,7 @@ __all__ = ["RuntimeError_", "load_library", "LAYOUT_VERSION", "MAX_STATES", "sat
            "propagate", "as_c_double_array", "InnerParams", "InnerState", "InnerOutput",
            "inner_params", "InnerLaw", "PwaStruct", "PwaLaw", "SimParams", "SimState",
            "FastLoop", "PidLoop", "SIM_LOG_FIELDS", "EstimatorParams", "EstimatorState",
-           "estimator_params", "EstimatedInnerLaw", "c_array", "status_message",
-           "check_pwa"]
+           "estimator_params", "EstimatedInnerLaw", "c_array", "status_message"]
 
 #: Must equal ``FLEXBEAM_LAYOUT_VERSION`` in ``runtime/include/flexbeam.h``.
 LAYOUT_VERSION = 5
