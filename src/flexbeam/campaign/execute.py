@@ -7,7 +7,8 @@ import signal
 import threading
 import time
 import tomllib
-from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from asyncio import CancelledError as AsyncCancelledError
+from concurrent.futures import FIRST_COMPLETED, CancelledError, ProcessPoolExecutor, wait
 from contextlib import contextmanager
 from dataclasses import dataclass
 
@@ -233,7 +234,8 @@ def _gather_dask(scheduler, parts, rows, advance, stop, args, controllers, silen
                     part = fut.result()
                     rows.extend(part)
                     advance(len(part) // len(controllers))
-            except (OSError, TimeoutError) as exc:
+            except (OSError, TimeoutError, CancelledError, AsyncCancelledError) as exc:
+                # a future cancelled because the scheduler connection was lost
                 partial = f"scheduler lost: {scheduler} ({type(exc).__name__}: {exc})"
                 break
         if stop.is_set() or partial:

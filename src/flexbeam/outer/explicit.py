@@ -273,9 +273,6 @@ class ExplicitLaw:
         LawFileError
             Naming the file, the item and the violated condition.
         """
-        import zipfile
-        import zlib
-
         name = source or str(path)
 
         def bad(what):
@@ -308,8 +305,10 @@ class ExplicitLaw:
                     arrays[k] = np.asarray(a, dtype=np.int64 if kind == "i" else np.float64)
         except LawFileError:
             raise
-        except (OSError, KeyError, ValueError, EOFError, zipfile.BadZipFile, zlib.error,
-                TypeError, RecursionError) as exc:
+        except Exception as exc:
+            # only reading and parsing happen in this block, and a corrupted file reaches
+            # many parsers (zip, zlib, the .npy header through ast: SyntaxError, TokenError,
+            # NotImplementedError; a corrupted shape: MemoryError): each is "not readable"
             raise LawFileError(f"{name}: not an explicit-law file ({exc})") from None
         if meta.get("content_sha256") != _digest(arrays):
             bad("content digest mismatch: the file is corrupt or was edited")
