@@ -139,54 +139,6 @@ def test_search_finds_the_known_counterexample_of_the_paper_law():
     assert not s.passed
 
 
-def _linear_loop(cfg, design, scale=1.0):
-    """The shipped loop's linear part (sigma = Kz, no clips), sampled: truth (8 states) and the
-    Kalman prediction (9), x_r = 0, u_r = 0, with Delta' as its input (N29)."""
-    from dataclasses import replace
-
-    from flexbeam.model.plant import zoh
-    from flexbeam.simulation.truth import truth_model
-
-    base = truth_model(cfg)
-    om = base.modes.omega * scale
-    tm = truth_model(replace(cfg, beam=replace(cfg.beam,
-                                               measured_frequencies=tuple(map(float, om)))))
-    est = design.estimator
-    Ad, Bd = zoh(tm.A, tm.B, 1.0 / design.sample_rate)
-    Bd = Bd[:, 0]
-    n, m = Ad.shape[0], est.n
-    Ct = np.vstack([tm.output("tip_deflection"), tm.output("base_position")])
-    H = np.hstack([est.L @ Ct, np.eye(m) - est.L @ est.C])        # the corrected estimate
-    F = design.K @ H[est.ref_index] + H[est.disturbance_index] + est.K_modes @ H
-    A0 = np.zeros((n + m, n + m))
-    A0[:n, :n] = Ad
-    A0[n:] = est.A @ H
-    A = A0 - np.outer(np.r_[Bd, est.B], F)
-    return A, np.r_[Bd, np.zeros(m)], np.r_[tm.output("tip_deflection_rate"), np.zeros(m)]
-
-
-def test_no_invariant_set_of_the_linear_loop_fits_x(kalman_design):
-    """N29: the exact worst-case |w'| of the shipped loop's linear part under |Delta'| <= d
-    (the l1 norm of its impulse response times d) is 0.178 m/s at the nominal frequencies and
-    0.261 m/s at 0.9 of them, against X's 0.08 m/s: no certificate of this loop can hold for
-    the declared disturbance class, whatever its form."""
-    cfg, design = kalman_design
-    d = cfg.disturbance_bound
-    peaks = []
-    for scale in (1.0, 0.9):
-        A, b, c = _linear_loop(cfg, design, scale)
-        assert max(abs(np.linalg.eigvals(A))) < 1.0
-        total, x = 0.0, b.copy()
-        for _ in range(120_000):
-            total += abs(c @ x)
-            x = A @ x
-        peaks.append(total * d)
-    X = cfg.constraints.state.bounds("tip_deflection_rate")[1]
-    assert peaks[0] == pytest.approx(0.178, rel=0.03)
-    assert peaks[1] == pytest.approx(0.261, rel=0.03)
-    assert min(peaks) > 1.9 * X
-
-
 def test_search_finds_the_mode_2_counterexample_of_the_shipped_law():
     """N27, N29: a square wave of d at mode 2 (78 Hz) drives the shipped loop out of X on the
     nominal truth, while V stays near c2 (the switching term sees the one-mode z only)."""

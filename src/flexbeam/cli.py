@@ -60,6 +60,16 @@ def _plot_path(text: str | None) -> Path | None:
     return p
 
 
+def _check_output_file(text: str, option: str) -> Path:
+    """An output file path whose folder exists and is writable; checked before any
+    computation."""
+    p = Path(text)
+    if p.is_dir() or not (p.parent.is_dir() and os.access(p.parent, os.W_OK)):
+        raise UsageError(f"{option} = {text!r}: not a writable file path (its folder must "
+                         f"exist)")
+    return p
+
+
 def _jsonable(x):
     if isinstance(x, np.ndarray):
         return x.tolist()
@@ -126,11 +136,24 @@ def cmd_design(args) -> int:
 
     from .outer.setup import planner_for
 
+    from .inner.peak import certificate_text, counterexample, l1_certificate
+    from .simulation.disturbance import write_disturbance_file
+
     cfg = load_config(args.config)
+    if args.counterexample:
+        _check_output_file(args.counterexample, "--counterexample")
     rep = design_report(cfg)
     d = rep.design
     planner_for(cfg, design=d)          # a design that cannot be planned says so here (exit 2)
     search = falsify_on_truth(cfg, d) if rep.certified else None
+    l1 = l1_certificate(cfg, d) if rep.certified and d.estimator is not None else None
+    ce = None
+    if args.counterexample:
+        if d.estimator is None:
+            raise UsageError("--counterexample needs [inner] estimator = \"kalman\" (the l1 "
+                             "certificate's loop)")
+        ce = counterexample(cfg, d)
+        write_disturbance_file(args.counterexample, ce.values, ce.period)
     if args.json:
         _print_json({
             "K": d.K, "closed_loop_poles": _pairs(d.closed_loop_poles), "P": d.P, "PB": d.PB,
@@ -152,11 +175,24 @@ def cmd_design(args) -> int:
             "truth_search": None if search is None else {
                 "passed": search.passed,
                 "trials": [t.__dict__ for t in search.trials]},
+            "l1_certificate": None if l1 is None else {
+                "certified": l1.certified, "checks": [c.as_dict() for c in l1.checks]},
+            "counterexample": None if ce is None else {
+                "file": args.counterexample, "signal": ce.signal,
+                "linear_peak": ce.linear_peak, "margin": ce.margin},
         })
     else:
         print(rep.text(args.config))
         if search is not None:
             print(_truth_search_text(cfg, search))
+        if l1 is not None:
+            print(certificate_text(l1))
+        if ce is not None:
+            print(f"  wrote {args.counterexample}: the worst disturbance for {ce.signal} on the "
+                  f"nominal truth ({ce.values.size} samples; linear loop peak {ce.linear_peak:.4g} "
+                  f"against the margin {ce.margin:.4g});\n    replay: flexbeam simulate "
+                  f"{args.config} --controller c1 --target 0 --duration "
+                  f"{ce.values.size * ce.period:g} --disturbance file:{args.counterexample}")
     return 0 if rep.certified else 1
 
 
@@ -715,6 +751,9 @@ def build_parser() -> argparse.ArgumentParser:
     d = sub.add_parser("design", help="inner-loop design (section V) and its certificate")
     d.add_argument("config", help="TOML configuration")
     d.add_argument("--json", action="store_true", help="print one JSON object")
+    d.add_argument("--counterexample", metavar="FILE.csv",
+                   help="write the worst disturbance of the l1 certificate's nominal vertex, "
+                        "for 'flexbeam simulate --disturbance file:FILE.csv --target 0'")
     d.set_defaults(func=cmd_design)
 
     pl = sub.add_parser("plan", help="time-optimal reference (28) from a state to a target")

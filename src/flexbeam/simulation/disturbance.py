@@ -1,4 +1,4 @@
-"""Disturbance specs Delta'(t) in volts: constant, step, sine, square, seeded random, adversarial."""
+"""Disturbance specs Delta'(t) in volts: constant, step, sine, square, seeded random, adversarial, a file."""
 
 from __future__ import annotations
 
@@ -6,10 +6,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["Disturbance", "parse_disturbance", "KINDS", "AMPLITUDE_LIMIT"]
+__all__ = ["Disturbance", "parse_disturbance", "read_disturbance_file", "write_disturbance_file",
+           "KINDS", "AMPLITUDE_LIMIT", "FILE_HEADER"]
 
 #: Disturbance kinds.
-KINDS = ("none", "constant", "step", "sine", "square", "random", "adversarial")
+KINDS = ("none", "constant", "step", "sine", "square", "random", "adversarial", "file")
+#: First line of a disturbance file: time (s) from 0 on a uniform grid, Delta' (V), held
+#: from each time to the next (zero-order hold) and 0 after the last row plus one period.
+FILE_HEADER = "time_s,disturbance_V"
 #: Largest amplitude accepted (V): ten times any actuator's range in this toolkit's scope;
 #: beyond it a run says nothing and its numbers overflow.
 AMPLITUDE_LIMIT = 1000.0
@@ -22,13 +26,17 @@ class Disturbance:
     ``none`` | ``constant:A`` | ``step:A@T`` (A from time T) | ``sine:A@F`` (F in Hz) |
     ``square:A@F`` | ``random:A`` (seeded, uniform in [-A, A], a new value every 10 ms) |
     ``adversarial[:A]`` (:math:`|\Delta'| = A` with the sign of :math:`z^TPB`, which pushes
-    :math:`V` up; A defaults to the bound d).
+    :math:`V` up; A defaults to the bound d) | ``file:PATH`` (a sampled sequence, see
+    :data:`FILE_HEADER`; ``amplitude`` is its largest magnitude and ``parameter`` its period,
+    e.g. the counterexample that ``flexbeam design --counterexample`` writes).
     """
 
     kind: str
     amplitude: float = 0.0
     parameter: float = 0.0
     seed: int = 0
+    path: str = ""
+    values: tuple = ()
 
     def __post_init__(self):
         if self.kind not in KINDS:
@@ -40,6 +48,9 @@ class Disturbance:
                              f"[0, {AMPLITUDE_LIMIT:g}] V (the sign is the shape's)")
         if self.kind in ("sine", "square") and not (np.isfinite(p) and p > 0):
             raise ValueError(f"disturbance frequency F = {p!r}: must be finite and > 0 (Hz)")
+        if self.kind == "file" and not (np.isfinite(p) and p > 0 and len(self.values) >= 1):
+            raise ValueError(f"disturbance file {self.path!r}: needs a period > 0 and at least "
+                             f"one value")
         if self.kind == "step" and not (np.isfinite(p) and p >= 0):
             raise ValueError(f"disturbance step time T = {p!r}: must be finite and >= 0 (s)")
         if isinstance(self.seed, bool) or not isinstance(self.seed, (int, np.integer)) \
@@ -49,6 +60,9 @@ class Disturbance:
     def check_sample_rate(self, rate: float) -> None:
         """Refuse a periodic disturbance at or above the Nyquist frequency of ``rate`` (Hz),
         which the loop would see as another frequency (aliasing)."""
+        if self.kind == "file" and self.parameter < (1.0 - 1e-9) / rate:
+            raise ValueError(f"disturbance file {self.path!r}: its period {self.parameter!r} s "
+                             f"is shorter than the {rate:g} Hz loop's sample period")
         if self.kind in ("sine", "square") and not self.parameter < rate / 2:
             raise ValueError(f"disturbance frequency F = {self.parameter!r} Hz: must be below "
                              f"the Nyquist frequency {rate / 2:g} Hz of the {rate:g} Hz loop")
@@ -64,6 +78,8 @@ class Disturbance:
             return "none"
         if self.kind in ("constant", "random", "adversarial"):
             return f"{self.kind}:{self.amplitude!r}"
+        if self.kind == "file":
+            return f"file:{self.path}"
         return f"{self.kind}:{self.amplitude!r}@{self.parameter!r}"
 
     def samples(self, t: np.ndarray) -> np.ndarray:
@@ -85,7 +101,72 @@ class Disturbance:
             rng = np.random.default_rng(self.seed)
             table = rng.uniform(-A, A, int(idx.max(initial=0)) + 1)
             return table[idx]
+        if self.kind == "file":
+            v = np.asarray(self.values, dtype=float)
+            idx = np.floor(t / p + 1e-9).astype(np.int64)
+            inside = (idx >= 0) & (idx < v.size)
+            return np.where(inside, v[np.clip(idx, 0, v.size - 1)], 0.0)
         raise ValueError(self.kind)
+
+
+def write_disturbance_file(path, values, period: float) -> None:
+    """Write ``values`` (V, one per ``period`` s from t = 0) as a disturbance file,
+    atomically."""
+    from ..files import atomic_write
+
+    v = np.asarray(values, dtype=float)
+    lines = [FILE_HEADER] + [f"{k * float(period)!r},{float(x)!r}" for k, x in enumerate(v)]
+    with atomic_write(path) as fh:
+        fh.write("\n".join(lines) + "\n")
+
+
+def read_disturbance_file(path, seed: int = 0) -> Disturbance:
+    """Read a disturbance file (:data:`FILE_HEADER`).
+
+    Raises
+    ------
+    ValueError
+        Naming the file, the line and the violated condition (header, two finite numbers
+        per line, times from 0 on a uniform grid, magnitudes within the amplitude limit).
+    """
+    try:
+        with open(path, encoding="utf-8") as f:
+            lines = f.read().splitlines()
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ValueError(f"disturbance file {str(path)!r}: cannot be read ({exc})") from None
+    if not lines or lines[0].strip() != FILE_HEADER:
+        raise ValueError(f"disturbance file {str(path)!r}: line 1 must be {FILE_HEADER!r}")
+    t, v = [], []
+    for i, line in enumerate(lines[1:], start=2):
+        if not line.strip():
+            continue
+        parts = line.split(",")
+        try:
+            if len(parts) != 2:
+                raise ValueError
+            a, b = float(parts[0]), float(parts[1])
+        except ValueError:
+            raise ValueError(f"disturbance file {str(path)!r}, line {i}: {line!r} must be "
+                             f"two numbers, time_s,disturbance_V") from None
+        if not (np.isfinite(a) and np.isfinite(b)):
+            raise ValueError(f"disturbance file {str(path)!r}, line {i}: {line!r} is not "
+                             f"finite")
+        if abs(b) > AMPLITUDE_LIMIT:
+            raise ValueError(f"disturbance file {str(path)!r}, line {i}: disturbance {b!r} V "
+                             f"exceeds {AMPLITUDE_LIMIT:g} V")
+        t.append(a)
+        v.append(b)
+    if len(t) < 2:
+        raise ValueError(f"disturbance file {str(path)!r}: needs at least two rows")
+    t = np.asarray(t)
+    period = (t[-1] - t[0]) / (len(t) - 1)
+    if t[0] != 0.0 or not period > 0 or \
+            np.max(np.abs(t - period * np.arange(len(t)))) > 1e-6 * period:
+        bad = int(np.argmax(np.abs(t - period * np.arange(len(t))))) + 2
+        raise ValueError(f"disturbance file {str(path)!r}, line {bad}: the times must start "
+                         f"at 0 and lie on a uniform grid (period {period!r} s)")
+    return Disturbance("file", float(np.max(np.abs(v))), float(period), seed=seed,
+                       path=str(path), values=tuple(v))
 
 
 def parse_disturbance(spec: str, bound: float, seed: int = 0) -> Disturbance:
@@ -96,10 +177,12 @@ def parse_disturbance(spec: str, bound: float, seed: int = 0) -> Disturbance:
     ValueError
         Naming the spec and what is wrong with it.
     """
+    if spec.strip().lower().startswith("file:"):
+        return read_disturbance_file(spec.strip()[5:], seed=seed)
     text = spec.strip().lower()
     kind, _, rest = text.partition(":")
     form = (f"--disturbance = {spec!r}: must be none, constant:A, step:A@T, sine:A@F, "
-            "square:A@F, random:A or adversarial[:A] (A in volts)")
+            "square:A@F, random:A, adversarial[:A] (A in volts) or file:PATH")
     try:
         if kind == "none" and not rest:
             args = ("none",)
