@@ -14,7 +14,8 @@ from flexbeam.config import CONSTRAINED_OUTPUTS, load_config
 from flexbeam.inner.design import design_inner
 from flexbeam.inner.estimator import estimated_inner_step
 from flexbeam.inner.law import law_parameters
-from flexbeam.inner.peak import (DEFAULT_HORIZON, _l1, counterexample, l1_certificate, loop_peaks, sampled_loop,
+from flexbeam.inner.peak import (DEFAULT_HORIZON, _l1, counterexample, l1_certificate, loop_peaks,
+                                 reference_mismatch_peak, sampled_loop,
                                  truth_vertices, worst_disturbance)
 from flexbeam.model.plant import zoh
 from flexbeam.simulation.closed_loop import simulate_c1
@@ -168,3 +169,35 @@ def test_design_counterexample_option_checks_its_path(tmp_path):
     r = subprocess.run([sys.executable, "-m", "flexbeam.cli", "design", str(HIWIN),
                         "--counterexample", str(bad)], capture_output=True, text=True)
     assert r.returncode == 2 and "--counterexample" in r.stderr and "Traceback" not in r.stderr
+
+
+def test_the_reference_mismatch_lp_is_reached_by_an_admissible_reference(rig):
+    """The LP's maximising u_r, run through the one-mode reference and the loop in its
+    absolute form (the Python law on the ZOH truth, clips open), keeps the reference inside X'
+    on the planning grid and gives the LP's error at the last sample; the LP stays below the
+    box bound of `loop_peaks` (a subset of its sequences)."""
+    cfg, des = rig
+    mp = reference_mismatch_peak(cfg, des, "tip_deflection_rate", horizon=0.4)
+    assert 0 < mp.value <= mp.box_bound
+    assert np.max(np.abs(mp.u_r)) <= des.reference_input_limit * (1 + 1e-9)
+    p = replace(law_parameters(des), c1=1e300, c2=2e300, integrator_bound=1e300)
+    est = replace(des.estimator, modes_limit=1e300, input_limit=1e300)
+    T = 1.0 / des.sample_rate
+    sub = int(round(cfg.outer.sample_period * des.sample_rate))
+    tm = _truth(cfg, (1.0, 1.0, 1.0), 1.0)
+    At, Bt = zoh(tm.A, tm.B, T)
+    An, Bn = zoh(des.model.A, des.model.B, T)
+    xt, xr, xp = np.zeros(At.shape[0]), np.zeros(An.shape[0]), np.zeros(est.n)
+    Xp = cfg.constraints.reference
+    for k, ur in enumerate(np.repeat(mp.u_r, sub)):
+        if k % sub == 0:
+            for name in ("tip_deflection", "tip_deflection_rate", "base_velocity"):
+                lo, hi = Xp.bounds(name)
+                assert lo - 1e-9 <= des.model.output(name) @ xr <= hi + 1e-9
+        y = np.array([tm.output("tip_deflection") @ xt, tm.output("base_position") @ xt])
+        s = estimated_inner_step(p, est, xp, y, xr, ur)
+        xt = At @ xt + Bt[:, 0] * s.u
+        xr = An @ xr + Bn[:, 0] * ur
+        xp = s.x_pred
+    err = tm.output("tip_deflection_rate") @ xt - des.model.output("tip_deflection_rate") @ xr
+    assert abs(err) == pytest.approx(mp.value, rel=1e-6)

@@ -14,7 +14,7 @@ from .certificate import Check
 
 __all__ = ["SampledLoop", "ChannelPeak", "PeakBound", "LoopPeaks", "L1Certificate",
            "sampled_loop", "loop_peaks", "truth_vertices", "l1_certificate",
-           "worst_disturbance", "Counterexample", "counterexample", "certificate_text",
+           "worst_disturbance", "MismatchPeak", "reference_mismatch_peak", "Counterexample", "counterexample", "certificate_text",
            "CHANNELS", "CLIP_OUTPUTS"]
 
 #: Exogenous inputs of the loop, each bounded sample by sample: the matched disturbance
@@ -463,3 +463,103 @@ def certificate_text(cert: L1Certificate) -> str:
     w = cert.worst
     lines.append(f"    worst: {w.name}, {w.value / w.limit:.3g} x its limit ({w.description})")
     return "\n".join(lines)
+
+
+@dataclass(frozen=True)
+class MismatchPeak:
+    r"""The exact worst case of one error over admissible references (see
+    :func:`reference_mismatch_peak`).
+
+    Attributes
+    ----------
+    signal : str
+    value : float
+        :math:`\max |e(N)|` over the admissible :math:`u_r` sequences.
+    u_r : ndarray
+        The maximising sequence, one value per planning step from rest.
+    horizon : float
+        Its length (s).
+    box_bound : float
+        The reference-mismatch channel of :func:`loop_peaks` (the reference anywhere in X' at
+        every sample): an upper bound of ``value``.
+    """
+
+    signal: str
+    value: float
+    u_r: np.ndarray
+    horizon: float
+    box_bound: float
+
+
+def reference_mismatch_peak(cfg: Config, design, signal: str, scale=None,
+                            horizon: float = 2.0) -> MismatchPeak:
+    r"""The largest error ``signal`` that the reference mismatch alone can cause, over every
+    reference the outer loop may send: from rest, :math:`u_r` held over each planning step
+    :math:`T_s` within the budget, the reference's outputs within X' at every planning step
+    (the base position left free). An LP (HiGHS) in the :math:`u_r` sequence:
+
+    .. math::
+
+        \max_{|u_{r,j}| \le \bar u_r} \; |g^T u_r| \quad\text{s.t.}\quad
+        \underline{x}' \le R_i u_r \le \overline{x}'
+
+    with :math:`g` the response of the error at the last sample to each step's :math:`u_r`
+    through the reference model, the mismatch and the loop (:class:`SampledLoop`), and
+    :math:`R_i` the reference's outputs at step :math:`i`.
+
+    Raises
+    ------
+    ValueError
+        If the LP fails (never returned as a number).
+    """
+    from scipy.optimize import linprog
+
+    loop = sampled_loop(cfg, design, scale)
+    T = 1.0 / design.sample_rate
+    sub = int(round(cfg.outer.sample_period / T))
+    steps = int(round(horizon / cfg.outer.sample_period))
+    if steps < 2:
+        raise ValueError(f"horizon = {horizon!r} s: needs at least two planning steps")
+    An, Bn = zoh(design.model.A, design.model.B, T)
+    n, nr = loop.A.shape[0], An.shape[0]
+    B_ref = loop.inputs["reference_mismatch"][0]
+    keep = [j for j in range(nr) if j != nr - 2]
+    Aa = np.zeros((n + nr, n + nr))
+    Aa[:n, :n] = loop.A
+    Aa[:n, n + np.array(keep)] = B_ref[:, :len(keep)]
+    Aa[n:, n:] = An
+    Ba = np.r_[B_ref[:, len(keep)], Bn[:, 0]]
+    c = np.r_[loop.C[loop.outputs[signal]], np.zeros(nr)]
+    rows = [k for k in CONSTRAINED_OUTPUTS if k != "base_position"]
+    Hr = np.array([design.model.output(k) for k in rows])
+    N = steps * sub
+    hy, hr = np.zeros(N + 1), np.zeros((N + 1, len(rows)))
+    x = Ba.copy()
+    for k in range(1, N + 1):
+        hy[k] = c @ x
+        hr[k] = Hr @ x[n:]
+        x = Aa @ x
+    cy = np.r_[0.0, np.cumsum(hy)]
+    cr = np.vstack([np.zeros(len(rows)), np.cumsum(hr, axis=0)])
+    j = np.arange(steps)
+    # step j holds samples [sub j, sub j + sub); its effect at sample m is sum of h[m - s]
+    g = cy[N - sub * j + 1] - cy[N - sub * j - sub + 1]
+    A_ub, b_ub = [], []
+    Xp = cfg.constraints.reference
+    for o, name in enumerate(rows):
+        lo, hi = Xp.bounds(name)
+        R = np.zeros((steps, steps))
+        for i in range(1, steps + 1):
+            jj = np.arange(i)
+            R[i - 1, :i] = cr[sub * (i - jj) + 1, o] - cr[sub * (i - jj) - sub + 1, o]
+        A_ub += [R, -R]
+        b_ub += [np.full(steps, hi), np.full(steps, -lo)]
+    bud = design.reference_input_limit
+    r = linprog(-g, A_ub=np.vstack(A_ub), b_ub=np.concatenate(b_ub),
+                bounds=[(-bud, bud)] * steps, method="highs")
+    if r.status != 0:
+        raise ValueError(f"the reference-mismatch LP for {signal} failed: {r.message}")
+    box = loop_peaks(loop, channels=("reference_mismatch",))[signal]
+    return MismatchPeak(signal=signal, value=float(-r.fun), u_r=np.asarray(r.x),
+                        horizon=steps * cfg.outer.sample_period,
+                        box_bound=box.by_channel["reference_mismatch"].value)
