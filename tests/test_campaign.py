@@ -239,6 +239,19 @@ def test_unreachable_scheduler_is_a_usage_error(tmp_path, capsys):
     assert f"--scheduler = 'tcp://127.0.0.1:{port}'" in capsys.readouterr().err
 
 
+def test_a_scheduler_without_the_dask_extra_says_how_to_install_it(tmp_path, capsys,
+                                                                    monkeypatch):
+    """`distributed` is the optional extra `flexbeam[dask]`: without it, --scheduler is a usage
+    error that names the extra (exit 2), and local campaigns do not need it."""
+    monkeypatch.setitem(sys.modules, "distributed", None)      # import distributed fails
+    assert main(["campaign", str(CONFIG), "--cases", "1", "--scheduler",
+                 "tcp://127.0.0.1:8786", "--out", str(tmp_path / "a")]) == 2
+    err = capsys.readouterr().err
+    assert "flexbeam[dask]" in err and "Traceback" not in err
+    assert main(["campaign", str(CONFIG), "--cases", "2", "--workers", "1",
+                 "--out", str(tmp_path / "b")]) == 0
+
+
 def test_degradation_groups_partition_the_cases():
     from flexbeam.campaign.summary import degradation
 

@@ -606,6 +606,13 @@ def cmd_campaign(args) -> int:
     if args.scheduler is not None and not re.fullmatch(r"(tcp|tls)://[^\s/:]+:\d{1,5}",
                                                          args.scheduler):
         raise UsageError(f"--scheduler = {args.scheduler!r}: must be tcp://HOST:PORT")
+    if args.scheduler is not None:
+        from .campaign.execute import require_distributed
+
+        try:
+            require_distributed()
+        except ImportError as exc:
+            raise UsageError(str(exc)) from None
     cpus = os.cpu_count() or 1
     if args.workers is not None and args.workers > 4 * cpus:
         raise UsageError(f"--workers = {args.workers}: more than 4 x the {cpus} CPUs of this "

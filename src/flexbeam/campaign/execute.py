@@ -17,7 +17,8 @@ from .cases import Controllers, case_rows
 from .spec import CampaignSpec, sample_case, spec_from_dict
 
 __all__ = ["CampaignRun", "run_campaign", "run_batch", "batches", "BATCH_SECONDS",
-           "check_campaign_size", "ROW_BYTES", "MEMORY_LIMIT", "probe_scheduler"]
+           "check_campaign_size", "ROW_BYTES", "MEMORY_LIMIT", "probe_scheduler",
+           "require_distributed"]
 
 #: Target wall time of one task: a Dask task costs about 200 us, a case tens of ms, so a
 #: batch of this length keeps the overhead below 0.1 %.
@@ -196,8 +197,24 @@ def probe_scheduler(address: str, timeout: float = CONNECT_TIMEOUT_S) -> dict:
     return reply
 
 
+def require_distributed() -> None:
+    """Check that the optional dependency of Dask campaigns is installed.
+
+    Raises
+    ------
+    ImportError
+        Saying how to install it (``pip install 'flexbeam[dask]'``).
+    """
+    try:
+        import distributed  # noqa: F401
+    except ImportError:
+        raise ImportError("--scheduler (a Dask campaign) needs the optional dependency "
+                          "'distributed': pip install 'flexbeam[dask]'") from None
+
+
 def _gather_dask(scheduler, parts, rows, advance, stop, args, controllers, silence,
                  law_bytes=None):
+    require_distributed()
     from distributed import Client
     from distributed import as_completed as dask_completed
 

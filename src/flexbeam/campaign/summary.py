@@ -178,7 +178,10 @@ def write_report(rows: list[dict], summary: dict, controllers: list[str], out: P
             ax.hist(s, bins=40, alpha=0.6, label=c)
     ax.set_xlabel("settling time of the tip (s)")
     ax.set_ylabel("cases")
-    ax.legend()
+    if ax.get_legend_handles_labels()[0]:
+        ax.legend()
+    else:
+        ax.text(0.5, 0.5, "no case settled", transform=ax.transAxes, ha="center")
     figs["settling_histogram"] = fig
 
     fig, axes = plt.subplots(1, len(controllers), figsize=(4.2 * len(controllers), 3.4),
