@@ -145,8 +145,9 @@ def cmd_design(args) -> int:
     rep = design_report(cfg)
     d = rep.design
     planner_for(cfg, design=d)          # a design that cannot be planned says so here (exit 2)
-    search = falsify_on_truth(cfg, d) if rep.certified else None
-    l1 = l1_certificate(cfg, d) if rep.certified and d.estimator is not None else None
+    attack = rep.certified or cfg.inner.switching == "none"    # a linear law: its evidence
+    search = falsify_on_truth(cfg, d) if attack else None
+    l1 = l1_certificate(cfg, d) if attack and d.estimator is not None else None
     ce = None
     if args.counterexample:
         if d.estimator is None:

@@ -163,14 +163,25 @@ class InnerSettings:
     quantisation of the rig's sensors); ``estimator_mode_damping``: damping ratio added to the
     estimated modes beyond the controller's by velocity feedback (0: none), clipped to
     ``estimator_mode_damping_limit`` (V), which the reference budget reserves.
-    ``switching``: ``"paper"`` (:math:`\sigma_1` of (18)) or ``"one_step"`` (the input that
-    minimises V one sample ahead, clipped to :math:`\pm D'`; docs/paper-notes.md N27).
+    ``switching``: ``"paper"`` (:math:`\sigma_1` of (18)), ``"one_step"`` (the input that
+    minimises V one sample ahead, clipped to :math:`\pm D'`; docs/paper-notes.md N27) or
+    ``"none"`` (:math:`\sigma = Kz` everywhere: a linear law that Lemma 1 does not cover).
+
+    ``lqg_output_weights`` (with ``estimator = "kalman"``): K and the feedback on the
+    estimated higher modes from one discrete LQR on the filter's model at ``sample_rate``,
+    with the state weight :math:`\sum_h (q_h c_h)^T(q_h c_h)` over the outputs
+    ``w, w', p_b, p_b'`` (:math:`q_h` in 1/m, s/m, 1/m, s/m), plus
+    ``lqg_mode_weights[i]``:math:`^2` on the velocity of each estimated mode beyond the
+    controller's, and ``lqr_input_weight`` on :math:`u^2`; that feedback is clipped to
+    ``estimator_mode_damping_limit`` (docs/paper-notes.md N31).
     """
 
     gains: tuple[float, ...] | None = None
     poles: tuple[complex, ...] | None = None
     lqr_weights: tuple[float, ...] | None = None
     lqr_input_weight: float = 1.0
+    lqg_output_weights: tuple[float, ...] | None = None
+    lqg_mode_weights: tuple[float, ...] | None = None
     lyapunov_weights: tuple[float, ...] | None = None
     epsilon: float | None = None
     c1: float | None = None
@@ -195,7 +206,7 @@ class InnerSettings:
 
 
 #: Values of ``[inner] switching``: the term of (17) beyond c1.
-SWITCHINGS = ("paper", "one_step")
+SWITCHINGS = ("paper", "one_step", "none")
 
 #: Values of ``[inner] estimator``: how the law's state z and Delta_hat are obtained.
 ESTIMATORS = ("differencing", "kalman")
@@ -463,16 +474,22 @@ def _parse_inner(r: _Reader, data: dict, modes: int) -> InnerSettings:
             "integrator", "integrator_bound", "sample_rate", "spillover_modes", "estimator",
             "estimator_modes", "estimator_mode_noise", "estimator_stage_noise",
             "estimator_disturbance_noise", "estimator_measurement_noise",
-            "estimator_mode_damping", "estimator_mode_damping_limit", "switching"}
+            "estimator_mode_damping", "estimator_mode_damping_limit", "switching",
+            "lqg_output_weights", "lqg_mode_weights"}
     t = r.table(data, "inner", keys, required=False)
     n = 2 * modes + 2
     gains = r.number_list(t, "inner", "gains", required=False, length=n)
     poles = r.number_list(t, "inner", "poles", required=False, allow_complex_pairs=True)
     lqr = r.number_list(t, "inner", "lqr_weights", required=False, nonneg=True, length=n)
-    chosen = [k for k, v in (("gains", gains), ("poles", poles), ("lqr_weights", lqr)) if v is not None]
+    lqg = r.number_list(t, "inner", "lqg_output_weights", required=False, nonneg=True, length=4)
+    lqg_modes = r.number_list(t, "inner", "lqg_mode_weights", required=False, nonneg=True)
+    chosen = [k for k, v in (("gains", gains), ("poles", poles), ("lqr_weights", lqr),
+                             ("lqg_output_weights", lqg)) if v is not None]
     if len(chosen) > 1:
-        r.fail("inner." + chosen[1], t[chosen[1]], f"give only one of gains, poles, lqr_weights "
-               f"(also given: inner.{chosen[0]})")
+        r.fail("inner." + chosen[1], t[chosen[1]], f"give only one of gains, poles, lqr_weights, "
+               f"lqg_output_weights (also given: inner.{chosen[0]})")
+    if lqg_modes is not None and lqg is None:
+        r.fail("inner.lqg_mode_weights", list(lqg_modes), "needs inner.lqg_output_weights")
     if poles is not None:
         if len(poles) != n:
             r.fail("inner.poles", t["poles"], f"must have exactly {n} entries")
@@ -483,7 +500,8 @@ def _parse_inner(r: _Reader, data: dict, modes: int) -> InnerSettings:
     if not isinstance(integ, bool):
         r.fail("inner.integrator", integ, "must be true or false")
     s = InnerSettings(
-        gains=gains, poles=poles, lqr_weights=lqr,
+        gains=gains, poles=poles, lqr_weights=lqr, lqg_output_weights=lqg,
+        lqg_mode_weights=lqg_modes,
         lqr_input_weight=r.number(t, "inner", "lqr_input_weight", default=1.0, positive=True),
         lyapunov_weights=lyap,
         epsilon=r.number(t, "inner", "epsilon", positive=True) if "epsilon" in t else None,
@@ -522,6 +540,18 @@ def _parse_inner(r: _Reader, data: dict, modes: int) -> InnerSettings:
     if s.estimator_modes < modes or s.estimator_modes > 20:
         r.fail("inner.estimator_modes", s.estimator_modes,
                f"must be >= model.modes = {modes} and <= 20")
+    if lqg is not None:
+        if s.estimator != "kalman":
+            r.fail("inner.lqg_output_weights", list(lqg), "needs inner.estimator = \"kalman\" "
+                   f"(not {s.estimator!r})")
+        if s.estimator_mode_damping > 0:
+            r.fail("inner.estimator_mode_damping", s.estimator_mode_damping,
+                   "must be 0 with inner.lqg_output_weights (the LQR gives the feedback on "
+                   "the higher modes)")
+        extra = s.estimator_modes - modes
+        if lqg_modes is not None and len(lqg_modes) != extra:
+            r.fail("inner.lqg_mode_weights", list(lqg_modes),
+                   f"needs one value per estimated mode beyond the model's ({extra})")
     if s.spillover_modes > 40:
         r.fail("inner.spillover_modes", s.spillover_modes, "must be <= 40")
     for key in ("c1_fraction", "c2_fraction"):

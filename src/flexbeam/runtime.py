@@ -366,6 +366,9 @@ def inner_params(p) -> InnerParams:
     for name in ("c1", "c2", "c_relax", "epsilon", "sigma_disturbance", "integrator_bound",
                  "integrator_gain", "dt", "input_limit"):
         setattr(c, name, float(getattr(p, name)))
+    if p.switching not in SWITCHING:
+        raise ValueError(f"switching = {p.switching!r}: the C law takes one of "
+                         f"{', '.join(SWITCHING)} (build its parameters with law_parameters)")
     c.switching = SWITCHING[p.switching]
     if p.step_row is not None:
         c.step_row[:n] = [float(v) for v in p.step_row]

@@ -10,7 +10,7 @@ from scipy.linalg import solve_continuous_are, solve_continuous_lyapunov
 from ..config import CONSTRAINED_OUTPUTS, Config, InnerSettings
 from ..model.plant import StateSpaceModel, state_space, zoh
 from .certificate import Certificate, Check, ellipsoid_extent, min_ratio_on_ellipsoid, sigma_bound
-from .estimator import ModalEstimator, design_estimator
+from .estimator import ModalEstimator, design_estimator, lqg_gains
 from .law import InnerLawParameters
 from .sampled import SampledInvariance, sampled_invariant_level
 
@@ -247,6 +247,17 @@ def _design_inner(cfg: Config, *, K=None, epsilon=None, c1=None, c2=None,
     s = cfg.inner
     model = model or state_space(cfg)
     n = model.n_states
+    kalman = s.estimator == "kalman"
+    try:
+        estimator = design_estimator(cfg, model) if kalman else None
+        if estimator is not None and s.lqg_output_weights is not None:
+            K_lqg, K_modes = lqg_gains(cfg, estimator, model.n_modes)
+            estimator = replace(estimator, K_modes=K_modes,
+                                modes_limit=s.estimator_mode_damping_limit)
+            if K is None:
+                K = K_lqg
+    except ValueError as exc:
+        raise DesignError(str(exc)) from None
     K = feedback_gain(model, s) if K is None else np.asarray(K, dtype=float).ravel()
     if K.shape != (n,):
         raise DesignError(f"K has {K.size} entries, the model has {n} states")
@@ -257,7 +268,6 @@ def _design_inner(cfg: Config, *, K=None, epsilon=None, c1=None, c2=None,
     PB = (P @ model.B)[:, 0]
     kappa = float(K @ P_inv @ K)
     d = cfg.disturbance_bound
-    kalman = s.estimator == "kalman"
     # with the Kalman filter, Delta_hat is its disturbance estimate clipped to +-dbar
     d_bar = ((s.integrator_bound if s.integrator_bound is not None else d)
              if (s.integrator or kalman) else 0.0)
@@ -280,10 +290,11 @@ def _design_inner(cfg: Config, *, K=None, epsilon=None, c1=None, c2=None,
     mu_star = min_ratio_on_ellipsoid(P, Q, PB)
     Ad, Bd = zoh(model.A, model.B, 1.0 / s.sample_rate)
     step_row = (Bd[:, 0] @ P @ Ad) / float(Bd[:, 0] @ P @ Bd[:, 0])
-    s_max = sigma_bound(kappa, mu_star, eps, D, c1v, c2v)
-    # the damping of the estimated higher modes takes its clip out of the budget (N26)
+    # |sigma| on Omega; with switching = "none" sigma = Kz, so eps (Step 2) bounds it there
+    s_max = eps if s.switching == "none" else sigma_bound(kappa, mu_star, eps, D, c1v, c2v)
+    # the feedback on the estimated higher modes takes its clip out of the budget (N26, N31)
     damping_reserve = (s.estimator_mode_damping_limit
-                       if kalman and s.estimator_mode_damping > 0 else 0.0)
+                       if estimator is not None and np.any(estimator.K_modes) else 0.0)
     budget = u_M - d_bar - s_max - damping_reserve
     law = InnerLawParameters(
         K=K, P=P, Q=Q, PB=PB, c1=c1v, c2=c2v, c_relax=s.relax_factor * c2v, epsilon=eps,
@@ -311,6 +322,9 @@ def _design_inner(cfg: Config, *, K=None, epsilon=None, c1=None, c2=None,
 
     ev = np.linalg.eigvals(A_cl)
     checks = [
+        Check("lemma_1_covers_the_law", 0.0 if s.switching == "none" else 1.0, 0.0, ">",
+              "the law has the switching term of (17) that Lemma 1 is about "
+              "(1: yes; 0: switching = none, a linear law)"),
         Check("assumption_1", d, u_M, "<", "Assumption 1 (12): d < u_M"),
         Check("closed_loop_hurwitz", float(ev.real.max()), 0.0, "<",
               "Step 1: A - BK Hurwitz (largest real part < 0)"),
@@ -344,12 +358,13 @@ def _design_inner(cfg: Config, *, K=None, epsilon=None, c1=None, c2=None,
         notes.append(f"sampled at {s.sample_rate:g} Hz the loop is not certified: V reaches "
                      f"{sampled.ratio:.4g} c2 ({sampled.worst_disturbance}); the certificate "
                      f"above is the continuous-time Lemma 1")
+    if s.switching == "none":
+        notes.append("switching = none: sigma = Kz everywhere, a linear law; Lemma 1 does not "
+                     "cover it (no switching term), so the conditions above certify nothing "
+                     "about it, and the budget assumes |Kz| <= eps, which holds in Omega only; "
+                     "its evidence is the l1 certificate and the search below (N31)")
     if c1v <= 0 or c2v <= 0:
         raise DesignError(f"c1 = {c1v!r}, c2 = {c2v!r}: must be > 0")
-    try:
-        estimator = design_estimator(cfg, model) if kalman else None
-    except ValueError as exc:
-        raise DesignError(str(exc)) from None
     return InnerDesign(
         model=model, K=K, Q=Q, P=P, PB=PB, epsilon=eps, c1=c1v, c2=c2v,
         c_relax=s.relax_factor * c2v, disturbance_bound=d,

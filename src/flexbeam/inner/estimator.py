@@ -12,7 +12,8 @@ from ..model.plant import StateSpaceModel, state_space, zoh
 from .law import (STATUS_NONFINITE_INPUT, STATUS_OUTSIDE_OMEGA, STATUS_SATURATED,
                   InnerLawParameters, sigma)
 
-__all__ = ["ModalEstimator", "EstimatedStep", "design_estimator", "estimated_inner_step"]
+__all__ = ["ModalEstimator", "EstimatedStep", "design_estimator", "estimated_inner_step",
+           "lqg_gains"]
 
 
 @dataclass(frozen=True)
@@ -132,6 +133,59 @@ def design_estimator(cfg: Config, controller_model: StateSpaceModel) -> ModalEst
     return ModalEstimator(model=model, A=A, B=B, C=C, L=L, K_modes=K_modes, modes_limit=limit,
                           ref_index=ref_index,
                           disturbance_index=n, input_limit=cfg.stage.input_limit, poles=poles)
+
+
+def lqg_gains(cfg: Config, est: ModalEstimator, n_controller_modes: int
+              ) -> tuple[np.ndarray, np.ndarray]:
+    r"""K and :math:`K_\text{modes}` of ``[inner] lqg_output_weights`` (N31): the discrete LQR
+    on the filter's model without its disturbance state,
+
+    .. math::
+
+        \min \sum_k x_k^T Q x_k + r u_k^2,\qquad
+        Q = \sum_h q_h^2 c_h^T c_h + \sum_{i > l} m_i^2 e_{\dot q_i} e_{\dot q_i}^T,
+        \qquad u_k = -G x_k
+
+    (:math:`c_h` the rows of ``w, w', p_b, p_b'``, :math:`q_h` = ``lqg_output_weights``,
+    :math:`m_i` = ``lqg_mode_weights``, :math:`r` = ``lqr_input_weight``). ``K`` is
+    :math:`G` on the controller's states (it acts on :math:`z = \hat x - x_r`),
+    :math:`K_\text{modes}` the rest (on :math:`\hat x`, the reference has no such modes); the
+    disturbance estimate is cancelled as before.
+
+    Raises
+    ------
+    ValueError
+        If the Riccati equation has no stabilising solution.
+    """
+    s = cfg.inner
+    m = est.model
+    n = m.n_states
+    A, B = est.A[:n, :n], est.B[:n]
+    rows = [m.output(k) * q for k, q in zip(("tip_deflection", "tip_deflection_rate",
+                                              "base_position", "base_velocity"),
+                                             s.lqg_output_weights)]
+    C = np.array(rows)
+    Q = C.T @ C
+    extra = m.n_modes - n_controller_modes
+    weights = s.lqg_mode_weights if s.lqg_mode_weights is not None else (0.0,) * extra
+    for i, w in zip(range(n_controller_modes, m.n_modes), weights):
+        Q[2 * i + 1, 2 * i + 1] += w**2
+    Q = 0.5 * (Q + Q.T) + 1e-9 * np.eye(n)
+    r = s.lqr_input_weight
+    try:
+        S = solve_discrete_are(A, B[:, None], Q, np.array([[r]]))
+    except (ValueError, np.linalg.LinAlgError) as exc:
+        raise ValueError(f"inner.lqg_output_weights: the LQR's Riccati equation has no "
+                         f"stabilising solution ({exc})") from None
+    G = (B @ S @ A) / (r + B @ S @ B)
+    if not np.all(np.abs(np.linalg.eigvals(A - np.outer(B, G))) < 1.0):
+        raise ValueError("inner.lqg_output_weights: the LQR's closed loop is not stable")
+    full = np.zeros(est.n)
+    full[:n] = G
+    K = full[est.ref_index].copy()
+    K_modes = full.copy()
+    K_modes[est.ref_index] = 0.0
+    return K, K_modes
 
 
 @dataclass(frozen=True)

@@ -46,7 +46,7 @@ class InnerLawParameters:
         Inner sample period (s).
     input_limit : float
         :math:`u_M`, only to flag saturation.
-    switching : {"paper", "one_step"}
+    switching : {"paper", "one_step", "none"}
         The switching term beyond :math:`c_1`: :math:`\sigma_1` of (18), or
         :math:`\operatorname{clip}(r z, \pm D')` with ``step_row`` :math:`r =
         B_d^TPA_d / B_d^TPB_d`, the input that minimises :math:`V` one sample ahead on the
@@ -76,17 +76,28 @@ class InnerLawParameters:
         return len(self.K)
 
 
+#: ``switching = "none"`` runs as (17) with :math:`c_1` beyond any finite :math:`V`
+#: (:math:`\sigma = Kz` everywhere; C and Python share this one code path).
+NO_SWITCHING_LEVEL = 1e300
+
+
 def law_parameters(design, dt: float | None = None) -> InnerLawParameters:
-    """:class:`InnerLawParameters` of an :class:`~flexbeam.inner.design.InnerDesign`."""
+    """:class:`InnerLawParameters` of an :class:`~flexbeam.inner.design.InnerDesign`
+    (``switching = "none"``: :math:`c_1` = :data:`NO_SWITCHING_LEVEL`, :math:`c_2` twice it,
+    so the law is :math:`Kz` and never flags "outside Omega")."""
+    linear = design.switching == "none"
+    c1 = NO_SWITCHING_LEVEL if linear else float(design.c1)
+    c2 = 2 * NO_SWITCHING_LEVEL if linear else float(design.c2)
     return InnerLawParameters(
         K=np.array(design.K, float), P=np.array(design.P, float), Q=np.array(design.Q, float),
-        PB=np.array(design.PB, float), c1=float(design.c1), c2=float(design.c2),
+        PB=np.array(design.PB, float), c1=c1, c2=c2,
         c_relax=float(design.c_relax),
         epsilon=float(design.epsilon), sigma_disturbance=float(design.sigma_disturbance),
         integrator=bool(design.integrator), integrator_bound=float(design.integrator_bound),
         integrator_gain=float(design.integrator_gain),
         dt=float(1.0 / design.sample_rate if dt is None else dt),
-        input_limit=float(design.input_limit), switching=design.switching,
+        input_limit=float(design.input_limit),
+        switching="paper" if linear else design.switching,
         step_row=None if design.step_row is None else np.array(design.step_row, float))
 
 
@@ -120,6 +131,8 @@ def sigma(p: InnerLawParameters, z):
     zPB = z @ p.PB
     Kz = z @ p.K
     d_total = p.sigma_disturbance + p.epsilon
+    if p.switching == "none":
+        return Kz.copy(), V, zPB, Kz, zQz
     if p.switching == "one_step":
         s1 = np.clip(z @ p.step_row, -d_total, d_total)
     else:

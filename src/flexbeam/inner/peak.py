@@ -355,7 +355,8 @@ def _limits(cfg: Config, design) -> dict:
                                    "dbar: the clip of Delta_hat never acts")
     lim["mode_damping"] = (est.modes_limit if np.any(est.K_modes) else np.inf,
                            "the clip of the mode damping never acts")
-    lim["lyapunov_level"] = (design.c1, "c1: the switching term never acts (sigma = Kz)")
+    if design.switching != "none":     # a linear law has no band to stay in
+        lim["lyapunov_level"] = (design.c1, "c1: the switching term never acts (sigma = Kz)")
     return lim
 
 
