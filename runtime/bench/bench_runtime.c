@@ -3,7 +3,7 @@
 #define _POSIX_C_SOURCE 199309L
 #include <time.h>
 
-#include "flexbeam.h"
+#include "flexbeam_sim.h"
 #include "../tests/vectors.h"
 
 static double now_ns(void)

@@ -1,4 +1,4 @@
-/* flexbeam.h - public API of the flexbeam C99 real-time runtime. */
+/* flexbeam.h - the controller: the C99 part of the two-loop tip-tracking controller that runs on a target. */
 #ifndef FLEXBEAM_H
 #define FLEXBEAM_H
 
@@ -8,19 +8,36 @@ extern "C" {
 
 /**
  * @file flexbeam.h
- * @brief Real-time parts of the two-loop tip-tracking controller.
+ * @brief The controller of the two-loop tip-tracking scheme: the inner law (16)-(18),
+ *        (24)-(26) on the measured or the estimated state, the explicit law's point location
+ *        (29)/(31), the exact propagation of the reference (30), and the outer-loop step that
+ *        takes u_r from the explicit law with a safe fallback.
  *
- * Every function works on caller-owned memory: no allocation, no I/O, no global state.
- * Matrices are dense, row-major, double precision. All sizes are bounded by
- * ::FLEXBEAM_MAX_STATES so that scratch space lives on the stack.
+ * Every function works on caller-owned memory: no allocation, no I/O, no global or static
+ * mutable state. Parameters are read-only structs of pointers to exact-size arrays (dense,
+ * row-major, double precision), so that a generated `static const` design
+ * (`flexbeam export`) or the Python binding's arrays can be used alike; sizes are bounded by
+ * ::FLEXBEAM_MAX_STATES so that scratch space lives on the stack (at most a few KiB).
+ * The simulator (truth plant, sensors, friction, the fast loop) is in flexbeam_sim.h and is
+ * not needed on a target.
+ *
+ * libm: the controller calls fabs() only (isfinite and isnan are C99 classification macros of
+ * <math.h>, which compilers expand inline). Every bare-metal C99 toolchain provides fabs
+ * (newlib, picolibc, the compilers' builtins); nothing else of libm is linked. The simulator
+ * uses floor() as well (the quantiser).
  */
 
 /** @name Defaults and limits (the one place where they are defined) */
 /**@{*/
 /** Largest state dimension 2l+2 handled by the runtime (l <= 20 modes). */
 #define FLEXBEAM_MAX_STATES 42
+/** Largest number of constrained outputs of X' checked by the outer step's fallback. */
+#define FLEXBEAM_MAX_CONSTRAINTS 8
 /** Version of the shared data layouts; Python refuses a library with another value. */
-#define FLEXBEAM_LAYOUT_VERSION 5
+#define FLEXBEAM_LAYOUT_VERSION 6
+/** A reference state within this distance (each coordinate) of the rest state at the target
+ *  is at rest: the outer step holds u_r = 0 there (the explicit law has no region at 0). */
+#define FLEXBEAM_REST_TOLERANCE 1e-12
 /**@}*/
 
 /** Status codes returned by runtime functions (bit flags may be combined). */
@@ -31,12 +48,18 @@ typedef enum {
     FLEXBEAM_OUTSIDE_OMEGA = 4,     /**< The tracking error left Omega (V > c2). */
     FLEXBEAM_OUTSIDE_PARTITION = 8, /**< A point lies outside the explicit law's partition. */
     FLEXBEAM_SATURATED = 16,        /**< The command exceeds u_M; the actuator applies S(u). */
-    FLEXBEAM_BAD_LAW = 32           /**< The explicit law's data are inconsistent; u = 0. */
+    FLEXBEAM_BAD_LAW = 32,          /**< The explicit law's data are inconsistent; u = 0. */
+    FLEXBEAM_BAD_PARAMS = 64,       /**< A controller parameter is missing or out of range. */
+    FLEXBEAM_FALLBACK_BRAKE = 128,  /**< Outer step: the law did not serve; u_r brakes the
+                                         reference stage, next grid point inside X'. */
+    FLEXBEAM_FALLBACK_HOLD = 256    /**< Outer step: the law did not serve and braking would
+                                         leave X' at the next grid point: u_r = 0. */
 } flexbeam_status;
 
 /**
  * @brief A message for a status: for a combination of flags, the message of the most severe
- *        (BAD_SIZE, BAD_LAW, NONFINITE_INPUT, OUTSIDE_PARTITION, OUTSIDE_OMEGA, SATURATED).
+ *        (BAD_SIZE, BAD_PARAMS, BAD_LAW, NONFINITE_INPUT, FALLBACK_HOLD, FALLBACK_BRAKE,
+ *        OUTSIDE_PARTITION, OUTSIDE_OMEGA, SATURATED).
  * @param status A value returned by a runtime function.
  * @return A static, NUL-terminated string (never NULL).
  */
@@ -61,18 +84,26 @@ double flexbeam_saturate(double u, double u_max);
  */
 int flexbeam_propagate(int n, const double *Ad, const double *Bd, double u, double *x);
 
+/** The switching term that (17) uses beyond c1. */
+typedef enum {
+    FLEXBEAM_SWITCHING_PAPER = 0,   /**< sigma_1 of (18), a relay of amplitude D'. */
+    FLEXBEAM_SWITCHING_ONE_STEP = 1 /**< clip(step_row z, -D', D'): the input that minimises V
+                                         one sample ahead on the sampled model, so the relay
+                                         cannot overshoot z'PB = 0 within a sample. */
+} flexbeam_switching;
+
 /**
  * @brief Parameters of the inner-loop law (16)-(18), (24)-(26); filled once, read-only after.
  *
- * The matrices use the leading n x n block of the fixed-size arrays, row-major with stride n.
+ * The arrays are caller-owned: K, PB, step_row of n values, P and Q n x n row-major.
  */
 typedef struct {
     int n;                     /**< State dimension 2l+2, 1..::FLEXBEAM_MAX_STATES. */
     int integrator;            /**< 1: use (24)-(26); 0: the law (16) alone. */
-    double K[FLEXBEAM_MAX_STATES];                       /**< Feedback gain K. */
-    double P[FLEXBEAM_MAX_STATES * FLEXBEAM_MAX_STATES]; /**< Lyapunov solution P. */
-    double Q[FLEXBEAM_MAX_STATES * FLEXBEAM_MAX_STATES]; /**< Lyapunov weight Q. */
-    double PB[FLEXBEAM_MAX_STATES];                      /**< P B. */
+    const double *K;           /**< Feedback gain K, n values. */
+    const double *P;           /**< Lyapunov solution P, n x n. */
+    const double *Q;           /**< Lyapunov weight Q, n x n. */
+    const double *PB;          /**< P B, n values. */
     double c1;                 /**< Inner level c1 of (17). */
     double c2;                 /**< Invariant level c2 of (17), Omega = {V <= c2}. */
     double c_relax;            /**< Beyond Omega, sigma returns from sigma_1 (V = c2) to Kz
@@ -83,17 +114,10 @@ typedef struct {
     double integrator_gain;    /**< gamma of (25). */
     double dt;                 /**< Inner-loop sample period (s). */
     double input_limit;        /**< u_M (V), used only to flag ::FLEXBEAM_SATURATED. */
-    double step_row[FLEXBEAM_MAX_STATES]; /**< One-step switching: B_d'P A_d / (B_d'P B_d). */
+    const double *step_row;    /**< One-step switching: B_d'P A_d / (B_d'P B_d), n values
+                                    (read only with ::FLEXBEAM_SWITCHING_ONE_STEP). */
     int switching;             /**< ::FLEXBEAM_SWITCHING_PAPER or ::FLEXBEAM_SWITCHING_ONE_STEP. */
 } flexbeam_inner_params;
-
-/** The switching term that (17) uses beyond c1. */
-typedef enum {
-    FLEXBEAM_SWITCHING_PAPER = 0,   /**< sigma_1 of (18), a relay of amplitude D'. */
-    FLEXBEAM_SWITCHING_ONE_STEP = 1 /**< clip(step_row z, -D', D'): the input that minimises V
-                                         one sample ahead on the sampled model, so the relay
-                                         cannot overshoot z'PB = 0 within a sample. */
-} flexbeam_switching;
 
 /** Mutable state of the inner loop: the disturbance estimate of (25). */
 typedef struct {
@@ -145,25 +169,26 @@ int flexbeam_inner_step(const flexbeam_inner_params *p, flexbeam_inner_state *s,
  * The inner law uses z_i = xh_k|k[ref_index[i]] - x_r[i] and Delta_hat =
  * clip(xh_k|k[disturbance_index], -dbar, dbar) in place of the projection integrator, and
  * adds the active damping -clip(K_modes xh_k|k, +-modes_limit) of the modes that the
- * controller model leaves out.
+ * controller model leaves out. Arrays are caller-owned: ref_index n_ref values, A n x n,
+ * B and K_modes n values, C 2 x n, L n x 2 (row-major).
  */
 typedef struct {
     int n;                     /**< Estimator states (modal, stage and disturbance), <= max. */
     int n_ref;                 /**< Controller states, equal to the inner law's n. */
-    int ref_index[FLEXBEAM_MAX_STATES];  /**< Estimator index of each controller state. */
+    const int *ref_index;      /**< Estimator index of each controller state. */
     int disturbance_index;     /**< Estimator index of the disturbance state. */
-    double A[FLEXBEAM_MAX_STATES * FLEXBEAM_MAX_STATES]; /**< ZOH matrix, row-major n x n. */
-    double B[FLEXBEAM_MAX_STATES];                       /**< ZOH input column. */
-    double C[FLEXBEAM_ESTIMATOR_OUTPUTS * FLEXBEAM_MAX_STATES]; /**< Rows of w and p_b (stride n). */
-    double L[FLEXBEAM_MAX_STATES * FLEXBEAM_ESTIMATOR_OUTPUTS]; /**< Gain, n x 2 row-major. */
-    double K_modes[FLEXBEAM_MAX_STATES]; /**< Damping of the higher modes: u -= K_modes xh, */
+    const double *A;           /**< ZOH matrix, n x n. */
+    const double *B;           /**< ZOH input column, n values. */
+    const double *C;           /**< Rows of w and p_b, 2 x n. */
+    const double *L;           /**< Gain, n x 2. */
+    const double *K_modes;     /**< Damping of the higher modes: u -= K_modes xh, */
     double modes_limit;        /**< clipped to +-modes_limit (V), which the budget reserves. */
     double input_limit;        /**< u_M: the prediction uses the applied S(u). */
 } flexbeam_estimator_params;
 
 /** Mutable state of the estimator: the prediction xh_k|k-1. */
 typedef struct {
-    double x[FLEXBEAM_MAX_STATES];       /**< Predicted estimator state. */
+    double x[FLEXBEAM_MAX_STATES];       /**< Predicted estimator state (first n used). */
 } flexbeam_estimator_state;
 
 /**
@@ -265,133 +290,121 @@ int flexbeam_pwa_reference_input(const flexbeam_pwa *law, const double *x_r, dou
                                  double *u, int *region);
 
 /**
- * @brief The simulator's fast loop: truth plant, sensors and reference at the inner rate.
+ * @brief The whole controller: the inner law (on the estimated state when `estimator` is
+ *        given), the reference model at both rates, and the explicit law of the outer loop.
  *
- * Matrices are row-major in fixed-size arrays (leading block used). One step: sensors
- * (quantised tip and base positions, velocities by backward differences), the inner law,
- * saturation S(u), Coulomb friction, the exact ZOH step of the truth plant with
- * S(u) + Delta' + friction held over the step, and the exact ZOH step of the reference model.
+ * Two rates: the inner step runs every dt = inner->dt, the outer step every
+ * T = steps_per_period dt, on the explicit law's grid (T_s = T). All arrays are caller-owned
+ * and read-only; ::flexbeam_controller_check verifies them once.
  */
 typedef struct {
-    int n_truth;               /**< States of the truth plant (2L+2). */
-    int n_ref;                 /**< States of the reference/controller model (2l+2 = 4). */
-    double Ad[FLEXBEAM_MAX_STATES * FLEXBEAM_MAX_STATES];     /**< Truth ZOH matrix. */
-    double Bd[FLEXBEAM_MAX_STATES];                           /**< Truth ZOH input column. */
-    double tip_row[FLEXBEAM_MAX_STATES];                      /**< p_e = tip_row x. */
-    double Ad_ref[FLEXBEAM_MAX_STATES * FLEXBEAM_MAX_STATES]; /**< Reference ZOH matrix. */
-    double Bd_ref[FLEXBEAM_MAX_STATES];                       /**< Reference ZOH input. */
-    double phi1_tip;           /**< phi_1(L): q1 is measured as w / phi_1(L). */
-    double quantum;            /**< Position sensor resolution (m); 0: exact. */
-    double coulomb;            /**< Coulomb friction (V equivalent: F_c / k); 0: none. */
-    double stick_velocity;     /**< |p_b'| below which a stage with too little drive sticks. */
-    double input_limit;        /**< u_M of (2). */
-    double dt;                 /**< Inner sample period (s). */
-    double adversarial;        /**< > 0: add Delta' = adversarial sign(z'PB) (pushes V up). */
-    int exact_velocity;        /**< 1: velocities from the true state, not by differencing. */
-} flexbeam_sim_params;
+    const flexbeam_inner_params *inner;          /**< The inner law (n = n_ref). */
+    const flexbeam_estimator_params *estimator;  /**< NULL: the inner law reads the measured
+                                                      controller state (n_ref values). */
+    const flexbeam_pwa *law;                     /**< NULL: no explicit law; the caller sets
+                                                      each period with ::flexbeam_controller_hold. */
+    int n_ref;                 /**< Reference/controller states 2l+2. */
+    const double *Ad_ref;      /**< Reference ZOH matrix at dt, n_ref x n_ref. */
+    const double *Bd_ref;      /**< Reference ZOH input at dt, n_ref values. */
+    const double *Ad_period;   /**< Reference ZOH matrix at T, n_ref x n_ref (30). */
+    const double *Bd_period;   /**< Reference ZOH input at T, n_ref values. */
+    int steps_per_period;      /**< T / dt >= 1. */
+    int base_index;            /**< Index of p_b in the reference state (the rest state is
+                                    p_ed at this index, 0 elsewhere). */
+    int velocity_index;        /**< Index of the base velocity p_b' (the brake fallback). */
+    int n_constraints;         /**< Rows of H: the constrained outputs of X', 1..max. */
+    const double *H;           /**< Constrained outputs y = H x_r, n_constraints x n_ref. */
+    const double *ref_lower;   /**< X' tightened by the inter-sample margin: lower bounds. */
+    const double *ref_upper;   /**< Upper bounds. */
+    double budget;             /**< |u_r| limit of the outer loop (V). */
+} flexbeam_controller;
 
-/** Mutable state of the fast loop. */
+/** Mutable state of the controller (caller-owned; ::flexbeam_controller_init fills it). */
 typedef struct {
-    double x[FLEXBEAM_MAX_STATES];      /**< Truth plant state. */
-    double x_ref[FLEXBEAM_MAX_STATES];  /**< Reference state x_r. */
-    double last_tip;                    /**< Last measured tip position (m). */
-    double last_base;                   /**< Last measured base position (m). */
-    int primed;                         /**< 0 until the first measurement (zero velocities). */
-    int stuck;                          /**< 1 while static friction holds the stage. */
-} flexbeam_sim_state;
+    flexbeam_inner_state inner;          /**< Delta_hat. */
+    flexbeam_estimator_state estimator;  /**< The estimator's prediction (with an estimator). */
+    double x_ref[FLEXBEAM_MAX_STATES];   /**< x_r at the current inner sample. */
+    double x_period[FLEXBEAM_MAX_STATES];/**< x_r(kT) at the start of the current period. */
+    double u_r;                          /**< u_r held over the current period (V). */
+    double target;                       /**< p_ed of the current period (m). */
+    int sample;                          /**< Inner samples done in the current period. */
+    int region;                          /**< Region that gave u_r, or -1. */
+} flexbeam_controller_state;
 
-/** Number of values logged per fast-loop step by ::flexbeam_sim_run. */
-#define FLEXBEAM_SIM_LOG 9
-
-/**
- * @brief Run `steps` inner samples of the closed loop (one outer period, typically).
- * @param sp       Plant, sensors and reference model.
- * @param ip       Inner-law parameters.
- * @param is       Inner-law state (Delta_hat).
- * @param st       Fast-loop state, updated.
- * @param steps    Number of inner samples.
- * @param u_r      Reference input for each sample (V).
- * @param delta    Disturbance Delta' for each sample (V).
- * @param noise    Sensor noise added to the tip and base positions before quantisation,
- *                 steps x 2 values (m); NULL for none.
- * @param log      steps x ::FLEXBEAM_SIM_LOG values at the start of each sample: u (command),
- *                 S(u), true tip position, tip deflection, tip deflection rate, base position,
- *                 base velocity, V = z'Pz, inner status. May be NULL.
- * @return The OR of the inner statuses of all samples; ::FLEXBEAM_BAD_SIZE on bad sizes.
- */
-int flexbeam_sim_run(const flexbeam_sim_params *sp, const flexbeam_inner_params *ip,
-                     flexbeam_inner_state *is, flexbeam_sim_state *st, int steps,
-                     const double *u_r, const double *delta, const double *noise,
-                     double *log);
-
-/**
- * @brief ::flexbeam_sim_run with the inner law on the estimated state
- *        (::flexbeam_estimated_inner_step): the estimator reads the quantised tip deflection
- *        and base position; no differencing. Same log, same plant, sensors and friction.
- */
-int flexbeam_sim_run_estimated(const flexbeam_sim_params *sp, const flexbeam_inner_params *ip,
-                               const flexbeam_estimator_params *ep,
-                               flexbeam_estimator_state *es, flexbeam_inner_state *is,
-                               flexbeam_sim_state *st, int steps, const double *u_r,
-                               const double *delta, const double *noise, double *log);
-
-/** Index into the gains of ::flexbeam_pid_run. */
+/** What the outer step did (::flexbeam_outer_output). */
 typedef enum {
-    FLEXBEAM_PID_KP = 0,            /**< k_p (V/m). */
-    FLEXBEAM_PID_KI = 1,            /**< k_i (V/(m s)). */
-    FLEXBEAM_PID_KD = 2,            /**< k_d (V s/m). */
-    FLEXBEAM_PID_FEEDFORWARD = 3,   /**< M/k (V s^2/m), times the reference acceleration. */
-    FLEXBEAM_PID_GAINS = 4          /**< Number of gains. */
-} flexbeam_pid_gain;
+    FLEXBEAM_OUTER_LAW = 0,     /**< u_r from the explicit law's region. */
+    FLEXBEAM_OUTER_AT_REST = 1, /**< x_r is at the rest state of the target: u_r = 0. */
+    FLEXBEAM_OUTER_BRAKE = 2,   /**< Fallback: brake the reference stage (see the step). */
+    FLEXBEAM_OUTER_HOLD = 3     /**< Fallback: u_r = 0. */
+} flexbeam_outer_action;
+
+/** Diagnostics of one outer step. */
+typedef struct {
+    double u_r;                /**< u_r of the new period (V). */
+    int region;                /**< Region of the law, or -1. */
+    int action;                /**< A ::flexbeam_outer_action. */
+    int law_status;            /**< Status of ::flexbeam_pwa_reference_input (0 at rest). */
+} flexbeam_outer_output;
 
 /**
- * @brief Run `steps` samples of a baseline: the motor PID of C3, ZV, ZVD and the jerk-limited
- *        move, tracking a base reference, on the same plant and sensors as ::flexbeam_sim_run.
+ * @brief Check a controller once, before it runs: every pointer it will follow, the sizes
+ *        (n_ref = inner->n = estimator->n_ref = law->n_params, steps_per_period >= 1, indices
+ *        in range), finite parameters (c1 < c2, dt > 0, bounds >= 0, budget > 0, X' bounds
+ *        ordered, law->input_bound <= budget) and the explicit law (::flexbeam_pwa_check).
+ * @return ::FLEXBEAM_OK; ::FLEXBEAM_BAD_SIZE, ::FLEXBEAM_BAD_PARAMS or ::FLEXBEAM_BAD_LAW.
+ */
+int flexbeam_controller_check(const flexbeam_controller *c);
+
+/**
+ * @brief Start: x_r(0) = x_ref0, u_r = 0 over the first period (the outer loop's
+ *        initialisation), Delta_hat = 0, the estimator's prediction x_ref0 at its
+ *        controller-state indices and 0 elsewhere.
+ * @return ::FLEXBEAM_OK, ::FLEXBEAM_NONFINITE_INPUT (state untouched) or the check's status.
+ */
+int flexbeam_controller_init(const flexbeam_controller *c, flexbeam_controller_state *s,
+                             const double *x_ref0, double target);
+
+/**
+ * @brief One inner sample: the inner law on the measurement against x_r, then x_r advances
+ *        one exact ZOH step at dt with the period's u_r.
+ * @param measurement With an estimator: y = (w, p_b) (::FLEXBEAM_ESTIMATOR_OUTPUTS values);
+ *        without: the measured controller state (n_ref values).
+ * @param out The command u (apply S(u)) and the law's diagnostics.
+ * @return As ::flexbeam_inner_step / ::flexbeam_estimated_inner_step; ::FLEXBEAM_BAD_SIZE
+ *         (and u = 0) if called more than steps_per_period times in a period.
+ */
+int flexbeam_controller_inner_step(const flexbeam_controller *c, flexbeam_controller_state *s,
+                                   const double *measurement, flexbeam_inner_output *out);
+
+/**
+ * @brief The outer step at the end of a period (30)-(31): x_r((k+1)T) = Ad_period x_r(kT) +
+ *        Bd_period u_r, then u_r of the next period for the target p_ed.
  *
- * u = ff a_r - k_p e - k_i I - k_d (p_b' - v_r), e = p_b - p_r, I += e dt, all measured.
- * @param sp        Plant and sensors (the reference model is not used).
- * @param gains     ::FLEXBEAM_PID_GAINS values, indexed by ::flexbeam_pid_gain.
- * @param integral  I, updated.
- * @param st        Fast-loop state, updated (x_ref is not used).
- * @param steps     Number of inner samples.
- * @param reference steps x 3 values: p_r, v_r, a_r of each sample.
- * @param delta     Disturbance Delta' for each sample (V).
- * @param noise     steps x 2 position noise values (m), or NULL.
- * @param log       steps x ::FLEXBEAM_SIM_LOG values as ::flexbeam_sim_run writes (V is 0,
- *                  the status ::FLEXBEAM_SATURATED or 0). May be NULL.
- * @return The OR of the statuses; ::FLEXBEAM_BAD_SIZE on bad sizes;
- *         ::FLEXBEAM_NONFINITE_INPUT (and stop) if a command is not finite.
+ * In order: the explicit law's u_r when its region serves (::FLEXBEAM_OUTER_LAW, status OK);
+ * u_r = 0 when x_r is at the target's rest state within ::FLEXBEAM_REST_TOLERANCE
+ * (::FLEXBEAM_OUTER_AT_REST, OK). Otherwise (outside the partition, a target the law refuses,
+ * a non-finite target) a fallback, flagged in the status with the law's reason: the brake
+ * u_r = clip(-(Ad_period x_r)_v / (Bd_period)_v, +-budget), which brings the reference base
+ * velocity toward 0 in one period, when the next grid state H x stays inside
+ * [ref_lower, ref_upper] (::FLEXBEAM_FALLBACK_BRAKE), else u_r = 0 (::FLEXBEAM_FALLBACK_HOLD).
+ * The fallback checks X' at the next grid point only, not between grid points: unlike the
+ * law's plans, it is not certified (docs/paper-notes.md).
+ * x_r(kT) and the inner sampling restart with the new period.
+ * @param out May be NULL.
+ * @return ::FLEXBEAM_OK, or the fallback flag OR the law's status; ::FLEXBEAM_BAD_PARAMS
+ *         without a law.
  */
-int flexbeam_pid_run(const flexbeam_sim_params *sp, const double *gains, double *integral,
-                     flexbeam_sim_state *st, int steps, const double *reference,
-                     const double *delta, const double *noise, double *log);
-
-/** Index of a layout fact for ::flexbeam_layout_info. */
-typedef enum {
-    FLEXBEAM_LAYOUT_VERSION_INFO = 0,   /**< ::FLEXBEAM_LAYOUT_VERSION */
-    FLEXBEAM_LAYOUT_MAX_STATES = 1,     /**< ::FLEXBEAM_MAX_STATES */
-    FLEXBEAM_LAYOUT_INNER_PARAMS_SIZE = 2,
-    FLEXBEAM_LAYOUT_INNER_PARAMS_C1 = 3,        /**< offsetof(flexbeam_inner_params, c1) */
-    FLEXBEAM_LAYOUT_INNER_PARAMS_LIMIT = 4,     /**< offsetof(..., input_limit) */
-    FLEXBEAM_LAYOUT_INNER_STATE_SIZE = 5,
-    FLEXBEAM_LAYOUT_INNER_OUTPUT_SIZE = 6,
-    FLEXBEAM_LAYOUT_PWA_SIZE = 7,
-    FLEXBEAM_LAYOUT_PWA_TOLERANCE = 8,  /**< offsetof(flexbeam_pwa, tolerance) */
-    FLEXBEAM_LAYOUT_SIM_PARAMS_SIZE = 9,
-    FLEXBEAM_LAYOUT_SIM_STATE_SIZE = 10,
-    FLEXBEAM_LAYOUT_ESTIMATOR_PARAMS_SIZE = 11,
-    FLEXBEAM_LAYOUT_ESTIMATOR_PARAMS_LIMIT = 12, /**< offsetof(flexbeam_estimator_params, input_limit) */
-    FLEXBEAM_LAYOUT_ESTIMATOR_STATE_SIZE = 13,
-    FLEXBEAM_LAYOUT_PWA_INPUT_BOUND = 14,  /**< offsetof(flexbeam_pwa, input_bound) */
-    FLEXBEAM_LAYOUT_PWA_NODE_NORMAL = 15   /**< offsetof(flexbeam_pwa, node_normal) */
-} flexbeam_layout_item;
+int flexbeam_controller_outer_step(const flexbeam_controller *c, flexbeam_controller_state *s,
+                                   double target, flexbeam_outer_output *out);
 
 /**
- * @brief Sizes and offsets of the shared structs, for the layout check of the Python binding.
- * @param which A ::flexbeam_layout_item.
- * @return The fact, or -1 for an unknown index.
+ * @brief Start a period with a reference chosen by the caller (an online planner, a test):
+ *        x_r(kT) = x_period, u_r held over the period.
+ * @return ::FLEXBEAM_OK, or ::FLEXBEAM_NONFINITE_INPUT (state untouched).
  */
-long flexbeam_layout_info(int which);
+int flexbeam_controller_hold(const flexbeam_controller *c, flexbeam_controller_state *s,
+                             const double *x_period, double u_r);
 
 #ifdef __cplusplus
 }

@@ -1,7 +1,7 @@
 /* layout.c - sizes and offsets of the shared structs, read by the Python binding at load. */
 #include <stddef.h>
 
-#include "flexbeam.h"
+#include "flexbeam_sim.h"
 
 long flexbeam_layout_info(int which)
 {
@@ -41,29 +41,4 @@ long flexbeam_layout_info(int which)
     default:
         return -1;
     }
-}
-
-const char *flexbeam_status_message(int status)
-{
-    static const struct {
-        int flag;
-        const char *text;
-    } table[] = {
-        {FLEXBEAM_BAD_SIZE, "a size argument is out of range; outputs untouched"},
-        {FLEXBEAM_BAD_LAW, "the explicit law's data are inconsistent (index, size or value); u = 0"},
-        {FLEXBEAM_NONFINITE_INPUT, "a non-finite input was replaced by the safe output"},
-        {FLEXBEAM_OUTSIDE_PARTITION, "the point lies outside the explicit law's partition"},
-        {FLEXBEAM_OUTSIDE_OMEGA, "the tracking error left Omega (V > c2)"},
-        {FLEXBEAM_SATURATED, "the command exceeds u_M; the actuator applies S(u)"},
-    };
-    size_t i;
-    if (status == FLEXBEAM_OK) {
-        return "ok";
-    }
-    for (i = 0; i < sizeof(table) / sizeof(table[0]); ++i) {
-        if (status & table[i].flag) {
-            return table[i].text;
-        }
-    }
-    return "unknown status";
 }

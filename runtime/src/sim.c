@@ -2,7 +2,7 @@
 #include <math.h>
 #include <stddef.h>
 
-#include "flexbeam.h"
+#include "flexbeam_sim.h"
 
 static double quantise(double v, double q)
 {

@@ -3,7 +3,7 @@
 #include <stdio.h>
 #include <string.h>
 
-#include "flexbeam.h"
+#include "flexbeam_sim.h"
 
 static int failures = 0;
 
@@ -22,35 +22,48 @@ int main(void)
     flexbeam_estimator_state es;
     flexbeam_inner_state s = {0.0};
     flexbeam_inner_output out;
+    static double P[16], Q[16], K[4], PB[4], A[25], B[5], C[10], L[10], K_modes[5];
+    static int ref_index[4];
     double y[2] = {1e-6, 1e-3}, x_r[4] = {0.0, 0.0, 0.0, 0.0}, before[5];
     int i, status;
 
     memset(&ip, 0, sizeof ip);
     memset(&ep, 0, sizeof ep);
     memset(&es, 0, sizeof es);
+    ip.P = P;
+    ip.Q = Q;
+    ip.K = K;
+    ip.PB = PB;
+    ip.step_row = NULL;
+    ep.ref_index = ref_index;
+    ep.A = A;
+    ep.B = B;
+    ep.C = C;
+    ep.L = L;
+    ep.K_modes = K_modes;
     ip.n = 4;
     ip.c1 = 1.0;
     ip.c2 = 2.0;
     ip.integrator_bound = 0.5;
     ip.input_limit = 10.0;
     for (i = 0; i < 4; ++i) {
-        ip.P[i * 4 + i] = 1.0;
-        ip.Q[i * 4 + i] = 1.0;
-        ip.K[i] = 1.0;
+        P[i * 4 + i] = 1.0;
+        Q[i * 4 + i] = 1.0;
+        K[i] = 1.0;
     }
     ep.n = 5;
     ep.n_ref = 4;
     ep.disturbance_index = 4;
     for (i = 0; i < 4; ++i) {
-        ep.ref_index[i] = i;
+        ref_index[i] = i;
     }
     for (i = 0; i < 5; ++i) {
-        ep.A[i * 5 + i] = 1.0;
+        A[i * 5 + i] = 1.0;
     }
-    ep.C[0] = 1.0;          /* w = xh[0] */
-    ep.C[5 + 2] = 1.0;      /* p_b = xh[2] */
-    ep.L[0] = 1.0;          /* xh[0] takes the measured w */
-    ep.L[2 * 2 + 1] = 1.0;  /* xh[2] takes the measured p_b */
+    C[0] = 1.0;          /* w = xh[0] */
+    C[5 + 2] = 1.0;      /* p_b = xh[2] */
+    L[0] = 1.0;          /* xh[0] takes the measured w */
+    L[2 * 2 + 1] = 1.0;  /* xh[2] takes the measured p_b */
     ep.input_limit = 10.0;
     es.x[4] = 3.0;          /* a disturbance estimate beyond dbar: clipped */
 
@@ -68,10 +81,10 @@ int main(void)
     CHECK(memcmp(before, es.x, sizeof before) == 0);
     y[0] = 0.0;
 
-    ep.ref_index[1] = 5;    /* past the estimator state */
+    ref_index[1] = 5;    /* past the estimator state */
     CHECK(flexbeam_estimated_inner_step(&ip, &ep, &es, &s, y, x_r, 1.0, &out)
           == FLEXBEAM_BAD_SIZE);
-    ep.ref_index[1] = 1;
+    ref_index[1] = 1;
     ep.disturbance_index = -1;
     CHECK(flexbeam_estimated_inner_step(&ip, &ep, &es, &s, y, x_r, 1.0, &out)
           == FLEXBEAM_BAD_SIZE);

@@ -1,5 +1,5 @@
 /* test_sim.c - replay the Python step loop of the simulator's fast loop (sim.bin); the PID loop. */
-#include "flexbeam.h"
+#include "flexbeam_sim.h"
 #include "vectors.h"
 
 static flexbeam_inner_params ip;

@@ -7,7 +7,7 @@
 #include <stdlib.h>
 #include <string.h>
 
-#include "flexbeam.h"
+#include "flexbeam_sim.h"
 
 /* Read dir/name into a malloc'ed array of doubles; *count receives the number of doubles. */
 static double *read_vectors(const char *dir, const char *name, long *count)
@@ -58,13 +58,17 @@ static int close_enough(double a, double b, double rtol, double atol)
 /* Fill the inner-law parameters from the head of inner.bin; returns the index after it. */
 static long load_inner_params(const double *v, flexbeam_inner_params *p)
 {
-    long i, n = (long)v[0], pos = 3;
+    long n = (long)v[0], pos = 3;
     p->n = (int)n;
     p->integrator = (int)v[2];
-    for (i = 0; i < n; ++i) p->K[i] = v[pos++];
-    for (i = 0; i < n * n; ++i) p->P[i] = v[pos++];
-    for (i = 0; i < n * n; ++i) p->Q[i] = v[pos++];
-    for (i = 0; i < n; ++i) p->PB[i] = v[pos++];
+    p->K = v + pos;
+    pos += n;
+    p->P = v + pos;
+    pos += n * n;
+    p->Q = v + pos;
+    pos += n * n;
+    p->PB = v + pos;
+    pos += n;
     p->c1 = v[pos++];
     p->c2 = v[pos++];
     p->c_relax = v[pos++];

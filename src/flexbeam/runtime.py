@@ -17,7 +17,7 @@ __all__ = ["RuntimeError_", "load_library", "LAYOUT_VERSION", "MAX_STATES", "sat
            "estimator_params", "EstimatedInnerLaw", "c_array", "status_message"]
 
 #: Must equal ``FLEXBEAM_LAYOUT_VERSION`` in ``runtime/include/flexbeam.h``.
-LAYOUT_VERSION = 5
+LAYOUT_VERSION = 6
 #: Must equal ``FLEXBEAM_MAX_STATES``.
 MAX_STATES = 42
 
@@ -27,15 +27,18 @@ _STATUS_BAD_LAW = 32
 
 
 class InnerParams(ctypes.Structure):
-    """Mirror of ``flexbeam_inner_params`` (checked against the C compiler at load)."""
+    """Mirror of ``flexbeam_inner_params`` (checked against the C compiler at load).
+
+    The matrices are pointers: :func:`inner_params` keeps the arrays they point into alive
+    as the instance's ``_arrays``."""
 
     _fields_ = [
         ("n", ctypes.c_int),
         ("integrator", ctypes.c_int),
-        ("K", ctypes.c_double * MAX_STATES),
-        ("P", ctypes.c_double * (MAX_STATES * MAX_STATES)),
-        ("Q", ctypes.c_double * (MAX_STATES * MAX_STATES)),
-        ("PB", ctypes.c_double * MAX_STATES),
+        ("K", ctypes.POINTER(ctypes.c_double)),
+        ("P", ctypes.POINTER(ctypes.c_double)),
+        ("Q", ctypes.POINTER(ctypes.c_double)),
+        ("PB", ctypes.POINTER(ctypes.c_double)),
         ("c1", ctypes.c_double),
         ("c2", ctypes.c_double),
         ("c_relax", ctypes.c_double),
@@ -45,7 +48,7 @@ class InnerParams(ctypes.Structure):
         ("integrator_gain", ctypes.c_double),
         ("dt", ctypes.c_double),
         ("input_limit", ctypes.c_double),
-        ("step_row", ctypes.c_double * MAX_STATES),
+        ("step_row", ctypes.POINTER(ctypes.c_double)),
         ("switching", ctypes.c_int),
     ]
 
@@ -71,18 +74,19 @@ ESTIMATOR_OUTPUTS = 2
 
 
 class EstimatorParams(ctypes.Structure):
-    """Mirror of ``flexbeam_estimator_params``."""
+    """Mirror of ``flexbeam_estimator_params`` (pointers into the arrays that
+    :func:`estimator_params` keeps alive as ``_arrays``)."""
 
     _fields_ = [
         ("n", ctypes.c_int),
         ("n_ref", ctypes.c_int),
-        ("ref_index", ctypes.c_int * MAX_STATES),
+        ("ref_index", ctypes.POINTER(ctypes.c_int)),
         ("disturbance_index", ctypes.c_int),
-        ("A", ctypes.c_double * (MAX_STATES * MAX_STATES)),
-        ("B", ctypes.c_double * MAX_STATES),
-        ("C", ctypes.c_double * (ESTIMATOR_OUTPUTS * MAX_STATES)),
-        ("L", ctypes.c_double * (MAX_STATES * ESTIMATOR_OUTPUTS)),
-        ("K_modes", ctypes.c_double * MAX_STATES),
+        ("A", ctypes.POINTER(ctypes.c_double)),
+        ("B", ctypes.POINTER(ctypes.c_double)),
+        ("C", ctypes.POINTER(ctypes.c_double)),
+        ("L", ctypes.POINTER(ctypes.c_double)),
+        ("K_modes", ctypes.POINTER(ctypes.c_double)),
         ("modes_limit", ctypes.c_double),
         ("input_limit", ctypes.c_double),
     ]
@@ -359,16 +363,17 @@ def inner_params(p) -> InnerParams:
     c = InnerParams()
     c.n = n
     c.integrator = 1 if p.integrator else 0
-    c.K[:n] = [float(v) for v in p.K]
-    c.PB[:n] = [float(v) for v in p.PB]
-    c.P[:n * n] = [float(v) for v in np.asarray(p.P, float).ravel()]
-    c.Q[:n * n] = [float(v) for v in np.asarray(p.Q, float).ravel()]
+    step_row = np.zeros(n) if p.step_row is None else p.step_row
+    arrays = {"K": c_array(np.ravel(p.K), "K", (n,)), "P": c_array(p.P, "P", (n, n)),
+              "Q": c_array(p.Q, "Q", (n, n)), "PB": c_array(np.ravel(p.PB), "PB", (n,)),
+              "step_row": c_array(np.ravel(step_row), "step_row", (n,))}
+    for name, a in arrays.items():
+        setattr(c, name, a.ctypes.data_as(_dp))
+    c._arrays = arrays                   # the struct points into them
     for name in ("c1", "c2", "c_relax", "epsilon", "sigma_disturbance", "integrator_bound",
                  "integrator_gain", "dt", "input_limit"):
         setattr(c, name, float(getattr(p, name)))
     c.switching = SWITCHING[p.switching]
-    if p.step_row is not None:
-        c.step_row[:n] = [float(v) for v in p.step_row]
     return c
 
 
@@ -428,14 +433,17 @@ def estimator_params(est) -> EstimatorParams:
     if not 1 <= n <= MAX_STATES:
         raise RuntimeError_(f"estimator states n = {n}: must be in 1..{MAX_STATES}")
     c = EstimatorParams()
-    c.n, c.n_ref = n, len(est.ref_index)
-    c.ref_index[:c.n_ref] = [int(i) for i in est.ref_index]
+    n_ref = len(est.ref_index)
+    c.n, c.n_ref = n, n_ref
     c.disturbance_index = int(est.disturbance_index)
-    _fill(c.A, est.A)
-    _fill(c.B, est.B)
-    _fill(c.C, est.C)
-    _fill(c.L, est.L)
-    _fill(c.K_modes, est.K_modes)
+    arrays = {"ref_index": c_array(est.ref_index, "ref_index", (n_ref,), dtype=np.intc),
+              "A": c_array(est.A, "A", (n, n)), "B": c_array(np.ravel(est.B), "B", (n,)),
+              "C": c_array(est.C, "C", (ESTIMATOR_OUTPUTS, n)),
+              "L": c_array(est.L, "L", (n, ESTIMATOR_OUTPUTS)),
+              "K_modes": c_array(np.ravel(est.K_modes), "K_modes", (n,))}
+    for name, a in arrays.items():
+        setattr(c, name, a.ctypes.data_as(_ip if name == "ref_index" else _dp))
+    c._arrays = arrays                   # the struct points into them
     c.modes_limit = float(est.modes_limit)
     c.input_limit = float(est.input_limit)
     return c

@@ -1,4 +1,4 @@
-/* plant.c - saturation (2) and exact ZOH state propagation. */
+/* propagate.c - saturation (2) and exact ZOH state propagation (the reference model, the plant). */
 #include "flexbeam.h"
 
 double flexbeam_saturate(double u, double u_max)

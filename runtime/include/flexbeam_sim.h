@@ -1,0 +1,152 @@
+/* flexbeam_sim.h - the simulator of the C99 runtime: truth plant, sensors, friction, the fast loop. */
+#ifndef FLEXBEAM_SIM_H
+#define FLEXBEAM_SIM_H
+
+#include "flexbeam.h"
+
+#ifdef __cplusplus
+extern "C" {
+#endif
+
+/**
+ * @file flexbeam_sim.h
+ * @brief The simulator's part of the runtime (not needed on a target): the truth plant with
+ *        Coulomb friction, the quantised sensors, the fast loops of C1 and of the baselines'
+ *        motor PID, and the layout facts that the Python binding checks. It uses the
+ *        controller of flexbeam.h; the controller never uses it. Same rules: caller-owned
+ *        memory, no allocation, no I/O, no global state.
+ */
+
+/**
+ * @brief The simulator's fast loop: truth plant, sensors and reference at the inner rate.
+ *
+ * Matrices are row-major in fixed-size arrays (leading block used). One step: sensors
+ * (quantised tip and base positions, velocities by backward differences), the inner law,
+ * saturation S(u), Coulomb friction, the exact ZOH step of the truth plant with
+ * S(u) + Delta' + friction held over the step, and the exact ZOH step of the reference model.
+ */
+typedef struct {
+    int n_truth;               /**< States of the truth plant (2L+2). */
+    int n_ref;                 /**< States of the reference/controller model (2l+2 = 4). */
+    double Ad[FLEXBEAM_MAX_STATES * FLEXBEAM_MAX_STATES];     /**< Truth ZOH matrix. */
+    double Bd[FLEXBEAM_MAX_STATES];                           /**< Truth ZOH input column. */
+    double tip_row[FLEXBEAM_MAX_STATES];                      /**< p_e = tip_row x. */
+    double Ad_ref[FLEXBEAM_MAX_STATES * FLEXBEAM_MAX_STATES]; /**< Reference ZOH matrix. */
+    double Bd_ref[FLEXBEAM_MAX_STATES];                       /**< Reference ZOH input. */
+    double phi1_tip;           /**< phi_1(L): q1 is measured as w / phi_1(L). */
+    double quantum;            /**< Position sensor resolution (m); 0: exact. */
+    double coulomb;            /**< Coulomb friction (V equivalent: F_c / k); 0: none. */
+    double stick_velocity;     /**< |p_b'| below which a stage with too little drive sticks. */
+    double input_limit;        /**< u_M of (2). */
+    double dt;                 /**< Inner sample period (s). */
+    double adversarial;        /**< > 0: add Delta' = adversarial sign(z'PB) (pushes V up). */
+    int exact_velocity;        /**< 1: velocities from the true state, not by differencing. */
+} flexbeam_sim_params;
+
+/** Mutable state of the fast loop. */
+typedef struct {
+    double x[FLEXBEAM_MAX_STATES];      /**< Truth plant state. */
+    double x_ref[FLEXBEAM_MAX_STATES];  /**< Reference state x_r. */
+    double last_tip;                    /**< Last measured tip position (m). */
+    double last_base;                   /**< Last measured base position (m). */
+    int primed;                         /**< 0 until the first measurement (zero velocities). */
+    int stuck;                          /**< 1 while static friction holds the stage. */
+} flexbeam_sim_state;
+
+/** Number of values logged per fast-loop step by ::flexbeam_sim_run. */
+#define FLEXBEAM_SIM_LOG 9
+
+/**
+ * @brief Run `steps` inner samples of the closed loop (one outer period, typically).
+ * @param sp       Plant, sensors and reference model.
+ * @param ip       Inner-law parameters.
+ * @param is       Inner-law state (Delta_hat).
+ * @param st       Fast-loop state, updated.
+ * @param steps    Number of inner samples.
+ * @param u_r      Reference input for each sample (V).
+ * @param delta    Disturbance Delta' for each sample (V).
+ * @param noise    Sensor noise added to the tip and base positions before quantisation,
+ *                 steps x 2 values (m); NULL for none.
+ * @param log      steps x ::FLEXBEAM_SIM_LOG values at the start of each sample: u (command),
+ *                 S(u), true tip position, tip deflection, tip deflection rate, base position,
+ *                 base velocity, V = z'Pz, inner status. May be NULL.
+ * @return The OR of the inner statuses of all samples; ::FLEXBEAM_BAD_SIZE on bad sizes.
+ */
+int flexbeam_sim_run(const flexbeam_sim_params *sp, const flexbeam_inner_params *ip,
+                     flexbeam_inner_state *is, flexbeam_sim_state *st, int steps,
+                     const double *u_r, const double *delta, const double *noise,
+                     double *log);
+
+/**
+ * @brief ::flexbeam_sim_run with the inner law on the estimated state
+ *        (::flexbeam_estimated_inner_step): the estimator reads the quantised tip deflection
+ *        and base position; no differencing. Same log, same plant, sensors and friction.
+ */
+int flexbeam_sim_run_estimated(const flexbeam_sim_params *sp, const flexbeam_inner_params *ip,
+                               const flexbeam_estimator_params *ep,
+                               flexbeam_estimator_state *es, flexbeam_inner_state *is,
+                               flexbeam_sim_state *st, int steps, const double *u_r,
+                               const double *delta, const double *noise, double *log);
+
+/** Index into the gains of ::flexbeam_pid_run. */
+typedef enum {
+    FLEXBEAM_PID_KP = 0,            /**< k_p (V/m). */
+    FLEXBEAM_PID_KI = 1,            /**< k_i (V/(m s)). */
+    FLEXBEAM_PID_KD = 2,            /**< k_d (V s/m). */
+    FLEXBEAM_PID_FEEDFORWARD = 3,   /**< M/k (V s^2/m), times the reference acceleration. */
+    FLEXBEAM_PID_GAINS = 4          /**< Number of gains. */
+} flexbeam_pid_gain;
+
+/**
+ * @brief Run `steps` samples of a baseline: the motor PID of C3, ZV, ZVD and the jerk-limited
+ *        move, tracking a base reference, on the same plant and sensors as ::flexbeam_sim_run.
+ *
+ * u = ff a_r - k_p e - k_i I - k_d (p_b' - v_r), e = p_b - p_r, I += e dt, all measured.
+ * @param sp        Plant and sensors (the reference model is not used).
+ * @param gains     ::FLEXBEAM_PID_GAINS values, indexed by ::flexbeam_pid_gain.
+ * @param integral  I, updated.
+ * @param st        Fast-loop state, updated (x_ref is not used).
+ * @param steps     Number of inner samples.
+ * @param reference steps x 3 values: p_r, v_r, a_r of each sample.
+ * @param delta     Disturbance Delta' for each sample (V).
+ * @param noise     steps x 2 position noise values (m), or NULL.
+ * @param log       steps x ::FLEXBEAM_SIM_LOG values as ::flexbeam_sim_run writes (V is 0,
+ *                  the status ::FLEXBEAM_SATURATED or 0). May be NULL.
+ * @return The OR of the statuses; ::FLEXBEAM_BAD_SIZE on bad sizes;
+ *         ::FLEXBEAM_NONFINITE_INPUT (and stop) if a command is not finite.
+ */
+int flexbeam_pid_run(const flexbeam_sim_params *sp, const double *gains, double *integral,
+                     flexbeam_sim_state *st, int steps, const double *reference,
+                     const double *delta, const double *noise, double *log);
+
+/** Index of a layout fact for ::flexbeam_layout_info. */
+typedef enum {
+    FLEXBEAM_LAYOUT_VERSION_INFO = 0,   /**< ::FLEXBEAM_LAYOUT_VERSION */
+    FLEXBEAM_LAYOUT_MAX_STATES = 1,     /**< ::FLEXBEAM_MAX_STATES */
+    FLEXBEAM_LAYOUT_INNER_PARAMS_SIZE = 2,
+    FLEXBEAM_LAYOUT_INNER_PARAMS_C1 = 3,        /**< offsetof(flexbeam_inner_params, c1) */
+    FLEXBEAM_LAYOUT_INNER_PARAMS_LIMIT = 4,     /**< offsetof(..., input_limit) */
+    FLEXBEAM_LAYOUT_INNER_STATE_SIZE = 5,
+    FLEXBEAM_LAYOUT_INNER_OUTPUT_SIZE = 6,
+    FLEXBEAM_LAYOUT_PWA_SIZE = 7,
+    FLEXBEAM_LAYOUT_PWA_TOLERANCE = 8,  /**< offsetof(flexbeam_pwa, tolerance) */
+    FLEXBEAM_LAYOUT_SIM_PARAMS_SIZE = 9,
+    FLEXBEAM_LAYOUT_SIM_STATE_SIZE = 10,
+    FLEXBEAM_LAYOUT_ESTIMATOR_PARAMS_SIZE = 11,
+    FLEXBEAM_LAYOUT_ESTIMATOR_PARAMS_LIMIT = 12, /**< offsetof(flexbeam_estimator_params, input_limit) */
+    FLEXBEAM_LAYOUT_ESTIMATOR_STATE_SIZE = 13,
+    FLEXBEAM_LAYOUT_PWA_INPUT_BOUND = 14,  /**< offsetof(flexbeam_pwa, input_bound) */
+    FLEXBEAM_LAYOUT_PWA_NODE_NORMAL = 15   /**< offsetof(flexbeam_pwa, node_normal) */
+} flexbeam_layout_item;
+
+/**
+ * @brief Sizes and offsets of the shared structs, for the layout check of the Python binding.
+ * @param which A ::flexbeam_layout_item.
+ * @return The fact, or -1 for an unknown index.
+ */
+long flexbeam_layout_info(int which);
+
+#ifdef __cplusplus
+}
+#endif
+#endif /* FLEXBEAM_SIM_H */
