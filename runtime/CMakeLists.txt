@@ -24,6 +24,11 @@ target_link_libraries(flexbeam_runtime PRIVATE m)
 
 if(SKBUILD)
   install(TARGETS flexbeam_runtime LIBRARY DESTINATION flexbeam RUNTIME DESTINATION flexbeam)
+  # the sources that `flexbeam export` copies into an exported controller's folder
+  install(FILES include/flexbeam.h include/flexbeam_sim.h DESTINATION flexbeam/csrc/include)
+  install(FILES ${FLEXBEAM_CONTROLLER_SOURCES} src/sim.c DESTINATION flexbeam/csrc/src)
+  install(FILES export/example.c export/Makefile export/CMakeLists.txt
+          DESTINATION flexbeam/csrc/export)
 else()
   add_library(flexbeam_controller STATIC ${FLEXBEAM_CONTROLLER_SOURCES})
   target_include_directories(flexbeam_controller PUBLIC include)

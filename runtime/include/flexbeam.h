@@ -33,6 +33,8 @@ extern "C" {
 #define FLEXBEAM_MAX_STATES 42
 /** Largest number of constrained outputs of X' checked by the outer step's fallback. */
 #define FLEXBEAM_MAX_CONSTRAINTS 8
+/** Longest plan tail the controller state holds (the outer loop's max_horizon). */
+#define FLEXBEAM_MAX_PLAN 512
 /** Version of the shared data layouts; Python refuses a library with another value. */
 #define FLEXBEAM_LAYOUT_VERSION 6
 /** A reference state within this distance (each coordinate) of the rest state at the target
@@ -52,14 +54,16 @@ typedef enum {
     FLEXBEAM_BAD_PARAMS = 64,       /**< A controller parameter is missing or out of range. */
     FLEXBEAM_FALLBACK_BRAKE = 128,  /**< Outer step: the law did not serve; u_r brakes the
                                          reference stage, next grid point inside X'. */
-    FLEXBEAM_FALLBACK_HOLD = 256    /**< Outer step: the law did not serve and braking would
+    FLEXBEAM_FALLBACK_HOLD = 256,   /**< Outer step: the law did not serve and braking would
                                          leave X' at the next grid point: u_r = 0. */
+    FLEXBEAM_FALLBACK_TAIL = 512    /**< Outer step: the law did not serve; u_r continues the
+                                         last plan the law gave (same target). */
 } flexbeam_status;
 
 /**
  * @brief A message for a status: for a combination of flags, the message of the most severe
  *        (BAD_SIZE, BAD_PARAMS, BAD_LAW, NONFINITE_INPUT, FALLBACK_HOLD, FALLBACK_BRAKE,
- *        OUTSIDE_PARTITION, OUTSIDE_OMEGA, SATURATED).
+ *        FALLBACK_TAIL, OUTSIDE_PARTITION, OUTSIDE_OMEGA, SATURATED).
  * @param status A value returned by a runtime function.
  * @return A static, NUL-terminated string (never NULL).
  */
@@ -317,6 +321,11 @@ typedef struct {
     const double *ref_lower;   /**< X' tightened by the inter-sample margin: lower bounds. */
     const double *ref_upper;   /**< Upper bounds. */
     double budget;             /**< |u_r| limit of the outer loop (V). */
+    const int *tail_start;     /**< NULL: no plan tails. Else law->n_regions + 1 offsets: the
+                                    rows tail_start[i] .. tail_start[i+1]-1 are the inputs
+                                    u_1, u_2, ... of region i's plan (at most ::FLEXBEAM_MAX_PLAN). */
+    const double *tail_gain;   /**< Row j: u_j = tail_gain_j' theta + tail_offset_j, n_ref values. */
+    const double *tail_offset; /**< One per row. */
 } flexbeam_controller;
 
 /** Mutable state of the controller (caller-owned; ::flexbeam_controller_init fills it). */
@@ -329,6 +338,10 @@ typedef struct {
     double target;                       /**< p_ed of the current period (m). */
     int sample;                          /**< Inner samples done in the current period. */
     int region;                          /**< Region that gave u_r, or -1. */
+    double plan[FLEXBEAM_MAX_PLAN];      /**< The rest of the last plan from the law. */
+    int plan_length;                     /**< Its inputs, */
+    int plan_next;                       /**< the next one to use, */
+    double plan_target;                  /**< and its target. */
 } flexbeam_controller_state;
 
 /** What the outer step did (::flexbeam_outer_output). */
@@ -336,7 +349,8 @@ typedef enum {
     FLEXBEAM_OUTER_LAW = 0,     /**< u_r from the explicit law's region. */
     FLEXBEAM_OUTER_AT_REST = 1, /**< x_r is at the rest state of the target: u_r = 0. */
     FLEXBEAM_OUTER_BRAKE = 2,   /**< Fallback: brake the reference stage (see the step). */
-    FLEXBEAM_OUTER_HOLD = 3     /**< Fallback: u_r = 0. */
+    FLEXBEAM_OUTER_HOLD = 3,    /**< Fallback: u_r = 0. */
+    FLEXBEAM_OUTER_TAIL = 4     /**< Fallback: the next input of the last plan. */
 } flexbeam_outer_action;
 
 /** Diagnostics of one outer step. */
@@ -381,15 +395,21 @@ int flexbeam_controller_inner_step(const flexbeam_controller *c, flexbeam_contro
  * @brief The outer step at the end of a period (30)-(31): x_r((k+1)T) = Ad_period x_r(kT) +
  *        Bd_period u_r, then u_r of the next period for the target p_ed.
  *
- * In order: the explicit law's u_r when its region serves (::FLEXBEAM_OUTER_LAW, status OK);
+ * In order: the explicit law's u_r when its region serves (::FLEXBEAM_OUTER_LAW, status OK;
+ * with tails, the rest of the region's plan at this theta is stored in the state);
  * u_r = 0 when x_r is at the target's rest state within ::FLEXBEAM_REST_TOLERANCE
  * (::FLEXBEAM_OUTER_AT_REST, OK). Otherwise (outside the partition, a target the law refuses,
- * a non-finite target) a fallback, flagged in the status with the law's reason: the brake
- * u_r = clip(-(Ad_period x_r)_v / (Bd_period)_v, +-budget), which brings the reference base
- * velocity toward 0 in one period, when the next grid state H x stays inside
- * [ref_lower, ref_upper] (::FLEXBEAM_FALLBACK_BRAKE), else u_r = 0 (::FLEXBEAM_FALLBACK_HOLD).
- * The fallback checks X' at the next grid point only, not between grid points: unlike the
- * law's plans, it is not certified (docs/paper-notes.md).
+ * a non-finite target) a fallback, flagged in the status with the law's reason:
+ * - the next input of the stored plan, if one is left, the target is the plan's and the input
+ *   is within the budget (::FLEXBEAM_FALLBACK_TAIL): x_r propagates exactly along the plan, so
+ *   its tail is the least-effort minimum-time plan from here (the principle of optimality) and
+ *   keeps X' as the law's plans do;
+ * - else the brake u_r = clip(-(Ad_period x_r)_v / (Bd_period)_v, +-budget), which brings the
+ *   reference base velocity toward 0 in one period, when the next grid state H x stays inside
+ *   [ref_lower, ref_upper] (::FLEXBEAM_FALLBACK_BRAKE);
+ * - else u_r = 0 (::FLEXBEAM_FALLBACK_HOLD).
+ * The brake checks X' at the next grid point only, not between grid points: unlike the law's
+ * plans, it is not certified (docs/paper-notes.md).
  * x_r(kT) and the inner sampling restart with the new period.
  * @param out May be NULL.
  * @return ::FLEXBEAM_OK, or the fallback flag OR the law's status; ::FLEXBEAM_BAD_PARAMS

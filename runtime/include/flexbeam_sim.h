@@ -57,6 +57,30 @@ typedef struct {
 #define FLEXBEAM_SIM_LOG 9
 
 /**
+ * @brief The sensors at the start of a sample: the tip and base positions (plus noise_k[0],
+ *        noise_k[1] when noise_k is not NULL) quantised to sp->quantum, the velocities by
+ *        backward differences (or exact with sp->exact_velocity).
+ * @param meas Output: the one-mode controller state q1 = w / phi1(L), q1', p_b, p_b'
+ *             (sp->n_ref values) for the inner law on the measured state.
+ * @param y    Output: (w, p_b) for the estimator (::FLEXBEAM_ESTIMATOR_OUTPUTS values).
+ */
+void flexbeam_plant_measure(const flexbeam_sim_params *sp, flexbeam_sim_state *st,
+                            const double *noise_k, double *meas, double *y);
+
+/**
+ * @brief The truth plant over one sample with drive = S(u) + Delta' (V) held, plus Coulomb
+ *        friction (exact ZOH step; a reversal within the step is redone with the mean force).
+ */
+void flexbeam_plant_advance(const flexbeam_sim_params *sp, flexbeam_sim_state *st, double drive);
+
+/**
+ * @brief One log row of ::FLEXBEAM_SIM_LOG values (see ::flexbeam_sim_run) at the start of a
+ *        sample: u, S(u), the true outputs, V and the status.
+ */
+void flexbeam_plant_log_row(const flexbeam_sim_params *sp, const flexbeam_sim_state *st, double u,
+                            double s_u, double V, int status, double *row);
+
+/**
  * @brief Run `steps` inner samples of the closed loop (one outer period, typically).
  * @param sp       Plant, sensors and reference model.
  * @param ip       Inner-law parameters.

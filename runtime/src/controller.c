@@ -113,6 +113,26 @@ int flexbeam_controller_check(const flexbeam_controller *c)
             || !(c->law->input_bound <= c->budget)) {
             return FLEXBEAM_BAD_LAW;
         }
+        if (c->tail_start) {
+            int r, nr = c->law->n_regions;
+            long rows;
+            if (c->tail_start[0] != 0) {
+                return FLEXBEAM_BAD_LAW;
+            }
+            for (r = 0; r < nr; ++r) {
+                int len = c->tail_start[r + 1] - c->tail_start[r];
+                if (len < 0 || len > FLEXBEAM_MAX_PLAN) {
+                    return FLEXBEAM_BAD_LAW;
+                }
+            }
+            rows = c->tail_start[nr];
+            if (rows > 0 && (!finite_array(c->tail_gain, rows * n)
+                             || !finite_array(c->tail_offset, rows))) {
+                return FLEXBEAM_BAD_LAW;
+            }
+        }
+    } else if (c->tail_start) {
+        return FLEXBEAM_BAD_PARAMS;
     }
     return FLEXBEAM_OK;
 }
@@ -164,6 +184,9 @@ int flexbeam_controller_init(const flexbeam_controller *c, flexbeam_controller_s
     start_period(c, s, x_ref0, 0.0);
     s->target = target;
     s->region = -1;
+    s->plan_length = 0;
+    s->plan_next = 0;
+    s->plan_target = target;
     return FLEXBEAM_OK;
 }
 
@@ -207,6 +230,33 @@ static int inside_reference_set(const flexbeam_controller *c, const double *x)
     return 1;
 }
 
+/* Store the rest of region r's plan at theta = x - target e_base. */
+static void store_tail(const flexbeam_controller *c, flexbeam_controller_state *s, int r,
+                       const double *x, double target)
+{
+    int j, i, n = c->n_ref, first, len;
+    s->plan_length = 0;
+    s->plan_next = 0;
+    s->plan_target = target;
+    if (!c->tail_start) {
+        return;
+    }
+    first = c->tail_start[r];
+    len = c->tail_start[r + 1] - first;
+    if (len < 0 || len > FLEXBEAM_MAX_PLAN) {
+        return;                                 /* refused by the check; never followed */
+    }
+    for (j = 0; j < len; ++j) {
+        const double *f = c->tail_gain + (long)(first + j) * n;
+        double u = c->tail_offset[first + j];
+        for (i = 0; i < n; ++i) {
+            u += f[i] * (i == c->base_index ? x[i] - target : x[i]);
+        }
+        s->plan[j] = u;
+    }
+    s->plan_length = len;
+}
+
 int flexbeam_controller_outer_step(const flexbeam_controller *c, flexbeam_controller_state *s,
                                    double target, flexbeam_outer_output *out)
 {
@@ -228,13 +278,22 @@ int flexbeam_controller_outer_step(const flexbeam_controller *c, flexbeam_contro
     law_status = flexbeam_pwa_reference_input(c->law, x_next, target, &u, &region);
     if (region >= 0) {
         action = FLEXBEAM_OUTER_LAW;
+        store_tail(c, s, region, x_next, target);
     } else if (at_rest) {
         action = FLEXBEAM_OUTER_AT_REST;
         u = 0.0;
+        s->plan_length = 0;
+    } else if (s->plan_next < s->plan_length && target == s->plan_target
+               && fabs(s->plan[s->plan_next]) <= c->budget * (1.0 + 1e-6)) {
+        action = FLEXBEAM_OUTER_TAIL;
+        u = s->plan[s->plan_next];
+        s->plan_next += 1;
+        status = FLEXBEAM_FALLBACK_TAIL | law_status;
     } else {
-        /* the fallback: brake the reference stage if the next grid state stays in X' */
+        /* the brake, if the next grid state stays in X'; else hold */
         double v_free = 0.0;
         const double *row = c->Ad_period + (long)c->velocity_index * n;
+        s->plan_length = 0;
         for (i = 0; i < n; ++i) {
             v_free += row[i] * x_next[i];
         }

@@ -21,8 +21,8 @@ static double dot(int n, const double *a, const double *b)
 
 /* The sensors: quantised tip and base positions (noise added first), velocities by backward
  * differences (or exact); the controller's one-mode state q1 = w / phi1(L), q1', p_b, p_b'. */
-static void sense(const flexbeam_sim_params *sp, flexbeam_sim_state *st, const double *noise_k,
-                  double *meas, double *y)
+void flexbeam_plant_measure(const flexbeam_sim_params *sp, flexbeam_sim_state *st,
+                            const double *noise_k, double *meas, double *y)
 {
     const int n = sp->n_truth, nr = sp->n_ref, ib = n - 2, iv = n - 1;
     double tip = dot(n, sp->tip_row, st->x), base = st->x[ib];
@@ -60,8 +60,8 @@ static void sense(const flexbeam_sim_params *sp, flexbeam_sim_state *st, const d
 
 /* One log row: u, S(u), then the true tip position, deflection, its rate, base position and
  * velocity, V and the status. */
-static void log_row(const flexbeam_sim_params *sp, const flexbeam_sim_state *st, double u,
-                    double s_u, double V, int status, double *row)
+void flexbeam_plant_log_row(const flexbeam_sim_params *sp, const flexbeam_sim_state *st, double u,
+                            double s_u, double V, int status, double *row)
 {
     const int n = sp->n_truth, ib = n - 2, iv = n - 1;
     double pe = dot(n, sp->tip_row, st->x), wr = 0.0;
@@ -84,7 +84,7 @@ static void log_row(const flexbeam_sim_params *sp, const flexbeam_sim_state *st,
  * in volts: it opposes the velocity and holds a slow stage whose drive is below it (the
  * modal coupling is neglected in that test). Its force never exceeds the Coulomb level, so
  * the friction stays a matched disturbance |F| <= F_c. */
-static void advance(const flexbeam_sim_params *sp, flexbeam_sim_state *st, double drive)
+void flexbeam_plant_advance(const flexbeam_sim_params *sp, flexbeam_sim_state *st, double drive)
 {
     const int n = sp->n_truth, ib = n - 2, iv = n - 1;
     double x_before[FLEXBEAM_MAX_STATES], fric = 0.0;
@@ -154,7 +154,7 @@ static int run_c1(const flexbeam_sim_params *sp, const flexbeam_inner_params *ip
     for (k = 0; k < steps; ++k) {
         double u, s_u, drive;
         int status;
-        sense(sp, st, noise ? noise + 2 * k : NULL, meas, y);
+        flexbeam_plant_measure(sp, st, noise ? noise + 2 * k : NULL, meas, y);
         if (ep) {
             status = flexbeam_estimated_inner_step(ip, ep, es, is, y, st->x_ref, u_r[k], &out);
             if (status & FLEXBEAM_BAD_SIZE) {
@@ -171,9 +171,9 @@ static int run_c1(const flexbeam_sim_params *sp, const flexbeam_inner_params *ip
             drive += out.zPB > 0.0 ? sp->adversarial : -sp->adversarial;
         }
         if (log) {
-            log_row(sp, st, u, s_u, out.V, status, log + (long)k * FLEXBEAM_SIM_LOG);
+            flexbeam_plant_log_row(sp, st, u, s_u, out.V, status, log + (long)k * FLEXBEAM_SIM_LOG);
         }
-        advance(sp, st, drive);
+        flexbeam_plant_advance(sp, st, drive);
         flexbeam_propagate(sp->n_ref, sp->Ad_ref, sp->Bd_ref, u_r[k], st->x_ref);
     }
     return status_all;
@@ -214,7 +214,7 @@ int flexbeam_pid_run(const flexbeam_sim_params *sp, const double *gains, double 
         const double *r = reference + 3 * k;
         double e, u, s_u;
         int status = FLEXBEAM_OK;
-        sense(sp, st, noise ? noise + 2 * k : NULL, meas, y);
+        flexbeam_plant_measure(sp, st, noise ? noise + 2 * k : NULL, meas, y);
         e = meas[nr - 2] - r[0];
         *integral += e * sp->dt;
         u = gains[FLEXBEAM_PID_FEEDFORWARD] * r[2] - gains[FLEXBEAM_PID_KP] * e
@@ -228,9 +228,9 @@ int flexbeam_pid_run(const flexbeam_sim_params *sp, const double *gains, double 
         }
         status_all |= status;
         if (log) {
-            log_row(sp, st, u, s_u, 0.0, status, log + (long)k * FLEXBEAM_SIM_LOG);
+            flexbeam_plant_log_row(sp, st, u, s_u, 0.0, status, log + (long)k * FLEXBEAM_SIM_LOG);
         }
-        advance(sp, st, s_u + delta[k]);
+        flexbeam_plant_advance(sp, st, s_u + delta[k]);
     }
     return status_all;
 }

@@ -15,6 +15,7 @@ const char *flexbeam_status_message(int status)
         {FLEXBEAM_NONFINITE_INPUT, "a non-finite input was replaced by the safe output"},
         {FLEXBEAM_FALLBACK_HOLD, "the explicit law did not serve; u_r = 0 (braking would leave X')"},
         {FLEXBEAM_FALLBACK_BRAKE, "the explicit law did not serve; u_r brakes the reference stage"},
+        {FLEXBEAM_FALLBACK_TAIL, "the explicit law did not serve; u_r continues its last plan"},
         {FLEXBEAM_OUTSIDE_PARTITION, "the point lies outside the explicit law's partition"},
         {FLEXBEAM_OUTSIDE_OMEGA, "the tracking error left Omega (V > c2)"},
         {FLEXBEAM_SATURATED, "the command exceeds u_M; the actuator applies S(u)"},

@@ -1,4 +1,4 @@
-"""Command line: flexbeam model | design | plan | explicit | simulate | compare | campaign."""
+"""Command line: flexbeam model | design | plan | explicit | simulate | compare | campaign | export."""
 
 from __future__ import annotations
 
@@ -700,6 +700,43 @@ def cmd_compare(args) -> int:
     return 0
 
 
+# ------------------------------------------------------------------------------ export
+def cmd_export(args) -> int:
+    """``flexbeam export``: the controller as a C99 folder (:mod:`flexbeam.export`)."""
+    from .export import export_controller
+    from .outer.explicit import ExplicitLaw
+
+    cfg = load_config(args.config)
+    try:
+        law = None if args.law is None else ExplicitLaw.load(args.law)
+        result = export_controller(cfg, args.out, law=law, law_source=args.law,
+                                   force=args.force)
+    except ValueError as exc:             # ExportError, LawFileError
+        raise UsageError(str(exc)) from None
+    if args.json:
+        _print_json({"folder": str(result.folder), "files": list(result.files),
+                     "config_sha256": result.config_sha256, "commit": result.commit,
+                     "regions": result.regions, "data_bytes": result.data_bytes,
+                     "estimated": result.estimated})
+    else:
+        print(f"wrote {result.folder}/: {len(result.files)} files, controller data "
+              f"{result.data_bytes} bytes, {result.regions} law regions; "
+              f"build with: make -C {result.folder}")
+    return 0
+
+
+def _export_parser(sub) -> None:
+    e = sub.add_parser("export", help="the controller as a self-contained C99 folder "
+                                      "(static data, sources, example, CMake and make)")
+    e.add_argument("config", help="TOML configuration")
+    e.add_argument("--law", metavar="LAW.npz", help="the explicit law of the outer loop "
+                                                    "(flexbeam explicit build)")
+    e.add_argument("--out", required=True, metavar="DIR", help="folder to write")
+    e.add_argument("--force", action="store_true", help="replace a non-empty DIR")
+    e.add_argument("--json", action="store_true", help="print one JSON object")
+    e.set_defaults(func=cmd_export)
+
+
 # -------------------------------------------------------------------------------------- main
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="flexbeam", description=__doc__)
@@ -802,6 +839,7 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--progress", action="store_true", help="progress bar even when piped")
     c.add_argument("--json", action="store_true", help="print the summary object")
     c.set_defaults(func=cmd_campaign)
+    _export_parser(sub)
     return p
 
 

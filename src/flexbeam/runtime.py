@@ -14,12 +14,16 @@ __all__ = ["RuntimeError_", "load_library", "LAYOUT_VERSION", "MAX_STATES", "sat
            "propagate", "as_c_double_array", "InnerParams", "InnerState", "InnerOutput",
            "inner_params", "InnerLaw", "PwaStruct", "PwaLaw", "SimParams", "SimState",
            "FastLoop", "PidLoop", "SIM_LOG_FIELDS", "EstimatorParams", "EstimatorState",
-           "estimator_params", "EstimatedInnerLaw", "c_array", "status_message"]
+           "estimator_params", "EstimatedInnerLaw", "c_array", "status_message",
+           "PWA_TOLERANCE"]
 
 #: Must equal ``FLEXBEAM_LAYOUT_VERSION`` in ``runtime/include/flexbeam.h``.
 LAYOUT_VERSION = 6
 #: Must equal ``FLEXBEAM_MAX_STATES``.
 MAX_STATES = 42
+
+#: Containment tolerance of the explicit law's point location (rows have unit norm).
+PWA_TOLERANCE = 1e-9
 
 _STATUS_BAD_SIZE = 1
 _STATUS_NONFINITE = 2
@@ -508,7 +512,7 @@ class PwaLaw:
     _DBL = ("A_rows", "b", "gain", "offset", "lower", "upper", "node_split", "base_lo",
             "base_hi", "travel_lo", "travel_hi", "node_normal")
 
-    def __init__(self, flat: dict, tolerance: float = 1e-9):
+    def __init__(self, flat: dict, tolerance: float = PWA_TOLERANCE):
         self._lib = load_library()
         self._arrays = {}
         c = PwaStruct()

@@ -13,7 +13,7 @@ from scipy.optimize import linprog
 from .timeoptimal import TimeOptimalPlanner
 
 __all__ = ["Region", "ExplicitLaw", "build_explicit_law", "FORMAT_VERSION", "locate_python",
-           "LawFileError", "law_dependencies", "check_law_matches"]
+           "LawFileError", "law_dependencies", "check_law_matches", "plan_tails"]
 
 #: Version of the stored law file; :meth:`ExplicitLaw.load` refuses other versions.
 FORMAT_VERSION = 3
@@ -493,8 +493,10 @@ def _parametric_rows(planner: TimeOptimalPlanner, N: int):
     return G * scale[:, None], w * scale, S * scale[:, None], E, F, R[~keep], O[~keep]
 
 
-def _critical_region(G, w, S, E, F, active, lower, upper):
-    """Affine first input and H-rep of the region of ``active`` (None if degenerate)."""
+def _plan_map(G, w, S, E, F, active):
+    r"""The least-effort plan on an active set: all :math:`N` inputs :math:`u = U[1;\theta]`
+    and the multipliers :math:`\lambda = \Lambda[1;\theta]` of the active rows; None if the
+    active rows with the terminal rows are dependent or badly conditioned."""
     N = G.shape[1]
     GA = G[active]
     M = np.vstack([GA, E])                       # rows with lambda/nu multipliers
@@ -514,6 +516,15 @@ def _critical_region(G, w, S, E, F, active, lower, upper):
     C = np.vstack([cA, cE])                                    # c(theta) = C [1; theta]
     U = M.T @ inv @ C                                          # u = U [1; theta]
     lam = -(inv @ C)[:len(active)]                             # >= 0 for the inequalities
+    return U, lam
+
+
+def _critical_region(G, w, S, E, F, active, lower, upper):
+    """Affine first input and H-rep of the region of ``active`` (None if degenerate)."""
+    pm = _plan_map(G, w, S, E, F, active)
+    if pm is None:
+        return None
+    U, lam = pm
     inactive = np.setdiff1d(np.arange(G.shape[0]), active)
     # primal: G_I u <= w_I + S_I theta ; dual: lam >= 0
     P = G[inactive] @ U - np.hstack([w[inactive][:, None], S[inactive]])
@@ -585,6 +596,57 @@ def _nonredundant(A, b, centre, lower, upper):
     return A[keep], b[keep], lo, hi, verts
 
 
+def _relaxed_planner(planner: TimeOptimalPlanner) -> TimeOptimalPlanner:
+    """The same problem without base-position limits (the law checks them per region)."""
+    from dataclasses import replace as _replace
+
+    g = planner.grid
+    lo_free, hi_free = g.lower.copy(), g.upper.copy()
+    lo_free[BASE_INDEX], hi_free[BASE_INDEX] = -_FREE, _FREE
+    return TimeOptimalPlanner(_replace(g, lower=lo_free, upper=hi_free), planner.max_horizon,
+                              force_constant=planner.force_constant,
+                              viscous_friction=planner.viscous_friction, solver=planner.solver)
+
+
+def plan_tails(law: ExplicitLaw, planner: TimeOptimalPlanner) -> list[np.ndarray]:
+    r"""The rest of each region's plan: for region :math:`i` of horizon :math:`N_i`, the
+    inputs :math:`u_1..u_{N_i-1}` of its least-effort minimum-time plan, affine in the
+    :math:`\theta` where the region served, as rows :math:`[g_j, f_j^T]`
+    (:math:`u_j = f_j^T\theta + g_j`), recomputed from the region's horizon and active set.
+
+    By the principle of optimality the tail of the plan from :math:`\theta` is the least-effort
+    minimum-time plan from where it arrives, so an outer loop can follow it for the periods
+    where the state is in no region (the horizons below the parameter dimension give flat
+    regions that the builder drops, e.g. the last steps of every move).
+
+    Raises
+    ------
+    LawFileError
+        If a region's active set does not reproduce its stored gain and offset (to 1e-9
+        relative), i.e. the law was built for another planner.
+    """
+    relaxed = _relaxed_planner(planner)
+    rows: dict = {}
+    out = []
+    for i, r in enumerate(law.regions):
+        N = r.horizon
+        if N < 1:
+            out.append(np.zeros((0, law.parameters + 1)))
+            continue
+        if N not in rows:
+            rows[N] = _parametric_rows(relaxed, N)
+        G, w, S, E, F, _, _ = rows[N]
+        pm = _plan_map(G, w, S, E, F, list(r.active))
+        U = None if pm is None else pm[0]
+        scale = 1.0 + float(np.max(np.abs(r.f))) + abs(r.g)
+        if U is None or not (np.max(np.abs(U[0, 1:] - r.f)) <= 1e-9 * scale
+                             and abs(U[0, 0] - r.g) <= 1e-9 * scale):
+            raise LawFileError(f"region {i} (horizon {N}): its active set does not reproduce "
+                               "its gain for this planner; rebuild the law")
+        out.append(U[1:])
+    return out
+
+
 def build_explicit_law(planner: TimeOptimalPlanner, *, samples: int = 2000, seed: int = 0,
                        trajectory_moves: int = 40, moves_between: tuple[float, ...] = (),
                        progress: bool = True, meta: dict | None = None) -> ExplicitLaw:
@@ -622,15 +684,7 @@ def build_explicit_law(planner: TimeOptimalPlanner, *, samples: int = 2000, seed
     if H.shape[0] != H.shape[1]:
         raise ValueError(f"the explicit law needs a one-mode reference model (the four "
                          f"constrained outputs fix the state); this one has {n} states")
-    # the relaxed planner: the same problem without base-position limits (checked per region)
-    from dataclasses import replace as _replace
-
-    lo_free, hi_free = g.lower.copy(), g.upper.copy()
-    lo_free[BASE_INDEX], hi_free[BASE_INDEX] = -_FREE, _FREE
-    relaxed = TimeOptimalPlanner(_replace(g, lower=lo_free, upper=hi_free), planner.max_horizon,
-                                 force_constant=planner.force_constant,
-                                 viscous_friction=planner.viscous_friction,
-                                 solver=planner.solver)
+    relaxed = _relaxed_planner(planner)
     # parameter box: the state box implied by X' (H is invertible for one mode), relative p_b
     Hinv = np.linalg.inv(H)
     span = g.upper[BASE_INDEX] - g.lower[BASE_INDEX]

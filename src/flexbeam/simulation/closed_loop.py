@@ -17,7 +17,7 @@ from ..outer.setup import planner_for
 from .disturbance import Disturbance
 from .truth import TruthSimulator, truth_model
 
-__all__ = ["SimulationResult", "simulate_c1", "python_fast_loop"]
+__all__ = ["SimulationResult", "simulate_c1", "python_fast_loop", "fast_loop_setup"]
 
 
 @dataclass
@@ -68,6 +68,15 @@ def _truth_and_loop(cfg: Config, design: InnerDesign, disturbance: Disturbance, 
     if design.estimator is not None:
         kw["estimator"] = design.estimator
     return truth, kw
+
+
+def fast_loop_setup(cfg: Config, design: InnerDesign, disturbance: Disturbance, x0=None,
+                    exact_velocity: bool = False) -> tuple:
+    """The truth model and the keyword arguments of :class:`flexbeam.runtime.FastLoop` for
+    ``cfg`` and ``design``: the truth's and the reference model's ZOH pairs at the inner rate,
+    the sensors, the friction and the start states (``x_ref0`` at the truth's base state). The
+    one definition of the fast loop's data, for :func:`simulate_c1` and ``flexbeam export``."""
+    return _truth_and_loop(cfg, design, disturbance, x0, exact_velocity)
 
 
 def simulate_c1(cfg: Config, *, duration: float, target, disturbance: Disturbance,
