@@ -24,7 +24,10 @@ extern "C" {
  * libm: the controller calls fabs() only (isfinite and isnan are C99 classification macros of
  * <math.h>, which compilers expand inline). Every bare-metal C99 toolchain provides fabs
  * (newlib, picolibc, the compilers' builtins); nothing else of libm is linked. The simulator
- * uses floor() as well (the quantiser).
+ * uses floor() as well (the quantiser). Besides, an optimising compiler may turn the array
+ * copies into calls to memcpy (gcc -O2 does, in locate.c and controller.c), as GCC requires of every
+ * freestanding target; nothing else of the C library is called (checked with nm in
+ * tests/test_export.py).
  */
 
 /** @name Defaults and limits (the one place where they are defined) */

@@ -1,0 +1,254 @@
+"""flexbeam export: the generated C99 folder compiles strictly, links nothing it must not, and
+reproduces the Python closed loop sample for sample (software in the loop)."""
+
+import shutil
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from conftest import CONFIGS
+
+STRICT = "-std=c99 -O2 -Wall -Wextra -Werror -pedantic"
+CONTROLLER_OBJECTS = ("propagate.o", "inner.o", "locate.o", "controller.o", "status.o",
+                      "flexbeam_controller_data.o")
+pytestmark = pytest.mark.skipif(not all(shutil.which(t) for t in ("make", "nm", "objdump")),
+                                reason="needs make, nm and objdump")
+
+
+@pytest.fixture(scope="module")
+def demo_law(hiwin):
+    """The explicit law of the demo move 0 -> 0.4 m alone (built in seconds)."""
+    from flexbeam.outer.explicit import build_explicit_law
+    from flexbeam.outer.setup import planner_for
+
+    planner, _ = planner_for(hiwin, sample_period=hiwin.outer.period)
+    law = build_explicit_law(planner, samples=0, trajectory_moves=0, moves_between=(0.0, 0.4),
+                             seed=1, progress=False)
+    return planner, law
+
+
+def _build(folder, cc="cc"):
+    r = subprocess.run(["make", "-C", str(folder), f"CC={cc}", f"CFLAGS={STRICT}"],
+                       capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stdout + r.stderr
+    return folder / "example"
+
+
+@pytest.fixture(scope="module")
+def exported(tmp_path_factory, hiwin, demo_law):
+    from flexbeam.export import export_controller
+
+    folder = tmp_path_factory.mktemp("export") / "c1"
+    result = export_controller(hiwin, folder, law=demo_law[1], law_source="demo law")
+    return result, _build(folder)
+
+
+def _run(example, *args):
+    r = subprocess.run([str(example), *args], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    out = example.parent / "log.csv"
+    return np.genfromtxt(out, delimiter=",", names=True), r.stderr
+
+
+def test_folder_is_self_contained(exported, hiwin):
+    result, _ = exported
+    names = set(result.files)
+    assert {"flexbeam.h", "flexbeam_sim.h", "flexbeam_controller_data.h",
+            "flexbeam_controller_data.c", "example.c", "CMakeLists.txt", "Makefile",
+            "README.md"} <= names
+    text = (result.folder / "flexbeam_controller_data.c").read_text()
+    assert "sha256 " + result.config_sha256 in text and str(hiwin.source) in text
+    assert "commit " in text and "static const double fbd_K[4]" in text
+    assert "flexbeam_controller_init" in (result.folder / "README.md").read_text()
+
+
+def test_controller_objects_link_no_allocation_no_io_no_mutable_globals(exported):
+    """nm: the controller's objects call no function outside the controller but fabs and the
+    block copies a compiler may emit (memcpy, memset, memmove: GCC requires them of every
+    freestanding target): no malloc, free, printf, no stdio; and no writable data (D, B)."""
+    result, _ = exported
+    undefined, writable = set(), []
+    for obj in CONTROLLER_OBJECTS:
+        r = subprocess.run(["nm", "-u", str(result.folder / obj)], capture_output=True,
+                           text=True, check=True)
+        undefined |= {line.split()[-1] for line in r.stdout.splitlines() if line.strip()}
+        # objects in writable sections (.data, .bss, common); const data with pointers sits in
+        # .data.rel.ro, read-only after relocation
+        r = subprocess.run(["objdump", "-t", str(result.folder / obj)], capture_output=True,
+                           text=True, check=True)
+        for line in r.stdout.splitlines():
+            parts = line.split()
+            if len(parts) >= 6 and " O " in line:
+                section = parts[-3]
+                if section in (".data", ".bss", "*COM*") or section.startswith((".data.", ".bss.")) \
+                        and not section.startswith(".data.rel.ro"):
+                    writable.append((obj, parts[-1], section))
+    outside = ({s for s in undefined if not s.startswith("flexbeam_")}
+               - {"fabs", "memcpy", "memset", "memmove"})
+    assert not outside, outside
+    assert not {"malloc", "free", "printf", "fprintf", "calloc"} & undefined
+    assert not writable, writable
+
+
+@pytest.mark.skipif(shutil.which("clang") is None, reason="clang is not installed")
+def test_compiles_with_clang(exported, tmp_path):
+    folder = tmp_path / "clang"
+    shutil.copytree(exported[0].folder, folder)
+    subprocess.run(["make", "-C", str(folder), "clean"], check=True, capture_output=True)
+    _build(folder, cc="clang")
+
+
+def test_cmake_build(exported, tmp_path):
+    cmake = shutil.which("cmake") or str(__import__("pathlib").Path(sys.executable).parent / "cmake")
+    folder = tmp_path / "src"
+    shutil.copytree(exported[0].folder, folder)
+    r = subprocess.run([cmake, "-S", str(folder), "-B", str(tmp_path / "build")],
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    r = subprocess.run([cmake, "--build", str(tmp_path / "build")], capture_output=True,
+                       text=True, timeout=300)
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert (tmp_path / "build" / "example").is_file()
+
+
+def test_two_rate_loop_reproduces_python_sample_for_sample(exported, demo_law, hiwin):
+    """The exported controller (inner law on the Kalman filter, explicit law, its plan tails)
+    against the C plant equals `simulate_c1(..., law=law)`: |du| <= 1e-9 V on every sample.
+    The periods where the law has no region are served by the plan tail in C and by the
+    online planner in Python: the same inputs (the principle of optimality)."""
+    from flexbeam.simulation.closed_loop import simulate_c1
+    from flexbeam.simulation.disturbance import Disturbance
+
+    _, example = exported
+    log, err = _run(example, "--duration", "1", "--target", "0.4", "--disturbance", "1.0",
+                    "--out", str(example.parent / "log.csv"))
+    py = simulate_c1(hiwin, duration=1.0, target=lambda t: 0.4,
+                     disturbance=Disturbance("constant", 1.0), law=demo_law[1])
+    assert len(log) == len(py.t) == 5000
+    assert py.explicit["fell_back"] >= 1                     # the tail path is exercised
+    assert f"tail {py.explicit['fell_back']}, brake 0, hold 0" in err, err
+    np.testing.assert_allclose(log["u_r"], py.log["u_r"], rtol=0, atol=1e-9)
+    np.testing.assert_allclose(log["u"], py.log["u"], rtol=0, atol=1e-9)
+    np.testing.assert_allclose(log["base_position"], py.log["base_position"], rtol=0,
+                               atol=1e-9)
+    assert np.array_equal(log["status"].astype(int), py.log["status"])
+    assert abs(log["tip_position"][-1] - 0.4) < 1e-4        # the move is done
+
+
+def test_inner_loop_on_a_fixed_reference_reproduces_the_fast_loop(tmp_path, hiwin):
+    """Without a law: the exported inner loop holds x_r at rest at the target, against
+    runtime.FastLoop (the Python closed loop's fast loop) with the same reference."""
+    from flexbeam import runtime
+    from flexbeam.export import export_controller
+    from flexbeam.inner.design import design_inner
+    from flexbeam.simulation.closed_loop import fast_loop_setup
+    from flexbeam.simulation.disturbance import Disturbance
+
+    result = export_controller(hiwin, tmp_path / "inner")
+    example = _build(result.folder)
+    target, d = 0.002, 0.5
+    log, err = _run(example, "--duration", "0.2", "--target", str(target), "--disturbance",
+                    str(d), "--out", str(example.parent / "log.csv"))
+    design = design_inner(hiwin)
+    _, kw = fast_loop_setup(hiwin, design, Disturbance("constant", d))
+    loop = runtime.FastLoop(**kw)
+    per = int(round(hiwin.outer.period * design.sample_rate))
+    rest = np.zeros(design.model.n_states)
+    rest[-2] = target
+    logs = []
+    for k in range(len(log) // per):
+        loop.set_reference(kw["x_ref0"] if k == 0 else rest)
+        logs.append(loop.run(np.zeros(per), np.full(per, d))[0])
+    want = np.vstack(logs)
+    assert len(want) == len(log) == 1000
+    np.testing.assert_allclose(log["u"], want[:, 0], rtol=0, atol=1e-9)
+    assert np.max(np.abs(log["u"])) > 1.0                   # the step is tracked, not idle
+    assert abs(log["base_position"][-1] - target) < 1e-4
+
+
+# ------------------------------------------------------------------------- bad input
+def _cli(*args):
+    return subprocess.run([sys.executable, "-m", "flexbeam.cli", "export", *map(str, args)],
+                          capture_output=True, text=True, timeout=300)
+
+
+@pytest.fixture(scope="module")
+def law_file(tmp_path_factory, demo_law):
+    path = tmp_path_factory.mktemp("law") / "law.npz"
+    demo_law[1].save(path)
+    return path
+
+
+def test_law_of_another_config_is_refused(tmp_path, law_file):
+    other = tmp_path / "other.toml"
+    text = (CONFIGS / "hiwin.toml").read_text()
+    assert "input_limit = 10.0" in text
+    other.write_text(text.replace("input_limit = 10.0", "input_limit = 9.0"))
+    r = _cli(other, "--law", law_file, "--out", tmp_path / "out")
+    assert r.returncode == 2 and "built for another design" in r.stderr, r.stderr
+    assert "Traceback" not in r.stderr
+    assert not (tmp_path / "out").exists()
+    assert not [p for p in tmp_path.iterdir() if p.name.startswith(".out")]
+
+
+def test_corrupt_or_truncated_law_is_refused(tmp_path, law_file):
+    data = law_file.read_bytes()
+    bad = tmp_path / "truncated.npz"
+    bad.write_bytes(data[: len(data) // 2])
+    r = _cli(CONFIGS / "hiwin.toml", "--law", bad, "--out", tmp_path / "out")
+    assert r.returncode == 2 and "not an explicit-law file" in r.stderr, r.stderr
+    flipped = bytearray(data)
+    flipped[len(data) // 2] ^= 0xFF
+    bad.write_bytes(bytes(flipped))
+    r = _cli(CONFIGS / "hiwin.toml", "--law", bad, "--out", tmp_path / "out")
+    assert r.returncode == 2 and "Traceback" not in r.stderr, r.stderr
+    assert not (tmp_path / "out").exists()
+
+
+def test_bad_out_folder(tmp_path):
+    a_file = tmp_path / "file"
+    a_file.write_text("x")
+    r = _cli(CONFIGS / "hiwin.toml", "--out", a_file)
+    assert r.returncode == 2 and "is a file" in r.stderr, r.stderr
+    full = tmp_path / "full"
+    full.mkdir()
+    (full / "mine.txt").write_text("keep")
+    r = _cli(CONFIGS / "hiwin.toml", "--out", full)
+    assert r.returncode == 2 and "not empty" in r.stderr, r.stderr
+    assert [p.name for p in full.iterdir()] == ["mine.txt"]
+    locked = tmp_path / "locked"
+    locked.mkdir()
+    locked.chmod(0o500)
+    try:
+        if not __import__("os").access(locked, __import__("os").W_OK):
+            r = _cli(CONFIGS / "hiwin.toml", "--out", locked / "out")
+            assert r.returncode == 2 and "not writable" in r.stderr, r.stderr
+    finally:
+        locked.chmod(0o700)
+
+
+def test_sizes_beyond_the_compile_time_limits(hiwin, tmp_path, monkeypatch):
+    """A design beyond a C limit is refused at export, never as code that fails later."""
+    from flexbeam import export
+
+    monkeypatch.setattr(export, "MAX_CONSTRAINTS", 3)
+    with pytest.raises(export.ExportError, match="constrained outputs = 4: must be in 1..3"):
+        export.export_controller(hiwin, tmp_path / "out")
+    assert not (tmp_path / "out").exists()
+
+
+def test_limits_agree_with_the_header():
+    """The export's copies of the C limits equal flexbeam.h's (a mismatch would generate data
+    the compiled controller refuses)."""
+    import re
+
+    from flexbeam import export, runtime
+
+    text = (export.runtime_source_root() / "include" / "flexbeam.h").read_text()
+    value = {k: int(v) for k, v in re.findall(r"#define FLEXBEAM_(\w+) (\d+)\b", text)}
+    assert value["MAX_CONSTRAINTS"] == export.MAX_CONSTRAINTS
+    assert value["MAX_PLAN"] == export.MAX_PLAN
+    assert value["MAX_STATES"] == runtime.MAX_STATES
+    assert value["LAYOUT_VERSION"] == runtime.LAYOUT_VERSION
