@@ -115,26 +115,53 @@ def test_cmake_build(exported, tmp_path):
 
 def test_two_rate_loop_reproduces_python_sample_for_sample(exported, demo_law, hiwin):
     """The exported controller (inner law on the Kalman filter, explicit law, its plan tails)
-    against the C plant equals `simulate_c1(..., law=law)`: |du| <= 1e-9 V on every sample.
-    The periods where the law has no region are served by the plan tail in C and by the
-    online planner in Python: the same inputs (the principle of optimality)."""
+    against the C plant equals `simulate_c1(..., law=law, law_tails=True)`, the same outer
+    step in Python: |du| <= 1e-9 V on every sample of the demo move under a 1 V disturbance.
+    The periods where the law has no region are served by the plan tail (in C and in
+    Python); the online planner, Python's default fallback there, gives the same inputs to
+    solver precision (the principle of optimality)."""
     from flexbeam.simulation.closed_loop import simulate_c1
     from flexbeam.simulation.disturbance import Disturbance
 
     _, example = exported
     log, err = _run(example, "--duration", "1", "--target", "0.4", "--disturbance", "1.0",
                     "--out", str(example.parent / "log.csv"))
-    py = simulate_c1(hiwin, duration=1.0, target=lambda t: 0.4,
-                     disturbance=Disturbance("constant", 1.0), law=demo_law[1])
+    kw = dict(duration=1.0, target=lambda t: 0.4, disturbance=Disturbance("constant", 1.0),
+              law=demo_law[1])
+    py = simulate_c1(hiwin, law_tails=True, **kw)
     assert len(log) == len(py.t) == 5000
-    assert py.explicit["fell_back"] >= 1                     # the tail path is exercised
-    assert f"tail {py.explicit['fell_back']}, brake 0, hold 0" in err, err
-    np.testing.assert_allclose(log["u_r"], py.log["u_r"], rtol=0, atol=1e-9)
+    e = py.explicit
+    assert e["fell_back"] >= 1 and e["served_by_tail"] == e["fell_back"]   # tails exercised
+    assert f"law {e['served']}, at rest {e['at_rest']}, fallbacks: tail {e['fell_back']}, " \
+        "brake 0, hold 0" in err, err
+    np.testing.assert_allclose(log["u_r"], py.log["u_r"], rtol=0, atol=1e-12)
     np.testing.assert_allclose(log["u"], py.log["u"], rtol=0, atol=1e-9)
     np.testing.assert_allclose(log["base_position"], py.log["base_position"], rtol=0,
                                atol=1e-9)
     assert np.array_equal(log["status"].astype(int), py.log["status"])
     assert abs(log["tip_position"][-1] - 0.4) < 1e-4        # the move is done
+    online = simulate_c1(hiwin, **kw)                       # the online planner's fallback
+    np.testing.assert_allclose(online.log["u_r"], py.log["u_r"], rtol=0, atol=1e-10)
+
+
+def test_two_rate_loop_other_disturbances_same_reference(exported, demo_law, hiwin):
+    """Under other disturbances the reference inputs still agree to 1e-12 V, but u only
+    until the loop's discontinuities (Coulomb stick/slip, the quantiser) amplify the
+    last-bit differences of x_r(kT) (numpy against C sums): measured in docs/paper-notes.md,
+    not a tolerance of this test."""
+    from flexbeam.simulation.closed_loop import simulate_c1
+    from flexbeam.simulation.disturbance import Disturbance
+
+    _, example = exported
+    log, _ = _run(example, "--duration", "1", "--target", "0.4", "--disturbance", "0",
+                  "--out", str(example.parent / "log.csv"))
+    py = simulate_c1(hiwin, duration=1.0, target=lambda t: 0.4,
+                     disturbance=Disturbance("none"), law=demo_law[1], law_tails=True)
+    np.testing.assert_allclose(log["u_r"], py.log["u_r"], rtol=0, atol=1e-12)
+    first = int(np.argmax(np.abs(log["u_r"] - py.log["u_r"]) > 0))
+    assert first > 0
+    np.testing.assert_allclose(log["u"][:first], py.log["u"][:first], rtol=0, atol=1e-9)
+    assert abs(log["tip_position"][-1] - py.log["tip_position"][-1]) < 1e-5
 
 
 def test_inner_loop_on_a_fixed_reference_reproduces_the_fast_loop(tmp_path, hiwin):

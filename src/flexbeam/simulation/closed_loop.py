@@ -82,7 +82,8 @@ def fast_loop_setup(cfg: Config, design: InnerDesign, disturbance: Disturbance, 
 def simulate_c1(cfg: Config, *, duration: float, target, disturbance: Disturbance,
                 x0=None, engine: str = "c", design: InnerDesign | None = None,
                 exact_velocity: bool = False, noise_seed: int = 0,
-                progress: bool = False, planner=None, law=None) -> SimulationResult:
+                progress: bool = False, planner=None, law=None,
+                law_tails: bool = False) -> SimulationResult:
     r"""Simulate C1 (inner law + replanner) on the truth plant of ``cfg``.
 
     Every outer period :math:`T`: the replanner gives the segment of :math:`u_r`; the fast loop
@@ -108,6 +109,10 @@ def simulate_c1(cfg: Config, *, duration: float, target, disturbance: Disturbanc
         Run the outer loop from the explicit law (31) on the grid :math:`T_s = T`, with the
         online planner on the same grid as its fallback; the result's ``explicit`` says how
         many periods the law served. The law must have been built for this config.
+    law_tails : bool
+        With ``law``: outside the partition, follow the rest of the last region's plan
+        (:func:`~flexbeam.outer.explicit.plan_tails`) before asking the online planner, as
+        the exported C controller does (``flexbeam export``).
     """
     if engine not in ("c", "python"):
         raise ValueError(f"engine = {engine!r}: must be 'c' or 'python'")
@@ -120,7 +125,12 @@ def simulate_c1(cfg: Config, *, duration: float, target, disturbance: Disturbanc
         planner, _ = planner_for(cfg, design=design,
                                  sample_period=T if law is not None else None)
     planner.reset()
-    replanner = Replanner(planner, T, law=law)
+    tails = None
+    if law is not None and law_tails:
+        from ..outer.explicit import plan_tails
+
+        tails = plan_tails(law, planner)
+    replanner = Replanner(planner, T, law=law, tails=tails)
     truth, kw = _truth_and_loop(cfg, design, disturbance, x0, exact_velocity)
     loop = runtime.FastLoop(**kw) if engine == "c" else python_fast_loop(cfg, **kw)
     dt = kw["dt"]
