@@ -60,7 +60,8 @@ def test_folder_is_self_contained(exported, hiwin):
             "README.md"} <= names
     text = (result.folder / "flexbeam_controller_data.c").read_text()
     assert "sha256 " + result.config_sha256 in text and str(hiwin.source) in text
-    assert "commit " in text and "static const double fbd_K[4]" in text
+    assert "commit " in text and "static const flexbeam_real fbd_K[4]" in text
+    assert "precision: double" in text
     assert "flexbeam_controller_init" in (result.folder / "README.md").read_text()
 
 
@@ -279,3 +280,34 @@ def test_limits_agree_with_the_header():
     assert value["MAX_PLAN"] == export.MAX_PLAN
     assert value["MAX_STATES"] == runtime.MAX_STATES
     assert value["LAYOUT_VERSION"] == runtime.LAYOUT_VERSION
+
+
+def test_float_controller_against_the_double_closed_loop(tmp_path, hiwin, demo_law):
+    """--float float: the design rounded to single precision, the controller built with
+    -DFLEXBEAM_FLOAT (strict flags), the plant in double. Not sample for sample: u_r within
+    1e-4 V and the move's metrics within the stated margins of the double run (measured
+    figures in docs/paper-notes.md)."""
+    from flexbeam.analysis.metrics import move_metrics
+    from flexbeam.export import export_controller
+    from flexbeam.simulation.closed_loop import simulate_c1
+    from flexbeam.simulation.disturbance import Disturbance
+
+    result = export_controller(hiwin, tmp_path / "f", law=demo_law[1], precision="float")
+    text = (result.folder / "flexbeam_controller_data.c").read_text()
+    assert "static const flexbeam_real fbd_K[4]" in text and "precision: float" in text
+    assert "FLEXBEAM_DEFINES = -DFLEXBEAM_FLOAT" in (result.folder / "Makefile").read_text()
+    example = _build(result.folder)
+    log, err = _run(example, "--duration", "1", "--target", "0.4", "--disturbance", "1.0",
+                    "--out", str(example.parent / "log.csv"))
+    py = simulate_c1(hiwin, duration=1.0, target=lambda t: 0.4,
+                     disturbance=Disturbance("constant", 1.0), law=demo_law[1], law_tails=True)
+    assert len(log) == 5000 and "brake 0, hold 0" in err, err
+    np.testing.assert_allclose(log["u_r"], py.log["u_r"], rtol=0, atol=1e-4)
+    c = {k: log[k] for k in log.dtype.names}
+    mc = move_metrics(log["t"], c, 0, len(log), hiwin)
+    mp = move_metrics(py.t, py.log, 0, len(py.t), hiwin)
+    assert mc["violations"] == mp["violations"]
+    assert abs(mc["settling_time"] - mp["settling_time"]) <= 2e-3
+    assert abs(mc["peak_tip_deflection"] / mp["peak_tip_deflection"] - 1) < 0.01
+    assert abs(mc["iae"] / mp["iae"] - 1) < 0.01
+    assert abs(log["tip_position"][-1] - 0.4) < 1e-4

@@ -7,10 +7,16 @@ set(CMAKE_C_STANDARD 99)
 set(CMAKE_C_STANDARD_REQUIRED ON)
 set(CMAKE_C_EXTENSIONS OFF)
 
+# the controller's real type (flexbeam export --float): ON for float
+set(FLEXBEAM_FLOAT OFF)
+
 add_library(flexbeam_controller STATIC propagate.c inner.c locate.c controller.c status.c
             flexbeam_controller_data.c)
 target_include_directories(flexbeam_controller PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
 target_compile_options(flexbeam_controller PRIVATE -Wall -Wextra -pedantic)
+if(FLEXBEAM_FLOAT)
+  target_compile_definitions(flexbeam_controller PUBLIC FLEXBEAM_FLOAT)
+endif()
 find_library(FLEXBEAM_LIBM m)
 if(FLEXBEAM_LIBM)
   target_link_libraries(flexbeam_controller PUBLIC ${FLEXBEAM_LIBM})

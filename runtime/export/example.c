@@ -32,7 +32,9 @@ int main(int argc, char **argv)
     static flexbeam_controller_state cs;
     double duration = 1.0, target = 0.4, start = 0.0, disturbance = 0.0;
     double meas[FLEXBEAM_MAX_STATES], y[FLEXBEAM_ESTIMATOR_OUTPUTS], row[FLEXBEAM_SIM_LOG];
-    double x_ref0[FLEXBEAM_MAX_STATES], rest[FLEXBEAM_MAX_STATES];
+    /* what the controller reads, in its real type (float with FLEXBEAM_FLOAT) */
+    flexbeam_real meas_c[FLEXBEAM_MAX_STATES], x_ref0[FLEXBEAM_MAX_STATES];
+    flexbeam_real rest[FLEXBEAM_MAX_STATES];
     const char *path = NULL;
     FILE *out = stdout;
     long k, periods, steps = 0, outer_calls = 0, actions[5] = {0, 0, 0, 0, 0};
@@ -77,9 +79,9 @@ int main(int argc, char **argv)
         x_ref0[i] = 0.0;
         rest[i] = 0.0;
     }
-    x_ref0[c->base_index] = start;
-    rest[c->base_index] = target;
-    status = flexbeam_controller_init(c, &cs, x_ref0, target);
+    x_ref0[c->base_index] = (flexbeam_real)start;
+    rest[c->base_index] = (flexbeam_real)target;
+    status = flexbeam_controller_init(c, &cs, x_ref0, (flexbeam_real)target);
     if (status) {
         fprintf(stderr, "example: init: %s\n", flexbeam_status_message(status));
         return 1;
@@ -93,28 +95,39 @@ int main(int argc, char **argv)
     }
     fprintf(out, "t,u,u_applied,tip_position,tip_deflection,tip_deflection_rate,base_position,"
                  "base_velocity,V,status,u_r,target,outer_status\n");
-    periods = (long)(duration / (c->inner->dt * c->steps_per_period) + 1.0 - 1e-9);
+    periods = (long)(duration / (flexbeam_data_plant.dt * c->steps_per_period) + 1.0 - 1e-9);
     for (k = 0; k < periods; ++k) {
         for (j = 0; j < c->steps_per_period; ++j) {
-            double u_r = cs.u_r, s_u;
+            double u_r = (double)cs.u_r, u, s_u;
             flexbeam_plant_measure(&flexbeam_data_plant, &plant, NULL, meas, y);
-            status = flexbeam_controller_inner_step(c, &cs, c->estimator ? y : meas, &io);
-            s_u = flexbeam_saturate(io.u, flexbeam_data_plant.input_limit);
-            flexbeam_plant_log_row(&flexbeam_data_plant, &plant, io.u, s_u, io.V, status, row);
-            fprintf(out, "%.17g", (double)steps * c->inner->dt);
+            if (c->estimator) {
+                meas_c[0] = (flexbeam_real)y[0];
+                meas_c[1] = (flexbeam_real)y[1];
+            } else {
+                for (i = 0; i < c->n_ref; ++i) {
+                    meas_c[i] = (flexbeam_real)meas[i];
+                }
+            }
+            status = flexbeam_controller_inner_step(c, &cs, meas_c, &io);
+            /* the actuator's S(u), in double: the plant's */
+            u = (double)io.u;
+            s_u = u != u ? 0.0 : u > flexbeam_data_plant.input_limit ? flexbeam_data_plant.input_limit
+                  : (u < -flexbeam_data_plant.input_limit ? -flexbeam_data_plant.input_limit : u);
+            flexbeam_plant_log_row(&flexbeam_data_plant, &plant, u, s_u, (double)io.V, status, row);
+            fprintf(out, "%.17g", (double)steps * flexbeam_data_plant.dt);
             for (i = 0; i < FLEXBEAM_SIM_LOG; ++i) {
                 fprintf(out, ",%.17g", row[i]);
             }
-            fprintf(out, ",%.17g,%.17g,%d\n", u_r, cs.target, outer_status);
+            fprintf(out, ",%.17g,%.17g,%d\n", u_r, (double)cs.target, outer_status);
             flexbeam_plant_advance(&flexbeam_data_plant, &plant, s_u + disturbance);
             ++steps;
         }
         if (c->law) {
-            outer_status = flexbeam_controller_outer_step(c, &cs, target, &oo);
+            outer_status = flexbeam_controller_outer_step(c, &cs, (flexbeam_real)target, &oo);
             ++outer_calls;
             ++actions[oo.action];
         } else {
-            cs.target = target;
+            cs.target = (flexbeam_real)target;
             flexbeam_controller_hold(c, &cs, rest, 0.0);
         }
     }

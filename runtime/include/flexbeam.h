@@ -15,13 +15,13 @@ extern "C" {
  *
  * Every function works on caller-owned memory: no allocation, no I/O, no global or static
  * mutable state. Parameters are read-only structs of pointers to exact-size arrays (dense,
- * row-major, double precision), so that a generated `static const` design
+ * row-major, in ::flexbeam_real: double, or float with -DFLEXBEAM_FLOAT), so that a generated `static const` design
  * (`flexbeam export`) or the Python binding's arrays can be used alike; sizes are bounded by
  * ::FLEXBEAM_MAX_STATES so that scratch space lives on the stack (at most a few KiB).
  * The simulator (truth plant, sensors, friction, the fast loop) is in flexbeam_sim.h and is
  * not needed on a target.
  *
- * libm: the controller calls fabs() only (isfinite and isnan are C99 classification macros of
+ * libm: the controller calls fabs() only (fabsf() with FLEXBEAM_FLOAT; isfinite and isnan are C99 classification macros of
  * <math.h>, which compilers expand inline). Every bare-metal C99 toolchain provides fabs
  * (newlib, picolibc, the compilers' builtins); nothing else of libm is linked. The simulator
  * uses floor() as well (the quantiser). Besides, an optimising compiler may turn the array
@@ -29,6 +29,20 @@ extern "C" {
  * freestanding target; nothing else of the C library is called (checked with nm in
  * tests/test_export.py).
  */
+
+/**
+ * The controller's real type: double, or float when FLEXBEAM_FLOAT is defined (for a target
+ * with a single-precision FPU; `flexbeam export --float float`). Every translation unit of a
+ * program must see the same choice. The simulator (flexbeam_sim.h) and the Python binding use
+ * the double controller.
+ */
+#ifdef FLEXBEAM_FLOAT
+typedef float flexbeam_real;
+#define FLEXBEAM_FABS fabsf
+#else
+typedef double flexbeam_real;
+#define FLEXBEAM_FABS fabs
+#endif
 
 /** @name Defaults and limits (the one place where they are defined) */
 /**@{*/
@@ -41,8 +55,13 @@ extern "C" {
 /** Version of the shared data layouts; Python refuses a library with another value. */
 #define FLEXBEAM_LAYOUT_VERSION 6
 /** A reference state within this distance (each coordinate) of the rest state at the target
- *  is at rest: the outer step holds u_r = 0 there (the explicit law has no region at 0). */
+ *  is at rest: the outer step holds u_r = 0 there (the explicit law has no region at 0).
+ *  In float, x_r reaches rest only to its rounding (about 1e-8 m at 0.4 m). */
+#ifdef FLEXBEAM_FLOAT
+#define FLEXBEAM_REST_TOLERANCE 1e-6f
+#else
 #define FLEXBEAM_REST_TOLERANCE 1e-12
+#endif
 /**@}*/
 
 /** Status codes returned by runtime functions (bit flags may be combined). */
@@ -78,7 +97,7 @@ const char *flexbeam_status_message(int status);
  * @param u_max  Saturation limit u_M > 0 (V).
  * @return u if |u| <= u_M, else u_M sign(u); 0 if u is NaN.
  */
-double flexbeam_saturate(double u, double u_max);
+flexbeam_real flexbeam_saturate(flexbeam_real u, flexbeam_real u_max);
 
 /**
  * @brief One exact ZOH step x <- Ad x + Bd u of a linear model.
@@ -89,7 +108,7 @@ double flexbeam_saturate(double u, double u_max);
  * @param x   State, updated in place.
  * @return ::FLEXBEAM_OK, or ::FLEXBEAM_BAD_SIZE (x unchanged).
  */
-int flexbeam_propagate(int n, const double *Ad, const double *Bd, double u, double *x);
+int flexbeam_propagate(int n, const flexbeam_real *Ad, const flexbeam_real *Bd, flexbeam_real u, flexbeam_real *x);
 
 /** The switching term that (17) uses beyond c1. */
 typedef enum {
@@ -107,37 +126,37 @@ typedef enum {
 typedef struct {
     int n;                     /**< State dimension 2l+2, 1..::FLEXBEAM_MAX_STATES. */
     int integrator;            /**< 1: use (24)-(26); 0: the law (16) alone. */
-    const double *K;           /**< Feedback gain K, n values. */
-    const double *P;           /**< Lyapunov solution P, n x n. */
-    const double *Q;           /**< Lyapunov weight Q, n x n. */
-    const double *PB;          /**< P B, n values. */
-    double c1;                 /**< Inner level c1 of (17). */
-    double c2;                 /**< Invariant level c2 of (17), Omega = {V <= c2}. */
-    double c_relax;            /**< Beyond Omega, sigma returns from sigma_1 (V = c2) to Kz
+    const flexbeam_real *K;           /**< Feedback gain K, n values. */
+    const flexbeam_real *P;           /**< Lyapunov solution P, n x n. */
+    const flexbeam_real *Q;           /**< Lyapunov weight Q, n x n. */
+    const flexbeam_real *PB;          /**< P B, n values. */
+    flexbeam_real c1;                 /**< Inner level c1 of (17). */
+    flexbeam_real c2;                 /**< Invariant level c2 of (17), Omega = {V <= c2}. */
+    flexbeam_real c_relax;            /**< Beyond Omega, sigma returns from sigma_1 (V = c2) to Kz
                                     (V >= c_relax); c_relax <= c2: sigma_1 everywhere outside. */
-    double epsilon;            /**< epsilon of (18). */
-    double sigma_disturbance;  /**< D of (18): d, or d + dbar with the integrator. */
-    double integrator_bound;   /**< Projection bound dbar of (26), |Delta_hat| <= dbar. */
-    double integrator_gain;    /**< gamma of (25). */
-    double dt;                 /**< Inner-loop sample period (s). */
-    double input_limit;        /**< u_M (V), used only to flag ::FLEXBEAM_SATURATED. */
-    const double *step_row;    /**< One-step switching: B_d'P A_d / (B_d'P B_d), n values
+    flexbeam_real epsilon;            /**< epsilon of (18). */
+    flexbeam_real sigma_disturbance;  /**< D of (18): d, or d + dbar with the integrator. */
+    flexbeam_real integrator_bound;   /**< Projection bound dbar of (26), |Delta_hat| <= dbar. */
+    flexbeam_real integrator_gain;    /**< gamma of (25). */
+    flexbeam_real dt;                 /**< Inner-loop sample period (s). */
+    flexbeam_real input_limit;        /**< u_M (V), used only to flag ::FLEXBEAM_SATURATED. */
+    const flexbeam_real *step_row;    /**< One-step switching: B_d'P A_d / (B_d'P B_d), n values
                                     (read only with ::FLEXBEAM_SWITCHING_ONE_STEP). */
     int switching;             /**< ::FLEXBEAM_SWITCHING_PAPER or ::FLEXBEAM_SWITCHING_ONE_STEP. */
 } flexbeam_inner_params;
 
 /** Mutable state of the inner loop: the disturbance estimate of (25). */
 typedef struct {
-    double delta_hat;          /**< Delta_hat (V). */
+    flexbeam_real delta_hat;          /**< Delta_hat (V). */
 } flexbeam_inner_state;
 
 /** Diagnostics of one inner step. */
 typedef struct {
-    double u;                  /**< Command u of (24) (V), before the actuator's S(u). */
-    double V;                  /**< V = z^T P z. */
-    double sigma;              /**< sigma(Kz) of (17). */
-    double zPB;                /**< z^T P B. */
-    double Kz;                 /**< K z. */
+    flexbeam_real u;                  /**< Command u of (24) (V), before the actuator's S(u). */
+    flexbeam_real V;                  /**< V = z^T P z. */
+    flexbeam_real sigma;              /**< sigma(Kz) of (17). */
+    flexbeam_real zPB;                /**< z^T P B. */
+    flexbeam_real Kz;                 /**< K z. */
 } flexbeam_inner_output;
 
 /**
@@ -158,7 +177,7 @@ typedef struct {
  *         ::FLEXBEAM_SATURATED; ::FLEXBEAM_NONFINITE_INPUT or ::FLEXBEAM_BAD_SIZE alone.
  */
 int flexbeam_inner_step(const flexbeam_inner_params *p, flexbeam_inner_state *s,
-                        const double *x, const double *x_r, double u_r,
+                        const flexbeam_real *x, const flexbeam_real *x_r, flexbeam_real u_r,
                         flexbeam_inner_output *out);
 
 /** Number of measured signals of the modal state estimator: tip deflection w(L), base p_b. */
@@ -184,18 +203,18 @@ typedef struct {
     int n_ref;                 /**< Controller states, equal to the inner law's n. */
     const int *ref_index;      /**< Estimator index of each controller state. */
     int disturbance_index;     /**< Estimator index of the disturbance state. */
-    const double *A;           /**< ZOH matrix, n x n. */
-    const double *B;           /**< ZOH input column, n values. */
-    const double *C;           /**< Rows of w and p_b, 2 x n. */
-    const double *L;           /**< Gain, n x 2. */
-    const double *K_modes;     /**< Damping of the higher modes: u -= K_modes xh, */
-    double modes_limit;        /**< clipped to +-modes_limit (V), which the budget reserves. */
-    double input_limit;        /**< u_M: the prediction uses the applied S(u). */
+    const flexbeam_real *A;           /**< ZOH matrix, n x n. */
+    const flexbeam_real *B;           /**< ZOH input column, n values. */
+    const flexbeam_real *C;           /**< Rows of w and p_b, 2 x n. */
+    const flexbeam_real *L;           /**< Gain, n x 2. */
+    const flexbeam_real *K_modes;     /**< Damping of the higher modes: u -= K_modes xh, */
+    flexbeam_real modes_limit;        /**< clipped to +-modes_limit (V), which the budget reserves. */
+    flexbeam_real input_limit;        /**< u_M: the prediction uses the applied S(u). */
 } flexbeam_estimator_params;
 
 /** Mutable state of the estimator: the prediction xh_k|k-1. */
 typedef struct {
-    double x[FLEXBEAM_MAX_STATES];       /**< Predicted estimator state (first n used). */
+    flexbeam_real x[FLEXBEAM_MAX_STATES];       /**< Predicted estimator state (first n used). */
 } flexbeam_estimator_state;
 
 /**
@@ -214,7 +233,7 @@ typedef struct {
 int flexbeam_estimated_inner_step(const flexbeam_inner_params *ip,
                                   const flexbeam_estimator_params *ep,
                                   flexbeam_estimator_state *es, flexbeam_inner_state *s,
-                                  const double *y, const double *x_r, double u_r,
+                                  const flexbeam_real *y, const flexbeam_real *x_r, flexbeam_real u_r,
                                   flexbeam_inner_output *out);
 
 /**
@@ -237,32 +256,32 @@ typedef struct {
     int n_params;              /**< Parameter dimension p. */
     int n_regions;             /**< Number of regions. */
     const int *row_start;      /**< n_regions + 1 row offsets. */
-    const double *A_rows;      /**< Half-space normals, row-major, p per row. */
-    const double *b;           /**< Half-space offsets. */
-    const double *gain;        /**< f_i, p per region. */
-    const double *offset;      /**< g_i. */
+    const flexbeam_real *A_rows;      /**< Half-space normals, row-major, p per row. */
+    const flexbeam_real *b;           /**< Half-space offsets. */
+    const flexbeam_real *gain;        /**< f_i, p per region. */
+    const flexbeam_real *offset;      /**< g_i. */
     const int *horizon;        /**< Plan length N of each region (informational). */
-    const double *lower;       /**< Parameter box, p values. */
-    const double *upper;       /**< Parameter box, p values. */
+    const flexbeam_real *lower;       /**< Parameter box, p values. */
+    const flexbeam_real *upper;       /**< Parameter box, p values. */
     const int *node_dim;       /**< -1 for a leaf, 0 for a node with a hyperplane. */
-    const double *node_split;  /**< Offset of the node's hyperplane. */
+    const flexbeam_real *node_split;  /**< Offset of the node's hyperplane. */
     const int *node_left;      /**< Left child, or first leaf item. */
     const int *node_right;     /**< Right child, or end of leaf items. */
     const int *leaf_items;     /**< Region indices of the leaves. */
-    const double *base_lo;     /**< Per region: lowest p_b - p_ed along its plans. */
-    const double *base_hi;     /**< Per region: highest p_b - p_ed along its plans. */
-    const double *travel_lo;   /**< Per region: lowest p_b(t) - p_b(0) along its plans. */
-    const double *travel_hi;   /**< Per region: highest p_b(t) - p_b(0) along its plans. */
-    double base_lower;         /**< Base-position limits of X' for the target check. */
-    double base_upper;
+    const flexbeam_real *base_lo;     /**< Per region: lowest p_b - p_ed along its plans. */
+    const flexbeam_real *base_hi;     /**< Per region: highest p_b - p_ed along its plans. */
+    const flexbeam_real *travel_lo;   /**< Per region: lowest p_b(t) - p_b(0) along its plans. */
+    const flexbeam_real *travel_hi;   /**< Per region: highest p_b(t) - p_b(0) along its plans. */
+    flexbeam_real base_lower;         /**< Base-position limits of X' for the target check. */
+    flexbeam_real base_upper;
     int base_index;            /**< Index of p_b in the state (the translated coordinate). */
-    double tolerance;          /**< Containment tolerance on A theta <= b (rows have unit norm). */
+    flexbeam_real tolerance;          /**< Containment tolerance on A theta <= b (rows have unit norm). */
     int n_rows;                /**< Rows of A_rows and b. */
     int n_nodes;               /**< Entries of the node_* arrays (>= 1). */
     int n_leaf_items;          /**< Entries of leaf_items. */
-    double input_bound;        /**< The |u_r| budget the law was built with; a larger value is
+    flexbeam_real input_bound;        /**< The |u_r| budget the law was built with; a larger value is
                                     refused (::FLEXBEAM_BAD_LAW). */
-    const double *node_normal; /**< Normal of each node's hyperplane, n_params per node. */
+    const flexbeam_real *node_normal; /**< Normal of each node's hyperplane, n_params per node. */
 } flexbeam_pwa;
 
 /**
@@ -283,7 +302,7 @@ int flexbeam_pwa_check(const flexbeam_pwa *law);
  *         outside the box), ::FLEXBEAM_NONFINITE_INPUT, or ::FLEXBEAM_BAD_LAW (an index out
  *         of range, a walk longer than n_nodes, or |u| above input_bound: u = 0, region -1).
  */
-int flexbeam_pwa_evaluate(const flexbeam_pwa *law, const double *theta, double *u, int *region);
+int flexbeam_pwa_evaluate(const flexbeam_pwa *law, const flexbeam_real *theta, flexbeam_real *u, int *region);
 
 /**
  * @brief The explicit law (31) for a reference state and a target: u_r = f(x_r, p_ed).
@@ -293,8 +312,8 @@ int flexbeam_pwa_evaluate(const flexbeam_pwa *law, const double *theta, double *
  * p_ed + base_hi and p_b + travel_hi (the lowest likewise).
  * @return As ::flexbeam_pwa_evaluate.
  */
-int flexbeam_pwa_reference_input(const flexbeam_pwa *law, const double *x_r, double target,
-                                 double *u, int *region);
+int flexbeam_pwa_reference_input(const flexbeam_pwa *law, const flexbeam_real *x_r, flexbeam_real target,
+                                 flexbeam_real *u, int *region);
 
 /**
  * @brief The whole controller: the inner law (on the estimated state when `estimator` is
@@ -311,40 +330,40 @@ typedef struct {
     const flexbeam_pwa *law;                     /**< NULL: no explicit law; the caller sets
                                                       each period with ::flexbeam_controller_hold. */
     int n_ref;                 /**< Reference/controller states 2l+2. */
-    const double *Ad_ref;      /**< Reference ZOH matrix at dt, n_ref x n_ref. */
-    const double *Bd_ref;      /**< Reference ZOH input at dt, n_ref values. */
-    const double *Ad_period;   /**< Reference ZOH matrix at T, n_ref x n_ref (30). */
-    const double *Bd_period;   /**< Reference ZOH input at T, n_ref values. */
+    const flexbeam_real *Ad_ref;      /**< Reference ZOH matrix at dt, n_ref x n_ref. */
+    const flexbeam_real *Bd_ref;      /**< Reference ZOH input at dt, n_ref values. */
+    const flexbeam_real *Ad_period;   /**< Reference ZOH matrix at T, n_ref x n_ref (30). */
+    const flexbeam_real *Bd_period;   /**< Reference ZOH input at T, n_ref values. */
     int steps_per_period;      /**< T / dt >= 1. */
     int base_index;            /**< Index of p_b in the reference state (the rest state is
                                     p_ed at this index, 0 elsewhere). */
     int velocity_index;        /**< Index of the base velocity p_b' (the brake fallback). */
     int n_constraints;         /**< Rows of H: the constrained outputs of X', 1..max. */
-    const double *H;           /**< Constrained outputs y = H x_r, n_constraints x n_ref. */
-    const double *ref_lower;   /**< X' tightened by the inter-sample margin: lower bounds. */
-    const double *ref_upper;   /**< Upper bounds. */
-    double budget;             /**< |u_r| limit of the outer loop (V). */
+    const flexbeam_real *H;           /**< Constrained outputs y = H x_r, n_constraints x n_ref. */
+    const flexbeam_real *ref_lower;   /**< X' tightened by the inter-sample margin: lower bounds. */
+    const flexbeam_real *ref_upper;   /**< Upper bounds. */
+    flexbeam_real budget;             /**< |u_r| limit of the outer loop (V). */
     const int *tail_start;     /**< NULL: no plan tails. Else law->n_regions + 1 offsets: the
                                     rows tail_start[i] .. tail_start[i+1]-1 are the inputs
                                     u_1, u_2, ... of region i's plan (at most ::FLEXBEAM_MAX_PLAN). */
-    const double *tail_gain;   /**< Row j: u_j = tail_gain_j' theta + tail_offset_j, n_ref values. */
-    const double *tail_offset; /**< One per row. */
+    const flexbeam_real *tail_gain;   /**< Row j: u_j = tail_gain_j' theta + tail_offset_j, n_ref values. */
+    const flexbeam_real *tail_offset; /**< One per row. */
 } flexbeam_controller;
 
 /** Mutable state of the controller (caller-owned; ::flexbeam_controller_init fills it). */
 typedef struct {
     flexbeam_inner_state inner;          /**< Delta_hat. */
     flexbeam_estimator_state estimator;  /**< The estimator's prediction (with an estimator). */
-    double x_ref[FLEXBEAM_MAX_STATES];   /**< x_r at the current inner sample. */
-    double x_period[FLEXBEAM_MAX_STATES];/**< x_r(kT) at the start of the current period. */
-    double u_r;                          /**< u_r held over the current period (V). */
-    double target;                       /**< p_ed of the current period (m). */
+    flexbeam_real x_ref[FLEXBEAM_MAX_STATES];   /**< x_r at the current inner sample. */
+    flexbeam_real x_period[FLEXBEAM_MAX_STATES];/**< x_r(kT) at the start of the current period. */
+    flexbeam_real u_r;                          /**< u_r held over the current period (V). */
+    flexbeam_real target;                       /**< p_ed of the current period (m). */
     int sample;                          /**< Inner samples done in the current period. */
     int region;                          /**< Region that gave u_r, or -1. */
-    double plan[FLEXBEAM_MAX_PLAN];      /**< The rest of the last plan from the law. */
+    flexbeam_real plan[FLEXBEAM_MAX_PLAN];      /**< The rest of the last plan from the law. */
     int plan_length;                     /**< Its inputs, */
     int plan_next;                       /**< the next one to use, */
-    double plan_target;                  /**< and its target. */
+    flexbeam_real plan_target;                  /**< and its target. */
 } flexbeam_controller_state;
 
 /** What the outer step did (::flexbeam_outer_output). */
@@ -358,7 +377,7 @@ typedef enum {
 
 /** Diagnostics of one outer step. */
 typedef struct {
-    double u_r;                /**< u_r of the new period (V). */
+    flexbeam_real u_r;                /**< u_r of the new period (V). */
     int region;                /**< Region of the law, or -1. */
     int action;                /**< A ::flexbeam_outer_action. */
     int law_status;            /**< Status of ::flexbeam_pwa_reference_input (0 at rest). */
@@ -380,7 +399,7 @@ int flexbeam_controller_check(const flexbeam_controller *c);
  * @return ::FLEXBEAM_OK, ::FLEXBEAM_NONFINITE_INPUT (state untouched) or the check's status.
  */
 int flexbeam_controller_init(const flexbeam_controller *c, flexbeam_controller_state *s,
-                             const double *x_ref0, double target);
+                             const flexbeam_real *x_ref0, flexbeam_real target);
 
 /**
  * @brief One inner sample: the inner law on the measurement against x_r, then x_r advances
@@ -392,7 +411,7 @@ int flexbeam_controller_init(const flexbeam_controller *c, flexbeam_controller_s
  *         (and u = 0) if called more than steps_per_period times in a period.
  */
 int flexbeam_controller_inner_step(const flexbeam_controller *c, flexbeam_controller_state *s,
-                                   const double *measurement, flexbeam_inner_output *out);
+                                   const flexbeam_real *measurement, flexbeam_inner_output *out);
 
 /**
  * @brief The outer step at the end of a period (30)-(31): x_r((k+1)T) = Ad_period x_r(kT) +
@@ -419,7 +438,7 @@ int flexbeam_controller_inner_step(const flexbeam_controller *c, flexbeam_contro
  *         without a law.
  */
 int flexbeam_controller_outer_step(const flexbeam_controller *c, flexbeam_controller_state *s,
-                                   double target, flexbeam_outer_output *out);
+                                   flexbeam_real target, flexbeam_outer_output *out);
 
 /**
  * @brief Start a period with a reference chosen by the caller (an online planner, a test):
@@ -427,7 +446,7 @@ int flexbeam_controller_outer_step(const flexbeam_controller *c, flexbeam_contro
  * @return ::FLEXBEAM_OK, or ::FLEXBEAM_NONFINITE_INPUT (state untouched).
  */
 int flexbeam_controller_hold(const flexbeam_controller *c, flexbeam_controller_state *s,
-                             const double *x_period, double u_r);
+                             const flexbeam_real *x_period, flexbeam_real u_r);
 
 #ifdef __cplusplus
 }

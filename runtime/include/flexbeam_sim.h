@@ -80,6 +80,7 @@ void flexbeam_plant_advance(const flexbeam_sim_params *sp, flexbeam_sim_state *s
 void flexbeam_plant_log_row(const flexbeam_sim_params *sp, const flexbeam_sim_state *st, double u,
                             double s_u, double V, int status, double *row);
 
+#ifndef FLEXBEAM_FLOAT   /* the fast loops: with the double controller only */
 /**
  * @brief Run `steps` inner samples of the closed loop (one outer period, typically).
  * @param sp       Plant, sensors and reference model.
@@ -142,6 +143,7 @@ typedef enum {
 int flexbeam_pid_run(const flexbeam_sim_params *sp, const double *gains, double *integral,
                      flexbeam_sim_state *st, int steps, const double *reference,
                      const double *delta, const double *noise, double *log);
+#endif
 
 /** Index of a layout fact for ::flexbeam_layout_info. */
 typedef enum {

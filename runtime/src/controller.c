@@ -3,7 +3,7 @@
 
 #include "flexbeam.h"
 
-static int finite_array(const double *v, long n)
+static int finite_array(const flexbeam_real *v, long n)
 {
     long i;
     if (!v) {
@@ -17,7 +17,7 @@ static int finite_array(const double *v, long n)
     return 1;
 }
 
-static int finite_nonneg(double v)
+static int finite_nonneg(flexbeam_real v)
 {
     return isfinite(v) && v >= 0.0;
 }
@@ -137,7 +137,7 @@ int flexbeam_controller_check(const flexbeam_controller *c)
     return FLEXBEAM_OK;
 }
 
-static int vector_finite(const double *v, int n)
+static int vector_finite(const flexbeam_real *v, int n)
 {
     int i;
     for (i = 0; i < n; ++i) {
@@ -149,7 +149,7 @@ static int vector_finite(const double *v, int n)
 }
 
 static void start_period(const flexbeam_controller *c, flexbeam_controller_state *s,
-                         const double *x_period, double u_r)
+                         const flexbeam_real *x_period, flexbeam_real u_r)
 {
     int i;
     for (i = 0; i < c->n_ref; ++i) {
@@ -161,7 +161,7 @@ static void start_period(const flexbeam_controller *c, flexbeam_controller_state
 }
 
 int flexbeam_controller_init(const flexbeam_controller *c, flexbeam_controller_state *s,
-                             const double *x_ref0, double target)
+                             const flexbeam_real *x_ref0, flexbeam_real target)
 {
     int i, status = flexbeam_controller_check(c);
     if (status) {
@@ -191,7 +191,7 @@ int flexbeam_controller_init(const flexbeam_controller *c, flexbeam_controller_s
 }
 
 int flexbeam_controller_inner_step(const flexbeam_controller *c, flexbeam_controller_state *s,
-                                   const double *measurement, flexbeam_inner_output *out)
+                                   const flexbeam_real *measurement, flexbeam_inner_output *out)
 {
     int status;
     if (s->sample < 0 || s->sample >= c->steps_per_period) {
@@ -214,12 +214,12 @@ int flexbeam_controller_inner_step(const flexbeam_controller *c, flexbeam_contro
 }
 
 /* Whether y = H x lies inside [ref_lower, ref_upper]. */
-static int inside_reference_set(const flexbeam_controller *c, const double *x)
+static int inside_reference_set(const flexbeam_controller *c, const flexbeam_real *x)
 {
     int i, j, n = c->n_ref;
     for (i = 0; i < c->n_constraints; ++i) {
-        const double *h = c->H + (long)i * n;
-        double y = 0.0;
+        const flexbeam_real *h = c->H + (long)i * n;
+        flexbeam_real y = 0.0;
         for (j = 0; j < n; ++j) {
             y += h[j] * x[j];
         }
@@ -232,7 +232,7 @@ static int inside_reference_set(const flexbeam_controller *c, const double *x)
 
 /* Store the rest of region r's plan at theta = x - target e_base. */
 static void store_tail(const flexbeam_controller *c, flexbeam_controller_state *s, int r,
-                       const double *x, double target)
+                       const flexbeam_real *x, flexbeam_real target)
 {
     int j, i, n = c->n_ref, first, len;
     s->plan_length = 0;
@@ -247,8 +247,8 @@ static void store_tail(const flexbeam_controller *c, flexbeam_controller_state *
         return;                                 /* refused by the check; never followed */
     }
     for (j = 0; j < len; ++j) {
-        const double *f = c->tail_gain + (long)(first + j) * n;
-        double u = c->tail_offset[first + j];
+        const flexbeam_real *f = c->tail_gain + (long)(first + j) * n;
+        flexbeam_real u = c->tail_offset[first + j];
         for (i = 0; i < n; ++i) {
             u += f[i] * (i == c->base_index ? x[i] - target : x[i]);
         }
@@ -258,9 +258,9 @@ static void store_tail(const flexbeam_controller *c, flexbeam_controller_state *
 }
 
 int flexbeam_controller_outer_step(const flexbeam_controller *c, flexbeam_controller_state *s,
-                                   double target, flexbeam_outer_output *out)
+                                   flexbeam_real target, flexbeam_outer_output *out)
 {
-    double x_next[FLEXBEAM_MAX_STATES], x_try[FLEXBEAM_MAX_STATES], u = 0.0;
+    flexbeam_real x_next[FLEXBEAM_MAX_STATES], x_try[FLEXBEAM_MAX_STATES], u = 0.0;
     int i, n = c->n_ref, region = -1, law_status = FLEXBEAM_OK, action, status = FLEXBEAM_OK;
     int at_rest = isfinite(target);
 
@@ -272,8 +272,8 @@ int flexbeam_controller_outer_step(const flexbeam_controller *c, flexbeam_contro
     }
     flexbeam_propagate(n, c->Ad_period, c->Bd_period, s->u_r, x_next);
     for (i = 0; i < n && at_rest; ++i) {
-        double rest = i == c->base_index ? target : 0.0;
-        at_rest = fabs(x_next[i] - rest) <= FLEXBEAM_REST_TOLERANCE;
+        flexbeam_real rest = i == c->base_index ? target : 0.0;
+        at_rest = FLEXBEAM_FABS(x_next[i] - rest) <= FLEXBEAM_REST_TOLERANCE;
     }
     law_status = flexbeam_pwa_reference_input(c->law, x_next, target, &u, &region);
     if (region >= 0) {
@@ -284,15 +284,15 @@ int flexbeam_controller_outer_step(const flexbeam_controller *c, flexbeam_contro
         u = 0.0;
         s->plan_length = 0;
     } else if (s->plan_next < s->plan_length && target == s->plan_target
-               && fabs(s->plan[s->plan_next]) <= c->budget * (1.0 + 1e-6)) {
+               && FLEXBEAM_FABS(s->plan[s->plan_next]) <= c->budget * (1.0 + 1e-6)) {
         action = FLEXBEAM_OUTER_TAIL;
         u = s->plan[s->plan_next];
         s->plan_next += 1;
         status = FLEXBEAM_FALLBACK_TAIL | law_status;
     } else {
         /* the brake, if the next grid state stays in X'; else hold */
-        double v_free = 0.0;
-        const double *row = c->Ad_period + (long)c->velocity_index * n;
+        flexbeam_real v_free = 0.0;
+        const flexbeam_real *row = c->Ad_period + (long)c->velocity_index * n;
         s->plan_length = 0;
         for (i = 0; i < n; ++i) {
             v_free += row[i] * x_next[i];
@@ -331,7 +331,7 @@ int flexbeam_controller_outer_step(const flexbeam_controller *c, flexbeam_contro
 }
 
 int flexbeam_controller_hold(const flexbeam_controller *c, flexbeam_controller_state *s,
-                             const double *x_period, double u_r)
+                             const flexbeam_real *x_period, flexbeam_real u_r)
 {
     if (!vector_finite(x_period, c->n_ref) || !isfinite(u_r)) {
         return FLEXBEAM_NONFINITE_INPUT;

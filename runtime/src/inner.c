@@ -3,7 +3,7 @@
 
 #include "flexbeam.h"
 
-static int all_finite(int n, const double *v)
+static int all_finite(int n, const flexbeam_real *v)
 {
     int i;
     for (i = 0; i < n; ++i) {
@@ -15,9 +15,9 @@ static int all_finite(int n, const double *v)
 }
 
 /* sigma_1 of (18) with D' = D + epsilon; zero when z^T P B = 0 or z^T Q z >= 2 |z^T P B| D'. */
-static double sigma_1(double zQz, double zPB, double d_total)
+static flexbeam_real sigma_1(flexbeam_real zQz, flexbeam_real zPB, flexbeam_real d_total)
 {
-    double a = fabs(zPB);
+    flexbeam_real a = FLEXBEAM_FABS(zPB);
     if (a == 0.0 || zQz >= 2.0 * a * d_total) {
         return 0.0;
     }
@@ -25,14 +25,14 @@ static double sigma_1(double zQz, double zPB, double d_total)
 }
 
 /* sigma(Kz) of (17) for z = x - x_r, with V, z'PB and Kz; sets FLEXBEAM_OUTSIDE_OMEGA. */
-static int law_sigma(const flexbeam_inner_params *p, const double *z, flexbeam_inner_output *out)
+static int law_sigma(const flexbeam_inner_params *p, const flexbeam_real *z, flexbeam_inner_output *out)
 {
-    double V = 0.0, zQz = 0.0, zPB = 0.0, Kz = 0.0, sig;
+    flexbeam_real V = 0.0, zQz = 0.0, zPB = 0.0, Kz = 0.0, sig;
     int n = p->n, i, j, status = FLEXBEAM_OK;
 
     for (i = 0; i < n; ++i) {
-        const double *Pi = p->P + i * n, *Qi = p->Q + i * n;
-        double pz = 0.0, qz = 0.0;
+        const flexbeam_real *Pi = p->P + i * n, *Qi = p->Q + i * n;
+        flexbeam_real pz = 0.0, qz = 0.0;
         for (j = 0; j < n; ++j) {
             pz += Pi[j] * z[j];
             qz += Qi[j] * z[j];
@@ -45,7 +45,7 @@ static int law_sigma(const flexbeam_inner_params *p, const double *z, flexbeam_i
     if (V <= p->c1) {
         sig = Kz;
     } else {
-        double d_total = p->sigma_disturbance + p->epsilon, s1;
+        flexbeam_real d_total = p->sigma_disturbance + p->epsilon, s1;
         if (p->switching == FLEXBEAM_SWITCHING_ONE_STEP) {
             s1 = 0.0;
             for (i = 0; i < n; ++i) {
@@ -85,11 +85,11 @@ static void clear_output(flexbeam_inner_output *out)
 }
 
 int flexbeam_inner_step(const flexbeam_inner_params *p, flexbeam_inner_state *s,
-                        const double *x, const double *x_r, double u_r,
+                        const flexbeam_real *x, const flexbeam_real *x_r, flexbeam_real u_r,
                         flexbeam_inner_output *out)
 {
-    double z[FLEXBEAM_MAX_STATES];
-    double u;
+    flexbeam_real z[FLEXBEAM_MAX_STATES];
+    flexbeam_real u;
     int n = p->n, i, status;
 
     clear_output(out);
@@ -105,7 +105,7 @@ int flexbeam_inner_step(const flexbeam_inner_params *p, flexbeam_inner_state *s,
     status = law_sigma(p, z, out);
     u = u_r - out->sigma;
     if (p->integrator) {
-        double dh;
+        flexbeam_real dh;
         u -= s->delta_hat;
         dh = s->delta_hat + p->dt * 2.0 * p->integrator_gain * out->zPB;
         if (dh > p->integrator_bound) {
@@ -115,7 +115,7 @@ int flexbeam_inner_step(const flexbeam_inner_params *p, flexbeam_inner_state *s,
         }
         s->delta_hat = dh;
     }
-    if (fabs(u) > p->input_limit) {
+    if (FLEXBEAM_FABS(u) > p->input_limit) {
         status |= FLEXBEAM_SATURATED;
     }
     out->u = u;
@@ -140,11 +140,11 @@ static int estimator_ok(const flexbeam_inner_params *ip, const flexbeam_estimato
 int flexbeam_estimated_inner_step(const flexbeam_inner_params *ip,
                                   const flexbeam_estimator_params *ep,
                                   flexbeam_estimator_state *es, flexbeam_inner_state *s,
-                                  const double *y, const double *x_r, double u_r,
+                                  const flexbeam_real *y, const flexbeam_real *x_r, flexbeam_real u_r,
                                   flexbeam_inner_output *out)
 {
-    double xh[FLEXBEAM_MAX_STATES], z[FLEXBEAM_MAX_STATES];
-    double innov[FLEXBEAM_ESTIMATOR_OUTPUTS], u, dh, s_u, dbar = ip->integrator_bound;
+    flexbeam_real xh[FLEXBEAM_MAX_STATES], z[FLEXBEAM_MAX_STATES];
+    flexbeam_real innov[FLEXBEAM_ESTIMATOR_OUTPUTS], u, dh, s_u, dbar = ip->integrator_bound;
     const int n = ep->n;
     int i, j, status;
 
@@ -156,8 +156,8 @@ int flexbeam_estimated_inner_step(const flexbeam_inner_params *ip,
         return FLEXBEAM_NONFINITE_INPUT;
     }
     for (j = 0; j < FLEXBEAM_ESTIMATOR_OUTPUTS; ++j) {
-        const double *Cj = ep->C + j * n;
-        double c = 0.0;
+        const flexbeam_real *Cj = ep->C + j * n;
+        flexbeam_real c = 0.0;
         for (i = 0; i < n; ++i) {
             c += Cj[i] * es->x[i];
         }
@@ -179,7 +179,7 @@ int flexbeam_estimated_inner_step(const flexbeam_inner_params *ip,
     s->delta_hat = dh;
     u = u_r - out->sigma - dh;
     {
-        double damp = 0.0;
+        flexbeam_real damp = 0.0;
         for (i = 0; i < n; ++i) {
             damp += ep->K_modes[i] * xh[i];
         }
@@ -190,14 +190,14 @@ int flexbeam_estimated_inner_step(const flexbeam_inner_params *ip,
         }
         u -= damp;
     }
-    if (fabs(u) > ip->input_limit) {
+    if (FLEXBEAM_FABS(u) > ip->input_limit) {
         status |= FLEXBEAM_SATURATED;
     }
     out->u = u;
     s_u = flexbeam_saturate(u, ep->input_limit);
     for (i = 0; i < n; ++i) {
-        const double *Ai = ep->A + i * n;
-        double a = 0.0;
+        const flexbeam_real *Ai = ep->A + i * n;
+        flexbeam_real a = 0.0;
         for (j = 0; j < n; ++j) {
             a += Ai[j] * xh[j];
         }

@@ -6,12 +6,12 @@
 #include "flexbeam.h"
 
 /* Whether theta satisfies the rows of region i; a NaN row never matches. */
-static int inside(const flexbeam_pwa *law, int i, const double *theta)
+static int inside(const flexbeam_pwa *law, int i, const flexbeam_real *theta)
 {
     int r, j, p = law->n_params;
     for (r = law->row_start[i]; r < law->row_start[i + 1]; ++r) {
-        const double *a = law->A_rows + (long)r * p;
-        double s = 0.0;
+        const flexbeam_real *a = law->A_rows + (long)r * p;
+        flexbeam_real s = 0.0;
         for (j = 0; j < p; ++j) {
             s += a[j] * theta[j];
         }
@@ -22,7 +22,7 @@ static int inside(const flexbeam_pwa *law, int i, const double *theta)
     return 1;
 }
 
-static int all_finite(const double *v, long n)
+static int all_finite(const flexbeam_real *v, long n)
 {
     long i;
     for (i = 0; i < n; ++i) {
@@ -33,7 +33,7 @@ static int all_finite(const double *v, long n)
     return 1;
 }
 
-static int none_nan(const double *v, long n)
+static int none_nan(const flexbeam_real *v, long n)
 {
     long i;
     for (i = 0; i < n; ++i) {
@@ -113,7 +113,7 @@ int flexbeam_pwa_check(const flexbeam_pwa *law)
     return FLEXBEAM_OK;
 }
 
-int flexbeam_pwa_evaluate(const flexbeam_pwa *law, const double *theta, double *u, int *region)
+int flexbeam_pwa_evaluate(const flexbeam_pwa *law, const flexbeam_real *theta, flexbeam_real *u, int *region)
 {
     int j, k = 0, it, steps, p;
     *u = 0.0;
@@ -136,8 +136,8 @@ int flexbeam_pwa_evaluate(const flexbeam_pwa *law, const double *theta, double *
     }
     /* the walk: children have larger indices than their parent, so n_nodes steps suffice */
     for (steps = 0; law->node_dim[k] >= 0; ++steps) {
-        const double *a = law->node_normal + (long)k * p;
-        double s = 0.0;
+        const flexbeam_real *a = law->node_normal + (long)k * p;
+        flexbeam_real s = 0.0;
         int next;
         for (j = 0; j < p; ++j) {
             s += a[j] * theta[j];
@@ -158,12 +158,12 @@ int flexbeam_pwa_evaluate(const flexbeam_pwa *law, const double *theta, double *
             return FLEXBEAM_BAD_LAW;
         }
         if (inside(law, i, theta)) {
-            const double *f = law->gain + (long)i * p;
-            double s = law->offset[i];
+            const flexbeam_real *f = law->gain + (long)i * p;
+            flexbeam_real s = law->offset[i];
             for (j = 0; j < p; ++j) {
                 s += f[j] * theta[j];
             }
-            if (!(fabs(s) <= law->input_bound * (1.0 + 1e-6))) {
+            if (!(FLEXBEAM_FABS(s) <= law->input_bound * (1.0 + 1e-6))) {
                 return FLEXBEAM_BAD_LAW;
             }
             *u = s;
@@ -174,10 +174,10 @@ int flexbeam_pwa_evaluate(const flexbeam_pwa *law, const double *theta, double *
     return FLEXBEAM_OUTSIDE_PARTITION;
 }
 
-int flexbeam_pwa_reference_input(const flexbeam_pwa *law, const double *x_r, double target,
-                                 double *u, int *region)
+int flexbeam_pwa_reference_input(const flexbeam_pwa *law, const flexbeam_real *x_r, flexbeam_real target,
+                                 flexbeam_real *u, int *region)
 {
-    double theta[FLEXBEAM_MAX_STATES];
+    flexbeam_real theta[FLEXBEAM_MAX_STATES];
     int j, status, p;
     *u = 0.0;
     *region = -1;
@@ -194,10 +194,10 @@ int flexbeam_pwa_reference_input(const flexbeam_pwa *law, const double *x_r, dou
     theta[law->base_index] -= target;
     status = flexbeam_pwa_evaluate(law, theta, u, region);
     if (status == FLEXBEAM_OK) {
-        double pb = x_r[law->base_index];
-        double hi1 = target + law->base_hi[*region], hi2 = pb + law->travel_hi[*region];
-        double lo1 = target + law->base_lo[*region], lo2 = pb + law->travel_lo[*region];
-        double hi = hi1 < hi2 ? hi1 : hi2, lo = lo1 > lo2 ? lo1 : lo2;
+        flexbeam_real pb = x_r[law->base_index];
+        flexbeam_real hi1 = target + law->base_hi[*region], hi2 = pb + law->travel_hi[*region];
+        flexbeam_real lo1 = target + law->base_lo[*region], lo2 = pb + law->travel_lo[*region];
+        flexbeam_real hi = hi1 < hi2 ? hi1 : hi2, lo = lo1 > lo2 ? lo1 : lo2;
         if (law->base_lower <= lo && hi <= law->base_upper) {
             return status;
         }

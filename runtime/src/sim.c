@@ -9,6 +9,25 @@ static double quantise(double v, double q)
     return q > 0.0 ? q * floor(v / q + 0.5) : v;
 }
 
+/* The truth plant's exact ZOH step x <- Ad x + Bd u, in double whatever the controller's
+ * real type (the plant is the simulator's, not the target's). */
+static void plant_step(int n, const double *Ad, const double *Bd, double u, double *x)
+{
+    double next[FLEXBEAM_MAX_STATES];
+    int i, j;
+    for (i = 0; i < n; ++i) {
+        double acc = Bd[i] * u;
+        const double *row = Ad + (long)i * n;
+        for (j = 0; j < n; ++j) {
+            acc += row[j] * x[j];
+        }
+        next[i] = acc;
+    }
+    for (i = 0; i < n; ++i) {
+        x[i] = next[i];
+    }
+}
+
 static double dot(int n, const double *a, const double *b)
 {
     double s = 0.0;
@@ -108,7 +127,7 @@ void flexbeam_plant_advance(const flexbeam_sim_params *sp, flexbeam_sim_state *s
             x_before[i] = st->x[i];     /* for a step redone after a reversal */
         }
     }
-    flexbeam_propagate(n, sp->Ad, sp->Bd, drive + fric, st->x);
+    plant_step(n, sp->Ad, sp->Bd, drive + fric, st->x);
     if (sp->coulomb > 0.0) {
         if (st->stuck) {
             st->x[iv] = 0.0;                /* a stuck stage stays stuck */
@@ -125,12 +144,13 @@ void flexbeam_plant_advance(const flexbeam_sim_params *sp, flexbeam_sim_state *s
                 for (i = 0; i < n; ++i) {
                     st->x[i] = x_before[i];
                 }
-                flexbeam_propagate(n, sp->Ad, sp->Bd, drive + fric, st->x);
+                plant_step(n, sp->Ad, sp->Bd, drive + fric, st->x);
             }
         }
     }
 }
 
+#ifndef FLEXBEAM_FLOAT   /* the fast loops call the controller with double arrays */
 static int sizes_ok(const flexbeam_sim_params *sp, int steps)
 {
     return sp->n_truth >= 4 && sp->n_truth <= FLEXBEAM_MAX_STATES && sp->n_ref >= 4
@@ -234,3 +254,4 @@ int flexbeam_pid_run(const flexbeam_sim_params *sp, const double *gains, double 
     }
     return status_all;
 }
+#endif

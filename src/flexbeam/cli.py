@@ -710,14 +710,14 @@ def cmd_export(args) -> int:
     try:
         law = None if args.law is None else ExplicitLaw.load(args.law)
         result = export_controller(cfg, args.out, law=law, law_source=args.law,
-                                   force=args.force)
+                                   precision=args.float, force=args.force)
     except ValueError as exc:             # ExportError, LawFileError
         raise UsageError(str(exc)) from None
     if args.json:
         _print_json({"folder": str(result.folder), "files": list(result.files),
                      "config_sha256": result.config_sha256, "commit": result.commit,
                      "regions": result.regions, "data_bytes": result.data_bytes,
-                     "estimated": result.estimated})
+                     "estimated": result.estimated, "precision": result.precision})
     else:
         print(f"wrote {result.folder}/: {len(result.files)} files, controller data "
               f"{result.data_bytes} bytes, {result.regions} law regions; "
@@ -731,6 +731,8 @@ def _export_parser(sub) -> None:
     e.add_argument("config", help="TOML configuration")
     e.add_argument("--law", metavar="LAW.npz", help="the explicit law of the outer loop "
                                                     "(flexbeam explicit build)")
+    e.add_argument("--float", choices=("double", "float"), default="double",
+                   help="the controller's real type (default double)")
     e.add_argument("--out", required=True, metavar="DIR", help="folder to write")
     e.add_argument("--force", action="store_true", help="replace a non-empty DIR")
     e.add_argument("--json", action="store_true", help="print one JSON object")

@@ -30,6 +30,9 @@ _TEMPLATES = ("export/example.c", "export/Makefile", "export/CMakeLists.txt")
 MAX_CONSTRAINTS = 8
 #: Must equal ``FLEXBEAM_MAX_PLAN`` in flexbeam.h.
 MAX_PLAN = 512
+#: Containment tolerance of the point location in float (rows have unit norm): float
+#: rounding of theta and of the rows is about 1e-7 relative.
+FLOAT_PWA_TOLERANCE = 1e-6
 #: Largest index a C int holds in the generated arrays.
 _INT_MAX = 2**31 - 1
 
@@ -58,6 +61,8 @@ class ExportResult:
         Bytes of the controller's ``static const`` arrays (8 per double, 4 per int).
     estimated : bool
         Whether the inner law runs on the Kalman filter's estimate.
+    precision : str
+        ``"double"`` or ``"float"``.
     """
 
     folder: Path
@@ -67,6 +72,7 @@ class ExportResult:
     regions: int
     data_bytes: int
     estimated: bool
+    precision: str = "double"
 
 
 def runtime_source_root() -> Path:
@@ -125,24 +131,39 @@ def _c_int(v, name: str) -> str:
 
 
 class _Data:
-    """The ``static const`` arrays of one generated file, with their byte count."""
+    """The ``static const`` arrays of one generated file, with their byte count; ``real``
+    arrays are ``flexbeam_real`` (double, or float values rounded to nearest for
+    ``precision="float"``)."""
 
-    def __init__(self, prefix: str):
+    def __init__(self, prefix: str, precision: str = "double"):
         self.prefix = prefix
+        self.precision = precision
         self.lines: list[str] = []
         self.bytes = 0
 
-    def array(self, name: str, values, kind: str = "double") -> str:
+    def real(self, v, name: str) -> str:
+        """A ``flexbeam_real`` literal: the double, or the float nearest to it."""
+        if self.precision == "float" and np.isfinite(v):
+            with np.errstate(over="raise"):
+                try:
+                    v = float(np.float32(v))
+                except FloatingPointError:
+                    raise ExportError(f"{name}: {v!r} exceeds the float range") from None
+        return _c_double(v, name)
+
+    def array(self, name: str, values, kind: str = "real") -> str:
         """Emit ``static const kind prefix_name[len]`` (a length-0 array gets one unused 0,
         C has no empty arrays) and return its name."""
         vals = np.asarray(values).ravel()
         cname = f"{self.prefix}_{name}"
-        fmt = _c_double if kind == "double" else _c_int
+        fmt = self.real if kind == "real" else _c_int
         items = [fmt(v, name) for v in vals] or ["0"]
-        self.bytes += (8 if kind == "double" else 4) * len(vals)
+        size = 4 if kind == "int" or self.precision == "float" else 8
+        self.bytes += size * len(vals)
         rows = [", ".join(items[i:i + 4]) for i in range(0, len(items), 4)]
         body = ",\n    ".join(rows)
-        self.lines.append(f"static const {kind} {cname}[{len(items)}] = {{\n    {body}\n}};")
+        ctype = "flexbeam_real" if kind == "real" else kind
+        self.lines.append(f"static const {ctype} {cname}[{len(items)}] = {{\n    {body}\n}};")
         return cname
 
 
@@ -165,7 +186,7 @@ def _check_size(name: str, value: int, limit: int, what: str) -> None:
 
 
 def export_controller(cfg: Config, out: str | Path, *, law=None, law_source: str | None = None,
-                      force: bool = False) -> ExportResult:
+                      precision: str = "double", force: bool = False) -> ExportResult:
     r"""Write the controller of ``cfg`` as a folder that builds on its own.
 
     The folder holds ``flexbeam_controller_data.{h,c}`` (the design as exact-size
@@ -193,6 +214,10 @@ def export_controller(cfg: Config, out: str | Path, *, law=None, law_source: str
         the example then holds the reference at rest at the target).
     law_source : str, optional
         Where the law came from (its file), for the provenance comment.
+    precision : {"double", "float"}
+        The controller's real type: ``float`` rounds the design to single precision and
+        builds the controller with ``-DFLEXBEAM_FLOAT`` (for a single-precision FPU); the
+        plant of the example stays double.
     force : bool
         Replace a non-empty ``out``.
 
@@ -206,6 +231,8 @@ def export_controller(cfg: Config, out: str | Path, *, law=None, law_source: str
     DesignError
         A configuration whose controller cannot be designed.
     """
+    if precision not in ("double", "float"):
+        raise ExportError(f"--float = {precision!r}: must be 'double' or 'float'")
     out = Path(out)
     if out.exists() and not out.is_dir():
         raise ExportError(f"--out = {str(out)!r}: is a file, not a folder")
@@ -269,6 +296,7 @@ def export_controller(cfg: Config, out: str | Path, *, law=None, law_source: str
         + (f"Kalman filter ({est.n} states)" if est is not None else "measured state")
         + f", switching {ip.switching}, integrator {'on' if ip.integrator else 'off'}, "
         f"c1 = {ip.c1:.6g}, c2 = {ip.c2:.6g}",
+        f"precision: {precision} (flexbeam_real)",
         f"outer loop: T = {T:g} s ({steps} inner samples), budget |u_r| <= {grid.budget:.6g} V",
         ("explicit law: none (the caller sets each period)" if law is None else
          f"explicit law: {law_source or 'in memory'} (content sha256 "
@@ -277,12 +305,13 @@ def export_controller(cfg: Config, out: str | Path, *, law=None, law_source: str
     ]
 
     # ------------------------------------------------------------ controller data
-    d = _Data("fbd")
+    d = _Data("fbd", precision)
+    rf = d.real
     inner_fields = [
         ("n", str(n)), ("integrator", "1" if ip.integrator else "0"),
         ("K", d.array("K", ip.K)), ("P", d.array("P", ip.P)), ("Q", d.array("Q", ip.Q)),
         ("PB", d.array("PB", ip.PB))]
-    inner_fields += [(k, _c_double(getattr(ip, k), k)) for k in (
+    inner_fields += [(k, rf(getattr(ip, k), k)) for k in (
         "c1", "c2", "c_relax", "epsilon", "sigma_disturbance", "integrator_bound",
         "integrator_gain", "dt", "input_limit")]
     inner_fields += [("step_row", d.array("step_row", np.zeros(n) if ip.step_row is None
@@ -297,26 +326,27 @@ def export_controller(cfg: Config, out: str | Path, *, law=None, law_source: str
             ("A", d.array("est_A", est.A)), ("B", d.array("est_B", est.B)),
             ("C", d.array("est_C", est.C)), ("L", d.array("est_L", est.L)),
             ("K_modes", d.array("est_K_modes", est.K_modes)),
-            ("modes_limit", _c_double(est.modes_limit, "modes_limit")),
-            ("input_limit", _c_double(est.input_limit, "input_limit"))]))
+            ("modes_limit", rf(est.modes_limit, "modes_limit")),
+            ("input_limit", rf(est.input_limit, "input_limit"))]))
     if law is not None:
         f = law.flat()
         ints = ("row_start", "horizon", "node_dim", "node_left", "node_right", "leaf_items")
         dbls = ("A_rows", "b", "gain", "offset", "lower", "upper", "node_split", "base_lo",
                 "base_hi", "travel_lo", "travel_hi", "node_normal")
-        names = {k: d.array("law_" + k, f[k], "int" if k in ints else "double")
+        names = {k: d.array("law_" + k, f[k], "int" if k in ints else "real")
                  for k in ints + dbls}
         structs.append(_struct("flexbeam_pwa", "fbd_law", [
             ("n_params", str(law.parameters)), ("n_regions", _c_int(regions, "regions"))]
             + [(k, names[k]) for k in ints + dbls]
-            + [("base_lower", _c_double(f["base_limits"][0], "base_lower")),
-               ("base_upper", _c_double(f["base_limits"][1], "base_upper")),
+            + [("base_lower", rf(f["base_limits"][0], "base_lower")),
+               ("base_upper", rf(f["base_limits"][1], "base_upper")),
                ("base_index", str(int(f.get("base_index", BASE_INDEX)))),
-               ("tolerance", _c_double(runtime.PWA_TOLERANCE, "tolerance")),
+               ("tolerance", rf(runtime.PWA_TOLERANCE if precision == "double"
+                                  else FLOAT_PWA_TOLERANCE, "tolerance")),
                ("n_rows", _c_int(len(f["b"]), "rows")),
                ("n_nodes", _c_int(len(f["node_dim"]), "nodes")),
                ("n_leaf_items", _c_int(len(f["leaf_items"]), "leaf items")),
-               ("input_bound", _c_double(f["budget"][0], "budget"))]))
+               ("input_bound", rf(f["budget"][0], "budget"))]))
     structs.append(_struct("flexbeam_controller", "flexbeam_data_controller", [
         ("inner", "&fbd_inner"), ("estimator", "&fbd_estimator" if est is not None else "0"),
         ("law", "&fbd_law" if law is not None else "0"), ("n_ref", str(n)),
@@ -327,7 +357,7 @@ def export_controller(cfg: Config, out: str | Path, *, law=None, law_source: str
         ("velocity_index", str(n - 1)), ("n_constraints", str(grid.H.shape[0])),
         ("H", d.array("H", grid.H)), ("ref_lower", d.array("ref_lower", grid.lower)),
         ("ref_upper", d.array("ref_upper", grid.upper)),
-        ("budget", _c_double(grid.budget, "budget"))] + _tail_fields(d, tails),
+        ("budget", rf(grid.budget, "budget"))] + _tail_fields(d, tails),
         static=False))
     data_h = _banner("flexbeam_controller_data.h", "the designed controller", provenance) + f"""\
 #ifndef FLEXBEAM_CONTROLLER_DATA_H
@@ -335,6 +365,9 @@ def export_controller(cfg: Config, out: str | Path, *, law=None, law_source: str
 
 #include "flexbeam.h"
 
+{"#ifndef" if precision == "float" else "#ifdef"} FLEXBEAM_FLOAT
+#error "flexbeam_controller_data: generated for {precision}: compile {"with" if precision == "float" else "without"} -DFLEXBEAM_FLOAT"
+#endif
 #if FLEXBEAM_LAYOUT_VERSION != {runtime.LAYOUT_VERSION}
 #error "flexbeam_controller_data: generated for layout {runtime.LAYOUT_VERSION}; use the flexbeam.h exported with it"
 #endif
@@ -342,7 +375,7 @@ def export_controller(cfg: Config, out: str | Path, *, law=None, law_source: str
 /** Controller (reference-model) states. */
 #define FLEXBEAM_DATA_N_REF {n}
 /** Inner sample period (s) and inner samples per outer period T. */
-#define FLEXBEAM_DATA_DT {_c_double(dt, 'dt')}
+#define FLEXBEAM_DATA_DT {d.real(dt, 'dt')}
 #define FLEXBEAM_DATA_STEPS_PER_PERIOD {steps}
 /** 1: the inner step reads y = (w, p_b) (Kalman filter); 0: the controller state. */
 #define FLEXBEAM_DATA_ESTIMATED {1 if est is not None else 0}
@@ -400,6 +433,9 @@ extern const flexbeam_sim_params flexbeam_data_plant;
             (tmp / name).write_text(text, encoding="utf-8")
         for rel in CONTROLLER_SOURCES + PLANT_SOURCES + _TEMPLATES:
             shutil.copyfile(root / rel, tmp / Path(rel).name)
+        if precision == "float":
+            _set_line(tmp / "Makefile", "FLEXBEAM_DEFINES =", "FLEXBEAM_DEFINES = -DFLEXBEAM_FLOAT")
+            _set_line(tmp / "CMakeLists.txt", "set(FLEXBEAM_FLOAT OFF)", "set(FLEXBEAM_FLOAT ON)")
         os.chmod(tmp, 0o755)
         names = tuple(sorted(p.name for p in tmp.iterdir()))
         if out.exists():
@@ -414,7 +450,16 @@ extern const flexbeam_sim_params flexbeam_data_plant;
         shutil.rmtree(tmp, ignore_errors=True)
         raise
     return ExportResult(folder=out, files=names, config_sha256=digest, commit=commit,
-                        regions=regions, data_bytes=d.bytes, estimated=est is not None)
+                        regions=regions, data_bytes=d.bytes, estimated=est is not None,
+                        precision=precision)
+
+
+def _set_line(path: Path, old: str, new: str) -> None:
+    """Replace the template line ``old`` (which must be there) by ``new``."""
+    text = path.read_text()
+    if old + "\n" not in text:
+        raise ExportError(f"{path.name}: the template lacks the line {old!r}")
+    path.write_text(text.replace(old + "\n", new + "\n", 1))
 
 
 def _tail_fields(d: _Data, tails) -> list[tuple[str, str]]:
