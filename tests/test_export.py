@@ -94,11 +94,16 @@ def test_controller_objects_link_no_allocation_no_io_no_mutable_globals(exported
 
 
 @pytest.mark.skipif(shutil.which("clang") is None, reason="clang is not installed")
-def test_compiles_with_clang(exported, tmp_path):
+def test_compiles_with_clang(exported, tmp_path, hiwin, demo_law):
+    from flexbeam.export import export_controller
+
     folder = tmp_path / "clang"
     shutil.copytree(exported[0].folder, folder)
     subprocess.run(["make", "-C", str(folder), "clean"], check=True, capture_output=True)
     _build(folder, cc="clang")
+    single = export_controller(hiwin, tmp_path / "clang-float", law=demo_law[1],
+                               precision="float")
+    _build(single.folder, cc="clang")
 
 
 def test_cmake_build(exported, tmp_path):
