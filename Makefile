@@ -5,7 +5,7 @@ PY := $(VENV)/bin/python
 STAMP := $(VENV)/.stamp-install
 SOURCES := pyproject.toml $(shell find src runtime -type f \( -name '*.py' -o -name '*.c' -o -name '*.h' -o -name 'CMakeLists.txt' \) 2>/dev/null)
 
-.PHONY: demo test test-c test-py bench vectors clean
+.PHONY: demo test test-c test-py bench vectors clean rt-demo
 
 $(PY):
 	$(PYTHON) -m venv $(VENV)
@@ -38,6 +38,11 @@ test: test-c test-py
 
 vectors: $(STAMP)
 	$(PY) -m flexbeam.testvectors runtime/tests/vectors
+
+# the exported controller in real time (flexbeam-rt): 10 s of the demo move, latency table
+rt-demo: $(STAMP)
+	$(VENV)/bin/flexbeam export configs/hiwin.toml --law law.npz --out build/rt-demo --force
+	$(MAKE) -C build/rt-demo rt-demo
 
 bench: $(STAMP)
 	$(PY) bench/run.py

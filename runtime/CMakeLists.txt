@@ -27,7 +27,7 @@ if(SKBUILD)
   # the sources that `flexbeam export` copies into an exported controller's folder
   install(FILES include/flexbeam.h include/flexbeam_sim.h DESTINATION flexbeam/csrc/include)
   install(FILES ${FLEXBEAM_CONTROLLER_SOURCES} src/sim.c DESTINATION flexbeam/csrc/src)
-  install(FILES export/example.c export/Makefile export/CMakeLists.txt
+  install(FILES export/example.c export/flexbeam_rt.c export/Makefile export/CMakeLists.txt
           DESTINATION flexbeam/csrc/export)
 else()
   add_library(flexbeam_controller STATIC ${FLEXBEAM_CONTROLLER_SOURCES})

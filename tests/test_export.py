@@ -316,3 +316,35 @@ def test_float_controller_against_the_double_closed_loop(tmp_path, hiwin, demo_l
     assert abs(mc["peak_tip_deflection"] / mp["peak_tip_deflection"] - 1) < 0.01
     assert abs(mc["iae"] / mp["iae"] - 1) < 0.01
     assert abs(log["tip_position"][-1] - 0.4) < 1e-4
+
+
+def test_realtime_runner_log_replays_the_sil_run(exported, demo_law, hiwin):
+    """flexbeam-rt: three periodic threads (plant, inner, outer; plans through a double
+    buffer). The plant emulation is in lockstep with the inner loop, so whatever the
+    latencies (measured, printed, not asserted), its log gives the SIL run's metrics: the
+    same reference inputs (1e-12 V) and the move's metrics within the sensor quantum."""
+    from flexbeam.analysis.metrics import move_metrics
+    from flexbeam.simulation.closed_loop import simulate_c1
+    from flexbeam.simulation.disturbance import Disturbance
+
+    folder = exported[0].folder
+    r = subprocess.run(["make", "-C", str(folder), "flexbeam-rt"], capture_output=True,
+                       text=True, timeout=300)
+    assert r.returncode == 0, r.stdout + r.stderr
+    out = folder / "rt.csv"
+    r = subprocess.run([str(folder / "flexbeam-rt"), "--duration", "1", "--target", "0.4",
+                        "--disturbance", "1.0", "--out", str(out)], capture_output=True,
+                       text=True, timeout=120)
+    assert r.returncode in (0, 3), r.stdout + r.stderr       # 3: deadline misses, reported
+    assert "wake-up latency inner" in r.stdout and "compute outer step" in r.stdout, r.stdout
+    log = np.genfromtxt(out, delimiter=",", names=True)
+    py = simulate_c1(hiwin, duration=1.0, target=lambda t: 0.4,
+                     disturbance=Disturbance("constant", 1.0), law=demo_law[1], law_tails=True)
+    assert len(log) == len(py.t)
+    np.testing.assert_allclose(log["u_r"], py.log["u_r"], rtol=0, atol=1e-12)
+    mc = move_metrics(log["t"], {k: log[k] for k in log.dtype.names}, 0, len(log), hiwin)
+    mp = move_metrics(py.t, py.log, 0, len(py.t), hiwin)
+    q = hiwin.simulation.sensor_resolution
+    assert mc["violations"] == mp["violations"] and mc["settling_time"] == mp["settling_time"]
+    for k in ("peak_tip_deflection", "steady_state_error"):
+        assert abs(mc[k] - mp[k]) <= q, (k, mc[k], mp[k])

@@ -27,3 +27,11 @@ target_link_libraries(flexbeam_plant PUBLIC flexbeam_controller)
 
 add_executable(example example.c)
 target_link_libraries(example PRIVATE flexbeam_plant flexbeam_controller)
+
+# the real-time runner (POSIX threads; C11 atomics)
+find_package(Threads)
+if(Threads_FOUND AND NOT WIN32)
+  add_executable(flexbeam-rt flexbeam_rt.c)
+  set_target_properties(flexbeam-rt PROPERTIES C_STANDARD 11)
+  target_link_libraries(flexbeam-rt PRIVATE flexbeam_plant flexbeam_controller Threads::Threads)
+endif()

@@ -7,7 +7,7 @@ FLEXBEAM_DEFINES =
 CONTROLLER = propagate.c inner.c locate.c controller.c status.c flexbeam_controller_data.c
 PLANT = sim.c flexbeam_plant_data.c
 
-.PHONY: all run clean
+.PHONY: all run clean rt-demo
 all: example
 
 libflexbeam_controller.a: $(CONTROLLER:.c=.o)
@@ -23,4 +23,11 @@ run: example
 	./example --out example.csv
 
 clean:
-	rm -f *.o libflexbeam_controller.a example example.csv
+	rm -f *.o libflexbeam_controller.a example example.csv flexbeam-rt flexbeam-rt.csv
+
+# the real-time runner (POSIX threads; C11 atomics)
+flexbeam-rt: flexbeam_rt.c $(PLANT:.c=.o) libflexbeam_controller.a flexbeam.h flexbeam_sim.h flexbeam_controller_data.h flexbeam_plant_data.h
+	$(CC) -std=c11 -O2 -Wall -Wextra -pedantic $(FLEXBEAM_DEFINES) -pthread -o $@ flexbeam_rt.c $(PLANT:.c=.o) libflexbeam_controller.a -lm
+
+rt-demo: flexbeam-rt
+	./flexbeam-rt --duration 10 --square 0,0.4,1 --out flexbeam-rt.csv

@@ -25,7 +25,8 @@ CONTROLLER_SOURCES = ("include/flexbeam.h", "src/propagate.c", "src/inner.c", "s
 #: The simulator's files (flexbeam_sim.h) that the example needs for its plant.
 PLANT_SOURCES = ("include/flexbeam_sim.h", "src/sim.c")
 #: The example and the build files, copied as they are.
-_TEMPLATES = ("export/example.c", "export/Makefile", "export/CMakeLists.txt")
+_TEMPLATES = ("export/example.c", "export/flexbeam_rt.c", "export/Makefile",
+              "export/CMakeLists.txt")
 #: Must equal ``FLEXBEAM_MAX_CONSTRAINTS`` in flexbeam.h.
 MAX_CONSTRAINTS = 8
 #: Must equal ``FLEXBEAM_MAX_PLAN`` in flexbeam.h.
