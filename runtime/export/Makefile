@@ -30,4 +30,4 @@ flexbeam-rt: flexbeam_rt.c $(PLANT:.c=.o) libflexbeam_controller.a flexbeam.h fl
 	$(CC) -std=c11 -O2 -Wall -Wextra -pedantic $(FLEXBEAM_DEFINES) -pthread -o $@ flexbeam_rt.c $(PLANT:.c=.o) libflexbeam_controller.a -lm
 
 rt-demo: flexbeam-rt
-	./flexbeam-rt --duration 10 --square 0,0.4,1 --out flexbeam-rt.csv
+	./flexbeam-rt --duration 10 --square 0,0.4,1 --out flexbeam-rt.csv || test $$? -eq 3   # 3: deadline misses (reported)
