@@ -348,3 +348,15 @@ def test_realtime_runner_log_replays_the_sil_run(exported, demo_law, hiwin):
     assert mc["violations"] == mp["violations"] and mc["settling_time"] == mp["settling_time"]
     for k in ("peak_tip_deflection", "steady_state_error"):
         assert abs(mc[k] - mp[k]) <= q, (k, mc[k], mp[k])
+
+
+def test_cli_json(tmp_path):
+    import json
+
+    r = _cli(CONFIGS / "hiwin.toml", "--out", tmp_path / "c", "--json")
+    assert r.returncode == 0, r.stderr
+    d = json.loads(r.stdout)
+    assert d["regions"] == 0 and d["precision"] == "double" and d["estimated"] is True
+    assert "flexbeam_rt.c" in d["files"] and (tmp_path / "c" / "example.c").is_file()
+    r = _cli(CONFIGS / "hiwin.toml", "--out", tmp_path / "c", "--float", "half")
+    assert r.returncode == 2 and "--float" in r.stderr
