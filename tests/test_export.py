@@ -245,6 +245,9 @@ def test_bad_out_folder(tmp_path):
     a_file.write_text("x")
     r = _cli(CONFIGS / "hiwin.toml", "--out", a_file)
     assert r.returncode == 2 and "is a file" in r.stderr, r.stderr
+    r = _cli(CONFIGS / "hiwin.toml", "--out", a_file / "sub")       # a folder inside a file
+    assert r.returncode == 2 and "is a file" in r.stderr and "Traceback" not in r.stderr, \
+        r.stderr
     full = tmp_path / "full"
     full.mkdir()
     (full / "mine.txt").write_text("keep")
@@ -255,7 +258,7 @@ def test_bad_out_folder(tmp_path):
     locked.mkdir()
     locked.chmod(0o500)
     try:
-        if not __import__("os").access(locked, __import__("os").W_OK):
+        if not __import__("os").access(locked, __import__("os").W_OK):    # not as root
             r = _cli(CONFIGS / "hiwin.toml", "--out", locked / "out")
             assert r.returncode == 2 and "not writable" in r.stderr, r.stderr
     finally:
