@@ -237,7 +237,11 @@ def export_controller(cfg: Config, out: str | Path, *, law=None, law_source: str
     out = Path(out)
     if out.exists() and not out.is_dir():
         raise ExportError(f"--out = {str(out)!r}: is a file, not a folder")
-    if out.is_dir() and any(out.iterdir()) and not force:
+    try:
+        full = out.is_dir() and any(out.iterdir())
+    except OSError as exc:
+        raise ExportError(f"--out = {str(out)!r}: cannot be read ({exc.strerror})") from None
+    if full and not force:
         raise ExportError(f"--out = {str(out)!r}: exists and is not empty (use --force to "
                           "replace it)")
     try:
