@@ -1,4 +1,7 @@
 # flexbeam C99 runtime: builds standalone (cmake + ctest) and inside the Python package build.
+# Two roles: flexbeam_controller (flexbeam.h: what runs on a target) and flexbeam_sim
+# (flexbeam_sim.h: truth plant, sensors, friction, fast loop), which uses the controller.
+# The controller never depends on the simulator.
 cmake_minimum_required(VERSION 3.15)
 project(flexbeam_runtime LANGUAGES C)
 
@@ -8,34 +11,47 @@ set(CMAKE_C_EXTENSIONS OFF)
 option(FLEXBEAM_SANITIZE "Build tests with -fsanitize=address,undefined" OFF)
 option(FLEXBEAM_TESTS "Build the C tests" ON)
 
-set(FLEXBEAM_SOURCES src/plant.c src/inner.c src/locate.c src/sim.c src/layout.c)
+set(FLEXBEAM_CONTROLLER_SOURCES src/propagate.c src/inner.c src/locate.c src/controller.c
+    src/status.c)
+set(FLEXBEAM_SIM_SOURCES src/sim.c src/layout.c)
 set(FLEXBEAM_WARNINGS -Wall -Wextra -Wpedantic -Wshadow -Wconversion -Wno-sign-conversion)
 
-add_library(flexbeam_runtime SHARED ${FLEXBEAM_SOURCES})
+# the Python binding loads one shared library holding both roles
+add_library(flexbeam_runtime SHARED ${FLEXBEAM_CONTROLLER_SOURCES} ${FLEXBEAM_SIM_SOURCES})
 target_include_directories(flexbeam_runtime PUBLIC include)
 target_compile_options(flexbeam_runtime PRIVATE ${FLEXBEAM_WARNINGS} -O3)
 target_link_libraries(flexbeam_runtime PRIVATE m)
 
 if(SKBUILD)
   install(TARGETS flexbeam_runtime LIBRARY DESTINATION flexbeam RUNTIME DESTINATION flexbeam)
+  # the sources that `flexbeam export` copies into an exported controller's folder
+  install(FILES include/flexbeam.h include/flexbeam_sim.h DESTINATION flexbeam/csrc/include)
+  install(FILES ${FLEXBEAM_CONTROLLER_SOURCES} src/sim.c DESTINATION flexbeam/csrc/src)
+  install(FILES export/example.c export/flexbeam_rt.c export/Makefile export/CMakeLists.txt
+          DESTINATION flexbeam/csrc/export)
 else()
+  add_library(flexbeam_controller STATIC ${FLEXBEAM_CONTROLLER_SOURCES})
+  target_include_directories(flexbeam_controller PUBLIC include)
+  target_compile_options(flexbeam_controller PRIVATE ${FLEXBEAM_WARNINGS} -O2)
+  target_link_libraries(flexbeam_controller PUBLIC m)      # fabs only (see flexbeam.h)
+  add_library(flexbeam_sim STATIC ${FLEXBEAM_SIM_SOURCES})
+  target_compile_options(flexbeam_sim PRIVATE ${FLEXBEAM_WARNINGS} -O2)
+  target_link_libraries(flexbeam_sim PUBLIC flexbeam_controller m)
+  if(FLEXBEAM_SANITIZE)
+    foreach(lib flexbeam_controller flexbeam_sim)
+      target_compile_options(${lib} PUBLIC -fsanitize=address,undefined -fno-omit-frame-pointer -fno-sanitize-recover=all)
+      target_link_options(${lib} PUBLIC -fsanitize=address,undefined)
+    endforeach()
+  endif()
   if(FLEXBEAM_TESTS)
     enable_testing()
-    add_library(flexbeam_static STATIC ${FLEXBEAM_SOURCES})
-    target_include_directories(flexbeam_static PUBLIC include)
-    target_compile_options(flexbeam_static PRIVATE ${FLEXBEAM_WARNINGS} -O2)
-    if(FLEXBEAM_SANITIZE)
-      target_compile_options(flexbeam_static PUBLIC -fsanitize=address,undefined -fno-omit-frame-pointer -fno-sanitize-recover=all)
-      target_link_options(flexbeam_static PUBLIC -fsanitize=address,undefined)
-    endif()
-    target_link_libraries(flexbeam_static PUBLIC m)
     file(GLOB FLEXBEAM_TEST_SOURCES ${CMAKE_CURRENT_SOURCE_DIR}/tests/test_*.c)
     add_executable(bench_runtime bench/bench_runtime.c)
-    target_link_libraries(bench_runtime PRIVATE flexbeam_static)
+    target_link_libraries(bench_runtime PRIVATE flexbeam_sim)
     foreach(src ${FLEXBEAM_TEST_SOURCES})
       get_filename_component(name ${src} NAME_WE)
       add_executable(${name} ${src})
-      target_link_libraries(${name} PRIVATE flexbeam_static)
+      target_link_libraries(${name} PRIVATE flexbeam_sim)
       add_test(NAME ${name} COMMAND ${name} ${CMAKE_CURRENT_SOURCE_DIR}/tests/vectors)
     endforeach()
   endif()

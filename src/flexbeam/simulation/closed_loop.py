@@ -17,7 +17,7 @@ from ..outer.setup import planner_for
 from .disturbance import Disturbance
 from .truth import TruthSimulator, truth_model
 
-__all__ = ["SimulationResult", "simulate_c1", "python_fast_loop"]
+__all__ = ["SimulationResult", "simulate_c1", "python_fast_loop", "fast_loop_setup"]
 
 
 @dataclass
@@ -70,10 +70,20 @@ def _truth_and_loop(cfg: Config, design: InnerDesign, disturbance: Disturbance, 
     return truth, kw
 
 
+def fast_loop_setup(cfg: Config, design: InnerDesign, disturbance: Disturbance, x0=None,
+                    exact_velocity: bool = False) -> tuple:
+    """The truth model and the keyword arguments of :class:`flexbeam.runtime.FastLoop` for
+    ``cfg`` and ``design``: the truth's and the reference model's ZOH pairs at the inner rate,
+    the sensors, the friction and the start states (``x_ref0`` at the truth's base state). The
+    one definition of the fast loop's data, for :func:`simulate_c1` and ``flexbeam export``."""
+    return _truth_and_loop(cfg, design, disturbance, x0, exact_velocity)
+
+
 def simulate_c1(cfg: Config, *, duration: float, target, disturbance: Disturbance,
                 x0=None, engine: str = "c", design: InnerDesign | None = None,
                 exact_velocity: bool = False, noise_seed: int = 0,
-                progress: bool = False, planner=None, law=None) -> SimulationResult:
+                progress: bool = False, planner=None, law=None,
+                law_tails: bool = False) -> SimulationResult:
     r"""Simulate C1 (inner law + replanner) on the truth plant of ``cfg``.
 
     Every outer period :math:`T`: the replanner gives the segment of :math:`u_r`; the fast loop
@@ -99,6 +109,10 @@ def simulate_c1(cfg: Config, *, duration: float, target, disturbance: Disturbanc
         Run the outer loop from the explicit law (31) on the grid :math:`T_s = T`, with the
         online planner on the same grid as its fallback; the result's ``explicit`` says how
         many periods the law served. The law must have been built for this config.
+    law_tails : bool
+        With ``law``: outside the partition, follow the rest of the last region's plan
+        (:func:`~flexbeam.outer.explicit.plan_tails`) before asking the online planner, as
+        the exported C controller does (``flexbeam export``).
     """
     if engine not in ("c", "python"):
         raise ValueError(f"engine = {engine!r}: must be 'c' or 'python'")
@@ -111,7 +125,12 @@ def simulate_c1(cfg: Config, *, duration: float, target, disturbance: Disturbanc
         planner, _ = planner_for(cfg, design=design,
                                  sample_period=T if law is not None else None)
     planner.reset()
-    replanner = Replanner(planner, T, law=law)
+    tails = None
+    if law is not None and law_tails:
+        from ..outer.explicit import plan_tails
+
+        tails = plan_tails(law, planner)
+    replanner = Replanner(planner, T, law=law, tails=tails)
     truth, kw = _truth_and_loop(cfg, design, disturbance, x0, exact_velocity)
     loop = runtime.FastLoop(**kw) if engine == "c" else python_fast_loop(cfg, **kw)
     dt = kw["dt"]
