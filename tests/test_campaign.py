@@ -297,6 +297,22 @@ def test_c1_on_the_rig_as_it_is_rarely_leaves_x():
     assert sum(r["violations"] > 0 for r in zvd) > 0.90 * n
 
 
+@pytest.mark.slow
+def test_c1_with_the_lqg_law_never_leaves_x_on_the_held_rig_cases():
+    """N31: configs/hiwin-lqg.toml on configs/campaigns/rig.toml: 0 held cases outside X (the
+    issue's goal; measured 0 of 9762 on 10^4), at least 90 % of the cases held."""
+    from conftest import slow_scale
+
+    config = CONFIG.parent / "hiwin-lqg.toml"
+    spec = load_spec(CONFIG.parent / "campaigns" / "rig.toml")
+    n = max(60, int(400 * slow_scale()))
+    run = run_campaign(config.read_text(), str(config), spec, cases=n, seed=5,
+                       controllers=["c1"], progress=False)
+    held = [r for r in run.rows if r["assumptions_held"]]
+    assert len(run.rows) == n and len(held) >= 0.90 * n
+    assert sum(r["violations"] > 0 for r in held) == 0
+
+
 @pytest.mark.parametrize("server", ["silent", "http"])
 def test_a_scheduler_that_is_not_dask_is_refused_within_a_bounded_wait(tmp_path, server):
     """Issue 12: a silent listener or an HTTP server on 127.0.0.1 once held the campaign
