@@ -106,13 +106,54 @@ def test_demo_move_stays_in_omega_and_x_with_a_smooth_input(kalman_design):
     assert np.all(np.abs(r.log["u"]) <= cfg.stage.input_limit)
 
 
-def test_c_loop_equals_python_plant_loop_with_the_estimator(kalman_design):
+@pytest.mark.parametrize("delay", [0, 1])
+def test_c_loop_equals_python_plant_loop_with_the_estimator(kalman_design, delay):
+    """The C fast loop equals the Python plant driven by the C law, also with
+    `computation_delay = 1` (the input applied one sample late, the filter predicting with
+    the applied input), which changes the run."""
+    from dataclasses import replace
+
     cfg, d = kalman_design
+    if delay:
+        cfg = replace(cfg, inner=replace(cfg.inner, computation_delay=1))
+        d = replace(d, estimator=replace(d.estimator, delay=1))
     kw = dict(duration=0.4, target=lambda t: 0.4, disturbance=Disturbance("sine", 1.0, 9.0),
               design=d)
     a = simulate_c1(cfg, engine="c", **kw)
     b = simulate_c1(cfg, engine="python", **kw)
     assert np.max(np.abs(a.log["u"] - b.log["u"])) < 1e-6
+    assert np.array_equal(a.log["u_applied"][1:] if delay else a.log["u_applied"],
+                          np.clip(a.log["u"][:-1] if delay else a.log["u"],
+                                  -cfg.stage.input_limit, cfg.stage.input_limit))
+    if delay:
+        base = simulate_c1(kalman_design[0], engine="c", **{**kw, "design": kalman_design[1]})
+        assert np.max(np.abs(base.log["u"] - a.log["u"])) > 1e-3
+
+
+def test_c_equals_python_with_the_computation_delay(kalman_design):
+    """flexbeam_estimated_inner_step with delay = 1 predicts with the input held from the
+    last sample, as estimated_inner_step with u_held does (2000 seeded samples, 1e-12)."""
+    from dataclasses import replace
+
+    _, d = kalman_design
+    est = replace(d.estimator, delay=1)
+    p = law_parameters(d)
+    rng = np.random.default_rng(13)
+    x_pred = est.initial_state(np.zeros(4))
+    law = runtime.EstimatedInnerLaw(p, est, x_pred)
+    held, worst = 0.0, 0.0
+    for _ in range(2000):
+        scale = 10.0 ** rng.uniform(-7, -4)
+        y = rng.normal(0, scale, 2)
+        x_r = rng.normal(0, scale, 4) * np.array([1.0 / 6.2, 100.0, 1.0, 100.0])
+        u_r = rng.uniform(-4, 4)
+        py = estimated_inner_step(p, est, x_pred, y, x_r, u_r, u_held=held)
+        u, status = law.step(y, x_r, u_r)
+        assert status == py.status
+        worst = max(worst, abs(u - py.u) / max(1.0, abs(py.u)), float(
+            np.max(np.abs(law.x_pred - py.x_pred)) / max(1.0, np.max(np.abs(py.x_pred)))))
+        x_pred, held = py.x_pred, py.u_held
+    assert worst < 1e-12
 
 
 def test_input_smoothness_measures():

@@ -33,16 +33,19 @@ def rig():
     return cfg, design_inner(cfg)
 
 
-@pytest.mark.parametrize("scale", [(1.0, 1.0, 1.0), (0.9, 1.05, 1.1)])
-def test_the_loop_equals_the_law_run_on_the_truth_with_the_clips_open(rig, scale):
+@pytest.mark.parametrize("scale, delay", [((1.0, 1.0, 1.0), 0), ((0.9, 1.05, 1.1), 0),
+                                          ((0.9, 1.05, 1.1), 1)])
+def test_the_loop_equals_the_law_run_on_the_truth_with_the_clips_open(rig, scale, delay):
     """The error-coordinate loop of `sampled_loop`, driven by the disturbance, the sensors'
     errors and the reference mismatch, reproduces the Python law (`estimated_inner_step`, clips
     and switching out of reach) run on the ZOH truth against the one-mode reference, sample
-    for sample."""
+    for sample; also with the one-sample computation delay (the input applied one sample
+    late, the filter predicting with it)."""
     cfg, des = rig
     rng = np.random.default_rng(7)
     p = replace(law_parameters(des), c1=1e300, c2=2e300, integrator_bound=1e300)
-    est = replace(des.estimator, modes_limit=1e300, input_limit=1e300)
+    est = replace(des.estimator, modes_limit=1e300, input_limit=1e300, delay=delay)
+    des = replace(des, estimator=est)
     T = 1.0 / des.sample_rate
     tm = _truth(cfg, scale, 1.0)
     At, Bt = zoh(tm.A, tm.B, T)
@@ -59,10 +62,11 @@ def test_the_loop_equals_the_law_run_on_the_truth_with_the_clips_open(rig, scale
     rows = [loop.outputs[k] for k in CONSTRAINED_OUTPUTS]
     D_q = loop.feedthrough["quantisation"]
     worst = 0.0
+    held = 0.0
     for k in range(N):
         y = np.array([tm.output("tip_deflection") @ xt, tm.output("base_position") @ xt]) \
             + noise[k]
-        s = estimated_inner_step(p, est, xp, y, xr, u_r[k])
+        s = estimated_inner_step(p, est, xp, y, xr, u_r[k], u_held=held)
         err_true = np.array([tm.output(n) @ xt - des.model.output(n) @ xr
                              for n in CONSTRAINED_OUTPUTS])
         err_loop = (loop.C @ e + D_q @ noise[k])[rows]
@@ -71,8 +75,11 @@ def test_the_loop_equals_the_law_run_on_the_truth_with_the_clips_open(rig, scale
         worst = max(worst, np.max(np.abs(err_true - err_loop) / scale_),
                     abs((s.u - u_r[k]) - law))
         m = np.r_[xr[[0, 1, 3]], u_r[k]]
+        if delay:
+            m = np.r_[m, (u_r[k - 1] if k else 0.0) - u_r[k]]
         e = loop.A @ e + B_d[:, 0] * dist[k] + B_q @ noise[k] + B_ref @ m
-        xt = At @ xt + Bt[:, 0] * (s.u + dist[k])
+        xt = At @ xt + Bt[:, 0] * ((held if delay else s.u) + dist[k])
+        held = s.u_held
         xr = An @ xr + Bn[:, 0] * u_r[k]
         xp = s.x_pred
     assert worst < 1e-9

@@ -53,7 +53,7 @@ typedef double flexbeam_real;
 /** Longest plan tail the controller state holds (the outer loop's max_horizon). */
 #define FLEXBEAM_MAX_PLAN 512
 /** Version of the shared data layouts; Python refuses a library with another value. */
-#define FLEXBEAM_LAYOUT_VERSION 6
+#define FLEXBEAM_LAYOUT_VERSION 7
 /** A reference state within this distance (each coordinate) of the rest state at the target
  *  is at rest: the outer step holds u_r = 0 there (the explicit law has no region at 0).
  *  In float, x_r reaches rest only to its rounding (about 1e-8 m at 0.4 m). */
@@ -191,7 +191,9 @@ int flexbeam_inner_step(const flexbeam_inner_params *p, flexbeam_inner_state *s,
  * Estimator state xh (n values): the estimator model's modal and stage states and, at
  * disturbance_index, the matched disturbance Delta' (V). One sample, with y = (w, p_b):
  *   xh_k|k   = xh_k|k-1 + L (y - C xh_k|k-1)
- *   xh_k+1|k = A xh_k|k + B S(u_k)
+ *   xh_k+1|k = A xh_k|k + B S(u_k)            (delay = 0)
+ *   xh_k+1|k = A xh_k|k + B S(u_k-1)          (delay = 1: u_k acts from sample k+1 on, the
+ *                                              one-sample computation delay; es->u_held)
  * The inner law uses z_i = xh_k|k[ref_index[i]] - x_r[i] and Delta_hat =
  * clip(xh_k|k[disturbance_index], -dbar, dbar) in place of the projection integrator, and
  * adds the active damping -clip(K_modes xh_k|k, +-modes_limit) of the modes that the
@@ -210,11 +212,15 @@ typedef struct {
     const flexbeam_real *K_modes;     /**< Damping of the higher modes: u -= K_modes xh, */
     flexbeam_real modes_limit;        /**< clipped to +-modes_limit (V), which the budget reserves. */
     flexbeam_real input_limit;        /**< u_M: the prediction uses the applied S(u). */
+    int delay;                 /**< 0, or 1: the input is applied one sample after it is
+                                    computed ([inner] computation_delay). */
 } flexbeam_estimator_params;
 
 /** Mutable state of the estimator: the prediction xh_k|k-1. */
 typedef struct {
     flexbeam_real x[FLEXBEAM_MAX_STATES];       /**< Predicted estimator state (first n used). */
+    flexbeam_real u_held;      /**< delay = 1: S(u) computed at the last sample, applied over
+                                    this one (0 at start). */
 } flexbeam_estimator_state;
 
 /**

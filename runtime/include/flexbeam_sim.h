@@ -41,6 +41,8 @@ typedef struct {
     double dt;                 /**< Inner sample period (s). */
     double adversarial;        /**< > 0: add Delta' = adversarial sign(z'PB) (pushes V up). */
     int exact_velocity;        /**< 1: velocities from the true state, not by differencing. */
+    int delay;                 /**< C1: 0, or 1 when the input reaches the plant one sample
+                                    after it is computed ([inner] computation_delay). */
 } flexbeam_sim_params;
 
 /** Mutable state of the fast loop. */
@@ -51,6 +53,7 @@ typedef struct {
     double last_base;                   /**< Last measured base position (m). */
     int primed;                         /**< 0 until the first measurement (zero velocities). */
     int stuck;                          /**< 1 while static friction holds the stage. */
+    double u_held;                      /**< delay = 1: S(u) of the last sample (0 at start). */
 } flexbeam_sim_state;
 
 /** Number of values logged per fast-loop step by ::flexbeam_sim_run. */

@@ -171,6 +171,7 @@ int flexbeam_controller_init(const flexbeam_controller *c, flexbeam_controller_s
         return FLEXBEAM_NONFINITE_INPUT;
     }
     s->inner.delta_hat = 0.0;
+    s->estimator.u_held = 0.0;
     for (i = 0; i < FLEXBEAM_MAX_STATES; ++i) {
         s->estimator.x[i] = 0.0;
         s->x_ref[i] = 0.0;

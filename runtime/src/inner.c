@@ -126,7 +126,8 @@ static int estimator_ok(const flexbeam_inner_params *ip, const flexbeam_estimato
 {
     int i;
     if (ip->n < 1 || ip->n > FLEXBEAM_MAX_STATES || ep->n < 1 || ep->n > FLEXBEAM_MAX_STATES
-        || ep->n_ref != ip->n || ep->disturbance_index < 0 || ep->disturbance_index >= ep->n) {
+        || ep->n_ref != ip->n || ep->disturbance_index < 0 || ep->disturbance_index >= ep->n
+        || (ep->delay != 0 && ep->delay != 1)) {
         return 0;
     }
     for (i = 0; i < ep->n_ref; ++i) {
@@ -195,13 +196,18 @@ int flexbeam_estimated_inner_step(const flexbeam_inner_params *ip,
     }
     out->u = u;
     s_u = flexbeam_saturate(u, ep->input_limit);
-    for (i = 0; i < n; ++i) {
-        const flexbeam_real *Ai = ep->A + i * n;
-        flexbeam_real a = 0.0;
-        for (j = 0; j < n; ++j) {
-            a += Ai[j] * xh[j];
+    {
+        /* the input over this sample: this one's, or (delay) the last one's */
+        flexbeam_real applied = ep->delay ? es->u_held : s_u;
+        for (i = 0; i < n; ++i) {
+            const flexbeam_real *Ai = ep->A + i * n;
+            flexbeam_real a = 0.0;
+            for (j = 0; j < n; ++j) {
+                a += Ai[j] * xh[j];
+            }
+            es->x[i] = a + ep->B[i] * applied;
         }
-        es->x[i] = a + ep->B[i] * s_u;
+        es->u_held = s_u;
     }
     return status;
 }

@@ -154,7 +154,7 @@ void flexbeam_plant_advance(const flexbeam_sim_params *sp, flexbeam_sim_state *s
 static int sizes_ok(const flexbeam_sim_params *sp, int steps)
 {
     return sp->n_truth >= 4 && sp->n_truth <= FLEXBEAM_MAX_STATES && sp->n_ref >= 4
-           && sp->n_ref <= FLEXBEAM_MAX_STATES && steps >= 0;
+           && sp->n_ref <= FLEXBEAM_MAX_STATES && steps >= 0 && (sp->delay == 0 || sp->delay == 1);
 }
 
 /* The fast loop of C1: the inner law on the differenced measurements (ep == NULL) or on the
@@ -186,6 +186,11 @@ static int run_c1(const flexbeam_sim_params *sp, const flexbeam_inner_params *ip
         status_all |= status;
         u = out.u;
         s_u = flexbeam_saturate(u, sp->input_limit);
+        if (sp->delay) {            /* computed now, applied from the next sample on */
+            double held = st->u_held;
+            st->u_held = s_u;
+            s_u = held;
+        }
         drive = s_u + delta[k];
         if (sp->adversarial > 0.0 && out.zPB != 0.0) {
             drive += out.zPB > 0.0 ? sp->adversarial : -sp->adversarial;

@@ -163,6 +163,9 @@ class InnerSettings:
     quantisation of the rig's sensors); ``estimator_mode_damping``: damping ratio added to the
     estimated modes beyond the controller's by velocity feedback (0: none), clipped to
     ``estimator_mode_damping_limit`` (V), which the reference budget reserves.
+    ``computation_delay``: 0, or 1 when the input computed from the measurement of sample
+    :math:`k` reaches the plant at sample :math:`k+1` (one sample of computation); the
+    simulator applies it so, and the Kalman filter predicts with the input actually applied.
     ``switching``: ``"paper"`` (:math:`\sigma_1` of (18)), ``"one_step"`` (the input that
     minimises V one sample ahead, clipped to :math:`\pm D'`; docs/paper-notes.md N27) or
     ``"none"`` (:math:`\sigma = Kz` everywhere: a linear law that Lemma 1 does not cover).
@@ -180,6 +183,7 @@ class InnerSettings:
     poles: tuple[complex, ...] | None = None
     lqr_weights: tuple[float, ...] | None = None
     lqr_input_weight: float = 1.0
+    computation_delay: int = 0
     lqg_output_weights: tuple[float, ...] | None = None
     lqg_mode_weights: tuple[float, ...] | None = None
     lyapunov_weights: tuple[float, ...] | None = None
@@ -475,7 +479,7 @@ def _parse_inner(r: _Reader, data: dict, modes: int) -> InnerSettings:
             "estimator_modes", "estimator_mode_noise", "estimator_stage_noise",
             "estimator_disturbance_noise", "estimator_measurement_noise",
             "estimator_mode_damping", "estimator_mode_damping_limit", "switching",
-            "lqg_output_weights", "lqg_mode_weights"}
+            "lqg_output_weights", "lqg_mode_weights", "computation_delay"}
     t = r.table(data, "inner", keys, required=False)
     n = 2 * modes + 2
     gains = r.number_list(t, "inner", "gains", required=False, length=n)
@@ -502,6 +506,8 @@ def _parse_inner(r: _Reader, data: dict, modes: int) -> InnerSettings:
     s = InnerSettings(
         gains=gains, poles=poles, lqr_weights=lqr, lqg_output_weights=lqg,
         lqg_mode_weights=lqg_modes,
+        computation_delay=r.number(t, "inner", "computation_delay", default=0, integer=True,
+                                   minimum=0),
         lqr_input_weight=r.number(t, "inner", "lqr_input_weight", default=1.0, positive=True),
         lyapunov_weights=lyap,
         epsilon=r.number(t, "inner", "epsilon", positive=True) if "epsilon" in t else None,
@@ -533,6 +539,9 @@ def _parse_inner(r: _Reader, data: dict, modes: int) -> InnerSettings:
                                               default=0.2, nonneg=True),
         switching=t.get("switching", "paper"),
     )
+    if s.computation_delay > 1:
+        r.fail("inner.computation_delay", s.computation_delay,
+               "must be 0 or 1 (samples between measuring and applying the input)")
     if s.switching not in SWITCHINGS:
         r.fail("inner.switching", s.switching, f"must be one of {', '.join(SWITCHINGS)}")
     if s.estimator not in ESTIMATORS:

@@ -332,7 +332,8 @@ def export_controller(cfg: Config, out: str | Path, *, law=None, law_source: str
             ("C", d.array("est_C", est.C)), ("L", d.array("est_L", est.L)),
             ("K_modes", d.array("est_K_modes", est.K_modes)),
             ("modes_limit", rf(est.modes_limit, "modes_limit")),
-            ("input_limit", rf(est.input_limit, "input_limit"))]))
+            ("input_limit", rf(est.input_limit, "input_limit")),
+            ("delay", str(int(est.delay)))]))
     if law is not None:
         f = law.flat()
         ints = ("row_start", "horizon", "node_dim", "node_left", "node_right", "leaf_items")
@@ -405,6 +406,7 @@ extern const flexbeam_controller flexbeam_data_controller;
     plant_fields += [(k, _c_double(kw[k], k)) for k in (
         "phi1_tip", "quantum", "coulomb", "stick_velocity", "input_limit", "dt", "adversarial")]
     plant_fields.append(("exact_velocity", "1" if kw["exact_velocity"] else "0"))
+    plant_fields.append(("delay", str(int(kw.get("delay", 0)))))
     plant_prov = [f"config: {cfg.source} (sha256 {digest})",
                   f"truth plant: {len(kw['x0'])} states ([simulation] truth_modes), sensor "
                   f"quantum {kw['quantum']:g} m, Coulomb friction {kw['coulomb']:.6g} V",

@@ -18,7 +18,7 @@ __all__ = ["RuntimeError_", "load_library", "LAYOUT_VERSION", "MAX_STATES", "sat
            "PWA_TOLERANCE"]
 
 #: Must equal ``FLEXBEAM_LAYOUT_VERSION`` in ``runtime/include/flexbeam.h``.
-LAYOUT_VERSION = 6
+LAYOUT_VERSION = 7
 #: Must equal ``FLEXBEAM_MAX_STATES``.
 MAX_STATES = 42
 
@@ -93,13 +93,14 @@ class EstimatorParams(ctypes.Structure):
         ("K_modes", ctypes.POINTER(ctypes.c_double)),
         ("modes_limit", ctypes.c_double),
         ("input_limit", ctypes.c_double),
+        ("delay", ctypes.c_int),
     ]
 
 
 class EstimatorState(ctypes.Structure):
     """Mirror of ``flexbeam_estimator_state``."""
 
-    _fields_ = [("x", ctypes.c_double * MAX_STATES)]
+    _fields_ = [("x", ctypes.c_double * MAX_STATES), ("u_held", ctypes.c_double)]
 
 
 class RuntimeError_(RuntimeError):
@@ -123,14 +124,15 @@ class SimParams(ctypes.Structure):
                 ("quantum", ctypes.c_double), ("coulomb", ctypes.c_double),
                 ("stick_velocity", ctypes.c_double), ("input_limit", ctypes.c_double),
                 ("dt", ctypes.c_double), ("adversarial", ctypes.c_double),
-                ("exact_velocity", ctypes.c_int)]
+                ("exact_velocity", ctypes.c_int), ("delay", ctypes.c_int)]
 
 
 class SimState(ctypes.Structure):
     """Mirror of ``flexbeam_sim_state``."""
 
     _fields_ = [("x", _M1), ("x_ref", _M1), ("last_tip", ctypes.c_double),
-                ("last_base", ctypes.c_double), ("primed", ctypes.c_int), ("stuck", ctypes.c_int)]
+                ("last_base", ctypes.c_double), ("primed", ctypes.c_int), ("stuck", ctypes.c_int),
+                ("u_held", ctypes.c_double)]
 
 
 class PwaStruct(ctypes.Structure):
@@ -453,6 +455,7 @@ def estimator_params(est) -> EstimatorParams:
     c._arrays = arrays                   # the struct points into them
     c.modes_limit = float(est.modes_limit)
     c.input_limit = float(est.input_limit)
+    c.delay = int(est.delay)
     return c
 
 
@@ -579,7 +582,7 @@ def _fill(dst, values) -> None:
 
 def _sim_params(*, n_ref, Ad, Bd, tip_row, phi1_tip, quantum, coulomb, stick_velocity,
                 input_limit, dt, Ad_ref=None, Bd_ref=None, adversarial=0.0,
-                exact_velocity=False) -> SimParams:
+                exact_velocity=False, delay=0) -> SimParams:
     """``flexbeam_sim_params`` of a truth plant and its sensors (and the reference model)."""
     sp = SimParams()
     sp.n_truth, sp.n_ref = len(Bd), n_ref
@@ -594,6 +597,9 @@ def _sim_params(*, n_ref, Ad, Bd, tip_row, phi1_tip, quantum, coulomb, stick_vel
                  ("dt", dt), ("adversarial", adversarial)):
         setattr(sp, k, float(v))
     sp.exact_velocity = 1 if exact_velocity else 0
+    if delay not in (0, 1):
+        raise RuntimeError_(f"computation delay = {delay!r}: must be 0 or 1 samples")
+    sp.delay = int(delay)
     return sp
 
 
@@ -618,11 +624,14 @@ class FastLoop:
     estimator : ModalEstimator, optional
         Run the law on its estimated state (``flexbeam_sim_run_estimated``), starting from
         ``estimator.initial_state(x_ref0)``.
+    delay : {0, 1}
+        Samples between computing the input and applying it (``[inner] computation_delay``;
+        the estimator's own ``delay`` must agree).
     """
 
     def __init__(self, *, Ad, Bd, tip_row, Ad_ref, Bd_ref, inner, x0, x_ref0, phi1_tip,
                  quantum, coulomb, stick_velocity, input_limit, dt, adversarial=0.0,
-                 exact_velocity=False, estimator=None):
+                 exact_velocity=False, estimator=None, delay=0):
         self._lib = load_library()
         n, nr = len(x0), len(x_ref0)
         if not (4 <= n <= MAX_STATES and nr == inner.n):
@@ -631,7 +640,7 @@ class FastLoop:
             n_ref=nr, Ad=Ad, Bd=Bd, tip_row=tip_row, Ad_ref=Ad_ref, Bd_ref=Bd_ref,
             phi1_tip=phi1_tip, quantum=quantum, coulomb=coulomb, stick_velocity=stick_velocity,
             input_limit=input_limit, dt=dt, adversarial=adversarial,
-            exact_velocity=exact_velocity)
+            exact_velocity=exact_velocity, delay=delay)
         self.inner = inner_params(inner)
         self.inner_state = InnerState(0.0)
         st = SimState()

@@ -54,6 +54,9 @@ class ModalEstimator:
     disturbance_index : int
     input_limit : float
         :math:`u_M`: the prediction uses the applied :math:`S(u)`.
+    delay : {0, 1}
+        ``[inner] computation_delay``: with 1 the input :math:`u_k` reaches the plant at
+        sample :math:`k+1`, so the prediction uses :math:`S(u_{k-1})`.
     poles : ndarray
         Eigenvalues of the error dynamics :math:`(I - LC)A` (inside the unit circle).
     """
@@ -69,6 +72,7 @@ class ModalEstimator:
     disturbance_index: int
     input_limit: float
     poles: np.ndarray
+    delay: int = 0
 
     @property
     def n(self) -> int:
@@ -132,7 +136,8 @@ def design_estimator(cfg: Config, controller_model: StateSpaceModel) -> ModalEst
     limit = s.estimator_mode_damping_limit if np.any(K_modes) else 0.0
     return ModalEstimator(model=model, A=A, B=B, C=C, L=L, K_modes=K_modes, modes_limit=limit,
                           ref_index=ref_index,
-                          disturbance_index=n, input_limit=cfg.stage.input_limit, poles=poles)
+                          disturbance_index=n, input_limit=cfg.stage.input_limit, poles=poles,
+                          delay=s.computation_delay)
 
 
 def lqg_gains(cfg: Config, est: ModalEstimator, n_controller_modes: int
@@ -199,17 +204,21 @@ class EstimatedStep:
     zPB: float
     delta_hat: float
     x_pred: np.ndarray
+    u_held: float = 0.0
 
 
-def estimated_inner_step(p: InnerLawParameters, est: ModalEstimator, x_pred, y, x_r, u_r
-                         ) -> EstimatedStep:
+def estimated_inner_step(p: InnerLawParameters, est: ModalEstimator, x_pred, y, x_r, u_r,
+                         u_held: float = 0.0) -> EstimatedStep:
     """One sample of the inner law on the estimated state (the Python reference of
-    ``flexbeam_estimated_inner_step``): correct, apply (17)-(18), (24), predict."""
+    ``flexbeam_estimated_inner_step``): correct, apply (17)-(18), (24), predict. With
+    ``est.delay`` the prediction uses ``u_held`` (:math:`S(u)` of the last sample) and the
+    result's ``u_held`` is this sample's :math:`S(u)`."""
     x_pred = np.asarray(x_pred, float)
     y = np.asarray(y, float)
     x_r = np.asarray(x_r, float)
     if not (np.all(np.isfinite(y)) and np.all(np.isfinite(x_r)) and np.isfinite(u_r)):
-        return EstimatedStep(0.0, STATUS_NONFINITE_INPUT, 0.0, 0.0, 0.0, 0.0, x_pred.copy())
+        return EstimatedStep(0.0, STATUS_NONFINITE_INPUT, 0.0, 0.0, 0.0, 0.0, x_pred.copy(),
+                             float(u_held))
     innov = y - est.C @ x_pred
     xh = x_pred + est.L @ innov
     z = xh[est.ref_index] - x_r
@@ -221,5 +230,6 @@ def estimated_inner_step(p: InnerLawParameters, est: ModalEstimator, x_pred, y, 
     if abs(u) > p.input_limit:
         status |= STATUS_SATURATED
     s_u = min(max(u, -est.input_limit), est.input_limit)
+    applied = float(u_held) if est.delay else s_u
     return EstimatedStep(u, status, float(V[0]), float(sig[0]), float(zPB[0]), dh,
-                         est.A @ xh + est.B * s_u)
+                         est.A @ xh + est.B * applied, s_u)

@@ -128,16 +128,26 @@ def sampled_loop(cfg: Config, design, scale=None, tip_mass_scale: float = 1.0) -
     # eh = Hx [e_t; e_p] + Hv v
     Hx = np.hstack([est.L @ Ct, np.eye(ne) - est.L @ est.C])
     Hv = est.L
-    n = nt + ne
+    delay = int(getattr(est, "delay", 0))
+    m = nt + ne                           # truth and prediction; then (delay) the held input
+    n = m + delay
     A = np.zeros((n, n))
     A[:nt, :nt] = At
-    A[nt:] = est.A @ Hx
+    A[nt:m, :m] = est.A @ Hx
     bu = np.r_[Bt, est.B]
-    A -= np.outer(bu, G @ Hx)
-    B_dist = np.r_[Bt, np.zeros(ne)][:, None]
-    B_q = np.vstack([np.zeros((nt, 2)), est.A @ Hv]) - np.outer(bu, G @ Hv)
-    Mx = np.vstack([At @ E - E @ An, est.A @ F - F @ An])
-    Mu = np.r_[Bt - E @ Bn, est.B - F @ Bn]
+    # the row that receives -G eh: the plant and the prediction now, or (delay) the held
+    # input h = u_{k-1} - u_{r,k-1}, which drives them over the next sample
+    target = np.r_[bu, np.zeros(delay)]
+    if delay:
+        A[:m, n - 1] = bu
+        target = np.eye(n)[n - 1]
+    A[:, :m] -= np.outer(target, G @ Hx)
+    pad = np.zeros(delay)
+    B_dist = np.r_[Bt, np.zeros(ne), pad][:, None]
+    B_q = np.vstack([np.zeros((nt, 2)), est.A @ Hv, np.zeros((delay, 2))]) \
+        - np.outer(target, G @ Hv)
+    Mx = np.vstack([At @ E - E @ An, est.A @ F - F @ An, np.zeros((delay, nr))])
+    Mu = np.r_[Bt - E @ Bn, est.B - F @ Bn, pad]
     # the reference's base position never enters (translation invariance): drop its column
     keep = [j for j in range(nr) if j != nr - 2]
     if np.max(np.abs(Mx[:, nr - 2])) > 1e-9 * max(1.0, np.max(np.abs(Mx))):
@@ -160,19 +170,25 @@ def sampled_loop(cfg: Config, design, scale=None, tip_mass_scale: float = 1.0) -
             ref_bound.append(max(abs(lo), abs(hi)))
     ref_bound.append(design.reference_input_limit)
     q = cfg.simulation.sensor_resolution
+    if delay:
+        # u_{r,k-1} - u_{r,k}: the reference input changes one sample before the plant sees
+        # it (bounded by twice the budget)
+        B_ref = np.hstack([B_ref, np.r_[bu, pad][:, None]])
+        ref_bound.append(2.0 * design.reference_input_limit)
     inputs = {"disturbance": (B_dist, np.array([design.disturbance_bound])),
               "quantisation": (B_q, np.array([q / 2, q / 2])),
               "reference_mismatch": (B_ref, np.array(ref_bound))}
     # outputs: the four constrained errors, then the clipped signals, then P^(1/2) z
     rows, names = [], []
     for k in CONSTRAINED_OUTPUTS:
-        rows.append(np.r_[tm.output(k), np.zeros(ne)])
+        rows.append(np.r_[tm.output(k), np.zeros(ne), pad])
         names.append(k)
-    law = -G @ Hx
-    rows += [law, Hx[est.disturbance_index], est.K_modes @ Hx]
+    Hx_ = np.hstack([Hx, np.zeros((ne, delay))])
+    law = -G @ Hx_
+    rows += [law, Hx_[est.disturbance_index], est.K_modes @ Hx_]
     names += ["law_input", "disturbance_estimate", "mode_damping"]
     Lp = np.linalg.cholesky(design.P).T            # z'Pz = |Lp z|^2
-    zrows = Lp @ Hx[est.ref_index]
+    zrows = Lp @ Hx_[est.ref_index]
     rows += list(zrows)
     names += [f"_z{i}" for i in range(zrows.shape[0])]
     C = np.array(rows)
@@ -525,12 +541,19 @@ def reference_mismatch_peak(cfg: Config, design, signal: str, scale=None,
     n, nr = loop.A.shape[0], An.shape[0]
     B_ref = loop.inputs["reference_mismatch"][0]
     keep = [j for j in range(nr) if j != nr - 2]
-    Aa = np.zeros((n + nr, n + nr))
+    delay = B_ref.shape[1] - len(keep) - 1       # a u_{r,k-1} - u_{r,k} column with the delay
+    na = n + nr + delay
+    Aa = np.zeros((na, na))
     Aa[:n, :n] = loop.A
     Aa[:n, n + np.array(keep)] = B_ref[:, :len(keep)]
-    Aa[n:, n:] = An
-    Ba = np.r_[B_ref[:, len(keep)], Bn[:, 0]]
-    c = np.r_[loop.C[loop.outputs[signal]], np.zeros(nr)]
+    Aa[n:n + nr, n:n + nr] = An
+    Ba = np.r_[B_ref[:, len(keep)], Bn[:, 0], np.zeros(delay)]
+    if delay:               # the last u_r as a state: the step u_{r,k-1} - u_{r,k}
+        step = B_ref[:, len(keep) + 1]
+        Aa[:n, na - 1] = step
+        Ba[:n] -= step
+        Ba[na - 1] = 1.0
+    c = np.r_[loop.C[loop.outputs[signal]], np.zeros(nr + delay)]
     rows = [k for k in CONSTRAINED_OUTPUTS if k != "base_position"]
     Hr = np.array([design.model.output(k) for k in rows])
     N = steps * sub
@@ -538,7 +561,7 @@ def reference_mismatch_peak(cfg: Config, design, signal: str, scale=None,
     x = Ba.copy()
     for k in range(1, N + 1):
         hy[k] = c @ x
-        hr[k] = Hr @ x[n:]
+        hr[k] = Hr @ x[n:n + nr]
         x = Aa @ x
     cy = np.r_[0.0, np.cumsum(hy)]
     cr = np.vstack([np.zeros(len(rows)), np.cumsum(hr, axis=0)])

@@ -64,7 +64,8 @@ def _truth_and_loop(cfg: Config, design: InnerDesign, disturbance: Disturbance, 
               quantum=sim.sensor_resolution,
               coulomb=sim.coulomb_friction / cfg.stage.force_constant,
               stick_velocity=sim.stick_velocity, input_limit=cfg.stage.input_limit, dt=dt,
-              adversarial=disturbance.adversarial, exact_velocity=exact_velocity)
+              adversarial=disturbance.adversarial, exact_velocity=exact_velocity,
+              delay=cfg.inner.computation_delay)
     if design.estimator is not None:
         kw["estimator"] = design.estimator
     return truth, kw
@@ -180,7 +181,8 @@ class python_fast_loop:  # noqa: N801 - mirrors runtime.FastLoop
     """
 
     def __init__(self, cfg: Config, *, inner, x0, x_ref0, Ad_ref, Bd_ref, phi1_tip, dt,
-                 adversarial=0.0, exact_velocity=False, estimator=None, **_ignored):
+                 adversarial=0.0, exact_velocity=False, estimator=None, delay=0,
+                 **_ignored):
         self.truth = TruthSimulator(cfg, dt, x0=x0, exact_velocity=exact_velocity)
         self.estimated = estimator is not None
         self.law = (runtime.EstimatedInnerLaw(inner, estimator, estimator.initial_state(x_ref0))
@@ -188,6 +190,7 @@ class python_fast_loop:  # noqa: N801 - mirrors runtime.FastLoop
         self.x_ref = np.array(x_ref0, dtype=float)
         self.Ad_ref, self.Bd_ref = Ad_ref, Bd_ref
         self.phi1, self.adv = phi1_tip, adversarial
+        self.delay, self.held = int(delay), 0.0
 
     def set_reference(self, x_ref) -> None:
         self.x_ref = np.array(x_ref, dtype=float)
@@ -206,6 +209,8 @@ class python_fast_loop:  # noqa: N801 - mirrors runtime.FastLoop
             status_all |= status
             zpb = self.law.output.zPB
             s_u = tr.saturate(u)
+            if self.delay:               # computed now, applied from the next sample on
+                s_u, self.held = self.held, s_u
             drive = s_u + delta[k]
             if self.adv > 0 and zpb != 0:
                 drive += self.adv if zpb > 0 else -self.adv
