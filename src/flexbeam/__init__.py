@@ -5,8 +5,40 @@ from .model import BeamModes, StateSpaceModel, beam_modes, frequency_roots, stat
 
 __version__ = "0.1.0"
 
+#: Names imported on first use (PEP 562): ``import flexbeam`` stays light for the CLI.
+_LAZY = {
+    "TwoLoop": ("twoloop", "TwoLoop"),
+    "design_inner": ("inner.design", "design_inner"),
+    "DesignError": ("inner.design", "DesignError"),
+    "l1_certificate": ("inner.peak", "l1_certificate"),
+    "planner_for": ("outer.setup", "planner_for"),
+    "ExplicitLaw": ("outer.explicit", "ExplicitLaw"),
+    "LawFileError": ("outer.explicit", "LawFileError"),
+    "simulate_c1": ("simulation.closed_loop", "simulate_c1"),
+    "parse_disturbance": ("simulation.disturbance", "parse_disturbance"),
+    "parse_target": ("simulation.targets", "parse_target"),
+    "load_spec": ("campaign", "load_spec"),
+    "run_campaign": ("campaign", "run_campaign"),
+    "summarise": ("campaign", "summarise"),
+}
+
 __all__ = [
     "Config", "ConfigError", "load_config", "parse_config",
     "BeamModes", "StateSpaceModel", "beam_modes", "frequency_roots", "state_space",
-    "__version__",
+    *_LAZY, "__version__",
 ]
+
+
+def __getattr__(name: str):
+    if name in _LAZY:
+        import importlib
+
+        module, attr = _LAZY[name]
+        value = getattr(importlib.import_module(f".{module}", __name__), attr)
+        globals()[name] = value
+        return value
+    raise AttributeError(f"module 'flexbeam' has no attribute {name!r}")
+
+
+def __dir__():
+    return sorted(__all__)

@@ -1,0 +1,56 @@
+"""flexbeam.TwoLoop, the front door: the same numbers as the functions it wraps, clear errors."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import flexbeam
+
+ROOT = Path(__file__).resolve().parents[1]
+HIWIN = ROOT / "configs" / "hiwin.toml"
+
+
+@pytest.fixture(scope="module")
+def c1():
+    return flexbeam.TwoLoop.from_config(HIWIN)
+
+
+def test_top_level_names_resolve_and_are_listed():
+    for name in flexbeam.__all__:
+        assert getattr(flexbeam, name) is not None
+    assert "TwoLoop" in dir(flexbeam)
+    with pytest.raises(AttributeError, match="no attribute 'nope'"):
+        flexbeam.nope  # noqa: B018
+
+
+def test_twoloop_equals_the_functions_it_wraps(c1):
+    cfg = flexbeam.load_config(HIWIN)
+    design = flexbeam.design_inner(cfg)
+    planner, _ = flexbeam.planner_for(cfg, design=design)
+    assert np.array_equal(c1.design.K, design.K) and c1.certified == design.certified
+    plan = c1.plan(0.4)
+    ref = planner.solve(planner.grid.rest_state(0.0), 0.4)
+    assert plan.status == ref.status and np.array_equal(plan.u, ref.u)
+    run = c1.simulate(duration=0.5, target=0.4, disturbance="constant:1.0")
+    ref_run = flexbeam.simulate_c1(cfg, duration=0.5, target=flexbeam.parse_target("0.4"),
+                                   disturbance=flexbeam.parse_disturbance("constant:1.0", 2.2),
+                                   design=design)
+    assert np.array_equal(run.log["u"], ref_run.log["u"])
+
+
+def test_twoloop_errors_name_the_problem(c1, tmp_path):
+    with pytest.raises(flexbeam.ConfigError):
+        flexbeam.TwoLoop.from_config(tmp_path / "missing.toml")
+    bad = tmp_path / "law.npz"
+    bad.write_bytes(b"not a law")
+    with pytest.raises(flexbeam.LawFileError):
+        flexbeam.TwoLoop.from_config(HIWIN, law=bad)
+    with pytest.raises(ValueError, match="--disturbance"):
+        c1.simulate(duration=0.1, disturbance="wobble")
+    cfg = flexbeam.parse_config(__import__("tomllib").loads(HIWIN.read_text()))
+    with pytest.raises(ValueError, match="not a file"):
+        flexbeam.TwoLoop.from_config(cfg).campaign(
+            ROOT / "configs" / "campaigns" / "held.toml", cases=2)
