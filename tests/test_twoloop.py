@@ -54,3 +54,19 @@ def test_twoloop_errors_name_the_problem(c1, tmp_path):
     with pytest.raises(ValueError, match="not a file"):
         flexbeam.TwoLoop.from_config(cfg).campaign(
             ROOT / "configs" / "campaigns" / "held.toml", cases=2)
+
+
+def test_twoloop_compare_equals_the_cli(c1, tmp_path):
+    """TwoLoop.compare and `flexbeam compare` share the library: same metrics file."""
+    import json
+
+    from flexbeam.cli import main
+
+    res = c1.compare(duration=1.0, target="step:0.4", out=tmp_path / "api")
+    assert set(res.metrics) >= {"c1", "zvd"} and "C1" in res.labels["c1"]
+    assert main(["compare", str(HIWIN), "--duration", "1", "--target", "step:0.4", "--out",
+                 str(tmp_path / "cli")]) == 0
+    a = json.loads((tmp_path / "api" / "metrics.json").read_text())
+    b = json.loads((tmp_path / "cli" / "metrics.json").read_text())
+    assert a == b
+    assert (tmp_path / "api" / "report.html").is_file()

@@ -20,6 +20,7 @@ _LAZY = {
     "load_spec": ("campaign", "load_spec"),
     "run_campaign": ("campaign", "run_campaign"),
     "summarise": ("campaign", "summarise"),
+    "compare": ("analysis.compare", "compare"),
 }
 
 __all__ = [

@@ -690,55 +690,27 @@ def cmd_campaign(args) -> int:
 
 
 def cmd_compare(args) -> int:
-    from .analysis.figures import comparison_figures
-    from .analysis.metrics import run_metrics
-    from .analysis.report import table_text, write_csv, write_html
-    from .baselines import BASELINES
+    from .analysis.compare import compare, write_comparison
+    from .analysis.report import table_text
+    from .files import check_writable_folder
     from .inner.design import design_inner
-    from .simulation.run import CONTROLLER_NAMES, simulate
 
     cfg = load_config(args.config)
     target, dist = _specs(cfg, args)
     law = _law(cfg, args.law)
     design = design_inner(cfg)
-    from .files import atomic_write, check_writable_folder
-
     try:
         out = check_writable_folder(args.out, "--out")
     except ValueError as exc:
         raise UsageError(str(exc)) from None
-    results, metrics = {}, {}
-    from tqdm import tqdm
-
-    for name in tqdm(CONTROLLER_NAMES, desc="compare", disable=not sys.stderr.isatty(),
-                     leave=False):
-        r = simulate(cfg, name, duration=args.duration, target=target, disturbance=dist,
-                     design=design, seed=args.seed, law=law)
-        results[name] = r
-        metrics[name] = run_metrics(r, cfg)
-    labels = {"c1": "C1 two-loop (this paper)"}
-    labels.update({k: v.label for k, v in BASELINES.items()})
-    summary = {k: _summary(v) for k, v in metrics.items()}
-    with atomic_write(out / "metrics.json") as fh:
-        fh.write(json.dumps(metrics, indent=1))
-    write_csv(summary, out / "metrics.csv")
-    figs = comparison_figures(results, cfg, out)
-    notes = [f"configuration {args.config}; target {args.target}; disturbance {args.disturbance}; "
-             f"{args.duration:g} s; inner loop {design.sample_rate:g} Hz, outer period "
-             f"{cfg.outer.period:g} s; truth plant {cfg.simulation.truth_modes} modes",
-             f"C1 certified (Lemma 1, continuous time): {design.certified}; reference budget "
-             f"{design.reference_input_limit:.4g} V; sampled at {design.sample_rate:g} Hz: "
-             f"{'certified' if design.sampled_certified else 'not certified'} (V reaches "
-             f"{design.sampled.ratio:.3g} c2 with {design.sampled.worst_disturbance}; "
-             f"docs/paper-notes.md N20)",
-             "settling: |p_e - p_ed| < 1e-4 m and stays until the next target change "
-             "('never' if it does not); outside X: samples summed over the four constraints"]
-    write_html(summary, labels, figs, out / "report.html", "flexbeam: the paper's comparison",
-               notes)
+    result = compare(cfg, duration=args.duration, target=target, disturbance=dist,
+                     seed=args.seed, law=law, design=design, progress=sys.stderr.isatty(),
+                     description=f"target {args.target}; disturbance {args.disturbance}")
+    figs = write_comparison(result, cfg, out)
     if args.json:
-        _print_json(summary)
+        _print_json(result.summary)
     else:
-        print(table_text(summary, labels))
+        print(table_text(result.summary, result.labels))
         print(f"wrote {out}/metrics.json, metrics.csv, report.html and "
               f"{len(figs)} figure files")
     return 0

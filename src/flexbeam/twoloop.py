@@ -116,6 +116,26 @@ class TwoLoop:
                            disturbance=dist, design=self.design, engine=engine,
                            noise_seed=seed, law=self.law)
 
+    def compare(self, *, duration: float = 30.0, target: str | float = "square:0,0.4@15",
+                disturbance: str = "none", seed: int = 0, out: str | Path | None = None):
+        """C1 (with this object's design and law) and every baseline on the same move
+        (``flexbeam compare``); with ``out``, the metrics, figures and report are written
+        there. Returns a :class:`~flexbeam.analysis.compare.Comparison`."""
+        from .analysis.compare import compare, write_comparison
+        from .files import check_writable_folder
+        from .simulation.disturbance import parse_disturbance
+        from .simulation.targets import parse_target
+
+        folder = None if out is None else check_writable_folder(out, "out")
+        dist = parse_disturbance(disturbance, self.config.disturbance_bound, seed=seed)
+        dist.check_sample_rate(self.config.inner.sample_rate)
+        result = compare(self.config, duration=float(duration), target=parse_target(str(target)),
+                         disturbance=dist, seed=seed, law=self.law, design=self.design,
+                         description=f"target {target}; disturbance {disturbance}")
+        if folder is not None:
+            write_comparison(result, self.config, folder)
+        return result
+
     def certify(self, combinations: bool = False):
         """The l1 certificate of the sampled loop on the declared truth
         (:func:`~flexbeam.inner.peak.l1_certificate`; N30)."""

@@ -1,0 +1,105 @@
+"""The paper's comparison (section VIII.C): C1 and the baselines on one move, with metrics, figures and a report."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from ..config import Config
+
+__all__ = ["Comparison", "compare", "write_comparison", "SETTLING_NOTE"]
+
+#: How the report defines its columns.
+SETTLING_NOTE = ("settling: |p_e - p_ed| < 1e-4 m and stays until the next target change "
+                 "('never' if it does not); outside X: samples summed over the four constraints")
+
+
+@dataclass(frozen=True)
+class Comparison:
+    """Every controller's run and metrics on the same move.
+
+    Attributes
+    ----------
+    results : dict
+        Controller name -> :class:`~flexbeam.simulation.closed_loop.SimulationResult`.
+    metrics : dict
+        Controller name -> :func:`~flexbeam.analysis.metrics.run_metrics` (per move too).
+    labels : dict
+        Controller name -> label for tables and figures.
+    design : InnerDesign
+    notes : list of str
+        What the report says about the run (configuration, certificate, definitions).
+    """
+
+    results: dict
+    metrics: dict
+    labels: dict
+    design: object
+    notes: list = field(default_factory=list)
+
+    @property
+    def summary(self) -> dict:
+        """The metrics without the per-move detail (the table's rows)."""
+        return {k: {n: v for n, v in m.items() if n != "moves"} for k, m in self.metrics.items()}
+
+
+def compare(cfg: Config, *, duration: float, target, disturbance, seed: int = 0, law=None,
+            design=None, progress: bool = False, description: str = "") -> Comparison:
+    """Run C1 and every baseline (:data:`~flexbeam.simulation.run.CONTROLLER_NAMES`) on the
+    truth plant with the same ``target`` (callable) and ``disturbance``.
+
+    Parameters
+    ----------
+    law : ExplicitLaw, optional
+        C1's outer loop from the explicit law.
+    design : InnerDesign, optional
+        Default: :func:`~flexbeam.inner.design.design_inner` of ``cfg``.
+    description : str
+        The move and disturbance as the user gave them, for the report's first note.
+    """
+    from tqdm import tqdm
+
+    from ..baselines import BASELINES
+    from ..inner.design import design_inner
+    from ..simulation.run import CONTROLLER_NAMES, simulate
+    from .metrics import run_metrics
+
+    design = design or design_inner(cfg)
+    results, metrics = {}, {}
+    for name in tqdm(CONTROLLER_NAMES, desc="compare", disable=not progress, leave=False):
+        r = simulate(cfg, name, duration=duration, target=target, disturbance=disturbance,
+                     design=design, seed=seed, law=law)
+        results[name] = r
+        metrics[name] = run_metrics(r, cfg)
+    labels = {"c1": "C1 two-loop (this paper)"}
+    labels.update({k: v.label for k, v in BASELINES.items()})
+    notes = [f"configuration {cfg.source}; {description}{'; ' if description else ''}"
+             f"{duration:g} s; inner loop {design.sample_rate:g} Hz, outer period "
+             f"{cfg.outer.period:g} s; truth plant {cfg.simulation.truth_modes} modes",
+             f"C1 certified (Lemma 1, continuous time): {design.certified}; reference budget "
+             f"{design.reference_input_limit:.4g} V; sampled at {design.sample_rate:g} Hz: "
+             f"{'certified' if design.sampled_certified else 'not certified'} (V reaches "
+             f"{design.sampled.ratio:.3g} c2 with {design.sampled.worst_disturbance}; "
+             f"docs/paper-notes.md N20)",
+             SETTLING_NOTE]
+    return Comparison(results=results, metrics=metrics, labels=labels, design=design,
+                      notes=notes)
+
+
+def write_comparison(comparison: Comparison, cfg: Config, out: Path) -> list:
+    """Write ``metrics.json``, ``metrics.csv``, the figures and ``report.html`` into ``out``
+    (each file atomically); return the figure files."""
+    from ..files import atomic_write
+    from .figures import comparison_figures
+    from .report import write_csv, write_html
+
+    out = Path(out)
+    with atomic_write(out / "metrics.json") as fh:
+        fh.write(json.dumps(comparison.metrics, indent=1))
+    summary = comparison.summary
+    write_csv(summary, out / "metrics.csv")
+    figs = comparison_figures(comparison.results, cfg, out)
+    write_html(summary, comparison.labels, figs, out / "report.html",
+               "flexbeam: the paper's comparison", comparison.notes)
+    return figs
