@@ -70,3 +70,33 @@ def test_twoloop_compare_equals_the_cli(c1, tmp_path):
     b = json.loads((tmp_path / "cli" / "metrics.json").read_text())
     assert a == b
     assert (tmp_path / "api" / "report.html").is_file()
+
+
+def test_run_campaign_checks_the_spec_against_the_config_as_the_cli_does():
+    from dataclasses import replace
+
+    spec = flexbeam.load_spec(ROOT / "configs" / "campaigns" / "held.toml")
+    text = HIWIN.read_text()
+    with pytest.raises(ValueError, match=r"\[campaign\] target = \[0.0, 0.9\]"):
+        flexbeam.run_campaign(text, str(HIWIN), replace(spec, target=(0.0, 0.9)), cases=1,
+                              seed=0, controllers=["c1"], workers=1)
+
+
+def test_twoloop_with_an_explicit_law_serves_periods_from_it(tmp_path):
+    """A law built for the config (on the replanning grid) is accepted and used by
+    simulate; a law built for another budget is refused by name."""
+    from dataclasses import replace
+
+    from flexbeam.outer.explicit import build_explicit_law
+
+    cfg = flexbeam.load_config(HIWIN)
+    planner, _ = flexbeam.planner_for(cfg, sample_period=cfg.outer.period)
+    law = build_explicit_law(planner, samples=30, trajectory_moves=4, seed=2, progress=False)
+    path = law.save(tmp_path / "law.npz")
+    c1 = flexbeam.TwoLoop.from_config(HIWIN, law=path)
+    run = c1.simulate(duration=1.0, target=0.4)
+    assert run.explicit is not None and run.explicit["served"] > 0
+    other = tmp_path / "other.toml"
+    other.write_text(HIWIN.read_text().replace("input_limit = 10.0", "input_limit = 9.0"))
+    with pytest.raises(flexbeam.LawFileError):
+        flexbeam.TwoLoop.from_config(other, law=path)

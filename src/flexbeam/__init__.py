@@ -12,6 +12,7 @@ _LAZY = {
     "DesignError": ("inner.design", "DesignError"),
     "l1_certificate": ("inner.peak", "l1_certificate"),
     "planner_for": ("outer.setup", "planner_for"),
+    "load_law": ("outer.setup", "load_law"),
     "ExplicitLaw": ("outer.explicit", "ExplicitLaw"),
     "LawFileError": ("outer.explicit", "LawFileError"),
     "simulate_c1": ("simulation.closed_loop", "simulate_c1"),
@@ -20,6 +21,7 @@ _LAZY = {
     "load_spec": ("campaign", "load_spec"),
     "run_campaign": ("campaign", "run_campaign"),
     "summarise": ("campaign", "summarise"),
+    "replay_case": ("campaign", "replay_case"),
     "compare": ("analysis.compare", "compare"),
 }
 

@@ -470,16 +470,12 @@ def _law(cfg, path):
     (a UsageError names what differs)."""
     if path is None:
         return None
-    from .outer.explicit import ExplicitLaw, check_law_matches
-    from .outer.setup import planner_for
+    from .outer.setup import load_law
 
     try:
-        law = ExplicitLaw.load(path)
-        planner, _ = planner_for(cfg, sample_period=cfg.outer.period)
-        check_law_matches(law, planner, source=str(path))
+        return load_law(cfg, path)
     except ValueError as exc:
         raise UsageError(f"--law: {exc}") from None
-    return law
 
 
 def _controllers(text: str, option: str) -> list[str]:
@@ -553,34 +549,20 @@ def cmd_simulate(args) -> int:
 
 def _replay(args):
     """``simulate --case-of DIR ID``: the case of a campaign, from its seed."""
-    from .campaign import Controllers, sample_case, spec_from_dict
-    from .campaign.cases import simulate_case
-
-    from .campaign.store import read_run
+    from .campaign.replay import replay_case
 
     folder, case_text = args.case_of
-    try:
-        meta = read_run(folder)
-    except ValueError as exc:
-        raise UsageError(f"--case-of {folder}: {exc}") from None
     try:
         case_id = int(case_text)
     except ValueError:
         raise UsageError(f"--case-of ID = {case_text!r}: must be an integer") from None
-    if not 0 <= case_id < meta["cases"]:
-        raise UsageError(f"--case-of ID = {case_id}: the campaign has cases 0..{meta['cases'] - 1}")
-    text = Path(args.config).read_text()
-    if text != meta["config_text"]:
-        raise UsageError(f"CONFIG = {args.config!r}: differs from the configuration of the "
-                         f"campaign in {folder} (its copy is campaign.json's config_text)")
-    spec = spec_from_dict(meta["spec"])
-    cfg = load_config(args.config)
-    law_path = args.law or meta.get("law")
-    ctl = Controllers.build(cfg, _law(cfg, law_path))
-    modes = max(spec.truth_modes or ctl.cfg.simulation.truth_modes, ctl.cfg.modes)
-    case = sample_case(spec, meta["seed"], case_id, modes)
-    r, _, shape = simulate_case(ctl, case, args.controller, spec.duration)
-    return r, (f"{case.target} from {case.start}", f"{shape}:{case.level:.4g} d (case {case_id})")
+    try:
+        rep = replay_case(folder, case_id, args.config, args.controller, law_path=args.law)
+    except ValueError as exc:
+        text = str(exc)
+        raise UsageError(text if text.startswith(("--case-of", "CONFIG", "--law"))
+                         else f"--case-of {folder}: {text}") from None
+    return rep.result, (rep.move, rep.disturbance)
 
 
 def cmd_campaign(args) -> int:
@@ -590,15 +572,12 @@ def cmd_campaign(args) -> int:
     text = Path(args.config).read_text()
     controllers = _controllers(args.controllers, "--controllers")
     spec = load_spec(args.spec)
-    if spec.truth_modes is not None and spec.truth_modes < cfg.modes:
-        raise UsageError(f"[campaign] truth_modes = {spec.truth_modes}: must be >= the "
-                         f"model's {cfg.modes} modes")
-    lo, hi = cfg.constraints.reference.bounds("base_position")
-    for key in ("start", "target"):
-        a, b = getattr(spec, key)
-        if a < lo or b > hi:
-            raise UsageError(f"[campaign] {key} = [{a}, {b}]: must lie in X' base position "
-                             f"[{lo}, {hi}]")
+    from .campaign.spec import check_spec_against_config
+
+    try:
+        check_spec_against_config(spec, cfg)
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
     from .campaign.execute import check_campaign_size
     from .campaign.store import prepare_out, write_run
 

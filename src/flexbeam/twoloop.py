@@ -66,16 +66,12 @@ class TwoLoop:
             For a law file that is unreadable, corrupted or built for another configuration.
         """
         from .inner.design import design_inner
-        from .outer.explicit import ExplicitLaw, check_law_matches
-        from .outer.setup import planner_for
+        from .outer.setup import load_law, planner_for
 
         cfg = config if isinstance(config, Config) else load_config(config)
         design = design_inner(cfg)
         planner, _ = planner_for(cfg, design=design)
-        explicit = None
-        if law is not None:
-            explicit = ExplicitLaw.load(law)
-            check_law_matches(explicit, planner, source=str(law))
+        explicit = None if law is None else load_law(cfg, law, design=design)
         return cls(config=cfg, design=design, planner=planner, law=explicit,
                    law_path=None if law is None else str(law))
 

@@ -308,6 +308,16 @@ def run_campaign(config_text: str, source: str, spec: CampaignSpec, *, cases: in
     if cases < 1:
         raise ValueError(f"--cases = {cases}: must be >= 1")
     check_campaign_size(cases, controllers)
+    import tomllib
+
+    from ..config import parse_config
+    from .spec import check_spec_against_config
+
+    try:
+        data = tomllib.loads(config_text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ValueError(f"{source}: not valid TOML ({exc})") from None
+    check_spec_against_config(spec, parse_config(data, source))
     per_case = len(controllers) / _CASES_PER_SECOND_GUESS
     size = batch_size or max(1, int(BATCH_SECONDS / per_case))
     parts = batches(cases, size)

@@ -11,7 +11,7 @@ import numpy as np
 from ..config import ConfigError
 
 __all__ = ["CampaignSpec", "Case", "load_spec", "spec_from_dict", "sample_case",
-           "DISTURBANCE_SHAPES"]
+           "check_spec_against_config", "DISTURBANCE_SHAPES"]
 
 #: Disturbance shapes a campaign draws from.
 DISTURBANCE_SHAPES = ("none", "constant", "random", "sine", "square", "adversarial")
@@ -206,3 +206,23 @@ def sample_case(spec: CampaignSpec, campaign_seed: int, case_id: int, modes: int
                 coulomb_friction=u(spec.coulomb_friction), tip_mass_scale=u(spec.tip_mass_scale),
                 sensor_resolution=u(spec.sensor_resolution),
                 position_noise=u(spec.position_noise), start=u(spec.start), target=u(spec.target))
+
+
+def check_spec_against_config(spec: "CampaignSpec", cfg) -> None:
+    """Refuse a spec that the configuration cannot run: fewer truth modes than the model's,
+    or start and target ranges outside the base-position range of X'.
+
+    Raises
+    ------
+    ValueError
+        Naming the spec key, its value and the condition.
+    """
+    if spec.truth_modes is not None and spec.truth_modes < cfg.modes:
+        raise ValueError(f"[campaign] truth_modes = {spec.truth_modes}: must be >= the "
+                         f"model's {cfg.modes} modes")
+    lo, hi = cfg.constraints.reference.bounds("base_position")
+    for key in ("start", "target"):
+        a, b = getattr(spec, key)
+        if a < lo or b > hi:
+            raise ValueError(f"[campaign] {key} = [{a}, {b}]: must lie in X' base position "
+                             f"[{lo}, {hi}]")

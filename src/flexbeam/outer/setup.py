@@ -9,7 +9,7 @@ from ..inner.design import DesignError, InnerDesign, design_inner
 from .reference import reference_grid
 from .timeoptimal import TimeOptimalPlanner
 
-__all__ = ["planner_for"]
+__all__ = ["planner_for", "load_law"]
 
 
 def planner_for(cfg: Config, *, sample_period: float | None = None, solver: str = "daqp",
@@ -27,3 +27,22 @@ def planner_for(cfg: Config, *, sample_period: float | None = None, solver: str 
                                  force_constant=cfg.stage.force_constant,
                                  viscous_friction=cfg.stage.viscous_friction, solver=solver)
     return planner, design
+
+
+def load_law(cfg: Config, path, design: InnerDesign | None = None):
+    """The explicit law in ``path``, checked completely
+    (:meth:`~flexbeam.outer.explicit.ExplicitLaw.load`) and against the planner of ``cfg``
+    on the replanning grid ``[outer] period``, for which laws are built.
+
+    Raises
+    ------
+    LawFileError
+        For an unreadable or corrupted file, or a law built for another design (naming the
+        first item that differs).
+    """
+    from .explicit import ExplicitLaw, check_law_matches
+
+    law = ExplicitLaw.load(path)
+    planner, _ = planner_for(cfg, sample_period=cfg.outer.period, design=design)
+    check_law_matches(law, planner, source=str(path))
+    return law
