@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import math
 import tomllib
-from dataclasses import dataclass, field
+from dataclasses import MISSING, dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
@@ -268,6 +268,17 @@ def _short(v):
     return v
 
 
+def _default(cls, name: str):
+    """The default of field ``name`` of the dataclass ``cls``: each default is written once,
+    in the dataclass, and the reader takes it from there."""
+    for f in fields(cls):
+        if f.name == name:
+            if f.default is MISSING:
+                raise KeyError(f"{cls.__name__}.{name} has no default")
+            return f.default
+    raise KeyError(f"{cls.__name__} has no field {name!r}")
+
+
 class _Reader:
     def __init__(self, source: str):
         self.source = source
@@ -397,7 +408,7 @@ def parse_config(data: dict, source: str = "<dict>") -> Config:
     freq_unc = r.number_list(b, "beam", "frequency_uncertainty", required=False, nonneg=True)
     if freq_unc is not None and any(x >= 0.5 for x in freq_unc):
         r.fail("beam.frequency_uncertainty", list(freq_unc), "every entry must be < 0.5")
-    mass_unc = r.number(b, "beam", "tip_mass_uncertainty", default=0.0, nonneg=True)
+    mass_unc = r.number(b, "beam", "tip_mass_uncertainty", default=_default(Beam, "tip_mass_uncertainty"), nonneg=True)
     if mass_unc >= 1.0:
         r.fail("beam.tip_mass_uncertainty", mass_unc, "must be < 1")
     beam = Beam(
@@ -437,9 +448,9 @@ def parse_config(data: dict, source: str = "<dict>") -> Config:
     inner = _parse_inner(r, data, modes)
     o = r.table(data, "outer", {"period", "sample_period", "max_horizon"}, required=False)
     outer = OuterSettings(
-        period=r.number(o, "outer", "period", default=0.02, positive=True),
-        sample_period=r.number(o, "outer", "sample_period", default=0.005, positive=True),
-        max_horizon=r.number(o, "outer", "max_horizon", default=400, integer=True, minimum=1),
+        period=r.number(o, "outer", "period", default=_default(OuterSettings, "period"), positive=True),
+        sample_period=r.number(o, "outer", "sample_period", default=_default(OuterSettings, "sample_period"), positive=True),
+        max_horizon=r.number(o, "outer", "max_horizon", default=_default(OuterSettings, "max_horizon"), integer=True, minimum=1),
     )
     if outer.period > 10.0:
         r.fail("outer.period", outer.period, "must be <= 10 s")
@@ -452,12 +463,12 @@ def parse_config(data: dict, source: str = "<dict>") -> Config:
     t = r.table(data, "simulation", {"truth_modes", "coulomb_friction", "sensor_resolution",
                                      "stick_velocity", "position_noise"}, required=False)
     sim = SimulationSettings(
-        truth_modes=r.number(t, "simulation", "truth_modes", default=3, integer=True, minimum=1),
-        coulomb_friction=r.number(t, "simulation", "coulomb_friction", default=0.0, nonneg=True),
-        sensor_resolution=r.number(t, "simulation", "sensor_resolution", default=0.5e-6,
+        truth_modes=r.number(t, "simulation", "truth_modes", default=_default(SimulationSettings, "truth_modes"), integer=True, minimum=1),
+        coulomb_friction=r.number(t, "simulation", "coulomb_friction", default=_default(SimulationSettings, "coulomb_friction"), nonneg=True),
+        sensor_resolution=r.number(t, "simulation", "sensor_resolution", default=_default(SimulationSettings, "sensor_resolution"),
                                    nonneg=True),
-        stick_velocity=r.number(t, "simulation", "stick_velocity", default=1e-4, nonneg=True),
-        position_noise=r.number(t, "simulation", "position_noise", default=0.0, nonneg=True),
+        stick_velocity=r.number(t, "simulation", "stick_velocity", default=_default(SimulationSettings, "stick_velocity"), nonneg=True),
+        position_noise=r.number(t, "simulation", "position_noise", default=_default(SimulationSettings, "position_noise"), nonneg=True),
     )
     if sim.truth_modes > 20:
         r.fail("simulation.truth_modes", sim.truth_modes, "must be <= 20")
@@ -500,44 +511,44 @@ def _parse_inner(r: _Reader, data: dict, modes: int) -> InnerSettings:
         if any(p.real >= 0 for p in poles):
             r.fail("inner.poles", t["poles"], "every pole must have a negative real part")
     lyap = r.number_list(t, "inner", "lyapunov_weights", required=False, positive=True, length=n)
-    integ = t.get("integrator", True)
+    integ = t.get("integrator", _default(InnerSettings, "integrator"))
     if not isinstance(integ, bool):
         r.fail("inner.integrator", integ, "must be true or false")
     s = InnerSettings(
         gains=gains, poles=poles, lqr_weights=lqr, lqg_output_weights=lqg,
         lqg_mode_weights=lqg_modes,
-        computation_delay=r.number(t, "inner", "computation_delay", default=0, integer=True,
+        computation_delay=r.number(t, "inner", "computation_delay", default=_default(InnerSettings, "computation_delay"), integer=True,
                                    minimum=0),
-        lqr_input_weight=r.number(t, "inner", "lqr_input_weight", default=1.0, positive=True),
+        lqr_input_weight=r.number(t, "inner", "lqr_input_weight", default=_default(InnerSettings, "lqr_input_weight"), positive=True),
         lyapunov_weights=lyap,
         epsilon=r.number(t, "inner", "epsilon", positive=True) if "epsilon" in t else None,
         c1=r.number(t, "inner", "c1", positive=True) if "c1" in t else None,
         c2=r.number(t, "inner", "c2", positive=True) if "c2" in t else None,
-        c1_fraction=r.number(t, "inner", "c1_fraction", default=0.8, positive=True),
-        c2_fraction=r.number(t, "inner", "c2_fraction", default=0.95, positive=True),
-        relax_factor=r.number(t, "inner", "relax_factor", default=0.0, nonneg=True),
-        integrator_gain=r.number(t, "inner", "integrator_gain", default=0.0, nonneg=True),
+        c1_fraction=r.number(t, "inner", "c1_fraction", default=_default(InnerSettings, "c1_fraction"), positive=True),
+        c2_fraction=r.number(t, "inner", "c2_fraction", default=_default(InnerSettings, "c2_fraction"), positive=True),
+        relax_factor=r.number(t, "inner", "relax_factor", default=_default(InnerSettings, "relax_factor"), nonneg=True),
+        integrator_gain=r.number(t, "inner", "integrator_gain", default=_default(InnerSettings, "integrator_gain"), nonneg=True),
         integrator=integ,
         integrator_bound=(r.number(t, "inner", "integrator_bound", nonneg=True)
                           if "integrator_bound" in t else None),
-        sample_rate=r.number(t, "inner", "sample_rate", default=5000.0, positive=True),
-        spillover_modes=r.number(t, "inner", "spillover_modes", default=3, integer=True, minimum=1),
-        estimator=t.get("estimator", "differencing"),
-        estimator_modes=r.number(t, "inner", "estimator_modes", default=3, integer=True,
+        sample_rate=r.number(t, "inner", "sample_rate", default=_default(InnerSettings, "sample_rate"), positive=True),
+        spillover_modes=r.number(t, "inner", "spillover_modes", default=_default(InnerSettings, "spillover_modes"), integer=True, minimum=1),
+        estimator=t.get("estimator", _default(InnerSettings, "estimator")),
+        estimator_modes=r.number(t, "inner", "estimator_modes", default=_default(InnerSettings, "estimator_modes"), integer=True,
                                  minimum=1),
-        estimator_mode_noise=r.number(t, "inner", "estimator_mode_noise", default=3.0,
+        estimator_mode_noise=r.number(t, "inner", "estimator_mode_noise", default=_default(InnerSettings, "estimator_mode_noise"),
                                       positive=True),
-        estimator_stage_noise=r.number(t, "inner", "estimator_stage_noise", default=0.3,
+        estimator_stage_noise=r.number(t, "inner", "estimator_stage_noise", default=_default(InnerSettings, "estimator_stage_noise"),
                                        positive=True),
         estimator_disturbance_noise=r.number(t, "inner", "estimator_disturbance_noise",
-                                             default=20.0, positive=True),
+                                             default=_default(InnerSettings, "estimator_disturbance_noise"), positive=True),
         estimator_measurement_noise=r.number(t, "inner", "estimator_measurement_noise",
-                                             default=0.5e-6 / 12**0.5, positive=True),
-        estimator_mode_damping=r.number(t, "inner", "estimator_mode_damping", default=0.0,
+                                             default=_default(InnerSettings, "estimator_measurement_noise"), positive=True),
+        estimator_mode_damping=r.number(t, "inner", "estimator_mode_damping", default=_default(InnerSettings, "estimator_mode_damping"),
                                         nonneg=True),
         estimator_mode_damping_limit=r.number(t, "inner", "estimator_mode_damping_limit",
-                                              default=0.2, nonneg=True),
-        switching=t.get("switching", "paper"),
+                                              default=_default(InnerSettings, "estimator_mode_damping_limit"), nonneg=True),
+        switching=t.get("switching", _default(InnerSettings, "switching")),
     )
     if s.computation_delay > 1:
         r.fail("inner.computation_delay", s.computation_delay,
