@@ -175,6 +175,13 @@ typedef enum {
  */
 long flexbeam_layout_info(int which);
 
+/**
+ * @brief Field ``index`` of the structs that the Python binding mirrors: its name as
+ *        ``"struct.field"`` and, in *offset (if not NULL), its offsetof.
+ * @return The name, or NULL past the last field (the binding checks each by name).
+ */
+const char *flexbeam_layout_field(int index, long *offset);
+
 #ifdef __cplusplus
 }
 #endif

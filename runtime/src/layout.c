@@ -42,3 +42,111 @@ long flexbeam_layout_info(int which)
         return -1;
     }
 }
+
+/* Every field of every struct that the Python binding mirrors, by name: a binding that
+ * swaps two fields of the same type (same sizes) is caught here, where sizes cannot. */
+#define FIELD(type, member) { #type "." #member, (long)offsetof(type, member) }
+
+const char *flexbeam_layout_field(int index, long *offset)
+{
+    static const struct {
+        const char *name;
+        long offset;
+    } table[] = {
+        FIELD(flexbeam_inner_params, n),
+        FIELD(flexbeam_inner_params, integrator),
+        FIELD(flexbeam_inner_params, K),
+        FIELD(flexbeam_inner_params, P),
+        FIELD(flexbeam_inner_params, Q),
+        FIELD(flexbeam_inner_params, PB),
+        FIELD(flexbeam_inner_params, c1),
+        FIELD(flexbeam_inner_params, c2),
+        FIELD(flexbeam_inner_params, c_relax),
+        FIELD(flexbeam_inner_params, epsilon),
+        FIELD(flexbeam_inner_params, sigma_disturbance),
+        FIELD(flexbeam_inner_params, integrator_bound),
+        FIELD(flexbeam_inner_params, integrator_gain),
+        FIELD(flexbeam_inner_params, dt),
+        FIELD(flexbeam_inner_params, input_limit),
+        FIELD(flexbeam_inner_params, step_row),
+        FIELD(flexbeam_inner_params, switching),
+        FIELD(flexbeam_inner_state, delta_hat),
+        FIELD(flexbeam_inner_output, u),
+        FIELD(flexbeam_inner_output, V),
+        FIELD(flexbeam_inner_output, sigma),
+        FIELD(flexbeam_inner_output, zPB),
+        FIELD(flexbeam_inner_output, Kz),
+        FIELD(flexbeam_estimator_params, n),
+        FIELD(flexbeam_estimator_params, n_ref),
+        FIELD(flexbeam_estimator_params, ref_index),
+        FIELD(flexbeam_estimator_params, disturbance_index),
+        FIELD(flexbeam_estimator_params, A),
+        FIELD(flexbeam_estimator_params, B),
+        FIELD(flexbeam_estimator_params, C),
+        FIELD(flexbeam_estimator_params, L),
+        FIELD(flexbeam_estimator_params, K_modes),
+        FIELD(flexbeam_estimator_params, modes_limit),
+        FIELD(flexbeam_estimator_params, input_limit),
+        FIELD(flexbeam_estimator_params, delay),
+        FIELD(flexbeam_estimator_state, x),
+        FIELD(flexbeam_estimator_state, u_held),
+        FIELD(flexbeam_sim_params, n_truth),
+        FIELD(flexbeam_sim_params, n_ref),
+        FIELD(flexbeam_sim_params, Ad),
+        FIELD(flexbeam_sim_params, Bd),
+        FIELD(flexbeam_sim_params, tip_row),
+        FIELD(flexbeam_sim_params, Ad_ref),
+        FIELD(flexbeam_sim_params, Bd_ref),
+        FIELD(flexbeam_sim_params, phi1_tip),
+        FIELD(flexbeam_sim_params, quantum),
+        FIELD(flexbeam_sim_params, coulomb),
+        FIELD(flexbeam_sim_params, stick_velocity),
+        FIELD(flexbeam_sim_params, input_limit),
+        FIELD(flexbeam_sim_params, dt),
+        FIELD(flexbeam_sim_params, adversarial),
+        FIELD(flexbeam_sim_params, exact_velocity),
+        FIELD(flexbeam_sim_params, delay),
+        FIELD(flexbeam_sim_state, x),
+        FIELD(flexbeam_sim_state, x_ref),
+        FIELD(flexbeam_sim_state, last_tip),
+        FIELD(flexbeam_sim_state, last_base),
+        FIELD(flexbeam_sim_state, primed),
+        FIELD(flexbeam_sim_state, stuck),
+        FIELD(flexbeam_sim_state, u_held),
+        FIELD(flexbeam_pwa, n_params),
+        FIELD(flexbeam_pwa, n_regions),
+        FIELD(flexbeam_pwa, row_start),
+        FIELD(flexbeam_pwa, A_rows),
+        FIELD(flexbeam_pwa, b),
+        FIELD(flexbeam_pwa, gain),
+        FIELD(flexbeam_pwa, offset),
+        FIELD(flexbeam_pwa, horizon),
+        FIELD(flexbeam_pwa, lower),
+        FIELD(flexbeam_pwa, upper),
+        FIELD(flexbeam_pwa, node_dim),
+        FIELD(flexbeam_pwa, node_split),
+        FIELD(flexbeam_pwa, node_left),
+        FIELD(flexbeam_pwa, node_right),
+        FIELD(flexbeam_pwa, leaf_items),
+        FIELD(flexbeam_pwa, base_lo),
+        FIELD(flexbeam_pwa, base_hi),
+        FIELD(flexbeam_pwa, travel_lo),
+        FIELD(flexbeam_pwa, travel_hi),
+        FIELD(flexbeam_pwa, base_lower),
+        FIELD(flexbeam_pwa, base_upper),
+        FIELD(flexbeam_pwa, base_index),
+        FIELD(flexbeam_pwa, tolerance),
+        FIELD(flexbeam_pwa, n_rows),
+        FIELD(flexbeam_pwa, n_nodes),
+        FIELD(flexbeam_pwa, n_leaf_items),
+        FIELD(flexbeam_pwa, input_bound),
+        FIELD(flexbeam_pwa, node_normal),
+    };
+    if (index < 0 || index >= (int)(sizeof table / sizeof table[0])) {
+        return 0;
+    }
+    if (offset) {
+        *offset = table[index].offset;
+    }
+    return table[index].name;
+}

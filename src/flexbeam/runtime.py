@@ -216,6 +216,8 @@ _dp = ctypes.POINTER(ctypes.c_double)
 def _declare(lib: ctypes.CDLL) -> None:
     lib.flexbeam_layout_info.argtypes = [ctypes.c_int]
     lib.flexbeam_layout_info.restype = ctypes.c_long
+    lib.flexbeam_layout_field.argtypes = [ctypes.c_int, ctypes.POINTER(ctypes.c_long)]
+    lib.flexbeam_layout_field.restype = ctypes.c_char_p
     lib.flexbeam_saturate.argtypes = [ctypes.c_double, ctypes.c_double]
     lib.flexbeam_saturate.restype = ctypes.c_double
     lib.flexbeam_propagate.argtypes = [ctypes.c_int, _dp, _dp, ctypes.c_double, _dp]
@@ -277,6 +279,46 @@ def _check_structs(lib: ctypes.CDLL) -> None:
         if got != value:
             raise RuntimeError_(f"layout item {item}: C says {got}, the binding {value}; "
                                 "rebuild the runtime")
+    check_fields(lib)
+
+
+#: The C struct of each ctypes mirror (``flexbeam_layout_field`` names them so).
+MIRRORS = {"flexbeam_inner_params": InnerParams, "flexbeam_inner_state": InnerState,
+           "flexbeam_inner_output": InnerOutput, "flexbeam_estimator_params": EstimatorParams,
+           "flexbeam_estimator_state": EstimatorState, "flexbeam_sim_params": SimParams,
+           "flexbeam_sim_state": SimState, "flexbeam_pwa": PwaStruct}
+
+
+def check_fields(lib: ctypes.CDLL, mirrors: dict | None = None) -> None:
+    """Compare every field of every mirrored struct, by name, with the C compiler's
+    ``offsetof`` (``flexbeam_layout_field``), and check that each side lists the same fields.
+
+    Raises
+    ------
+    RuntimeError_
+        Naming the field whose offset differs, or the field one side lacks.
+    """
+    mirrors = MIRRORS if mirrors is None else mirrors
+    seen = set()
+    off = ctypes.c_long()
+    for i in range(10_000):
+        name = lib.flexbeam_layout_field(i, ctypes.byref(off))
+        if not name:
+            break
+        struct, _, member = name.decode().partition(".")
+        cls = mirrors.get(struct)
+        if cls is None or not hasattr(cls, member):
+            raise RuntimeError_(f"layout: C has {struct}.{member}, the binding does not; "
+                                "rebuild the runtime")
+        if getattr(cls, member).offset != off.value:
+            raise RuntimeError_(f"layout: {struct}.{member} is at offset {off.value} in C and "
+                                f"{getattr(cls, member).offset} in the binding; rebuild the "
+                                "runtime")
+        seen.add((struct, member))
+    for struct, cls in mirrors.items():
+        for f in cls._fields_:
+            if (struct, f[0]) not in seen:
+                raise RuntimeError_(f"layout: the binding has {struct}.{f[0]}, C does not")
 
 
 def c_array(value, name: str, shape: tuple, *, dtype=np.float64, out: bool = False
