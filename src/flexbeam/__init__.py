@@ -2,6 +2,7 @@
 
 from .config import Config, ConfigError, load_config, parse_config
 from .model import BeamModes, StateSpaceModel, beam_modes, frequency_roots, state_space
+from .status import Status
 
 __version__ = "0.1.0"
 
@@ -27,7 +28,7 @@ _LAZY = {
 
 __all__ = [
     "Config", "ConfigError", "load_config", "parse_config",
-    "BeamModes", "StateSpaceModel", "beam_modes", "frequency_roots", "state_space",
+    "BeamModes", "StateSpaceModel", "beam_modes", "frequency_roots", "state_space", "Status",
     *_LAZY, "__version__",
 ]
 

@@ -10,6 +10,8 @@ from pathlib import Path
 
 import numpy as np
 
+from .status import Status
+
 __all__ = ["RuntimeError_", "load_library", "LAYOUT_VERSION", "MAX_STATES", "saturate",
            "propagate", "as_c_double_array", "InnerParams", "InnerState", "InnerOutput",
            "inner_params", "InnerLaw", "PwaStruct", "PwaLaw", "SimParams", "SimState",
@@ -25,9 +27,9 @@ MAX_STATES = 42
 #: Containment tolerance of the explicit law's point location (rows have unit norm).
 PWA_TOLERANCE = 1e-9
 
-_STATUS_BAD_SIZE = 1
-_STATUS_NONFINITE = 2
-_STATUS_BAD_LAW = 32
+_STATUS_BAD_SIZE = Status.BAD_SIZE
+_STATUS_NONFINITE = Status.NONFINITE_INPUT
+_STATUS_BAD_LAW = Status.BAD_LAW
 
 
 class InnerParams(ctypes.Structure):

@@ -6,15 +6,17 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..status import Status
+
 __all__ = ["InnerLawParameters", "InnerStep", "law_parameters", "sigma_1", "sigma", "inner_step",
            "STATUS_OK", "STATUS_NONFINITE_INPUT", "STATUS_OUTSIDE_OMEGA", "STATUS_SATURATED"]
 
-# status bits, the same values as flexbeam_status in runtime/include/flexbeam.h
-STATUS_OK = 0
-STATUS_BAD_SIZE = 1
-STATUS_NONFINITE_INPUT = 2
-STATUS_OUTSIDE_OMEGA = 4
-STATUS_SATURATED = 16
+# status bits: flexbeam.status.Status (the values of flexbeam_status); these names remain
+STATUS_OK = Status.OK
+STATUS_BAD_SIZE = Status.BAD_SIZE
+STATUS_NONFINITE_INPUT = Status.NONFINITE_INPUT
+STATUS_OUTSIDE_OMEGA = Status.OUTSIDE_OMEGA
+STATUS_SATURATED = Status.SATURATED
 
 
 @dataclass(frozen=True)
