@@ -208,3 +208,17 @@ def test_the_reference_mismatch_lp_is_reached_by_an_admissible_reference(rig):
         xp = s.x_pred
     err = tm.output("tip_deflection_rate") @ xt - des.model.output("tip_deflection_rate") @ xr
     assert abs(err) == pytest.approx(mp.value, rel=1e-6)
+
+
+def test_a_declared_tip_mass_uncertainty_adds_vertices(rig, tmp_path):
+    """With a tip mass and its declared uncertainty, every frequency vertex is checked at
+    1 - dm, 1 and 1 + dm of the tip mass (the mass changes the loop)."""
+    cfg, _ = rig
+    heavy = replace(cfg, beam=replace(cfg.beam, tip_mass=0.05, tip_mass_uncertainty=0.2))
+    des = design_inner(heavy)
+    cert = l1_certificate(heavy, des, horizon=2000)
+    stable = [c for c in cert.checks if c.name.startswith("stable")]
+    assert len(stable) == 9 and sum("tip mass x0.8" in c.name for c in stable) == 3
+    a = sampled_loop(heavy, des, tip_mass_scale=0.8).A
+    b = sampled_loop(heavy, des, tip_mass_scale=1.2).A
+    assert np.max(np.abs(a - b)) > 0

@@ -378,13 +378,16 @@ def _limits(cfg: Config, design) -> dict:
 
 def l1_certificate(cfg: Config, design, combinations: bool = False,
                    horizon: int = DEFAULT_HORIZON) -> L1Certificate:
-    """Check the sampled loop at every vertex of :func:`truth_vertices` (see
+    """Check the sampled loop at every vertex of :func:`truth_vertices`, and with a tip mass
+    at each end of ``[beam] tip_mass_uncertainty`` when the tip mass is not 0 (see
     :class:`L1Certificate`)."""
     lim = _limits(cfg, design)
     checks, verts = [], []
-    for s in truth_vertices(cfg, combinations):
-        loop = sampled_loop(cfg, design, s)
-        tag = "x".join(f"{v:g}" for v in s)
+    dm = cfg.beam.tip_mass_uncertainty if cfg.beam.tip_mass > 0 else 0.0
+    masses = (1.0,) if dm == 0 else (1.0 - dm, 1.0, 1.0 + dm)
+    for s, m in itertools.product(truth_vertices(cfg, combinations), masses):
+        loop = sampled_loop(cfg, design, s, tip_mass_scale=m)
+        tag = "x".join(f"{v:g}" for v in s) + ("" if m == 1.0 else f",tip mass x{m:g}")
         rho = loop.spectral_radius
         checks.append(Check(f"stable@{tag}", rho, 1.0, "<",
                             f"spectral radius of the sampled loop, frequencies x {tag}"))
