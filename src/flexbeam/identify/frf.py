@@ -1,0 +1,113 @@
+"""Frequency responses of the periodic excitation: H1 averaged over periods, with variances."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .log import RigLog
+
+__all__ = ["FrequencyResponse", "periodic_frf", "excited_lines", "log_responses"]
+
+
+@dataclass(frozen=True)
+class FrequencyResponse:
+    r"""A frequency response :math:`G(f_k)` from ``x`` to ``y`` at the excited lines.
+
+    Attributes
+    ----------
+    frequency : ndarray
+        Hz.
+    value : ndarray, complex
+    variance : ndarray
+        :math:`\operatorname{var}\hat G(f_k)` (complex variance, :math:`E|\hat G-G|^2`).
+    coherence : ndarray
+        :math:`|S_{rx}|^2/(S_{rr}S_{xx})` of the instrument and the input.
+    periods : int
+        Averaged periods.
+    name : str
+    """
+
+    frequency: np.ndarray
+    value: np.ndarray
+    variance: np.ndarray
+    coherence: np.ndarray
+    periods: int
+    name: str = ""
+
+    @property
+    def omega(self) -> np.ndarray:
+        return 2 * np.pi * self.frequency
+
+    @property
+    def std(self) -> np.ndarray:
+        return np.sqrt(self.variance)
+
+
+def _periods(log: RigLog, v: np.ndarray) -> np.ndarray:
+    P = log.period_samples
+    m = log.periods
+    return v[log.analysis_start:log.analysis_start + m * P].reshape(m, P)
+
+
+def excited_lines(log: RigLog, band: tuple[float, float] | None = None,
+                  floor: float = 1e-3) -> np.ndarray:
+    """Indices of the DFT lines (of one period) in ``band`` (default the log's) where the
+    excitation's amplitude is at least ``floor`` times its largest."""
+    P = log.period_samples
+    R = np.abs(np.fft.rfft(log.r[log.analysis_start:log.analysis_start + P]))
+    f = np.fft.rfftfreq(P, 1.0 / log.sample_rate)
+    lo, hi = band or log.band
+    if hi <= 0:
+        lo, hi = f[1], f[-1]
+    return np.flatnonzero((f >= lo) & (f <= hi) & (R >= floor * R.max()) & (f > 0))
+
+
+def periodic_frf(log: RigLog, x: np.ndarray, y: np.ndarray, lines: np.ndarray | None = None,
+                 name: str = "") -> FrequencyResponse:
+    r"""H1 estimate from ``x`` to ``y`` with the excitation ``r`` as instrument, averaged
+    over the log's periods (Welch with a rectangular window of one period and no overlap,
+    which has no leakage for a periodic excitation in steady state):
+
+    .. math::
+
+        \hat G(f_k) = \frac{\hat S_{ry}(f_k)}{\hat S_{rx}(f_k)}
+        = \frac{\sum_p R_p^* Y_p}{\sum_p R_p^* X_p},
+        \qquad
+        \widehat{\operatorname{var}}\,\hat G = \frac{m}{m-1}
+        \frac{\sum_p |R_p^*(Y_p - \hat G X_p)|^2}{|\sum_p R_p^* X_p|^2}
+
+    The instrument makes the estimate consistent in closed loop (the noise that the
+    stabiliser feeds back into ``x`` is uncorrelated with ``r``); the variance is the
+    sandwich (linearised) estimate from the scatter over the ``m`` periods.
+    """
+    R = np.fft.rfft(_periods(log, log.r), axis=1)
+    X = np.fft.rfft(_periods(log, x), axis=1)
+    Y = np.fft.rfft(_periods(log, y), axis=1)
+    if lines is None:
+        lines = excited_lines(log)
+    R, X, Y = R[:, lines], X[:, lines], Y[:, lines]
+    m = R.shape[0]
+    Srx = np.sum(np.conj(R) * X, axis=0)
+    Sry = np.sum(np.conj(R) * Y, axis=0)
+    G = Sry / Srx
+    e = np.conj(R) * (Y - G * X)
+    var = m / (m - 1) * np.sum(np.abs(e) ** 2, axis=0) / np.abs(Srx) ** 2
+    coh = np.abs(Srx) ** 2 / (np.sum(np.abs(R) ** 2, axis=0) * np.sum(np.abs(X) ** 2, axis=0))
+    f = np.fft.rfftfreq(log.period_samples, 1.0 / log.sample_rate)[lines]
+    return FrequencyResponse(frequency=f, value=G, variance=var, coherence=coh, periods=m,
+                             name=name)
+
+
+def log_responses(log: RigLog) -> dict[str, FrequencyResponse]:
+    """The three responses of a log: ``base_to_tip`` (:math:`p_b \\to w`, the paper's
+    Fig. 4, whose poles are the clamped modes), ``input_to_base`` (:math:`u\\to p_b`) and
+    ``input_to_tip`` (:math:`u \\to w`)."""
+    lines = excited_lines(log)
+    return {"base_to_tip": periodic_frf(log, log.base_position, log.tip_deflection, lines,
+                                        "base_to_tip"),
+            "input_to_base": periodic_frf(log, log.u, log.base_position, lines,
+                                          "input_to_base"),
+            "input_to_tip": periodic_frf(log, log.u, log.tip_deflection, lines,
+                                         "input_to_tip")}

@@ -1,0 +1,170 @@
+"""Modal fit of the base-to-tip response: omega_i, zeta_i and participation per mode."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .frf import FrequencyResponse
+from .stage import CONFIDENCE
+
+__all__ = ["ModalFit", "fit_modes", "modal_response"]
+
+
+def modal_response(omega_axis, omega, zeta, participation, residual=0.0) -> np.ndarray:
+    r"""The base-to-tip response of (6) with the base as input,
+
+    .. math::
+
+        \frac{W}{P_b}(s) = -\sum_i \frac{r_i\,s^2}{s^2 + 2\zeta_i\omega_i s + \omega_i^2}
+        - c\,s^2, \qquad r_i = \varphi_i(L)\,M_{qi}
+
+    at :math:`s = j\omega`; :math:`c` stands for the modes above the fitted ones.
+    """
+    s = 1j * np.asarray(omega_axis, dtype=float)[:, None]
+    om, ze, r = (np.asarray(v, dtype=float)[None, :] for v in (omega, zeta, participation))
+    return -np.sum(r * s**2 / (s**2 + 2 * ze * om * s + om**2), axis=1) - residual * s[:, 0]**2
+
+
+@dataclass(frozen=True)
+class ModalFit:
+    r"""Weighted least-squares fit of :func:`modal_response`.
+
+    Attributes
+    ----------
+    omega, zeta, participation : ndarray, (N,)
+        rad/s, -, -.
+    residual : float
+        :math:`c` (s^2).
+    covariance : ndarray
+        Of ``[omega, zeta, participation, c]``, from the Jacobian at the optimum, scaled by
+        the reduced chi-square.
+    omega_interval, zeta_interval, participation_interval : ndarray, (N, 2)
+        ``CONFIDENCE`` intervals.
+    chi2_reduced : float
+        :math:`\chi^2/\nu` of the weighted residuals (about 1 when the model and the FRF
+        variances are right).
+    lines : int
+        Frequency lines fitted.
+    """
+
+    omega: np.ndarray
+    zeta: np.ndarray
+    participation: np.ndarray
+    residual: float
+    covariance: np.ndarray
+    omega_interval: np.ndarray
+    zeta_interval: np.ndarray
+    participation_interval: np.ndarray
+    chi2_reduced: float
+    lines: int
+
+    @property
+    def modes(self) -> int:
+        return len(self.omega)
+
+    def response(self, omega_axis) -> np.ndarray:
+        return modal_response(omega_axis, self.omega, self.zeta, self.participation,
+                              self.residual)
+
+
+def _linear(w, G, sd, omega, zeta):
+    """Participations and c by weighted linear least squares for given omega, zeta."""
+    s = 1j * w[:, None]
+    A = np.column_stack([-(s**2 / (s**2 + 2 * zeta * omega * s + omega**2)), -(s[:, 0] ** 2)])
+    Aw = A / sd[:, None]
+    Ar = np.vstack([Aw.real, Aw.imag])
+    br = np.r_[(G / sd).real, (G / sd).imag]
+    x, *_ = np.linalg.lstsq(Ar, br, rcond=None)
+    cost = float(np.sum((Ar @ x - br) ** 2))
+    return x[:-1], float(x[-1]), cost
+
+
+def _initial(frf: FrequencyResponse, modes: int, prior=None):
+    """Peaks of the lower confidence bound :math:`|\\hat G| - 2\\sigma` (so that noise
+    spikes between modes do not count): near each ``prior`` frequency (within +-30 %) when
+    given, else the most prominent ``modes`` of them; refined one mode at a time on a grid of
+    frequency and damping with the participations solved linearly."""
+    from scipy.signal import find_peaks
+
+    w, G, sd = frf.omega, frf.value, frf.std
+    mag = np.log(np.maximum(np.abs(G) - 2 * sd, 1e-3 * np.abs(G)))
+    pk, prop = find_peaks(mag, prominence=0.5)
+    if prior is not None and len(prior) >= modes:
+        best = []
+        for wp in prior[:modes]:
+            near = pk[np.abs(w[pk] - wp) <= 0.3 * wp]
+            if len(near) == 0:
+                raise ValueError(f"--modes = {modes}: no resonance peak of the base-to-tip "
+                                 f"response within 30 % of the prior {wp:g} rad/s")
+            best.append(near[np.argmax(mag[near])])
+        best = np.array(best)
+    else:
+        if len(pk) < modes:
+            raise ValueError(f"--modes = {modes}: the base-to-tip response shows only "
+                             f"{len(pk)} resonance peak(s) in {frf.frequency[0]:g}-"
+                             f"{frf.frequency[-1]:g} Hz")
+        best = pk[np.argsort(prop["prominences"])[::-1][:modes]]
+    omega = np.sort(w[best])
+    zeta = np.full(modes, 0.01)
+    dw = w[1] - w[0] if len(w) > 1 else 1.0
+    for _ in range(2):
+        for i in range(modes):
+            grid_w = omega[i] + dw * np.linspace(-1.0, 1.0, 21)
+            grid_z = np.geomspace(3e-4, 0.1, 25)
+            best_c, best_wz = np.inf, (omega[i], zeta[i])
+            for wi in grid_w:
+                for zi in grid_z:
+                    o, z = omega.copy(), zeta.copy()
+                    o[i], z[i] = wi, zi
+                    _, _, c = _linear(w, G, sd, o, z)
+                    if c < best_c:
+                        best_c, best_wz = c, (wi, zi)
+            omega[i], zeta[i] = best_wz
+    r, c, _ = _linear(w, G, sd, omega, zeta)
+    return omega, zeta, r, c
+
+
+def fit_modes(frf: FrequencyResponse, modes: int, prior=None) -> ModalFit:
+    r"""Fit ``modes`` modes to the base-to-tip response ``frf``.
+
+    Starting values: the peaks of :math:`|\hat G| - 2\sigma` near the ``prior``
+    frequencies (rad/s, e.g. the config's) or the most prominent ones, refined mode by mode on a
+    grid (frequency within one line, damping 3e-4 to 0.1) with the participations and
+    :math:`c` solved by linear least squares; then all :math:`3N+1` parameters by
+    Levenberg-Marquardt on the residuals :math:`(\hat G - G)/\sigma` (real and imaginary
+    parts, :math:`\sigma^2` the FRF variance of :func:`~flexbeam.identify.frf.periodic_frf`).
+    The covariance is :math:`s^2 (J^TJ)^{-1}` with :math:`s^2 = \chi^2/\nu`; intervals are
+    :math:`\pm z\,\sigma` (normal, :data:`CONFIDENCE`).
+    """
+    from scipy.optimize import least_squares
+    from scipy.stats import norm
+
+    w, G, sd = frf.omega, frf.value, frf.std
+    omega0, zeta0, r0, c0 = _initial(frf, modes, prior)
+    N = modes
+    scale = np.r_[omega0, np.maximum(zeta0, 1e-3), np.abs(r0) + 1e-3, abs(c0) + 1e-9]
+
+    def res(p):
+        x = p * scale
+        e = (G - modal_response(w, x[:N], x[N:2 * N], x[2 * N:3 * N], x[3 * N])) / sd
+        return np.r_[e.real, e.imag] * np.sqrt(2.0)
+
+    p0 = np.r_[omega0, zeta0, r0, c0] / scale
+    sol = least_squares(res, p0, method="lm", xtol=1e-12, ftol=1e-12)
+    x = sol.x * scale
+    Js = sol.jac                                   # in the scaled parameters
+    nu = len(sol.fun) - len(x)
+    chi2 = float(np.sum(sol.fun**2)) / nu
+    cov = np.linalg.inv(Js.T @ Js) * chi2 * np.outer(scale, scale)
+    sdp = np.sqrt(np.diag(cov))
+    z = norm.ppf(0.5 + CONFIDENCE / 2)
+
+    def iv(a, b):
+        return np.column_stack([x[a:b] - z * sdp[a:b], x[a:b] + z * sdp[a:b]])
+
+    return ModalFit(omega=x[:N], zeta=x[N:2 * N], participation=x[2 * N:3 * N],
+                    residual=float(x[3 * N]), covariance=cov, omega_interval=iv(0, N),
+                    zeta_interval=iv(N, 2 * N), participation_interval=iv(2 * N, 3 * N),
+                    chi2_reduced=chi2, lines=len(w))
