@@ -1,4 +1,5 @@
-"""Command line: flexbeam model | design | plan | explicit | simulate | compare | campaign."""
+"""Command line: flexbeam model | design | plan | explicit | simulate | compare | campaign |
+excite | identify."""
 
 from __future__ import annotations
 
@@ -461,6 +462,12 @@ def cmd_simulate(args) -> int:
     from .analysis.metrics import run_metrics
     from .simulation.run import simulate
 
+    if args.excitation is not None or args.log is not None:
+        if args.controller is not None or args.excitation is None:
+            raise UsageError("give either --controller or --excitation EXCITE.csv with --log")
+        return cmd_simulate_excitation(args)
+    if args.controller is None:
+        raise UsageError("simulate needs --controller (or --excitation EXCITE.csv --log LOG)")
     cfg = load_config(args.config)
     if len(_controllers(args.controller, "--controller")) != 1:
         raise UsageError(f"--controller = {args.controller!r}: give one controller")
@@ -700,6 +707,155 @@ def cmd_compare(args) -> int:
     return 0
 
 
+
+# ----------------------------------------------------------------- identification (issue 18)
+def _band(text: str | None):
+    if text is None:
+        return None
+    try:
+        f1, f2 = (float(x) for x in text.split(","))
+    except ValueError:
+        raise UsageError(f"--band = {text!r}: must be F1,F2 (Hz)") from None
+    return (f1, f2)
+
+
+def cmd_excite(args) -> int:
+    from .identify.excitation import ExcitationError, excitation, write_excitation
+
+    cfg = load_config(args.config)
+    try:
+        exc = excitation(cfg, args.signal, band=_band(args.band), amplitude=args.amplitude,
+                         duration=args.duration, periods=args.periods, seed=args.seed)
+        write_excitation(exc, args.out)
+    except ExcitationError as exc_:
+        raise UsageError(str(exc_)) from None
+    except OSError as err:
+        raise UsageError(f"--out = {args.out!r}: cannot be written ({err.strerror})") from None
+    out = {"path": str(args.out), "signal": exc.signal, "band": list(exc.band),
+           "amplitude": exc.amplitude, "duration": exc.duration,
+           "period": exc.period_samples / exc.sample_rate, "periods": exc.periods,
+           "peaks": {k: [v[0], v[1]] for k, v in exc.peaks.items()}}
+    if args.json:
+        _print_json(out)
+        return 0
+    print(f"flexbeam excite: {exc.signal} {exc.band[0]:g}-{exc.band[1]:g} Hz, peak "
+          f"{exc.amplitude:.4g} V, {exc.duration:g} s ({exc.periods} averaged periods of "
+          f"{out['period']:g} s) -> {args.out}")
+    for k, (pk, lim) in exc.peaks.items():
+        print(f"  model worst case {k}: {pk} (limit {lim})")
+    return 0
+
+
+def cmd_simulate_excitation(args) -> int:
+    """``simulate CONFIG --excitation EXCITE.csv --log LOG.csv``: the truth plays it."""
+    from .identify.excitation import ExcitationError, read_excitation
+    from .identify.experiment import run_excitation
+    from .identify.log import write_log
+
+    cfg = load_config(args.config)
+    if args.log is None:
+        raise UsageError("--excitation needs --log LOG.csv (where the log is written)")
+    try:
+        exc = read_excitation(args.excitation)
+        log = run_excitation(cfg, exc, seed=args.seed or 0)
+        write_log(log, args.log)
+    except (ExcitationError, ValueError) as err:
+        raise UsageError(str(err)) from None
+    except OSError as err:
+        raise UsageError(f"--log = {args.log!r}: cannot be written ({err.strerror})") from None
+    if args.json:
+        _print_json({"path": str(args.log), "samples": log.n,
+                     "peak_tip_deflection": float(np.max(np.abs(log.tip_deflection))),
+                     "peak_input": float(np.max(np.abs(log.u)))})
+        return 0
+    print(f"flexbeam simulate: {args.excitation} on the truth of {args.config} -> {args.log} "
+          f"({log.n} samples, peak |u| {np.max(np.abs(log.u)):.3g} V, peak |w| "
+          f"{np.max(np.abs(log.tip_deflection)):.3g} m)")
+    return 0
+
+
+def cmd_identify(args) -> int:
+    from .identify.log import LogError, read_log
+    from .identify.result import identify
+
+    prior = load_config(args.config) if args.config else None
+    if args.out and prior is None:
+        raise UsageError("--out needs --config CONFIG (the rig's geometry, X and controller "
+                         "settings, which a log does not hold)")
+    if args.report:
+        from .files import check_writable_folder
+
+        try:
+            check_writable_folder(args.report, "--report")
+        except ValueError as err:
+            raise UsageError(str(err)) from None
+    try:
+        log = read_log(args.log)
+        ident = identify(log, args.modes, prior)
+    except (LogError, ValueError) as err:
+        raise UsageError(str(err)) from None
+    written = []
+    if args.out:
+        from .identify.export import write_identified
+
+        try:
+            written = [str(p) for p in write_identified(ident, args.config, args.out)]
+        except OSError as err:
+            raise UsageError(f"--out = {args.out!r}: cannot be written ({err.strerror})") \
+                from None
+    if args.report:
+        from .identify.report import write_report
+
+        write_report(ident, args.report)
+    if args.json:
+        out = ident.as_json()
+        out["path"] = written[0] if written else None
+        out["campaign_path"] = written[1] if written else None
+        _print_json(out)
+        return 0
+    print(f"flexbeam identify: {args.log}, {args.modes} modes, intervals at "
+          f"{ident.confidence:.0%}")
+    for i, (w, z, r) in enumerate(zip(ident.omega, ident.zeta, ident.participation)):
+        print(f"  mode {i + 1}: omega {w.value:.5g} [{w.low:.5g}, {w.high:.5g}] rad/s, zeta "
+              f"{z.value:.3g} [{z.low:.3g}, {z.high:.3g}], participation {r.value:.4g}")
+    for name in ("k_over_mass", "b_over_mass", "coulomb_over_mass"):
+        e = getattr(ident, name)
+        print(f"  {name}: {e.value:.6g} [{e.low:.6g}, {e.high:.6g}]")
+    print(f"  modal fit: chi2/nu = {ident.modal.chi2_reduced:.3g} on {ident.modal.lines} lines")
+    for p in written:
+        print(f"  wrote {p}")
+    return 0
+
+
+def _add_identify_parsers(sub) -> None:
+    from .identify.excitation import SIGNALS
+
+    e = sub.add_parser("excite", help="an excitation for identifying the rig, checked on the "
+                                      "model under C3's stiff base PD")
+    e.add_argument("config", help="TOML configuration (the prior model of the rig)")
+    e.add_argument("--signal", required=True, choices=SIGNALS)
+    e.add_argument("--band", metavar="F1,F2", help="Hz (default: half the first mode to 1.3 x "
+                                                   "the last)")
+    e.add_argument("--amplitude", type=float, help="peak of the broadband voltage (V; "
+                                                   "default half of what the model allows)")
+    e.add_argument("--duration", type=float, help="seconds (default: 16 averaged periods)")
+    e.add_argument("--periods", type=_positive_int("--periods"), default=16,
+                   help="averaged periods when --duration is not given")
+    e.add_argument("--seed", type=int, default=0, help="PRBS start state")
+    e.add_argument("--out", required=True, metavar="EXCITE.csv")
+    e.add_argument("--json", action="store_true")
+    e.set_defaults(func=cmd_excite)
+    i = sub.add_parser("identify", help="stage and beam modes from a rig log, with intervals; "
+                                        "writes an identified config")
+    i.add_argument("log", help="log written by the rig or 'flexbeam simulate --excitation'")
+    i.add_argument("--config", help="prior config (geometry, X, controller); needed by --out")
+    i.add_argument("--modes", type=_positive_int("--modes"), default=3)
+    i.add_argument("--out", metavar="identified.toml",
+                   help="write the identified config and identified-campaign.toml")
+    i.add_argument("--report", metavar="DIR", help="Bode plots, residuals and a page")
+    i.add_argument("--json", action="store_true")
+    i.set_defaults(func=cmd_identify)
+
 # -------------------------------------------------------------------------------------- main
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="flexbeam", description=__doc__)
@@ -761,8 +917,12 @@ def build_parser() -> argparse.ArgumentParser:
         sp = sub.add_parser(cmd, help=hlp)
         sp.add_argument("config", help="TOML configuration")
         if cmd == "simulate":
-            sp.add_argument("--controller", required=True,
-                            help="c1, c2, c3, c4, zv, zvd or ruckig")
+            sp.add_argument("--controller",
+                            help="c1, c2, c3, c4, zv, zvd or ruckig (or --excitation)")
+            sp.add_argument("--excitation", metavar="EXCITE.csv",
+                            help="play an excitation (flexbeam excite) on the truth plant "
+                                 "under its stabiliser instead of a controller; needs --log")
+            sp.add_argument("--log", metavar="LOG.csv", help="rig log written by --excitation")
             sp.add_argument("--mat", action="store_true", help="also write a .mat file")
             sp.add_argument("--out", help="folder for the time series and metrics")
             sp.add_argument("--case-of", nargs=2, metavar=("DIR", "ID"),
@@ -802,6 +962,7 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--progress", action="store_true", help="progress bar even when piped")
     c.add_argument("--json", action="store_true", help="print the summary object")
     c.set_defaults(func=cmd_campaign)
+    _add_identify_parsers(sub)
     return p
 
 

@@ -12,6 +12,8 @@ from ..model.beam import BeamModes, beam_modes
 from ..model.plant import state_space_from_modes, zoh
 
 __all__ = ["SIGNALS", "STABILISER", "Excitation", "ExcitationError", "excitation",
+           "write_excitation", "read_excitation", "EXCITATION_FORMAT", "default_band",
+           "default_period",
            "model_modes", "stabiliser_gains", "simulate_linear"]
 
 #: Broadband signal types.
@@ -364,7 +366,8 @@ def excitation(cfg: Config, signal: str = "multisine", band: tuple[float, float]
         # the broadband part is linear in the amplitude: the largest one that fits
         probe = voltage.copy()
         probe[:n0] = 0.0
-        pb = _check(cfg, reference * 0.0, probe[:n0 + (n_settle + 1) * P], kp, kd)
+        probe = probe[:n0 + (n_settle + 1) * P]
+        pb = _check(cfg, reference[:len(probe)] * 0.0, probe, kp, kd)
         c = stage[-1, 0]
         ratio = min(limits["tip_deflection"] / pb["tip_deflection"],
                     limits["tip_deflection_rate"] / pb["tip_deflection_rate"],
@@ -379,3 +382,88 @@ def excitation(cfg: Config, signal: str = "multisine", band: tuple[float, float]
                       band=(f1, f2), amplitude=amplitude, period_samples=P, beam_start=n0,
                       analysis_start=n0 + n_settle * P, kp=kp, kd=kd,
                       peaks={k: (v, limits[k]) for k, v in peaks.items()})
+
+
+#: First line of an excitation file.
+EXCITATION_FORMAT = "# flexbeam excitation, format 1"
+#: Columns and units of an excitation file.
+EXCITATION_COLUMNS = ("t", "p_ref", "v_ref", "a_ref", "r")
+EXCITATION_UNITS = ("s", "m", "m/s", "m/s^2", "V")
+
+
+def write_excitation(exc: Excitation, path) -> None:
+    """Write ``exc`` (atomically): a first line :data:`EXCITATION_FORMAT`, ``# key = value``
+    lines (sample_rate, signal, band, amplitude, period_samples, beam_start,
+    analysis_start, kp, kd, stabiliser), the column row :data:`EXCITATION_COLUMNS`, the unit
+    row :data:`EXCITATION_UNITS`, one row per sample."""
+    from ..files import atomic_write
+
+    head = {"sample_rate": repr(exc.sample_rate), "signal": exc.signal,
+            "band": f"{exc.band[0]!r},{exc.band[1]!r}", "amplitude": repr(exc.amplitude),
+            "period_samples": exc.period_samples, "beam_start": exc.beam_start,
+            "analysis_start": exc.analysis_start, "kp": repr(exc.kp), "kd": repr(exc.kd),
+            "stabiliser": STABILISER}
+    data = np.column_stack([exc.t, exc.reference, exc.voltage])
+    with atomic_write(path, "w", newline="\n") as fh:
+        fh.write(EXCITATION_FORMAT + "\n")
+        for k, v in head.items():
+            fh.write(f"# {k} = {v}\n")
+        fh.write(",".join(EXCITATION_COLUMNS) + "\n" + ",".join(EXCITATION_UNITS) + "\n")
+        np.savetxt(fh, data, fmt="%.17g", delimiter=",")
+
+
+def read_excitation(path) -> Excitation:
+    """Read a file of :func:`write_excitation`.
+
+    Raises
+    ------
+    ExcitationError
+        Naming the file, the key or column, the sample and the condition.
+    """
+    src = str(path)
+    try:
+        with open(path, encoding="utf-8") as fh:
+            first = fh.readline().strip()
+            if first != EXCITATION_FORMAT:
+                raise ExcitationError(f"{src}: line 1 = {first[:60]!r}: must be "
+                                      f"{EXCITATION_FORMAT!r}")
+            head, line = {}, fh.readline()
+            while line.startswith("#"):
+                k, _, v = line[1:].partition("=")
+                head[k.strip()] = v.strip()
+                line = fh.readline()
+            names = [c.strip() for c in line.split(",")]
+            units = [c.strip() for c in fh.readline().split(",")]
+            rows = fh.read().splitlines()
+    except OSError as exc:
+        raise ExcitationError(f"{src}: cannot be read ({exc.strerror})") from None
+    except UnicodeDecodeError as exc:
+        raise ExcitationError(f"{src}: not UTF-8 text (byte {exc.start})") from None
+    if tuple(names) != EXCITATION_COLUMNS or tuple(units) != EXCITATION_UNITS:
+        raise ExcitationError(f"{src}: columns {names} with units {units}: must be "
+                              f"{list(EXCITATION_COLUMNS)} with units {list(EXCITATION_UNITS)}")
+    try:
+        fs = float(head["sample_rate"])
+        f1, f2 = (float(x) for x in head["band"].split(","))
+        ints = {k: int(head[k]) for k in ("period_samples", "beam_start", "analysis_start")}
+        kp, kd, amp = float(head["kp"]), float(head["kd"]), float(head["amplitude"])
+        signal = head["signal"]
+    except (KeyError, ValueError) as exc:
+        raise ExcitationError(f"{src}: header: a key is missing or not a number ({exc})") \
+            from None
+    try:
+        data = np.loadtxt(rows, delimiter=",", ndmin=2)
+    except ValueError as exc:
+        raise ExcitationError(f"{src}: a sample is not 5 numbers ({exc})") from None
+    for j, c in enumerate(EXCITATION_COLUMNS):
+        bad = np.flatnonzero(~np.isfinite(data[:, j]))
+        if len(bad):
+            raise ExcitationError(f"{src}: column '{c}', sample {bad[0]}: not finite")
+    d = np.diff(data[:, 0])
+    bad = np.flatnonzero(np.abs(d - 1.0 / fs) > 1e-6 / fs)
+    if len(bad):
+        raise ExcitationError(f"{src}: column 't', sample {bad[0] + 1}: not on the grid of "
+                              f"sample_rate = {fs:g} Hz")
+    return Excitation(sample_rate=fs, reference=np.ascontiguousarray(data[:, 1:4]),
+                      voltage=np.ascontiguousarray(data[:, 4]), signal=signal, band=(f1, f2),
+                      amplitude=amp, kp=kp, kd=kd, **ints)

@@ -83,14 +83,16 @@ def _linear(w, G, sd, omega, zeta):
 
 def _initial(frf: FrequencyResponse, modes: int, prior=None):
     """Peaks of the lower confidence bound :math:`|\\hat G| - 2\\sigma` (so that noise
-    spikes between modes do not count): near each ``prior`` frequency (within +-30 %) when
-    given, else the most prominent ``modes`` of them; refined one mode at a time on a grid of
-    frequency and damping with the participations solved linearly."""
+    spikes between modes do not count): the highest near each ``prior`` frequency (within
+    +-30 %) when given, else the ``modes`` most prominent ones (linear scale); refined one
+    mode at a time on a grid of frequency and damping with the participations solved
+    linearly."""
     from scipy.signal import find_peaks
 
     w, G, sd = frf.omega, frf.value, frf.std
-    mag = np.log(np.maximum(np.abs(G) - 2 * sd, 1e-3 * np.abs(G)))
-    pk, prop = find_peaks(mag, prominence=0.5)
+    low = np.maximum(np.abs(G) - 2 * sd, 1e-3 * np.abs(G))
+    mag = np.log(low)
+    pk, prop = find_peaks(low, prominence=0.0)
     if prior is not None and len(prior) >= modes:
         best = []
         for wp in prior[:modes]:

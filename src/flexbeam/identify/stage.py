@@ -120,8 +120,8 @@ def stage_regression(log: RigLog, fc: float, coulomb: bool = True):
     keep = np.zeros(len(p), dtype=bool)
     keep[edge:len(p) - edge] = True
     slow = np.abs(v) <= 0.05 * np.max(np.abs(v[keep]))
-    # and one cut-off period either side of them: the filter spreads a stuck stage's force
-    near = np.convolve(slow.astype(float), np.ones(2 * int(fs / fc) + 1), "same") > 0
+    # and a quarter cut-off period either side: the filter spreads a stuck stage's force
+    near = np.convolve(slow.astype(float), np.ones(2 * int(0.25 * fs / fc) + 1), "same") > 0
     keep &= ~near
     step = max(1, int(fs / (8 * fc)))
     idx = np.flatnonzero(keep)[::step]
