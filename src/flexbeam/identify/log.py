@@ -264,7 +264,8 @@ def validate_log(log: RigLog, band: tuple[float, float] | None = None) -> None:
         v = log.column(c)
         bad = np.flatnonzero(~np.isfinite(v))
         if len(bad):
-            raise LogError(f"{src}: column '{c}', sample {bad[0]}: {v[bad[0]]!r} is not finite")
+            raise LogError(f"{src}: column '{c}', sample {bad[0]}: {float(v[bad[0]])!r} is not "
+                           "finite")
     if n < 2:
         raise LogError(f"{src}: {n} samples: a log needs at least 2")
     dt = 1.0 / log.sample_rate
@@ -291,8 +292,8 @@ def validate_log(log: RigLog, band: tuple[float, float] | None = None) -> None:
         bad = np.flatnonzero((v <= lo) | (v >= hi))
         if len(bad):
             k = bad[0]
-            raise LogError(f"{src}: column '{c}', sample {k}: {v[k]!r} m at the sensor range "
-                           f"[{lo:g}, {hi:g}] m (clipped sensor)")
+            raise LogError(f"{src}: column '{c}', sample {k}: {float(v[k])!r} m at the sensor "
+                           f"range [{lo:g}, {hi:g}] m (clipped sensor)")
     P, b0, a0 = log.period_samples, log.beam_start, log.analysis_start
     if not (0 <= b0 <= a0 < n) or (a0 - b0) % P:
         raise LogError(f"{src}: header excitation.beam_start = {b0}, analysis_start = {a0}, "

@@ -1,0 +1,61 @@
+"""Coverage of identify's intervals and its errors over seeded repetitions (issue 18).
+
+    python bench/identify_coverage.py [REPS] [SIGNALS]    (default 50, chirp,multisine,prbs)
+
+The truth is configs/identify-truth.toml; the excitation is designed on configs/hiwin.toml
+with 1 % damping (as tests/test_identify.py). Prints, per signal and parameter, the fraction
+of repetitions whose 95 % interval holds the true value and the largest relative error.
+"""
+
+import sys
+import time
+import tomllib
+from pathlib import Path
+
+import numpy as np
+
+from flexbeam import load_config, parse_config
+from flexbeam.identify import excitation, identify, run_excitation
+from flexbeam.model.beam import beam_modes
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def main(reps: int, signals: list[str]) -> None:
+    raw = tomllib.loads((ROOT / "configs/hiwin.toml").read_text())
+    raw["beam"]["damping_ratios"] = [0.01]
+    prior = parse_config(raw, "hiwin 1 %")
+    truth = load_config(ROOT / "configs/identify-truth.toml")
+    bm = beam_modes(truth.beam, truth.stage, 3)
+    tv = {**{f"omega_{i + 1}": bm.omega[i] for i in range(3)},
+          **{f"zeta_{i + 1}": bm.damping[i] for i in range(3)},
+          "k_over_mass": truth.stage.force_constant / bm.Mb,
+          "b_over_mass": truth.stage.viscous_friction / bm.Mb,
+          "coulomb_over_mass": truth.simulation.coulomb_friction / bm.Mb}
+    for sig in signals:
+        exc = excitation(prior, sig)
+        hit = {k: 0 for k in tv}
+        err = {k: 0.0 for k in tv}
+        width = {k: 0.0 for k in tv}
+        t0 = time.perf_counter()
+        for seed in range(reps):
+            ident = identify(run_excitation(truth, exc, seed=1000 + seed), 3, prior)
+            est = {**{f"omega_{i + 1}": ident.omega[i] for i in range(3)},
+                   **{f"zeta_{i + 1}": ident.zeta[i] for i in range(3)},
+                   "k_over_mass": ident.k_over_mass, "b_over_mass": ident.b_over_mass,
+                   "coulomb_over_mass": ident.coulomb_over_mass}
+            for k, e in est.items():
+                hit[k] += e.contains(tv[k])
+                err[k] = max(err[k], abs(e.value / tv[k] - 1))
+                width[k] += e.relative_half_width / reps
+        print(f"{sig}: {reps} repetitions, {exc.duration:g} s logs, "
+              f"{time.perf_counter() - t0:.0f} s")
+        for k in tv:
+            print(f"  {k:18s} coverage {hit[k] / reps:6.1%}  max error {err[k]:.2e}  "
+                  f"mean half-width {width[k]:.2e}")
+        sys.stdout.flush()
+
+
+if __name__ == "__main__":
+    main(int(sys.argv[1]) if len(sys.argv) > 1 else 50,
+         sys.argv[2].split(",") if len(sys.argv) > 2 else ["chirp", "multisine", "prbs"])
