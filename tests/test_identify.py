@@ -319,3 +319,25 @@ def test_interval_coverage(prior, truth, signal):
     cover = {k: v / (reps * (per_mode if k in ("omega", "zeta") else 1))
              for k, v in hits.items()}
     assert all(c >= 0.9 for c in cover.values()), cover
+
+
+def test_round_trip_identify_design_simulate(runs, truth):
+    """identify -> config -> design -> simulate on the truth that made the log: Lemma 1's
+    certificate holds and the demo move (the paper's square wave, 30 s) has no sample
+    outside X, with V inside Omega. (The sampled-loop check fails for this config as it does
+    for the shipped hiwin.toml, whose inner settings it keeps: docs/paper-notes.md N29.)"""
+    from flexbeam.analysis.metrics import run_metrics
+    from flexbeam.identify.export import identified_config
+    from flexbeam.inner.report import design_report
+    from flexbeam.simulation import parse_disturbance, parse_target
+    from flexbeam.simulation.run import simulate
+
+    raw = tomllib.loads((CONFIGS / "hiwin.toml").read_text())
+    cfg = parse_config(identified_config(raw, runs["prbs"][2], "hiwin.toml"), "identified")
+    assert design_report(cfg).certified
+    r = simulate(truth, "c1", duration=30.0, target=parse_target("square:0,0.4@15"),
+                 disturbance=parse_disturbance("none", truth.disturbance_bound),
+                 controller_cfg=cfg)
+    m = run_metrics(r, truth)
+    assert all(v == 0 for v in m["violations"].values()), m["violations"]
+    assert m["peak_V_over_c2"] < 1.0
