@@ -95,7 +95,7 @@ def test_frf_exact_on_a_linear_truth(prior):
     lin = parse_config(raw)
     exc = excitation(prior, "multisine", periods=4)
     log = run_excitation(lin, exc)
-    fr = periodic_frf(log, log.base_position, log.tip_deflection)
+    fr = periodic_frf(log, log.base_position - log.p_ref, log.tip_deflection)
     bm = beam_modes(lin.beam, lin.stage, 3)
     G = modal_response(fr.omega, bm.omega, bm.damping, bm.phi_tip * bm.Mq)
     err = np.abs(fr.value / G - 1)[np.abs(G) > 0.05]
@@ -104,7 +104,7 @@ def test_frf_exact_on_a_linear_truth(prior):
 
 def test_frf_is_welch_with_a_period_window(runs):
     """periodic_frf equals the ratio of scipy.signal.csd cross spectra (boxcar window of one
-    period, no overlap) on the averaged part of the log."""
+    period, no overlap) on the averaged part of the log (the base without the carrier)."""
     from scipy.signal import csd
 
     _, log, ident = runs["chirp"]
@@ -112,7 +112,7 @@ def test_frf_is_welch_with_a_period_window(runs):
     seg = slice(a0, a0 + log.periods * P)
     kw = dict(fs=log.sample_rate, window="boxcar", nperseg=P, noverlap=0, detrend=False)
     _, Srw = csd(log.r[seg], log.tip_deflection[seg], **kw)
-    _, Srp = csd(log.r[seg], log.base_position[seg], **kw)
+    _, Srp = csd(log.r[seg], (log.base_position - log.p_ref)[seg], **kw)
     lines = excited_lines(log)
     ours = ident.responses["base_to_tip"].value
     assert np.allclose(ours, (Srw / Srp)[lines], rtol=1e-9)
@@ -308,16 +308,17 @@ def test_interval_coverage(prior, truth, signal):
     reps = max(8, int(round(50 * slow_scale())))
     exc = excitation(prior, signal)
     tv = _true_values(truth)
-    hits = {k: 0 for k in ("omega", "zeta", "k_over_mass", "b_over_mass")}
-    per_mode = 3
+    hits = {}
     for seed in range(reps):
         ident = identify(run_excitation(truth, exc, seed=1000 + seed), 3, prior)
-        hits["omega"] += sum(ident.omega[i].contains(tv["omega"][i]) for i in range(3))
-        hits["zeta"] += sum(ident.zeta[i].contains(tv["zeta"][i]) for i in range(3))
-        hits["k_over_mass"] += ident.k_over_mass.contains(tv["k_over_mass"])
-        hits["b_over_mass"] += ident.b_over_mass.contains(tv["b_over_mass"])
-    cover = {k: v / (reps * (per_mode if k in ("omega", "zeta") else 1))
-             for k, v in hits.items()}
+        for i in range(3):
+            hits[f"omega_{i + 1}"] = hits.get(f"omega_{i + 1}", 0) + ident.omega[i].contains(
+                tv["omega"][i])
+            hits[f"zeta_{i + 1}"] = hits.get(f"zeta_{i + 1}", 0) + ident.zeta[i].contains(
+                tv["zeta"][i])
+        for k in ("k_over_mass", "b_over_mass", "coulomb_over_mass"):
+            hits[k] = hits.get(k, 0) + getattr(ident, k).contains(tv[k])
+    cover = {k: v / reps for k, v in hits.items()}
     assert all(c >= 0.9 for c in cover.values()), cover
 
 
@@ -341,3 +342,16 @@ def test_round_trip_identify_design_simulate(runs, truth):
     m = run_metrics(r, truth)
     assert all(v == 0 for v in m["violations"].values()), m["violations"]
     assert m["peak_V_over_c2"] < 1.0
+
+
+def test_held_base_sticks_and_biases_mode_1(prior, truth):
+    """The finding behind the carrier (docs/paper-notes.md N3x-18): with the base held by the
+    PD, the Coulomb friction makes it stick and slip at random, and zeta_1 comes out biased
+    (0 % coverage in 50 repetitions of the chirp); with the carrier it is inside its
+    interval."""
+    tz = beam_modes(truth.beam, truth.stage, 1).damping[0]
+    held = identify(run_excitation(truth, excitation(prior, "chirp", carrier=False), seed=11),
+                    3, prior)
+    slid = identify(run_excitation(truth, excitation(prior, "chirp"), seed=11), 3, prior)
+    assert not held.zeta[0].contains(tz) and abs(held.zeta[0].value / tz - 1) > 0.03
+    assert slid.zeta[0].contains(tz) and abs(slid.zeta[0].value / tz - 1) < 0.01

@@ -726,6 +726,7 @@ def cmd_excite(args) -> int:
     try:
         exc = excitation(cfg, args.signal, band=_band(args.band), amplitude=args.amplitude,
                          duration=args.duration, periods=args.periods, seed=args.seed)
+        Path(args.out).parent.mkdir(parents=True, exist_ok=True)
         write_excitation(exc, args.out)
     except ExcitationError as exc_:
         raise UsageError(str(exc_)) from None
@@ -758,6 +759,7 @@ def cmd_simulate_excitation(args) -> int:
     try:
         exc = read_excitation(args.excitation)
         log = run_excitation(cfg, exc, seed=args.seed or 0)
+        Path(args.log).parent.mkdir(parents=True, exist_ok=True)
         write_log(log, args.log)
     except (ExcitationError, ValueError) as err:
         raise UsageError(str(err)) from None
@@ -799,6 +801,7 @@ def cmd_identify(args) -> int:
         from .identify.export import write_identified
 
         try:
+            Path(args.out).parent.mkdir(parents=True, exist_ok=True)
             written = [str(p) for p in write_identified(ident, args.config, args.out)]
         except OSError as err:
             raise UsageError(f"--out = {args.out!r}: cannot be written ({err.strerror})") \

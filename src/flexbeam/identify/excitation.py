@@ -30,8 +30,13 @@ DEFAULT_MARGIN = 0.5
 SWEEP_FREQUENCIES = (0.25, 0.6)
 SWEEP_WEIGHTS = (0.6, 0.4)
 #: Duration of the stage part: a 3 s minimum-jerk move to the centre of X', 20 s of sweep
-#: (2.5 s raised-cosine ramps), 2 s at rest.
+#: (2.5 s raised-cosine ramps), a 2 s minimum-jerk move to the start of the carrier.
 MOVE_TIME, SWEEP_TIME, RAMP_TIME, REST_TIME = 3.0, 20.0, 2.5, 2.0
+#: The beam part's carrier: the base reference moves at constant speed over this fraction
+#: of X' (base position), reached by a 2 s smooth velocity ramp, so that the stage slides in
+#: one direction and the Coulomb friction is a constant force rather than stick-slip; at
+#: most :data:`CARRIER_SPEED_LIMIT` (m/s).
+CARRIER_FRACTION, CARRIER_RAMP, CARRIER_SPEED_LIMIT = 0.8, 2.0, 0.01
 
 
 class ExcitationError(ValueError):
@@ -180,8 +185,9 @@ def _unit_signal(signal: str, band, P: int, fs: float, seed: int) -> tuple[np.nd
     return x / np.max(np.abs(x)), P
 
 
-def _stage_reference(cfg: Config, fs: float) -> np.ndarray:
-    """Move to the centre c of X' (minimum jerk), a two-sine sweep around it, rest."""
+def _stage_reference(cfg: Config, fs: float, end: float | None = None) -> np.ndarray:
+    """Move to the centre c of X' (minimum jerk), a two-sine sweep around it, a move to
+    ``end`` (default: stay at c)."""
     bm = model_modes(cfg)
     Xp = cfg.constraints.reference
     lo, hi = Xp.bounds("base_position")
@@ -205,6 +211,9 @@ def _stage_reference(cfg: Config, fs: float) -> np.ndarray:
     win = np.where(inside & ramp_out, 0.5 - 0.5 * np.cos(np.pi * (SWEEP_TIME - ts) / RAMP_TIME),
                    win)
     p = p + A * win * sum(w * np.sin(2 * np.pi * f * ts) for w, f in zip(wts, frs))
+    if end is not None:
+        s2 = np.clip((ts - SWEEP_TIME) / REST_TIME, 0, 1)
+        p = p + (end - c) * (10 * s2**3 - 15 * s2**4 + 6 * s2**5)
     v = np.gradient(p, 1.0 / fs)
     a = np.gradient(v, 1.0 / fs)
     return np.column_stack([p, v, a])
@@ -271,7 +280,7 @@ def default_band(cfg: Config) -> tuple[float, float]:
 
 def excitation(cfg: Config, signal: str = "multisine", band: tuple[float, float] | None = None,
                amplitude: float | None = None, duration: float | None = None,
-               periods: int = 16, seed: int = 0) -> Excitation:
+               periods: int = 16, seed: int = 0, carrier: bool = True) -> Excitation:
     r"""Build an excitation and check it on the config's model under the stabiliser
     (:data:`STABILISER`).
 
@@ -279,7 +288,11 @@ def excitation(cfg: Config, signal: str = "multisine", band: tuple[float, float]
     (:data:`SWEEP_FREQUENCIES`), large enough for the friction terms, small enough that the
     quasi-static deflection :math:`\sum_i |\varphi_i(L)M_{qi}|\,\ddot p_b/\omega_i^2` stays
     under 30 % of X. The beam part adds the periodic broadband ``signal`` (peak ``amplitude``
-    V) while the base is held there. Every sample is simulated on the linear model with the
+    V) while the base follows a slow constant-speed carrier across
+    :data:`CARRIER_FRACTION` of X' (``carrier=True``; else it is held at the centre): a
+    sliding stage sees a constant Coulomb force, a held one sticks and slips at random
+    (the noise of the velocity feedback), which distorts the base-to-tip response near the
+    first mode (docs/paper-notes.md N3x-18). Every sample is simulated on the linear model with the
     config's frequencies times 1 and :math:`1\pm\delta` (``[beam] frequency_uncertainty``);
     the worst case of :math:`|w|, |\dot w|, p_b, |\dot p_b|` must lie in X and :math:`|u|`
     within :math:`u_M`.
@@ -297,6 +310,8 @@ def excitation(cfg: Config, signal: str = "multisine", band: tuple[float, float]
         Default: the stage part, the settling and ``periods`` periods.
     periods : int
         Averaged periods when ``duration`` is not given (at least 4).
+    carrier : bool
+        The base slides during the beam part (default) or is held.
 
     Raises
     ------
@@ -322,7 +337,9 @@ def excitation(cfg: Config, signal: str = "multisine", band: tuple[float, float]
     unit, P = _unit_signal(signal, (f1, f2), P, fs, seed)
     T = P / fs
     n_settle = max(1, math.ceil(settle / T))
-    stage = _stage_reference(cfg, fs)
+    lo, hi = cfg.constraints.reference.bounds("base_position")
+    start = lo + 0.5 * (1 - CARRIER_FRACTION) * (hi - lo) if carrier else None
+    stage = _stage_reference(cfg, fs, start)
     n0 = len(stage)
     if duration is None:
         n_avg = periods
@@ -340,6 +357,15 @@ def excitation(cfg: Config, signal: str = "multisine", band: tuple[float, float]
     reference = np.zeros((n, 3))
     reference[:n0] = stage
     reference[n0:, 0] = stage[-1, 0]
+    if carrier:
+        tb = np.arange(n - n0) / fs
+        speed = min(CARRIER_SPEED_LIMIT, CARRIER_FRACTION * (hi - lo) / (tb[-1] + 1 / fs))
+        sr = np.clip(tb / CARRIER_RAMP, 0, 1)     # velocity: minimum-jerk 0 -> speed
+        vel = speed * (10 * sr**3 - 15 * sr**4 + 6 * sr**5)
+        pos = np.cumsum(vel) / fs
+        reference[n0:, 0] += pos - pos[0]
+        reference[n0:, 1] = vel
+        reference[n0:, 2] = np.gradient(vel, 1 / fs)
     kp, kd = stabiliser_gains()
     limits = _limits(cfg)
     if amplitude is None:

@@ -103,11 +103,12 @@ def periodic_frf(log: RigLog, x: np.ndarray, y: np.ndarray, lines: np.ndarray | 
 def log_responses(log: RigLog) -> dict[str, FrequencyResponse]:
     """The three responses of a log: ``base_to_tip`` (:math:`p_b \\to w`, the paper's
     Fig. 4, whose poles are the clamped modes), ``input_to_base`` (:math:`u\\to p_b`) and
-    ``input_to_tip`` (:math:`u \\to w`)."""
+    ``input_to_tip`` (:math:`u \\to w`). The base signal is :math:`p_b - p_r`: the
+    carrier's constant-speed ramp is not periodic, and having no acceleration it moves no
+    mode, so :math:`W = G\\,(P_b - P_r)` holds as :math:`W = G P_b` does."""
     lines = excited_lines(log)
-    return {"base_to_tip": periodic_frf(log, log.base_position, log.tip_deflection, lines,
-                                        "base_to_tip"),
-            "input_to_base": periodic_frf(log, log.u, log.base_position, lines,
-                                          "input_to_base"),
+    base = log.base_position - log.p_ref    # the carrier's ramp (no acceleration) removed
+    return {"base_to_tip": periodic_frf(log, base, log.tip_deflection, lines, "base_to_tip"),
+            "input_to_base": periodic_frf(log, log.u, base, lines, "input_to_base"),
             "input_to_tip": periodic_frf(log, log.u, log.tip_deflection, lines,
                                          "input_to_tip")}

@@ -19,7 +19,8 @@ def _bode(ident: Identification, path: Path) -> None:
     fit = ident.modal.response(fr.omega)
     fig, ax = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
     ax[0].loglog(fr.frequency, np.abs(fr.value), ".", ms=2, label="data (H1, periodic)")
-    ax[0].fill_between(fr.frequency, np.maximum(np.abs(fr.value) - 2 * fr.std, 1e-6),
+    ax[0].fill_between(fr.frequency, np.maximum(np.abs(fr.value) - 2 * fr.std,
+                                                np.abs(fr.value) / 10),
                        np.abs(fr.value) + 2 * fr.std, alpha=0.3, label="data +- 2 sigma")
     ax[0].loglog(fr.frequency, np.abs(fit), "-", lw=1, label=f"{ident.modal.modes}-mode fit")
     ax[0].set_ylabel("|W / P_b|")
