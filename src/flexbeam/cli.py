@@ -841,8 +841,8 @@ def _add_identify_parsers(sub) -> None:
                                                    "the last)")
     e.add_argument("--amplitude", type=float, help="peak of the broadband voltage (V; "
                                                    "default half of what the model allows)")
-    e.add_argument("--duration", type=float, help="seconds (default: 16 averaged periods)")
-    e.add_argument("--periods", type=_positive_int("--periods"), default=16,
+    e.add_argument("--duration", type=float, help="seconds (default: 8 averaged periods)")
+    e.add_argument("--periods", type=_positive_int("--periods"), default=8,
                    help="averaged periods when --duration is not given")
     e.add_argument("--seed", type=int, default=0, help="PRBS start state")
     e.add_argument("--out", required=True, metavar="EXCITE.csv")

@@ -280,7 +280,7 @@ def default_band(cfg: Config) -> tuple[float, float]:
 
 def excitation(cfg: Config, signal: str = "multisine", band: tuple[float, float] | None = None,
                amplitude: float | None = None, duration: float | None = None,
-               periods: int = 16, seed: int = 0, carrier: bool = True) -> Excitation:
+               periods: int = 8, seed: int = 0, carrier: bool = True) -> Excitation:
     r"""Build an excitation and check it on the config's model under the stabiliser
     (:data:`STABILISER`).
 

@@ -38,7 +38,8 @@ def n4sid_modes(log: RigLog, modes: int, rate: float = 600.0, block_rows: int = 
 
     q = max(1, int(log.sample_rate // rate))
     P, m, a0 = log.period_samples, log.periods, log.analysis_start
-    p = log.base_position[a0:a0 + m * P].reshape(m, P).mean(axis=0)
+    base = log.base_position - log.p_ref         # without the carrier (as the FRF)
+    p = base[a0:a0 + m * P].reshape(m, P).mean(axis=0)
     w = log.tip_deflection[a0:a0 + m * P].reshape(m, P).mean(axis=0)
     p, w = p - p.mean(), w - w.mean()
     if q > 1:
