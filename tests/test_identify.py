@@ -361,3 +361,17 @@ def test_held_base_sticks_and_biases_mode_1(prior, truth):
     assert not held.zeta[0].contains(tz) and abs(held.zeta[0].value / tz - 1) > 0.03
     e_held, e_slid = (abs(x.zeta[0].value / tz - 1) for x in (held, slid))
     assert e_slid < 0.01 and e_held > 10 * e_slid, (e_held, e_slid)
+
+
+def test_log_without_stage_part(runs):
+    """A log of the beam part alone: the modes are found, the stage fit refuses by name."""
+    from dataclasses import replace
+
+    _, log, _ = runs["prbs"]
+    b = log.beam_start
+    cut = replace(log, **{c: log.column(c)[b:] for c in ("t", "u", "r", "p_ref",
+                                                          "base_position",
+                                                          "tip_deflection")},
+                  beam_start=0, analysis_start=log.analysis_start - b)
+    with pytest.raises(ValueError, match="column 'base_position'.*no stage part"):
+        identify(cut, 3)

@@ -320,6 +320,8 @@ def excitation(cfg: Config, signal: str = "multisine", band: tuple[float, float]
         X or u_M, the peaks and the largest admissible amplitude.
     """
     fs = cfg.inner.sample_rate
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+        raise ExcitationError(f"--seed = {seed!r}: must be an integer >= 0")
     if signal not in SIGNALS:
         raise ExcitationError(f"--signal = {signal!r}: must be one of {', '.join(SIGNALS)}")
     if band is None:

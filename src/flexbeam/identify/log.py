@@ -250,7 +250,7 @@ def read_log(path: str | Path) -> RigLog:
 def validate_log(log: RigLog, band: tuple[float, float] | None = None) -> None:
     """Check a log: finite values, a strictly increasing regular time at ``sample_rate``,
     no saturated input, no clipped sensor, an excitation layout that fits, and enough
-    averaged periods (>= 2) with a frequency resolution finer than half the band's lower
+    averaged periods (>= 4) with a frequency resolution finer than half the band's lower
     edge.
 
     Raises
@@ -301,10 +301,10 @@ def validate_log(log: RigLog, band: tuple[float, float] | None = None) -> None:
                        f"{n} samples with a whole number of periods between them")
     band = band or log.band
     periods = (n - a0) // P
-    if periods < 2:
+    if periods < 4:
         raise LogError(f"{src}: column 't', sample {n - 1}: the log ends after {periods} "
-                       f"averaged period(s) of {P} samples from sample {a0}: needs >= 2 (too "
-                       "short)")
+                       f"averaged period(s) of {P} samples from sample {a0}: needs >= 4 (too "
+                       "short; the variances come from the scatter over periods)")
     if band[0] > 0 and log.sample_rate / P > band[0] / 2:
         raise LogError(f"{src}: header excitation.period_samples = {P}: resolution "
                        f"{log.sample_rate / P:g} Hz must be <= half the band's lower edge "

@@ -137,8 +137,12 @@ def fit_modes(frf: FrequencyResponse, modes: int, prior=None) -> ModalFit:
     :math:`c` solved by linear least squares; then all :math:`3N+1` parameters by
     Levenberg-Marquardt on the residuals :math:`(\hat G - G)/\sigma` (real and imaginary
     parts, :math:`\sigma^2` the FRF variance of :func:`~flexbeam.identify.frf.periodic_frf`).
-    The covariance is :math:`s^2 (J^TJ)^{-1}` with :math:`s^2 = \chi^2/\nu`; intervals are
-    :math:`\pm z\,\sigma` (normal, :data:`CONFIDENCE`).
+    The covariance is :math:`s^2 \frac{m-2}{m-3} (J^TJ)^{-1}` with :math:`s^2 = \chi^2/\nu`
+    and :math:`m` the averaged periods: the weights are sample variances from :math:`m`
+    periods, which inflates the covariance by :math:`(m-2)/(m-3)` over the one with known
+    variances (the sample maximum-likelihood estimator: Schoukens, Pintelon, Vandersteen,
+    Guillaume, Automatica 33(6), 1997). Intervals are :math:`\pm z\,\sigma` (normal,
+    :data:`CONFIDENCE`).
     """
     from scipy.optimize import least_squares
     from scipy.stats import norm
@@ -159,7 +163,9 @@ def fit_modes(frf: FrequencyResponse, modes: int, prior=None) -> ModalFit:
     Js = sol.jac                                   # in the scaled parameters
     nu = len(sol.fun) - len(x)
     chi2 = float(np.sum(sol.fun**2)) / nu
-    cov = np.linalg.inv(Js.T @ Js) * chi2 * np.outer(scale, scale)
+    m = frf.periods
+    sml = (m - 2) / (m - 3) if m > 3 else np.inf   # weights from sample variances
+    cov = np.linalg.inv(Js.T @ Js) * chi2 * sml * np.outer(scale, scale)
     sdp = np.sqrt(np.diag(cov))
     z = norm.ppf(0.5 + CONFIDENCE / 2)
 

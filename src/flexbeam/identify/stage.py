@@ -128,6 +128,13 @@ def stage_regression(log: RigLog, fc: float, coulomb: bool = True):
     cols = [uf[idx], -v[idx]] + ([-s[idx]] if coulomb else [])
     X = np.column_stack(cols)
     y = a[idx]
+    both = min(np.mean(v[idx] > 0), np.mean(v[idx] < 0)) if len(idx) else 0.0
+    if len(y) < 10 * X.shape[1] or np.linalg.matrix_rank(X) < X.shape[1] or (
+            coulomb and both < 0.1):
+        raise ValueError(f"{log.source}: column 'base_position': {len(y)} usable samples of "
+                         f"stage motion below {fc:.3g} Hz (>= {10 * X.shape[1]} needed): the "
+                         f"log has no stage part with strokes both ways ({both:.0%} of them the "
+                         "rarer way, >= 10 % needed) to fit k/M_b, b/M_b and F_c/M_b")
     theta, *_ = np.linalg.lstsq(X, y, rcond=None)
     e = y - X @ theta
     n, m = X.shape
