@@ -1,6 +1,7 @@
 """Coverage of identify's intervals and its errors over seeded repetitions (issue 18).
 
-    python bench/identify_coverage.py [REPS] [SIGNALS]    (default 50, chirp,multisine,prbs)
+    python bench/identify_coverage.py [REPS] [SIGNALS] [SEED]
+                                  (default 50, chirp,multisine,prbs, noise seeds from 1000)
 
 The truth is configs/identify-truth.toml; the excitation is designed on configs/hiwin.toml
 with 1 % damping (as tests/test_identify.py). Prints, per signal and parameter, the fraction
@@ -21,7 +22,7 @@ from flexbeam.model.beam import beam_modes
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def main(reps: int, signals: list[str]) -> None:
+def main(reps: int, signals: list[str], first_seed: int = 1000) -> None:
     raw = tomllib.loads((ROOT / "configs/hiwin.toml").read_text())
     raw["beam"]["damping_ratios"] = [0.01]
     prior = parse_config(raw, "hiwin 1 %")
@@ -39,7 +40,7 @@ def main(reps: int, signals: list[str]) -> None:
         width = {k: 0.0 for k in tv}
         t0 = time.perf_counter()
         for seed in range(reps):
-            ident = identify(run_excitation(truth, exc, seed=1000 + seed), 3, prior)
+            ident = identify(run_excitation(truth, exc, seed=first_seed + seed), 3, prior)
             est = {**{f"omega_{i + 1}": ident.omega[i] for i in range(3)},
                    **{f"zeta_{i + 1}": ident.zeta[i] for i in range(3)},
                    "k_over_mass": ident.k_over_mass, "b_over_mass": ident.b_over_mass,
@@ -48,7 +49,8 @@ def main(reps: int, signals: list[str]) -> None:
                 hit[k] += e.contains(tv[k])
                 err[k] = max(err[k], abs(e.value / tv[k] - 1))
                 width[k] += e.relative_half_width / reps
-        print(f"{sig}: {reps} repetitions, {exc.duration:g} s logs, "
+        print(f"{sig}: {reps} repetitions (seeds {first_seed}-{first_seed + reps - 1}), "
+              f"{exc.duration:g} s logs, "
               f"{time.perf_counter() - t0:.0f} s")
         for k in tv:
             print(f"  {k:18s} coverage {hit[k] / reps:6.1%}  max error {err[k]:.2e}  "
@@ -58,4 +60,5 @@ def main(reps: int, signals: list[str]) -> None:
 
 if __name__ == "__main__":
     main(int(sys.argv[1]) if len(sys.argv) > 1 else 50,
-         sys.argv[2].split(",") if len(sys.argv) > 2 else ["chirp", "multisine", "prbs"])
+         sys.argv[2].split(",") if len(sys.argv) > 2 else ["chirp", "multisine", "prbs"],
+         int(sys.argv[3]) if len(sys.argv) > 3 else 1000)

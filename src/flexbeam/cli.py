@@ -854,7 +854,7 @@ def _add_identify_parsers(sub) -> None:
     i.add_argument("--config", help="prior config (geometry, X, controller); needed by --out")
     i.add_argument("--modes", type=_positive_int("--modes"), default=3)
     i.add_argument("--out", metavar="identified.toml",
-                   help="write the identified config and identified-campaign.toml")
+                   help="write the identified config and, beside it, STEM-campaign.toml")
     i.add_argument("--report", metavar="DIR", help="Bode plots, residuals and a page")
     i.add_argument("--json", action="store_true")
     i.set_defaults(func=cmd_identify)
