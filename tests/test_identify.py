@@ -307,10 +307,14 @@ def test_cli_usage_errors(tmp_path, capsys):
 @pytest.mark.slow
 @pytest.mark.parametrize("signal", SIGNALS)
 def test_interval_coverage(prior, truth, signal):
-    """Each true value inside its 95 % interval in at least 90 % of seeded repetitions (the
-    issue asks 50: bench/identify_coverage.py measures them, docs/paper-notes.md N3x-18;
-    here 10 x FLEXBEAM_SLOW_SCALE, at least 8)."""
-    reps = max(8, int(round(10 * slow_scale())))
+    """Each true value inside its 95 % interval in seeded repetitions, at a rate consistent
+    with the issue's >= 90 %: at least the 1 % binomial quantile of n draws at 0.9 (6 of 10),
+    so that a coverage of 90 % fails this test with probability <= 1 %. The issue's 50
+    repetitions are measured by bench/identify_coverage.py (docs/paper-notes.md N3x-18);
+    here 10 x FLEXBEAM_SLOW_SCALE, at least 10."""
+    from scipy.stats import binom
+
+    reps = max(10, int(round(10 * slow_scale())))
     exc = excitation(prior, signal)
     tv = _true_values(truth)
     hits = {}
@@ -323,8 +327,8 @@ def test_interval_coverage(prior, truth, signal):
                 tv["zeta"][i])
         for k in ("k_over_mass", "b_over_mass", "coulomb_over_mass"):
             hits[k] = hits.get(k, 0) + getattr(ident, k).contains(tv[k])
-    cover = {k: v / reps for k, v in hits.items()}
-    assert all(c >= 0.9 for c in cover.values()), cover
+    k_min = binom.ppf(0.01, reps, 0.9)
+    assert all(h >= k_min for h in hits.values()), (k_min, reps, hits)
 
 
 def test_round_trip_identify_design_simulate(runs, truth):
@@ -375,3 +379,17 @@ def test_log_without_stage_part(runs):
                   beam_start=0, analysis_start=log.analysis_start - b)
     with pytest.raises(ValueError, match="column 'base_position'.*no stage part"):
         identify(cut, 3)
+
+
+def test_log_mat_round_trip(tmp_path):
+    """The .mat form holds the same log and is checked the same way."""
+    log = _small_log()
+    write_log(log, tmp_path / "l.mat")
+    back = read_log(tmp_path / "l.mat")
+    for c in ("t", "u", "r", "p_ref", "base_position", "tip_deflection"):
+        assert np.array_equal(back.column(c), log.column(c))
+    assert back.quantum == log.quantum and back.period_samples == log.period_samples
+    bad, pattern = _bad_logs()["saturated"]
+    write_log(bad, tmp_path / "bad.mat")
+    with pytest.raises(LogError, match=pattern):
+        read_log(tmp_path / "bad.mat")

@@ -743,7 +743,11 @@ def cmd_excite(args) -> int:
           f"{exc.amplitude:.4g} V, {exc.duration:g} s ({exc.periods} averaged periods of "
           f"{out['period']:g} s) -> {args.out}")
     for k, (pk, lim) in exc.peaks.items():
-        print(f"  model worst case {k}: {pk} (limit {lim})")
+        if k == "base_position":
+            print(f"  model worst case {k}: [{pk[0]:.4g}, {pk[1]:.4g}] (X: [{lim[0]:g}, "
+                  f"{lim[1]:g}])")
+        else:
+            print(f"  model worst case |{k}|: {pk:.4g} (limit {lim:g})")
     return 0
 
 

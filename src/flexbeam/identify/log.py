@@ -103,7 +103,9 @@ def _fmt(v) -> str:
 
 
 def write_log(log: RigLog, path: str | Path) -> Path:
-    """Write ``log`` to ``path`` (atomically) in the format of :func:`read_log`."""
+    """Write ``log`` to ``path`` (atomically) in the format of :func:`read_log`: CSV, or
+    MATLAB (``.mat``: one variable per column, ``units`` and ``header`` as rows of text, the
+    header lines as in the CSV)."""
     path = Path(path)
     head = {"sample_rate": float(log.sample_rate), "input_limit": float(log.input_limit),
             "quantum.base_position": float(log.quantum["base_position"]),
@@ -115,6 +117,17 @@ def write_log(log: RigLog, path: str | Path) -> Path:
             "excitation.analysis_start": int(log.analysis_start),
             "excitation.signal": log.signal, "excitation.band": tuple(log.band),
             "stabiliser": log.stabiliser}
+    if path.suffix.lower() == ".mat":
+        from scipy.io import savemat
+
+        mat = {c: log.column(c) for c in LOG_COLUMNS}
+        mat.update(format=LOG_FORMAT, columns=np.array(LOG_COLUMNS, dtype=object),
+                   units=np.array(LOG_UNITS, dtype=object),
+                   header=np.array([f"# {k} = {_fmt(v)}" for k, v in head.items()],
+                                   dtype=object))
+        with atomic_write(path, "wb") as fh:
+            savemat(fh, mat)
+        return path
     data = np.column_stack([log.column(c) for c in LOG_COLUMNS])
     with atomic_write(path, "w", newline="\n") as fh:
         fh.write(LOG_FORMAT + "\n")
@@ -191,6 +204,8 @@ def read_log(path: str | Path) -> RigLog:
         after the unit row) and the condition.
     """
     src = str(path)
+    if Path(path).suffix.lower() == ".mat":
+        return _read_mat(path)
     try:
         fh = open(path, encoding="utf-8")
     except OSError as exc:
@@ -242,6 +257,42 @@ def read_log(path: str | Path) -> RigLog:
     if data.shape[1] != len(names):
         raise LogError(f"{src}: {data.shape[1]} values per sample, must be {len(names)}")
     cols = {c: np.ascontiguousarray(data[:, names.index(c)]) for c in LOG_COLUMNS}
+    log = RigLog(**cols, source=src, **meta)
+    validate_log(log)
+    return log
+
+
+def _read_mat(path) -> RigLog:
+    """The ``.mat`` form of :func:`write_log`, checked like the CSV."""
+    from scipy.io import loadmat
+
+    src = str(path)
+    try:
+        mat = loadmat(path, squeeze_me=True)
+    except (OSError, ValueError) as exc:
+        raise LogError(f"{src}: cannot be read as a MATLAB file ({exc})") from None
+
+    def text(key):
+        if key not in mat:
+            raise LogError(f"{src}: variable '{key}' is missing")
+        return [str(x).strip() for x in np.atleast_1d(mat[key])]
+
+    if text("format") != [LOG_FORMAT]:
+        raise LogError(f"{src}: variable 'format' must be {LOG_FORMAT!r}")
+    meta = _parse_header(text("header"), src)
+    names, units = text("columns"), text("units")
+    if len(units) != len(names) or any(u == "" for u in units):
+        raise LogError(f"{src}: variable 'units' must give a unit for every column")
+    cols = {}
+    for c, unit in zip(LOG_COLUMNS, LOG_UNITS):
+        if c not in names or c not in mat:
+            raise LogError(f"{src}: column '{c}' is missing")
+        if units[names.index(c)] != unit:
+            raise LogError(f"{src}: column '{c}' has unit {units[names.index(c)]!r}: must be "
+                           f"{unit!r}")
+        cols[c] = np.ascontiguousarray(np.atleast_1d(mat[c]), dtype=float)
+    if len({len(v) for v in cols.values()}) != 1:
+        raise LogError(f"{src}: the columns have different lengths")
     log = RigLog(**cols, source=src, **meta)
     validate_log(log)
     return log
