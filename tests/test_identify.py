@@ -393,3 +393,12 @@ def test_log_mat_round_trip(tmp_path):
     write_log(bad, tmp_path / "bad.mat")
     with pytest.raises(LogError, match=pattern):
         read_log(tmp_path / "bad.mat")
+
+
+def test_more_modes_than_the_data_show(runs, prior):
+    """Five modes asked of a 3-mode truth: refused by name, with or without a prior."""
+    _, log, _ = runs["multisine"]
+    with pytest.raises(ValueError, match="--modes = 5: the fit is not identifiable"):
+        identify(log, 5)
+    with pytest.raises(ValueError, match="--modes = 5: no resonance peak .* within 30 %"):
+        identify(log, 5, prior)

@@ -160,13 +160,34 @@ def fit_modes(frf: FrequencyResponse, modes: int, prior=None) -> ModalFit:
     p0 = np.r_[omega0, zeta0, r0, c0] / scale
     sol = least_squares(res, p0, method="lm", xtol=1e-12, ftol=1e-12)
     x = sol.x * scale
+    band = (w[0], w[-1])
+    for i in range(N):
+        if not (band[0] <= x[i] <= band[1] and 0 < x[N + i] < 1):
+            raise ValueError(f"--modes = {modes}: mode {i + 1} fits at omega = {x[i]:.5g} "
+                             f"rad/s, zeta = {x[N + i]:.3g}, not a resonance in the band "
+                             f"{band[0]:.5g}-{band[1]:.5g} rad/s (fewer modes in the data?)")
     Js = sol.jac                                   # in the scaled parameters
     nu = len(sol.fun) - len(x)
     chi2 = float(np.sum(sol.fun**2)) / nu
     m = frf.periods
     sml = (m - 2) / (m - 3) if m > 3 else np.inf   # weights from sample variances
     cov = np.linalg.inv(Js.T @ Js) * chi2 * sml * np.outer(scale, scale)
-    sdp = np.sqrt(np.diag(cov))
+    var = np.diag(cov)
+    close = np.diff(np.sort(x[:N])) < 2 * (w[1] - w[0]) if N > 1 else np.zeros(0, bool)
+    if not np.all(np.isfinite(var) & (var > 0)) or np.any(close):
+        raise ValueError(f"--modes = {modes}: the fit is not identifiable (modes at "
+                         f"{', '.join(f'{v:.5g}' for v in x[:N])} rad/s, two within two lines "
+                         "or a singular covariance): the data show fewer modes")
+    sdp = np.sqrt(var)
+    z_ = norm.ppf(0.5 + CONFIDENCE / 2)
+    order = np.argsort(x[:N])
+    lo_w, hi_w = x[:N][order] - z_ * sdp[:N][order], x[:N][order] + z_ * sdp[:N][order]
+    r, sr = x[2 * N:3 * N], sdp[2 * N:3 * N]
+    if np.any(hi_w[:-1] >= lo_w[1:]) or np.any(np.abs(r) <= z_ * sr):
+        raise ValueError(f"--modes = {modes}: the fit is not identifiable (modes at "
+                         f"{', '.join(f'{v:.5g}' for v in x[:N])} rad/s: two frequency "
+                         "intervals overlap or a participation is not distinct from 0): the "
+                         "data show fewer modes")
     z = norm.ppf(0.5 + CONFIDENCE / 2)
 
     def iv(a, b):

@@ -98,11 +98,12 @@ def stage_regression(log: RigLog, fc: float, coulomb: bool = True):
     :math:`(u_{k-1}+u_k)/2`, which makes the second difference of a zero-order-hold double
     integrator exact. The sign term is the filtered sign of the filtered velocity, and
     samples with :math:`|\dot p_b|` below 5 % of its peak (reversals, where the stage may
-    stick, and the held base of the beam part) and one cut-off period either side are left
-    out. The regression runs on
-    samples decimated to 8 per cut-off period; its covariance is the Newey-West estimator
-    with as many lags as one cut-off period holds (residuals are correlated by the filter
-    and by model error).
+    stick, and the slow carrier of the beam part) and a quarter cut-off period either side
+    are left out. The regression runs on samples decimated to 8 per cut-off period; its
+    covariance is the Newey-West estimator with as many lags (8) as one cut-off period holds
+    (residuals are correlated by the filter and by model error). Raises ``ValueError`` when
+    fewer than 10 samples per parameter remain or, with ``coulomb``, fewer than 10 % of
+    them move the rarer way (the Coulomb term needs strokes both ways).
     """
     from scipy.signal import butter, sosfiltfilt
 
