@@ -24,6 +24,9 @@ class FrequencyResponse:
         :math:`\operatorname{var}\hat G(f_k)` (complex variance, :math:`E|\hat G-G|^2`).
     coherence : ndarray
         :math:`|S_{rx}|^2/(S_{rr}S_{xx})` of the instrument and the input.
+    spectra : tuple or None
+        ``(x, y, var_x, var_y, cov_yx)``: means over the periods of :math:`X_p/R_p` and
+        :math:`Y_p/R_p` and the sample (co)variances of those means.
     periods : int
         Averaged periods.
     name : str
@@ -35,6 +38,13 @@ class FrequencyResponse:
     coherence: np.ndarray
     periods: int
     name: str = ""
+    spectra: tuple | None = None
+
+    @property
+    def has_spectra(self) -> bool:
+        """Whether :attr:`spectra` holds the per-line means and (co)variances
+        ``(x, y, var_x, var_y, cov_yx)`` of the period-wise responses to ``r``."""
+        return self.spectra is not None
 
     @property
     def omega(self) -> np.ndarray:
@@ -96,7 +106,16 @@ def periodic_frf(log: RigLog, x: np.ndarray, y: np.ndarray, lines: np.ndarray | 
     var = m / (m - 1) * np.sum(np.abs(e) ** 2, axis=0) / np.abs(Srx) ** 2
     coh = np.abs(Srx) ** 2 / (np.sum(np.abs(R) ** 2, axis=0) * np.sum(np.abs(X) ** 2, axis=0))
     f = np.fft.rfftfreq(log.period_samples, 1.0 / log.sample_rate)[lines]
+    # per-period responses to r (r is periodic: R_p is the same in every period), their means
+    # and the (co)variances of the means, for the sample maximum-likelihood fit
+    xp, yp = X / R, Y / R
+    xm, ym = xp.mean(axis=0), yp.mean(axis=0)
+    dx, dy = xp - xm, yp - ym
+    spectra = (xm, ym, np.sum(np.abs(dx) ** 2, axis=0) / (m - 1) / m,
+               np.sum(np.abs(dy) ** 2, axis=0) / (m - 1) / m,
+               np.sum(dy * np.conj(dx), axis=0) / (m - 1) / m)
     return FrequencyResponse(frequency=f, value=G, variance=var, coherence=coh, periods=m,
+                             spectra=spectra,
                              name=name)
 
 

@@ -135,8 +135,17 @@ def fit_modes(frf: FrequencyResponse, modes: int, prior=None) -> ModalFit:
     frequencies (rad/s, e.g. the config's) or the most prominent ones, refined mode by mode on a
     grid (frequency within one line, damping 3e-4 to 0.1) with the participations and
     :math:`c` solved by linear least squares; then all :math:`3N+1` parameters by
-    Levenberg-Marquardt on the residuals :math:`(\hat G - G)/\sigma` (real and imaginary
-    parts, :math:`\sigma^2` the FRF variance of :func:`~flexbeam.identify.frf.periodic_frf`).
+    Levenberg-Marquardt on the sample maximum-likelihood residuals (real and imaginary
+    parts)
+
+    .. math::
+
+        e_k = \frac{\bar y_k - G(\omega_k)\bar x_k}{\sqrt{\sigma^2_{y,k}
+              + |G(\omega_k)|^2\sigma^2_{x,k} - 2\,\Re(\bar G(\omega_k)\sigma_{yx,k})}}
+
+    with the period means and (co)variances of :attr:`FrequencyResponse.spectra`, which
+    stay consistent where the base's SNR is low (the ratio :math:`\bar y/\bar x` does not);
+    without them, on :math:`(\hat G - G)/\sigma`.
     The covariance is :math:`s^2 \frac{m-2}{m-3} (J^TJ)^{-1}` with :math:`s^2 = \chi^2/\nu`
     and :math:`m` the averaged periods: the weights are sample variances from :math:`m`
     periods, which inflates the covariance by :math:`(m-2)/(m-3)` over the one with known
@@ -152,10 +161,20 @@ def fit_modes(frf: FrequencyResponse, modes: int, prior=None) -> ModalFit:
     N = modes
     scale = np.r_[omega0, np.maximum(zeta0, 1e-3), np.abs(r0) + 1e-3, abs(c0) + 1e-9]
 
-    def res(p):
-        x = p * scale
-        e = (G - modal_response(w, x[:N], x[N:2 * N], x[2 * N:3 * N], x[3 * N])) / sd
-        return np.r_[e.real, e.imag] * np.sqrt(2.0)
+    if frf.has_spectra:
+        xm, ym, vx, vy, cyx = frf.spectra
+
+        def res(p):
+            x = p * scale
+            Gm = modal_response(w, x[:N], x[N:2 * N], x[2 * N:3 * N], x[3 * N])
+            den = vy + np.abs(Gm) ** 2 * vx - 2 * np.real(np.conj(Gm) * cyx)
+            e = (ym - Gm * xm) / np.sqrt(np.maximum(den, 1e-300))
+            return np.r_[e.real, e.imag] * np.sqrt(2.0)
+    else:
+        def res(p):
+            x = p * scale
+            e = (G - modal_response(w, x[:N], x[N:2 * N], x[2 * N:3 * N], x[3 * N])) / sd
+            return np.r_[e.real, e.imag] * np.sqrt(2.0)
 
     p0 = np.r_[omega0, zeta0, r0, c0] / scale
     sol = least_squares(res, p0, method="lm", xtol=1e-12, ftol=1e-12)
