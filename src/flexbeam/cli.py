@@ -286,17 +286,65 @@ def cmd_explicit_build(args) -> int:
         if not g.lower[2] <= a <= g.upper[2]:
             raise UsageError(f"--moves-between: position {a!r} must lie in X' "
                              f"[{g.lower[2]:.6g}, {g.upper[2]:.6g}]")
+    meta = {"config": str(args.config), "certified": design.certified,
+            "config_text": Path(args.config).read_text()}
+    if args.complete:
+        return _explicit_build_complete(args, planner, anchors, meta)
     law = build_explicit_law(planner, samples=args.samples, trajectory_moves=args.moves,
                              moves_between=anchors, seed=args.seed,
-                             progress=sys.stderr.isatty() or args.progress,
-                             meta={"config": str(args.config), "certified": design.certified,
-                                   "config_text": Path(args.config).read_text()})
+                             progress=sys.stderr.isatty() or args.progress, meta=meta)
     law.save(args.out)
     m = law.meta
     print(f"flexbeam explicit build: {len(law.regions)} regions, {law.storage_bytes()} bytes, "
           f"built in {law.build_time_s:.1f} s from {m['samples']} samples "
           f"({m['infeasible']} infeasible, {m['covered']} already covered, "
           f"{m['degenerate']} degenerate) -> {args.out}")
+    return 0
+
+
+def _explicit_build_complete(args, planner, anchors, meta) -> int:
+    """``explicit build --complete``: the partition by facet exploration (issue 13), with
+    its size, time, memory, completeness and the infeasible part of the box."""
+    import resource
+
+    from .outer.partition import build_complete_law, survey_box
+
+    if args.max_regions is not None and args.max_regions < 1:
+        raise UsageError(f"--max-regions = {args.max_regions}: must be >= 1")
+    if args.time_limit is not None and not args.time_limit > 0:
+        raise UsageError(f"--time-limit = {args.time_limit}: must be > 0")
+    if args.survey < 0 or args.survey > 10**6:
+        raise UsageError(f"--survey = {args.survey}: must lie in 0..1000000")
+    law = build_complete_law(planner, progress=sys.stderr.isatty() or args.progress,
+                             max_regions=args.max_regions or 200_000,
+                             time_limit_s=args.time_limit, seed=args.seed,
+                             samples=0,
+                             moves_between=anchors, meta=meta)
+    if args.survey:
+        sv = survey_box(law, planner, args.survey, seed=args.seed)
+        law.meta["box_survey"] = {k: int(v) for k, v in vars(sv).items()}
+    law.save(args.out)
+    m = law.meta
+    ex = m["exploration"]
+    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+    state = "complete" if m["complete"] else (
+        f"INCOMPLETE (stopped: {m['stopped']}, {m['pending_regions']} regions with facets "
+        f"not covered)" if m["stopped"] else
+        f"INCOMPLETE ({ex['unresolved_pieces']} facet pieces unresolved)")
+    print(f"flexbeam explicit build --complete: {len(law.regions)} regions, "
+          f"{law.storage_bytes()} bytes, built in {law.build_time_s:.1f} s "
+          f"(regions {m['time_regions_s']:.1f} s, search tree {m['time_tree_s']:.1f} s), "
+          f"peak memory {peak:.0f} MB -> {args.out}")
+    print(f"  partition: {state}; horizons {min(m['regions_per_horizon'], default='-')}.."
+          f"{max(m['regions_per_horizon'], default='-')}; {ex['critical_regions']} critical "
+          f"regions ({ex['dropped_inside_previous']} inside the previous horizon's set, "
+          f"{ex['degenerate_sets']} degenerate), {ex['facets']} facets covered")
+    if args.survey:
+        sv = m["box_survey"]
+        print(f"  box ({sv['samples']} seeded samples): {sv['feasible']} feasible "
+              f"({sv['located']} located); infeasible: {sv['outside_x']} outside X' (the "
+              f"state violates X'), {sv['unreachable']} with no plan within "
+              f"{planner.max_horizon} steps; the law answers 'outside the partition' there")
     return 0
 
 
@@ -732,12 +780,23 @@ def build_parser() -> argparse.ArgumentParser:
     b = exs.add_parser("build", help="compute the law offline (multi-parametric QP)")
     b.add_argument("config", help="TOML configuration")
     b.add_argument("--out", required=True, metavar="LAW", help="output file (.npz)")
-    b.add_argument("--samples", type=int, default=2000, help="uniform parameter samples")
+    b.add_argument("--samples", type=int, default=2000,
+                   help="uniform parameter samples (the sampled builder)")
     b.add_argument("--moves", type=int, default=40, help="rest-to-rest moves sampled")
     b.add_argument("--moves-between", metavar="P1,P2,...",
                    help="also sample the rest-to-rest moves between these positions")
     b.add_argument("--seed", type=int, default=0)
     b.add_argument("--progress", action="store_true", help="progress bar even when piped")
+    b.add_argument("--complete", action="store_true",
+                   help="the complete partition by facet exploration (issue 13) instead of "
+                        "sampling")
+    b.add_argument("--max-regions", type=int, help="--complete: stop after this many regions "
+                                                    "(default 200000)")
+    b.add_argument("--time-limit", type=float, metavar="S",
+                   help="--complete: stop after S seconds")
+    b.add_argument("--survey", type=int, default=500, metavar="N",
+                   help="--complete: classify N seeded points of the box (feasible, located, "
+                        "why infeasible); 0: none")
     b.set_defaults(func=cmd_explicit_build)
     ch = exs.add_parser("check", help="compare a law with the online planner on seeded "
                         "parameters in its box")
