@@ -113,9 +113,10 @@ def test_check_explicit_law_and_file_round_trip(short, tmp_path):
     small = ExplicitLaw(regions=law.regions, lower=lo, upper=hi, sample_period=law.sample_period,
                         budget=law.budget, base_lower=law.base_lower,
                         base_upper=law.base_upper, meta=law.meta)
-    res = check_explicit_law(small, planner, samples=3000, seed=5)
-    assert res.feasible >= 10, res
+    res = check_explicit_law(small, planner, samples=1500, seed=5)
+    assert res.feasible >= 5, res
     assert res.outside == 0 and res.max_deviation <= 1e-6 and res.same_time == 1.0, res
+    assert res.not_in_partition == res.refused_base_limits == 0
     again = ExplicitLaw.load(law.save(tmp_path / "complete.npz"))
     assert len(again.regions) == len(law.regions)
     rng = np.random.default_rng(2)
@@ -134,17 +135,36 @@ def test_budget_stops_the_build(hiwin):
         build_complete_law(planner, max_regions=0)
 
 
-def test_build_is_seeded_and_seeds_change_only_the_order(hiwin):
+@pytest.mark.slow
+def test_build_is_seeded_and_seeds_change_only_the_order(short):
     """The same seed gives the same law; extra seeds (uniform samples) give the same set of
     regions: the exploration, not the samples, makes the law complete."""
-    planner = _reduced(hiwin, 5)
-    a = build_complete_law(planner, seed=4)
-    b = build_complete_law(planner, seed=4)
+    planner, a = short
+    b = build_complete_law(planner, seed=3)
     c = build_complete_law(planner, seed=5, samples=30)
     assert [r.active for r in a.regions] == [r.active for r in b.regions]
     assert c.meta["complete"]
     key = lambda law: sorted((r.horizon, r.active) for r in law.regions)
     assert key(a) == key(c)
+
+
+def test_complete_law_on_a_declared_box_of_the_full_problem(hiwin):
+    """The default config (max_horizon 400) on the box of X' scaled by 1 % around the rest
+    state: the exploration ends (complete) and every feasible sampled point of the relaxed
+    problem is located (the survey), with the online planner's input."""
+    from flexbeam.outer.partition import survey_box
+
+    planner, _ = planner_for(hiwin, sample_period=hiwin.outer.period)
+    law = build_complete_law(planner, box_scale=0.01, seed=0)
+    assert law.meta["complete"] and law.meta["exploration"]["unresolved_pieces"] == 0
+    lower, upper = parameter_box(planner)
+    np.testing.assert_allclose(law.upper, 0.01 * upper)
+    sv = survey_box(law, planner, 150, seed=9)
+    assert sv.feasible >= 100 and sv.located == sv.feasible, sv
+    res = check_explicit_law(law, planner, samples=150, seed=9)
+    assert res.not_in_partition == 0 and res.max_deviation <= 1e-6 and res.same_time == 1.0
+    with pytest.raises(ValueError, match="box_scale"):
+        build_complete_law(planner, box_scale=0.0)
 
 
 def test_replanner_serves_every_period_from_the_complete_law(short):

@@ -313,13 +313,15 @@ def _explicit_build_complete(args, planner, anchors, meta) -> int:
         raise UsageError(f"--max-regions = {args.max_regions}: must be >= 1")
     if args.time_limit is not None and not args.time_limit > 0:
         raise UsageError(f"--time-limit = {args.time_limit}: must be > 0")
+    if not 0.0 < args.box_scale <= 1.0:
+        raise UsageError(f"--box-scale = {args.box_scale}: must lie in (0, 1]")
     if args.survey < 0 or args.survey > 10**6:
         raise UsageError(f"--survey = {args.survey}: must lie in 0..1000000")
     law = build_complete_law(planner, progress=sys.stderr.isatty() or args.progress,
                              max_regions=args.max_regions or 200_000,
                              time_limit_s=args.time_limit, seed=args.seed,
                              samples=0,
-                             moves_between=anchors, meta=meta)
+                             moves_between=anchors, box_scale=args.box_scale, meta=meta)
     if args.survey:
         sv = survey_box(law, planner, args.survey, seed=args.seed)
         law.meta["box_survey"] = {k: int(v) for k, v in vars(sv).items()}
@@ -794,6 +796,9 @@ def build_parser() -> argparse.ArgumentParser:
                                                     "(default 200000)")
     b.add_argument("--time-limit", type=float, metavar="S",
                    help="--complete: stop after S seconds")
+    b.add_argument("--box-scale", type=float, default=1.0, metavar="F",
+                   help="--complete: the parameter box of X' scaled by F around the rest "
+                        "state (the declared box; default 1)")
     b.add_argument("--survey", type=int, default=500, metavar="N",
                    help="--complete: classify N seeded points of the box (feasible, located, "
                         "why infeasible); 0: none")

@@ -26,7 +26,14 @@ class LawCheck:
     located : int
         Feasible points that the law locates (a region, and its plans keep the base in X').
     outside : int
-        Feasible points that the law does not locate ("outside the partition").
+        Feasible points that the law does not locate ("outside the partition"):
+        ``outside = not_in_partition + refused_base_limits``.
+    not_in_partition : int
+        Outside points in no region (of the problem without base-position rows).
+    refused_base_limits : int
+        Outside points in a region whose stored base-position ranges (over the whole region,
+        :func:`~flexbeam.outer.explicit.base_limits_hold`) do not prove the limits for this
+        target: the law's answer is refused although the point is in the partition.
     located_infeasible : int
         Points the law locates where the online problem has no plan.
     max_deviation : float
@@ -47,6 +54,8 @@ class LawCheck:
     same_time: float
     coverage: float
     seed: int
+    not_in_partition: int = 0
+    refused_base_limits: int = 0
 
     def as_dict(self) -> dict:
         return asdict(self)
@@ -60,7 +69,9 @@ def _compare(law: ExplicitLaw, planner: TimeOptimalPlanner, thetas, targets, pro
 
     c = PwaLaw(law.flat())
     horizon = np.array([r.horizon for r in law.regions])
-    feasible = located = outside = located_inf = same = 0
+    from .explicit import locate_python
+
+    feasible = located = outside = located_inf = same = refused = 0
     dev = 0.0
     for theta, p in tqdm(zip(thetas, targets), total=len(targets), disable=not progress,
                          desc="explicit check", unit="sample", leave=False):
@@ -75,12 +86,13 @@ def _compare(law: ExplicitLaw, planner: TimeOptimalPlanner, thetas, targets, pro
         feasible += 1
         if region < 0:
             outside += 1
+            refused += locate_python(law, np.asarray(theta, dtype=float))[1] >= 0
             continue
         located += 1
         u_online = float(plan_u[0]) if len(plan_u) else 0.0
         dev = max(dev, abs(u - u_online))
         same += int(horizon[region] == len(plan_u))
-    return np.array([feasible, located, outside, located_inf, same]), dev
+    return np.array([feasible, located, outside, located_inf, same, refused]), dev
 
 
 def _compare_job(law_bytes, config_text, source, thetas, targets):
@@ -139,7 +151,7 @@ def check_explicit_law(law: ExplicitLaw, planner: TimeOptimalPlanner, *, samples
         from tqdm import tqdm
 
         parts = np.array_split(np.arange(samples), 8 * workers)
-        counts, dev = np.zeros(5, dtype=int), 0.0
+        counts, dev = np.zeros(6, dtype=int), 0.0
         with ProcessPoolExecutor(max_workers=workers) as pool:
             futs = [pool.submit(_compare_job, law_bytes, config_text, "config", thetas[ix],
                                 targets[ix]) for ix in parts if len(ix)]
@@ -148,8 +160,9 @@ def check_explicit_law(law: ExplicitLaw, planner: TimeOptimalPlanner, *, samples
                 c, d = f.result()
                 counts += c
                 dev = max(dev, d)
-    feasible, located, outside, located_inf, same = (int(v) for v in counts)
+    feasible, located, outside, located_inf, same, refused = (int(v) for v in counts)
     return LawCheck(samples=samples, feasible=feasible, located=located, outside=outside,
                     located_infeasible=located_inf, max_deviation=float(dev),
                     same_time=same / located if located else 0.0,
-                    coverage=located / feasible if feasible else 0.0, seed=int(seed))
+                    coverage=located / feasible if feasible else 0.0, seed=int(seed),
+                    not_in_partition=outside - refused, refused_base_limits=refused)

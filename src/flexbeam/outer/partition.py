@@ -26,6 +26,7 @@ _THIN = 1e-7              # smallest Chebyshev radius of a stored region
 _COND = 1e12              # largest condition number of the KKT matrix M M^T
 _FAILED = -1              # key of an active set whose critical region is degenerate
 _MAX_PIECES = 400         # facet pieces examined per facet before it counts as unresolved
+_THROUGH = 2e-5           # reach of a cell found across a thin region (relaxes its rows)
 
 
 # ----------------------------------------------------------------------------- set-up
@@ -314,7 +315,7 @@ class _Builder:
                       "facets": 0, "facets_one_neighbour": 0, "pieces": 0,
                       "pieces_boundary": 0, "pieces_box": 0, "climbs": 0,
                       "unresolved_pieces": 0, "unresolved_radius_max": 0.0,
-                      "facets_over_budget": 0,
+                      "facets_over_budget": 0, "pieces_through_thin": 0,
                       "seeds_used": 0, "seeds_covered": 0, "seeds_infeasible": 0,
                       "seeds_missed": 0}
 
@@ -480,7 +481,10 @@ class _Builder:
         (no horizon up to ``max_horizon`` is feasible beyond), ``("box", None)`` (beyond is
         outside the box) or ``("unresolved", None)``. The point beyond is ``centre + eps a``
         for the step lengths :data:`_STEPS` in turn; a cell counts only if it contains
-        ``centre`` too (within :data:`_REACH`), i.e. it borders the facet there."""
+        ``centre`` too (within :data:`_REACH`), i.e. it borders the facet there. Failing
+        that (a region thinner than :data:`_THIN` along the facet), ``("through", cell)``:
+        a cell 1e-6 or 1e-5 beyond that contains ``centre`` within :data:`_THROUGH`; it is
+        subtracted with its rows relaxed by :data:`_THROUGH`."""
         box = 0
         for eps in _STEPS:
             z = centre + eps * a
@@ -493,7 +497,21 @@ class _Builder:
             status, c = self.cell_at(self.layer(N), z)
             if status == "ok" and c.contains(centre, _REACH):
                 return "cell", c
-        return ("box" if box == len(_STEPS) else "unresolved"), None
+        if box == len(_STEPS):
+            return "box", None
+        # a region thinner than _THIN (not stored) may lie along the facet: the cell just
+        # beyond it, within _THROUGH of the facet point, covers the facet there
+        for eps in (1e-6, 1e-5):
+            z = centre + eps * a
+            if np.all(np.abs(z) <= 1.0):
+                N = self.min_horizon(z, h)
+                if N is None:
+                    return "boundary", None
+                status, c = self.cell_at(self.layer(N), z)
+                if status == "ok" and c.contains(centre, _THROUGH):
+                    self.stats["pieces_through_thin"] += 1
+                    return "through", c
+        return "unresolved", None
 
     def cover(self, cell: _Cell, i: int) -> bool:
         r"""Cover facet ``i`` of ``cell`` with the cells beyond it.
@@ -553,19 +571,21 @@ class _Builder:
                 if exb.size:
                     st["unresolved_radius_max"] = max(st["unresolved_radius_max"], r)
                 continue
-            if verts is not None and nb.contains(verts, 1e-9):
+            slack = _THROUGH if kind == "through" else 0.0
+            if verts is not None and nb.contains(verts, 1e-9 + slack):
                 st["facets_one_neighbour"] += 1
                 continue
             # region difference: the parts of the piece outside nb. Rows of nb parallel to
             # the hyperplane are constant on it and hold there (nb contains the centre): they
             # cut nothing (one of them is nb's side of the facet itself)
-            cut = nb.Az @ verts.T - nb.bz[:, None] > 1e-9 if verts is not None else None
+            nbz = nb.bz + slack          # a cell found through a thin region: its rows
+            cut = nb.Az @ verts.T - nbz[:, None] > 1e-9 if verts is not None else None
             parallel = np.abs(nb.Az @ a) > 1.0 - 1e-9
             for j in range(len(nb.bz)):
                 if parallel[j] or (cut is not None and not cut[j].any()):
                     continue                   # no point of the piece beyond row j
                 pieces.append((np.vstack([exA, nb.Az[:j], -nb.Az[j]]),
-                               np.r_[exb, nb.bz[:j], -nb.bz[j]], nb.horizon, None))
+                               np.r_[exb, nbz[:j], -nbz[j]], nb.horizon, None))
         return True
 
 
@@ -626,7 +646,7 @@ def survey_box(law: ExplicitLaw, planner: TimeOptimalPlanner, samples: int, seed
 def build_complete_law(planner: TimeOptimalPlanner, *, progress: bool = False,
                        max_regions: int = 200_000, time_limit_s: float | None = None,
                        seed: int = 0, samples: int = 0, moves_between: tuple[float, ...] = (),
-                       meta: dict | None = None) -> ExplicitLaw:
+                       box_scale: float = 1.0, meta: dict | None = None) -> ExplicitLaw:
     r"""The explicit minimum-time law on the planner's grid (use T as ``Ts``), complete over
     the parameter box: every parameter whose relaxed problem (no base-position rows) has a
     plan within ``max_horizon`` steps lies in a stored region of its minimum horizon.
@@ -679,6 +699,9 @@ def build_complete_law(planner: TimeOptimalPlanner, *, progress: bool = False,
         Uniform seed parameters.
     moves_between : tuple of float
         Positions whose pairwise rest-to-rest moves give seed parameters.
+    box_scale : float
+        The declared parameter box: :func:`parameter_box` scaled by this factor around the
+        rest state :math:`\theta = 0` (the law's box; 1 is the whole box of X').
     meta : dict, optional
         Provenance merged into the law's metadata.
 
@@ -704,6 +727,9 @@ def build_complete_law(planner: TimeOptimalPlanner, *, progress: bool = False,
     g = planner.grid
     n = g.n
     lower, upper = parameter_box(planner)
+    if not 0.0 < box_scale <= 1.0:
+        raise ValueError(f"box_scale = {box_scale!r}: must lie in (0, 1]")
+    lower, upper = box_scale * lower, box_scale * upper     # around the rest state theta = 0
     relaxed = relaxed_planner(planner)
     rng = np.random.default_rng(np.random.SeedSequence([seed, 0x9A57]))
     bar = tqdm(desc="complete law", unit="region", disable=not progress, leave=False)
@@ -740,9 +766,9 @@ def build_complete_law(planner: TimeOptimalPlanner, *, progress: bool = False,
         "regions_per_horizon": per,
         "pending_regions": len(b.heap),
         "exploration": st,
-        "seeds": len(thetas),
+        "seeds": len(thetas), "box_scale": float(box_scale),
         "tolerances": {"step": list(_STEPS), "piece": _PIECE, "thin": _THIN,
-                       "on_facet": _ON_FACET, "reach": _REACH},
+                       "on_facet": _ON_FACET, "reach": _REACH, "through": _THROUGH},
         "time_seeds_s": t_seeds, "time_regions_s": t_build,
         "time_tree_s": time.perf_counter() - t0 - t_build,
     }
