@@ -229,3 +229,32 @@ def test_demo_move_is_served_where_the_sampled_builder_falls_back(hiwin):
             np.testing.assert_allclose(r.advance(b).u, online.advance(b).u, atol=1e-6)
         s = r.explicit_summary
         assert s["fell_back"] == 0 and s["served"] >= 20, s
+
+
+def test_cli_build_complete(tmp_path):
+    """`explicit build --complete` reports the partition, the time and memory and the survey
+    of the box; `explicit check` reads the law; bad options exit 2 naming the option."""
+    import json
+    import subprocess
+    import sys
+
+    from conftest import CONFIGS
+
+    out = tmp_path / "complete.npz"
+    cli = [sys.executable, "-m", "flexbeam.cli", "explicit"]
+    r = subprocess.run(cli + ["build", str(CONFIGS / "hiwin.toml"), "--complete",
+                              "--box-scale", "0.01", "--survey", "20", "--out", str(out)],
+                       capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    assert "partition: complete" in r.stdout and "peak memory" in r.stdout
+    assert "box (20 seeded samples): 20 feasible (20 located)" in r.stdout, r.stdout
+    r = subprocess.run(cli + ["check", str(out), "--samples", "30", "--seed", "4", "--json"],
+                       capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    d = json.loads(r.stdout)
+    assert d["not_in_partition"] == 0 and d["max_deviation"] <= 1e-6
+    assert d["not_in_partition"] + d["refused_base_limits"] == d["outside"]
+    r = subprocess.run(cli + ["build", str(CONFIGS / "hiwin.toml"), "--complete",
+                              "--box-scale", "1.5", "--out", str(out)],
+                       capture_output=True, text=True, timeout=300)
+    assert r.returncode == 2 and "--box-scale = 1.5" in r.stderr
