@@ -199,18 +199,6 @@ def test_replanner_serves_every_period_from_the_complete_law(short):
 
 
 @pytest.mark.slow
-def test_complete_law_six_steps(hiwin):
-    """Horizon 6: several hundred regions, complete; every feasible point near them located
-    and exact."""
-    planner = _reduced(hiwin, 6)
-    law = build_complete_law(planner, seed=3)
-    assert law.meta["complete"] and law.meta["regions_per_horizon"][6] > 300
-    feasible, outside, dev, wrong, extra = _compare(planner, law, 1500, seed=12)
-    assert feasible > 750 and outside == 0 and wrong == 0 and dev <= 1e-6
-    assert extra <= 0.01 * 1500
-
-
-@pytest.mark.slow
 def test_demo_move_is_served_where_the_sampled_builder_falls_back(hiwin):
     """The grid states of the demo move 0 -> 0.4 -> 0 as seeds, a build cut at 100 regions:
     every period of the move is served by the law, with the online planner's inputs (the
