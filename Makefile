@@ -41,7 +41,10 @@ vectors: $(STAMP)
 
 # the exported controller in real time (flexbeam-rt): 10 s of the demo move, latency table
 rt-demo: $(STAMP)
-	$(VENV)/bin/flexbeam export configs/hiwin.toml --law law.npz --out build/rt-demo --force
+	mkdir -p build
+	$(VENV)/bin/flexbeam explicit build configs/hiwin.toml --samples 0 --moves 0 \
+		--moves-between 0,0.4 --out build/rt-demo-law.npz
+	$(VENV)/bin/flexbeam export configs/hiwin.toml --law build/rt-demo-law.npz --out build/rt-demo --force
 	$(MAKE) -C build/rt-demo rt-demo
 
 bench: $(STAMP)
