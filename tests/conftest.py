@@ -34,3 +34,15 @@ def raw_hiwin():
     import tomllib
 
     return tomllib.loads((CONFIGS / "hiwin.toml").read_text())
+
+
+def estimator_law_inputs(rng, largest: float = -3.0):
+    """One seeded sample for the inner law on the estimated state: the measurement
+    ``y = (w, p_b)``, the reference ``x_r`` (q1, q1', p_b, p_b') and ``u_r``, at a random scale
+    between 1e-7 and 10**largest."""
+    import numpy as np
+
+    scale = 10.0 ** rng.uniform(-7, largest)
+    y = rng.normal(0, scale, 2)
+    x_r = rng.normal(0, scale, 4) * np.array([1.0 / 6.2, 100.0, 1.0, 100.0])
+    return y, x_r, rng.uniform(-4, 4)

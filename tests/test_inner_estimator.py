@@ -6,6 +6,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import estimator_law_inputs
 
 from flexbeam import runtime
 from flexbeam.analysis.metrics import input_smoothness
@@ -48,10 +49,7 @@ def test_c_equals_python_on_seeded_points(kalman_design):
     law = runtime.EstimatedInnerLaw(p, est, x_pred)
     worst_u = worst_x = 0.0
     for k in range(2000):
-        scale = 10.0 ** rng.uniform(-7, -3)
-        y = rng.normal(0, scale, 2)
-        x_r = rng.normal(0, scale, 4) * np.array([1.0 / 6.2, 100.0, 1.0, 100.0])
-        u_r = rng.uniform(-4, 4)
+        y, x_r, u_r = estimator_law_inputs(rng)
         py = estimated_inner_step(p, est, x_pred, y, x_r, u_r)
         u, status = law.step(y, x_r, u_r)
         assert status == py.status
@@ -143,10 +141,7 @@ def test_c_equals_python_with_the_computation_delay(kalman_design):
     law = runtime.EstimatedInnerLaw(p, est, x_pred)
     held, worst = 0.0, 0.0
     for _ in range(2000):
-        scale = 10.0 ** rng.uniform(-7, -4)
-        y = rng.normal(0, scale, 2)
-        x_r = rng.normal(0, scale, 4) * np.array([1.0 / 6.2, 100.0, 1.0, 100.0])
-        u_r = rng.uniform(-4, 4)
+        y, x_r, u_r = estimator_law_inputs(rng, largest=-4.0)
         py = estimated_inner_step(p, est, x_pred, y, x_r, u_r, u_held=held)
         u, status = law.step(y, x_r, u_r)
         assert status == py.status
