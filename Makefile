@@ -5,7 +5,7 @@ PY := $(VENV)/bin/python
 STAMP := $(VENV)/.stamp-install
 SOURCES := pyproject.toml $(shell find src runtime -type f \( -name '*.py' -o -name '*.c' -o -name '*.h' -o -name 'CMakeLists.txt' -o -path 'runtime/export/*' \) 2>/dev/null)
 
-.PHONY: demo test test-c test-py bench vectors clean rt-demo
+.PHONY: demo test test-c test-py bench vectors clean clang rt-demo
 
 $(PY):
 	$(PYTHON) -m venv $(VENV)
@@ -31,7 +31,13 @@ test-c: $(STAMP)
 	$(VENV)/bin/cmake --build build/runtime-tests -j2 >/dev/null
 	$(VENV)/bin/ctest --test-dir build/runtime-tests --output-on-failure
 
-test-py: $(STAMP)
+# the export test compiles with gcc and clang: install clang when the system lacks it
+clang:
+	@command -v clang >/dev/null 2>&1 || { command -v apt-get >/dev/null 2>&1 && \
+		(apt-get update -qq && apt-get install -y -qq clang) >/dev/null 2>&1; } || \
+		echo "make: clang could not be installed; tests/test_export.py's clang build will say so"
+
+test-py: $(STAMP) clang
 	$(PY) -m pytest
 
 test: test-c test-py
