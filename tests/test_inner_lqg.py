@@ -13,7 +13,7 @@ from flexbeam import runtime
 from flexbeam.analysis.metrics import input_smoothness
 from flexbeam.config import ConfigError, load_config
 from flexbeam.inner.design import design_inner
-from flexbeam.inner.estimator import design_estimator, estimated_inner_step, lqg_gains
+from flexbeam.inner.estimator import estimated_inner_step
 from flexbeam.inner.law import law_parameters, sigma
 from flexbeam.simulation.closed_loop import simulate_c1
 from flexbeam.simulation.disturbance import parse_disturbance

@@ -85,8 +85,6 @@ def test_run_campaign_checks_the_spec_against_the_config_as_the_cli_does():
 def test_twoloop_with_an_explicit_law_serves_periods_from_it(tmp_path):
     """A law built for the config (on the replanning grid) is accepted and used by
     simulate; a law built for another budget is refused by name."""
-    from dataclasses import replace
-
     from flexbeam.outer.explicit import build_explicit_law
 
     cfg = flexbeam.load_config(HIWIN)

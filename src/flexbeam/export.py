@@ -398,7 +398,6 @@ extern const flexbeam_controller flexbeam_data_controller;
               + "\n\n".join(d.lines + structs) + "\n")
 
     # ------------------------------------------------------------------- plant data
-    pd = _Data("fbp")
     plant_fields = [("n_truth", str(len(kw["x0"]))), ("n_ref", str(n))]
     for k in ("Ad", "Bd", "tip_row", "Ad_ref", "Bd_ref"):
         vals = [_c_double(v, k) for v in np.ravel(kw[k])]

@@ -7,7 +7,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..config import Config
-from .frf import FrequencyResponse, log_responses
+from .frf import log_responses
 from .log import RigLog
 from .modal import ModalFit, fit_modes
 from .stage import CONFIDENCE, StageFit, fit_stage
