@@ -137,6 +137,7 @@ def cmd_design(args) -> int:
 
     from .outer.setup import planner_for
 
+    from .inner.moves import move_certificate_text
     from .inner.peak import certificate_text, counterexample, l1_certificate
     from .simulation.disturbance import write_disturbance_file
 
@@ -179,6 +180,7 @@ def cmd_design(args) -> int:
                 "trials": [t.__dict__ for t in search.trials]},
             "l1_certificate": None if l1 is None else {
                 "certified": l1.certified, "checks": [c.as_dict() for c in l1.checks]},
+            "move_certificate": None if rep.moves is None else rep.moves.as_dict(),
             "counterexample": None if ce is None else {
                 "file": args.counterexample, "signal": ce.signal,
                 "linear_peak": ce.linear_peak, "margin": ce.margin},
@@ -189,6 +191,8 @@ def cmd_design(args) -> int:
             print(_truth_search_text(cfg, search))
         if l1 is not None:
             print(certificate_text(l1))
+        if rep.moves is not None:
+            print(move_certificate_text(rep.moves))
         if ce is not None:
             print(f"  wrote {args.counterexample}: the worst disturbance for {ce.signal} on the "
                   f"nominal truth ({ce.values.size} samples; linear loop peak {ce.linear_peak:.4g} "

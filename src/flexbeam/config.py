@@ -177,6 +177,12 @@ class InnerSettings:
     ``lqg_mode_weights[i]``:math:`^2` on the velocity of each estimated mode beyond the
     controller's, and ``lqr_input_weight`` on :math:`u^2`; that feedback is clipped to
     ``estimator_mode_damping_limit`` (docs/paper-notes.md N31).
+
+    ``reference_budget`` (V, with ``switching = "none"`` only): the bound :math:`\bar u_r`
+    of the planner's input. Without it the budget is :math:`u_M - \bar d - \varepsilon -`
+    the mode-damping clip, as for the switching law; with it the budget is the one given, and
+    what certifies it is the certificate of the moves (:mod:`flexbeam.inner.moves`), which
+    checks :math:`|u| \le u_M` itself (docs/paper-notes.md N36).
     """
 
     gains: tuple[float, ...] | None = None
@@ -207,6 +213,7 @@ class InnerSettings:
     estimator_mode_damping: float = 0.0
     estimator_mode_damping_limit: float = 0.2
     switching: str = "paper"
+    reference_budget: float | None = None
 
 
 #: Values of ``[inner] switching``: the term of (17) beyond c1.
@@ -490,7 +497,7 @@ def _parse_inner(r: _Reader, data: dict, modes: int) -> InnerSettings:
             "estimator_modes", "estimator_mode_noise", "estimator_stage_noise",
             "estimator_disturbance_noise", "estimator_measurement_noise",
             "estimator_mode_damping", "estimator_mode_damping_limit", "switching",
-            "lqg_output_weights", "lqg_mode_weights", "computation_delay"}
+            "lqg_output_weights", "lqg_mode_weights", "computation_delay", "reference_budget"}
     t = r.table(data, "inner", keys, required=False)
     n = 2 * modes + 2
     gains = r.number_list(t, "inner", "gains", required=False, length=n)
@@ -549,12 +556,18 @@ def _parse_inner(r: _Reader, data: dict, modes: int) -> InnerSettings:
         estimator_mode_damping_limit=r.number(t, "inner", "estimator_mode_damping_limit",
                                               default=_default(InnerSettings, "estimator_mode_damping_limit"), nonneg=True),
         switching=t.get("switching", _default(InnerSettings, "switching")),
+        reference_budget=(r.number(t, "inner", "reference_budget", positive=True)
+                          if "reference_budget" in t else None),
     )
     if s.computation_delay > 1:
         r.fail("inner.computation_delay", s.computation_delay,
                "must be 0 or 1 (samples between measuring and applying the input)")
     if s.switching not in SWITCHINGS:
         r.fail("inner.switching", s.switching, f"must be one of {', '.join(SWITCHINGS)}")
+    if s.reference_budget is not None and s.switching != "none":
+        r.fail("inner.reference_budget", s.reference_budget,
+               f"needs inner.switching = \"none\" (the budget of the {s.switching!r} switching "
+               f"law follows from Lemma 1)")
     if s.estimator not in ESTIMATORS:
         r.fail("inner.estimator", s.estimator, f"must be one of {', '.join(ESTIMATORS)}")
     if s.estimator_modes < modes or s.estimator_modes > 20:

@@ -296,6 +296,11 @@ def _design_inner(cfg: Config, *, K=None, epsilon=None, c1=None, c2=None,
     damping_reserve = (s.estimator_mode_damping_limit
                        if estimator is not None and np.any(estimator.K_modes) else 0.0)
     budget = u_M - d_bar - s_max - damping_reserve
+    if s.reference_budget is not None:       # a linear law: the move certificate checks |u|
+        if not s.reference_budget < u_M:
+            raise DesignError(f"{cfg.source}: inner.reference_budget = {s.reference_budget!r}: "
+                              f"must be < stage.input_limit = {u_M!r}")
+        budget = float(s.reference_budget)
     law = InnerLawParameters(
         K=K, P=P, Q=Q, PB=PB, c1=c1v, c2=c2v, c_relax=s.relax_factor * c2v, epsilon=eps,
         sigma_disturbance=D, integrator=s.integrator or kalman, integrator_bound=d_bar,
@@ -361,8 +366,10 @@ def _design_inner(cfg: Config, *, K=None, epsilon=None, c1=None, c2=None,
     if s.switching == "none":
         notes.append("switching = none: sigma = Kz everywhere, a linear law; Lemma 1 does not "
                      "cover it (no switching term), so the conditions above certify nothing "
-                     "about it, and the budget assumes |Kz| <= eps, which holds in Omega only; "
-                     "its evidence is the l1 certificate and the search below (N31)")
+                     "about it; its certificate is the one of the moves below (N36)"
+                     + ("" if s.reference_budget is not None else
+                        ", and the budget u_M - dbar - eps - clip assumes |Kz| <= eps, which "
+                        "holds in Omega only"))
     if c1v <= 0 or c2v <= 0:
         raise DesignError(f"c1 = {c1v!r}, c2 = {c2v!r}: must be > 0")
     return InnerDesign(

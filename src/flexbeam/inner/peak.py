@@ -14,7 +14,7 @@ from .certificate import Check
 
 __all__ = ["SampledLoop", "ChannelPeak", "PeakBound", "LoopPeaks", "L1Certificate",
            "sampled_loop", "loop_peaks", "truth_vertices", "l1_certificate",
-           "worst_disturbance", "MismatchPeak", "reference_mismatch_peak", "Counterexample", "counterexample", "certificate_text",
+           "worst_disturbance", "MismatchPeak", "reference_mismatch_peak", "reference_augmented", "Counterexample", "counterexample", "certificate_text",
            "CHANNELS", "CLIP_OUTPUTS"]
 
 #: Exogenous inputs of the loop, each bounded sample by sample: the matched disturbance
@@ -64,6 +64,9 @@ class SampledLoop:
     scale : tuple of float
         Truth frequency scale per mode.
     tip_mass_scale : float
+    reference_rows : dict
+        Constrained output -> row ``(n_r,)`` with which the truth's own signal is
+        :math:`C_t x_t = C_t e_t + C_tE\,x_r` (the first term is the row of ``C``).
     """
 
     A: np.ndarray
@@ -73,6 +76,7 @@ class SampledLoop:
     C: np.ndarray
     scale: tuple
     tip_mass_scale: float
+    reference_rows: dict = None
 
     @property
     def spectral_radius(self) -> float:
@@ -198,7 +202,8 @@ def sampled_loop(cfg: Config, design, scale=None, tip_mass_scale: float = 1.0) -
             "reference_mismatch": np.zeros((C.shape[0], B_ref.shape[1]))}
     return SampledLoop(A=A, inputs=inputs, feedthrough=feed,
                        outputs={k: i for i, k in enumerate(names)}, C=C, scale=scale,
-                       tip_mass_scale=float(tip_mass_scale))
+                       tip_mass_scale=float(tip_mass_scale),
+                       reference_rows={k: tm.output(k) @ E for k in CONSTRAINED_OUTPUTS})
 
 
 def _l1(A, B, C, D, horizon, block=TAIL_BLOCK):
@@ -473,8 +478,9 @@ def counterexample(cfg: Config, design, duration: float = 3.0) -> Counterexample
 def certificate_text(cert: L1Certificate) -> str:
     """Lines for ``flexbeam design``: per vertex, every check with value, limit and margin,
     and the share of each channel."""
-    lines = ["  the sampled loop on the declared truth, exact worst-case peaks (l1), linear "
-             "while no clip acts: " + ("CERTIFIED" if cert.certified else "NOT CERTIFIED")]
+    lines = ["  the sampled loop on the declared truth, exact worst-case peaks (l1) over every "
+             "reference within X' and the budget, linear while no clip acts: "
+             + ("CERTIFIED" if cert.certified else "NOT CERTIFIED")]
     for c in cert.checks:
         name, _, tag = c.name.partition("@")
         margin = c.limit - c.value
@@ -511,6 +517,31 @@ class MismatchPeak:
     box_bound: float
 
 
+def reference_augmented(loop: SampledLoop, design) -> tuple[np.ndarray, np.ndarray]:
+    r"""The loop driven by the reference itself: the state :math:`(e, x_r[, u_{r,k-1}])`
+    with the reference model at the inner rate, and :math:`u_r` (one value per inner sample)
+    as the only input, the reference-mismatch channel of :class:`SampledLoop` closed through
+    the reference's state. Returns ``(A_a, B_a)``."""
+    T = 1.0 / design.sample_rate
+    An, Bn = zoh(design.model.A, design.model.B, T)
+    n, nr = loop.A.shape[0], An.shape[0]
+    B_ref = loop.inputs["reference_mismatch"][0]
+    keep = [j for j in range(nr) if j != nr - 2]
+    delay = B_ref.shape[1] - len(keep) - 1       # a u_{r,k-1} - u_{r,k} column with the delay
+    na = n + nr + delay
+    Aa = np.zeros((na, na))
+    Aa[:n, :n] = loop.A
+    Aa[:n, n + np.array(keep)] = B_ref[:, :len(keep)]
+    Aa[n:n + nr, n:n + nr] = An
+    Ba = np.r_[B_ref[:, len(keep)], Bn[:, 0], np.zeros(delay)]
+    if delay:               # the last u_r as a state: the step u_{r,k-1} - u_{r,k}
+        step = B_ref[:, len(keep) + 1]
+        Aa[:n, na - 1] = step
+        Ba[:n] -= step
+        Ba[na - 1] = 1.0
+    return Aa, Ba
+
+
 def reference_mismatch_peak(cfg: Config, design, signal: str, scale=None,
                             horizon: float = 2.0) -> MismatchPeak:
     r"""The largest error ``signal`` that the reference mismatch alone can cause, over every
@@ -540,22 +571,9 @@ def reference_mismatch_peak(cfg: Config, design, signal: str, scale=None,
     steps = int(round(horizon / cfg.outer.sample_period))
     if steps < 2:
         raise ValueError(f"horizon = {horizon!r} s: needs at least two planning steps")
-    An, Bn = zoh(design.model.A, design.model.B, T)
-    n, nr = loop.A.shape[0], An.shape[0]
-    B_ref = loop.inputs["reference_mismatch"][0]
-    keep = [j for j in range(nr) if j != nr - 2]
-    delay = B_ref.shape[1] - len(keep) - 1       # a u_{r,k-1} - u_{r,k} column with the delay
-    na = n + nr + delay
-    Aa = np.zeros((na, na))
-    Aa[:n, :n] = loop.A
-    Aa[:n, n + np.array(keep)] = B_ref[:, :len(keep)]
-    Aa[n:n + nr, n:n + nr] = An
-    Ba = np.r_[B_ref[:, len(keep)], Bn[:, 0], np.zeros(delay)]
-    if delay:               # the last u_r as a state: the step u_{r,k-1} - u_{r,k}
-        step = B_ref[:, len(keep) + 1]
-        Aa[:n, na - 1] = step
-        Ba[:n] -= step
-        Ba[na - 1] = 1.0
+    Aa, Ba = reference_augmented(loop, design)
+    n, nr = loop.A.shape[0], design.model.A.shape[0]
+    delay = Aa.shape[0] - n - nr
     c = np.r_[loop.C[loop.outputs[signal]], np.zeros(nr + delay)]
     rows = [k for k in CONSTRAINED_OUTPUTS if k != "base_position"]
     Hr = np.array([design.model.output(k) for k in rows])

@@ -17,12 +17,16 @@ __all__ = ["DesignReport", "design_report"]
 
 @dataclass(frozen=True)
 class DesignReport:
-    """A design, its spillover check on the truth plant, and (if it fails) a proposal."""
+    """A design, its spillover check on the truth plant, (if it fails) a proposal, and the
+    certificate of the moves on the declared truth (:mod:`~flexbeam.inner.moves`; with the
+    Kalman filter). The verdict is Lemma 1's for the switching law and the move
+    certificate's for a linear law (``switching = "none"``), which Lemma 1 does not cover."""
 
     design: InnerDesign
     spillover: SpilloverResult
     truth_modes: int
     proposal: InnerDesign | None
+    moves: object = None
 
     @property
     def checks(self) -> tuple[Check, ...]:
@@ -37,8 +41,19 @@ class DesignReport:
         return self.design.certificate.checks + extra
 
     @property
-    def certified(self) -> bool:
+    def lemma_1_certified(self) -> bool:
+        """Every condition of Lemma 1 (continuous time, one mode) and of the spillover."""
         return all(c.ok for c in self.checks)
+
+    @property
+    def linear_law(self) -> bool:
+        return self.design.switching == "none"
+
+    @property
+    def certified(self) -> bool:
+        if self.linear_law:
+            return self.moves is not None and self.moves.certified
+        return self.lemma_1_certified
 
     def text(self, source: str) -> str:
         d, sp = self.design, self.spillover
@@ -55,7 +70,12 @@ class DesignReport:
                f"  Lemma 2 steady-state bound |e_r| <= {d.steady_state_bound:.6g} m",
                f"  spillover ({self.truth_modes} modes): least stable {sp.least_stable_continuous:.5g}"
                f" (continuous), |z| = {abs(sp.least_stable_discrete):.8f} (discrete)",
-               "", f"  {'check':<30} {'value':>14} {'':2} {'limit':>14}  result"]
+               ""]
+        if self.linear_law:
+            out.append("  Lemma 1 does not cover this linear law (switching = none): its "
+                       "conditions are listed for reference; the verdict is the move "
+                       "certificate's (below)")
+        out.append(f"  {'check':<30} {'value':>14} {'':2} {'limit':>14}  result")
         for c in self.checks:
             out.append(f"  {c.name:<30} {c.value:14.6g} {c.relation:2} {c.limit:14.6g}  "
                        f"{'ok' if c.ok else 'FAIL'}")
@@ -68,7 +88,7 @@ class DesignReport:
                        f"{'ok' if c.ok else 'FAIL'}")
         for n in d.certificate.notes:
             out.append(f"  note: {n}")
-        if not self.certified:
+        if not self.lemma_1_certified and not self.linear_law:
             out.append("")
             for c in self.checks:
                 if not c.ok:
@@ -86,10 +106,16 @@ class DesignReport:
         return "\n".join(out)
 
 
-def design_report(cfg: Config) -> DesignReport:
-    """Design, certify, check spillover on ``[inner] spillover_modes`` modes, propose a fix."""
+def design_report(cfg: Config, moves: bool = True) -> DesignReport:
+    """Design, certify, check spillover on ``[inner] spillover_modes`` modes, propose a fix,
+    and (``moves``, with the Kalman filter) the certificate of the moves."""
     d = design_inner(cfg)
     modes = max(cfg.inner.spillover_modes, cfg.modes)
     sp = spillover(d, state_space(cfg, modes))
-    prop = None if d.certified else proposal(cfg, d)
-    return DesignReport(design=d, spillover=sp, truth_modes=modes, proposal=prop)
+    prop = None if d.certified or d.switching == "none" else proposal(cfg, d)
+    mc = None
+    if moves and d.estimator is not None:
+        from .moves import move_certificate
+
+        mc = move_certificate(cfg, d)
+    return DesignReport(design=d, spillover=sp, truth_modes=modes, proposal=prop, moves=mc)

@@ -1,0 +1,454 @@
+"""The certificate over the moves the outer loop sends: their exact responses plus worst-case peaks."""
+
+from __future__ import annotations
+
+import itertools
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.linalg import solve_discrete_lyapunov
+
+from ..config import CONSTRAINED_OUTPUTS, Config
+from .certificate import Check
+from .peak import (TAIL_BLOCK, DEFAULT_HORIZON, _l1, loop_peaks, reference_augmented, sampled_loop,
+                   truth_vertices)
+
+__all__ = ["MoveFamily", "move_family", "MoveResponse", "move_response", "move_signals", "MoveCertificate",
+           "move_certificate", "move_certificate_text", "DEFAULT_SPACING", "DEFAULT_SETTLE"]
+
+#: Spacing of the move lengths checked (m).
+DEFAULT_SPACING = 0.01
+#: Time simulated after each plan ends, before the tail bound takes over (s).
+DEFAULT_SETTLE = 1.0
+_ACTIVE_TOL = 1e-7          # a scaled row within this of its bound counts as active
+
+
+@dataclass(frozen=True)
+class MoveFamily:
+    r"""The references of rest-to-rest moves, as the outer loop sends them.
+
+    The replanner of (30)-(31) never reads the plant: from rest at :math:`p_0` with a new
+    target :math:`p_0 + s` it sends one period of :math:`u_r = 0`, then the least-effort
+    minimum-time plan from rest (it keeps the plan's tail while the target stays, Bellman),
+    then :math:`u_r = 0`. So a move's reference depends on :math:`s` alone (translation
+    invariance while the base-position rows of X' stay inactive; mirror symmetry
+    :math:`s \to -s`, :math:`u_r \to -u_r` for a symmetric X').
+
+    Attributes
+    ----------
+    distances : ndarray (m,)
+        Move lengths :math:`s` (m), increasing, all > 0.
+    plans : tuple of ndarray
+        :math:`u_r` per planning step :math:`T_s` of each plan (V).
+    sample_period : float
+        :math:`T_s` (s).
+    horizons : ndarray of int (m,)
+        Minimum horizon :math:`N(s)` of each plan.
+    active : tuple of frozenset
+        The active rows of each plan's horizon-:math:`N` QP (inputs at the budget first, as
+        ``("u", j)``, then output rows ``("y", i)``).
+    affine : ndarray of bool (m - 1,)
+        ``affine[i]``: :math:`s_i` and :math:`s_{i+1}` have the same horizon and active set,
+        so the plan, and every response of the linear loop to it, is affine in :math:`s` on
+        :math:`[s_i, s_{i+1}]` (one critical region of a strictly convex parametric QP is
+        convex); the peak of :math:`|y_k(s)|` over the interval is then at an end.
+    overshoot : float
+        Largest excursion of the planned base position beyond :math:`[0, s]` (m): moves whose
+        start and target lie at least this far inside X''s base-position bounds have these
+        plans (translated).
+    """
+
+    distances: np.ndarray
+    plans: tuple
+    sample_period: float
+    horizons: np.ndarray
+    active: tuple
+    affine: np.ndarray
+    overshoot: float
+
+    @property
+    def proven_share(self) -> float:
+        """Share of the intervals between neighbouring lengths on which the plan is affine."""
+        return float(np.mean(self.affine)) if self.affine.size else 1.0
+
+
+def _active_set(planner, x0, xd, u) -> frozenset:
+    N = len(u)
+    R, lo, hi, _, _, _, scale = planner.horizon_problem(x0, xd, N)
+    y = (R @ u) * scale
+    lo_s, hi_s = lo * scale, hi * scale
+    ub = planner.grid.budget
+    act = [("u", int(j), int(np.sign(u[j]))) for j in np.flatnonzero(np.abs(u) >= ub * (1 - 1e-9))]
+    act += [("y", int(i), 1) for i in np.flatnonzero(hi_s - y <= _ACTIVE_TOL)]
+    act += [("y", int(i), -1) for i in np.flatnonzero(y - lo_s <= _ACTIVE_TOL)]
+    return frozenset(act)
+
+
+def move_family(cfg: Config, design, planner=None, distances=None,
+                spacing: float = DEFAULT_SPACING, progress: bool = False) -> MoveFamily:
+    r"""Plan every move of length ``distances`` (default: ``spacing`` apart, up to the length
+    of X''s base-position range) from rest at 0 (see :class:`MoveFamily`).
+
+    Raises
+    ------
+    ValueError
+        For a non-positive spacing or length, a length beyond X', or a move the planner
+        cannot plan (it would fall back: the family is not a family of plans then).
+    """
+    from ..outer.setup import planner_for
+
+    if planner is None:
+        planner, _ = planner_for(cfg, design=design)
+    g = planner.grid
+    span = float(g.upper[2] - g.lower[2])
+    if distances is None:
+        if not spacing > 0:
+            raise ValueError(f"spacing = {spacing!r}: must be > 0")
+        n = int(np.ceil(span / spacing - 1e-9))
+        distances = np.linspace(span / n, span, n)
+    s = np.asarray(distances, dtype=float)
+    if s.ndim != 1 or s.size == 0 or not np.all(s > 0) or np.any(np.diff(s) <= 0):
+        raise ValueError(f"distances = {distances!r}: must be increasing lengths > 0")
+    if s[-1] > span * (1 + 1e-12):
+        raise ValueError(f"distance {s[-1]!r} m is longer than X''s base-position range "
+                         f"({span:.6g} m)")
+    start = float(g.lower[2]) if g.lower[2] > 0 or g.upper[2] < 0 else 0.0
+    start = max(float(g.lower[2]), min(start, float(g.upper[2]) - s[-1]))
+    x0 = g.rest_state(start)
+    plans, horizons, active, over = [], [], [], 0.0
+    it = s
+    if progress:
+        from tqdm import tqdm
+        it = tqdm(s, desc="moves", unit="move")
+    for d in it:
+        planner.reset()
+        u = planner.minimum_time(x0, start + d)
+        if u is None:
+            raise ValueError(f"the move of {d:.6g} m from rest at {start:.6g} m has no plan "
+                             f"within {planner.max_horizon} steps")
+        xd = g.rest_state(start + d)
+        plans.append(np.asarray(u, dtype=float))
+        horizons.append(len(u))
+        active.append(_active_set(planner, x0, xd, u))
+        pb = planner.states(x0, u)[:, -2] - start
+        over = max(over, float(np.max(pb - d)), float(-np.min(pb)))
+    horizons = np.asarray(horizons, dtype=int)
+    affine = np.array([horizons[i] == horizons[i + 1] and active[i] == active[i + 1]
+                       for i in range(len(s) - 1)], dtype=bool)
+    return MoveFamily(distances=s, plans=tuple(plans), sample_period=float(g.Ts),
+                      horizons=horizons, active=tuple(active), affine=affine,
+                      overshoot=max(over, 0.0))
+
+
+def _sup_gains(A, C, block=TAIL_BLOCK):
+    r"""``(S, g)`` with :math:`\sup_{k\ge0}|c_iA^kx| \le g_i\|x\|_S` for every :math:`x`:
+    :math:`S` from :math:`(A^M)^TSA^M - S = -I` makes :math:`\|A^{jM}x\|_S` non-increasing,
+    and :math:`g_i = \max_{k<M}\|c_iA^k\|_{S^{-1}}`."""
+    AM = np.linalg.matrix_power(A, block)
+    S = solve_discrete_lyapunov(AM.T, np.eye(A.shape[0]))
+    S = 0.5 * (S + S.T)
+    if not np.linalg.eigvalsh(S)[0] > 0:
+        raise ValueError("the loop driven by the reference is not stable (no Lyapunov matrix)")
+    Si = np.linalg.inv(S)
+    g = np.zeros(C.shape[0])
+    R = C.copy()
+    for _ in range(block):
+        g = np.maximum(g, np.sqrt(np.maximum(np.einsum("ij,ij->i", R @ Si, R), 0.0)))
+        R = R @ A
+    return S, g
+
+
+#: Signals of a move's response: the truth's own constrained outputs (reference plus error;
+#: the base position as its error, the reference staying in X'), the input, and the law's
+#: clipped signals.
+MOVE_SIGNALS = ("tip_deflection", "tip_deflection_rate", "base_position", "base_velocity",
+                "input", "law_input", "disturbance_estimate", "mode_damping")
+
+
+@dataclass(frozen=True)
+class MoveResponse:
+    r"""The exact response of the linear loop (no disturbance, exact sensors) to a family of
+    moves, at one frequency vertex.
+
+    Attributes
+    ----------
+    peaks : dict
+        Signal -> :math:`\max_s \sup_k |y_k(s)|` (:data:`MOVE_SIGNALS`; ``base_position``
+        is its error :math:`p_b - p_r`), tails included.
+    at : dict
+        Signal -> the move length (m) of that peak.
+    lyapunov_components : ndarray
+        :math:`\max_s \sup_k |(L_Pz)_i|` per component (for :math:`V`).
+    scale : tuple
+    """
+
+    peaks: dict
+    at: dict
+    lyapunov_components: np.ndarray
+    scale: tuple
+
+
+class _MoveLoop:
+    """The loop driven by a reference, in blocks of one planning step (see
+    :func:`move_response`)."""
+
+    def __init__(self, cfg: Config, design, sample_period: float, loop):
+        T = 1.0 / design.sample_rate
+        sub = int(round(sample_period / T))
+        if sub < 1 or abs(sub * T - sample_period) > 1e-9 * sample_period:
+            raise ValueError(f"the planning period {sample_period!r} s is not a whole "
+                             f"number of inner samples ({T!r} s)")
+        Aa, Ba = reference_augmented(loop, design)
+        n, nr = loop.A.shape[0], design.model.A.shape[0]
+        na = Aa.shape[0]
+        pad = np.zeros(na - n - nr)
+        rows, names = [], []
+        for k in CONSTRAINED_OUTPUTS:
+            ref = np.zeros(nr) if k == "base_position" else loop.reference_rows[k]
+            rows.append(np.r_[loop.C[loop.outputs[k]], ref, pad])
+            names.append(k)
+        for k in ("law_input", "disturbance_estimate", "mode_damping"):
+            rows.append(np.r_[loop.C[loop.outputs[k]], np.zeros(nr), pad])
+            names.append(k)
+        self.zi = [i for k, i in loop.outputs.items() if k.startswith("_z")]
+        for i in self.zi:
+            rows.append(np.r_[loop.C[i], np.zeros(nr), pad])
+        Cy = np.array(rows)
+        ny = Cy.shape[0]
+        # one planning step of sub samples: outputs at each sample from the state at its start
+        self.P = np.empty((sub, ny, na))
+        self.Q = np.empty((sub, ny))
+        Ak, Bk = np.eye(na), np.zeros(na)
+        for i in range(sub):
+            self.P[i], self.Q[i] = Cy @ Ak, Cy @ Bk
+            Bk = Aa @ Bk + Ba
+            Ak = Aa @ Ak
+        self.A_sub, self.B_sub = Ak, Bk
+        # the tail: the loop without the reference's base position (it never enters)
+        self.keep = np.array([j for j in range(na) if j != n + nr - 2])
+        self.S, self.gains = _sup_gains(Aa[np.ix_(self.keep, self.keep)], Cy[:, self.keep])
+        self.names, self.na, self.sub, self.T = names, na, sub, T
+
+    def run(self, u, settle_steps: int):
+        """``(Y, uu, tail)``: outputs ``(steps, sub, ny)`` per planning step and sample, the
+        input with the settling zeros, and the bound of every output after the end."""
+        uu = np.r_[np.asarray(u, dtype=float), np.zeros(settle_steps)]
+        X = np.empty((len(uu) + 1, self.na))
+        X[0] = 0.0                                 # at rest on the reference: e = 0
+        for j, uj in enumerate(uu):
+            X[j + 1] = self.A_sub @ X[j] + self.B_sub * uj
+        Y = np.einsum("iyn,jn->jiy", self.P, X[:-1]) + uu[:, None, None] * self.Q[None]
+        xe = X[-1, self.keep]
+        tail = self.gains * np.sqrt(max(float(xe @ self.S @ xe), 0.0))
+        return Y, uu, tail
+
+
+def move_signals(cfg: Config, design, u, sample_period: float, scale=None,
+                 tip_mass_scale: float = 1.0, settle: float = DEFAULT_SETTLE, loop=None
+                 ) -> dict:
+    r"""The signals of the linear loop (no disturbance, exact sensors) on one move: the plan
+    ``u`` (V per planning step ``sample_period``, from rest at time 0), then ``settle``
+    seconds of :math:`u_r = 0`; one value per inner sample. Keys: :data:`MOVE_SIGNALS`
+    (``base_position`` is the error :math:`p_b - p_r`), ``u_r`` and ``time`` (s)."""
+    if loop is None:
+        loop = sampled_loop(cfg, design, scale, tip_mass_scale=tip_mass_scale)
+    ml = _MoveLoop(cfg, design, sample_period, loop)
+    Y, uu, _ = ml.run(u, int(np.ceil(settle / sample_period)))
+    Y = Y.reshape(-1, Y.shape[-1])
+    out = {k: Y[:, i] for i, k in enumerate(ml.names)}
+    out["u_r"] = np.repeat(uu, ml.sub)
+    out["input"] = out["law_input"] + out["u_r"]
+    out["time"] = np.arange(Y.shape[0]) * ml.T
+    return out
+
+
+def move_response(cfg: Config, design, family: MoveFamily, scale=None,
+                  tip_mass_scale: float = 1.0, settle: float = DEFAULT_SETTLE,
+                  loop=None) -> MoveResponse:
+    r"""Run every move of ``family`` through the loop of
+    :func:`~flexbeam.inner.peak.sampled_loop` driven by its reference
+    (:func:`~flexbeam.inner.peak.reference_augmented`): exactly over the plan and
+    ``settle`` seconds after it, then bounded by :func:`_sup_gains` (once the plan has ended
+    the reference is at rest and the loop, without the reference's base position, is
+    autonomous and stable).
+
+    Raises
+    ------
+    ValueError
+        If the plan's grid is not a whole number of inner samples, or the loop is unstable.
+    """
+    if loop is None:
+        loop = sampled_loop(cfg, design, scale, tip_mass_scale=tip_mass_scale)
+    ml = _MoveLoop(cfg, design, family.sample_period, loop)
+    i_in = ml.names.index("law_input")
+    settle_steps = int(np.ceil(settle / family.sample_period))
+    best = {k: (0.0, 0.0) for k in MOVE_SIGNALS}
+    zmax = np.zeros(len(ml.zi))
+    for d, u in zip(family.distances, family.plans):
+        Y, uu, tail = ml.run(u, settle_steps)
+        peak = np.maximum(np.abs(Y).max(axis=(0, 1)), tail)
+        u_abs = np.abs(Y[:, :, i_in] + uu[:, None]).max()
+        vals = dict(zip(ml.names, peak))
+        vals["input"] = max(float(u_abs), float(tail[i_in]))
+        for k in MOVE_SIGNALS:
+            if vals[k] > best[k][0]:
+                best[k] = (float(vals[k]), float(d))
+        zmax = np.maximum(zmax, peak[len(ml.names):])
+    return MoveResponse(peaks={k: v for k, (v, _) in best.items()},
+                        at={k: s for k, (_, s) in best.items()},
+                        lyapunov_components=zmax, scale=loop.scale)
+
+
+@dataclass(frozen=True)
+class MoveCertificate:
+    r"""The sampled loop on the declared truth over the moves the outer loop sends.
+
+    At every frequency vertex and for every constrained signal :math:`y`,
+
+    .. math::
+
+        \max_{s}\sup_k |y_k(s)| + d\,\|h_{\Delta\to y}\|_1 + \tfrac q2\|h_{v\to y}\|_1
+        \le \text{limit}_y,
+
+    the first term the exact response of the linear loop to the reference of a move of
+    length :math:`s` (:func:`move_response`), the others the worst case over every
+    disturbance :math:`|\Delta'|\le d` and quantisation error (l1, exact per channel). The
+    limits are X itself for :math:`w, \dot w, \dot p_b` (the reference's own share is in the
+    first term), :math:`X - X'` for the base-position error, :math:`u_M` for the input, and
+    the law's clips (where the law is linear).
+
+    Attributes
+    ----------
+    checks : tuple of Check
+    disturbance_reach : float
+        The largest disturbance bound :math:`d^*` (V) for which every check holds
+        (:math:`\le 0`: none), the certificate's reach: each check is affine in :math:`d`.
+    family : MoveFamily
+    responses : tuple of MoveResponse
+    """
+
+    checks: tuple
+    disturbance_reach: float
+    disturbance_bound: float
+    family: MoveFamily
+    responses: tuple
+
+    @property
+    def certified(self) -> bool:
+        return all(c.ok for c in self.checks)
+
+    @property
+    def failed(self) -> tuple:
+        return tuple(c for c in self.checks if not c.ok)
+
+    @property
+    def worst(self) -> Check:
+        return max(self.checks, key=lambda c: c.value / c.limit if c.limit > 0 else np.inf)
+
+    def as_dict(self) -> dict:
+        f = self.family
+        return {"certified": self.certified, "checks": [c.as_dict() for c in self.checks],
+                "disturbance_bound": self.disturbance_bound,
+                "disturbance_reach": self.disturbance_reach,
+                "moves": {"distances": [float(f.distances[0]), float(f.distances[-1])],
+                          "count": int(f.distances.size), "proven_share": f.proven_share,
+                          "overshoot": f.overshoot}}
+
+
+def _symmetric_limit(cfg: Config, name: str) -> float:
+    lo, hi = cfg.constraints.state.bounds(name)
+    plo, phi = cfg.constraints.reference.bounds(name)
+    if abs(plo + phi) > 1e-12 * max(1.0, abs(phi)):
+        raise ValueError(f"[reference_constraints] {name} = [{plo!r}, {phi!r}]: the move "
+                         f"certificate needs it symmetric (mirror moves)")
+    return min(hi, -lo)
+
+
+def move_certificate(cfg: Config, design, family: MoveFamily | None = None,
+                     combinations: bool = False, horizon: int = DEFAULT_HORIZON,
+                     spacing: float = DEFAULT_SPACING, progress: bool = False
+                     ) -> MoveCertificate:
+    """Check :class:`MoveCertificate` at every vertex of
+    :func:`~flexbeam.inner.peak.truth_vertices` (and the tip-mass ends when the tip mass is
+    not 0)."""
+    if family is None:
+        family = move_family(cfg, design, spacing=spacing, progress=progress)
+    d = design.disturbance_bound
+    lim = {k: (_symmetric_limit(cfg, k), "X") for k in ("tip_deflection",
+                                                       "tip_deflection_rate", "base_velocity")}
+    (lo, hi), (plo, phi) = (cfg.constraints.state.bounds("base_position"),
+                            cfg.constraints.reference.bounds("base_position"))
+    lim["base_position"] = (min(hi - phi, plo - lo), "X - X' (the error; p_r stays in X')")
+    lim["input"] = (design.input_limit, "u_M: the input never saturates")
+    lim["disturbance_estimate"] = (design.integrator_bound, "dbar: its clip never acts")
+    est = design.estimator
+    if np.any(est.K_modes):
+        lim["mode_damping"] = (est.modes_limit, "the clip of the mode damping never acts")
+    if design.switching != "none":
+        lim["lyapunov_level"] = (design.c1, "c1: the switching term never acts")
+    checks, responses, reach = [], [], np.inf
+    dm = cfg.beam.tip_mass_uncertainty if cfg.beam.tip_mass > 0 else 0.0
+    masses = (1.0,) if dm == 0 else (1.0 - dm, 1.0, 1.0 + dm)
+    for s, m in itertools.product(truth_vertices(cfg, combinations), masses):
+        loop = sampled_loop(cfg, design, s, tip_mass_scale=m)
+        tag = "x".join(f"{v:g}" for v in s) + ("" if m == 1.0 else f",tip mass x{m:g}")
+        rho = loop.spectral_radius
+        checks.append(Check(f"stable@{tag}", rho, 1.0, "<",
+                            f"spectral radius of the sampled loop, frequencies x {tag}"))
+        if not rho < 1.0:
+            reach = -np.inf
+            continue
+        lp = loop_peaks(loop, horizon, channels=("disturbance", "quantisation"))
+        mr = move_response(cfg, design, family, loop=loop)
+        responses.append(mr)
+        for name, (limit, what) in lim.items():
+            if name == "lyapunov_level":
+                pb = lp["lyapunov_level"]
+                # per component: move + channels, then the sum of squares (a bound of V)
+                zi = [i for k, i in loop.outputs.items() if k.startswith("_z")]
+                per = {}
+                for ch in ("disturbance", "quantisation"):
+                    B, bound = loop.inputs[ch]
+                    ex, tl = _l1(loop.A, B, loop.C[zi], loop.feedthrough[ch][zi], horizon)
+                    per[ch] = (ex + tl) @ bound
+                comp = mr.lyapunov_components + per["disturbance"] + per["quantisation"]
+                value = float(np.sum(comp ** 2))
+                move, q, dist = float(np.sum(mr.lyapunov_components ** 2)), 0.0, value
+                parts = f"move alone {move:.3g}"
+            else:
+                src = "law_input" if name == "input" else name
+                pb = lp[src]
+                move = mr.peaks[name]
+                dist = pb.by_channel["disturbance"].value
+                q = pb.by_channel["quantisation"].value
+                value = move + dist + q
+                parts = (f"move {move:.3g} (s = {mr.at[name]:.3g} m), disturbance {dist:.3g}, "
+                         f"quantisation {q:.3g}")
+                if dist > 0:
+                    reach = min(reach, (limit - move - q) / dist * d)
+                elif move + q > limit:
+                    reach = -np.inf
+            checks.append(Check(f"{name}@{tag}", value, limit, "<=", f"{parts} <= {what}"))
+    return MoveCertificate(checks=tuple(checks), disturbance_reach=float(reach),
+                           disturbance_bound=float(d), family=family, responses=tuple(responses))
+
+
+def move_certificate_text(cert: MoveCertificate) -> str:
+    """Lines for ``flexbeam design``: the family, every check, the reach in disturbance."""
+    f = cert.family
+    lines = [f"  the sampled loop on the declared truth over the moves the outer loop sends "
+             f"({f.distances.size} lengths {f.distances[0]:.3g}-{f.distances[-1]:.3g} m, "
+             f"affine between neighbours on {100 * f.proven_share:.0f} % of the intervals, "
+             f"overshoot {1e3 * f.overshoot:.3g} mm): "
+             + ("CERTIFIED" if cert.certified else "NOT CERTIFIED")]
+    for c in cert.checks:
+        name, _, tag = c.name.partition("@")
+        lines.append(f"    [{'ok' if c.ok else 'FAIL'}] x{tag:<12s} {name:22s} {c.value:11.4g} "
+                     f"{c.relation} {c.limit:<9.4g} margin {c.limit - c.value:+.3g}")
+    w = cert.worst
+    lines.append(f"    worst: {w.name}, {w.value / w.limit:.3g} x its limit ({w.description})")
+    r = cert.disturbance_reach
+    lines.append(f"    reach: every check holds for disturbances of any shape up to "
+                 f"{r:.4g} V (declared d = {cert.disturbance_bound:.4g} V)" if r > 0 else
+                 "    reach: no disturbance bound makes every check hold")
+    return "\n".join(lines)

@@ -1,0 +1,149 @@
+"""The certificate over the moves the outer loop sends (inner/moves.py, docs/paper-notes.md N36)."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from flexbeam.config import ConfigError, load_config
+from flexbeam.inner.design import design_inner
+from flexbeam.inner.moves import (MOVE_SIGNALS, move_certificate, move_family, move_response,
+                                  move_signals)
+from flexbeam.inner.peak import sampled_loop
+from flexbeam.outer.setup import planner_for
+from flexbeam.simulation.closed_loop import simulate_c1
+from flexbeam.simulation.disturbance import parse_disturbance
+from flexbeam.simulation.targets import parse_target
+
+ROOT = Path(__file__).resolve().parents[1]
+LQG = ROOT / "configs" / "hiwin-lqg.toml"
+
+
+@pytest.fixture(scope="module")
+def lqg():
+    cfg = load_config(LQG)
+    return cfg, design_inner(cfg)
+
+
+def _exact_sensors(cfg):
+    """The truth of ``cfg`` with sensors 1e6 times finer and no friction: the linear loop."""
+    return replace(cfg, simulation=replace(cfg.simulation, sensor_resolution=5e-13,
+                                           coulomb_friction=0.0, position_noise=0.0))
+
+
+@pytest.mark.parametrize("distance", [0.4, 0.137])
+def test_move_signals_equal_the_loop_as_it_runs(lqg, distance):
+    """The C closed loop (replanner, Kalman filter, law, 3-mode ZOH truth) on a move from rest,
+    with sensors 1e6 times finer and no friction, equals the linear loop driven by the plan,
+    one outer period later (the replanner's first period holds u_r = 0)."""
+    cfg, design = lqg
+    fine = _exact_sensors(cfg)
+    planner, _ = planner_for(cfg, design=design)
+    u = planner.minimum_time(planner.grid.rest_state(0.0), distance)
+    lin = move_signals(cfg, design, u, planner.grid.Ts, settle=0.5)
+    run = simulate_c1(fine, duration=1.2, target=parse_target(f"step:{distance}"),
+                      disturbance=parse_disturbance("none", cfg.disturbance_bound),
+                      design=design)
+    shift = int(round(cfg.outer.period * cfg.inner.sample_rate))
+    n = min(lin["time"].size, run.t.size - shift) - 1
+    for key, scale in (("tip_deflection", 5e-3), ("tip_deflection_rate", 0.08),
+                       ("base_velocity", 2.0), ("input", 10.0)):
+        sim = run.log["u_applied" if key == "input" else key][shift:shift + n]
+        err = np.max(np.abs(sim - lin[key][:n]))
+        assert err < 1e-6 * scale, (key, err)
+    # a mutation (the reference's share of w' left out) is far off
+    rows = sampled_loop(cfg, design).reference_rows
+    assert np.any(rows["tip_deflection_rate"] != 0)
+
+
+def test_tail_bound_holds_and_is_used(lqg):
+    """Peaks with a short settling window (then the tail bound) are at least the peaks of a
+    long exact run (a bound, however short the window), and with the default window of 1 s
+    the bound adds less than 0.1 % of each signal's limit."""
+    cfg, design = lqg
+    fam = move_family(cfg, design, distances=[0.05, 0.4])
+    long = move_response(cfg, design, fam, settle=3.0)
+    for settle in (0.02, 0.1, 0.2):
+        short = move_response(cfg, design, fam, settle=settle)
+        for k in MOVE_SIGNALS:
+            assert short.peaks[k] >= long.peaks[k] * (1 - 1e-12), (settle, k)
+    default = move_response(cfg, design, fam)
+    limits = {"tip_deflection": 5e-3, "tip_deflection_rate": 0.08, "base_position": 0.04,
+              "base_velocity": 2.05, "input": 10.0, "law_input": 10.0,
+              "disturbance_estimate": 2.4, "mode_damping": 2.0}
+    for k in MOVE_SIGNALS:
+        assert 0 <= default.peaks[k] - long.peaks[k] < 1e-3 * limits[k], k
+
+
+def test_family_is_mirror_symmetric_and_affine_where_the_active_set_holds(lqg):
+    """A move of -s plans -u (mirror), and between two lengths with the same horizon and active
+    set the plan is affine in the length (checked at the midpoint)."""
+    cfg, design = lqg
+    planner, _ = planner_for(cfg, design=design)
+    g = planner.grid
+    u = planner.minimum_time(g.rest_state(0.0), 0.2)
+    planner.reset()
+    v = planner.minimum_time(g.rest_state(0.3), 0.1)
+    assert np.max(np.abs(u + v)) < 1e-7
+    fam = move_family(cfg, design, distances=np.linspace(0.3, 0.302, 21))
+    pairs = np.flatnonzero(fam.affine)
+    assert pairs.size > 0
+    i = int(pairs[0])
+    s0, s1 = fam.distances[i], fam.distances[i + 1]
+    planner.reset()
+    mid = planner.minimum_time(g.rest_state(0.0), 0.5 * (s0 + s1))
+    assert mid.size == fam.plans[i].size
+    assert np.max(np.abs(mid - 0.5 * (fam.plans[i] + fam.plans[i + 1]))) < 1e-8
+    # and the active set is recomputed, not assumed: different horizons are never affine
+    assert not np.any(fam.affine[fam.horizons[1:] != fam.horizons[:-1]])
+
+
+def test_reach_is_where_the_checks_turn(lqg):
+    """The reach d* is affine bookkeeping of the checks: with d = 0.99 d* every check holds,
+    with d = 1.01 d* one fails."""
+    cfg, design = lqg
+    fam = move_family(cfg, design, spacing=0.05)
+    cert = move_certificate(cfg, design, family=fam, horizon=20000)
+    r = cert.disturbance_reach
+    assert 0 < r < cfg.disturbance_bound
+    assert not cert.certified
+    lo = move_certificate(cfg, replace(design, disturbance_bound=0.99 * r), family=fam,
+                          horizon=20000)
+    hi = move_certificate(cfg, replace(design, disturbance_bound=1.01 * r), family=fam,
+                          horizon=20000)
+    assert lo.certified and not hi.certified
+    assert abs(lo.disturbance_reach - r) < 1e-9 * r
+
+
+def test_reference_budget_config(tmp_path):
+    """[inner] reference_budget sets the planner's budget of a linear law, and is refused for
+    the switching law (whose budget follows from Lemma 1)."""
+    text = LQG.read_text()
+    p = tmp_path / "b.toml"
+    p.write_text(text.replace("switching = \"none\"", "switching = \"none\"\nreference_budget = 2.5"))
+    d = design_inner(load_config(p))
+    assert d.reference_input_limit == 2.5
+    p.write_text(text.replace("switching = \"none\"", "switching = \"one_step\"\nreference_budget = 2.5"))
+    with pytest.raises(ConfigError, match="reference_budget.*switching"):
+        load_config(p)
+    p.write_text(text.replace("switching = \"none\"", "switching = \"none\"\nreference_budget = 12"))
+    from flexbeam.inner.design import DesignError
+    with pytest.raises(DesignError, match="reference_budget = 12"):
+        design_inner(load_config(p))
+
+
+def test_design_json_has_the_move_certificate():
+    r = subprocess.run([sys.executable, "-m", "flexbeam.cli", "design", str(LQG), "--json"],
+                       capture_output=True, text=True, timeout=600)
+    assert r.returncode == 1
+    out = json.loads(r.stdout)
+    mc = out["move_certificate"]
+    assert mc["certified"] is False
+    assert 0 < mc["disturbance_reach"] < mc["disturbance_bound"]
+    assert any(c["name"].startswith("tip_deflection_rate@") and not c["ok"] for c in mc["checks"])
