@@ -147,3 +147,75 @@ def test_design_json_has_the_move_certificate():
     assert mc["certified"] is False
     assert 0 < mc["disturbance_reach"] < mc["disturbance_bound"]
     assert any(c["name"].startswith("tip_deflection_rate@") and not c["ok"] for c in mc["checks"])
+
+
+def test_twoloop_certify_names_its_references():
+    import flexbeam
+
+    c1 = flexbeam.TwoLoop.from_config(LQG)
+    with pytest.raises(ValueError, match="references = 'every'"):
+        c1.certify(references="every")
+
+
+CERTIFIED = ROOT / "configs" / "hiwin-certified.toml"
+
+
+def _replay(cfg, design, ce, path):
+    from flexbeam.simulation.disturbance import write_disturbance_file
+
+    write_disturbance_file(path, ce.values, ce.period)
+    run = simulate_c1(cfg, duration=ce.lead + 1.0, target=parse_target(ce.target),
+                      disturbance=parse_disturbance(f"file:{path}", cfg.disturbance_bound),
+                      design=design)
+    return np.abs(run.log["tip_deflection_rate"])
+
+
+def test_the_move_counterexample_reaches_its_linear_peak(tmp_path):
+    """On the truth with exact sensors and no friction, the worst disturbance on the worst move
+    drives w' to the linear loop's peak (the move's share plus the disturbance's l1 peak,
+    reached after its 2 s lead): the certificate's w' bound is attained but for the quantum."""
+    from flexbeam.inner.moves import move_counterexample
+
+    cfg = load_config(CERTIFIED)
+    design = design_inner(cfg)
+    fine = _exact_sensors(cfg)
+    fam = move_family(cfg, design, distances=[0.02, 0.2, 0.4])
+    ce = move_counterexample(fine, design, family=fam)
+    w = _replay(fine, design, ce, tmp_path / "ce.csv")
+    k = int(round(ce.peak_time / ce.period))
+    assert w[k] == pytest.approx(ce.linear_peak, rel=1e-6)
+    assert w.max() == pytest.approx(ce.linear_peak, rel=1e-6)
+    cert = move_certificate(cfg, design, family=fam, horizon=20000)
+    nominal = next(c for c in cert.checks if c.name == "tip_deflection_rate@1x1x1")
+    assert ce.linear_peak <= nominal.value <= ce.linear_peak * 1.2   # + the quantum's share
+
+
+@pytest.mark.parametrize("config,leaves", [(LQG, True), (CERTIFIED, False)])
+def test_the_move_counterexample_on_the_loop_as_it_runs(tmp_path, config, leaves):
+    """The nominal move counterexample replayed on the loop as it runs (3-mode truth, 5 N
+    friction, 0.5 um sensors): hiwin-lqg.toml, not certified, leaves X (measured 0.0899 m/s,
+    5 samples); hiwin-certified.toml stays inside (0.0562 m/s)."""
+    from flexbeam.inner.moves import move_counterexample
+
+    cfg = load_config(config)
+    design = design_inner(cfg)
+    ce = move_counterexample(cfg, design)
+    w = _replay(cfg, design, ce, tmp_path / "ce.csv")
+    assert (np.sum(w > 0.08) > 0) == leaves
+    assert w.max() == pytest.approx(ce.linear_peak, rel=0.05)
+
+
+def test_hiwin_certified_is_certified_and_says_why():
+    """configs/hiwin-certified.toml: the move certificate holds at every vertex with a reach
+    above d; Lemma 1 does not cover the law (listed, not the verdict); 3 % more disturbance
+    breaks it."""
+    from flexbeam.inner.report import design_report
+
+    cfg = load_config(CERTIFIED)
+    rep = design_report(cfg)
+    assert rep.certified and rep.moves.certified and not rep.lemma_1_certified
+    assert rep.moves.disturbance_reach > cfg.disturbance_bound
+    assert "CERTIFIED (the moves on the declared truth, sampled)" in rep.text("x")
+    more = move_certificate(cfg, replace(rep.design, disturbance_bound=1.03 * cfg.disturbance_bound),
+                            family=rep.moves.family)
+    assert not more.certified

@@ -137,19 +137,25 @@ def cmd_design(args) -> int:
 
     from .outer.setup import planner_for
 
-    from .inner.moves import move_certificate_text
+    from dataclasses import replace
+
+    from .inner.moves import move_certificate, move_certificate_text, move_counterexample
     from .inner.peak import certificate_text, counterexample, l1_certificate
     from .simulation.disturbance import write_disturbance_file
 
     cfg = load_config(args.config)
     if args.counterexample:
         _check_output_file(args.counterexample, "--counterexample")
-    rep = design_report(cfg)
+    if args.move_counterexample:
+        _check_output_file(args.move_counterexample, "--move-counterexample")
+    rep = design_report(cfg, moves=False)
     d = rep.design
     planner_for(cfg, design=d)          # a design that cannot be planned says so here (exit 2)
+    l1 = l1_certificate(cfg, d) if d.estimator is not None else None
+    if l1 is not None:
+        rep = replace(rep, moves=move_certificate(cfg, d, l1=l1))
     attack = rep.certified or cfg.inner.switching == "none"    # a linear law: its evidence
     search = falsify_on_truth(cfg, d) if attack else None
-    l1 = l1_certificate(cfg, d) if attack and d.estimator is not None else None
     ce = None
     if args.counterexample:
         if d.estimator is None:
@@ -157,6 +163,13 @@ def cmd_design(args) -> int:
                              "certificate's loop)")
         ce = counterexample(cfg, d)
         write_disturbance_file(args.counterexample, ce.values, ce.period)
+    mce = None
+    if args.move_counterexample:
+        if rep.moves is None:
+            raise UsageError("--move-counterexample needs [inner] estimator = \"kalman\" (the "
+                             "move certificate's loop)")
+        mce = move_counterexample(cfg, d, family=rep.moves.family)
+        write_disturbance_file(args.move_counterexample, mce.values, mce.period)
     if args.json:
         _print_json({
             "K": d.K, "closed_loop_poles": _pairs(d.closed_loop_poles), "P": d.P, "PB": d.PB,
@@ -181,6 +194,9 @@ def cmd_design(args) -> int:
             "l1_certificate": None if l1 is None else {
                 "certified": l1.certified, "checks": [c.as_dict() for c in l1.checks]},
             "move_certificate": None if rep.moves is None else rep.moves.as_dict(),
+            "move_counterexample": None if mce is None else {
+                "file": args.move_counterexample, "signal": mce.signal,
+                "target": mce.target, "linear_peak": mce.linear_peak, "limit": mce.limit},
             "counterexample": None if ce is None else {
                 "file": args.counterexample, "signal": ce.signal,
                 "linear_peak": ce.linear_peak, "margin": ce.margin},
@@ -193,6 +209,13 @@ def cmd_design(args) -> int:
             print(certificate_text(l1))
         if rep.moves is not None:
             print(move_certificate_text(rep.moves))
+        if mce is not None:
+            dur = mce.lead + 1.5
+            print(f"  wrote {args.move_counterexample}: the worst disturbance for {mce.signal} on "
+                  f"the move of {mce.distance:.4g} m (nominal truth; linear loop peak "
+                  f"{mce.linear_peak:.4g} against X {mce.limit:.4g});\n    replay: flexbeam "
+                  f"simulate {args.config} --controller c1 --target {mce.target} --duration "
+                  f"{dur:g} --disturbance file:{args.move_counterexample}")
         if ce is not None:
             print(f"  wrote {args.counterexample}: the worst disturbance for {ce.signal} on the "
                   f"nominal truth ({ce.values.size} samples; linear loop peak {ce.linear_peak:.4g} "
@@ -969,6 +992,9 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--counterexample", metavar="FILE.csv",
                    help="write the worst disturbance of the l1 certificate's nominal vertex, "
                         "for 'flexbeam simulate --disturbance file:FILE.csv --target 0'")
+    d.add_argument("--move-counterexample", metavar="FILE.csv",
+                   help="write the worst disturbance for w' on the worst move of the move "
+                        "certificate (nominal truth), with the replay command")
     d.set_defaults(func=cmd_design)
 
     pl = sub.add_parser("plan", help="time-optimal reference (28) from a state to a target")

@@ -132,12 +132,28 @@ class TwoLoop:
             write_comparison(result, self.config, folder)
         return result
 
-    def certify(self, combinations: bool = False):
-        """The l1 certificate of the sampled loop on the declared truth
-        (:func:`~flexbeam.inner.peak.l1_certificate`; N30)."""
-        from .inner.peak import l1_certificate
+    def certify(self, references: str = "moves", combinations: bool = False):
+        """The certificate of the sampled loop on the declared truth.
 
-        return l1_certificate(self.config, self.design, combinations=combinations)
+        Parameters
+        ----------
+        references : {"moves", "admissible"}
+            ``"moves"``: over the rest-to-rest moves the outer loop sends
+            (:func:`~flexbeam.inner.moves.move_certificate`, N36; with its
+            ``disturbance_reach``); ``"admissible"``: over every reference within X' and the
+            budget (:func:`~flexbeam.inner.peak.l1_certificate`, N30).
+        combinations : bool
+            Every combination of the frequency vertices, not only all-low / all-high.
+        """
+        if references == "moves":
+            from .inner.moves import move_certificate
+
+            return move_certificate(self.config, self.design, combinations=combinations)
+        if references == "admissible":
+            from .inner.peak import l1_certificate
+
+            return l1_certificate(self.config, self.design, combinations=combinations)
+        raise ValueError(f"references = {references!r}: must be 'moves' or 'admissible'")
 
     def campaign(self, spec, *, cases: int, seed: int = 0,
                  controllers: tuple[str, ...] = ("c1",), workers: int | None = None,

@@ -93,8 +93,13 @@ def assumptions(ctl: Controllers, truth_cfg: Config, case: Case, tolerance: floa
     - ``spillover_stable``: the linear-region loop on the case's truth plant, sampled at the
       inner rate, is stable (Remark 3).
 
-    The sensors (quantisation, differencing, noise) are not an assumption of the certificate;
-    their effect is what the campaign measures.
+    - ``sensors_within`` (reported, not part of ``assumptions_held``): the case's quantum is
+      at most the config's ``[simulation] sensor_resolution`` and its position noise at most
+      the config's ``position_noise``. The certificate of the moves (:mod:`flexbeam.inner.moves`,
+      N36) bounds the quantisation error by :math:`q/2` and knows no Gaussian noise, so only
+      these cases are inside it whole; "held" follows the issue's definition (the truth and
+      the disturbance within what was declared) and the sensors' effect is what the campaign
+      measures.
     """
     d = ctl.design
     cfg = ctl.cfg
@@ -110,8 +115,10 @@ def assumptions(ctl: Controllers, truth_cfg: Config, case: Case, tolerance: floa
                and abs(case.tip_mass_scale - 1.0) <= cfg.beam.tip_mass_uncertainty + tolerance)
     truth = state_space(truth_cfg, truth_modes)
     sp = spillover(d, truth)
+    sensors = (case.sensor_resolution <= cfg.simulation.sensor_resolution * (1 + 1e-12)
+               and case.position_noise <= cfg.simulation.position_noise)
     return {"disturbance_within_bound": bool(within), "model_matches": bool(matches),
-            "spillover_stable": bool(sp.stable),
+            "spillover_stable": bool(sp.stable), "sensors_within": bool(sensors),
             "assumptions_held": bool(within and matches and sp.stable)}
 
 

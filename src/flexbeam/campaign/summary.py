@@ -117,6 +117,10 @@ def _stats(rows: list[dict]) -> dict:
         "assumptions_held": len(held),
         "cases_with_violations_when_held": sum(r["violations"] > 0 for r in held),
         "cases_with_violations_when_not_held": sum(r["violations"] > 0 for r in not_held),
+        # held with the sensors within the config's too: inside the move certificate whole
+        "held_with_declared_sensors": sum(bool(r.get("sensors_within")) for r in held),
+        "cases_with_violations_when_held_with_declared_sensors": sum(
+            r["violations"] > 0 for r in held if r.get("sensors_within")),
         "violation_rate_when_held": (sum(r["violations"] > 0 for r in held) / len(held)
                                      if held else None),
         "violation_rate_when_not_held": (sum(r["violations"] > 0 for r in not_held)

@@ -14,12 +14,18 @@ from .peak import (TAIL_BLOCK, DEFAULT_HORIZON, _l1, loop_peaks, reference_augme
                    truth_vertices)
 
 __all__ = ["MoveFamily", "move_family", "MoveResponse", "move_response", "move_signals", "MoveCertificate",
-           "move_certificate", "move_certificate_text", "DEFAULT_SPACING", "DEFAULT_SETTLE"]
+           "move_certificate", "move_certificate_text", "MoveCounterexample", "move_counterexample",
+           "DEFAULT_SPACING", "DEFAULT_SETTLE", "SHORT_MOVES", "MOVE_SIGNALS"]
 
 #: Spacing of the move lengths checked (m).
-DEFAULT_SPACING = 0.01
+DEFAULT_SPACING = 0.005
+#: Lengths checked below the first multiple of the spacing (m).
+SHORT_MOVES = (1e-4, 3e-4, 1e-3, 2e-3, 3.5e-3)
 #: Time simulated after each plan ends, before the tail bound takes over (s).
 DEFAULT_SETTLE = 1.0
+#: Longest exact window after a plan (s); it grows from ``settle`` until the tail bound of
+#: every constrained output and of the input is below the family's peak.
+MAX_SETTLE = 32.0
 _ACTIVE_TOL = 1e-7          # a scaled row within this of its bound counts as active
 
 
@@ -86,8 +92,9 @@ def _active_set(planner, x0, xd, u) -> frozenset:
 
 def move_family(cfg: Config, design, planner=None, distances=None,
                 spacing: float = DEFAULT_SPACING, progress: bool = False) -> MoveFamily:
-    r"""Plan every move of length ``distances`` (default: ``spacing`` apart, up to the length
-    of X''s base-position range) from rest at 0 (see :class:`MoveFamily`).
+    r"""Plan every move of length ``distances`` (default: ``spacing`` apart up to the length
+    of X''s base-position range, and the :data:`SHORT_MOVES` below) from rest at 0 (see
+    :class:`MoveFamily`).
 
     Raises
     ------
@@ -105,7 +112,8 @@ def move_family(cfg: Config, design, planner=None, distances=None,
         if not spacing > 0:
             raise ValueError(f"spacing = {spacing!r}: must be > 0")
         n = int(np.ceil(span / spacing - 1e-9))
-        distances = np.linspace(span / n, span, n)
+        short = [x for x in SHORT_MOVES if x < span / n]
+        distances = np.r_[short, np.linspace(span / n, span, n)]
     s = np.asarray(distances, dtype=float)
     if s.ndim != 1 or s.size == 0 or not np.all(s > 0) or np.any(np.diff(s) <= 0):
         raise ValueError(f"distances = {distances!r}: must be increasing lengths > 0")
@@ -120,8 +128,9 @@ def move_family(cfg: Config, design, planner=None, distances=None,
     if progress:
         from tqdm import tqdm
         it = tqdm(s, desc="moves", unit="move")
+    planner.reset()
     for d in it:
-        planner.reset()
+        # warm hints (last horizon, active rows) change the work, not the unique optimum
         u = planner.minimum_time(x0, start + d)
         if u is None:
             raise ValueError(f"the move of {d:.6g} m from rest at {start:.6g} m has no plan "
@@ -238,6 +247,7 @@ class _MoveLoop:
         for j, uj in enumerate(uu):
             X[j + 1] = self.A_sub @ X[j] + self.B_sub * uj
         Y = np.einsum("iyn,jn->jiy", self.P, X[:-1]) + uu[:, None, None] * self.Q[None]
+        self.last_state = X[-1]
         xe = X[-1, self.keep]
         tail = self.gains * np.sqrt(max(float(xe @ self.S @ xe), 0.0))
         return Y, uu, tail
@@ -268,9 +278,11 @@ def move_response(cfg: Config, design, family: MoveFamily, scale=None,
     r"""Run every move of ``family`` through the loop of
     :func:`~flexbeam.inner.peak.sampled_loop` driven by its reference
     (:func:`~flexbeam.inner.peak.reference_augmented`): exactly over the plan and
-    ``settle`` seconds after it, then bounded by :func:`_sup_gains` (once the plan has ended
-    the reference is at rest and the loop, without the reference's base position, is
-    autonomous and stable).
+    ``settle`` seconds after it (lengthened by whole seconds, at most to :data:`MAX_SETTLE`,
+    until the tail of each constrained output and of the input is below the family's peak),
+    then bounded
+    by :func:`_sup_gains` (once the plan has ended the reference is at rest and the loop,
+    without the reference's base position, is autonomous and stable).
 
     Raises
     ------
@@ -281,19 +293,36 @@ def move_response(cfg: Config, design, family: MoveFamily, scale=None,
         loop = sampled_loop(cfg, design, scale, tip_mass_scale=tip_mass_scale)
     ml = _MoveLoop(cfg, design, family.sample_period, loop)
     i_in = ml.names.index("law_input")
-    settle_steps = int(np.ceil(settle / family.sample_period))
-    best = {k: (0.0, 0.0) for k in MOVE_SIGNALS}
-    zmax = np.zeros(len(ml.zi))
-    for d, u in zip(family.distances, family.plans):
-        Y, uu, tail = ml.run(u, settle_steps)
-        peak = np.maximum(np.abs(Y).max(axis=(0, 1)), tail)
-        u_abs = np.abs(Y[:, :, i_in] + uu[:, None]).max()
-        vals = dict(zip(ml.names, peak))
-        vals["input"] = max(float(u_abs), float(tail[i_in]))
-        for k in MOVE_SIGNALS:
-            if vals[k] > best[k][0]:
-                best[k] = (float(vals[k]), float(d))
-        zmax = np.maximum(zmax, peak[len(ml.names):])
+    watch = [ml.names.index(k) for k in CONSTRAINED_OUTPUTS] + [i_in]
+    steps = int(np.ceil(settle / family.sample_period))
+    exact, ends, u_abs = [], [], []
+    for u in family.plans:                      # the plan and the first settling window
+        Y, uu, _ = ml.run(u, steps)
+        exact.append(np.abs(Y).max(axis=(0, 1)))
+        u_abs.append(float(np.abs(Y[:, :, i_in] + uu[:, None]).max()))
+        ends.append(ml.last_state)
+    exact = np.array(exact).T                   # (ny, moves)
+    X = np.array(ends).T                        # (na, moves): autonomous from here on
+    K, S, g = ml.keep, ml.S, ml.gains
+    window = settle
+    while True:
+        xs = X[K]
+        tail = g[:, None] * np.sqrt(np.maximum(np.einsum("im,ij,jm->m", xs, S, xs), 0.0))
+        family_peak = exact[watch].max(axis=1)
+        if np.all(tail[watch] <= family_peak[:, None]) or window >= MAX_SETTLE:
+            break
+        for _ in range(int(np.ceil(1.0 / family.sample_period))):     # one more second
+            exact = np.maximum(exact, np.abs(np.einsum("iyn,nm->iym", ml.P, X)).max(axis=0))
+            X = ml.A_sub @ X
+        window += 1.0
+    peak = np.maximum(exact, tail)
+    u_abs = np.maximum(np.array(u_abs), exact[i_in])
+    best = {}
+    for k in MOVE_SIGNALS:
+        row = np.maximum(u_abs, tail[i_in]) if k == "input" else peak[ml.names.index(k)]
+        j = int(np.argmax(row))
+        best[k] = (float(row[j]), float(family.distances[j]))
+    zmax = peak[len(ml.names):].max(axis=1)
     return MoveResponse(peaks={k: v for k, (v, _) in best.items()},
                         at={k: s for k, (_, s) in best.items()},
                         lyapunov_components=zmax, scale=loop.scale)
@@ -366,11 +395,12 @@ def _symmetric_limit(cfg: Config, name: str) -> float:
 
 def move_certificate(cfg: Config, design, family: MoveFamily | None = None,
                      combinations: bool = False, horizon: int = DEFAULT_HORIZON,
-                     spacing: float = DEFAULT_SPACING, progress: bool = False
-                     ) -> MoveCertificate:
+                     spacing: float = DEFAULT_SPACING, progress: bool = False,
+                     l1=None) -> MoveCertificate:
     """Check :class:`MoveCertificate` at every vertex of
     :func:`~flexbeam.inner.peak.truth_vertices` (and the tip-mass ends when the tip mass is
-    not 0)."""
+    not 0). ``l1``: an :class:`~flexbeam.inner.peak.L1Certificate` of the same design and
+    horizon, whose per-vertex peaks are reused instead of recomputed."""
     if family is None:
         family = move_family(cfg, design, spacing=spacing, progress=progress)
     d = design.disturbance_bound
@@ -398,7 +428,11 @@ def move_certificate(cfg: Config, design, family: MoveFamily | None = None,
         if not rho < 1.0:
             reach = -np.inf
             continue
-        lp = loop_peaks(loop, horizon, channels=("disturbance", "quantisation"))
+        lp = next((v for v in (l1.vertices if l1 is not None else ())
+                   if v.loop.scale == loop.scale and v.loop.tip_mass_scale == loop.tip_mass_scale),
+                  None)
+        if lp is None:
+            lp = loop_peaks(loop, horizon, channels=("disturbance", "quantisation"))
         mr = move_response(cfg, design, family, loop=loop)
         responses.append(mr)
         for name, (limit, what) in lim.items():
@@ -452,3 +486,89 @@ def move_certificate_text(cert: MoveCertificate) -> str:
                  f"{r:.4g} V (declared d = {cert.disturbance_bound:.4g} V)" if r > 0 else
                  "    reach: no disturbance bound makes every check hold")
     return "\n".join(lines)
+
+
+@dataclass(frozen=True)
+class MoveCounterexample:
+    r"""The worst disturbance for one signal on the worst move of a family: the disturbance
+    of size :math:`a = d - F_c/k` (so that it and the truth's Coulomb friction stay within
+    :math:`d`) whose l1-worst sign pattern adds to the move's own peak.
+
+    Attributes
+    ----------
+    signal : str
+    distance : float
+        The move (m), from rest at 0 to ``distance``, commanded at ``lead`` (s); its plan
+        starts one outer period later.
+    lead : float
+        Time the disturbance acts before the move is commanded (s): long enough for its peak
+        to reach the l1 bound (which assumes any past). The plan starts at the first outer
+        period boundary from ``lead`` on (one period later for ``lead`` = 0).
+    values : ndarray
+        :math:`\Delta'` per inner sample (V) from time 0; 0 after the end.
+    period : float
+    peak_time : float
+        When the linear loop reaches ``linear_peak`` (s, from time 0).
+    linear_peak : float
+        :math:`|y|` of the linear loop there: the move's value plus the disturbance's.
+    limit : float
+    """
+
+    signal: str
+    distance: float
+    lead: float
+    values: np.ndarray
+    period: float
+    peak_time: float
+    linear_peak: float
+    limit: float
+
+    @property
+    def target(self) -> str:
+        """The target spec of the replay (``flexbeam simulate --target``)."""
+        return f"square:{self.distance!r},0@{self.lead!r}"     # 0 first, then the move
+
+
+def move_counterexample(cfg: Config, design, signal: str = "tip_deflection_rate",
+                        family: MoveFamily | None = None, scale=None, lead: float = 2.0
+                        ) -> MoveCounterexample:
+    """The :class:`MoveCounterexample` of ``signal`` at frequency ``scale`` (default
+    nominal), for replay by ``flexbeam simulate CONFIG --target TARGET --disturbance
+    file:FILE`` (``TARGET`` = :attr:`MoveCounterexample.target`)."""
+    from .peak import worst_disturbance
+
+    if signal not in ("tip_deflection", "tip_deflection_rate", "base_velocity"):
+        raise ValueError(f"signal = {signal!r}: must be one of tip_deflection, "
+                         f"tip_deflection_rate, base_velocity")
+    if family is None:
+        family = move_family(cfg, design)
+    loop = sampled_loop(cfg, design, scale)
+    best = (-1.0, 0, 0.0, 0.0)
+    for dist, u in zip(family.distances, family.plans):
+        y = move_signals(cfg, design, u, family.sample_period, loop=loop)[signal]
+        k = int(np.argmax(np.abs(y)))
+        if abs(y[k]) > best[0]:
+            best = (float(abs(y[k])), k, float(dist), float(y[k]))
+    _, k, dist, y_k = best
+    rate = design.sample_rate
+    if not lead >= 0 or abs(lead * rate - round(lead * rate)) > 1e-9 * max(1.0, lead * rate):
+        raise ValueError(f"lead = {lead!r} s: must be >= 0 and a whole number of inner samples")
+    # the replanner's first period holds u_r = 0, so a move commanded at 0 starts at T; one
+    # commanded later starts at the first period boundary from lead on
+    per = int(round(cfg.outer.period * rate))
+    shift = per if lead == 0 else int(np.ceil(round(lead * rate) / per)) * per
+    K = k + shift
+    a = design.disturbance_bound - cfg.simulation.coulomb_friction / cfg.stage.force_constant
+    if not a > 0:
+        raise ValueError("the truth's Coulomb friction alone fills the disturbance bound d")
+    v = worst_disturbance(loop, signal, (K + 1) / rate, rate)
+    v = v / design.disturbance_bound * a * np.sign(y_k)
+    B = loop.inputs["disturbance"][0][:, 0]
+    c = loop.C[loop.outputs[signal]]
+    x = np.zeros(loop.A.shape[0])
+    for w in v[:-1]:
+        x = loop.A @ x + B * w
+    return MoveCounterexample(signal=signal, distance=dist, lead=float(lead), values=v,
+                              period=1.0 / rate,
+                              peak_time=K / rate, linear_peak=abs(y_k + float(c @ x)),
+                              limit=_symmetric_limit(cfg, signal))

@@ -57,7 +57,10 @@ class DesignReport:
 
     def text(self, source: str) -> str:
         d, sp = self.design, self.spillover
-        out = [f"flexbeam design: {source}  ->  {'CERTIFIED' if self.certified else 'NOT CERTIFIED'}",
+        scope = ("the moves on the declared truth, sampled" if self.linear_law
+                 else "Lemma 1: continuous time, one mode")
+        out = [f"flexbeam design: {source}  ->  {'CERTIFIED' if self.certified else 'NOT CERTIFIED'}"
+               f" ({scope})",
                f"  K = {np.array2string(d.K, precision=6)}",
                "  closed-loop poles (A - BK): " + ", ".join(
                    f"{p.real:.5g}{p.imag:+.5g}j" for p in d.closed_loop_poles),
