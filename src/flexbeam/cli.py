@@ -747,9 +747,20 @@ def cmd_compare(args) -> int:
         _print_json(result.summary)
     else:
         print(table_text(result.summary, result.labels))
+        _print_equal_safety(result)
         print(f"wrote {out}/metrics.json, metrics.csv, report.html and "
               f"{len(figs)} figure files")
     return 0
+
+
+def _print_equal_safety(result) -> None:
+    """``flexbeam compare``: the move times at equal safety (the fastest tunings in X)."""
+    from .analysis.report import equal_safety_text
+
+    text = equal_safety_text(result.fastest, result.summary, result.labels)
+    if text:
+        print(f"\nmove time at equal safety (fastest tunings inside X on the nominal plant):\n"
+              f"{text}")
 
 
 # ------------------------------------------------------------------------------ export

@@ -30,6 +30,9 @@ class Comparison:
     design : InnerDesign
     notes : list of str
         What the report says about the run (configuration, certificate, definitions).
+    fastest : dict
+        Baseline name -> :class:`~flexbeam.baselines.fastest.FastestTuning`; the runs of the
+        feasible ones are in ``results`` as ``<name>_fastest``.
     """
 
     results: dict
@@ -37,6 +40,7 @@ class Comparison:
     labels: dict
     design: object
     notes: list = field(default_factory=list)
+    fastest: dict = field(default_factory=dict)
 
     @property
     def summary(self) -> dict:
@@ -45,7 +49,8 @@ class Comparison:
 
 
 def compare(cfg: Config, *, duration: float, target, disturbance, seed: int = 0, law=None,
-            design=None, progress: bool = False, description: str = "") -> Comparison:
+            design=None, progress: bool = False, description: str = "",
+            fastest: bool = True) -> Comparison:
     """Run C1 and every baseline (:data:`~flexbeam.simulation.run.CONTROLLER_NAMES`) on the
     truth plant with the same ``target`` (callable) and ``disturbance``.
 
@@ -57,13 +62,16 @@ def compare(cfg: Config, *, duration: float, target, disturbance, seed: int = 0,
         Default: :func:`~flexbeam.inner.design.design_inner` of ``cfg``.
     description : str
         The move and disturbance as the user gave them, for the report's first note.
+    fastest : bool
+        Also run the fastest tuning of ZV, ZVD and the jerk-limited move that keeps X on the
+        nominal plant (:func:`~flexbeam.baselines.fastest.fastest_tunings`, cached).
     """
     from tqdm import tqdm
 
     from ..baselines import BASELINES
     from ..inner.design import design_inner
     from ..simulation.run import CONTROLLER_NAMES, simulate
-    from .metrics import run_metrics
+    from .metrics import FLOOR_NOTE, run_metrics
 
     design = design or design_inner(cfg)
     results, metrics = {}, {}
@@ -82,9 +90,38 @@ def compare(cfg: Config, *, duration: float, target, disturbance, seed: int = 0,
              f"{'certified' if design.sampled_certified else 'not certified'} (V reaches "
              f"{design.sampled.ratio:.3g} c2 with {design.sampled.worst_disturbance}; "
              f"docs/paper-notes.md N20)",
-             SETTLING_NOTE]
+             SETTLING_NOTE, FLOOR_NOTE]
+    tunings = (_fastest_rows(cfg, design, duration, target, disturbance, seed, results,
+                             metrics, labels, notes) if fastest else {})
     return Comparison(results=results, metrics=metrics, labels=labels, design=design,
-                      notes=notes)
+                      notes=notes, fastest=tunings)
+
+
+def _fastest_rows(cfg, design, duration, target, disturbance, seed, results, metrics, labels,
+                  notes) -> dict:
+    """Search (or read from the cache) the fastest tunings and add their runs on this move."""
+    from ..baselines.fastest import fastest_tunings, moves_of, scaled_controller
+    from ..simulation.run import simulate_baseline
+    from .metrics import run_metrics
+
+    moves = moves_of(target, duration, 1.0 / design.sample_rate)
+    if not moves:
+        return {}
+    tunings = fastest_tunings(cfg, moves, design=design)
+    for n, ft in tunings.items():
+        if ft.feasible:
+            c = scaled_controller(n, ft.scale)
+            r = simulate_baseline(cfg, c, duration=duration, target=target,
+                                  disturbance=disturbance, design=design, noise_seed=seed)
+            results[c.name], metrics[c.name], labels[c.name] = r, run_metrics(r, cfg), c.label
+    notes.append("fastest in X: each move's limits (v, a, j) scaled to (s v, s^2 a, s^3 j), s "
+                 "the largest time scale found by bisection for which every move of this target "
+                 "stays inside X on the nominal plant (no disturbance; "
+                 "flexbeam.baselines.fastest): "
+                 + "; ".join(f"{n} s = {ft.scale:.3g} ({ft.evaluations} runs, "
+                             f"{ft.wall_time_s:.2f} s{', cached' if ft.cached else ''})"
+                             for n, ft in tunings.items()))
+    return tunings
 
 
 def write_comparison(comparison: Comparison, cfg: Config, out: Path) -> list:
@@ -92,7 +129,7 @@ def write_comparison(comparison: Comparison, cfg: Config, out: Path) -> list:
     (each file atomically); return the figure files."""
     from ..files import atomic_write
     from .figures import comparison_figures
-    from .report import write_csv, write_html
+    from .report import equal_safety_html, write_csv, write_html
 
     out = Path(out)
     with atomic_write(out / "metrics.json") as fh:
@@ -101,5 +138,6 @@ def write_comparison(comparison: Comparison, cfg: Config, out: Path) -> list:
     write_csv(summary, out / "metrics.csv")
     figs = comparison_figures(comparison.results, cfg, out)
     write_html(summary, comparison.labels, figs, out / "report.html",
-               "flexbeam: the paper's comparison", comparison.notes)
+               "flexbeam: the paper's comparison", comparison.notes,
+               sections=[equal_safety_html(comparison.fastest, summary, comparison.labels)])
     return figs

@@ -8,7 +8,8 @@ import numpy as np
 
 from ..model.beam import BeamModes
 
-__all__ = ["plot_mode_shapes", "plot_plan", "comparison_figures"]
+__all__ = ["plot_mode_shapes", "plot_plan", "move_starts", "plot_tip_positions",
+           "comparison_figures"]
 
 
 def _write_figure(fig, path, dpi: int) -> None:
@@ -84,6 +85,17 @@ def plot_plan(plan, grid, path: str | Path) -> Path:
 
 
 COLORS = {"c1": "C0", "c2": "C1", "c3": "C2", "c4": "C3", "zv": "C4", "zvd": "C5", "ruckig": "C6"}
+#: Most moves figure 5 zooms on (the first ones of the run).
+MAX_ZOOM_PANELS = 4
+#: Half-height (m) of figure 5's tracking-error panels.
+ERROR_ZOOM = 0.01
+
+
+def _style(name: str) -> dict:
+    """Line style of a controller: its colour; a ``<baseline>_fastest`` tuning is dashed in
+    the colour of its baseline."""
+    base = name[:-len("_fastest")] if name.endswith("_fastest") else name
+    return {"color": COLORS.get(base), "ls": "--" if base != name else "-", "lw": 1}
 
 
 def _save(fig, out: Path, stem: str) -> list[Path]:
@@ -95,31 +107,71 @@ def _save(fig, out: Path, stem: str) -> list[Path]:
     return paths
 
 
+def move_starts(target) -> np.ndarray:
+    """Sample indices where each move begins: 0 and every change of the target (the moves of
+    :func:`~flexbeam.analysis.metrics.run_metrics`)."""
+    target = np.asarray(target)
+    return np.r_[0, np.flatnonzero(np.diff(target) != 0) + 1]
+
+
+def plot_tip_positions(results: dict, path_stem: Path, transient: float = 1.5) -> list[Path]:
+    """Figure 5: the tip positions over the whole run (top) and, below, the first
+    ``transient`` s of each move (up to :data:`MAX_ZOOM_PANELS`): the tip position and the
+    tracking error :math:`p_e - p_{ed}` within :data:`ERROR_ZOOM` of 0."""
+    plt = _pyplot()
+    first = next(iter(results.values()))
+    starts = move_starts(first.log["target"])
+    k = min(len(starts), MAX_ZOOM_PANELS)
+    fig = plt.figure(figsize=(max(8, 3.2 * k), 9), constrained_layout=True)
+    gs = fig.add_gridspec(3, k, height_ratios=[1.0, 1.2, 1.0])
+    ax = fig.add_subplot(gs[0, :])
+    for name, r in results.items():
+        ax.plot(r.t, r.log["tip_position"], label=name.upper(), **_style(name))
+    ax.plot(first.t, first.log["target"], "k:", lw=0.8, label="target")
+    ax.set_xlabel("time (s)")
+    ax.set_ylabel("tip position $p_e$ (m)")
+    more = f", the first {k} of {len(starts)} moves" if len(starts) > k else ""
+    ax.set_title(f"Fig. 5: tip positions (whole run; below, the first {transient:g} s of each "
+                 f"move{more})")
+    ax.legend(ncol=6, fontsize=7)
+    for j, i0 in enumerate(starts[:k]):
+        t0 = first.t[i0]
+        top = fig.add_subplot(gs[1, j])
+        bottom = fig.add_subplot(gs[2, j], sharex=top)
+        for name, r in results.items():
+            m = (r.t >= t0) & (r.t <= t0 + transient)
+            top.plot(r.t[m] - t0, r.log["tip_position"][m], **_style(name))
+            bottom.plot(r.t[m] - t0, r.log["tip_position"][m] - r.log["target"][m],
+                        **_style(name))
+        m = (first.t >= t0) & (first.t <= t0 + transient)
+        top.plot(first.t[m] - t0, first.log["target"][m], "k:", lw=0.8)
+        top.set_title(f"move {j + 1}: from t = {t0:g} s", fontsize=9)
+        bottom.set_ylim(-ERROR_ZOOM, ERROR_ZOOM)
+        bottom.axhline(0.0, color="0.6", lw=0.6)
+        bottom.set_xlabel("time in the move (s)")
+        if j == 0:
+            top.set_ylabel("$p_e$ (m)")
+            bottom.set_ylabel("$p_e - p_{ed}$ (m)")
+    paths = _save(fig, path_stem.parent, path_stem.name)
+    plt.close(fig)
+    return paths
+
+
 def comparison_figures(results: dict, cfg, out: str | Path, transient: float = 1.5) -> list[Path]:
-    """The paper's figures 5 (tip positions), 6 (inputs), 7 (deflections) for all controllers,
-    and 10 (C1's constrained outputs against X), as PNG and SVG in ``out``."""
+    """The paper's figures 5 (tip positions, whole run and each move's first ``transient`` s),
+    6 (inputs), 7 (deflections) for all controllers, and 10 (C1's constrained outputs against
+    X), as PNG and SVG in ``out``."""
     plt = _pyplot()
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    paths = []
-    fig, ax = plt.subplots(figsize=(8, 4), constrained_layout=True)
-    for name, r in results.items():
-        ax.plot(r.t, r.log["tip_position"], label=name.upper(), color=COLORS.get(name), lw=1)
-    first = next(iter(results.values()))
-    ax.plot(first.t, first.log["target"], "k--", lw=0.8, label="target")
-    ax.set_xlabel("time (s)")
-    ax.set_ylabel("tip position $p_e$ (m)")
-    ax.set_title("Fig. 5: tip positions")
-    ax.legend(ncol=4, fontsize=8)
-    paths += _save(fig, out, "fig5_tip_positions")
-    plt.close(fig)
+    paths = plot_tip_positions(results, out / "fig5_tip_positions", transient)
     for key, stem, title, unit in (("u", "fig6_inputs", "Fig. 6: control inputs", "u (V)"),
                                    ("tip_deflection", "fig7_deflections",
                                     "Fig. 7: beam deflections", "w(L) (m)")):
         fig, ax = plt.subplots(figsize=(8, 4), constrained_layout=True)
         for name, r in results.items():
             m = r.t <= transient
-            ax.plot(r.t[m], r.log[key][m], label=name.upper(), color=COLORS.get(name), lw=1)
+            ax.plot(r.t[m], r.log[key][m], label=name.upper(), **_style(name))
         if key == "tip_deflection":
             lo, hi = cfg.constraints.state.bounds("tip_deflection")
             ax.axhline(lo, color="r", ls="--", lw=0.8)
@@ -130,7 +182,7 @@ def comparison_figures(results: dict, cfg, out: str | Path, transient: float = 1
         ax.set_xlabel("time (s)")
         ax.set_ylabel(unit)
         ax.set_title(title + " (transient)")
-        ax.legend(ncol=4, fontsize=8)
+        ax.legend(ncol=5, fontsize=7)
         paths += _save(fig, out, stem)
         plt.close(fig)
     if "c1" in results:

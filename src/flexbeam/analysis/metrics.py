@@ -6,11 +6,20 @@ import numpy as np
 
 from ..config import CONSTRAINED_OUTPUTS, Config
 
-__all__ = ["SETTLING_BAND", "HIGH_FREQUENCY_CUTOFF", "input_smoothness", "move_metrics",
-           "run_metrics"]
+__all__ = ["SETTLING_BAND", "FLOOR_WINDOW", "FLOOR_FACTOR", "HIGH_FREQUENCY_CUTOFF",
+           "FLOOR_NOTE", "input_smoothness", "floor_settling", "move_metrics", "run_metrics"]
 
 #: Settling band of the tip position (m): |p_e - p_ed| < 1e-4 and stays.
 SETTLING_BAND = 1e-4
+#: Share of each move (its last part) over which the steady-state error floor is measured.
+FLOOR_WINDOW = 0.2
+#: The floor band is this many times the floor (and never narrower than SETTLING_BAND).
+FLOOR_FACTOR = 2.0
+#: How the report defines the floor-relative settling (one sentence, see floor_settling).
+FLOOR_NOTE = (f"settle/floor: the time after which |p_e - p_ed| stays within max({SETTLING_BAND:g} "
+              f"m, {FLOOR_FACTOR:g} x floor), the floor being max |p_e - p_ed| over the last "
+              f"{FLOOR_WINDOW:.0%} of the move; 'never' when the error still leaves that band in the "
+              f"{FLOOR_WINDOW:.0%} of the move just before (the floor is not steady)")
 #: Frequency (Hz) above which the input's energy counts as chatter (issue 11's measure).
 HIGH_FREQUENCY_CUTOFF = 150.0
 
@@ -37,6 +46,60 @@ def input_smoothness(t, u, window: float = 1.0, cutoff: float = HIGH_FREQUENCY_C
     return {"total_variation_rate": tv, "high_frequency_share": share}
 
 
+def floor_settling(t, e, tolerance: float = SETTLING_BAND, window: float = FLOOR_WINDOW,
+                   factor: float = FLOOR_FACTOR) -> dict:
+    r"""Settling relative to the error floor that a persistent disturbance leaves.
+
+    For the tracking error :math:`e_k` of one move (samples :math:`k = 0..n-1` at times
+    :math:`t_k`), with the tail the last :math:`m = \lceil \text{window}\cdot n\rceil`
+    samples:
+
+    .. math::
+
+        F = \max_{k \ge n-m} |e_k|, \qquad B = \max(\text{tolerance},\ \text{factor}\cdot F),
+        \qquad j = \max\{k : |e_k| > B\}
+
+    and the settling time is :math:`t_{j+1} - t_0` (0 when no sample leaves :math:`B`).
+    :math:`F` is the steady-state floor (the error the disturbance, the friction and the
+    sensors keep up once the move's transient has gone); :math:`B` the band. Since the tail
+    lies in the band by construction, a transient that has not died out by the tail would
+    inflate :math:`F`: the floor counts as steady only when the error also stays in :math:`B`
+    over the :math:`m` samples before the tail (:math:`j < n - 2m`); otherwise the settling
+    time is None ("never"). With factor 2, a stationary floor passes (two windows of the same
+    process have similar peaks) and a decaying ringing fails unless it loses less than half
+    its amplitude over ``window`` of the move (mode 1 of the hiwin beam, 0.5 % damping at
+    72.5 rad/s, halves in 1.9 s, less than the 3 s window of a 15 s move: a run still ringing
+    on it at the end of the move is "never").
+    When :math:`F \le \text{tolerance}/\text{factor}`, :math:`B` is the tolerance and the
+    settling time is the plain one (:data:`SETTLING_BAND`).
+
+    Returns
+    -------
+    dict
+        ``settling_time_floor`` (s or None), ``error_floor`` :math:`F` (m) and ``floor_band``
+        :math:`B` (m).
+    """
+    t = np.asarray(t, float)
+    a = np.abs(np.asarray(e, float))
+    n = len(a)
+    if n == 0 or len(t) != n:
+        raise ValueError(f"t and e: need the same non-zero length (got {len(t)} and {n})")
+    if not (0 < window <= 0.5 and factor >= 1 and tolerance > 0):
+        raise ValueError(f"window = {window!r}, factor = {factor!r}, tolerance = {tolerance!r}: "
+                         "need 0 < window <= 0.5, factor >= 1, tolerance > 0")
+    m = max(1, int(np.ceil(window * n)))
+    floor = float(a[n - m:].max())
+    band = max(tolerance, factor * floor)
+    out = np.flatnonzero(a > band)
+    if len(out) == 0:
+        settling = 0.0
+    elif out[-1] >= n - 2 * m:
+        settling = None
+    else:
+        settling = float(t[out[-1] + 1] - t[0])
+    return {"settling_time_floor": settling, "error_floor": floor, "floor_band": band}
+
+
 def move_metrics(t, log, start: int, stop: int, cfg: Config) -> dict:
     """Metrics of samples ``start:stop`` (one move: from a target change to the next)."""
     sl = slice(start, stop)
@@ -61,6 +124,7 @@ def move_metrics(t, log, start: int, stop: int, cfg: Config) -> dict:
     return {
         "start_time": float(tt[0]), "target": float(log["target"][start]),
         "settling_time": settling,
+        **floor_settling(tt, e),
         "peak_tip_deflection": float(np.max(np.abs(log["tip_deflection"][sl]))),
         "peak_tip_deflection_rate": float(np.max(np.abs(log["tip_deflection_rate"][sl]))),
         "peak_base_velocity": float(np.max(np.abs(log["base_velocity"][sl]))),
@@ -85,6 +149,9 @@ def run_metrics(result, cfg: Config) -> dict:
     settle = [m["settling_time"] for m in moves]
     summary = {
         "settling_time": None if any(s is None for s in settle) else max(settle),
+        "settling_time_floor": (None if any(m["settling_time_floor"] is None for m in moves)
+                                else max(m["settling_time_floor"] for m in moves)),
+        "error_floor": max(m["error_floor"] for m in moves),
         "peak_tip_deflection": max(m["peak_tip_deflection"] for m in moves),
         "peak_tip_deflection_rate": max(m["peak_tip_deflection_rate"] for m in moves),
         "peak_base_velocity": max(m["peak_base_velocity"] for m in moves),
