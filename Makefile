@@ -5,7 +5,7 @@ PY := $(VENV)/bin/python
 STAMP := $(VENV)/.stamp-install
 SOURCES := pyproject.toml $(shell find src runtime -type f \( -name '*.py' -o -name '*.c' -o -name '*.h' -o -name 'CMakeLists.txt' -o -path 'runtime/export/*' \) 2>/dev/null)
 
-.PHONY: demo test test-c test-py bench vectors clean clang rt-demo
+.PHONY: demo test test-c test-py bench vectors clean clang chromium rt-demo
 
 $(PY):
 	$(PYTHON) -m venv $(VENV)
@@ -40,7 +40,15 @@ clang:
 		(apt-get update -qq && apt-get install -y -qq clang) >/dev/null 2>&1; } || \
 		echo "make: clang could not be installed; tests/test_export.py's clang build will say so"
 
-test-py: $(STAMP) clang
+# tests/test_report_browser.py loads the comparison report in headless Chromium: install it
+# (Debian's chromium; its driver too, for other tools) when the system lacks it
+chromium:
+	@command -v chromium >/dev/null 2>&1 || { command -v apt-get >/dev/null 2>&1 && \
+		(apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq \
+		chromium chromium-driver) >/dev/null 2>&1; } || \
+		echo "make: chromium could not be installed; tests/test_report_browser.py will say so"
+
+test-py: $(STAMP) clang chromium
 	$(PY) -m pytest
 
 test: test-c test-py

@@ -46,3 +46,10 @@ def estimator_law_inputs(rng, largest: float = -3.0):
     y = rng.normal(0, scale, 2)
     x_r = rng.normal(0, scale, 4) * np.array([1.0 / 6.2, 100.0, 1.0, 100.0])
     return y, x_r, rng.uniform(-4, 4)
+
+
+@pytest.fixture(scope="session", autouse=True)
+def _fastest_cache(tmp_path_factory):
+    """The tests' cache of fastest tunings (flexbeam.baselines.fastest): a fresh folder, not the
+    user's ~/.cache (the CLI tests inherit it through the environment)."""
+    os.environ["FLEXBEAM_CACHE_DIR"] = str(tmp_path_factory.mktemp("flexbeam-cache"))

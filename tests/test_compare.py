@@ -84,14 +84,17 @@ def test_cli_compare_report(tmp_path):
                        capture_output=True, text=True, timeout=600)
     assert r.returncode == 0, r.stderr
     d = json.loads(r.stdout)
-    assert set(d) == set(CONTROLLER_NAMES)
+    from flexbeam.baselines.fastest import TUNABLE
+
+    assert set(d) == set(CONTROLLER_NAMES) | {f"{n}_fastest" for n in TUNABLE}
     assert all(KEYS <= set(v) for v in d.values())
     for stem in ("fig5_tip_positions", "fig6_inputs", "fig7_deflections", "fig10_c1_constraints"):
         assert (tmp_path / f"{stem}.png").stat().st_size > 10_000
         assert (tmp_path / f"{stem}.svg").exists()
     page = (tmp_path / "report.html").read_text()
     assert page.count("data:image/png;base64,") == 4 and "C1 two-loop" in page
-    assert (tmp_path / "metrics.csv").read_text().count("\n") == 8
+    assert "Move time at equal safety" in page
+    assert (tmp_path / "metrics.csv").read_text().count("\n") == 1 + len(d)
 
 
 def test_profiles_respect_their_limits_and_end_at_rest():

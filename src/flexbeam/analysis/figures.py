@@ -8,7 +8,8 @@ import numpy as np
 
 from ..model.beam import BeamModes
 
-__all__ = ["plot_mode_shapes", "plot_plan", "move_starts", "plot_tip_positions",
+__all__ = ["plot_mode_shapes", "plot_plan", "move_starts", "tip_positions_figure",
+           "plot_tip_positions",
            "comparison_figures"]
 
 
@@ -114,10 +115,11 @@ def move_starts(target) -> np.ndarray:
     return np.r_[0, np.flatnonzero(np.diff(target) != 0) + 1]
 
 
-def plot_tip_positions(results: dict, path_stem: Path, transient: float = 1.5) -> list[Path]:
-    """Figure 5: the tip positions over the whole run (top) and, below, the first
-    ``transient`` s of each move (up to :data:`MAX_ZOOM_PANELS`): the tip position and the
-    tracking error :math:`p_e - p_{ed}` within :data:`ERROR_ZOOM` of 0."""
+def tip_positions_figure(results: dict, transient: float = 1.5):
+    """Figure 5 as a matplotlib figure: the tip positions over the whole run (top) and, below,
+    the first ``transient`` s of each move (up to :data:`MAX_ZOOM_PANELS`), the tip position
+    and the tracking error :math:`p_e - p_{ed}` within :data:`ERROR_ZOOM` of 0. The zoom axes
+    are ``fig.zoom_axes``, one ``(top, bottom)`` pair per move shown."""
     plt = _pyplot()
     first = next(iter(results.values()))
     starts = move_starts(first.log["target"])
@@ -133,7 +135,8 @@ def plot_tip_positions(results: dict, path_stem: Path, transient: float = 1.5) -
     more = f", the first {k} of {len(starts)} moves" if len(starts) > k else ""
     ax.set_title(f"Fig. 5: tip positions (whole run; below, the first {transient:g} s of each "
                  f"move{more})")
-    ax.legend(ncol=6, fontsize=7)
+    ax.legend(ncol=6, fontsize=7, loc="center right")
+    fig.zoom_axes = []
     for j, i0 in enumerate(starts[:k]):
         t0 = first.t[i0]
         top = fig.add_subplot(gs[1, j])
@@ -152,7 +155,15 @@ def plot_tip_positions(results: dict, path_stem: Path, transient: float = 1.5) -
         if j == 0:
             top.set_ylabel("$p_e$ (m)")
             bottom.set_ylabel("$p_e - p_{ed}$ (m)")
-    paths = _save(fig, path_stem.parent, path_stem.name)
+        fig.zoom_axes.append((top, bottom))
+    return fig
+
+
+def plot_tip_positions(results: dict, path_stem: Path, transient: float = 1.5) -> list[Path]:
+    """Write :func:`tip_positions_figure` as ``path_stem``.png and .svg."""
+    plt = _pyplot()
+    fig = tip_positions_figure(results, transient)
+    paths = _save(fig, Path(path_stem).parent, Path(path_stem).name)
     plt.close(fig)
     return paths
 

@@ -94,7 +94,7 @@ def equal_safety_html(fastest: dict, metrics: dict, labels: dict) -> str:
             "scale 1) and at the largest time scale s of its limits (s v, s<sup>2</sup> a, "
             "s<sup>3</sup> j) for which every move stays inside X on the nominal plant "
             "(bisection; 'settle nominal' on that plant, the other columns on this run).</p>"
-            f'<table class="equal-safety"><tr>{head}</tr>{body}</table>')
+            f'<div class="wide"><table class="equal-safety"><tr>{head}</tr>{body}</table></div>')
 
 
 def write_csv(metrics: dict, path: Path) -> Path:
@@ -124,8 +124,8 @@ def write_html(metrics: dict, labels: dict, figures: list[Path], path: Path, tit
     head = "".join(f"<th>{html.escape(k.replace('_', ' '))}</th>" for k in SUMMARY_KEYS)
     imgs = [embedded_png(p) for p in figures if p.suffix == ".png"]
     note_html = "".join(f"<li>{html.escape(n)}</li>" for n in notes)
-    body = (f"<ul>{note_html}</ul><table><tr><th>controller</th>{head}</tr>{''.join(rows)}"
-            f"</table>{''.join(sections or [])}{''.join(imgs)}<details><summary>metrics (JSON)</summary><pre>"
+    body = (f"<ul>{note_html}</ul><div class=\"wide\"><table><tr><th>controller</th>{head}</tr>"
+            f"{''.join(rows)}</table></div>{''.join(sections or [])}{''.join(imgs)}<details><summary>metrics (JSON)</summary><pre>"
             f"{html.escape(json.dumps(metrics, indent=1))}</pre></details>")
     from ..files import atomic_write
 
@@ -146,5 +146,6 @@ def html_page(title: str, body: str) -> str:
     """The self-contained page shell of flexbeam's reports (``body`` is HTML)."""
     return f"""<!doctype html><html><head><meta charset="utf-8"><title>{html.escape(title)}</title>
 <style>body{{font-family:sans-serif;max-width:1000px;margin:2em auto}}table{{border-collapse:collapse}}
-td,th{{border:1px solid #ccc;padding:4px 8px;text-align:right}}img{{max-width:100%}}</style></head>
+td,th{{border:1px solid #ccc;padding:4px 8px;text-align:right}}img{{max-width:100%}}
+.wide{{overflow-x:auto}}.wide table{{font-size:85%}}</style></head>
 <body><h1>{html.escape(title)}</h1>{body}</body></html>"""

@@ -7,6 +7,7 @@ import json
 import os
 import time
 from dataclasses import asdict, dataclass, replace
+from functools import lru_cache
 from pathlib import Path
 from typing import Callable
 
@@ -178,10 +179,24 @@ def cache_folder() -> Path:
     return Path(root) / "fastest"
 
 
-def _key(cfg: Config, name: str, moves: list, rtol: float) -> str:
-    from .. import __version__
+@lru_cache(maxsize=1)
+def _code_digest() -> str:
+    """SHA-256 of the package's Python files and the C runtime library it loads: a change of
+    the plant, a baseline or the search invalidates the cache."""
+    from ..runtime import _candidates
 
-    text = repr((CACHE_FORMAT, __version__, repr(replace(cfg, source="")), name,
+    here = Path(__file__).resolve().parents[1]
+    h = hashlib.sha256()
+    files = sorted(p for p in here.rglob("*") if p.suffix in (".py", ".so", ".dylib", ".dll"))
+    lib = next((p for p in _candidates() if p.is_file()), None)
+    for p in files + ([lib] if lib is not None and lib not in files else []):
+        h.update(str(p.relative_to(here) if p.is_relative_to(here) else p).encode())
+        h.update(p.read_bytes())
+    return h.hexdigest()
+
+
+def _key(cfg: Config, name: str, moves: list, rtol: float) -> str:
+    text = repr((CACHE_FORMAT, _code_digest(), repr(replace(cfg, source="")), name,
                  [(float(a), float(b)) for a, b in moves], rtol, SCALE_RATIO, SCALE_FLOOR,
                  SETTLE_WINDOW))
     return hashlib.sha256(text.encode()).hexdigest()
@@ -239,8 +254,8 @@ def fastest_tuning(cfg: Config, name: str, moves: list, *, design=None,
 
     Results are cached in :func:`cache_folder` (or ``cache_dir``) under the SHA-256 of the
     configuration's values (not its path), the baseline, the moves, the search settings and
-    the flexbeam version; an unreadable entry is searched again, an unwritable folder only
-    skips the caching.
+    the code (every Python file of the package and the C runtime library); an unreadable
+    entry is searched again, an unwritable folder only skips the caching.
 
     Raises
     ------

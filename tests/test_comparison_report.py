@@ -1,0 +1,108 @@
+"""What the comparison report shows: settling relative to the error floor, figure 5's zooms,
+the equal-safety table."""
+
+import numpy as np
+import pytest
+
+from flexbeam.analysis.metrics import FLOOR_FACTOR, SETTLING_BAND, floor_settling, run_metrics
+from flexbeam.simulation import parse_disturbance, parse_target
+from flexbeam.simulation.closed_loop import SimulationResult
+
+
+def _plain_settling(t, e):
+    out = np.flatnonzero(np.abs(e) >= SETTLING_BAND)
+    if len(out) and out[-1] + 1 == len(e):
+        return None
+    return 0.0 if len(out) == 0 else float(t[out[-1] + 1] - t[0])
+
+
+def test_floor_settling_of_a_decay_on_a_floor_closed_form():
+    """e = A exp(-t/tau) + f cos(W t): the floor is f, the band 2 f, and the error last leaves
+    it about tau ln(A / f) (where the decay equals f at a crest), within one period."""
+    t = np.arange(0, 15.0, 2e-4)
+    A, tau, f, W = 0.4, 0.3, 3e-4, 2 * np.pi * 50
+    r = floor_settling(t, A * np.exp(-t / tau) + f * np.cos(W * t))
+    assert r["error_floor"] == pytest.approx(f, rel=1e-3)
+    assert r["floor_band"] == pytest.approx(FLOOR_FACTOR * f, rel=1e-3)
+    expected = tau * np.log(A / f)
+    assert expected - 2 * np.pi / W <= r["settling_time_floor"] <= expected + 1e-3
+    assert _plain_settling(t, A * np.exp(-t / tau) + f * np.cos(W * t)) is None  # the plain one
+
+
+def test_floor_settling_is_the_plain_one_below_the_band():
+    t = np.arange(0, 5.0, 2e-4)
+    e = 0.4 * np.exp(-t / 0.1) * np.cos(72.5 * t) + 1e-6 * np.sin(3000 * t)
+    r = floor_settling(t, e)
+    assert r["floor_band"] == SETTLING_BAND
+    assert r["settling_time_floor"] == pytest.approx(_plain_settling(t, e), abs=2e-4)
+
+
+def test_a_ringing_that_has_not_died_out_is_never_settled():
+    """Mode 1's ringing (0.5 % at 72.5 rad/s) halves in 1.9 s < the 3 s window of a 15 s move:
+    the two windows differ by more than the factor 2, no floor. A slow drift (tau = 30 s) passes."""
+    t = np.arange(0, 15.0, 2e-4)
+    assert floor_settling(t, 0.01 * np.exp(-0.005 * 72.5 * t) * np.cos(72.5 * t)
+                          )["settling_time_floor"] is None
+    slow = floor_settling(t, 0.01 * np.exp(-t / 30) * np.cos(72.5 * t))
+    assert slow["settling_time_floor"] is not None
+    with pytest.raises(ValueError, match="window = 0.7"):
+        floor_settling(t, t, window=0.7)
+
+
+def test_c1_under_a_random_disturbance_settles_to_its_floor(hiwin):
+    """The plain 0.1 mm band says C1 settles late or never under the full random disturbance;
+    relative to the floor it settles within a second, as without disturbance."""
+    from flexbeam.simulation.run import simulate
+
+    r = simulate(hiwin, "c1", duration=5.0, target=parse_target("step:0.4"),
+                 disturbance=parse_disturbance("random:2.2", hiwin.disturbance_bound))
+    m = run_metrics(r, hiwin)
+    assert m["settling_time"] is None or m["settling_time"] > 2.0
+    assert 0.3 < m["settling_time_floor"] < 1.0
+    assert m["error_floor"] > SETTLING_BAND / FLOOR_FACTOR
+    e = r.log["tip_position"] - r.log["target"]
+    k = np.searchsorted(r.t, m["settling_time_floor"])
+    assert np.max(np.abs(e[k:])) <= FLOOR_FACTOR * m["error_floor"]
+
+
+def _fake(t, target, p):
+    n = len(t)
+    log = {k: np.zeros(n) for k in ("u", "tip_deflection")}
+    log.update(target=target, tip_position=p)
+    return SimulationResult(t=t, log=log, x_ref=np.zeros((0, 4)))
+
+
+def test_figure_5_zooms_on_the_first_seconds_of_each_move():
+    from flexbeam.analysis.figures import MAX_ZOOM_PANELS, tip_positions_figure
+
+    t = np.arange(0, 30.0, 1e-3)
+    target = np.where((t % 10) < 5, 0.4, 0.0)                 # six moves
+    results = {"c1": _fake(t, target, target), "zv": _fake(t, target, 0.99 * target)}
+    fig = tip_positions_figure(results, transient=1.5)
+    assert len(fig.zoom_axes) == MAX_ZOOM_PANELS == 4
+    for j, (top, bottom) in enumerate(fig.zoom_axes):
+        for ax in (top, bottom):
+            x = np.concatenate([ln.get_xdata() for ln in ax.get_lines() if len(ln.get_xdata()) > 2])
+            assert x.min() >= 0.0 and x.max() <= 1.5
+        assert f"from t = {5 * j:g} s" in top.get_title()
+        assert bottom.get_ylim() == pytest.approx((-0.01, 0.01))
+    assert "first 4 of 6 moves" in fig.axes[0].get_title()
+    lines = {ln.get_label(): ln for ln in fig.axes[0].get_lines()}
+    assert lines["C1"].get_xdata()[-1] == pytest.approx(30.0 - 1e-3)     # the whole run on top
+
+
+def test_equal_safety_rows_name_the_tuned_limits():
+    from flexbeam.analysis.report import EQUAL_SAFETY_HEAD, equal_safety_rows, equal_safety_text
+    from flexbeam.baselines.fastest import FastestTuning
+
+    ft = FastestTuning(name="zvd", scale=0.8, feasible=True, upper_scale=1.025,
+                       infeasible_scale=0.81, limits={"vmax": 1.6, "amax": 8.96}, move_time=0.5,
+                       settling_time=0.48, peaks={}, limited_by="tip_deflection_rate",
+                       moves=[(0.0, 0.4)], evaluations=9, wall_time_s=1.0)
+    m = {"settling_time": 0.5, "settling_time_floor": 0.5, "violations": {"a": 0, "b": 2}}
+    rows = equal_safety_rows({"zvd": ft}, {"c1": m, "zvd": m, "zvd_fastest": m},
+                             {"zvd_fastest": "ZVD fastest"})
+    assert all(len(r) == len(EQUAL_SAFETY_HEAD) for r in rows)
+    assert rows[2] == ["ZVD fastest", "0.8", "1.6", "8.96", "-", "0.5", "0.48", "0.5", "0.5",
+                       "2", "tip_deflection_rate"]
+    assert equal_safety_text({}, {}, {}) == ""
