@@ -24,6 +24,7 @@ _LAZY = {
     "summarise": ("campaign", "summarise"),
     "replay_case": ("campaign", "replay_case"),
     "compare": ("analysis.compare", "compare"),
+    "fastest_tuning": ("baselines.fastest", "fastest_tuning"),
 }
 
 __all__ = [
