@@ -100,6 +100,8 @@ def report(hiwin, tmp_path_factory):
     c = compare(hiwin, duration=3.0, target=parse_target("square:0,0.4@15"),
                 disturbance=parse_disturbance("none", hiwin.disturbance_bound))
     figs = write_comparison(c, hiwin, out)
+    saved = json.loads((out / "fastest.json").read_text())
+    assert {k: v["scale"] for k, v in saved.items()} == {k: v.scale for k, v in c.fastest.items()}
     return out / "report.html", c, figs
 
 

@@ -113,10 +113,13 @@ class TwoLoop:
                            noise_seed=seed, law=self.law)
 
     def compare(self, *, duration: float = 30.0, target: str | float = "square:0,0.4@15",
-                disturbance: str = "none", seed: int = 0, out: str | Path | None = None):
+                disturbance: str = "none", seed: int = 0, out: str | Path | None = None,
+                fastest: bool = True):
         """C1 (with this object's design and law) and every baseline on the same move
         (``flexbeam compare``); with ``out``, the metrics, figures and report are written
-        there. Returns a :class:`~flexbeam.analysis.compare.Comparison`."""
+        there. ``fastest`` adds the fastest ZV, ZVD and jerk-limited tunings inside X
+        (:func:`~flexbeam.baselines.fastest.fastest_tuning`, cached). Returns a
+        :class:`~flexbeam.analysis.compare.Comparison`."""
         from .analysis.compare import compare, write_comparison
         from .files import check_writable_folder
         from .simulation.disturbance import parse_disturbance
@@ -127,7 +130,8 @@ class TwoLoop:
         dist.check_sample_rate(self.config.inner.sample_rate)
         result = compare(self.config, duration=float(duration), target=parse_target(str(target)),
                          disturbance=dist, seed=seed, law=self.law, design=self.design,
-                         description=f"target {target}; disturbance {disturbance}")
+                         description=f"target {target}; disturbance {disturbance}",
+                         fastest=fastest)
         if folder is not None:
             write_comparison(result, self.config, folder)
         return result

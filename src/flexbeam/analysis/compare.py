@@ -125,8 +125,9 @@ def _fastest_rows(cfg, design, duration, target, disturbance, seed, results, met
 
 
 def write_comparison(comparison: Comparison, cfg: Config, out: Path) -> list:
-    """Write ``metrics.json``, ``metrics.csv``, the figures and ``report.html`` into ``out``
-    (each file atomically); return the figure files."""
+    """Write ``metrics.json``, ``metrics.csv``, ``fastest.json`` (the fastest tunings, when
+    searched), the figures and ``report.html`` into ``out`` (each file atomically); return the
+    figure files."""
     from ..files import atomic_write
     from .figures import comparison_figures
     from .report import equal_safety_html, write_csv, write_html
@@ -134,6 +135,11 @@ def write_comparison(comparison: Comparison, cfg: Config, out: Path) -> list:
     out = Path(out)
     with atomic_write(out / "metrics.json") as fh:
         fh.write(json.dumps(comparison.metrics, indent=1))
+    if comparison.fastest:
+        from dataclasses import asdict
+
+        with atomic_write(out / "fastest.json") as fh:
+            fh.write(json.dumps({k: asdict(v) for k, v in comparison.fastest.items()}, indent=1))
     summary = comparison.summary
     write_csv(summary, out / "metrics.csv")
     figs = comparison_figures(comparison.results, cfg, out)

@@ -257,6 +257,24 @@ def fastest_tuning(cfg: Config, name: str, moves: list, *, design=None,
     the code (every Python file of the package and the C runtime library); an unreadable
     entry is searched again, an unwritable folder only skips the caching.
 
+    Parameters
+    ----------
+    cfg : Config
+        The plant, X and the sensors; the baselines' limits are their classes'.
+    name : str
+        One of :data:`TUNABLE`.
+    moves : list of (float, float)
+        A chain of rest-to-rest moves (m), e.g. :func:`moves_of` of a target.
+    design : InnerDesign, optional
+        ``design_inner(cfg)`` (the default), passed to save its computation; the baselines use
+        its sample rate and mode 1. It is not part of the cache key: pass no other design.
+    rtol : float
+        Relative width of the final bracket.
+    cache : bool
+        Read and write the cache.
+    cache_dir : str or Path, optional
+        The cache folder instead of :func:`cache_folder`.
+
     Raises
     ------
     ValueError
@@ -344,7 +362,8 @@ def fastest_tuning(cfg: Config, name: str, moves: list, *, design=None,
 def fastest_tunings(cfg: Config, moves: list, *, names=TUNABLE, design=None,
                     rtol: float = SCALE_RTOL, cache: bool = True,
                     cache_dir: str | Path | None = None) -> dict:
-    """:func:`fastest_tuning` of each baseline in ``names``: name -> :class:`FastestTuning`."""
+    """:func:`fastest_tuning` of each baseline in ``names`` (default :data:`TUNABLE`), with one
+    design: name -> :class:`FastestTuning`."""
     from ..inner.design import design_inner
 
     design = design or design_inner(cfg)
