@@ -1,5 +1,5 @@
 """Command line: flexbeam model | design | plan | explicit | simulate | compare | campaign |
-export | excite | identify."""
+export | fmu | excite | identify."""
 
 from __future__ import annotations
 
@@ -792,6 +792,58 @@ def _export_parser(sub) -> None:
 
 
 
+# ------------------------------------------------------------------------ fmu (issue 15)
+def cmd_fmu(args) -> int:
+    """``flexbeam fmu controller|plant``: FMI 2.0 co-simulation units (:mod:`flexbeam.fmu`)."""
+    from .fmu import build_controller_fmu, build_plant_fmu
+    from .fmu.package import check_output_file
+
+    try:
+        check_output_file(args.out)          # before the design's seconds of work
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
+    cfg = load_config(args.config)
+    try:
+        if args.unit == "controller":
+            from .outer.setup import load_law
+
+            law = None if args.law is None else load_law(cfg, args.law)
+            result = build_controller_fmu(cfg, args.out, law=law, law_source=args.law)
+        else:
+            result = build_plant_fmu(cfg, args.out)
+    except ValueError as exc:             # FMUError, ExportError, LawFileError
+        raise UsageError(str(exc)) from None
+    if args.json:
+        _print_json({"path": str(result.path), "guid": result.guid,
+                     "model_identifier": result.identifier, "files": list(result.files),
+                     "step_size": result.step_size, "config_sha256": result.config_sha256,
+                     "regions": result.regions})
+    else:
+        print(f"wrote {result.path}: FMI 2.0 co-simulation, {result.identifier}, step "
+              f"{result.step_size:g} s, {len(result.files)} files (linux64 binary and sources)"
+              + (f", {result.regions} law regions" if args.unit == "controller" else ""))
+    return 0
+
+
+def _fmu_parser(sub) -> None:
+    f = sub.add_parser("fmu", help="FMI 2.0 co-simulation units of the controller and of the "
+                                   "rig's truth plant")
+    units = f.add_subparsers(dest="unit", required=True)
+    c = units.add_parser("controller", help="the certified controller (the exported C "
+                                            "controller) at the inner rate")
+    c.add_argument("config", help="TOML configuration")
+    c.add_argument("--law", metavar="LAW.npz",
+                   help="the explicit law of the outer loop (flexbeam explicit build); required")
+    p = units.add_parser("plant", help="the truth plant: modes, friction, sensors, a "
+                                       "disturbance input")
+    p.add_argument("config", help="TOML configuration")
+    for q, default in ((c, "flexbeam_controller.fmu"), (p, "flexbeam_rig.fmu")):
+        q.add_argument("--out", required=True, metavar="X.fmu", help=f"file to write (e.g. "
+                                                                     f"{default})")
+        q.add_argument("--json", action="store_true", help="print one JSON object")
+        q.set_defaults(func=cmd_fmu)
+
+
 # ----------------------------------------------------------------- identification (issue 18)
 def _band(text: str | None):
     if text is None:
@@ -1071,6 +1123,7 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--json", action="store_true", help="print the summary object")
     c.set_defaults(func=cmd_campaign)
     _export_parser(sub)
+    _fmu_parser(sub)
     _add_identify_parsers(sub)
     return p
 

@@ -16,7 +16,8 @@ from . import __version__, runtime
 from .config import Config
 from .files import check_writable_folder
 
-__all__ = ["ExportError", "ExportResult", "export_controller", "runtime_source_root",
+__all__ = ["ExportError", "ExportResult", "GeneratedSources", "export_controller",
+           "generate_sources", "runtime_source_root",
            "CONTROLLER_SOURCES", "PLANT_SOURCES", "MAX_CONSTRAINTS", "MAX_PLAN"]
 
 #: The controller's files (flexbeam.h): what runs on a target.
@@ -249,7 +250,87 @@ def export_controller(cfg: Config, out: str | Path, *, law=None, law_source: str
     except ValueError as exc:
         raise ExportError(str(exc)) from None
     root = runtime_source_root()
+    gen = generate_sources(cfg, law=law, law_source=law_source, precision=precision)
+    files = dict(gen.files)
+    files["README.md"] = _readme(gen.provenance, gen.estimated, law is not None,
+                                 gen.steps_per_period, gen.dt, gen.data_bytes)
 
+    # -------------------------------------------------------------------- write
+    parent = out.parent if str(out.parent) else Path(".")
+    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".tmp", dir=parent))
+    try:
+        for name, text in files.items():
+            (tmp / name).write_text(text, encoding="utf-8")
+        for rel in CONTROLLER_SOURCES + PLANT_SOURCES + _TEMPLATES:
+            shutil.copyfile(root / rel, tmp / Path(rel).name)
+        if precision == "float":
+            _set_line(tmp / "Makefile", "FLEXBEAM_DEFINES =", "FLEXBEAM_DEFINES = -DFLEXBEAM_FLOAT")
+            _set_line(tmp / "CMakeLists.txt", "set(FLEXBEAM_FLOAT OFF)", "set(FLEXBEAM_FLOAT ON)")
+        os.chmod(tmp, 0o755)
+        names = tuple(sorted(p.name for p in tmp.iterdir()))
+        if out.exists():
+            old = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".old", dir=parent))
+            os.rmdir(old)
+            os.rename(out, old)
+            os.rename(tmp, out)
+            shutil.rmtree(old, ignore_errors=True)
+        else:
+            os.rename(tmp, out)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    return ExportResult(folder=out, files=names, config_sha256=gen.config_sha256,
+                        commit=gen.commit, regions=gen.regions, data_bytes=gen.data_bytes,
+                        estimated=gen.estimated, precision=precision)
+
+
+@dataclass(frozen=True)
+class GeneratedSources:
+    """The generated C files of a design (:func:`generate_sources`).
+
+    Attributes
+    ----------
+    files : dict of str to str
+        ``flexbeam_controller_data.{h,c}`` and ``flexbeam_plant_data.{h,c}``: name -> text.
+    provenance : tuple of str
+        The lines of the files' provenance comment.
+    config_sha256, commit : str
+    regions : int
+        Regions of the explicit law (0 without a law).
+    data_bytes : int
+        Bytes of the controller's ``static const`` arrays.
+    estimated : bool
+        Whether the inner law runs on the Kalman filter's estimate.
+    dt : float
+        Inner sample period (s).
+    steps_per_period : int
+        Inner samples per outer period :math:`T`.
+    """
+
+    files: dict
+    provenance: tuple
+    config_sha256: str
+    commit: str
+    regions: int
+    data_bytes: int
+    estimated: bool
+    dt: float
+    steps_per_period: int
+
+
+def generate_sources(cfg: Config, *, law=None, law_source: str | None = None,
+                     precision: str = "double") -> GeneratedSources:
+    """The generated data files of :func:`export_controller` (the controller's
+    ``static const`` design, the simulator's truth plant), as texts: the one generator of
+    the C data, for the exported folder and the FMUs (:mod:`flexbeam.fmu`).
+
+    Raises
+    ------
+    ExportError, LawFileError, DesignError
+        As :func:`export_controller`.
+    """
+    if precision not in ("double", "float"):
+        raise ExportError(f"--float = {precision!r}: must be 'double' or 'float'")
     from .inner.design import design_inner
     from .inner.law import law_parameters
     from .outer.explicit import BASE_INDEX, check_law_matches, plan_tails
@@ -426,38 +507,11 @@ extern const flexbeam_sim_params flexbeam_data_plant;
                        plant_prov) + '#include "flexbeam_plant_data.h"\n\n'
                + _struct("flexbeam_sim_params", "flexbeam_data_plant", plant_fields,
                          static=False) + "\n")
-    readme = _readme(provenance, est is not None, law is not None, steps, dt, d.bytes)
-
-    # -------------------------------------------------------------------- write
     files = {"flexbeam_controller_data.h": data_h, "flexbeam_controller_data.c": data_c,
-             "flexbeam_plant_data.h": plant_h, "flexbeam_plant_data.c": plant_c,
-             "README.md": readme}
-    parent = out.parent if str(out.parent) else Path(".")
-    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".tmp", dir=parent))
-    try:
-        for name, text in files.items():
-            (tmp / name).write_text(text, encoding="utf-8")
-        for rel in CONTROLLER_SOURCES + PLANT_SOURCES + _TEMPLATES:
-            shutil.copyfile(root / rel, tmp / Path(rel).name)
-        if precision == "float":
-            _set_line(tmp / "Makefile", "FLEXBEAM_DEFINES =", "FLEXBEAM_DEFINES = -DFLEXBEAM_FLOAT")
-            _set_line(tmp / "CMakeLists.txt", "set(FLEXBEAM_FLOAT OFF)", "set(FLEXBEAM_FLOAT ON)")
-        os.chmod(tmp, 0o755)
-        names = tuple(sorted(p.name for p in tmp.iterdir()))
-        if out.exists():
-            old = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".old", dir=parent))
-            os.rmdir(old)
-            os.rename(out, old)
-            os.rename(tmp, out)
-            shutil.rmtree(old, ignore_errors=True)
-        else:
-            os.rename(tmp, out)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
-    return ExportResult(folder=out, files=names, config_sha256=digest, commit=commit,
-                        regions=regions, data_bytes=d.bytes, estimated=est is not None,
-                        precision=precision)
+             "flexbeam_plant_data.h": plant_h, "flexbeam_plant_data.c": plant_c}
+    return GeneratedSources(files=files, provenance=tuple(provenance), config_sha256=digest,
+                            commit=commit, regions=regions, data_bytes=d.bytes,
+                            estimated=est is not None, dt=dt, steps_per_period=steps)
 
 
 def _set_line(path: Path, old: str, new: str) -> None:
