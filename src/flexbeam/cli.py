@@ -805,9 +805,9 @@ def cmd_fmu(args) -> int:
     cfg = load_config(args.config)
     try:
         if args.unit == "controller":
-            from .outer.setup import load_law
+            from .outer.explicit import ExplicitLaw
 
-            law = None if args.law is None else load_law(cfg, args.law)
+            law = None if args.law is None else ExplicitLaw.load(args.law)   # matched later
             result = build_controller_fmu(cfg, args.out, law=law, law_source=args.law)
         else:
             result = build_plant_fmu(cfg, args.out)

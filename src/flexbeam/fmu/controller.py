@@ -97,13 +97,13 @@ def build_controller_fmu(cfg: Config, out: str | Path, *, law, law_source: str |
         raise FMUError("--law: the controller FMU needs the explicit law of the outer loop "
                        "(flexbeam explicit build CONFIG --out LAW.npz): the C controller has no "
                        "online planner")
+    _require_certified(cfg)
     if cfg.inner.estimator != "kalman":
         raise FMUError(f"[inner] estimator = {cfg.inner.estimator!r}: the controller FMU reads "
                        "the measured (w, p_b) and needs the Kalman filter (\"kalman\")")
     if cfg.inner.computation_delay != 0:
         raise FMUError(f"[inner] computation_delay = {cfg.inner.computation_delay}: the "
                        "controller FMU outputs u at the sample it is computed for (0 only)")
-    _require_certified(cfg)
     gen = generate_sources(cfg, law=law, law_source=law_source)
     generated = {k: v for k, v in gen.files.items() if k.startswith("flexbeam_controller_data")}
     c_files = tuple(sorted([Path(f).name for f in CONTROLLER_SOURCES if f.endswith(".c")]
