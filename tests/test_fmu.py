@@ -284,6 +284,8 @@ def test_a_users_pid_on_the_plant_fmu_is_c3(fmus, hiwin):
     q = hiwin.simulation.sensor_resolution
     assert np.max(np.abs(np.array(tip_log) - c3.log["tip_position"])) <= q
     assert np.max(np.abs(np.array(base_log) - c3.log["base_position"])) <= q
+    # measured: the same commands to the last bit (docs/paper-notes.md); pinned at 1e-9 V
+    np.testing.assert_allclose(u_log, c3.log["u"], rtol=0, atol=1e-9)
     assert np.max(np.abs(c3.log["tip_deflection"])) > 10 * q       # the beam does swing
 
 
