@@ -342,6 +342,12 @@ def test_bad_out_paths_and_a_missing_law(tmp_path, fmus, hiwin, monkeypatch):
         build_plant_fmu(hiwin, tmp_path / "no" / "rig.fmu")
     with pytest.raises(FMUError, match="must end in .fmu"):
         build_plant_fmu(hiwin, tmp_path / "rig.zip")
+    from flexbeam.config import parse_config
+
+    raw = __import__("tomllib").loads((CONFIGS / "hiwin.toml").read_text())
+    raw["simulation"]["position_noise"] = 1e-7
+    with pytest.raises(FMUError, match=r"position_noise = 1e-07: the plant FMU's sensors"):
+        build_plant_fmu(parse_config(raw), tmp_path / "rig.fmu")
     monkeypatch.setenv("CC", "false")                       # a compiler that fails
     with pytest.raises(FMUError, match="do not compile"):
         build_plant_fmu(hiwin, tmp_path / "rig.fmu")

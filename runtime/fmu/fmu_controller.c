@@ -11,7 +11,8 @@
  * direct feedthrough: fmi2GetReal computes them on a copy of the state, and fmi2DoStep
  * commits that copy and moves to t_{k+1}. At a period boundary kT the outer step (the explicit
  * law, its fallbacks) runs first, with the target given at kT. The master applies S(u_k)
- * over [t_k, t_{k+1}).
+ * over [t_k, t_{k+1}). In initialization mode the outputs read 0: the controller's state
+ * starts at fmi2ExitInitializationMode (from the base position and target given by then).
  */
 #include <string.h>
 

@@ -58,9 +58,13 @@ def open_fmu(path: str | Path, name: str):
     fmpy, FMU2Slave = _fmpy()
     md = fmpy.read_model_description(str(path))
     folder = fmpy.extract(str(path))
-    slave = FMU2Slave(guid=md.guid, unzipDirectory=folder,
-                      modelIdentifier=md.coSimulation.modelIdentifier, instanceName=name)
-    slave.instantiate()
+    try:
+        slave = FMU2Slave(guid=md.guid, unzipDirectory=folder,
+                          modelIdentifier=md.coSimulation.modelIdentifier, instanceName=name)
+        slave.instantiate()
+    except BaseException:
+        shutil.rmtree(folder, ignore_errors=True)
+        raise
     refs = {v.name: v.valueReference for v in md.modelVariables}
     return slave, refs, folder, float(md.defaultExperiment.stepSize)
 
@@ -98,7 +102,12 @@ def cosimulate(controller: str | Path, plant: str | Path, *, duration: float,
     if not duration > 0:
         raise ValueError(f"duration = {duration!r}: must be > 0")
     c, cr, cdir, dt = open_fmu(controller, "controller")
-    p, pr, pdir, dt_plant = open_fmu(plant, "plant")
+    try:
+        p, pr, pdir, dt_plant = open_fmu(plant, "plant")
+    except BaseException:
+        c.freeInstance()
+        shutil.rmtree(cdir, ignore_errors=True)
+        raise
     try:
         if abs(dt - dt_plant) > 1e-12 * dt:
             raise ValueError(f"the controller's step {dt!r} s and the plant's {dt_plant!r} s "

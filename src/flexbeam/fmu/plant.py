@@ -7,7 +7,7 @@ from pathlib import Path
 from ..config import Config
 from ..export import PLANT_SOURCES, generate_sources
 from .description import ModelDescription, Variable
-from .package import FMUResult, check_output_file, digest, write_fmu
+from .package import FMUError, FMUResult, check_output_file, digest, write_fmu
 
 __all__ = ["PLANT_VARIABLES", "PLANT_IDENTIFIER", "build_plant_fmu"]
 
@@ -60,9 +60,17 @@ def build_plant_fmu(cfg: Config, out: str | Path) -> FMUResult:
 
     Raises
     ------
-    FMUError, ExportError, DesignError
+    FMUError
+        A bad ``out``, ``[simulation] position_noise > 0`` (the FMU has no noise source), no C
+        compiler.
+    ExportError, DesignError
+        As :func:`flexbeam.export.export_controller`.
     """
     out = check_output_file(out)
+    if cfg.simulation.position_noise > 0:
+        raise FMUError(f"[simulation] position_noise = {cfg.simulation.position_noise!r}: the "
+                       "plant FMU's sensors are deterministic (the quantum only); set it to 0 "
+                       "and add noise in the master")
     gen = generate_sources(cfg)
     generated = {k: v for k, v in gen.files.items() if k.startswith("flexbeam_plant_data")}
     runtime_files = tuple(PLANT_SOURCES) + _SIM_NEEDS + ("fmu/fmu_plant.c",)
