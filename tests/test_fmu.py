@@ -97,6 +97,29 @@ def test_the_sources_rebuild_with_strict_flags(fmus, tmp_path):
         assert (src / f"{r.identifier}.so").is_file()
 
 
+@pytest.mark.skipif(shutil.which("gcc") is None, reason="needs gcc (its sanitizers)")
+def test_the_wrappers_under_address_and_undefined_behaviour_sanitizers(fmus, tmp_path):
+    """tests/fmu_master.c, a C master, drives each FMU's sources (compiled in, with
+    -fsanitize=address,undefined): the life cycle, the allocation through the callbacks, the
+    refusals (wrong GUID or type, no allocateMemory, a call out of phase, a bad value
+    reference, a wrong time or step size), Reset and FreeInstance."""
+    for r in fmus[:2]:
+        folder = tmp_path / r.identifier
+        zipfile.ZipFile(r.path).extractall(folder)
+        src = folder / "sources"
+        exe = folder / "master"
+        cmd = ["gcc", "-std=c99", "-g", "-O1", "-Wall", "-Wextra", "-Werror",
+               "-fsanitize=address,undefined", "-fno-sanitize-recover=all", f"-I{src}", "-o",
+               str(exe), str(ROOT / "tests" / "fmu_master.c")] + \
+            [str(f) for f in sorted(src.glob("*.c"))] + ["-lm"]
+        out = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+        assert out.returncode == 0, out.stderr
+        run = subprocess.run([str(exe)], capture_output=True, text=True, timeout=120)
+        assert run.returncode == 0 and run.stdout.rstrip().endswith("OK"), \
+            run.stdout[-3000:] + run.stderr[-3000:]
+        assert "fmuGUID = {not-the-guid}" in run.stdout
+
+
 # ------------------------------------------------------------------------- simulate
 def test_the_plant_fmu_simulates_in_fmpy_as_the_python_truth(fmus, hiwin):
     """fmpy.simulate_fmu drives the plant with an input of its own (1 V, then -3 V: friction,
