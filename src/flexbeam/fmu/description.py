@@ -146,9 +146,9 @@ class ModelDescription:
         outs = [v for v in self.variables if v.causality == "output"]
         deps = f' dependencies="{inputs}"' if self.feedthrough else ' dependencies=""'
         structure = "\n".join(f'      <Unknown index="{index[v.name]}"{deps}/>' for v in outs)
-        initial = "\n".join(f'      <Unknown index="{index[v.name]}"{deps}/>' for v in outs)
+        # at initialization every output may depend on every known (no dependencies list)
+        initial = "\n".join(f'      <Unknown index="{index[v.name]}"/>' for v in outs)
         files = "\n".join(f"        <File name={quoteattr(f)}/>" for f in self.sources)
-        variable_naming = "flat"
         return f"""<?xml version="1.0" encoding="UTF-8"?>
 <fmiModelDescription
   fmiVersion="2.0"
@@ -156,7 +156,7 @@ class ModelDescription:
   guid="{self.guid}"
   description={quoteattr(self.description)}
   generationTool="flexbeam {__version__}"
-  variableNamingConvention="{variable_naming}"
+  variableNamingConvention="flat"
   numberOfEventIndicators="0">
   <CoSimulation
     modelIdentifier={quoteattr(self.identifier)}
