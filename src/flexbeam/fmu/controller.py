@@ -49,8 +49,8 @@ def _require_certified(cfg: Config) -> None:
 
     rep = design_report(cfg)
     if not rep.certified:
-        failed = "; ".join(f"{c.name} = {c.value:.6g} (limit {c.limit:.6g})"
-                           for c in rep.checks if not c.ok)
+        failed = "; ".join(f"{c.name}: {c.value:.6g} {c.relation} {c.limit:.6g} fails "
+                           f"({c.description})" for c in rep.checks if not c.ok)
         raise FMUError(f"CONFIG = {str(cfg.source)!r}: the inner-loop design is not certified "
                        f"({failed}; see `flexbeam design {cfg.source}`): the controller FMU "
                        "bakes in certified designs only")
