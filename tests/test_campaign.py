@@ -313,6 +313,27 @@ def test_c1_with_the_lqg_law_never_leaves_x_on_the_held_rig_cases():
     assert sum(r["violations"] > 0 for r in held) == 0
 
 
+@pytest.mark.slow
+def test_the_certified_law_holds_x_on_the_cases_inside_its_certificate():
+    """N36: configs/hiwin-certified.toml on configs/campaigns/rig-declared-sensors.toml (the
+    rig with the declared sensors): every held case is inside the move certificate whole
+    (sensors too), at least 90 % are held, and none leaves X; ZVD on the same cases does."""
+    from conftest import slow_scale
+
+    config = CONFIG.parent / "hiwin-certified.toml"
+    spec = load_spec(CONFIG.parent / "campaigns" / "rig-declared-sensors.toml")
+    n = max(60, int(400 * slow_scale()))
+    run = run_campaign(config.read_text(), str(config), spec, cases=n, seed=7,
+                       controllers=["c1", "zvd"], progress=False)
+    c1 = [r for r in run.rows if r["controller"] == "c1"]
+    held = [r for r in c1 if r["assumptions_held"]]
+    assert len(c1) == n and len(held) >= 0.90 * n
+    assert all(r["sensors_within"] for r in c1)
+    assert sum(r["violations"] > 0 for r in held) == 0
+    zvd = [r for r in run.rows if r["controller"] == "zvd"]
+    assert sum(r["violations"] > 0 for r in zvd) > 0.5 * n
+
+
 @pytest.mark.parametrize("server", ["silent", "http"])
 def test_a_scheduler_that_is_not_dask_is_refused_within_a_bounded_wait(tmp_path, server):
     """Issue 12: a silent listener or an HTTP server on 127.0.0.1 once held the campaign

@@ -269,7 +269,10 @@ def cmd_plan(args) -> int:
         raise UsageError(f"--sample-period = {Ts!r}: must lie in (0, {cfg.outer.period:g}] s "
                          "(at most the outer period)")
     planner, design = planner_for(cfg, sample_period=Ts)
-    if not design.certified:
+    if design.switching == "none":
+        print("flexbeam: note: a linear inner law (switching = none): its certificate is the "
+              "one of the moves, see `flexbeam design`", file=sys.stderr)
+    elif not design.certified:
         print("flexbeam: warning: the inner-loop design is not certified; planning with its "
               f"budget {design.reference_input_limit:.6g} V anyway", file=sys.stderr)
     g = planner.grid

@@ -47,10 +47,13 @@ def _require_certified(cfg: Config) -> None:
     """The design's certificate (``flexbeam design``'s exit status), else :class:`FMUError`."""
     from ..inner.report import design_report
 
-    rep = design_report(cfg)
+    rep = design_report(cfg, moves=cfg.inner.switching == "none")   # a linear law: N36
     if not rep.certified:
+        checks = (rep.moves.checks if rep.linear_law and rep.moves is not None else rep.checks)
         failed = "; ".join(f"{c.name}: {c.value:.6g} {c.relation} {c.limit:.6g} fails "
-                           f"({c.description})" for c in rep.checks if not c.ok)
+                           f"({c.description})" for c in checks if not c.ok)
+        if not failed:
+            failed = "the move certificate needs [inner] estimator = \"kalman\""
         raise FMUError(f"CONFIG = {str(cfg.source)!r}: the inner-loop design is not certified "
                        f"({failed}; see `flexbeam design {cfg.source}`): the controller FMU "
                        "bakes in certified designs only")
