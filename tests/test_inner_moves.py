@@ -62,6 +62,30 @@ def test_move_signals_equal_the_loop_as_it_runs(lqg, distance):
     assert np.any(rows["tip_deflection_rate"] != 0)
 
 
+@pytest.mark.parametrize("seed", [0, 1])
+def test_move_signals_at_a_random_frequency_point(lqg, seed):
+    """Seeded: a random length and a random frequency point inside the declared +-10 % per
+    mode; the C closed loop on that truth (nominal design, exact sensors, no friction) equals
+    the linear loop of the move certificate at that scale."""
+    cfg, design = lqg
+    rng = np.random.default_rng(seed)
+    distance = float(rng.uniform(0.01, 0.4))
+    scale = tuple(rng.uniform(0.9, 1.1, 3))
+    om = tuple(w * s for w, s in zip(cfg.beam.measured_frequencies, scale))
+    truth = _exact_sensors(replace(cfg, beam=replace(cfg.beam, measured_frequencies=om)))
+    planner, _ = planner_for(cfg, design=design)
+    u = planner.minimum_time(planner.grid.rest_state(0.0), distance)
+    lin = move_signals(cfg, design, u, planner.grid.Ts, scale=scale, settle=0.3)
+    run = simulate_c1(truth, duration=1.0, target=parse_target(f"step:{distance}"),
+                      disturbance=parse_disturbance("none", cfg.disturbance_bound),
+                      design=design)
+    shift = int(round(cfg.outer.period * cfg.inner.sample_rate))
+    n = min(lin["time"].size, run.t.size - shift) - 1
+    for key, scale_ in (("tip_deflection_rate", 0.08), ("input", 10.0)):
+        sim = run.log["u_applied" if key == "input" else key][shift:shift + n]
+        assert np.max(np.abs(sim - lin[key][:n])) < 1e-6 * scale_, key
+
+
 def test_tail_bound_holds_and_is_used(lqg):
     """Peaks with a short settling window (then the tail bound) are at least the peaks of a
     long exact run (a bound, however short the window), and with the default window of 1 s
@@ -219,3 +243,15 @@ def test_hiwin_certified_is_certified_and_says_why():
     more = move_certificate(cfg, replace(rep.design, disturbance_bound=1.03 * cfg.disturbance_bound),
                             family=rep.moves.family)
     assert not more.certified
+
+
+@pytest.mark.slow
+def test_hiwin_certified_at_every_frequency_combination():
+    """The verdict of hiwin-certified.toml holds at all 27 combinations of the per-mode
+    frequency ends, not only at nominal / all-low / all-high (measured: the mixed vertex
+    0.9 x 1.1 x 1.1 gives the largest w', 0.0765 m/s, and the reach is the same 2.268 V)."""
+    cfg = load_config(CERTIFIED)
+    design = design_inner(cfg)
+    cert = move_certificate(cfg, design, combinations=True, horizon=20000)
+    assert len(cert.responses) == 27
+    assert cert.certified and cert.disturbance_reach > cfg.disturbance_bound

@@ -151,9 +151,10 @@ def cmd_design(args) -> int:
     rep = design_report(cfg, moves=False)
     d = rep.design
     planner_for(cfg, design=d)          # a design that cannot be planned says so here (exit 2)
-    l1 = l1_certificate(cfg, d) if d.estimator is not None else None
+    combos = bool(args.combinations)
+    l1 = l1_certificate(cfg, d, combinations=combos) if d.estimator is not None else None
     if l1 is not None:
-        rep = replace(rep, moves=move_certificate(cfg, d, l1=l1))
+        rep = replace(rep, moves=move_certificate(cfg, d, l1=l1, combinations=combos))
     attack = rep.certified or cfg.inner.switching == "none"    # a linear law: its evidence
     search = falsify_on_truth(cfg, d) if attack else None
     ce = None
@@ -1058,6 +1059,9 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--counterexample", metavar="FILE.csv",
                    help="write the worst disturbance of the l1 certificate's nominal vertex, "
                         "for 'flexbeam simulate --disturbance file:FILE.csv --target 0'")
+    d.add_argument("--combinations", action="store_true",
+                   help="check both certificates at every combination of the per-mode "
+                        "frequency ends (3^modes vertices) instead of nominal, all-low, all-high")
     d.add_argument("--move-counterexample", metavar="FILE.csv",
                    help="write the worst disturbance for w' on the worst move of the move "
                         "certificate (nominal truth), with the replay command")
