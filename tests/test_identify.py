@@ -304,12 +304,55 @@ def test_cli_usage_errors(tmp_path, capsys):
 
 
 # ------------------------------------------------------------------------------ slow tier
+def test_simultaneous_level_holds_for_correlated_estimates():
+    """Šidák's level: for three independent normal estimates the family holds exactly at
+    0.95; with correlations (an independent computation: scipy's multivariate normal
+    cdf) it holds at least at 0.95. Bad counts are refused by name."""
+    from scipy.stats import multivariate_normal, norm
+
+    from flexbeam.identify.stage import simultaneous_level
+
+    g = simultaneous_level(3)
+    z = norm.ppf(0.5 + g / 2)
+    assert math.isclose((2 * norm.cdf(z) - 1) ** 3, 0.95, rel_tol=1e-12)
+    rng = np.random.default_rng(7)
+    for _ in range(4):                       # seeded correlation matrices
+        A = rng.normal(size=(3, 3))
+        C = A @ A.T
+        C /= np.sqrt(np.outer(np.diag(C), np.diag(C)))
+        p = multivariate_normal(np.zeros(3), C).cdf(np.full(3, z), lower_limit=np.full(3, -z))
+        assert p >= 0.95 - 1e-4, (C, p)
+    assert simultaneous_level(1) == 0.95
+    with pytest.raises(ValueError, match="count = 0: must be an integer >= 1"):
+        simultaneous_level(0)
+
+
+def test_modal_intervals_are_simultaneous(runs):
+    """Each modal interval is +-z sigma of the fit's covariance with z at Šidák's level of
+    the N modes (2.388 for N = 3), and the JSON names the levels."""
+    from scipy.stats import norm
+
+    ident = runs["chirp"][2]
+    sd = np.sqrt(np.diag(ident.modal.covariance))
+    z = norm.ppf(0.5 + 0.95 ** (1 / 3) / 2)
+    assert math.isclose(z, 2.388, abs_tol=1e-3)
+    for i in range(3):
+        for est, j in ((ident.omega[i], i), (ident.zeta[i], 3 + i)):
+            assert math.isclose(est.high - est.value, z * sd[j], rel_tol=1e-9)
+    lv = ident.as_json()["interval_level"]
+    assert math.isclose(lv["modal"], 0.95 ** (1 / 3)) and math.isclose(lv["stage"],
+                                                                      0.95 ** (1 / 3))
+
+
+# ------------------------------------------------------------------------------ slow tier
 @pytest.mark.slow
 @pytest.mark.parametrize("signal", SIGNALS)
 def test_interval_coverage(prior, truth, signal):
-    """Each true value inside its 95 % interval in seeded repetitions, at a rate consistent
-    with the issue's >= 90 %: at least the 1 % binomial quantile of n draws at 0.9 (6 of 10),
-    so that a coverage of 90 % fails this test with probability <= 1 %. The issue's 50
+    """Each true value inside its interval in seeded repetitions, at a rate consistent with
+    the issue's >= 90 %: at least the 1 % binomial quantile of n draws at 0.9 (6 of 10), so
+    that a coverage of 90 % fails this test with probability <= 1 %; and each family (the
+    three omega, the three zeta, the stage's ratios) inside together at a rate consistent
+    with its declared 95 % (the 1 % binomial quantile at 0.95, 7 of 10). The issue's 50
     repetitions are measured by bench/identify_coverage.py (docs/paper-notes.md N34);
     here 10 x FLEXBEAM_SLOW_SCALE, at least 10."""
     from scipy.stats import binom
@@ -318,17 +361,24 @@ def test_interval_coverage(prior, truth, signal):
     exc = excitation(prior, signal)
     tv = _true_values(truth)
     hits = {}
+    joint = {"omega": 0, "zeta": 0, "stage": 0}
     for seed in range(reps):
         ident = identify(run_excitation(truth, exc, seed=1000 + seed), 3, prior)
+        inside = {}
         for i in range(3):
-            hits[f"omega_{i + 1}"] = hits.get(f"omega_{i + 1}", 0) + ident.omega[i].contains(
-                tv["omega"][i])
-            hits[f"zeta_{i + 1}"] = hits.get(f"zeta_{i + 1}", 0) + ident.zeta[i].contains(
-                tv["zeta"][i])
+            inside[f"omega_{i + 1}"] = ident.omega[i].contains(tv["omega"][i])
+            inside[f"zeta_{i + 1}"] = ident.zeta[i].contains(tv["zeta"][i])
         for k in ("k_over_mass", "b_over_mass", "coulomb_over_mass"):
-            hits[k] = hits.get(k, 0) + getattr(ident, k).contains(tv[k])
+            inside[k] = getattr(ident, k).contains(tv[k])
+        for k, v in inside.items():
+            hits[k] = hits.get(k, 0) + v
+        for fam in joint:
+            joint[fam] += all(v for k, v in inside.items()
+                              if k.startswith(fam) or (fam == "stage" and "mass" in k))
     k_min = binom.ppf(0.01, reps, 0.9)
     assert all(h >= k_min for h in hits.values()), (k_min, reps, hits)
+    j_min = binom.ppf(0.01, reps, 0.95)
+    assert all(h >= j_min for h in joint.values()), (j_min, reps, joint)
 
 
 def test_round_trip_identify_design_simulate(runs, truth):

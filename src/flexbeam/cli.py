@@ -904,8 +904,7 @@ def cmd_identify(args) -> int:
         out["campaign_path"] = written[1] if written else None
         _print_json(out)
         return 0
-    print(f"flexbeam identify: {args.log}, {args.modes} modes, intervals at "
-          f"{ident.confidence:.0%}")
+    print(f"flexbeam identify: {args.log}, {args.modes} modes, {ident.interval_text}")
     for i, (w, z, r) in enumerate(zip(ident.omega, ident.zeta, ident.participation)):
         print(f"  mode {i + 1}: omega {w.value:.5g} [{w.low:.5g}, {w.high:.5g}] rad/s, zeta "
               f"{z.value:.3g} [{z.low:.3g}, {z.high:.3g}], participation {r.value:.4g}")

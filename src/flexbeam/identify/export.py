@@ -43,8 +43,8 @@ def identified_config(raw_prior: dict, ident: Identification, source: str = "<pr
       (only the ratios are identifiable; the paper too took :math:`k` from the manual);
     - ``[beam] measured_frequencies``, ``damping_ratios`` (the identified :math:`\omega_i,
       \zeta_i`) and ``frequency_uncertainty`` (each interval's relative half-width: the
-      truth's :math:`\omega_i` within :math:`1\pm\delta_i` of the nominal, which the
-      certificate and the sampled-loop checks use);
+      truth's :math:`\omega_i` within :math:`1\pm\delta_i` of the nominal, all of them at
+      once with ``CONFIDENCE``, which the certificate and the sampled-loop checks use);
     - ``[simulation] coulomb_friction`` :math:`= \widehat{(F_c/M_b)}\,M_b` and
       ``truth_modes`` at least the identified modes.
 
@@ -97,7 +97,7 @@ def write_identified(ident: Identification, prior_path: str | Path, out: str | P
     spec = campaign_table(data, ident)
     pct = ", ".join(f"{e.value:.5g}" for e in ident.omega)
     note = (f"Identified by flexbeam identify from {ident.source} (prior {prior_path}).\n"
-            f"omega = [{pct}] rad/s; intervals at {ident.confidence:.0%}; [stage] mass and\n"
+            f"omega = [{pct}] rad/s; {ident.interval_text};\n[stage] mass and "
             "viscous_friction from k/M_b and b/M_b with the prior's force_constant.")
     camp = out.with_name(out.stem + "-campaign.toml")
     with atomic_write(out) as fh:

@@ -7,7 +7,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .frf import FrequencyResponse
-from .stage import CONFIDENCE
+from .stage import CONFIDENCE, simultaneous_level
 
 __all__ = ["ModalFit", "fit_modes", "modal_response"]
 
@@ -41,7 +41,9 @@ class ModalFit:
         Of ``[omega, zeta, participation, c]``, from the Jacobian at the optimum, scaled by
         the reduced chi-square.
     omega_interval, zeta_interval, participation_interval : ndarray, (N, 2)
-        ``CONFIDENCE`` intervals.
+        Each family (the N frequencies, the N damping ratios, the N participations) holds
+        together at ``CONFIDENCE``: each interval at
+        :func:`~flexbeam.identify.stage.simultaneous_level` ``(N)``.
     chi2_reduced : float
         :math:`\chi^2/\nu` of the weighted residuals (about 1 when the model and the FRF
         variances are right).
@@ -150,8 +152,14 @@ def fit_modes(frf: FrequencyResponse, modes: int, prior=None) -> ModalFit:
     and :math:`m` the averaged periods: the weights are sample variances from :math:`m`
     periods, which inflates the covariance by :math:`(m-2)/(m-3)` over the one with known
     variances (the sample maximum-likelihood estimator: Schoukens, Pintelon, Vandersteen,
-    Guillaume, Automatica 33(6), 1997). Intervals are :math:`\pm z\,\sigma` (normal,
-    :data:`CONFIDENCE`).
+    Guillaume, Automatica 33(6), 1997). At the truth the SML cost per line has the mean
+    :math:`(m-1)/(m-2)` of an :math:`F(2, 2(m-1))` variable, so :math:`s^2` measures the
+    bias of the sample-variance weights in :math:`J^TJ` and the product is the
+    :math:`(m-1)/(m-3)` of the theory (model errors raise :math:`s^2` further).
+    Intervals are :math:`\pm z\,\sigma` (normal) with :math:`z` at the level
+    :func:`~flexbeam.identify.stage.simultaneous_level` ``(N)``: each of the families
+    :math:`\omega_{1..N}`, :math:`\zeta_{1..N}`, :math:`r_{1..N}` holds together at
+    :data:`CONFIDENCE` (the certificate uses all frequencies at once).
     """
     from scipy.optimize import least_squares
     from scipy.stats import norm
@@ -198,16 +206,15 @@ def fit_modes(frf: FrequencyResponse, modes: int, prior=None) -> ModalFit:
                          f"{', '.join(f'{v:.5g}' for v in x[:N])} rad/s, two within two lines "
                          "or a singular covariance): the data show fewer modes")
     sdp = np.sqrt(var)
-    z_ = norm.ppf(0.5 + CONFIDENCE / 2)
+    z = norm.ppf(0.5 + simultaneous_level(N, CONFIDENCE) / 2)
     order = np.argsort(x[:N])
-    lo_w, hi_w = x[:N][order] - z_ * sdp[:N][order], x[:N][order] + z_ * sdp[:N][order]
+    lo_w, hi_w = x[:N][order] - z * sdp[:N][order], x[:N][order] + z * sdp[:N][order]
     r, sr = x[2 * N:3 * N], sdp[2 * N:3 * N]
-    if np.any(hi_w[:-1] >= lo_w[1:]) or np.any(np.abs(r) <= z_ * sr):
+    if np.any(hi_w[:-1] >= lo_w[1:]) or np.any(np.abs(r) <= z * sr):
         raise ValueError(f"--modes = {modes}: the fit is not identifiable (modes at "
                          f"{', '.join(f'{v:.5g}' for v in x[:N])} rad/s: two frequency "
                          "intervals overlap or a participation is not distinct from 0): the "
                          "data show fewer modes")
-    z = norm.ppf(0.5 + CONFIDENCE / 2)
 
     def iv(a, b):
         return np.column_stack([x[a:b] - z * sdp[a:b], x[a:b] + z * sdp[a:b]])

@@ -70,9 +70,9 @@ def write_report(ident: Identification, folder: str | Path) -> Path:
     _bode(ident, folder / "bode.png")
     _inputs(ident, folder / "inputs.png")
     _residuals(ident, folder / "residuals.png")
-    c = ident.confidence
     lines = [f"# Identification of {ident.source}", "",
-             f"Intervals at {c:.0%}. Modal fit: {ident.modal.lines} lines, "
+             f"{ident.interval_text[0].upper()}{ident.interval_text[1:]}. Modal fit: "
+             f"{ident.modal.lines} lines, "
              f"chi2/nu = {ident.modal.chi2_reduced:.3g}; stage fit: {ident.stage.samples} "
              f"samples below {ident.stage.cutoff:.3g} Hz.", "",
              "| mode | omega (rad/s) | zeta | participation phi(L) Mq |", "|---|---|---|---|"]

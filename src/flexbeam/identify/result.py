@@ -10,14 +10,15 @@ from ..config import Config
 from .frf import log_responses
 from .log import RigLog
 from .modal import ModalFit, fit_modes
-from .stage import CONFIDENCE, StageFit, fit_stage
+from .stage import CONFIDENCE, StageFit, fit_stage, simultaneous_level
 
 __all__ = ["Estimate", "Identification", "identify"]
 
 
 @dataclass(frozen=True)
 class Estimate:
-    """A value and its ``CONFIDENCE`` interval ``[low, high]`` (SI units)."""
+    """A value and its interval ``[low, high]`` (SI units), one of a family that holds
+    together at ``CONFIDENCE`` (:attr:`Identification.interval_level` each)."""
 
     value: float
     low: float
@@ -49,6 +50,9 @@ class Identification:
     responses : dict of FrequencyResponse
         ``base_to_tip``, ``input_to_base``, ``input_to_tip``.
     confidence : float
+        Level at which each family holds together: the N frequencies, the N damping ratios,
+        the N participations, the stage's ratios
+        (:func:`~flexbeam.identify.stage.simultaneous_level`).
     source : str
     """
 
@@ -64,6 +68,21 @@ class Identification:
     confidence: float = CONFIDENCE
     source: str = ""
 
+    @property
+    def interval_level(self) -> dict:
+        """Level of each single interval: ``{"modal": ..., "stage": ...}`` (Šidák over the
+        N modes and over the stage's ratios)."""
+        return {"modal": simultaneous_level(len(self.omega), self.confidence),
+                "stage": simultaneous_level(len(self.stage.theta), self.confidence)}
+
+    @property
+    def interval_text(self) -> str:
+        """The intervals' levels in words (for the CLI, the report and the written config)."""
+        lv = self.interval_level
+        return (f"intervals hold together at {self.confidence:.0%} per family (omega, zeta, "
+                f"participation over the modes: {lv['modal']:.1%} each; stage ratios: "
+                f"{lv['stage']:.1%} each)")
+
     def as_json(self) -> dict:
         """Keys ``omega``, ``zeta``, ``participation`` (lists of ``[value, [low, high]]``),
         ``k_over_mass``, ``b_over_mass``, ``coulomb_over_mass`` (``[value, [low, high]]``)."""
@@ -73,7 +92,8 @@ class Identification:
                 "k_over_mass": self.k_over_mass.as_json(),
                 "b_over_mass": self.b_over_mass.as_json(),
                 "coulomb_over_mass": self.coulomb_over_mass.as_json(),
-                "confidence": self.confidence, "chi2_reduced": self.modal.chi2_reduced,
+                "confidence": self.confidence, "interval_level": self.interval_level,
+                "chi2_reduced": self.modal.chi2_reduced,
                 "lines": self.modal.lines, "periods": self.responses["base_to_tip"].periods}
 
 

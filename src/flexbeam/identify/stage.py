@@ -8,13 +8,38 @@ import numpy as np
 
 from .log import RigLog
 
-__all__ = ["StageFit", "fit_stage", "stage_regression", "STAGE_CUTOFF_FRACTION", "CONFIDENCE"]
+__all__ = ["StageFit", "fit_stage", "stage_regression", "STAGE_CUTOFF_FRACTION", "CONFIDENCE",
+           "simultaneous_level"]
 
 #: Low-pass cut-off of the stage fit as a fraction of the first mode's frequency: below it
 #: the beam moves as a rigid body and the base sees the whole mass M_b.
 STAGE_CUTOFF_FRACTION = 0.35
-#: Two-sided confidence level of every interval.
+#: Two-sided confidence level of every family of intervals: the N frequencies, the N damping
+#: ratios, the N participations, the stage's ratios (each family holds jointly,
+#: :func:`simultaneous_level`).
 CONFIDENCE = 0.95
+
+
+def simultaneous_level(count: int, confidence: float = CONFIDENCE) -> float:
+    r"""Level of each of ``count`` two-sided intervals that hold together with probability
+    at least ``confidence`` (Šidák, "Rectangular confidence regions for the means of
+    multivariate normal distributions", JASA 62, 1967):
+
+    .. math::
+
+        \gamma = c^{1/n}, \qquad
+        P\Big(\bigcap_{i=1}^n |\hat\theta_i-\theta_i| \le z_\gamma\sigma_i\Big)
+        \ge \prod_i P(|\hat\theta_i-\theta_i| \le z_\gamma\sigma_i) = c
+
+    for normal estimates with any correlation (Šidák's inequality; equality when they are
+    independent). The certificate and the campaign use a family together (every
+    frequency inside its ``frequency_uncertainty`` at once), so it is the family that is
+    declared at ``confidence``; each interval alone then holds with :math:`\gamma`
+    (0.983 for three modes at 0.95).
+    """
+    if isinstance(count, bool) or not isinstance(count, (int, np.integer)) or count < 1:
+        raise ValueError(f"count = {count!r}: must be an integer >= 1")
+    return float(confidence) ** (1.0 / int(count))
 
 
 @dataclass(frozen=True)
@@ -33,7 +58,7 @@ class StageFit:
     covariance : ndarray, (3, 3)
         Newey-West (HAC) covariance of ``theta``.
     interval : ndarray, (3, 2)
-        ``CONFIDENCE`` intervals ``[low, high]``.
+        Intervals ``[low, high]`` that hold together at ``CONFIDENCE``.
     cutoff : float
         Low-pass cut-off (Hz).
     samples : int
@@ -66,7 +91,8 @@ def fit_stage(log: RigLog, first_mode_hz: float, coulomb: bool = True) -> StageF
     r"""Fit :class:`StageFit` (:func:`stage_regression` at the cut-off
     :data:`STAGE_CUTOFF_FRACTION` times ``first_mode_hz``).
 
-    The interval of each parameter combines the noise (Newey-West, Student-t) and the
+    The interval of each parameter combines the noise (Newey-West, Student-t at the level
+    :func:`simultaneous_level` of the family of ``2`` or ``3`` ratios) and the
     sensitivity to the analysis: half-width :math:`\sqrt{(t\,\sigma)^2 + \Delta^2}` with
     :math:`\Delta` the change of the estimate when the cut-off is halved (what the filter
     lets through of the beam's reaction and of the friction's switching is model error
@@ -78,7 +104,7 @@ def fit_stage(log: RigLog, first_mode_hz: float, coulomb: bool = True) -> StageF
     theta, cov, n, rms = stage_regression(log, fc, coulomb)
     theta2, *_ = stage_regression(log, fc / 2, coulomb)
     m = 3 if coulomb else 2
-    z = student.ppf(0.5 + CONFIDENCE / 2, n - m)
+    z = student.ppf(0.5 + simultaneous_level(m) / 2, n - m)
     half = np.sqrt(z**2 * np.diag(cov) + (theta - theta2) ** 2)
     return StageFit(theta=theta, covariance=cov,
                     interval=np.column_stack([theta - half, theta + half]), cutoff=fc,
