@@ -85,7 +85,8 @@ class Identification:
 
     def as_json(self) -> dict:
         """Keys ``omega``, ``zeta``, ``participation`` (lists of ``[value, [low, high]]``),
-        ``k_over_mass``, ``b_over_mass``, ``coulomb_over_mass`` (``[value, [low, high]]``)."""
+        ``k_over_mass``, ``b_over_mass``, ``coulomb_over_mass`` (``[value, [low, high]]``),
+        ``confidence`` (each family's joint level), ``interval_level`` (each interval's)."""
         return {"omega": [e.as_json() for e in self.omega],
                 "zeta": [e.as_json() for e in self.zeta],
                 "participation": [e.as_json() for e in self.participation],
