@@ -106,7 +106,8 @@ def test_demo_move_stays_in_omega_and_x_with_a_smooth_input(kalman_design):
 
 @pytest.mark.parametrize("delay", [0, 1])
 def test_c_loop_equals_python_plant_loop_with_the_estimator(kalman_design, delay):
-    """The C fast loop equals the Python plant driven by the C law, also with
+    """The one-call C loop equals the C plant and the C law composed per sample from Python
+    (bit-identical: the same arithmetic), also with
     `computation_delay = 1` (the input applied one sample late, the filter predicting with
     the applied input), which changes the run."""
     from dataclasses import replace
@@ -119,7 +120,7 @@ def test_c_loop_equals_python_plant_loop_with_the_estimator(kalman_design, delay
               design=d)
     a = simulate_c1(cfg, engine="c", **kw)
     b = simulate_c1(cfg, engine="python", **kw)
-    assert np.max(np.abs(a.log["u"] - b.log["u"])) < 1e-6
+    np.testing.assert_array_equal(a.log["u"], b.log["u"])
     assert np.array_equal(a.log["u_applied"][1:] if delay else a.log["u_applied"],
                           np.clip(a.log["u"][:-1] if delay else a.log["u"],
                                   -cfg.stage.input_limit, cfg.stage.input_limit))

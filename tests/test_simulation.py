@@ -1,4 +1,4 @@
-"""Simulator core: C fast loop vs Python, exact ZOH vs solve_ivp, energy balance, Lemma 1 in closed loop."""
+"""Simulator core: the one C plant against solve_ivp and the energy balance, its friction bound, the C loops against their pieces composed from Python, Lemma 1 in closed loop."""
 
 from dataclasses import replace
 
@@ -18,35 +18,43 @@ def _exact(cfg, modes=1, fs=None, quantum=0.0):
     return replace(cfg, simulation=sim, inner=inner)
 
 
-@pytest.mark.parametrize("spec,modes,samples,rtol", [("none", 1, 3000, 1e-9),
-                                                     ("sine:1.5@3", 1, 300, 1e-6)])
-def test_c_fast_loop_equals_python_step_loop(hiwin, spec, modes, samples, rtol):
-    """Same arithmetic in C and Python. Where sigma_1 is active near z'PB = 0 the law is very
-    sensitive (its ratio term divides by z'PB), so rounding differences of 1e-16 grow over a
-    run; the comparison covers a whole move in the smooth case and 60 ms in the other."""
-    cfg = _exact(hiwin, modes=modes)
-    kw = dict(duration=0.6, target=parse_target("0.4"),
+@pytest.mark.parametrize("spec,modes", [("none", 1), ("sine:1.5@3", 1), ("square:2.0@7", 3)])
+def test_one_c_call_equals_the_c_pieces_composed_per_sample(hiwin, spec, modes):
+    """The whole run in one C call (flexbeam_sim_run_periods, the reference computed first)
+    and the same C plant, sensors, law and reference step called one sample at a time from
+    Python: the same arithmetic in the same order, so the runs are bit-identical (this pins
+    the loop's wiring, not the physics: that is the solve_ivp and energy tests below)."""
+    cfg = _exact(hiwin, modes=modes, quantum=0.5e-6)
+    kw = dict(duration=0.3, target=parse_target("square:0,0.4@0.15"),
               disturbance=parse_disturbance(spec, hiwin.disturbance_bound))
     c = simulate_c1(cfg, engine="c", **kw)
     py = simulate_c1(cfg, engine="python", **kw)
-    for key in ("u", "tip_position", "tip_deflection_rate", "base_velocity", "V"):
-        a, b = c.log[key][:samples], py.log[key][:samples]
-        assert np.all(np.isfinite(a))
-        np.testing.assert_allclose(a, b, rtol=rtol, atol=rtol * np.abs(b).max())
-    np.testing.assert_array_equal(c.log["status"][:samples], py.log["status"][:samples])
+    assert np.all(np.isfinite(c.log["u"]))
+    for key in c.log:
+        np.testing.assert_array_equal(c.log[key], py.log[key], err_msg=key)
 
 
-def test_truth_plant_zoh_matches_solve_ivp(hiwin):
+def _c_plant(Ad, Bd, tip_row, x0, **kw):
+    from flexbeam import runtime
+
+    args = dict(quantum=0.0, coulomb=0.0, stick_velocity=1e-4, input_limit=10.0, dt=2e-4)
+    args.update(kw)
+    return runtime.Plant(Ad=Ad, Bd=Bd, tip_row=tip_row, x0=x0, **args)
+
+
+def test_c_truth_plant_matches_solve_ivp(hiwin):
+    """The C plant's exact ZOH step (flexbeam_plant_advance, no friction) against an
+    independent integration of x' = Ax + Bu with the input held (DOP853, rtol 1e-11)."""
     truth = state_space(hiwin, 3)
     dt = 2e-4
     Ad, Bd = zoh(truth.A, truth.B, dt)
     rng = np.random.default_rng(4)
     u = rng.uniform(-10, 10, 200)
-    x = np.zeros(truth.n_states)
-    xs = [x]
+    plant = _c_plant(Ad, Bd[:, 0], truth.output("tip_position"), np.zeros(truth.n_states), dt=dt)
+    xs = [plant.x]
     for uk in u:
-        x = Ad @ x + Bd[:, 0] * uk
-        xs.append(x)
+        plant.advance(uk)
+        xs.append(plant.x)
 
     def f(t, y):
         k = min(int(t / dt), len(u) - 1)
@@ -57,10 +65,16 @@ def test_truth_plant_zoh_matches_solve_ivp(hiwin):
                     max_step=dt / 4)
     scale = np.abs(sol.y).max(axis=1) + 1e-12
     assert np.max(np.abs(np.array(xs).T - sol.y) / scale[:, None]) < 1e-6
+    # and the C plant's outputs are the model's output rows of its state
+    pe, w, _, pb, vb = plant.true_outputs()
+    x = plant.x
+    assert pe == pytest.approx(truth.output("tip_position") @ x, rel=1e-12)
+    assert (pb, vb) == (x[-2], x[-1]) and w == pytest.approx(pe - pb, rel=1e-12)
 
 
-def test_energy_balance_of_the_undamped_beam(hiwin):
-    """xi = 0, b = 0: E = 1/2 eta'^T M eta' + 1/2 eta^T K eta changes by the work k u dp_b."""
+def test_energy_balance_of_the_undamped_beam_on_the_c_plant(hiwin):
+    """xi = 0, b = 0: E = 1/2 eta'^T M eta' + 1/2 eta^T K eta changes by the work k u dp_b
+    (a closed form), stepping the C plant."""
     bm = replace(state_space(hiwin, 3).modes, damping=np.zeros(3))
     m = state_space_from_modes(bm, hiwin.stage.force_constant, 0.0)
     Ad, Bd = zoh(m.A, m.B, 2e-4)
@@ -71,12 +85,38 @@ def test_energy_balance_of_the_undamped_beam(hiwin):
 
     x = np.zeros(m.n_states)
     x[0], x[2] = 1e-3, -2e-4                     # initial modal deflection
+    plant = _c_plant(Ad, Bd[:, 0], m.output("tip_position"), x)
     e0, p0 = energy(x), x[-2]
     u = 0.7
     for _ in range(10_000):
-        x = Ad @ x + Bd[:, 0] * u
+        plant.advance(u)
+    x = plant.x
     work = hiwin.stage.force_constant * u * (x[-2] - p0)
     assert energy(x) - e0 == pytest.approx(work, rel=1e-8)
+
+
+def test_c_sensors_quantise_and_difference(hiwin):
+    """The C sensors against their definition: positions rounded to the quantum (noise added
+    first), velocities by backward differences, 0 at the first sample; the strain row."""
+    truth = state_space(hiwin, 1)
+    Ad, Bd = zoh(truth.A, truth.B, 2e-4)
+    q, dt = 1e-6, 2e-4
+    x0 = np.array([3.3e-4, 0.0, 0.01234567, 0.0])
+    tip_row = truth.output("tip_position")
+    srow = np.array([0.25, 0.0, 0.0, 0.0])
+    plant = _c_plant(Ad, Bd[:, 0], tip_row, x0, quantum=q, dt=dt, strain_row=srow)
+    m0, y0 = plant.sense((2e-7, -4e-7))
+    tip0 = q * np.round((tip_row @ x0 + 2e-7) / q)
+    base0 = q * np.round((x0[2] - 4e-7) / q)
+    np.testing.assert_allclose(y0, [tip0 - base0, base0], rtol=0, atol=1e-15)
+    assert m0[1] == 0.0 and m0[3] == 0.0
+    assert plant.strain() == pytest.approx(0.25 * x0[0], rel=1e-15)
+    plant.advance(3.0)
+    x1 = plant.x
+    m1, y1 = plant.sense()
+    tip1, base1 = q * np.round(tip_row @ x1 / q), q * np.round(x1[2] / q)
+    assert m1[3] == pytest.approx((base1 - base0) / dt, rel=1e-12)
+    assert m1[1] == pytest.approx(((tip1 - base1) - (tip0 - base0)) / dt, rel=1e-12)
 
 
 def test_c1_keeps_z_in_omega_on_the_one_mode_plant_with_adversarial_disturbance(hiwin):
@@ -125,7 +165,7 @@ def test_position_noise_is_seeded_and_shared_by_both_loops(hiwin):
     assert np.max(np.abs(a.log["u"] - c.log["u"])) > 1e-3
     assert np.max(np.abs(a.log["u"] - quiet.log["u"])) > 1e-3
     py = simulate_c1(cfg, noise_seed=1, engine="python", **kw)
-    np.testing.assert_allclose(py.log["u"][:50], a.log["u"][:50], rtol=1e-9, atol=1e-9)
+    np.testing.assert_array_equal(py.log["u"], a.log["u"])
 
 
 def _friction_cfg(cfg, coulomb):
@@ -133,11 +173,10 @@ def _friction_cfg(cfg, coulomb):
     return replace(cfg, simulation=sim)
 
 
-def test_c_fast_loop_equals_python_with_friction_reversals(hiwin):
-    """The friction model is the same in C and Python, also when the stage reverses inside a
-    step (a constant push against the move makes the stage stop and come back). The paper's
-    differencing law: with exact sensors the Kalman law's command is continuous in the state, so
-    the 1e-9 difference of the two plants' arithmetic can take the other friction branch."""
+def test_friction_reversals_on_the_one_c_call_equal_the_pieces(hiwin):
+    """With the friction reversing within steps (a constant push against the move makes the
+    stage stop and come back), the one-call loop and the per-sample composition stay
+    bit-identical (one friction model, in C)."""
     cfg = _friction_cfg(hiwin, 5.0)
     cfg = replace(cfg, inner=replace(cfg.inner, estimator="differencing"))
     kw = dict(duration=0.2, target=parse_target("0.4"),
@@ -147,15 +186,16 @@ def test_c_fast_loop_equals_python_with_friction_reversals(hiwin):
     v = c.log["base_velocity"][:300]
     assert np.any(v[1:] * v[:-1] < 0), "no reversal in the compared window"
     for key in ("u", "base_velocity", "tip_deflection_rate"):
-        a, b = c.log[key][:300], py.log[key][:300]
-        np.testing.assert_allclose(a, b, rtol=1e-6, atol=1e-6 * np.abs(b).max())
+        np.testing.assert_array_equal(c.log[key], py.log[key])
 
 
 def test_friction_force_never_exceeds_the_coulomb_level(hiwin):
     """Seeded random states and drives: the force the friction model applies over a step,
     recovered from the state change, is at most F_c (the matched-disturbance bound the
     certificate relies on, docs/paper-notes.md N22), including steps in which the stage
-    reverses; a stage only stops and holds when its drive is below F_c."""
+    reverses; a stage only stops and holds when its drive is below F_c. The plant is the C
+    one (TruthSimulator wraps flexbeam_plant_advance); the reference is the closed form
+    x1 = Ad x0 + Bd (drive + f) with the recovered f."""
     from flexbeam.simulation.truth import TruthSimulator
 
     cfg = _friction_cfg(hiwin, 5.0)
@@ -182,14 +222,16 @@ def test_friction_force_never_exceeds_the_coulomb_level(hiwin):
     assert reversals > 50 and stops > 10
 
 
-@pytest.mark.parametrize("name", ["c3", "zvd", "ruckig"])
-def test_baseline_pid_on_the_c_loop_equals_the_python_loop(hiwin, name):
-    """C3, ZVD and the jerk-limited move run their motor PID on the C fast loop
-    (flexbeam_pid_run); the Python truth plant is the reference. Exact sensors and no Coulomb
-    friction: agreement to rounding over the whole run. With the rig's quantum, friction and
-    noise, rounding differences (1e-13 after 300 steps: differenced positions and the integral)
-    eventually flip a quantisation step or a stick decision: agreement to rounding for the
-    first 200 steps, then the same peaks."""
+@pytest.mark.parametrize("name", ["c2", "c3", "c4", "zvd", "ruckig"])
+def test_baseline_laws_in_c_equal_their_python_commands(hiwin, name):
+    """Every baseline runs on a C fast loop (C3, ZVD, Ruckig: flexbeam_pid_run; C4: the same
+    with its strain term; C2: flexbeam_linear_run), its reference computed first; the
+    controller's Python ``command`` stepping the same C plant is the reference. Exact sensors,
+    no friction: agreement to rounding over the whole run (the laws' sums are ordered alike;
+    numpy's dot products in C2 and C4's strain may round differently, 1e-16 relative). With
+    the rig's quantum, friction and noise a rounding difference can flip a quantisation step
+    or a stick decision (then the runs differ by a sensor quantum): agreement to rounding
+    for the first 200 steps, then the same peaks."""
     from flexbeam.baselines import BASELINES
     from flexbeam.simulation.run import simulate_baseline
 
@@ -199,6 +241,7 @@ def test_baseline_pid_on_the_c_loop_equals_the_python_loop(hiwin, name):
                                               coulomb_friction=0.0))
     c = simulate_baseline(exact, BASELINES[name](), engine="c", **kw)
     py = simulate_baseline(exact, BASELINES[name](), engine="python", **kw)
+    assert np.abs(c.log["u"]).max() > 0.1
     for key in ("u", "tip_position", "tip_deflection_rate", "base_velocity"):
         a, b = c.log[key], py.log[key]
         assert np.all(np.isfinite(a))
@@ -215,16 +258,19 @@ def test_baseline_pid_on_the_c_loop_equals_the_python_loop(hiwin, name):
         assert np.abs(c.log[key]).max() == pytest.approx(np.abs(py.log[key]).max(), rel=0.02)
 
 
-def test_c2_and_c4_keep_the_python_loop(hiwin):
-    """C2 (state feedback) and C4 (strain feedback) are not the plain motor PID: both engines
-    give the same run because both use the Python truth plant."""
-    from flexbeam.baselines import BASELINES
+def test_c4_strain_term_acts_and_engine_is_checked(hiwin):
+    """C4's strain term changes the run (it is not the PD alone), and an unknown engine is
+    refused."""
+    from flexbeam.baselines import BASELINES, StrainFeedback
     from flexbeam.simulation.run import simulate_baseline
 
-    kw = dict(duration=0.1, target=parse_target("0.3"), disturbance=parse_disturbance("none", 1.0))
-    for name in ("c2", "c4"):
-        a = simulate_baseline(hiwin, BASELINES[name](), engine="c", **kw)
-        b = simulate_baseline(hiwin, BASELINES[name](), engine="python", **kw)
-        np.testing.assert_array_equal(a.log["u"], b.log["u"])
+    kw = dict(duration=0.4, target=parse_target("0.3"), disturbance=parse_disturbance("none", 1.0))
+    a = simulate_baseline(hiwin, BASELINES["c4"](), **kw)
+
+    class NoStrain(StrainFeedback):
+        kg = 0.0
+
+    b = simulate_baseline(hiwin, NoStrain(), **kw)
+    assert np.max(np.abs(a.log["u"] - b.log["u"])) > 1e-3
     with pytest.raises(ValueError, match="engine"):
         simulate_baseline(hiwin, BASELINES["c3"](), engine="fortran", **kw)

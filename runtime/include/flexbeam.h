@@ -53,7 +53,7 @@ typedef double flexbeam_real;
 /** Longest plan tail the controller state holds (the outer loop's max_horizon). */
 #define FLEXBEAM_MAX_PLAN 512
 /** Version of the shared data layouts; Python refuses a library with another value. */
-#define FLEXBEAM_LAYOUT_VERSION 7
+#define FLEXBEAM_LAYOUT_VERSION 8
 /** A reference state within this distance (each coordinate) of the rest state at the target
  *  is at rest: the outer step holds u_r = 0 there (the explicit law has no region at 0).
  *  In float, x_r reaches rest only to its rounding (about 1e-8 m at 0.4 m). */

@@ -43,6 +43,8 @@ typedef struct {
     int exact_velocity;        /**< 1: velocities from the true state, not by differencing. */
     int delay;                 /**< C1: 0, or 1 when the input reaches the plant one sample
                                     after it is computed ([inner] computation_delay). */
+    double strain_row[FLEXBEAM_MAX_STATES];  /**< Bending strain at the base of the beam,
+                                    eps = strain_row x = (t/2) w''(0) (exact, for C4). */
 } flexbeam_sim_params;
 
 /** Mutable state of the fast loop. */
@@ -75,6 +77,12 @@ void flexbeam_plant_measure(const flexbeam_sim_params *sp, flexbeam_sim_state *s
  *        friction (exact ZOH step; a reversal within the step is redone with the mean force).
  */
 void flexbeam_plant_advance(const flexbeam_sim_params *sp, flexbeam_sim_state *st, double drive);
+
+/**
+ * @brief The bending strain at the base of the beam now, sp->strain_row x (exact: the strain
+ *        gauge of C4 is not quantised).
+ */
+double flexbeam_plant_strain(const flexbeam_sim_params *sp, const flexbeam_sim_state *st);
 
 /**
  * @brief One log row of ::FLEXBEAM_SIM_LOG values (see ::flexbeam_sim_run) at the start of a
@@ -116,23 +124,44 @@ int flexbeam_sim_run_estimated(const flexbeam_sim_params *sp, const flexbeam_inn
                                flexbeam_sim_state *st, int steps, const double *u_r,
                                const double *delta, const double *noise, double *log);
 
+/**
+ * @brief A whole run of C1 in one call: `periods` outer periods of `period_steps` samples,
+ *        the reference state set to x_ref_start[p] at the start of period p (the outer
+ *        loop's exact propagation is the authority each period), then ::flexbeam_sim_run
+ *        (ep == NULL) or ::flexbeam_sim_run_estimated (ep, es) over the period. The same
+ *        arithmetic as one call per period.
+ * @param x_ref_start periods x sp->n_ref values.
+ * @param u_r, delta  periods * period_steps values; noise 2 per sample or NULL; log
+ *                    ::FLEXBEAM_SIM_LOG per sample or NULL.
+ * @return The OR of the inner statuses; ::FLEXBEAM_BAD_SIZE on bad sizes.
+ */
+int flexbeam_sim_run_periods(const flexbeam_sim_params *sp, const flexbeam_inner_params *ip,
+                             const flexbeam_estimator_params *ep, flexbeam_estimator_state *es,
+                             flexbeam_inner_state *is, flexbeam_sim_state *st, int periods,
+                             int period_steps, const double *x_ref_start, const double *u_r,
+                             const double *delta, const double *noise, double *log);
+
 /** Index into the gains of ::flexbeam_pid_run. */
 typedef enum {
     FLEXBEAM_PID_KP = 0,            /**< k_p (V/m). */
     FLEXBEAM_PID_KI = 1,            /**< k_i (V/(m s)). */
     FLEXBEAM_PID_KD = 2,            /**< k_d (V s/m). */
     FLEXBEAM_PID_FEEDFORWARD = 3,   /**< M/k (V s^2/m), times the reference acceleration. */
-    FLEXBEAM_PID_GAINS = 4          /**< Number of gains. */
+    FLEXBEAM_PID_STRAIN_GAIN = 4,   /**< k_g of C4's strain term (0: none). */
+    FLEXBEAM_PID_STRAIN_UNIT = 5,   /**< g = eps / unit (C4: 1e-3, g in mm/m). */
+    FLEXBEAM_PID_GAINS = 6          /**< Number of gains. */
 } flexbeam_pid_gain;
 
 /**
  * @brief Run `steps` samples of a baseline: the motor PID of C3, ZV, ZVD and the jerk-limited
  *        move, tracking a base reference, on the same plant and sensors as ::flexbeam_sim_run.
  *
- * u = ff a_r - k_p e - k_i I - k_d (p_b' - v_r), e = p_b - p_r, I += e dt, all measured.
+ * u = ff a_r - k_p e - k_i I - k_d (p_b' - v_r), e = p_b - p_r, I += e dt, all measured;
+ * with k_g != 0 also C4's strain term: u -= k_g g sgn(p_b') S, S += |p_b'| g dt, with
+ * g = ::flexbeam_plant_strain / unit (the strain at the start of the sample).
  * @param sp        Plant and sensors (the reference model is not used).
  * @param gains     ::FLEXBEAM_PID_GAINS values, indexed by ::flexbeam_pid_gain.
- * @param integral  I, updated.
+ * @param integral  I, updated; with k_g != 0, 2 values: I and S.
  * @param st        Fast-loop state, updated (x_ref is not used).
  * @param steps     Number of inner samples.
  * @param reference steps x 3 values: p_r, v_r, a_r of each sample.
@@ -146,6 +175,22 @@ typedef enum {
 int flexbeam_pid_run(const flexbeam_sim_params *sp, const double *gains, double *integral,
                      flexbeam_sim_state *st, int steps, const double *reference,
                      const double *delta, const double *noise, double *log);
+
+/**
+ * @brief Run `steps` samples of a linear state feedback with an integrator (C2) on the
+ *        measured one-mode state m (::flexbeam_plant_measure) and a reference r:
+ *
+ * e = m - r_k, I += e dt, u = -K e - gamma PB I, on the same plant and sensors as
+ * ::flexbeam_sim_run (sp->n_ref values in K, PB, I and each reference row).
+ * @param reference steps x sp->n_ref values.
+ * @param log       As ::flexbeam_pid_run (V is 0, the status ::FLEXBEAM_SATURATED or 0).
+ * @return The OR of the statuses; ::FLEXBEAM_BAD_SIZE on bad sizes;
+ *         ::FLEXBEAM_NONFINITE_INPUT (and stop) if a command is not finite.
+ */
+int flexbeam_linear_run(const flexbeam_sim_params *sp, const double *K, const double *PB,
+                        double gamma, double *integral, flexbeam_sim_state *st, int steps,
+                        const double *reference, const double *delta, const double *noise,
+                        double *log);
 #endif
 
 /** Index of a layout fact for ::flexbeam_layout_info. */

@@ -106,6 +106,7 @@ const char *flexbeam_layout_field(int index, long *offset)
         FIELD(flexbeam_sim_params, adversarial),
         FIELD(flexbeam_sim_params, exact_velocity),
         FIELD(flexbeam_sim_params, delay),
+        FIELD(flexbeam_sim_params, strain_row),
         FIELD(flexbeam_sim_state, x),
         FIELD(flexbeam_sim_state, x_ref),
         FIELD(flexbeam_sim_state, last_tip),

@@ -77,6 +77,11 @@ void flexbeam_plant_measure(const flexbeam_sim_params *sp, flexbeam_sim_state *s
     y[1] = base;
 }
 
+double flexbeam_plant_strain(const flexbeam_sim_params *sp, const flexbeam_sim_state *st)
+{
+    return dot(sp->n_truth, sp->strain_row, st->x);
+}
+
 /* One log row: u, S(u), then the true tip position, deflection, its rate, base position and
  * velocity, V and the status. */
 void flexbeam_plant_log_row(const flexbeam_sim_params *sp, const flexbeam_sim_state *st, double u,
@@ -224,10 +229,38 @@ int flexbeam_sim_run_estimated(const flexbeam_sim_params *sp, const flexbeam_inn
     return run_c1(sp, ip, ep, es, is, st, steps, u_r, delta, noise, log);
 }
 
+int flexbeam_sim_run_periods(const flexbeam_sim_params *sp, const flexbeam_inner_params *ip,
+                             const flexbeam_estimator_params *ep, flexbeam_estimator_state *es,
+                             flexbeam_inner_state *is, flexbeam_sim_state *st, int periods,
+                             int period_steps, const double *x_ref_start, const double *u_r,
+                             const double *delta, const double *noise, double *log)
+{
+    const int nr = sp->n_ref;
+    int p, i, status_all = FLEXBEAM_OK;
+    if (periods < 0 || period_steps < 0 || !sizes_ok(sp, 0) || (ep && !es)) {
+        return FLEXBEAM_BAD_SIZE;
+    }
+    for (p = 0; p < periods; ++p) {
+        const long at = (long)p * period_steps;
+        int status;
+        for (i = 0; i < nr; ++i) {
+            st->x_ref[i] = x_ref_start[(long)p * nr + i];
+        }
+        status = run_c1(sp, ip, ep, es, is, st, period_steps, u_r + at, delta + at,
+                        noise ? noise + 2 * at : NULL, log ? log + at * FLEXBEAM_SIM_LOG : NULL);
+        if (status & FLEXBEAM_BAD_SIZE) {
+            return FLEXBEAM_BAD_SIZE;
+        }
+        status_all |= status;
+    }
+    return status_all;
+}
+
 int flexbeam_pid_run(const flexbeam_sim_params *sp, const double *gains, double *integral,
                      flexbeam_sim_state *st, int steps, const double *reference,
                      const double *delta, const double *noise, double *log)
 {
+    const double kg = gains[FLEXBEAM_PID_STRAIN_GAIN];
     double meas[FLEXBEAM_MAX_STATES], y[FLEXBEAM_ESTIMATOR_OUTPUTS];
     const int nr = sp->n_ref;
     int k, status_all = FLEXBEAM_OK;
@@ -239,11 +272,57 @@ int flexbeam_pid_run(const flexbeam_sim_params *sp, const double *gains, double 
         const double *r = reference + 3 * k;
         double e, u, s_u;
         int status = FLEXBEAM_OK;
+        const double g = kg != 0.0 ? flexbeam_plant_strain(sp, st) / gains[FLEXBEAM_PID_STRAIN_UNIT]
+                                   : 0.0;
         flexbeam_plant_measure(sp, st, noise ? noise + 2 * k : NULL, meas, y);
         e = meas[nr - 2] - r[0];
         *integral += e * sp->dt;
         u = gains[FLEXBEAM_PID_FEEDFORWARD] * r[2] - gains[FLEXBEAM_PID_KP] * e
             - gains[FLEXBEAM_PID_KI] * *integral - gains[FLEXBEAM_PID_KD] * (meas[nr - 1] - r[1]);
+        if (kg != 0.0) {        /* C4: u -= k_g g sgn(p_b') S, S += |p_b'| g dt */
+            const double v = meas[nr - 1];
+            const double sgn = v > 0.0 ? 1.0 : (v < 0.0 ? -1.0 : 0.0);
+            integral[1] += fabs(v) * g * sp->dt;
+            u -= kg * g * sgn * integral[1];
+        }
+        if (!isfinite(u)) {
+            return FLEXBEAM_NONFINITE_INPUT;
+        }
+        s_u = flexbeam_saturate(u, sp->input_limit);
+        if (fabs(u) > sp->input_limit) {
+            status = FLEXBEAM_SATURATED;
+        }
+        status_all |= status;
+        if (log) {
+            flexbeam_plant_log_row(sp, st, u, s_u, 0.0, status, log + (long)k * FLEXBEAM_SIM_LOG);
+        }
+        flexbeam_plant_advance(sp, st, s_u + delta[k]);
+    }
+    return status_all;
+}
+
+int flexbeam_linear_run(const flexbeam_sim_params *sp, const double *K, const double *PB,
+                        double gamma, double *integral, flexbeam_sim_state *st, int steps,
+                        const double *reference, const double *delta, const double *noise,
+                        double *log)
+{
+    double meas[FLEXBEAM_MAX_STATES], y[FLEXBEAM_ESTIMATOR_OUTPUTS], e[FLEXBEAM_MAX_STATES];
+    const int nr = sp->n_ref;
+    int k, i, status_all = FLEXBEAM_OK;
+
+    if (!sizes_ok(sp, steps)) {
+        return FLEXBEAM_BAD_SIZE;
+    }
+    for (k = 0; k < steps; ++k) {
+        const double *r = reference + (long)nr * k;
+        double u, s_u;
+        int status = FLEXBEAM_OK;
+        flexbeam_plant_measure(sp, st, noise ? noise + 2 * k : NULL, meas, y);
+        for (i = 0; i < nr; ++i) {
+            e[i] = meas[i] - r[i];
+            integral[i] += e[i] * sp->dt;
+        }
+        u = -dot(nr, K, e) - gamma * dot(nr, PB, integral);
         if (!isfinite(u)) {
             return FLEXBEAM_NONFINITE_INPUT;
         }

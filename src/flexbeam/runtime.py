@@ -15,12 +15,12 @@ from .status import Status
 __all__ = ["RuntimeError_", "load_library", "LAYOUT_VERSION", "MAX_STATES", "saturate",
            "propagate", "as_c_double_array", "InnerParams", "InnerState", "InnerOutput",
            "inner_params", "InnerLaw", "PwaStruct", "PwaLaw", "SimParams", "SimState",
-           "FastLoop", "PidLoop", "SIM_LOG_FIELDS", "EstimatorParams", "EstimatorState",
+           "FastLoop", "PidLoop", "LinearLoop", "Plant", "SIM_LOG_FIELDS", "EstimatorParams", "EstimatorState",
            "estimator_params", "EstimatedInnerLaw", "c_array", "status_message",
            "PWA_TOLERANCE"]
 
 #: Must equal ``FLEXBEAM_LAYOUT_VERSION`` in ``runtime/include/flexbeam.h``.
-LAYOUT_VERSION = 7
+LAYOUT_VERSION = 8
 #: Must equal ``FLEXBEAM_MAX_STATES``.
 MAX_STATES = 42
 
@@ -126,7 +126,8 @@ class SimParams(ctypes.Structure):
                 ("quantum", ctypes.c_double), ("coulomb", ctypes.c_double),
                 ("stick_velocity", ctypes.c_double), ("input_limit", ctypes.c_double),
                 ("dt", ctypes.c_double), ("adversarial", ctypes.c_double),
-                ("exact_velocity", ctypes.c_int), ("delay", ctypes.c_int)]
+                ("exact_velocity", ctypes.c_int), ("delay", ctypes.c_int),
+                ("strain_row", _M1)]
 
 
 class SimState(ctypes.Structure):
@@ -246,6 +247,29 @@ def _declare(lib: ctypes.CDLL) -> None:
                                      ctypes.POINTER(SimState), ctypes.c_int, ctypes.c_void_p,
                                      ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p]
     lib.flexbeam_pid_run.restype = ctypes.c_int
+    lib.flexbeam_linear_run.argtypes = [ctypes.POINTER(SimParams), _dp, _dp, ctypes.c_double,
+                                        _dp, ctypes.POINTER(SimState), ctypes.c_int,
+                                        ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p,
+                                        ctypes.c_void_p]
+    lib.flexbeam_linear_run.restype = ctypes.c_int
+    lib.flexbeam_sim_run_periods.argtypes = [
+        ctypes.POINTER(SimParams), ctypes.POINTER(InnerParams), ctypes.c_void_p,
+        ctypes.c_void_p, ctypes.POINTER(InnerState), ctypes.POINTER(SimState), ctypes.c_int,
+        ctypes.c_int, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p,
+        ctypes.c_void_p]
+    lib.flexbeam_sim_run_periods.restype = ctypes.c_int
+    lib.flexbeam_plant_measure.argtypes = [ctypes.POINTER(SimParams), ctypes.POINTER(SimState),
+                                           ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p]
+    lib.flexbeam_plant_measure.restype = None
+    lib.flexbeam_plant_advance.argtypes = [ctypes.POINTER(SimParams), ctypes.POINTER(SimState),
+                                           ctypes.c_double]
+    lib.flexbeam_plant_advance.restype = None
+    lib.flexbeam_plant_strain.argtypes = [ctypes.POINTER(SimParams), ctypes.POINTER(SimState)]
+    lib.flexbeam_plant_strain.restype = ctypes.c_double
+    lib.flexbeam_plant_log_row.argtypes = [ctypes.POINTER(SimParams), ctypes.POINTER(SimState),
+                                           ctypes.c_double, ctypes.c_double, ctypes.c_double,
+                                           ctypes.c_int, ctypes.c_void_p]
+    lib.flexbeam_plant_log_row.restype = None
     lib.flexbeam_estimated_inner_step.argtypes = [
         ctypes.POINTER(InnerParams), ctypes.POINTER(EstimatorParams),
         ctypes.POINTER(EstimatorState), ctypes.POINTER(InnerState), _dp, _dp, ctypes.c_double,
@@ -626,13 +650,15 @@ def _fill(dst, values) -> None:
 
 def _sim_params(*, n_ref, Ad, Bd, tip_row, phi1_tip, quantum, coulomb, stick_velocity,
                 input_limit, dt, Ad_ref=None, Bd_ref=None, adversarial=0.0,
-                exact_velocity=False, delay=0) -> SimParams:
+                exact_velocity=False, delay=0, strain_row=None) -> SimParams:
     """``flexbeam_sim_params`` of a truth plant and its sensors (and the reference model)."""
     sp = SimParams()
     sp.n_truth, sp.n_ref = len(Bd), n_ref
     _fill(sp.Ad, Ad)
     _fill(sp.Bd, Bd)
     _fill(sp.tip_row, tip_row)
+    if strain_row is not None:
+        _fill(sp.strain_row, strain_row)
     if Ad_ref is not None:
         _fill(sp.Ad_ref, Ad_ref)
         _fill(sp.Bd_ref, Bd_ref)
@@ -742,6 +768,164 @@ class FastLoop:
             raise RuntimeError_("flexbeam_sim_run refused the sizes")
         return log, status
 
+    def run_periods(self, x_ref_start, u_r, delta, log: np.ndarray | None = None, noise=None
+                    ) -> tuple[np.ndarray, int]:
+        """A whole run in one C call (``flexbeam_sim_run_periods``): period ``p`` starts with
+        ``x_r = x_ref_start[p]`` and runs ``len(u_r) // len(x_ref_start)`` samples; the same
+        arithmetic as :meth:`set_reference` and :meth:`run` once per period."""
+        starts = c_array(x_ref_start, "x_ref_start", (-1, self.n_ref))
+        periods = len(starts)
+        u_r = c_array(u_r, "u_r", (-1,))
+        steps = len(u_r)
+        if periods == 0 or steps % periods:
+            raise ValueError(f"u_r: {steps} samples are not a whole number of {periods} periods")
+        delta = c_array(delta, "delta", (steps,))
+        if log is None:
+            log = np.empty((steps, len(SIM_LOG_FIELDS)))
+        else:
+            log = c_array(log, "log", (steps, len(SIM_LOG_FIELDS)), out=True)
+        noise = _noise(noise, steps)
+        ep, es = (self._est_refs if self.estimator is not None else (None, None))
+        status = self._lib.flexbeam_sim_run_periods(
+            self._refs[0], self._refs[1], ep, es, self._refs[2], self._refs[3], periods,
+            steps // periods, starts.ctypes.data, u_r.ctypes.data, delta.ctypes.data,
+            None if noise is None else noise.ctypes.data, log.ctypes.data)
+        if status == _STATUS_BAD_SIZE:
+            raise RuntimeError_("flexbeam_sim_run_periods refused the sizes")
+        return log, status
+
+
+class Plant:
+    r"""The truth plant of the C runtime, its sensors and friction, step by step:
+    :meth:`sense` (``flexbeam_plant_measure``), :meth:`advance` (``flexbeam_plant_advance``),
+    :meth:`strain` and :meth:`true_outputs` (``flexbeam_plant_log_row``). The one plant: the
+    fast loops of :class:`FastLoop`, :class:`PidLoop` and :class:`LinearLoop` call the same
+    functions every sample.
+
+    Parameters
+    ----------
+    Ad, Bd, tip_row, x0 : the truth's ZOH pair at the inner rate, p_e row and start state.
+    strain_row : optional
+        :math:`\varepsilon = ` ``strain_row @ x`` at the base of the beam.
+    quantum, coulomb, stick_velocity, input_limit, dt, exact_velocity : as in
+        ``flexbeam_sim_params``; ``phi1_tip`` scales the first two entries of :meth:`sense`
+        (1: the tip deflection and its rate in metres).
+    """
+
+    def __init__(self, *, Ad, Bd, tip_row, x0, quantum, coulomb, stick_velocity, input_limit,
+                 dt, strain_row=None, exact_velocity=False, phi1_tip=1.0):
+        self._lib = load_library()
+        n = len(x0)
+        if not 4 <= n <= MAX_STATES:
+            raise RuntimeError_(f"plant sizes: truth {n}")
+        self.params = _sim_params(
+            n_ref=4, Ad=Ad, Bd=Bd, tip_row=tip_row, phi1_tip=phi1_tip, quantum=quantum,
+            coulomb=coulomb, stick_velocity=stick_velocity, input_limit=input_limit, dt=dt,
+            exact_velocity=exact_velocity, strain_row=strain_row)
+        self.state = SimState()
+        _fill(self.state.x, x0)
+        self.n = n
+        self._meas, self._y = np.zeros(4), np.zeros(ESTIMATOR_OUTPUTS)
+        self._noise = np.zeros(2)
+        self._row = np.zeros(len(SIM_LOG_FIELDS))
+        self._p, self._s = ctypes.byref(self.params), ctypes.byref(self.state)
+
+    @property
+    def x(self) -> np.ndarray:
+        return np.array(self.state.x[:self.n])
+
+    @property
+    def stuck(self) -> bool:
+        return bool(self.state.stuck)
+
+    def sense(self, noise=None) -> tuple[np.ndarray, np.ndarray]:
+        """The sensors now (``noise``: 2 values added to the tip and base positions before
+        quantisation): ``(m, y)`` with ``m = [w / phi1, w' / phi1, p_b, p_b']`` (differenced,
+        or exact) and ``y = [w, p_b]``; copies."""
+        addr = None
+        if noise is not None:
+            self._noise[:] = noise
+            addr = self._noise.ctypes.data
+        self._lib.flexbeam_plant_measure(self._p, self._s, addr, self._meas.ctypes.data,
+                                         self._y.ctypes.data)
+        return self._meas.copy(), self._y.copy()
+
+    def advance(self, drive: float) -> None:
+        """One sample with ``drive = S(u) + Delta'`` (V) held, plus the Coulomb friction."""
+        self._lib.flexbeam_plant_advance(self._p, self._s, float(drive))
+
+    def strain(self) -> float:
+        """The exact bending strain at the base of the beam now."""
+        return self._lib.flexbeam_plant_strain(self._p, self._s)
+
+    def true_outputs(self) -> tuple[float, float, float, float, float]:
+        """(tip position, tip deflection, its rate, base position, base velocity) now."""
+        self._lib.flexbeam_plant_log_row(self._p, self._s, 0.0, 0.0, 0.0, 0,
+                                         self._row.ctypes.data)
+        return tuple(float(v) for v in self._row[2:7])
+
+
+class LinearLoop:
+    r"""C2's linear state feedback with an integrator on the C fast loop
+    (``flexbeam_linear_run``), with its state:
+
+    .. math:: e = m - r_k, \qquad I \mathrel{+}= e\,\Delta t, \qquad
+              u = -K e - \gamma\, PB^T I
+
+    with :math:`m` the measured one-mode state of the same sensors, friction and plant as
+    :class:`FastLoop` and :math:`r_k` the reference state of each sample.
+
+    Parameters
+    ----------
+    Ad, Bd, tip_row, x0 : the truth's ZOH pair at the inner rate, p_e row and start state.
+    K, PB : the gains (n_ref values each); gamma : the integrator gain.
+    phi1_tip, quantum, coulomb, stick_velocity, input_limit, dt : as in ``flexbeam_sim_params``.
+    """
+
+    def __init__(self, *, Ad, Bd, tip_row, x0, K, PB, gamma, phi1_tip, quantum, coulomb,
+                 stick_velocity, input_limit, dt):
+        self._lib = load_library()
+        n = len(x0)
+        self.K = c_array(np.ravel(K), "K", (-1,))
+        nr = len(self.K)
+        if not (4 <= n <= MAX_STATES and 4 <= nr <= MAX_STATES):
+            raise RuntimeError_(f"linear loop sizes: truth {n}, gains {nr}")
+        self.PB = c_array(np.ravel(PB), "PB", (nr,))
+        self.gamma = float(gamma)
+        self.params = _sim_params(
+            n_ref=nr, Ad=Ad, Bd=Bd, tip_row=tip_row, phi1_tip=phi1_tip, quantum=quantum,
+            coulomb=coulomb, stick_velocity=stick_velocity, input_limit=input_limit, dt=dt)
+        self.integral = np.zeros(nr)
+        st = SimState()
+        _fill(st.x, x0)
+        self.state = st
+        self.n, self.n_ref = n, nr
+
+    def run(self, reference, delta, noise=None) -> tuple[np.ndarray, int]:
+        """Run ``len(reference)`` samples (``reference``: steps x n_ref); returns the log
+        (steps x 9, as :class:`FastLoop`) and the OR of the statuses.
+
+        Raises
+        ------
+        FloatingPointError
+            If a command is not finite.
+        """
+        ref = c_array(reference, "reference", (-1, self.n_ref))
+        steps = len(ref)
+        delta = c_array(delta, "delta", (steps,))
+        noise = _noise(noise, steps)
+        log = np.zeros((steps, len(SIM_LOG_FIELDS)))
+        status = self._lib.flexbeam_linear_run(
+            ctypes.byref(self.params), self.K.ctypes.data_as(_dp), self.PB.ctypes.data_as(_dp),
+            self.gamma, self.integral.ctypes.data_as(_dp), ctypes.byref(self.state), steps,
+            ref.ctypes.data, delta.ctypes.data, None if noise is None else noise.ctypes.data,
+            log.ctypes.data)
+        if status == _STATUS_BAD_SIZE:
+            raise RuntimeError_("flexbeam_linear_run refused the sizes")
+        if status & _STATUS_NONFINITE:
+            raise FloatingPointError("flexbeam_linear_run: a command is not finite")
+        return log, status
+
 
 class PidLoop:
     r"""The baselines' motor PID on the C fast loop (``flexbeam_pid_run``), with its state.
@@ -761,19 +945,29 @@ class PidLoop:
         Gains (V/m, V/(m s), V s/m) and :math:`M/k`.
     phi1_tip, quantum, coulomb, stick_velocity, input_limit, dt : floats
         As in ``flexbeam_sim_params``.
+    strain_gain, strain_unit, strain_row : optional
+        C4's strain term :math:`-k_g g\,\mathrm{sgn}(\dot p_b) \int |\dot p_b| g`, with
+        :math:`g = \varepsilon / ` ``strain_unit`` and :math:`\varepsilon = ` ``strain_row @ x``
+        (``strain_gain = 0``: none).
     """
 
     def __init__(self, *, Ad, Bd, tip_row, x0, kp, ki, kd, feedforward, phi1_tip, quantum,
-                 coulomb, stick_velocity, input_limit, dt):
+                 coulomb, stick_velocity, input_limit, dt, strain_gain=0.0, strain_unit=1.0,
+                 strain_row=None):
         self._lib = load_library()
         n = len(x0)
         if not 4 <= n <= MAX_STATES:
             raise RuntimeError_(f"PID loop sizes: truth {n}")
+        if strain_gain != 0 and (strain_row is None or not strain_unit > 0):
+            raise ValueError(f"strain_gain = {strain_gain!r}: needs a strain_row and a "
+                             f"strain_unit > 0 (got {strain_unit!r})")
         self.params = _sim_params(
             n_ref=4, Ad=Ad, Bd=Bd, tip_row=tip_row, phi1_tip=phi1_tip, quantum=quantum,
-            coulomb=coulomb, stick_velocity=stick_velocity, input_limit=input_limit, dt=dt)
-        self.gains = (ctypes.c_double * 4)(float(kp), float(ki), float(kd), float(feedforward))
-        self.integral = ctypes.c_double(0.0)
+            coulomb=coulomb, stick_velocity=stick_velocity, input_limit=input_limit, dt=dt,
+            strain_row=strain_row)
+        self.gains = (ctypes.c_double * 6)(float(kp), float(ki), float(kd), float(feedforward),
+                                           float(strain_gain), float(strain_unit))
+        self.integral = (ctypes.c_double * 2)(0.0, 0.0)
         st = SimState()
         _fill(st.x, x0)
         self.state = st
@@ -798,7 +992,7 @@ class PidLoop:
         noise = _noise(noise, steps)
         log = np.zeros((steps, len(SIM_LOG_FIELDS)))
         status = self._lib.flexbeam_pid_run(
-            ctypes.byref(self.params), self.gains, ctypes.byref(self.integral),
+            ctypes.byref(self.params), self.gains, self.integral,
             ctypes.byref(self.state), steps, ref.ctypes.data, delta.ctypes.data,
             None if noise is None else noise.ctypes.data, log.ctypes.data)
         if status == _STATUS_BAD_SIZE:

@@ -184,15 +184,14 @@ def sim_vectors(seed: int = 5) -> np.ndarray:
     velocities by differencing): 1500 samples of a minimum-time move without disturbance, so
     that the law stays in its linear region and rounding differences stay at rounding level
     (once sigma_1 acts they grow: it divides by z'PB; see tests/test_simulation.py), computed
-    by the Python step loop. Layout: ``[n, nr, steps]``, Ad, Bd, tip_row, Ad_ref,
-    Bd_ref, ``phi1, quantum, coulomb, stick, u_M, dt, adversarial, exact``, x0, x_ref0, u_r,
+    by :func:`_frictionless_loop` (numpy, independent of sim.c). Layout: ``[n, nr, steps]``,
+    Ad, Bd, tip_row, Ad_ref, Bd_ref, ``phi1, quantum, coulomb, stick, u_M, dt, adversarial, exact``, x0, x_ref0, u_r,
     delta, then the log (steps x 9). The law's parameters are those of ``inner.bin``."""
     import copy
 
     from .config import parse_config
     from .model.plant import state_space, zoh
     from .outer.setup import planner_for
-    from .simulation.closed_loop import python_fast_loop
 
     rig = copy.deepcopy(REFERENCE_RIG)
     rig["simulation"] = {"truth_modes": 1, "sensor_resolution": 0.0}
@@ -210,13 +209,41 @@ def sim_vectors(seed: int = 5) -> np.ndarray:
     n = truth.n_states
     x0, xr0 = np.zeros(n), np.zeros(design.model.n_states)
     consts = [float(design.model.modes.phi_tip[0]), 0.0, 0.0, 1e-4, 10.0, dt, 0.0, 0.0]
-    loop = python_fast_loop(cfg, inner=law, x0=x0, x_ref0=xr0, Ad_ref=Adr, Bd_ref=Bdr[:, 0],
-                            phi1_tip=consts[0], dt=dt)
-    log, _ = loop.run(u_r, delta)
+    log = _frictionless_loop(law, Ad, Bd[:, 0], truth.output("tip_position"), Adr, Bdr[:, 0],
+                             consts[0], consts[4], dt, x0, xr0, u_r, delta)
     head = [float(n), float(len(xr0)), float(SIM_STEPS)]
     body = [Ad.ravel(), Bd[:, 0], truth.output("tip_position"), Adr.ravel(), Bdr[:, 0],
             consts, x0, xr0, u_r, delta, log.ravel()]
     return np.concatenate([head] + [np.asarray(b, dtype=float) for b in body])
+
+
+def _frictionless_loop(law, Ad, Bd, tip_row, Ad_ref, Bd_ref, phi1, u_max, dt, x0, xr0, u_r,
+                       delta) -> np.ndarray:
+    """The fast loop of ``runtime/src/sim.c`` for exact sensors and no friction, in numpy (the
+    inner law through ctypes): the independent reference of ``sim.bin``. Positions exact,
+    velocities by backward differences (0 at the first sample), ``S(u)`` (2), ``x <- Ad x +
+    Bd (S(u) + Delta')`` and ``x_r <- Ad_ref x_r + Bd_ref u_r``; the log as
+    :data:`flexbeam.runtime.SIM_LOG_FIELDS`."""
+    from .runtime import InnerLaw, SIM_LOG_FIELDS
+
+    c_law = InnerLaw(law)
+    x, x_ref = np.array(x0, dtype=float), np.array(xr0, dtype=float)
+    ib = len(x) - 2
+    log = np.empty((len(u_r), len(SIM_LOG_FIELDS)))
+    last = None
+    for k in range(len(u_r)):
+        pe, base = tip_row @ x, x[ib]
+        w = pe - base
+        w_rate, v_base = ((0.0, 0.0) if last is None
+                          else ((w - (last[0] - last[1])) / dt, (base - last[1]) / dt))
+        last = (pe, base)
+        u, status = c_law.step(np.array([w / phi1, w_rate / phi1, base, v_base]), x_ref, u_r[k])
+        s_u = min(max(u, -u_max), u_max)
+        log[k] = (u, s_u, pe, w, tip_row[0:ib:2] @ x[1:ib:2], base, x[ib + 1],
+                  c_law.output.V, status)
+        x = Ad @ x + Bd * (s_u + delta[k])
+        x_ref = Ad_ref @ x_ref + Bd_ref * u_r[k]
+    return log
 
 
 #: File name -> generator, for ``write_all`` and the freshness test.

@@ -30,12 +30,18 @@ class LinearStateFeedback(Controller):
         self.ramp = None
         self.p_hold = float(x0[-2])
 
-    def command(self, t, meas, target):
+    def setpoint(self, t, target) -> float:
+        """:math:`p_c(t)`: the chopped ramp, restarted from where it is when the target
+        changes (the simulator computes it for a whole run before the C loop,
+        :class:`~flexbeam.runtime.LinearLoop`)."""
         if target != self.target:
             p0 = self.ramp(t)[0] if self.ramp is not None else self.p_hold
             self.ramp = chopped_ramp(p0, target, t, self.slope)
             self.target = target
-        pc = self.ramp(t)[0]
+        return self.ramp(t)[0]
+
+    def command(self, t, meas, target):
+        pc = self.setpoint(t, target)
         x = meas.controller_state(self.ctx.phi1_tip)
         x[-2] -= pc
         self.integral += x * self.ctx.dt

@@ -1,4 +1,4 @@
-"""The two-rate closed loop of C1: the fast loop in C (5 kHz), the replanner in Python (every T)."""
+"""The two-rate closed loop of C1: the reference of the run first (replanner, every T), then the fast loop in C (5 kHz) in one call."""
 
 from __future__ import annotations
 
@@ -15,9 +15,9 @@ from ..model.plant import zoh
 from ..outer.replanner import Replanner
 from ..outer.setup import planner_for
 from .disturbance import Disturbance
-from .truth import TruthSimulator, truth_model
+from .truth import truth_model
 
-__all__ = ["SimulationResult", "simulate_c1", "python_fast_loop", "fast_loop_setup"]
+__all__ = ["SimulationResult", "simulate_c1", "fast_loop_setup"]
 
 
 @dataclass
@@ -87,17 +87,20 @@ def simulate_c1(cfg: Config, *, duration: float, target, disturbance: Disturbanc
                 law_tails: bool = False) -> SimulationResult:
     r"""Simulate C1 (inner law + replanner) on the truth plant of ``cfg``.
 
-    Every outer period :math:`T`: the replanner gives the segment of :math:`u_r`; the fast loop
-    runs :math:`T f_s` inner samples with it (sensors, law, saturation, friction, exact ZOH
-    plant and reference steps); then the replanner advances with :math:`p_{ed}((k+1)T)`.
+    Every outer period :math:`T`: the replanner gives the segment of :math:`u_r` and advances
+    with :math:`p_{ed}((k+1)T)`; the fast loop runs :math:`T f_s` inner samples with each
+    segment (sensors, law, saturation, friction, exact ZOH plant and reference steps). The
+    replanner never reads the plant, so all segments are computed first and the fast loop
+    runs the whole run in one C call.
 
     Parameters
     ----------
     target : callable
         :math:`p_{ed}(t)`.
     engine : {"c", "python"}
-        The fast loop in C (``flexbeam_sim_run``), or the same loop driven step by step from
-        Python (the inner law still in C): a cross-check and the benchmark's comparison.
+        The whole run in one C call (``flexbeam_sim_run_periods``) once the reference is
+        computed, or the same C pieces (plant, sensors, law) composed sample by sample from
+        Python: a cross-check of the loop's wiring and the benchmark's comparison.
     exact_velocity : bool
         Velocities from the true state instead of differencing the (quantised) positions.
     noise_seed : int
@@ -133,12 +136,10 @@ def simulate_c1(cfg: Config, *, duration: float, target, disturbance: Disturbanc
         tails = plan_tails(law, planner)
     replanner = Replanner(planner, T, law=law, tails=tails)
     truth, kw = _truth_and_loop(cfg, design, disturbance, x0, exact_velocity)
-    loop = runtime.FastLoop(**kw) if engine == "c" else python_fast_loop(cfg, **kw)
     dt = kw["dt"]
     per_period = int(round(T / dt))
     hold = int(round(planner.grid.Ts / dt))
     periods = int(np.ceil(duration / T - 1e-9))
-    seg = replanner.start(kw["x_ref0"], target(0.0))
     total = periods * per_period
     t = dt * np.arange(total)
     delta = disturbance.samples(t)
@@ -148,73 +149,76 @@ def simulate_c1(cfg: Config, *, duration: float, target, disturbance: Disturbanc
     log = np.empty((total, len(runtime.SIM_LOG_FIELDS)))
     u_rs = np.empty(total)
     targets = np.empty(total)
-    xrefs, statuses = [], []
-    from tqdm import tqdm
+    xrefs = np.empty((periods, len(kw["x_ref0"])))
+    statuses = []
+    steps = range(periods)
+    if progress:
+        from tqdm import tqdm
 
-    for k in tqdm(range(periods), disable=not progress, desc="simulate", unit="period",
-                  leave=False):
+        steps = tqdm(steps, desc="simulate", unit="period", leave=False)
+    # the reference first: the replanner never reads the plant, so the whole run's u_r and
+    # the x_r at each period start are known before the fast loop runs them
+    seg = replanner.start(kw["x_ref0"], target(0.0))
+    for k in steps:
         sl = slice(k * per_period, (k + 1) * per_period)
-        u_r = np.repeat(seg.u, hold)[:per_period]
-        loop.set_reference(seg.x_start)
-        loop.run(u_r, delta[sl], log[sl], None if noise is None else noise[sl])
-        u_rs[sl] = u_r
+        u_rs[sl] = np.repeat(seg.u, hold)[:per_period]
         targets[sl] = seg.target
-        xrefs.append(seg.x_start)
+        xrefs[k] = seg.x_start
         statuses.append(seg.status)
-        seg = replanner.advance(target((k + 1) * T))
+        if k + 1 < periods:          # the segment after the last period is never run
+            seg = replanner.advance(target((k + 1) * T))
+    if engine == "c":
+        runtime.FastLoop(**kw).run_periods(xrefs, u_rs, delta, log, noise)
+    else:
+        loop = _SampleLoop(**kw)
+        for k in range(periods):
+            sl = slice(k * per_period, (k + 1) * per_period)
+            loop.x_ref = xrefs[k].copy()
+            loop.run(u_rs[sl], delta[sl], log[sl], None if noise is None else noise[sl])
     out = {name: log[:, i] for i, name in enumerate(runtime.SIM_LOG_FIELDS)}
     out["status"] = out["status"].astype(int)
     out["u_r"] = u_rs
     out["target"] = targets
     n = int(round(duration / dt))
-    return SimulationResult(t=t[:n], log={k: v[:n] for k, v in out.items()}, x_ref=np.array(xrefs),
+    return SimulationResult(t=t[:n], log={k: v[:n] for k, v in out.items()}, x_ref=xrefs,
                             replan_status=statuses, wall_time_s=time.perf_counter() - t0,
                             design=design, explicit=replanner.explicit_summary)
 
 
-class python_fast_loop:  # noqa: N801 - mirrors runtime.FastLoop
-    """The fast loop of ``runtime/src/sim.c`` driven step by step from Python.
+class _SampleLoop:
+    """C1's fast loop composed one sample at a time from Python out of the C pieces: the C
+    plant and sensors (:class:`flexbeam.runtime.Plant`), the C inner law (or the law on the
+    estimated state) and the C reference step. No arithmetic of its own: it cross-checks the
+    wiring of ``flexbeam_sim_run`` (order of sensing, law, saturation, delay, adversarial
+    push, plant and reference steps), and in the benchmark shows what one C call buys."""
 
-    The plant and sensors are :class:`~flexbeam.simulation.truth.TruthSimulator` (the same
-    arithmetic, in numpy), the inner law the C one through ctypes. It cross-checks the C loop
-    and, in the benchmark, shows what running the fast loop in C buys.
-    """
-
-    def __init__(self, cfg: Config, *, inner, x0, x_ref0, Ad_ref, Bd_ref, phi1_tip, dt,
-                 adversarial=0.0, exact_velocity=False, estimator=None, delay=0,
-                 **_ignored):
-        self.truth = TruthSimulator(cfg, dt, x0=x0, exact_velocity=exact_velocity)
+    def __init__(self, *, Ad, Bd, tip_row, Ad_ref, Bd_ref, inner, x0, x_ref0, phi1_tip,
+                 quantum, coulomb, stick_velocity, input_limit, dt, adversarial=0.0,
+                 exact_velocity=False, estimator=None, delay=0):
+        self.plant = runtime.Plant(Ad=Ad, Bd=Bd, tip_row=tip_row, x0=x0, quantum=quantum,
+                                   coulomb=coulomb, stick_velocity=stick_velocity,
+                                   input_limit=input_limit, dt=dt,
+                                   exact_velocity=exact_velocity, phi1_tip=phi1_tip)
         self.estimated = estimator is not None
         self.law = (runtime.EstimatedInnerLaw(inner, estimator, estimator.initial_state(x_ref0))
                     if self.estimated else runtime.InnerLaw(inner))
         self.x_ref = np.array(x_ref0, dtype=float)
         self.Ad_ref, self.Bd_ref = Ad_ref, Bd_ref
-        self.phi1, self.adv = phi1_tip, adversarial
+        self.u_max, self.adv = input_limit, adversarial
         self.delay, self.held = int(delay), 0.0
 
-    def set_reference(self, x_ref) -> None:
-        self.x_ref = np.array(x_ref, dtype=float)
-
-    def run(self, u_r, delta, log=None, noise=None):
-        tr = self.truth
-        if log is None:
-            log = np.empty((len(u_r), len(runtime.SIM_LOG_FIELDS)))
-        zero = (0.0, 0.0)
-        status_all = 0
+    def run(self, u_r, delta, log, noise=None):
+        pl = self.plant
         for k in range(len(u_r)):
-            m = tr.measure(zero if noise is None else noise[k])
-            meas = ((m.tip_deflection, m.base_position) if self.estimated
-                    else m.controller_state(self.phi1))
-            u, status = self.law.step(meas, self.x_ref, u_r[k])
-            status_all |= status
+            meas, y = pl.sense(None if noise is None else noise[k])
+            u, status = self.law.step(y if self.estimated else meas, self.x_ref, u_r[k])
             zpb = self.law.output.zPB
-            s_u = tr.saturate(u)
+            s_u = runtime.saturate(u, self.u_max)
             if self.delay:               # computed now, applied from the next sample on
                 s_u, self.held = self.held, s_u
             drive = s_u + delta[k]
             if self.adv > 0 and zpb != 0:
                 drive += self.adv if zpb > 0 else -self.adv
-            log[k] = (u, s_u) + tr.true_outputs() + (self.law.output.V, status)
-            tr.step(drive)
-            self.x_ref = self.Ad_ref @ self.x_ref + self.Bd_ref * u_r[k]
-        return log, status_all
+            log[k] = (u, s_u) + pl.true_outputs() + (self.law.output.V, status)
+            pl.advance(drive)
+            self.x_ref = runtime.propagate(self.Ad_ref, self.Bd_ref, u_r[k], self.x_ref)

@@ -1,4 +1,4 @@
-"""Run any controller by name on the truth plant: C1 by the C fast loop, baselines in Python."""
+"""Run any controller by name on the truth plant: C1, C2, C3, C4, ZV, ZVD and Ruckig on C fast loops."""
 
 from __future__ import annotations
 
@@ -13,7 +13,7 @@ from .closed_loop import SimulationResult, simulate_c1
 from .disturbance import Disturbance
 from .truth import TruthSimulator
 
-__all__ = ["CONTROLLER_NAMES", "simulate", "simulate_baseline"]
+__all__ = ["CONTROLLER_NAMES", "simulate", "simulate_baseline", "target_samples"]
 
 #: Every controller ``flexbeam simulate --controller`` accepts, in the order of the comparison.
 CONTROLLER_NAMES = ("c1", "c2", "c3", "c4", "zv", "zvd", "ruckig")
@@ -28,14 +28,19 @@ def simulate_baseline(cfg: Config, controller, *, duration: float, target,
 
     ``cfg`` is the truth (plant, friction, sensors); the controller is tuned on
     ``controller_cfg`` (default ``cfg``), so that a campaign can perturb the one and not the
-    other. With ``engine="c"``, a controller that is the plain motor PID of
-    :class:`~flexbeam.baselines.TrackingController` (C3, ZV, ZVD, the jerk-limited move) runs
-    on the C fast loop (``flexbeam_pid_run``), its reference computed first; the others (C2,
-    C4) and ``engine="python"`` step the Python truth plant, the reference of the C path."""
-    from ..baselines import Context, TrackingController
+    other. With ``engine="c"``, the reference of the whole run is computed first and the
+    controller runs on a C fast loop: the motor PID of
+    :class:`~flexbeam.baselines.TrackingController` (C3, ZV, ZVD, the jerk-limited move) and
+    C4's PD with its strain term on ``flexbeam_pid_run``, C2's linear state feedback on
+    ``flexbeam_linear_run``. Any other controller, and ``engine="python"``, calls the
+    controller's Python ``command`` every sample on the same C plant
+    (:class:`~flexbeam.simulation.truth.TruthSimulator`): the cross-check of the C laws."""
+    from ..baselines import Context, LinearStateFeedback, StrainFeedback, TrackingController
 
     if disturbance.kind == "adversarial":
         raise ValueError("--disturbance adversarial needs C1's z^T P B; use it with c1")
+    if engine not in ("c", "python"):
+        raise ValueError(f"engine = {engine!r}: must be 'c' or 'python'")
     t0 = time.perf_counter()
     ccfg = controller_cfg or cfg
     design = design or design_inner(ccfg)
@@ -48,20 +53,32 @@ def simulate_baseline(cfg: Config, controller, *, duration: float, target,
     sigma_n = cfg.simulation.position_noise
     noise = (np.random.default_rng(noise_seed).normal(0.0, sigma_n, (n, 2)) if sigma_n > 0
              else np.zeros((n, 2)))
-    if engine not in ("c", "python"):
-        raise ValueError(f"engine = {engine!r}: must be 'c' or 'python'")
-    plain_pid = (isinstance(controller, TrackingController)
-                 and type(controller).command is TrackingController.command)
-    if engine == "c" and plain_pid:
-        targets = np.array([target(tk) for tk in t], dtype=float)
-        ref = np.array([controller.reference(tk, pk) for tk, pk in zip(t, targets)], dtype=float)
-        g = controller.gains
-        loop = runtime.PidLoop(Ad=tr.Ad, Bd=tr.Bd, tip_row=tr.tip_row, x0=tr.x, kp=g["kp"],
-                               ki=g["ki"], kd=g["kd"], feedforward=controller.ff, phi1_tip=1.0,
-                               quantum=tr.q, coulomb=tr.coulomb,
-                               stick_velocity=tr.stick_velocity, input_limit=tr.u_max, dt=dt)
+    kind = type(controller).command
+    loop = None
+    if engine == "c" and kind in (TrackingController.command, StrainFeedback.command,
+                                  LinearStateFeedback.command):
+        targets = target_samples(target, t)
+        plant = dict(Ad=tr.Ad, Bd=tr.Bd, tip_row=tr.tip_row, x0=tr.x, quantum=tr.q,
+                     coulomb=tr.coulomb, stick_velocity=tr.stick_velocity,
+                     input_limit=tr.u_max, dt=dt)
+        if kind is LinearStateFeedback.command:
+            ref = np.zeros((n, len(controller.K)))
+            ref[:, -2] = [controller.setpoint(tk, pk) for tk, pk in zip(t, targets)]
+            loop = runtime.LinearLoop(K=controller.K, PB=controller.PB, gamma=controller.gamma,
+                                      phi1_tip=controller.ctx.phi1_tip, **plant)
+        else:
+            ref = np.array([controller.reference(tk, pk) for tk, pk in zip(t, targets)],
+                           dtype=float).reshape(n, 3)
+            g = controller.gains
+            if kind is StrainFeedback.command:     # PD + strain term, no integral, no ff
+                gains = dict(kp=g["kp"], ki=0.0, kd=g["kd"], feedforward=0.0,
+                             strain_gain=controller.kg, strain_unit=controller.strain_unit,
+                             strain_row=tr.strain_row)
+            else:
+                gains = dict(kp=g["kp"], ki=g["ki"], kd=g["kd"], feedforward=controller.ff)
+            loop = runtime.PidLoop(phi1_tip=1.0, **gains, **plant)
         try:
-            log, _ = loop.run(ref.reshape(n, 3), delta, noise)
+            log, _ = loop.run(ref, delta, noise)
         except FloatingPointError:
             raise FloatingPointError(f"controller {controller.name} returned a non-finite u"
                                      ) from None
@@ -81,6 +98,15 @@ def simulate_baseline(cfg: Config, controller, *, duration: float, target,
         targets[k] = p
         tr.step(s_u + delta[k])
     return _result(t, log, targets, design, t0)
+
+
+def target_samples(target, t: np.ndarray) -> np.ndarray:
+    """:math:`p_{ed}` at the times ``t`` (a target with a ``samples`` method is evaluated
+    on the whole array at once)."""
+    many = getattr(target, "samples", None)
+    if many is not None:
+        return np.asarray(many(t), dtype=float)
+    return np.array([target(tk) for tk in t], dtype=float)
 
 
 def _result(t, log, targets, design, t0) -> SimulationResult:
