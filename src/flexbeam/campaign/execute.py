@@ -138,6 +138,9 @@ def _stop_on_interrupt():
 
 
 def _gather_pool(n_workers, parts, rows, advance, stop, args, controllers, law_bytes):
+    # build the nominal controller once here: forked workers inherit it (_CACHE) instead of
+    # each designing it again (0.65 s per worker)
+    _controllers(args[0], args[1], law_bytes)
     with ProcessPoolExecutor(max_workers=n_workers, initializer=_ignore_sigint) as pool:
         futs = {pool.submit(run_batch, *args, ids, controllers, law_bytes): ids
                 for ids in parts}

@@ -70,9 +70,14 @@ class Replanner:
         outside the partition follows it (same target, within the budget) before the online
         planner is asked: the outer step of the exported C controller
         (``flexbeam_controller_outer_step``).
+    cache : PlanCache, optional
+        Without a law: rest-to-rest plans served from the cache (and its mirror images)
+        instead of solved (:class:`~flexbeam.outer.plan_cache.PlanCache`); :meth:`prepare`
+        fills it before the run.
     """
 
-    def __init__(self, planner: TimeOptimalPlanner, period: float, law=None, tails=None):
+    def __init__(self, planner: TimeOptimalPlanner, period: float, law=None, tails=None,
+                 cache=None):
         Ts = planner.grid.Ts
         ratio = period / Ts
         if abs(ratio - round(ratio)) > 1e-9 * ratio or round(ratio) < 1:
@@ -96,6 +101,9 @@ class Replanner:
         self._G_T = np.column_stack([powers[m - 1 - j] @ g.Bd for j in range(m)])
         self.law = None
         self.tails = None
+        self.cache = cache
+        #: Wall time of :meth:`prepare` (s): the plans solved before the run.
+        self.prepare_time_s = 0.0
         self.explicit_hits = 0
         #: Periods outside the partition that the stored plan tail served.
         self.explicit_tail = 0
@@ -144,6 +152,27 @@ class Replanner:
         self.segment = Segment(k=0, x_start=self.x_r.copy(), u=np.zeros(self.steps_per_period),
                                target=float(target), status="initial")
         return self.segment
+
+    def prepare(self, target: float, positions=()) -> None:
+        r"""Solve before the run what it will need where the targets are known: the plan from
+        :math:`x_r(T)` (after the initial period at :math:`u_r = 0`) to ``target``, and the
+        rest-to-rest moves between ``positions`` (each to each), into the cache; the
+        replans of the run then take them from it. Needs a ``cache`` and no law."""
+        if self.cache is None or self.law is not None or self.segment is None:
+            return
+        t0 = time.perf_counter()
+        x1 = self.propagate(self.x_r, self.segment.u)
+        self.cache.solve(x1, float(target))
+        g = self.planner.grid
+        for a in positions:
+            for b in positions:
+                if a != b and g.lower[2] <= a <= g.upper[2] and g.lower[2] <= b <= g.upper[2]:
+                    self.cache.solve(g.rest_state(float(a)), float(b))
+        self.prepare_time_s = time.perf_counter() - t0
+
+    def _solve(self, x, target: float):
+        return self.planner.solve(x, target) if self.cache is None else \
+            self.cache.solve(x, target)
 
     def propagate(self, x, u) -> np.ndarray:
         """(30) on the planning grid: :math:`x_r` after the inputs ``u``."""
@@ -196,7 +225,7 @@ class Replanner:
             else:
                 plan = self.planner.solve(x_next, target)
         elif not reuse:     # the stored plan begins at x_next; otherwise search a new one
-            plan = self.planner.solve(x_next, target)
+            plan = self._solve(x_next, target)
         u = np.zeros(m)
         take = min(m, plan.steps)
         u[:take] = plan.u[:take]

@@ -12,6 +12,7 @@ from ..config import Config
 from ..inner.design import InnerDesign, design_inner
 from ..inner.law import law_parameters
 from ..model.plant import zoh
+from ..outer.plan_cache import PlanCache
 from ..outer.replanner import Replanner
 from ..outer.setup import planner_for
 from .disturbance import Disturbance
@@ -37,6 +38,11 @@ class SimulationResult:
     explicit : dict or None
         C1 with an explicit law: the periods it served and those that fell back, by reason
         (:attr:`~flexbeam.outer.replanner.Replanner.explicit_summary`).
+    replan_latency_s : ndarray
+        Wall time of each replan of the run (periods 1, 2, ...; s).
+    prepare_time_s : float
+        Wall time of the plans solved before the run (its first plan, the moves between
+        known target positions; :meth:`~flexbeam.outer.replanner.Replanner.prepare`).
     """
 
     t: np.ndarray
@@ -46,6 +52,8 @@ class SimulationResult:
     wall_time_s: float = 0.0
     design: InnerDesign | None = None
     explicit: dict | None = None
+    replan_latency_s: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    prepare_time_s: float = 0.0
 
 
 def _truth_and_loop(cfg: Config, design: InnerDesign, disturbance: Disturbance, x0,
@@ -134,7 +142,8 @@ def simulate_c1(cfg: Config, *, duration: float, target, disturbance: Disturbanc
         from ..outer.explicit import plan_tails
 
         tails = plan_tails(law, planner)
-    replanner = Replanner(planner, T, law=law, tails=tails)
+    replanner = Replanner(planner, T, law=law, tails=tails,
+                          cache=PlanCache(planner) if law is None else None)
     truth, kw = _truth_and_loop(cfg, design, disturbance, x0, exact_velocity)
     dt = kw["dt"]
     per_period = int(round(T / dt))
@@ -159,6 +168,8 @@ def simulate_c1(cfg: Config, *, duration: float, target, disturbance: Disturbanc
     # the reference first: the replanner never reads the plant, so the whole run's u_r and
     # the x_r at each period start are known before the fast loop runs them
     seg = replanner.start(kw["x_ref0"], target(0.0))
+    if periods > 1:                  # the plans the run will need, where the targets are known
+        replanner.prepare(target(T), getattr(target, "positions", ()))
     for k in steps:
         sl = slice(k * per_period, (k + 1) * per_period)
         u_rs[sl] = np.repeat(seg.u, hold)[:per_period]
@@ -182,7 +193,9 @@ def simulate_c1(cfg: Config, *, duration: float, target, disturbance: Disturbanc
     n = int(round(duration / dt))
     return SimulationResult(t=t[:n], log={k: v[:n] for k, v in out.items()}, x_ref=xrefs,
                             replan_status=statuses, wall_time_s=time.perf_counter() - t0,
-                            design=design, explicit=replanner.explicit_summary)
+                            design=design, explicit=replanner.explicit_summary,
+                            replan_latency_s=np.array(replanner.latencies),
+                            prepare_time_s=replanner.prepare_time_s)
 
 
 class _SampleLoop:
