@@ -1,4 +1,4 @@
-"""A cache of rest-to-rest plans, with the mirror symmetry of the planning problem: replans at known targets without a solve."""
+"""A cache of plans (exact, or rest-to-rest with the mirror symmetry of the planning problem): replans at known targets without a solve."""
 
 from __future__ import annotations
 
@@ -6,13 +6,15 @@ import numpy as np
 
 from .timeoptimal import Plan, PlanStatus, TimeOptimalPlanner
 
-__all__ = ["PlanCache", "REST_TOLERANCE", "mirror_centre"]
+__all__ = ["PlanCache", "REST_TOLERANCE", "TARGET_TOLERANCE", "mirror_centre"]
 
 #: A start counts as "at rest at a" when its base velocity and modal states are within this
 #: (SI units) of 0 and its base position within it of ``a``: the order of the planner's own
 #: terminal tolerance (DAQP primal tolerance 1e-9 on scaled rows), so a plan that ended at a
 #: rest state starts the next move from it.
 REST_TOLERANCE = 1e-9
+#: Targets closer than this (m) are the same target (the rounding of a mirror image 2c - b).
+TARGET_TOLERANCE = 1e-12
 
 
 def mirror_centre(planner: TimeOptimalPlanner) -> float | None:
@@ -51,25 +53,36 @@ def mirror_centre(planner: TimeOptimalPlanner) -> float | None:
 
 
 class PlanCache:
-    r"""Optimal rest-to-rest plans of one planner, keyed by (start position, target), and
-    their mirror images (:func:`mirror_centre`).
+    r"""Optimal plans of one planner, served again instead of solved.
 
-    A plan found for the move :math:`a \to b` from rest serves every later move
-    :math:`a \to b` from rest (within :data:`REST_TOLERANCE`) and, when the problem is mirror
-    symmetric about :math:`c`, the move :math:`2c - a \to 2c - b` with the inputs negated: a
-    square wave between two positions symmetric about :math:`c`, or a return move, is planned
-    once. Only plans with status ``optimal`` from rest states are stored; the grid states of a
-    served plan are recomputed from the actual start.
+    Exact (``symmetric=False``): a plan found from the start state ``x0`` to ``target`` serves
+    the same ``x0`` (bit for bit) and target; the served plan is the solve's own result, so a
+    run that takes its plans from the cache is identical to one that solves them (what
+    :meth:`~flexbeam.outer.replanner.Replanner.prepare` relies on).
+
+    Symmetric (``symmetric=True``): rest-to-rest plans keyed by (start position, target). The
+    plan for :math:`a 	o b` from rest serves every later :math:`a 	o b` from rest (within
+    :data:`REST_TOLERANCE`) and, when the problem is mirror symmetric about :math:`c`
+    (:func:`mirror_centre`), the move :math:`2c - a 	o 2c - b` with the inputs negated: a
+    square wave between two positions, or a return move, is planned once. The served plan is
+    the same optimum as a new solve up to the solver's tolerance (1e-13 V measured), not its
+    bits: a closed loop with quantised sensors and a switching law can amplify such a
+    difference to a few sensor quanta (tests/test_plan_cache.py), so it is an option.
+
+    Only plans with status ``optimal`` are stored; the grid states of a served plan are
+    recomputed from the actual start.
 
     Parameters
     ----------
     planner : TimeOptimalPlanner
+    symmetric : bool
     """
 
-    def __init__(self, planner: TimeOptimalPlanner):
+    def __init__(self, planner: TimeOptimalPlanner, symmetric: bool = False):
         self.planner = planner
-        self.centre = mirror_centre(planner)
-        self._plans: dict[tuple[float, float], np.ndarray] = {}
+        self.symmetric = bool(symmetric)
+        self.centre = mirror_centre(planner) if self.symmetric else None
+        self._plans: dict = {}
         #: Plans served from the cache: exact and mirrored.
         self.hits = {"exact": 0, "mirror": 0}
 
@@ -86,31 +99,45 @@ class PlanCache:
 
     def _find(self, a: float, b: float):
         for (a0, b0), u in self._plans.items():
-            if b0 == b and abs(a0 - a) <= REST_TOLERANCE:
+            if abs(b0 - b) <= TARGET_TOLERANCE and abs(a0 - a) <= REST_TOLERANCE:
                 return u
         return None
 
-    def lookup(self, x0, target: float) -> Plan | None:
-        """The cached plan for ``x0`` (a rest state) to rest at ``target``, or None."""
-        a = self.rest_position(x0)
-        if a is None or not self._plans:
-            return None
-        u, how = self._find(a, float(target)), "exact"
-        if u is None and self.centre is not None:
-            m = self._find(2 * self.centre - a, 2 * self.centre - float(target))
-            u, how = (None if m is None else -m), "mirror"
-        if u is None:
-            return None
+    def _served(self, x0, u, target: float, how: str) -> Plan:
         self.hits[how] += 1
-        g = self.planner.grid
         return Plan(u=u.copy(), x=self.planner.states(np.asarray(x0, dtype=float), u),
-                    sample_period=g.Ts, target=float(target), status=PlanStatus.OPTIMAL,
-                    message=f"plan cache ({how})")
+                    sample_period=self.planner.grid.Ts, target=float(target),
+                    status=PlanStatus.OPTIMAL, message=f"plan cache ({how})")
+
+    def lookup(self, x0, target: float) -> Plan | None:
+        """The cached plan from ``x0`` to rest at ``target``, or None."""
+        if not self._plans:
+            return None
+        if not self.symmetric:
+            hit = self._plans.get((np.asarray(x0, dtype=float).tobytes(), float(target)))
+            return None if hit is None else self._served(x0, hit, target, "exact")
+        a = self.rest_position(x0)
+        if a is None:
+            return None
+        u = self._find(a, float(target))
+        if u is not None:
+            return self._served(x0, u, target, "exact")
+        if self.centre is not None:
+            m = self._find(2 * self.centre - a, 2 * self.centre - float(target))
+            if m is not None:
+                return self._served(x0, -m, target, "mirror")
+        return None
 
     def store(self, x0, plan: Plan) -> None:
-        """Keep ``plan`` if it is an optimal plan from a rest state."""
+        """Keep ``plan`` if it is optimal (and, symmetric, from a rest state)."""
+        if plan.status != PlanStatus.OPTIMAL or plan.steps == 0:
+            return
+        if not self.symmetric:
+            key = (np.asarray(x0, dtype=float).tobytes(), float(plan.target))
+            self._plans[key] = np.array(plan.u, dtype=float)
+            return
         a = self.rest_position(x0)
-        if a is not None and plan.status == PlanStatus.OPTIMAL and plan.steps > 0:
+        if a is not None:
             self._plans[(a, float(plan.target))] = np.array(plan.u, dtype=float)
 
     def solve(self, x0, target: float) -> Plan:

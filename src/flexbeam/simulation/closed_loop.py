@@ -92,7 +92,7 @@ def simulate_c1(cfg: Config, *, duration: float, target, disturbance: Disturbanc
                 x0=None, engine: str = "c", design: InnerDesign | None = None,
                 exact_velocity: bool = False, noise_seed: int = 0,
                 progress: bool = False, planner=None, law=None,
-                law_tails: bool = False) -> SimulationResult:
+                law_tails: bool = False, plan_cache: bool = False) -> SimulationResult:
     r"""Simulate C1 (inner law + replanner) on the truth plant of ``cfg``.
 
     Every outer period :math:`T`: the replanner gives the segment of :math:`u_r` and advances
@@ -125,6 +125,14 @@ def simulate_c1(cfg: Config, *, duration: float, target, disturbance: Disturbanc
         With ``law``: outside the partition, follow the rest of the last region's plan
         (:func:`~flexbeam.outer.explicit.plan_tails`) before asking the online planner, as
         the exported C controller does (``flexbeam export``).
+    plan_cache : bool
+        Without ``law``: the first plan is always solved before the run (the target at
+        :math:`T` is known) and served from an exact cache, which leaves the run unchanged.
+        With ``plan_cache``, every rest-to-rest move between the target's known positions
+        (``target.positions``, a square wave's) is solved before the run and its mirror images
+        serve the return moves (:class:`~flexbeam.outer.plan_cache.PlanCache` with
+        ``symmetric=True``): no solve during the run, at the price of differences at the
+        solver's tolerance that the quantised loop can grow to a few sensor quanta.
     """
     if engine not in ("c", "python"):
         raise ValueError(f"engine = {engine!r}: must be 'c' or 'python'")
@@ -143,7 +151,7 @@ def simulate_c1(cfg: Config, *, duration: float, target, disturbance: Disturbanc
 
         tails = plan_tails(law, planner)
     replanner = Replanner(planner, T, law=law, tails=tails,
-                          cache=PlanCache(planner) if law is None else None)
+                          cache=PlanCache(planner, symmetric=plan_cache) if law is None else None)
     truth, kw = _truth_and_loop(cfg, design, disturbance, x0, exact_velocity)
     dt = kw["dt"]
     per_period = int(round(T / dt))
@@ -169,7 +177,7 @@ def simulate_c1(cfg: Config, *, duration: float, target, disturbance: Disturbanc
     # the x_r at each period start are known before the fast loop runs them
     seg = replanner.start(kw["x_ref0"], target(0.0))
     if periods > 1:                  # the plans the run will need, where the targets are known
-        replanner.prepare(target(T), getattr(target, "positions", ()))
+        replanner.prepare(target(T), getattr(target, "positions", ()) if plan_cache else ())
     for k in steps:
         sl = slice(k * per_period, (k + 1) * per_period)
         u_rs[sl] = np.repeat(seg.u, hold)[:per_period]

@@ -1,0 +1,113 @@
+"""The plan cache: its mirror symmetry against direct solves, its rest test, and the runs that use it."""
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from flexbeam.config import Box
+from flexbeam.inner.design import design_inner
+from flexbeam.outer.plan_cache import REST_TOLERANCE, PlanCache, mirror_centre
+from flexbeam.outer.setup import planner_for
+from flexbeam.simulation import parse_disturbance, parse_target, simulate_c1
+
+
+@pytest.fixture(scope="module")
+def planner(hiwin):
+    p, _ = planner_for(hiwin, design=design_inner(hiwin))
+    return p
+
+
+def test_mirror_centre_is_the_middle_of_the_base_range(planner, hiwin):
+    lo, hi = hiwin.constraints.reference.bounds("base_position")
+    assert mirror_centre(planner) == pytest.approx(0.5 * (lo + hi), abs=1e-12)
+
+
+@pytest.mark.parametrize("a,b", [(0.0, 0.4), (0.05, 0.3), (0.4, 0.1)])
+def test_a_mirrored_plan_is_the_direct_solve(planner, a, b):
+    """The mirror image of the plan a -> b is the plan the planner finds for 2c-a -> 2c-b
+    (an independent solve): same horizon, inputs equal to the solver's tolerance."""
+    g = planner.grid
+    c = mirror_centre(planner)
+    planner.reset()
+    direct = planner.solve(g.rest_state(2 * c - a), 2 * c - b)
+    cache = PlanCache(planner, symmetric=True)
+    cache.store(g.rest_state(a), planner.solve(g.rest_state(a), b))
+    served = cache.lookup(g.rest_state(2 * c - a), 2 * c - b)
+    assert served is not None and cache.hits == {"exact": 0, "mirror": 1}
+    assert served.steps == direct.steps
+    np.testing.assert_allclose(served.u, direct.u, rtol=0, atol=1e-8 * g.budget)
+    np.testing.assert_allclose(served.x[-1], g.rest_state(2 * c - b), atol=1e-9)
+
+
+def test_no_mirror_when_the_constraints_are_not_symmetric(hiwin):
+    """A deflection range that is not symmetric about 0 breaks the symmetry: no mirror."""
+    box = hiwin.constraints.reference
+    lo, hi = box.bounds("tip_deflection")
+    bounds = {k: box.bounds(k) for k in ("tip_deflection", "tip_deflection_rate",
+                                         "base_position", "base_velocity")}
+    bounds["tip_deflection"] = (0.9 * lo, hi)
+    cfg = replace(hiwin, constraints=replace(hiwin.constraints, reference=Box(**bounds)))
+    p, _ = planner_for(cfg, design=design_inner(cfg))
+    assert mirror_centre(p) is None
+    cache = PlanCache(p, symmetric=True)
+    g = p.grid
+    cache.store(g.rest_state(0.0), p.solve(g.rest_state(0.0), 0.3))
+    assert cache.lookup(g.rest_state(0.4), 0.1) is None          # the mirror of 0 -> 0.3
+    assert cache.lookup(g.rest_state(0.0), 0.3) is not None      # the same move
+
+
+def test_only_rest_states_are_served(planner):
+    g = planner.grid
+    cache = PlanCache(planner, symmetric=True)
+    plan = planner.solve(g.rest_state(0.0), 0.4)
+    moving = g.rest_state(0.0)
+    moving[-1] = 1e-3
+    cache.store(moving, plan)
+    assert len(cache) == 0
+    cache.store(g.rest_state(0.0), plan)
+    near = g.rest_state(0.0) + 0.5 * REST_TOLERANCE
+    assert cache.lookup(near, 0.4) is not None
+    assert cache.lookup(moving, 0.4) is None
+    assert cache.lookup(g.rest_state(0.0), 0.3) is None
+
+
+def test_the_exact_cache_serves_the_solve_itself(planner):
+    g = planner.grid
+    cache = PlanCache(planner)
+    x0 = g.rest_state(0.0)
+    first = cache.solve(x0, 0.4)
+    again = cache.lookup(x0.copy(), 0.4)
+    np.testing.assert_array_equal(again.u, first.u)
+    np.testing.assert_array_equal(again.x, first.x)
+    assert cache.lookup(x0 + 1e-15, 0.4) is None and cache.lookup(x0, 0.3) is None
+
+
+def test_runs_with_the_first_plan_prepared_are_unchanged_and_the_option_plans_all(hiwin):
+    """Default: the first plan is solved before the run and served by the exact cache; the
+    run is bit-identical to the run that solves it in period 1 (the behaviour before the
+    cache). plan_cache=True (square:0,0.4@0.5): every move solved before the run (one solve,
+    the return move by the mirror), no solve during it; u_r equal to 1e-12 V (the same optimum
+    computed another way), the closed loop within a few sensor quanta (quantisation and the
+    switching law amplify the 1e-14 V difference, so this is an option, not the default)."""
+    import flexbeam.simulation.closed_loop as cl
+
+    kw = dict(duration=2.0, target=parse_target("square:0,0.4@0.5"),
+              disturbance=parse_disturbance("none", 1.0))
+    r = simulate_c1(hiwin, **kw)
+    real = cl.PlanCache
+    try:
+        cl.PlanCache = lambda p, symmetric=False: None      # the run as before the cache
+        ref = simulate_c1(hiwin, design=r.design, **kw)
+    finally:
+        cl.PlanCache = real
+    for k in r.log:
+        np.testing.assert_array_equal(r.log[k], ref.log[k], err_msg=k)
+    assert r.prepare_time_s > 0 and ref.prepare_time_s == 0
+    s = simulate_c1(hiwin, design=r.design, plan_cache=True, **kw)
+    changes = [k for k, st in enumerate(s.replan_status) if st == "optimal"]
+    assert len(changes) == 4
+    np.testing.assert_allclose(s.log["u_r"], ref.log["u_r"], rtol=0, atol=1e-12)
+    q = hiwin.simulation.sensor_resolution
+    for k in ("tip_position", "base_position"):
+        assert np.max(np.abs(s.log[k] - ref.log[k])) <= 5 * q, k
