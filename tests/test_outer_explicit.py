@@ -166,8 +166,7 @@ def test_closed_loop_from_the_law_equals_the_online_planner(demo_law, hiwin):
     np.testing.assert_allclose(a.log["u_r"], b.log["u_r"], atol=1e-9)
     np.testing.assert_allclose(a.log["u"], b.log["u"], atol=1e-6)
     e = a.explicit
-    # the 49 replans of a 50-period run: the segment after the last period is not computed
-    assert e["served"] + e["at_rest"] + e["fell_back"] == e["periods"] == 49
+    assert e["served"] + e["at_rest"] + e["fell_back"] == e["periods"] == 50
     assert e["served"] >= 45 and e["fell_back"] <= 4 and b.explicit is None
 
 

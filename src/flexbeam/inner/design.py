@@ -391,8 +391,30 @@ def _sampled(law: InnerLawParameters, model: StateSpaceModel, d: float) -> Sampl
     if key not in _SAMPLED_CACHE:
         if len(_SAMPLED_CACHE) > 256:
             _SAMPLED_CACHE.clear()
-        _SAMPLED_CACHE[key] = sampled_invariant_level(law, model.A, model.B, d)
+        _SAMPLED_CACHE[key] = _sampled_on_disk(key, law, model, d)
     return _SAMPLED_CACHE[key]
+
+
+def _sampled_on_disk(key, law, model, d) -> SampledInvariance:
+    """The search, remembered across processes (:func:`flexbeam.cache.cached_arrays`, keyed
+    on the same numbers and on the code of the search and of the law)."""
+    from dataclasses import asdict, fields
+    from pathlib import Path
+
+    from ..cache import cached_arrays
+    from . import law as law_module, sampled as sampled_module
+
+    def compute():
+        return asdict(sampled_invariant_level(law, model.A, model.B, d))
+
+    value = cached_arrays("sampled", key, (Path(sampled_module.__file__), Path(law_module.__file__)),
+                          compute)
+    kw = {f.name: value[f.name] for f in fields(SampledInvariance)}
+    for f in fields(SampledInvariance):
+        if f.name != "worst_z0":
+            kw[f.name] = np.asarray(kw[f.name]).item()
+    kw["worst_z0"] = np.array(kw["worst_z0"], dtype=float)
+    return SampledInvariance(**kw)
 
 
 def proposal(cfg: Config, design: InnerDesign) -> InnerDesign:

@@ -1,0 +1,67 @@
+"""The persistent cache: a value is reused only for the same inputs and the same code; the design is the same with and without it."""
+
+import numpy as np
+
+from flexbeam.cache import cached_arrays
+
+
+def test_reuse_only_for_the_same_key_and_code(tmp_path, monkeypatch):
+    monkeypatch.setenv("FLEXBEAM_CACHE", str(tmp_path / "c"))
+    src = tmp_path / "code.py"
+    src.write_text("v = 1\n")
+    calls = []
+
+    def compute(v):
+        def f():
+            calls.append(v)
+            return {"x": np.array([v, 2.0]), "s": "text", "n": 3}
+        return f
+
+    a = cached_arrays("t", (np.arange(3.0), 0.1), (src,), compute(1.0))
+    b = cached_arrays("t", (np.arange(3.0), 0.1), (src,), compute(9.0))
+    assert calls == [1.0] and np.array_equal(b["x"], a["x"]) and str(b["s"]) == "text"
+    cached_arrays("t", (np.arange(3.0), np.nextafter(0.1, 1.0)), (src,), compute(2.0))  # 1 ulp
+    src.write_text("v = 2\n")                                     # the code changed
+    cached_arrays("t", (np.arange(3.0), 0.1), (src,), compute(3.0))
+    assert calls == [1.0, 2.0, 3.0]
+    monkeypatch.setenv("FLEXBEAM_CACHE", "off")
+    cached_arrays("t", (np.arange(3.0), 0.1), (src,), compute(4.0))
+    assert calls[-1] == 4.0
+
+
+def test_a_corrupt_file_is_recomputed(tmp_path, monkeypatch):
+    monkeypatch.setenv("FLEXBEAM_CACHE", str(tmp_path))
+    src = tmp_path / "code.py"
+    src.write_text("")
+    cached_arrays("t", (1,), (src,), lambda: {"x": np.zeros(2)})
+    for f in (tmp_path / "t").iterdir():
+        f.write_bytes(b"not an npz")
+    out = cached_arrays("t", (1,), (src,), lambda: {"x": np.ones(2)})
+    assert np.array_equal(out["x"], np.ones(2))
+
+
+def test_the_sampled_check_from_the_cache_equals_the_search(hiwin, tmp_path, monkeypatch):
+    """The design's sampled check read back from disk (a fresh process-level cache) equals
+    the search computed without any cache, field by field."""
+    from dataclasses import asdict
+
+    import flexbeam.inner.design as design
+
+    monkeypatch.setenv("FLEXBEAM_CACHE", "off")
+    design._SAMPLED_CACHE.clear()
+    plain = design.design_inner(hiwin).sampled
+    monkeypatch.setenv("FLEXBEAM_CACHE", str(tmp_path))
+    design._SAMPLED_CACHE.clear()
+    design.design_inner(hiwin)                         # computes and writes
+    design._SAMPLED_CACHE.clear()
+    again = design.design_inner(hiwin).sampled         # reads
+    assert len(list((tmp_path / "sampled").iterdir())) == 1
+    for k, v in asdict(plain).items():
+        w = getattr(again, k)
+        if isinstance(v, np.ndarray):
+            np.testing.assert_array_equal(w, v)
+        elif isinstance(v, float) and np.isnan(v):
+            assert np.isnan(w)
+        else:
+            assert w == v and type(w) is type(v), k
+    design._SAMPLED_CACHE.clear()
