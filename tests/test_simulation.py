@@ -274,3 +274,30 @@ def test_c4_strain_term_acts_and_engine_is_checked(hiwin):
     assert np.max(np.abs(a.log["u"] - b.log["u"])) > 1e-3
     with pytest.raises(ValueError, match="engine"):
         simulate_baseline(hiwin, BASELINES["c3"](), engine="fortran", **kw)
+
+
+@pytest.mark.parametrize("name", ["c2", "c3", "c4", "zv", "zvd", "ruckig"])
+def test_references_of_a_whole_run_equal_the_per_sample_ones(hiwin, name):
+    """The simulator computes a baseline's reference for the whole run at once (profiles on
+    arrays); it is bit-identical to asking the controller sample by sample, across target
+    changes (a square wave, the second change before the first move ends)."""
+    from flexbeam.baselines import BASELINES, Context
+    from flexbeam.inner.design import design_inner
+
+    design = design_inner(hiwin)
+    ctx = Context(cfg=hiwin, design=design, dt=2e-4)
+    t = 2e-4 * np.arange(12_000)
+    f = parse_target("square:0.05,0.35@0.9")
+    targets = np.array([f(tk) for tk in t])
+    x0 = np.zeros(8)
+    a, b = BASELINES[name](), BASELINES[name]()
+    a.start(ctx, x0)
+    b.start(ctx, x0)
+    if name == "c2":
+        many = a.setpoint_samples(t, targets)
+        one = np.array([b.setpoint(tk, pk) for tk, pk in zip(t, targets)])
+    else:
+        many = a.reference_samples(t, targets)
+        one = np.array([b.reference(tk, pk) for tk, pk in zip(t, targets)])
+    assert np.ptp(many[:, 0] if many.ndim == 2 else many) > 0.2
+    np.testing.assert_array_equal(many, one)

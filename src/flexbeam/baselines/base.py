@@ -81,6 +81,18 @@ class TrackingController(Controller):
             self.target = target
         return self.ref(t)
 
+    def reference_samples(self, t: np.ndarray, targets: np.ndarray) -> np.ndarray:
+        """:meth:`reference` at every sample of a run at once, ``(len(t), 3)``: the profile
+        replanned where the target changes (from where the last one is then), each piece
+        evaluated on its samples with the profile's ``samples`` (the same values)."""
+        t, targets = np.asarray(t, dtype=float), np.asarray(targets, dtype=float)
+        out = np.empty((len(t), 3))
+        cuts = np.flatnonzero(targets[1:] != targets[:-1]) + 1
+        for a, b in zip(np.r_[0, cuts], np.r_[cuts, len(t)]):
+            self.reference(t[a], targets[a])       # replans at the change, as sample a would
+            out[a:b] = self.ref.samples(t[a:b])
+        return out
+
     def command(self, t: float, meas: Measurement, target: float) -> float:
         p, v, a = self.reference(t, target)
         e = meas.base_position - p

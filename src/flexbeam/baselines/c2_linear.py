@@ -40,6 +40,16 @@ class LinearStateFeedback(Controller):
             self.target = target
         return self.ramp(t)[0]
 
+    def setpoint_samples(self, t, targets):
+        """:meth:`setpoint` at every sample of a run at once (the same values)."""
+        t, targets = np.asarray(t, dtype=float), np.asarray(targets, dtype=float)
+        out = np.empty(len(t))
+        cuts = np.flatnonzero(targets[1:] != targets[:-1]) + 1
+        for a, b in zip(np.r_[0, cuts], np.r_[cuts, len(t)]):
+            self.setpoint(t[a], targets[a])
+            out[a:b] = self.ramp.samples(t[a:b])[:, 0]
+        return out
+
     def command(self, t, meas, target):
         pc = self.setpoint(t, target)
         x = meas.controller_state(self.ctx.phi1_tip)

@@ -3,6 +3,7 @@ input-shaped (ZV/ZVD) and jerk-limited (Ruckig)."""
 
 from __future__ import annotations
 
+from itertools import repeat
 from typing import Callable
 
 import numpy as np
@@ -14,9 +15,20 @@ __all__ = ["Profile", "trapezoid", "chopped_ramp", "shaped", "zv_impulses", "zvd
 Profile = Callable[[float], tuple[float, float, float]]
 
 
-def _rest_to_rest(p0: float, p1: float, t0: float, T: float, moving) -> Profile:
+def _squares(a: np.ndarray) -> np.ndarray:
+    """``a**2`` element by element as Python floats compute it (libm ``pow``; numpy squares
+    by multiplying, which differs in the last bit for about 1 value in 1000)."""
+    return np.fromiter(map(pow, a.tolist(), repeat(2.0)), dtype=float, count=len(a))
+
+
+def _rest_to_rest(p0: float, p1: float, t0: float, T: float, moving,
+                  moving_many=None) -> Profile:
     """A profile at rest at ``p0`` before ``t0`` and at ``p1`` after ``t0 + T``; in between
-    ``moving(tau)`` with ``tau = t - t0``."""
+    ``moving(tau)`` with ``tau = t - t0``.
+
+    ``f.samples(t)`` evaluates it on an array of times, ``(len(t), 3)``: with ``moving_many``
+    (the same arithmetic on arrays, so the same values as ``f`` sample by sample), else by
+    calling ``f``."""
     def f(t: float):
         tau = t - t0
         if tau <= 0:
@@ -24,7 +36,21 @@ def _rest_to_rest(p0: float, p1: float, t0: float, T: float, moving) -> Profile:
         if tau >= T:
             return p1, 0.0, 0.0
         return moving(tau)
+
+    def samples(t: np.ndarray) -> np.ndarray:
+        t = np.asarray(t, dtype=float)
+        out = np.zeros((len(t), 3))
+        tau = t - t0
+        before, after = tau <= 0, tau >= T
+        out[before, 0] = p0
+        out[after & ~before, 0] = p1
+        mid = ~before & ~after
+        if mid.any():
+            out[mid] = (moving_many(tau[mid]) if moving_many is not None
+                        else np.array([moving(x) for x in tau[mid]], dtype=float))
+        return out
     f.duration = T
+    f.samples = samples
     return f
 
 
@@ -47,14 +73,34 @@ def trapezoid(p0: float, p1: float, t0: float, vmax: float, amax: float) -> Prof
             return p0 + s * (0.5 * amax * ta**2 + va * (tau - ta)), s * va, 0.0
         r = T - tau
         return p1 - s * 0.5 * amax * r**2, s * amax * r, -s * amax
-    return _rest_to_rest(p0, p1, t0, T, moving)
+
+    def moving_many(tau: np.ndarray) -> np.ndarray:
+        out = np.empty((len(tau), 3))
+        acc, coast = tau < ta, (tau >= ta) & (tau < ta + tc)
+        dec = ~acc & ~coast
+        a = tau[acc]
+        out[acc] = np.column_stack([p0 + s * 0.5 * amax * _squares(a), s * amax * a,
+                                    np.full(len(a), s * amax)])
+        c = tau[coast]
+        out[coast] = np.column_stack([p0 + s * (0.5 * amax * ta**2 + va * (c - ta)),
+                                      np.full(len(c), s * va), np.zeros(len(c))])
+        r = T - tau[dec]
+        out[dec] = np.column_stack([p1 - s * 0.5 * amax * _squares(r), s * amax * r,
+                                    np.full(len(r), -s * amax)])
+        return out
+    return _rest_to_rest(p0, p1, t0, T, moving, moving_many)
 
 
 def chopped_ramp(p0: float, p1: float, t0: float, slope: float) -> Profile:
     """The C2 command: a ramp of ``slope`` m/s from p0 to p1, then held."""
     T = abs(p1 - p0) / slope
     s = np.sign(p1 - p0)
-    return _rest_to_rest(p0, p1, t0, T, lambda tau: (p0 + s * slope * tau, s * slope, 0.0))
+
+    def moving_many(tau):
+        return np.column_stack([p0 + s * slope * tau, np.full(len(tau), s * slope),
+                                np.zeros(len(tau))])
+    return _rest_to_rest(p0, p1, t0, T, lambda tau: (p0 + s * slope * tau, s * slope, 0.0),
+                         moving_many)
 
 
 def zv_impulses(omega: float, zeta: float) -> tuple[np.ndarray, np.ndarray]:
@@ -84,7 +130,19 @@ def shaped(base: Profile, amplitudes: np.ndarray, delays: np.ndarray) -> Profile
             v += A * vi
             a += A * ai
         return p_start + p, v, a
+
+    def samples(t: np.ndarray) -> np.ndarray:
+        """The same sums on arrays (in the same order: the same values as ``f``)."""
+        t = np.asarray(t, dtype=float)
+        p, v, a = np.zeros(len(t)), np.zeros(len(t)), np.zeros(len(t))
+        for A, d in zip(amplitudes, delays):
+            b = base.samples(t - d)
+            p += A * (b[:, 0] - p_start)
+            v += A * b[:, 1]
+            a += A * b[:, 2]
+        return np.column_stack([p_start + p, v, a])
     f.duration = getattr(base, "duration", 0.0) + float(delays[-1])
+    f.samples = samples
     return f
 
 

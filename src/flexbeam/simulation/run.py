@@ -63,12 +63,11 @@ def simulate_baseline(cfg: Config, controller, *, duration: float, target,
                      input_limit=tr.u_max, dt=dt)
         if kind is LinearStateFeedback.command:
             ref = np.zeros((n, len(controller.K)))
-            ref[:, -2] = [controller.setpoint(tk, pk) for tk, pk in zip(t, targets)]
+            ref[:, -2] = controller.setpoint_samples(t, targets)
             loop = runtime.LinearLoop(K=controller.K, PB=controller.PB, gamma=controller.gamma,
                                       phi1_tip=controller.ctx.phi1_tip, **plant)
         else:
-            ref = np.array([controller.reference(tk, pk) for tk, pk in zip(t, targets)],
-                           dtype=float).reshape(n, 3)
+            ref = controller.reference_samples(t, targets)
             g = controller.gains
             if kind is StrainFeedback.command:     # PD + strain term, no integral, no ff
                 gains = dict(kp=g["kp"], ki=0.0, kd=g["kd"], feedforward=0.0,
