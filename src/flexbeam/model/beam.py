@@ -3,9 +3,9 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
-from scipy.optimize import brentq
 
 from ..config import Beam, Stage
 
@@ -66,6 +66,8 @@ def frequency_roots(tip_mass_ratio: float, count: int) -> np.ndarray:
             if fx == 0.0:
                 roots.append(float(x))
             elif prev_f * fx < 0:
+                from scipy.optimize import brentq   # 0.2 s of import: only when used
+
                 roots.append(brentq(frequency_function, prev_x, x, args=(tip_mass_ratio,),
                                     xtol=1e-15, rtol=4 * np.finfo(float).eps, maxiter=200))
             if len(roots) == count:
@@ -202,6 +204,13 @@ def beam_modes(beam: Beam, stage: Stage, count: int) -> BeamModes:
     """
     if count < 1:
         raise ValueError(f"count = {count!r}: must be >= 1")
+    return _beam_modes(beam, stage, int(count))
+
+
+@lru_cache(maxsize=64)
+def _beam_modes(beam: Beam, stage: Stage, count: int) -> BeamModes:
+    """:func:`beam_modes`, remembered for the (frozen, hashable) beam and stage: a campaign
+    case asks for the same truth three times. The arrays are read-only (shared)."""
     rho, L, m = beam.linear_density, beam.length, beam.tip_mass
     beta = frequency_roots(beam.tip_mass_ratio, count)
     s, w = _gauss_nodes(float(beta[-1]))
@@ -219,6 +228,8 @@ def beam_modes(beam: Beam, stage: Stage, count: int) -> BeamModes:
     k = min(count, len(beam.measured_frequencies))
     omega[:k] = beam.measured_frequencies[:k]
     damping = np.array([beam.damping_ratio(i) for i in range(count)])
-    return BeamModes(beta=beta, amplitude=np.array(amp), omega_theory=omega_theory, omega=omega,
-                     damping=damping, phi_tip=np.array(phi_tip), Mq=np.array(Mq),
-                     Mb=stage.mass + m + rho * L, length=L)
+    arrays = dict(beta=beta, amplitude=np.array(amp), omega_theory=omega_theory, omega=omega,
+                  damping=damping, phi_tip=np.array(phi_tip), Mq=np.array(Mq))
+    for a in arrays.values():
+        a.flags.writeable = False
+    return BeamModes(**arrays, Mb=stage.mass + m + rho * L, length=L)

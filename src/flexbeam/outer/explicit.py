@@ -8,7 +8,6 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-from scipy.optimize import linprog
 
 from .timeoptimal import TimeOptimalPlanner
 
@@ -435,6 +434,8 @@ def _build_tree(law: ExplicitLaw) -> dict:
 
 
 def _bounding_box(r: Region, lower, upper):
+    from scipy.optimize import linprog
+
     p = len(lower)
     lo, hi = np.empty(p), np.empty(p)
     bounds = list(zip(lower, upper))
@@ -539,6 +540,8 @@ def _critical_region(G, w, S, E, F, active, lower, upper):
 
 def _prune(A, b, lower, upper):
     """Normalise rows, drop those implied by the parameter box, then LP-redundant ones."""
+    from scipy.optimize import linprog
+
     nrm = np.linalg.norm(A, axis=1)
     keep = nrm > 1e-12
     if np.any(~keep & (b < -1e-9)):

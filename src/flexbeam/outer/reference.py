@@ -5,7 +5,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.optimize import linprog
 
 from ..config import CONSTRAINED_OUTPUTS, Config
 from ..model.plant import StateSpaceModel, zoh
@@ -100,6 +99,8 @@ class ReferenceGrid:
 
 def _second_derivative_bound(model, H, lo, hi, budget) -> np.ndarray:
     """max |h (A^2 x + A B u)| over {x : lo <= H x <= hi}, |u| <= budget (inf if unbounded)."""
+    from scipy.optimize import linprog
+
     A2, AB = model.A @ model.A, (model.A @ model.B)[:, 0]
     n = model.n_states
     out = np.zeros(len(H))

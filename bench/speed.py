@@ -1,0 +1,189 @@
+"""Speed of the simulator (issue 16): one table per goal, each with a baseline measured in the same run.
+
+    python bench/speed.py [--cases 2000] [--skip-cli] [--skip-campaign]
+
+Tables: the 30 s two-rate C1 run through the Python API (against the C fast loop alone on the
+same reference, the floor); the baselines C2, C3, C4 on their C loops (against the same law
+in Python stepping the same C plant); the replans of a run (wall and CPU time); the CLI
+commands (against a bare ``import numpy, scipy.linalg``); a campaign (cases/s and the peak
+resident memory of the parent at two sizes, for the per-case slope). Times are the best of a
+few repetitions (the machine is shared); ratios are within this run.
+"""
+
+from __future__ import annotations
+
+import argparse
+import resource
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+CONFIG = ROOT / "configs" / "hiwin.toml"
+
+
+def best(fn, repeat: int = 3) -> float:
+    out = []
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        fn()
+        out.append(time.perf_counter() - t0)
+    return min(out)
+
+
+def table(title: str, head: tuple[str, ...], rows: list[tuple]) -> None:
+    w = max(len(r[0]) for r in rows)
+    print(f"\n{title}")
+    print(f"{'':<{w}}  " + "  ".join(f"{h:>12}" for h in head))
+    for r in rows:
+        print(f"{r[0]:<{w}}  " + "  ".join(f"{v:12.4g}" if isinstance(v, float) else f"{v:>12}"
+                                           for v in r[1:]))
+
+
+def closed_loop() -> None:
+    from flexbeam import load_config, runtime
+    from flexbeam.inner.design import design_inner
+    from flexbeam.outer.setup import planner_for
+    from flexbeam.simulation import parse_disturbance, parse_target, simulate_c1
+    from flexbeam.simulation.closed_loop import fast_loop_setup
+
+    cfg = load_config(CONFIG)
+    design = design_inner(cfg)
+    planner, _ = planner_for(cfg, design=design)
+    target = parse_target("square:0,0.4@15")
+    none = parse_disturbance("none", cfg.disturbance_bound)
+    kw = dict(duration=30.0, target=target, disturbance=none, design=design)
+    r = simulate_c1(cfg, planner=planner, **kw)
+    _, lkw = fast_loop_setup(cfg, design, none)
+    periods = len(r.x_ref)
+    ps = len(r.t) // periods
+
+    def floor():
+        runtime.FastLoop(**lkw).run_periods(r.x_ref, r.log["u_r"], np.zeros(len(r.t)))
+
+    def per_period():             # the loop as it was: one C call per period
+        loop = runtime.FastLoop(**lkw)
+        log = np.empty((len(r.t), 9))
+        for k in range(periods):
+            sl = slice(k * ps, (k + 1) * ps)
+            loop.set_reference(r.x_ref[k])
+            loop.run(r.log["u_r"][sl], np.zeros(ps), log[sl])
+
+    t_floor = best(floor, 5)
+    rows = [("C fast loop alone, whole run in one C call (floor)", t_floor)]
+    rows.append(("C fast loop, one C call per period", best(per_period, 3)))
+    rows.append(("simulate_c1, design and planner given (as a campaign)",
+                 best(lambda: simulate_c1(cfg, planner=planner, **kw), 3)))
+    rows.append(("simulate_c1, design given, planner built in the call",
+                 best(lambda: simulate_c1(cfg, **kw), 2)))
+    rows.append(("simulate_c1, C pieces per sample from Python (engine='python')",
+                 best(lambda: simulate_c1(cfg, planner=planner, engine="python", **kw), 1)))
+    table("C1, 30 s square wave 0 <-> 0.4 m (goal: >= 2000x real time through the API)",
+          ("wall (s)", "x real time", "x floor", "ns/step"),
+          [(n, t, 30.0 / t, t / t_floor, t / len(r.t) * 1e9) for n, t in rows])
+
+    from flexbeam.baselines import BASELINES
+    from flexbeam.simulation.run import simulate_baseline
+
+    rows = []
+    for name in ("c2", "c3", "c4"):
+        c = best(lambda: simulate_baseline(cfg, BASELINES[name](), engine="c", **kw), 2)
+        py = best(lambda: simulate_baseline(cfg, BASELINES[name](), engine="python", **kw), 1)
+        rows.append((f"{name}: C loop", c, py, py / c))
+    table("Baselines, 30 s (the law in Python on the same C plant is the baseline)",
+          ("C (s)", "Python (s)", "x faster"), rows)
+
+    rows = []
+    for cache in (False, True):
+        for _ in range(2):        # the second run: warm planner caches
+            lat, cpu = [], []
+            from flexbeam.outer.plan_cache import PlanCache
+            from flexbeam.outer.replanner import Replanner
+
+            planner.reset()
+            rp = Replanner(planner, cfg.outer.period, cache=PlanCache(planner, symmetric=cache))
+            rp.start(planner.grid.rest_state(0.0), 0.4)
+            rp.prepare(0.4, (0.0, 0.4) if cache else ())
+            for k in range(1, 3000):
+                tgt = target(k * cfg.outer.period)
+                c0, w0 = time.thread_time(), time.perf_counter()
+                rp.advance(tgt)
+                cpu.append(time.thread_time() - c0)
+                lat.append(time.perf_counter() - w0)
+        lat, cpu = np.array(lat) * 1e3, np.array(cpu) * 1e3
+        moves = [k for k in range(len(lat)) if abs(target((k + 1) * cfg.outer.period)
+                                                   - target(k * cfg.outer.period)) > 0]
+        rows.append((f"plan_cache={cache}: before the run", rp.prepare_time_s * 1e3, "", ""))
+        rows.append((f"plan_cache={cache}: period 1 (first move)", lat[0], cpu[0], ""))
+        rows.append((f"plan_cache={cache}: target changes, max", lat[moves].max(),
+                     cpu[moves].max(), ""))
+        rows.append((f"plan_cache={cache}: every period, max", lat.max(), cpu.max(),
+                     float(np.percentile(lat, 99))))
+    table("Replans of a 60 s square wave (ms; goal: every replan <= 5 ms)",
+          ("wall", "CPU", "wall p99"), rows)
+
+
+def cli() -> None:
+    exe = Path(sys.executable).parent / "flexbeam"
+    runs = [("python -c 'import numpy, scipy.linalg, scipy.optimize' (baseline)",
+             [sys.executable, "-c", "import numpy, scipy.linalg, scipy.optimize"]),
+            ("flexbeam simulate --controller c1 --duration 30 (goal <= 0.4 s)",
+             [str(exe), "simulate", str(CONFIG), "--controller", "c1", "--duration", "30"]),
+            ("flexbeam compare (goal <= 3 s)",
+             [str(exe), "compare", str(CONFIG), "--out", str(ROOT / "build" / "bench-compare")])]
+    rows = []
+    base = None
+    for name, cmd in runs:
+        t = best(lambda: subprocess.run(cmd, check=True, capture_output=True),
+                 1 if "compare" in name else 3)
+        base = base or t
+        rows.append((name, t, t / base))
+    table("Commands (wall, best of 3; compare once)", ("wall (s)", "x baseline"), rows)
+
+
+def campaign(cases: int) -> None:
+    exe = Path(sys.executable).parent / "flexbeam"
+    spec = ROOT / "configs" / "campaigns" / "rig.toml"
+    rows = []
+    for n in (cases // 4, cases):
+        code = (f"import resource, subprocess, time; t0 = time.perf_counter(); "
+                f"subprocess.run([{str(exe)!r}, 'campaign', {str(CONFIG)!r}, '--cases', '{n}', "
+                f"'--seed', '3', '--spec', {str(spec)!r}, '--controllers', 'c1', '--workers', "
+                f"'2', '--out', {str(ROOT / 'build' / 'bench-campaign')!r}], check=True, "
+                "capture_output=True); print(time.perf_counter() - t0, "
+                "resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss)")
+        out = subprocess.run([sys.executable, "-c", code], check=True, capture_output=True,
+                             text=True).stdout.split()
+        wall, rss = float(out[0]), float(out[1]) / 1024
+        rows.append((f"{n} cases, 2 workers", wall, n / wall, rss))
+    slope = (rows[1][3] - rows[0][3]) / (cases - cases // 4) * 1e3
+    rows.append(("peak RSS per 1000 cases (slope, MB)", "", "", slope))
+    rows.append(("1e5 cases, peak RSS extrapolated (MB)", "", "",
+                 rows[1][3] + slope * (1e5 - cases) / 1e3))
+    table("Campaign, rig spec, C1 (goal >= 2000 cases/s); peak RSS of the largest process",
+          ("wall (s)", "cases/s", "peak RSS MB"), rows)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--cases", type=int, default=2000)
+    ap.add_argument("--skip-cli", action="store_true")
+    ap.add_argument("--skip-campaign", action="store_true")
+    args = ap.parse_args(argv)
+    from threadpoolctl import threadpool_limits
+
+    with threadpool_limits(limits=1):     # as campaign workers run: tiny matrices
+        closed_loop()
+    if not args.skip_cli:
+        cli()
+    if not args.skip_campaign:
+        campaign(args.cases)
+    print(f"\nmax RSS of this process: {resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024:.0f} MB")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
