@@ -1,6 +1,6 @@
 """Speed of the simulator (issue 16): one table per goal, each with a baseline measured in the same run.
 
-    python bench/speed.py [--cases 2000] [--skip-cli] [--skip-campaign]
+    python bench/speed.py [--cases 2000] [--skip-closed-loop] [--skip-cli] [--skip-campaign]
 
 Tables: the 30 s two-rate C1 run through the Python API (against the C fast loop alone on the
 same reference, the floor); the baselines C2, C3, C4 on their C loops (against the same law
@@ -152,7 +152,7 @@ def campaign(cases: int) -> None:
         code = (f"import resource, subprocess, time; t0 = time.perf_counter(); "
                 f"subprocess.run([{str(exe)!r}, 'campaign', {str(CONFIG)!r}, '--cases', '{n}', "
                 f"'--seed', '3', '--spec', {str(spec)!r}, '--controllers', 'c1', '--workers', "
-                f"'2', '--out', {str(ROOT / 'build' / 'bench-campaign')!r}], check=True, "
+                f"'2', '--out', {str(ROOT / 'build' / f'bench-campaign-{n}')!r}], check=True, "
                 "capture_output=True); print(time.perf_counter() - t0, "
                 "resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss)")
         out = subprocess.run([sys.executable, "-c", code], check=True, capture_output=True,
@@ -170,13 +170,15 @@ def campaign(cases: int) -> None:
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--cases", type=int, default=2000)
+    ap.add_argument("--skip-closed-loop", action="store_true")
     ap.add_argument("--skip-cli", action="store_true")
     ap.add_argument("--skip-campaign", action="store_true")
     args = ap.parse_args(argv)
     from threadpoolctl import threadpool_limits
 
-    with threadpool_limits(limits=1):     # as campaign workers run: tiny matrices
-        closed_loop()
+    if not args.skip_closed_loop:
+        with threadpool_limits(limits=1):     # as campaign workers run: tiny matrices
+            closed_loop()
     if not args.skip_cli:
         cli()
     if not args.skip_campaign:
