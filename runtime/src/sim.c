@@ -256,6 +256,27 @@ int flexbeam_sim_run_periods(const flexbeam_sim_params *sp, const flexbeam_inner
     return status_all;
 }
 
+/* The baselines' loops after their law: a non-finite u stops the run; else S(u), the status
+ * (saturated or 0), the log row and the plant step with S(u) + Delta'. */
+static int apply_command(const flexbeam_sim_params *sp, flexbeam_sim_state *st, double u,
+                         double delta_k, double *row)
+{
+    double s_u;
+    int status = FLEXBEAM_OK;
+    if (!isfinite(u)) {
+        return FLEXBEAM_NONFINITE_INPUT;
+    }
+    s_u = flexbeam_saturate(u, sp->input_limit);
+    if (fabs(u) > sp->input_limit) {
+        status = FLEXBEAM_SATURATED;
+    }
+    if (row) {
+        flexbeam_plant_log_row(sp, st, u, s_u, 0.0, status, row);
+    }
+    flexbeam_plant_advance(sp, st, s_u + delta_k);
+    return status;
+}
+
 int flexbeam_pid_run(const flexbeam_sim_params *sp, const double *gains, double *integral,
                      flexbeam_sim_state *st, int steps, const double *reference,
                      const double *delta, const double *noise, double *log)
@@ -270,8 +291,8 @@ int flexbeam_pid_run(const flexbeam_sim_params *sp, const double *gains, double 
     }
     for (k = 0; k < steps; ++k) {
         const double *r = reference + 3 * k;
-        double e, u, s_u;
-        int status = FLEXBEAM_OK;
+        double e, u;
+        int status;
         const double g = kg != 0.0 ? flexbeam_plant_strain(sp, st) / gains[FLEXBEAM_PID_STRAIN_UNIT]
                                    : 0.0;
         flexbeam_plant_measure(sp, st, noise ? noise + 2 * k : NULL, meas, y);
@@ -285,18 +306,11 @@ int flexbeam_pid_run(const flexbeam_sim_params *sp, const double *gains, double 
             integral[1] += fabs(v) * g * sp->dt;
             u -= kg * g * sgn * integral[1];
         }
-        if (!isfinite(u)) {
-            return FLEXBEAM_NONFINITE_INPUT;
-        }
-        s_u = flexbeam_saturate(u, sp->input_limit);
-        if (fabs(u) > sp->input_limit) {
-            status = FLEXBEAM_SATURATED;
+        status = apply_command(sp, st, u, delta[k], log ? log + (long)k * FLEXBEAM_SIM_LOG : NULL);
+        if (status == FLEXBEAM_NONFINITE_INPUT) {
+            return status;
         }
         status_all |= status;
-        if (log) {
-            flexbeam_plant_log_row(sp, st, u, s_u, 0.0, status, log + (long)k * FLEXBEAM_SIM_LOG);
-        }
-        flexbeam_plant_advance(sp, st, s_u + delta[k]);
     }
     return status_all;
 }
@@ -315,26 +329,19 @@ int flexbeam_linear_run(const flexbeam_sim_params *sp, const double *K, const do
     }
     for (k = 0; k < steps; ++k) {
         const double *r = reference + (long)nr * k;
-        double u, s_u;
-        int status = FLEXBEAM_OK;
+        double u;
+        int status;
         flexbeam_plant_measure(sp, st, noise ? noise + 2 * k : NULL, meas, y);
         for (i = 0; i < nr; ++i) {
             e[i] = meas[i] - r[i];
             integral[i] += e[i] * sp->dt;
         }
         u = -dot(nr, K, e) - gamma * dot(nr, PB, integral);
-        if (!isfinite(u)) {
-            return FLEXBEAM_NONFINITE_INPUT;
-        }
-        s_u = flexbeam_saturate(u, sp->input_limit);
-        if (fabs(u) > sp->input_limit) {
-            status = FLEXBEAM_SATURATED;
+        status = apply_command(sp, st, u, delta[k], log ? log + (long)k * FLEXBEAM_SIM_LOG : NULL);
+        if (status == FLEXBEAM_NONFINITE_INPUT) {
+            return status;
         }
         status_all |= status;
-        if (log) {
-            flexbeam_plant_log_row(sp, st, u, s_u, 0.0, status, log + (long)k * FLEXBEAM_SIM_LOG);
-        }
-        flexbeam_plant_advance(sp, st, s_u + delta[k]);
     }
     return status_all;
 }

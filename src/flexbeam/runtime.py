@@ -680,6 +680,16 @@ def _noise(noise, steps: int):
     return c_array(noise, "noise", (steps, 2))
 
 
+def _run_buffers(delta, log, noise, steps: int):
+    """A fast loop's disturbance (steps,), its log (steps x 9, given or new) and noise."""
+    delta = c_array(delta, "delta", (steps,))
+    if log is None:
+        log = np.empty((steps, len(SIM_LOG_FIELDS)))
+    else:
+        log = c_array(log, "log", (steps, len(SIM_LOG_FIELDS)), out=True)
+    return delta, log, _noise(noise, steps)
+
+
 class FastLoop:
     """The C fast loop (``flexbeam_sim_run``) with its state.
 
@@ -748,12 +758,7 @@ class FastLoop:
         """
         u_r = c_array(u_r, "u_r", (-1,))
         steps = len(u_r)
-        delta = c_array(delta, "delta", (steps,))
-        if log is None:
-            log = np.empty((steps, len(SIM_LOG_FIELDS)))
-        else:
-            log = c_array(log, "log", (steps, len(SIM_LOG_FIELDS)), out=True)
-        noise = _noise(noise, steps)
+        delta, log, noise = _run_buffers(delta, log, noise, steps)
         if self.estimator is not None:
             status = self._lib.flexbeam_sim_run_estimated(
                 self._refs[0], self._refs[1], self._est_refs[0], self._est_refs[1],
@@ -779,12 +784,7 @@ class FastLoop:
         steps = len(u_r)
         if periods == 0 or steps % periods:
             raise ValueError(f"u_r: {steps} samples are not a whole number of {periods} periods")
-        delta = c_array(delta, "delta", (steps,))
-        if log is None:
-            log = np.empty((steps, len(SIM_LOG_FIELDS)))
-        else:
-            log = c_array(log, "log", (steps, len(SIM_LOG_FIELDS)), out=True)
-        noise = _noise(noise, steps)
+        delta, log, noise = _run_buffers(delta, log, noise, steps)
         ep, es = (self._est_refs if self.estimator is not None else (None, None))
         status = self._lib.flexbeam_sim_run_periods(
             self._refs[0], self._refs[1], ep, es, self._refs[2], self._refs[3], periods,

@@ -128,15 +128,13 @@ class Replanner:
 
     @property
     def explicit_summary(self) -> dict | None:
-        """With a law: periods it served, periods at rest (no law needed; the initial period
-        counts as one), and the periods that fell back to the online planner, by reason;
-        None without a law."""
+        """With a law: periods it served, periods at rest (no law needed), and the periods
+        that fell back to the online planner, by reason; None without a law."""
         if self.law is None:
             return None
         missed = sum(self.explicit_misses.values())
-        periods = self.k + 1            # the initial period (u_r = 0) and the k advanced to
-        out = {"periods": periods, "served": self.explicit_hits,
-               "at_rest": periods - self.explicit_hits - missed, "fell_back": missed,
+        out = {"periods": self.k, "served": self.explicit_hits,
+               "at_rest": self.k - self.explicit_hits - missed, "fell_back": missed,
                "fallback_reasons": dict(self.explicit_misses)}
         if self.tails is not None:
             out["served_by_tail"] = self.explicit_tail

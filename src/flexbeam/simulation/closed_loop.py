@@ -184,7 +184,10 @@ def simulate_c1(cfg: Config, *, duration: float, target, disturbance: Disturbanc
         targets[sl] = seg.target
         xrefs[k] = seg.x_start
         statuses.append(seg.status)
-        if k + 1 < periods:          # the segment after the last period is never run
+        # the segment after the last period is never run: without a law it would cost a
+        # solve; with one, its outer step is counted as the exported controller counts its
+        # steps (one per period, each fetching the next period's u_r)
+        if k + 1 < periods or law is not None:
             seg = replanner.advance(target((k + 1) * T))
     if engine == "c":
         runtime.FastLoop(**kw).run_periods(xrefs, u_rs, delta, log, noise)
