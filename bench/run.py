@@ -88,7 +88,7 @@ def replan_timings() -> dict[str, float]:
 def closed_loop_timings() -> list[tuple[str, float, float]]:
     """30 s runs on the 3-mode plant: C1 with the fast loop in C, C1 step by step from Python,
     C3 by scipy solve_ivp (the plant under the PID as one ODE), and C3 as the simulator runs it
-    (the PID on the C fast loop, and on the Python truth plant). Returns (name, wall s,
+    (the PID on the C fast loop, and the Python PID command stepping the C plant). Returns (name, wall s,
     real-time ratio)."""
     from scipy.integrate import solve_ivp
 
@@ -104,7 +104,7 @@ def closed_loop_timings() -> list[tuple[str, float, float]]:
     none = parse_disturbance("none", cfg.disturbance_bound)
     rows = []
     for engine, name in (("c", "C1 30 s, fast loop in C (goal >= 500x real time)"),
-                         ("python", "C1 30 s, fast loop step by step from Python")):
+                         ("python", "C1 30 s, the C pieces composed per sample from Python")):
         t0 = time.perf_counter()
         simulate_c1(cfg, duration=30.0, target=target, disturbance=none, engine=engine,
                     design=design)
@@ -144,7 +144,7 @@ def closed_loop_timings() -> list[tuple[str, float, float]]:
     from flexbeam.simulation.run import simulate_baseline
 
     for engine, name in (("c", "C3 30 s, PID on the C fast loop (flexbeam_pid_run)"),
-                         ("python", "C3 30 s, PID on the Python truth plant")):
+                         ("python", "C3 30 s, Python PID command on the C plant")):
         t0 = time.perf_counter()
         simulate_baseline(cfg, BASELINES["c3"](), duration=30.0, target=target,
                           disturbance=none, design=design, engine=engine)
