@@ -88,8 +88,8 @@ def replan_timings() -> dict[str, float]:
 def closed_loop_timings() -> list[tuple[str, float, float]]:
     """30 s runs on the 3-mode plant: C1 with the fast loop in C, C1 step by step from Python,
     C3 by scipy solve_ivp (the plant under the PID as one ODE), and C3 as the simulator runs it
-    (the PID on the C fast loop, and the Python PID command stepping the C plant). Returns (name, wall s,
-    real-time ratio)."""
+    (the PID on the C fast loop, and the Python PID command stepping the C plant). Returns
+    (name, wall s, real-time ratio)."""
     from scipy.integrate import solve_ivp
 
     from flexbeam import load_config
