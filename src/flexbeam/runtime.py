@@ -15,8 +15,8 @@ from .status import Status
 __all__ = ["RuntimeError_", "load_library", "LAYOUT_VERSION", "MAX_STATES", "saturate",
            "propagate", "as_c_double_array", "InnerParams", "InnerState", "InnerOutput",
            "inner_params", "InnerLaw", "PwaStruct", "PwaLaw", "SimParams", "SimState",
-           "FastLoop", "PidLoop", "LinearLoop", "Plant", "SIM_LOG_FIELDS", "EstimatorParams", "EstimatorState",
-           "estimator_params", "EstimatedInnerLaw", "c_array", "status_message",
+           "FastLoop", "PidLoop", "LinearLoop", "Plant", "SIM_LOG_FIELDS", "EstimatorParams",
+           "EstimatorState", "estimator_params", "EstimatedInnerLaw", "c_array", "status_message",
            "PWA_TOLERANCE"]
 
 #: Must equal ``FLEXBEAM_LAYOUT_VERSION`` in ``runtime/include/flexbeam.h``.

@@ -1,4 +1,4 @@
-"""The two-rate closed loop of C1: the reference of the run first (replanner, every T), then the fast loop in C (5 kHz) in one call."""
+"""The two-rate loop of C1: the run's reference first (the replanner, every T), then the C fast loop (5 kHz) in one call."""
 
 from __future__ import annotations
 
