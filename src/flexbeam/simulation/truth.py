@@ -101,4 +101,7 @@ class TruthSimulator:
         self.plant.advance(drive)
 
     def saturate(self, u: float) -> float:
-        return min(max(u, -self.u_max), self.u_max)
+        """:math:`S(u)` (2), by the C runtime (``flexbeam_saturate``)."""
+        from ..runtime import saturate
+
+        return saturate(u, self.u_max)
