@@ -78,9 +78,10 @@ def test_the_exact_cache_serves_the_solve_itself(planner):
     x0 = g.rest_state(0.0)
     first = cache.solve(x0, 0.4)
     again = cache.lookup(x0.copy(), 0.4)
-    np.testing.assert_array_equal(again.u, first.u)
-    np.testing.assert_array_equal(again.x, first.x)
+    assert again is first
     assert cache.lookup(x0 + 1e-15, 0.4) is None and cache.lookup(x0, 0.3) is None
+    brake = cache.solve(x0, 1.0)                  # outside X': a fallback, served as it is
+    assert brake.status != "optimal" and cache.lookup(x0, 1.0) is brake
 
 
 def test_runs_with_the_first_plan_prepared_are_unchanged_and_the_option_plans_all(hiwin):

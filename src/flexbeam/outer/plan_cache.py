@@ -55,10 +55,10 @@ def mirror_centre(planner: TimeOptimalPlanner) -> float | None:
 class PlanCache:
     r"""Optimal plans of one planner, served again instead of solved.
 
-    Exact (``symmetric=False``): a plan found from the start state ``x0`` to ``target`` serves
-    the same ``x0`` (bit for bit) and target; the served plan is the solve's own result, so a
-    run that takes its plans from the cache is identical to one that solves them (what
-    :meth:`~flexbeam.outer.replanner.Replanner.prepare` relies on).
+    Exact (``symmetric=False``): the plan found from the start state ``x0`` to ``target``, of
+    any status (a fallback too), serves the same ``x0`` (bit for bit) and target; it is the
+    solve's own result, so a run that takes its plans from the cache is identical to one that
+    solves them (what :meth:`~flexbeam.outer.replanner.Replanner.prepare` relies on).
 
     Symmetric (``symmetric=True``): rest-to-rest plans keyed by (start position, target). The
     plan for :math:`a 	o b` from rest serves every later :math:`a 	o b` from rest (within
@@ -69,8 +69,8 @@ class PlanCache:
     bits: a closed loop with quantised sensors and a switching law can amplify such a
     difference to a few sensor quanta (tests/test_plan_cache.py), so it is an option.
 
-    Only plans with status ``optimal`` are stored; the grid states of a served plan are
-    recomputed from the actual start.
+    Symmetric: only plans with status ``optimal`` are stored, and the grid states of a served
+    plan are recomputed from the actual start.
 
     Parameters
     ----------
@@ -113,9 +113,11 @@ class PlanCache:
         """The cached plan from ``x0`` to rest at ``target``, or None."""
         if not self._plans:
             return None
-        if not self.symmetric:
+        if not self.symmetric:             # the solve's own result, whatever its status
             hit = self._plans.get((np.asarray(x0, dtype=float).tobytes(), float(target)))
-            return None if hit is None else self._served(x0, hit, target, "exact")
+            if hit is not None:
+                self.hits["exact"] += 1
+            return hit
         a = self.rest_position(x0)
         if a is None:
             return None
@@ -128,13 +130,15 @@ class PlanCache:
                 return self._served(x0, -m, target, "mirror")
         return None
 
-    def store(self, x0, plan: Plan) -> None:
-        """Keep ``plan`` if it is optimal (and, symmetric, from a rest state)."""
-        if plan.status != PlanStatus.OPTIMAL or plan.steps == 0:
-            return
+    def store(self, x0, plan: Plan, target: float | None = None) -> None:
+        """Keep ``plan`` (asked for ``target``, default its own): exact, any plan; symmetric,
+        an optimal plan from a rest state."""
         if not self.symmetric:
-            key = (np.asarray(x0, dtype=float).tobytes(), float(plan.target))
-            self._plans[key] = np.array(plan.u, dtype=float)
+            key = (np.asarray(x0, dtype=float).tobytes(),
+                   float(plan.target if target is None else target))
+            self._plans[key] = plan
+            return
+        if plan.status != PlanStatus.OPTIMAL or plan.steps == 0:
             return
         a = self.rest_position(x0)
         if a is not None:
@@ -145,5 +149,5 @@ class PlanCache:
         plan = self.lookup(x0, target)
         if plan is None:
             plan = self.planner.solve(x0, target)
-            self.store(x0, plan)
+            self.store(x0, plan, target)
         return plan
