@@ -30,12 +30,28 @@ class LinearStateFeedback(Controller):
         self.ramp = None
         self.p_hold = float(x0[-2])
 
-    def command(self, t, meas, target):
+    def setpoint(self, t, target) -> float:
+        """:math:`p_c(t)`: the chopped ramp, restarted from where it is when the target
+        changes (the simulator computes it for a whole run before the C loop,
+        :class:`~flexbeam.runtime.LinearLoop`)."""
         if target != self.target:
             p0 = self.ramp(t)[0] if self.ramp is not None else self.p_hold
             self.ramp = chopped_ramp(p0, target, t, self.slope)
             self.target = target
-        pc = self.ramp(t)[0]
+        return self.ramp(t)[0]
+
+    def setpoint_samples(self, t, targets):
+        """:meth:`setpoint` at every sample of a run at once (the same values)."""
+        t, targets = np.asarray(t, dtype=float), np.asarray(targets, dtype=float)
+        out = np.empty(len(t))
+        cuts = np.flatnonzero(targets[1:] != targets[:-1]) + 1
+        for a, b in zip(np.r_[0, cuts], np.r_[cuts, len(t)]):
+            self.setpoint(t[a], targets[a])
+            out[a:b] = self.ramp.samples(t[a:b])[:, 0]
+        return out
+
+    def command(self, t, meas, target):
+        pc = self.setpoint(t, target)
         x = meas.controller_state(self.ctx.phi1_tip)
         x[-2] -= pc
         self.integral += x * self.ctx.dt
