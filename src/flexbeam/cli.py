@@ -154,7 +154,13 @@ def cmd_design(args) -> int:
     combos = bool(args.combinations)
     l1 = l1_certificate(cfg, d, combinations=combos) if d.estimator is not None else None
     if l1 is not None:
-        rep = replace(rep, moves=move_certificate(cfg, d, l1=l1, combinations=combos))
+        family = None
+        if args.exact_moves:
+            from .inner.moves import exact_move_family
+
+            family = exact_move_family(cfg, d, progress=sys.stderr.isatty())
+        rep = replace(rep, moves=move_certificate(cfg, d, family=family, l1=l1,
+                                                  combinations=combos))
     attack = rep.certified or cfg.inner.switching == "none"    # a linear law: its evidence
     search = falsify_on_truth(cfg, d) if attack else None
     ce = None
@@ -1061,6 +1067,9 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--combinations", action="store_true",
                    help="check both certificates at every combination of the per-mode "
                         "frequency ends (3^modes vertices) instead of nominal, all-low, all-high")
+    d.add_argument("--exact-moves", action="store_true",
+                   help="the move certificate over every move length, from the plan's "
+                        "critical regions (about 2 min), instead of a grid of lengths")
     d.add_argument("--move-counterexample", metavar="FILE.csv",
                    help="write the worst disturbance for w' on the worst move of the move "
                         "certificate (nominal truth), with the replay command")

@@ -136,7 +136,8 @@ class TwoLoop:
             write_comparison(result, self.config, folder)
         return result
 
-    def certify(self, references: str = "moves", combinations: bool = False):
+    def certify(self, references: str = "moves", combinations: bool = False,
+                exact: bool = False):
         """The certificate of the sampled loop on the declared truth.
 
         Parameters
@@ -148,11 +149,17 @@ class TwoLoop:
             budget (:func:`~flexbeam.inner.peak.l1_certificate`, N30).
         combinations : bool
             Every combination of the frequency vertices, not only all-low / all-high.
+        exact : bool
+            With ``"moves"``: every move length, from the plan's critical regions
+            (:func:`~flexbeam.inner.moves.exact_move_family`), not a grid of lengths.
         """
         if references == "moves":
-            from .inner.moves import move_certificate
+            from .inner.moves import exact_move_family, move_certificate
 
-            return move_certificate(self.config, self.design, combinations=combinations)
+            family = (exact_move_family(self.config, self.design, planner=self.planner)
+                      if exact else None)
+            return move_certificate(self.config, self.design, family=family,
+                                    combinations=combinations)
         if references == "admissible":
             from .inner.peak import l1_certificate
 

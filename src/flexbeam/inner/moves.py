@@ -13,7 +13,7 @@ from .certificate import Check
 from .peak import (TAIL_BLOCK, DEFAULT_HORIZON, _l1, loop_peaks, reference_augmented, sampled_loop,
                    truth_vertices)
 
-__all__ = ["MoveFamily", "move_family", "MoveResponse", "move_response", "move_signals", "MoveCertificate",
+__all__ = ["MoveFamily", "move_family", "exact_move_family", "MoveResponse", "move_response", "move_signals", "MoveCertificate",
            "move_certificate", "move_certificate_text", "MoveCounterexample", "move_counterexample",
            "DEFAULT_SPACING", "DEFAULT_SETTLE", "SHORT_MOVES", "MOVE_SIGNALS"]
 
@@ -72,10 +72,18 @@ class MoveFamily:
     affine: np.ndarray
     overshoot: float
 
+    gap: float = float("nan")
+
     @property
     def proven_share(self) -> float:
         """Share of the intervals between neighbouring lengths on which the plan is affine."""
         return float(np.mean(self.affine)) if self.affine.size else 1.0
+
+    @property
+    def exact(self) -> bool:
+        """Built from the critical regions (:func:`exact_move_family`): every length between
+        the first and the last is inside a piece, but for ``gap`` metres."""
+        return bool(np.isfinite(self.gap))
 
 
 def _active_set(planner, x0, xd, u) -> frozenset:
@@ -147,6 +155,47 @@ def move_family(cfg: Config, design, planner=None, distances=None,
     return MoveFamily(distances=s, plans=tuple(plans), sample_period=float(g.Ts),
                       horizons=horizons, active=tuple(active), affine=affine,
                       overshoot=max(over, 0.0))
+
+
+def exact_move_family(cfg: Config, design, planner=None, s_min: float = 1e-6,
+                      progress: bool = False) -> MoveFamily:
+    r"""Every move from rest at 0 of length ``s_min`` to X''s upper base-position bound (the
+    longest move from 0; translated, every move whose plan keeps off X''s base rows), exactly: the
+    plan is piecewise affine in the length (:func:`~flexbeam.outer.rest_moves.plan_pieces`),
+    so a family holding both ends of every piece has, for each response, the peak over every
+    length (the peak of :math:`|y_k(s)|` over a piece is at one of its ends, and so is the tail
+    bound, a norm of an affine function). Lengths below ``s_min`` (1 um by default) are left
+    out; ``gap`` says how much of the range lies between pieces (steps of 1e-9 m where the
+    horizon changes)."""
+    from ..outer.rest_moves import plan_pieces
+    from ..outer.setup import planner_for
+
+    if planner is None:
+        planner, _ = planner_for(cfg, design=design)
+    g = planner.grid
+    if not g.lower[2] <= 0.0 < g.upper[2]:
+        raise ValueError("the exact family plans from rest at 0, which X''s base-position "
+                         f"range [{g.lower[2]:.6g}, {g.upper[2]:.6g}] must hold")
+    # from rest at 0 the longest move ends at X''s upper base-position bound
+    span = float(g.upper[2]) * (1 - 1e-9)
+    pieces, gap = plan_pieces(planner, span, s_min=s_min, progress=progress)
+    dist, plans, horizons, affine = [], [], [], []
+    for i, p in enumerate(pieces):
+        dist += [p.s0, p.s1]
+        plans += [p.u0, p.u1]
+        horizons += [p.horizon, p.horizon]
+        affine.append(True)
+        if i + 1 < len(pieces):
+            nxt = pieces[i + 1]
+            affine.append(nxt.horizon == p.horizon and nxt.s0 == p.s1)
+    x0 = g.rest_state(0.0)
+    over = 0.0
+    for d, u in zip(dist, plans):
+        pb = planner.states(x0, u)[:, -2]
+        over = max(over, float(np.max(pb - d)), float(-np.min(pb)))
+    return MoveFamily(distances=np.asarray(dist), plans=tuple(plans), sample_period=float(g.Ts),
+                      horizons=np.asarray(horizons, dtype=int), active=(), affine=np.asarray(affine),
+                      overshoot=max(over, 0.0), gap=float(gap))
 
 
 def _sup_gains(A, C, block=TAIL_BLOCK):
@@ -295,14 +344,26 @@ def move_response(cfg: Config, design, family: MoveFamily, scale=None,
     i_in = ml.names.index("law_input")
     watch = [ml.names.index(k) for k in CONSTRAINED_OUTPUTS] + [i_in]
     steps = int(np.ceil(settle / family.sample_period))
-    exact, ends, u_abs = [], [], []
-    for u in family.plans:                      # the plan and the first settling window
-        Y, uu, _ = ml.run(u, steps)
-        exact.append(np.abs(Y).max(axis=(0, 1)))
-        u_abs.append(float(np.abs(Y[:, :, i_in] + uu[:, None]).max()))
-        ends.append(ml.last_state)
-    exact = np.array(exact).T                   # (ny, moves)
-    X = np.array(ends).T                        # (na, moves): autonomous from here on
+    m = len(family.plans)
+    exact = np.zeros((ml.P.shape[1], m))        # (ny, moves)
+    u_abs = np.zeros(m)
+    X = np.zeros((ml.na, m))                    # (na, moves): autonomous after the window
+    by_length: dict[int, list[int]] = {}
+    for j, u in enumerate(family.plans):
+        by_length.setdefault(len(u), []).append(j)
+    for n_steps, cols in by_length.items():     # the plan and the first settling window,
+        cols = np.asarray(cols)                 # all plans of one horizon at once
+        U = np.zeros((n_steps + steps, cols.size))
+        U[:n_steps] = np.array([family.plans[j] for j in cols]).T
+        Xc = np.zeros((ml.na, cols.size))
+        ex = np.zeros((ml.P.shape[1], cols.size))
+        ua = np.zeros(cols.size)
+        for uj in U:
+            Y = np.einsum("iyn,nm->iym", ml.P, Xc) + ml.Q[:, :, None] * uj[None, None, :]
+            ex = np.maximum(ex, np.abs(Y).max(axis=0))
+            ua = np.maximum(ua, np.abs(Y[:, i_in, :] + uj[None, :]).max(axis=0))
+            Xc = ml.A_sub @ Xc + np.outer(ml.B_sub, uj)
+        exact[:, cols], u_abs[cols], X[:, cols] = ex, ua, Xc
     K, S, g = ml.keep, ml.S, ml.gains
     window = settle
     while True:
@@ -381,6 +442,7 @@ class MoveCertificate:
                 "disturbance_reach": self.disturbance_reach,
                 "moves": {"distances": [float(f.distances[0]), float(f.distances[-1])],
                           "count": int(f.distances.size), "proven_share": f.proven_share,
+                          "exact": f.exact, "gap": f.gap if f.exact else None,
                           "overshoot": f.overshoot}}
 
 
@@ -470,10 +532,15 @@ def move_certificate(cfg: Config, design, family: MoveFamily | None = None,
 def move_certificate_text(cert: MoveCertificate) -> str:
     """Lines for ``flexbeam design``: the family, every check, the reach in disturbance."""
     f = cert.family
+    if f.exact:
+        what = (f"every length {f.distances[0]:.3g}-{f.distances[-1]:.3g} m, exactly: "
+                f"{f.distances.size // 2} affine pieces of the plan, {f.gap:.2g} m between them")
+    else:
+        what = (f"{f.distances.size} lengths {f.distances[0]:.3g}-{f.distances[-1]:.3g} m, "
+                f"affine between neighbours on {100 * f.proven_share:.0f} % of the intervals; "
+                f"--exact-moves for every length")
     lines = [f"  the sampled loop on the declared truth over the moves the outer loop sends "
-             f"({f.distances.size} lengths {f.distances[0]:.3g}-{f.distances[-1]:.3g} m, "
-             f"affine between neighbours on {100 * f.proven_share:.0f} % of the intervals, "
-             f"overshoot {1e3 * f.overshoot:.3g} mm): "
+             f"({what}; overshoot {1e3 * f.overshoot:.3g} mm): "
              + ("CERTIFIED" if cert.certified else "NOT CERTIFIED")]
     for c in cert.checks:
         name, _, tag = c.name.partition("@")

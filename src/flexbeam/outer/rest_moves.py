@@ -35,116 +35,157 @@ class PlanPiece:
     u1: np.ndarray
 
 
-def _region(planner: TimeOptimalPlanner, N: int, u: np.ndarray, s: float):
-    r"""The affine law of the active set of ``u`` (the plan of length ``s``) and the interval
-    of lengths on which it is optimal: primal feasibility of every row and
-    :math:`\mu \ge 0` on the active inequalities. Returns ``(lo, hi, law)`` with
-    ``law(t)`` the plan at ``t``, or None when the KKT system is degenerate."""
-    g = planner.grid
-    x0 = g.rest_state(0.0)
-    R, lo, hi, T, t_lo, _, scale = planner.horizon_problem(x0, g.rest_state(s), N)
-    # the terminal rows are T u = s e (from rest at 0): e is their derivative in s
-    e = (t_lo - planner.horizon_problem(x0, g.rest_state(0.0), N)[4]) / s if s else None
-    if e is None:
-        return None
-    Rs, los, his = R * scale[:, None], lo * scale, hi * scale
-    ub = g.budget
-    y = Rs @ u
-    up = np.flatnonzero(his - y <= _ACTIVE)
-    dn = np.flatnonzero(y - los <= _ACTIVE)
-    bu = np.flatnonzero(u >= ub * (1 - 1e-9))
-    bd = np.flatnonzero(u <= -ub * (1 - 1e-9))
-    I = np.eye(N)
-    for _ in range(4):
-        # oriented rows sigma r u <= sigma b (active) and the equalities T u = s e
-        G = np.vstack([Rs[up], -Rs[dn], I[bu], -I[bd]])
-        bG = np.r_[his[up], -los[dn], np.full(bu.size, ub), np.full(bd.size, ub)]
-        M = np.vstack([T, G])
-        if np.linalg.matrix_rank(M) < M.shape[0]:
+class _Problem:
+    """The horizon-``N`` QP from rest at 0, scaled, with the terminal rows' derivative in s."""
+
+    def __init__(self, planner: TimeOptimalPlanner, N: int):
+        g = planner.grid
+        x0 = g.rest_state(0.0)
+        R, lo, hi, T, t0, _, scale = planner.horizon_problem(x0, g.rest_state(0.0), N)
+        t1 = planner.horizon_problem(x0, g.rest_state(1.0), N)[4] - t0
+        self.R, self.lo, self.hi = R * scale[:, None], lo * scale, hi * scale
+        self.T, self.t0, self.t1 = T, t0, t1
+        self.N, self.ub = N, g.budget
+
+    def active(self, u) -> dict:
+        """The active rows of the plan ``u``."""
+        y = self.R @ u
+        return {"up": np.flatnonzero(self.hi - y <= _ACTIVE),
+                "dn": np.flatnonzero(y - self.lo <= _ACTIVE),
+                "bu": np.flatnonzero(u >= self.ub * (1 - 1e-9)),
+                "bd": np.flatnonzero(u <= -self.ub * (1 - 1e-9))}
+
+    def law(self, sets: dict, s: float):
+        r"""The affine law of ``sets`` and its interval around ``s``: ``(lo, hi, u0, u1,
+        event)`` with :math:`u(t) = u_0 + t u_1` and ``event`` the change of the active set at
+        ``hi`` (``("drop"|"add", kind, index)``), or None (rank-deficient, or ``s`` outside)."""
+        N, I = self.N, np.eye(self.N)
+        G = np.vstack([self.R[sets["up"]], -self.R[sets["dn"]], I[sets["bu"]], -I[sets["bd"]]])
+        bG = np.r_[self.hi[sets["up"]], -self.lo[sets["dn"]],
+                   np.full(sets["bu"].size + sets["bd"].size, self.ub)]
+        M = np.vstack([self.T, G])
+        if M.shape[0] > N or np.linalg.matrix_rank(M) < M.shape[0]:
             return None
         MMt = M @ M.T
-        b0 = np.r_[np.zeros(T.shape[0]), bG]
-        b1 = np.r_[e, np.zeros(G.shape[0])]
-        mu0 = -np.linalg.solve(MMt, b0)
-        mu1 = -np.linalg.solve(MMt, b1)
-        mu_s = mu0 + s * mu1
-        neg = np.flatnonzero(mu_s[T.shape[0]:] < -1e-9 * max(1.0, np.abs(mu_s).max()))
-        if neg.size == 0:
-            break
-        # a weakly active row with the wrong sign: drop it and solve again
-        keep = np.ones(G.shape[0], bool)
-        keep[neg] = False
-        sets = [up, dn, bu, bd]
-        cuts = np.cumsum([0] + [x.size for x in sets])
-        up, dn, bu, bd = (x[keep[cuts[i]:cuts[i + 1]]] for i, x in enumerate(sets))
-    else:
-        return None
-    u0 = -M.T @ mu0
-    u1 = -M.T @ mu1
-    lo_s, hi_s = -np.inf, np.inf
+        nt = self.T.shape[0]
+        mu0 = -np.linalg.solve(MMt, np.r_[self.t0, bG])
+        mu1 = -np.linalg.solve(MMt, np.r_[self.t1, np.zeros(G.shape[0])])
+        u0, u1 = -M.T @ mu0, -M.T @ mu1
+        kinds = ["up"] * sets["up"].size + ["dn"] * sets["dn"].size + \
+            ["bu"] * sets["bu"].size + ["bd"] * sets["bd"].size
+        idx = np.r_[sets["up"], sets["dn"], sets["bu"], sets["bd"]].astype(int)
+        lo, hi, event = -np.inf, np.inf, None
 
-    def clip(a, b):        # a + t b >= 0 for t in [lo_s, hi_s]
-        nonlocal lo_s, hi_s
-        pos, neg_ = b > 1e-15, b < -1e-15
-        if np.any(pos):
-            lo_s = max(lo_s, float(np.max(-a[pos] / b[pos])))
-        if np.any(neg_):
-            hi_s = min(hi_s, float(np.min(-a[neg_] / b[neg_])))
+        def bound(a, b, make):      # a + t b >= 0
+            nonlocal lo, hi, event
+            with np.errstate(divide="ignore", invalid="ignore"):
+                t = -a / b
+            pos, neg = b > 1e-14, b < -1e-14
+            if np.any(pos):
+                lo = max(lo, float(np.max(t[pos])))
+            if np.any(neg):
+                j = int(np.argmin(np.where(neg, t, np.inf)))
+                if t[j] < hi:
+                    hi, event = float(t[j]), make(j)
 
-    ineq = slice(T.shape[0], None)
-    clip(mu0[ineq], mu1[ineq])
-    # every row and bound, active or not, stays feasible (the active ones hold with equality)
-    ry0, ry1 = Rs @ u0, Rs @ u1
-    clip(his - ry0, -ry1)
-    clip(ry0 - los, ry1)
-    clip(ub - u0, -u1)
-    clip(ub + u0, u1)
-    tol = 1e-9 * max(1.0, abs(s))
-    if not (lo_s <= s + tol and s - tol <= hi_s):
+        m_in = mu0[nt:], mu1[nt:]
+        bound(m_in[0], m_in[1], lambda j: ("drop", kinds[j], int(idx[j])))
+        ry0, ry1 = self.R @ u0, self.R @ u1
+        for kind, a, b, rows in (
+                ("up", self.hi - ry0, -ry1, np.setdiff1d(np.arange(self.R.shape[0]), sets["up"])),
+                ("dn", ry0 - self.lo, ry1, np.setdiff1d(np.arange(self.R.shape[0]), sets["dn"])),
+                ("bu", self.ub - u0, -u1, np.setdiff1d(np.arange(N), sets["bu"])),
+                ("bd", self.ub + u0, u1, np.setdiff1d(np.arange(N), sets["bd"]))):
+            bound(a[rows], b[rows], lambda j, kind=kind, rows=rows: ("add", kind, int(rows[j])))
+        tol = 1e-9 * max(1.0, abs(s))
+        if not (lo <= s + tol and s - tol <= hi):
+            return None
+        return lo, hi, u0, u1, event
+
+    def clean(self, sets: dict, s: float):
+        """Drop weakly active rows whose multiplier has the wrong sign at ``s``, up to 4 times;
+        returns the law of the result or None."""
+        for _ in range(4):
+            law = self.law(sets, s)
+            if law is not None:
+                return sets, law
+            return None
         return None
-    return lo_s, hi_s, (lambda t, u0=u0, u1=u1: u0 + t * u1)
+
+
+def _step(sets: dict, event) -> dict:
+    op, kind, j = event
+    new = {k: v.copy() for k, v in sets.items()}
+    new[kind] = (np.setdiff1d(new[kind], [j]) if op == "drop"
+                 else np.union1d(new[kind], [j]).astype(int))
+    return new
 
 
 def plan_pieces(planner: TimeOptimalPlanner, s_max: float, s_min: float = 1e-6,
                 progress: bool = False) -> tuple[list[PlanPiece], float]:
     r"""Walk the move length from ``s_min`` to ``s_max`` across the critical regions of the
-    minimum-time plan from rest at 0 (a 1-D parametric QP, horizon by horizon): at each
-    length, the planner's plan gives the active set; its affine law and interval follow from
-    the KKT system; the walk goes on just past the interval's end.
+    minimum-time plan from rest at 0 (a 1-D parametric QP, horizon by horizon). At a length
+    the planner's plan gives the active set; its affine law and interval follow from the KKT
+    system; at the interval's end the active set changes by the event that ends it (a
+    multiplier reaching 0: drop the row; a row reaching its bound: add it), and the walk
+    goes on. Where that fails (the horizon's feasible set ends, or a degenerate point) the
+    planner is asked again just past the end.
 
-    Returns ``(pieces, gap)``: the pieces in order, and the total length (m) not covered by
-    them (the steps of :data:`_STEP` past an end where the next piece starts later, and
-    degenerate points, each stepped over).
+    Returns ``(pieces, gap)``: the pieces in order, and the total length (m) they do not
+    cover (the steps of :data:`_STEP` where the planner was asked again and its piece starts
+    later).
     """
-    s, pieces, gap = float(s_min), [], 0.0
-    prev = None                     # (horizon, end) of the last piece
+    g = planner.grid
+    x0 = g.rest_state(0.0)
+    pieces, gap = [], 0.0
     bar = None
     if progress:
         from tqdm import tqdm
-        bar = tqdm(total=s_max, unit="m", desc="plan pieces", bar_format="{l_bar}{bar}| {n:.3f}/{total:.3f} m")
+        bar = tqdm(total=float(s_max), unit="m", desc="plan pieces",
+                   bar_format="{l_bar}{bar}| {n:.4f}/{total:.4f} m")
     planner.reset()
-    g = planner.grid
+    problems: dict[int, _Problem] = {}
+    s, state = float(s_min), None          # state: (problem, sets) carried by the homotopy
+    end = None
     while s < s_max:
-        u = planner.minimum_time(g.rest_state(0.0), s)
-        if u is None:
-            raise ValueError(f"the move of {s:.9g} m has no plan within {planner.max_horizon} steps")
-        N = len(u)
-        reg = _region(planner, N, np.asarray(u, float), s)
-        if reg is None:                  # a degenerate point: step over it
-            nxt = s + _STEP
-        else:
-            lo, hi, law = reg
-            # the same horizon's law reaching back to the last end covers the step between
-            a = prev[1] if (prev is not None and prev[0] == N and lo <= prev[1]) else s
-            if prev is not None:
-                gap += max(0.0, a - prev[1])
-            b = min(hi, s_max)
-            pieces.append(PlanPiece(N, a, b, law(a), law(b)))
-            prev = (N, b)
-            nxt = b + _STEP
+        law = None
+        if state is not None:
+            prob, sets = state
+            law = prob.law(sets, s)
+            if law is not None and law[1] <= s + 1e-12:     # no progress: ask the planner
+                law = None
+        if law is None:
+            t = s if end is None else end + _STEP
+            u = planner.minimum_time(x0, t)
+            if u is None:
+                raise ValueError(f"the move of {t:.9g} m has no plan within "
+                                 f"{planner.max_horizon} steps")
+            N = len(u)
+            prob = problems.setdefault(N, _Problem(planner, N))
+            sets = prob.active(np.asarray(u, float))
+            law = prob.law(sets, t)
+            if law is None:
+                if end is not None:
+                    gap += _STEP
+                end = t
+                s = t
+                continue
+            if end is not None:
+                start = end if (pieces and pieces[-1].horizon == N and law[0] <= end) else t
+                gap += max(0.0, start - end)
+            else:
+                start = t
+            s = start
+        lo, hi, u0, u1, event = law
+        b = min(hi, s_max)
+        pieces.append(PlanPiece(prob.N, s, b, u0 + s * u1, u0 + b * u1))
         if bar is not None:
-            bar.update(min(nxt, s_max) - s)
-        s = nxt
+            bar.update(b - s)
+        end = b
+        if b >= s_max or event is None:
+            break
+        state = (prob, _step(sets, event))
+        s = b
     if bar is not None:
         bar.close()
     return pieces, gap
