@@ -218,7 +218,7 @@ def test_the_move_counterexample_reaches_its_linear_peak(tmp_path):
 def test_the_move_counterexample_on_the_loop_as_it_runs(tmp_path, config, leaves):
     """The nominal move counterexample replayed on the loop as it runs (3-mode truth, 5 N
     friction, 0.5 um sensors): hiwin-lqg.toml, not certified, leaves X (measured 0.0899 m/s,
-    5 samples); hiwin-certified.toml stays inside (0.0562 m/s)."""
+    5 samples); hiwin-certified.toml stays inside (0.0541 m/s)."""
     from flexbeam.inner.moves import move_counterexample
 
     cfg = load_config(config)
@@ -248,8 +248,8 @@ def test_hiwin_certified_is_certified_and_says_why():
 @pytest.mark.slow
 def test_hiwin_certified_at_every_frequency_combination():
     """The verdict of hiwin-certified.toml holds at all 27 combinations of the per-mode
-    frequency ends, not only at nominal / all-low / all-high (measured: the mixed vertex
-    0.9 x 1.1 x 1.1 gives the largest w', 0.0765 m/s, and the reach is the same 2.268 V)."""
+    frequency ends, not only at nominal / all-low / all-high (the mixed corners give larger
+    w' than the all-low and all-high vertices: N36)."""
     cfg = load_config(CERTIFIED)
     design = design_inner(cfg)
     cert = move_certificate(cfg, design, combinations=True, horizon=20000)
