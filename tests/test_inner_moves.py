@@ -255,3 +255,34 @@ def test_hiwin_certified_at_every_frequency_combination():
     cert = move_certificate(cfg, design, combinations=True, horizon=20000)
     assert len(cert.responses) == 27
     assert cert.certified and cert.disturbance_reach > cfg.disturbance_bound
+
+
+def test_every_short_move_exactly_refuses_the_first_tuning():
+    """N36: over every length up to 3 mm (the plan's critical regions, not a grid), the first
+    tuning of hiwin-certified.toml (X' w' 0.014 m/s, budget 1.8 V) leaves X's w' bound at the
+    x1.1 vertex through a sub-millimetre move that the 5 mm grid and its short lengths miss;
+    the shipped tuning (0.012 m/s, 1.6 V) holds there."""
+    from flexbeam.inner.moves import exact_move_family
+
+    text = CERTIFIED.read_text()
+    first = (text.replace("tip_deflection_rate = [-0.012, 0.012]", "tip_deflection_rate = [-0.014, 0.014]")
+             .replace("reference_budget = 1.6 ", "reference_budget = 1.8 "))
+    assert first != text
+    import tempfile
+
+    with tempfile.TemporaryDirectory() as tmp:
+        p = Path(tmp) / "first.toml"
+        p.write_text(first)
+        verdicts = {}
+        for name, path in (("first", p), ("shipped", CERTIFIED)):
+            cfg = load_config(path)
+            design = design_inner(cfg)
+            fam = exact_move_family(cfg, design, s_max=3e-3)
+            assert fam.exact and fam.gap < 1e-7 and fam.distances.size > 20
+            cert = move_certificate(cfg, design, family=fam, horizon=20000)
+            rate = next(c for c in cert.checks if c.name == "tip_deflection_rate@1.1x1.1x1.1")
+            verdicts[name] = rate.ok
+            if name == "first":
+                grid = move_certificate(cfg, design, horizon=20000)     # the 5 mm grid
+                assert grid.certified and not rate.ok
+    assert verdicts == {"first": False, "shipped": True}

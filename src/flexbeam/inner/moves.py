@@ -158,7 +158,7 @@ def move_family(cfg: Config, design, planner=None, distances=None,
 
 
 def exact_move_family(cfg: Config, design, planner=None, s_min: float = 1e-6,
-                      progress: bool = False) -> MoveFamily:
+                      s_max: float | None = None, progress: bool = False) -> MoveFamily:
     r"""Every move from rest at 0 of length ``s_min`` to X''s upper base-position bound (the
     longest move from 0; translated, every move whose plan keeps off X''s base rows), exactly: the
     plan is piecewise affine in the length (:func:`~flexbeam.outer.rest_moves.plan_pieces`),
@@ -178,6 +178,10 @@ def exact_move_family(cfg: Config, design, planner=None, s_min: float = 1e-6,
                          f"range [{g.lower[2]:.6g}, {g.upper[2]:.6g}] must hold")
     # from rest at 0 the longest move ends at X''s upper base-position bound
     span = float(g.upper[2]) * (1 - 1e-9)
+    if s_max is not None:
+        if not s_min < s_max <= span:
+            raise ValueError(f"s_max = {s_max!r}: must lie in ({s_min!r}, {span:.9g}] m")
+        span = float(s_max)
     pieces, gap = plan_pieces(planner, span, s_min=s_min, progress=progress)
     dist, plans, horizons, affine = [], [], [], []
     for i, p in enumerate(pieces):
