@@ -231,8 +231,8 @@ def test_the_move_counterexample_on_the_loop_as_it_runs(tmp_path, config, leaves
 
 def test_hiwin_certified_is_certified_and_says_why():
     """configs/hiwin-certified.toml: the move certificate holds at every vertex with a reach
-    above d; Lemma 1 does not cover the law (listed, not the verdict); 3 % more disturbance
-    breaks it."""
+    above d; Lemma 1 does not cover the law (listed, not the verdict); a disturbance bound 3 %
+    past the reach breaks it."""
     from flexbeam.inner.report import design_report
 
     cfg = load_config(CERTIFIED)
@@ -240,7 +240,8 @@ def test_hiwin_certified_is_certified_and_says_why():
     assert rep.certified and rep.moves.certified and not rep.lemma_1_certified
     assert rep.moves.disturbance_reach > cfg.disturbance_bound
     assert "CERTIFIED (the moves on the declared truth, sampled)" in rep.text("x")
-    more = move_certificate(cfg, replace(rep.design, disturbance_bound=1.03 * cfg.disturbance_bound),
+    more = move_certificate(cfg, replace(rep.design,
+                                         disturbance_bound=1.03 * rep.moves.disturbance_reach),
                             family=rep.moves.family)
     assert not more.certified
 

@@ -25,12 +25,13 @@ def planner():
 def test_pieces_are_the_planners_plans(planner, lo, hi):
     """Seeded lengths inside [lo, hi]: each lies in one piece, whose affine law equals the
     planner's least-effort minimum-time plan there (same horizon, 1e-7 V); the pieces tile the
-    range in order, but for steps of 1e-9 m where the horizon changes."""
+    range in order, but for steps of 1e-9 m where the planner is asked again (a horizon
+    change or a degenerate point: at most one per piece)."""
     pieces, gap = plan_pieces(planner, hi, s_min=lo)
     assert pieces[0].s0 == lo and pieces[-1].s1 == pytest.approx(hi)
     assert all(a.s1 <= b.s0 + 1e-15 for a, b in zip(pieces, pieces[1:]))
     changes = sum(a.horizon != b.horizon for a, b in zip(pieces, pieces[1:]))
-    assert changes > 0 and 0 <= gap <= 1.01e-9 * (changes + 1)
+    assert changes > 0 and 0 <= gap <= 1.01e-9 * len(pieces)
     rng = np.random.default_rng(11)
     x0 = planner.grid.rest_state(0.0)
     for s in rng.uniform(lo, hi, 25):

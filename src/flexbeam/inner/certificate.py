@@ -6,7 +6,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-__all__ = ["Check", "Certificate", "min_ratio_on_ellipsoid", "sigma_bound", "ellipsoid_extent"]
+__all__ = ["Check", "CheckList", "Certificate", "min_ratio_on_ellipsoid", "sigma_bound", "ellipsoid_extent"]
 
 
 @dataclass(frozen=True)
@@ -43,12 +43,9 @@ class Check:
                 "ok": bool(self.ok), "relation": self.relation, "description": self.description}
 
 
-@dataclass(frozen=True)
-class Certificate:
-    """All checks of a design; ``certified`` iff every check holds."""
-
-    checks: tuple[Check, ...]
-    notes: tuple[str, ...] = field(default=())
+class CheckList:
+    """What every certificate with a ``checks`` tuple answers: whether all hold, which fail,
+    and the worst (the largest value over limit)."""
 
     @property
     def certified(self) -> bool:
@@ -57,6 +54,18 @@ class Certificate:
     @property
     def failed(self) -> tuple[Check, ...]:
         return tuple(c for c in self.checks if not c.ok)
+
+    @property
+    def worst(self) -> Check:
+        return max(self.checks, key=lambda c: c.value / c.limit if c.limit > 0 else np.inf)
+
+
+@dataclass(frozen=True)
+class Certificate(CheckList):
+    """All checks of a design; ``certified`` iff every check holds."""
+
+    checks: tuple[Check, ...]
+    notes: tuple[str, ...] = field(default=())
 
     def check(self, name: str) -> Check:
         for c in self.checks:

@@ -9,7 +9,7 @@ import numpy as np
 from scipy.linalg import solve_discrete_lyapunov
 
 from ..config import CONSTRAINED_OUTPUTS, Config
-from .certificate import Check
+from .certificate import Check, CheckList
 from .peak import (TAIL_BLOCK, DEFAULT_HORIZON, _l1, loop_peaks, reference_augmented, sampled_loop,
                    truth_vertices)
 
@@ -394,7 +394,7 @@ def move_response(cfg: Config, design, family: MoveFamily, scale=None,
 
 
 @dataclass(frozen=True)
-class MoveCertificate:
+class MoveCertificate(CheckList):
     r"""The sampled loop on the declared truth over the moves the outer loop sends.
 
     At every frequency vertex and for every constrained signal :math:`y`,
@@ -426,18 +426,6 @@ class MoveCertificate:
     disturbance_bound: float
     family: MoveFamily
     responses: tuple
-
-    @property
-    def certified(self) -> bool:
-        return all(c.ok for c in self.checks)
-
-    @property
-    def failed(self) -> tuple:
-        return tuple(c for c in self.checks if not c.ok)
-
-    @property
-    def worst(self) -> Check:
-        return max(self.checks, key=lambda c: c.value / c.limit if c.limit > 0 else np.inf)
 
     def as_dict(self) -> dict:
         f = self.family

@@ -10,7 +10,7 @@ from scipy.linalg import solve_discrete_lyapunov
 
 from ..config import CONSTRAINED_OUTPUTS, Config
 from ..model.plant import state_space, zoh
-from .certificate import Check
+from .certificate import Check, CheckList
 
 __all__ = ["SampledLoop", "ChannelPeak", "PeakBound", "LoopPeaks", "L1Certificate",
            "sampled_loop", "loop_peaks", "truth_vertices", "l1_certificate",
@@ -327,7 +327,7 @@ def truth_vertices(cfg: Config, combinations: bool = False) -> list[tuple]:
 
 
 @dataclass(frozen=True)
-class L1Certificate:
+class L1Certificate(CheckList):
     r"""The certificate of the sampled loop on the declared truth by exact worst-case peaks.
 
     At every frequency vertex: the loop is stable, the law stays linear (its clips and the
@@ -349,18 +349,6 @@ class L1Certificate:
     checks: tuple
     vertices: tuple
     notes: tuple = ()
-
-    @property
-    def certified(self) -> bool:
-        return all(c.ok for c in self.checks)
-
-    @property
-    def failed(self) -> tuple:
-        return tuple(c for c in self.checks if not c.ok)
-
-    @property
-    def worst(self) -> Check:
-        return max(self.checks, key=lambda c: c.value / c.limit if c.limit > 0 else np.inf)
 
 
 def _limits(cfg: Config, design) -> dict:
