@@ -133,14 +133,15 @@ def test_reach_is_where_the_checks_turn(lqg):
     with d = 1.01 d* one fails."""
     cfg, design = lqg
     fam = move_family(cfg, design, spacing=0.05)
-    cert = move_certificate(cfg, design, family=fam, horizon=20000)
+    three = [(1.0, 1.0, 1.0), (0.9, 0.9, 0.9), (1.1, 1.1, 1.1)]
+    cert = move_certificate(cfg, design, family=fam, horizon=20000, vertices=three)
     r = cert.disturbance_reach
     assert 0 < r < cfg.disturbance_bound
     assert not cert.certified
     lo = move_certificate(cfg, replace(design, disturbance_bound=0.99 * r), family=fam,
-                          horizon=20000)
+                          horizon=20000, vertices=three)
     hi = move_certificate(cfg, replace(design, disturbance_bound=1.01 * r), family=fam,
-                          horizon=20000)
+                          horizon=20000, vertices=three)
     assert lo.certified and not hi.certified
     assert abs(lo.disturbance_reach - r) < 1e-9 * r
 
@@ -209,7 +210,7 @@ def test_the_move_counterexample_reaches_its_linear_peak(tmp_path):
     k = int(round(ce.peak_time / ce.period))
     assert w[k] == pytest.approx(ce.linear_peak, rel=1e-6)
     assert w.max() == pytest.approx(ce.linear_peak, rel=1e-6)
-    cert = move_certificate(cfg, design, family=fam, horizon=20000)
+    cert = move_certificate(cfg, design, family=fam, horizon=20000, vertices=[(1.0, 1.0, 1.0)])
     nominal = next(c for c in cert.checks if c.name == "tip_deflection_rate@1x1x1")
     assert ce.linear_peak <= nominal.value <= ce.linear_peak * 1.2   # + the quantum's share
 
@@ -262,11 +263,11 @@ def test_every_short_move_exactly_refuses_the_first_tuning():
     """N36: over every length up to 3 mm (the plan's critical regions, not a grid), the first
     tuning of hiwin-certified.toml (X' w' 0.014 m/s, budget 1.8 V) leaves X's w' bound at the
     x1.1 vertex through a sub-millimetre move that the 5 mm grid and its short lengths miss;
-    the shipped tuning (0.012 m/s, 1.6 V) holds there."""
+    the shipped tuning (0.011 m/s, 1.6 V) holds there."""
     from flexbeam.inner.moves import exact_move_family
 
     text = CERTIFIED.read_text()
-    first = (text.replace("tip_deflection_rate = [-0.012, 0.012]", "tip_deflection_rate = [-0.014, 0.014]")
+    first = (text.replace("tip_deflection_rate = [-0.011, 0.011]", "tip_deflection_rate = [-0.014, 0.014]")
              .replace("reference_budget = 1.6 ", "reference_budget = 1.8 "))
     assert first != text
     import tempfile
@@ -280,10 +281,11 @@ def test_every_short_move_exactly_refuses_the_first_tuning():
             design = design_inner(cfg)
             fam = exact_move_family(cfg, design, s_max=3e-3)
             assert fam.exact and fam.gap < 1e-7 and fam.distances.size > 20
-            cert = move_certificate(cfg, design, family=fam, horizon=20000)
+            top = [(1.1, 1.1, 1.1)]
+            cert = move_certificate(cfg, design, family=fam, horizon=20000, vertices=top)
             rate = next(c for c in cert.checks if c.name == "tip_deflection_rate@1.1x1.1x1.1")
             verdicts[name] = rate.ok
-            if name == "first":
-                grid = move_certificate(cfg, design, horizon=20000)     # the 5 mm grid
+            if name == "first":                                           # the 5 mm grid
+                grid = move_certificate(cfg, design, horizon=20000, vertices=top)
                 assert grid.certified and not rate.ok
     assert verdicts == {"first": False, "shipped": True}

@@ -1065,8 +1065,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="write the worst disturbance of the l1 certificate's nominal vertex, "
                         "for 'flexbeam simulate --disturbance file:FILE.csv --target 0'")
     d.add_argument("--combinations", action="store_true",
-                   help="check both certificates at every combination of the per-mode "
-                        "frequency ends (3^modes vertices) instead of nominal, all-low, all-high")
+                   help="check both certificates at all 3^modes combinations of the per-mode "
+                        "frequency (low, nominal, high) instead of nominal, all-low, all-high "
+                        "(l1) and nominal plus the 2^modes corners (moves)")
     d.add_argument("--exact-moves", action="store_true",
                    help="the move certificate over every move length, from the plan's "
                         "critical regions (about 2 min), instead of a grid of lengths")

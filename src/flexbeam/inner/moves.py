@@ -13,7 +13,7 @@ from .certificate import Check, CheckList
 from .peak import (TAIL_BLOCK, DEFAULT_HORIZON, _l1, loop_peaks, reference_augmented, sampled_loop,
                    truth_vertices)
 
-__all__ = ["MoveFamily", "move_family", "exact_move_family", "MoveResponse", "move_response", "move_signals", "MoveCertificate",
+__all__ = ["MoveFamily", "move_family", "exact_move_family", "move_vertices", "MoveResponse", "move_response", "move_signals", "MoveCertificate",
            "move_certificate", "move_certificate_text", "MoveCounterexample", "move_counterexample",
            "DEFAULT_SPACING", "DEFAULT_SETTLE", "SHORT_MOVES", "MOVE_SIGNALS"]
 
@@ -447,13 +447,28 @@ def _symmetric_limit(cfg: Config, name: str) -> float:
     return min(hi, -lo)
 
 
+def move_vertices(cfg: Config, combinations: bool = False) -> list[tuple]:
+    r"""The frequency scales the move certificate checks: nominal and every corner
+    :math:`\{1-\delta_i, 1+\delta_i\}^n` of the declared box (a mixed corner can be the
+    worst: N36), or (``combinations``) all :math:`3^n` of
+    :func:`~flexbeam.inner.peak.truth_vertices`."""
+    if combinations:
+        return truth_vertices(cfg, combinations=True)
+    n = max(cfg.simulation.truth_modes, cfg.modes)
+    d = [cfg.beam.frequency_uncertainty_of(i) for i in range(n)]
+    out = [tuple([1.0] * n)]
+    if any(d):
+        out += sorted(set(itertools.product(*[(1 - x, 1 + x) for x in d])))
+    return out
+
+
 def move_certificate(cfg: Config, design, family: MoveFamily | None = None,
                      combinations: bool = False, horizon: int = DEFAULT_HORIZON,
                      spacing: float = DEFAULT_SPACING, progress: bool = False,
-                     l1=None) -> MoveCertificate:
-    """Check :class:`MoveCertificate` at every vertex of
-    :func:`~flexbeam.inner.peak.truth_vertices` (and the tip-mass ends when the tip mass is
-    not 0). ``l1``: an :class:`~flexbeam.inner.peak.L1Certificate` of the same design and
+                     l1=None, vertices=None) -> MoveCertificate:
+    """Check :class:`MoveCertificate` at every vertex of :func:`move_vertices` (and the
+    tip-mass ends when the tip mass is not 0), or at the frequency scales ``vertices``
+    given. ``l1``: an :class:`~flexbeam.inner.peak.L1Certificate` of the same design and
     horizon, whose per-vertex peaks are reused instead of recomputed."""
     if family is None:
         family = move_family(cfg, design, spacing=spacing, progress=progress)
@@ -473,7 +488,8 @@ def move_certificate(cfg: Config, design, family: MoveFamily | None = None,
     checks, responses, reach = [], [], np.inf
     dm = cfg.beam.tip_mass_uncertainty if cfg.beam.tip_mass > 0 else 0.0
     masses = (1.0,) if dm == 0 else (1.0 - dm, 1.0, 1.0 + dm)
-    for s, m in itertools.product(truth_vertices(cfg, combinations), masses):
+    scales = move_vertices(cfg, combinations) if vertices is None else [tuple(v) for v in vertices]
+    for s, m in itertools.product(scales, masses):
         loop = sampled_loop(cfg, design, s, tip_mass_scale=m)
         tag = "x".join(f"{v:g}" for v in s) + ("" if m == 1.0 else f",tip mass x{m:g}")
         rho = loop.spectral_radius
