@@ -164,10 +164,14 @@ def test_reference_budget_config(tmp_path):
 
 
 def test_design_json_has_the_move_certificate():
-    r = subprocess.run([sys.executable, "-m", "flexbeam.cli", "design", str(LQG), "--json"],
+    r = subprocess.run([sys.executable, "-m", "flexbeam.cli", "design", str(LQG), "--json",
+                        "--limits", "--limit-horizon", "30"],
                        capture_output=True, text=True, timeout=600)
     assert r.returncode == 1
     out = json.loads(r.stdout)
+    pl = out["performance_limit"]
+    assert pl["signal"] == "tip_deflection_rate" and pl["horizon"] == 30
+    assert 0 < pl["lower_bound"] < pl["law_peak"]["disturbance"] + pl["law_peak"]["quantisation"]
     mc = out["move_certificate"]
     assert mc["certified"] is False
     assert 0 < mc["disturbance_reach"] < mc["disturbance_bound"]

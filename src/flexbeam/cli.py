@@ -144,6 +144,8 @@ def cmd_design(args) -> int:
     from .simulation.disturbance import write_disturbance_file
 
     cfg = load_config(args.config)
+    if args.limit_horizon < 2:
+        raise UsageError(f"--limit-horizon = {args.limit_horizon}: must be >= 2")
     if args.counterexample:
         _check_output_file(args.counterexample, "--counterexample")
     if args.move_counterexample:
@@ -170,6 +172,11 @@ def cmd_design(args) -> int:
                              "certificate's loop)")
         ce = counterexample(cfg, d)
         write_disturbance_file(args.counterexample, ce.values, ce.period)
+    limit = None
+    if args.limits:
+        from .inner.limits import performance_limit
+
+        limit = performance_limit(cfg, d, horizon=args.limit_horizon)
     mce = None
     if args.move_counterexample:
         if rep.moves is None:
@@ -201,6 +208,7 @@ def cmd_design(args) -> int:
             "l1_certificate": None if l1 is None else {
                 "certified": l1.certified, "checks": [c.as_dict() for c in l1.checks]},
             "move_certificate": None if rep.moves is None else rep.moves.as_dict(),
+            "performance_limit": None if limit is None else limit.as_dict(),
             "move_counterexample": None if mce is None else {
                 "file": args.move_counterexample, "signal": mce.signal,
                 "target": mce.target, "linear_peak": mce.linear_peak, "limit": mce.limit},
@@ -216,6 +224,10 @@ def cmd_design(args) -> int:
             print(certificate_text(l1))
         if rep.moves is not None:
             print(move_certificate_text(rep.moves))
+        if limit is not None:
+            from .inner.limits import performance_limit_text
+
+            print(performance_limit_text(limit))
         if mce is not None:
             dur = mce.lead + 1.5
             print(f"  wrote {args.move_counterexample}: the worst disturbance for {mce.signal} on "
@@ -1074,6 +1086,13 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--move-counterexample", metavar="FILE.csv",
                    help="write the worst disturbance for w' on the worst move of the move "
                         "certificate (nominal truth), with the replay command")
+    d.add_argument("--limits", action="store_true",
+                   help="the smallest worst-case peak of w' that any linear law on the "
+                        "measured w, p_b can guarantee against d and the quantum (a linear "
+                        "programme, about 15 s), beside this law's")
+    d.add_argument("--limit-horizon", type=_positive_int("--limit-horizon"), default=200,
+                   metavar="H", help="samples of the impulse responses in --limits "
+                                     "(default 200)")
     d.set_defaults(func=cmd_design)
 
     pl = sub.add_parser("plan", help="time-optimal reference (28) from a state to a target")
