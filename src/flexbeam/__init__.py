@@ -12,6 +12,7 @@ _LAZY = {
     "design_inner": ("inner.design", "design_inner"),
     "DesignError": ("inner.design", "DesignError"),
     "l1_certificate": ("inner.peak", "l1_certificate"),
+    "performance_limit": ("inner.limits", "performance_limit"),
     "planner_for": ("outer.setup", "planner_for"),
     "load_law": ("outer.setup", "load_law"),
     "ExplicitLaw": ("outer.explicit", "ExplicitLaw"),

@@ -257,7 +257,9 @@ def performance_limit(cfg: Config, design=None, signal: str = "tip_deflection_ra
     declared truth at frequency ``scale`` (default nominal), sampled at ``[inner]
     sample_rate``, against the disturbance (any shape up to :math:`d`) and the sensors'
     quantisation (:math:`q/2` each, on :math:`w` and :math:`p_b`), with
-    :math:`|u| \le u_M` (``input_limit``). See :func:`peak_limit`.
+    the feedback's peak at most ``input_limit``: by default :math:`u_M` minus the ``u_r``
+    budget of ``design`` (what the certificate leaves the feedback), or :math:`u_M` without
+    a design. See :func:`peak_limit`.
 
     With ``design`` (a linear law on the Kalman filter), the law's own peak from the same inputs is
     returned beside it.
@@ -274,7 +276,12 @@ def performance_limit(cfg: Config, design=None, signal: str = "tip_deflection_ra
     A, B = zoh(tm.A, tm.B, 1.0 / cfg.inner.sample_rate)
     Cy = np.vstack([tm.output("tip_deflection"), tm.output("base_position")])
     q = cfg.simulation.sensor_resolution
-    u_m = cfg.stage.input_limit if input_limit is None else float(input_limit)
+    if input_limit is not None:
+        u_m = float(input_limit)
+    elif design is not None:
+        u_m = design.input_limit - design.reference_input_limit
+    else:
+        u_m = cfg.stage.input_limit
     bound = peak_limit(A, B[:, 0], Cy, tm.output(signal), cfg.disturbance_bound, (q / 2, q / 2),
                        input_limit=u_m, horizon=horizon, delay=cfg.inner.computation_delay)
     law = None
@@ -293,7 +300,8 @@ def performance_limit_text(lim: PerformanceLimit) -> str:
     b = lim.bound
     lines = [f"performance limit of {lim.signal} (any linear time-invariant law on the measured "
              f"w and p_b; truth at frequency scale {', '.join(f'{s:g}' for s in lim.scale)}; "
-             f"disturbance and quantum of any shape; |u| <= {b.input_limit:g} V; first "
+             f"disturbance and quantum of any shape; feedback |u - u_r| <= {b.input_limit:g} V; "
+             f"first "
              f"{b.horizon} samples):",
              f"  no such law keeps its worst case below {b.value:.4g} ({100 * lim.share:.1f} % "
              f"of X's {lim.limit:g}; X - X' leaves {lim.margin:g}): disturbance {b.by_input[0]:.4g}, quantum "
