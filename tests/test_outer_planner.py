@@ -146,3 +146,65 @@ def test_replanner_target_change_mid_move(hiwin, design):
     for _k in range(100):
         seg = r.advance(0.1)
     np.testing.assert_allclose(seg.x_start, pl.grid.rest_state(0.1), atol=1e-9)
+
+
+def _fresh_search(cfg, design, x0, target):
+    from flexbeam.outer.setup import planner_for
+
+    pl, _ = planner_for(cfg, design=design)
+    return pl.solve(x0, target)
+
+
+def test_learned_horizons_skip_solves_and_leave_every_plan_bit_identical(hiwin, design):
+    """A planner that remembers the minimum horizons of the rest-to-rest moves it searched
+    skips the solves they predict; every plan is still the fresh full search's, bit for bit,
+    and so is its last horizon (the next warm start)."""
+    from flexbeam.outer.setup import planner_for
+
+    learner, _ = planner_for(hiwin, design=design)
+    fresh, _ = planner_for(hiwin, design=design)
+    g = learner.grid
+    rng = np.random.default_rng(7)
+    lengths = np.r_[np.linspace(0.01, 0.38, 12), rng.uniform(0.01, 0.38, 14)]
+    skipped = 0
+    for k, s in enumerate(lengths):
+        a = float(rng.uniform(0.0, 0.4 - s))
+        start, target = (a, a + s) if k % 2 else (a + s, a)
+        learner.reset()
+        fresh.reset()
+        fresh._horizons = ([], [])              # a planner that never learns
+        x0 = g.rest_state(start)
+        p, q = learner.solve(x0, target), fresh.solve(x0, target)
+        assert p.status == q.status == PlanStatus.OPTIMAL
+        assert p.u.tobytes() == q.u.tobytes() and p.x.tobytes() == q.x.tobytes()
+        assert learner._last_steps == fresh._last_steps == p.steps
+        skipped += q.solves - p.solves
+    assert skipped > 3 * len(lengths) // 2      # most moves after the first dozen skip solves
+
+
+@pytest.mark.parametrize("shift", [-6, 6])
+def test_a_wrong_learned_horizon_is_refuted_and_the_full_search_runs(hiwin, design, shift):
+    """A table that predicts a minimum horizon too short (the horizons at and above it are
+    infeasible) or too long (the one below it is feasible) is refuted: the plan, its horizon
+    and the warm-start rows are those of the full search."""
+    from flexbeam.outer.setup import planner_for
+
+    pl, _ = planner_for(hiwin, design=design)
+    g = pl.grid
+    x0, target = g.rest_state(0.12), 0.31
+    ref = _fresh_search(hiwin, design, x0, target)
+    # refuted: no plan, and the search's state is left as it was
+    pl.solve(g.rest_state(0.3), 0.05)
+    state = (pl._active_hint.copy(), pl._last_steps)
+    xd = g.rest_state(target)
+    lo = pl.lower_bound_steps(x0, xd)
+    wrong = ref.steps + shift
+    assert pl._search_predicted(x0, xd, lo, lo + 1, wrong, wrong) is None
+    assert np.array_equal(pl._active_hint, state[0]) and pl._last_steps == state[1]
+    pl.reset()
+    pl._horizons = ([0.0, 1.0], [ref.steps + shift] * 2)
+    p = pl.solve(x0, target)
+    assert p.u.tobytes() == ref.u.tobytes() and p.steps == ref.steps
+    assert p.solves > ref.solves                # the refuted attempt cost solves
+    assert pl._horizons == ([0.0, pytest.approx(0.19), 1.0],
+                            [ref.steps + shift, ref.steps, ref.steps + shift])  # learned

@@ -14,6 +14,8 @@ __all__ = ["Plan", "PlanStatus", "TimeOptimalPlanner", "SOLVERS"]
 #: Back ends of the horizon problem: ``"daqp"`` (dual active-set QP, the fast default) and
 #: ``"highs"`` (HiGHS LP feasibility + the same QP objective by HiGHS's QP solver).
 SOLVERS = ("daqp", "highs")
+#: Rest-to-rest moves whose minimum horizon a planner remembers (a few kB).
+_HORIZON_TABLE_SIZE = 4096
 
 
 class PlanStatus:
@@ -112,6 +114,8 @@ class _Condensed:
         self.upper = np.tile(g.upper, capacity * m)
         half = 0.5 * (g.upper - g.lower)
         self.row_scale = np.tile(1.0 / half, capacity * m)
+        #: ``R`` with each row scaled by ``row_scale`` (what every horizon problem solves).
+        self.R_scaled = self.R * self.row_scale[:, None]
 
 
 class TimeOptimalPlanner:
@@ -161,6 +165,9 @@ class TimeOptimalPlanner:
         self._cond: _Condensed | None = None
         self._last_steps: int | None = None
         self._active_hint: np.ndarray | None = None   # rows near-active in the last solve
+        #: Minimum horizons of the rest-to-rest moves searched so far, by length (sorted):
+        #: predictions only, confirmed at each use, so results never depend on them.
+        self._horizons: tuple[list[float], list[int]] = ([], [])
         self.solves = 0
 
     # ------------------------------------------------------------------------- one horizon
@@ -204,7 +211,9 @@ class TimeOptimalPlanner:
 
     def reset(self) -> None:
         """Forget the warm-start hints (last horizon, active rows) so that a new run starts as
-        from a freshly built planner: results then do not depend on earlier runs."""
+        from a freshly built planner: results then do not depend on earlier runs. The learned
+        minimum horizons of rest-to-rest moves are kept: they only skip solves whose answer
+        they predict, and each prediction is checked (:meth:`_search_predicted`)."""
         self._last_steps = None
         self._active_hint = None
 
@@ -220,7 +229,8 @@ class TimeOptimalPlanner:
         self.solves += 1
         R, lo, hi, T, t_lo, t_hi, scale = self.horizon_problem(x0, xd, N, free_position)
         ub = self.grid.budget
-        Rs, lo_s, hi_s = R * scale[:, None], lo * scale, hi * scale
+        Rs = self._cond.R_scaled[:len(lo), :N]      # = R * scale[:, None], computed once
+        lo_s, hi_s = lo * scale, hi * scale
         tscale = 1.0 / np.maximum(np.abs(T).max(axis=1), 1e-300)
         Ts_, tl, th = T * tscale[:, None], t_lo * tscale, t_hi * tscale
         rows = self._seed_rows(len(lo_s))
@@ -345,17 +355,40 @@ class TimeOptimalPlanner:
         return best
 
     def _search(self, x0, xd, guess):
-        """Horizon search: ``(u, "")`` for the minimum horizon, or ``(None, why)``."""
+        """Horizon search: ``(u, "")`` for the minimum horizon, or ``(None, why)``.
+
+        A rest-to-rest move between two lengths met before skips the solves whose answers
+        their minimum horizons predict (:meth:`_search_predicted`); the result is the full
+        search's, bit for bit."""
         lo = self.lower_bound_steps(x0, xd)
-        guess = int(min(max(guess or self._last_steps or lo + 1, lo + 1), self.max_horizon))
+        start = int(min(max(guess or self._last_steps or lo + 1, lo + 1), self.max_horizon))
+        length = self._rest_move_length(x0, xd)
+        if length is not None:
+            low, high = self._predicted_horizons(length)
+            if low > lo + 1 or high is not None:
+                out = self._search_predicted(x0, xd, lo, start, low, high)
+                if out is not None:
+                    self._learn(length, self._last_steps)
+                    return out
+        best, why, hi = self._bisect(lambda N: self.solve_horizon(x0, xd, N), lo, start)
+        if hi is not None:
+            self._last_steps = hi
+            if length is not None and best is not None:
+                self._learn(length, hi)
+        return best, why
+
+    def _bisect(self, ask, lo: int, guess: int):
+        """The search over horizons with the oracle ``ask(N) -> (status, u)``: try ``guess``
+        (and ``guess - 1`` when it is feasible), else grow the step until a feasible horizon,
+        then bisect. Returns ``(u, why, hi)``; ``hi`` is None when no horizon was found."""
         hi, best = None, None
-        status, u = self.solve_horizon(x0, xd, guess)
+        status, u = ask(guess)
         if status.startswith("failed"):
-            return None, status
+            return None, status, None
         if status == "feasible":
             hi, best = guess, u
             if guess - 1 > lo:
-                s2, u2 = self.solve_horizon(x0, xd, guess - 1)
+                s2, u2 = ask(guess - 1)
                 if s2 == "feasible":
                     hi, best = guess - 1, u2
                 elif s2 == "infeasible":
@@ -364,26 +397,95 @@ class TimeOptimalPlanner:
             lo, step = guess, max(2, guess // 8)
             while hi is None:
                 N = min(lo + step, self.max_horizon)
-                s, u = self.solve_horizon(x0, xd, N)
+                s, u = ask(N)
                 if s == "feasible":
                     hi, best = N, u
                 elif s.startswith("failed"):
-                    return None, s
+                    return None, s, None
                 elif N >= self.max_horizon:
-                    return None, "infeasible"
+                    return None, "infeasible", None
                 else:
                     lo, step = N, 2 * step
         while hi - lo > 1:
             mid = (lo + hi) // 2
-            s, u = self.solve_horizon(x0, xd, mid)
+            s, u = ask(mid)
             if s == "feasible":
                 hi, best = mid, u
             elif s == "infeasible":
                 lo = mid
             else:
                 break                      # keep the feasible plan found so far
-        self._last_steps = hi
-        return best, ""
+        return best, "", hi
+
+    # -------------------------------------------------- minimum horizons of rest-to-rest moves
+    @staticmethod
+    def _rest_move_length(x0, xd) -> float | None:
+        """:math:`|x_d - x_0|` in base position when both are rest states (else None)."""
+        if np.any(x0[:-2] != 0) or x0[-1] != 0 or np.any(xd[:-2] != 0) or xd[-1] != 0:
+            return None
+        return float(abs(xd[-2] - x0[-2]))
+
+    def _predicted_horizons(self, length: float) -> tuple[int, int | None]:
+        """``(low, high)``: the minimum horizons of the learned moves just shorter and just
+        longer than ``length`` (0 and None where there is none); the minimum time grows with
+        the length, so the move's own is expected between them."""
+        D, N = self._horizons
+        i = int(np.searchsorted(D, length, side="right"))
+        low = N[i - 1] if i > 0 else 0
+        j = int(np.searchsorted(D, length, side="left"))
+        high = N[j] if j < len(D) else None
+        return low, high
+
+    def _learn(self, length: float, steps: int) -> None:
+        D, N = self._horizons
+        if len(D) >= _HORIZON_TABLE_SIZE:
+            return
+        i = int(np.searchsorted(D, length))
+        if i < len(D) and D[i] == length:
+            return
+        D.insert(i, length)
+        N.insert(i, int(steps))
+
+    def _search_predicted(self, x0, xd, lo: int, start: int, low: int, high: int | None):
+        r"""The search of :meth:`_bisect` from ``start``, with the answers below ``low``
+        taken as "infeasible" without a solve. Every other horizon is solved, and those at or
+        above ``high`` must come out feasible. When the search ends at ``low``,
+        ``low - 1`` is then solved and must be infeasible (unless the centre-of-mass bound
+        already says so); otherwise its last infeasible answer was a solve.
+
+        The search's state (the rows of the last feasible solve, its horizon) changes only at
+        feasible solves, and the prediction matrices are grown at every horizon in the same
+        order, so the plan is the full search's bit for bit whenever the solver's answers are
+        monotone in the horizon (as feasibility is, :math:`x_d` being an equilibrium): the
+        skipped solves would all have said "infeasible". Returns ``(u, "")``, or None with the
+        state restored when a prediction is refuted or a solve fails; the full search then
+        runs as if nothing had been tried."""
+        high = None if high is None or high < low else high
+        saved = (self._active_hint, self._last_steps)
+
+        class Refuted(Exception):
+            pass
+
+        def ask(N):
+            if N < low:
+                self._condensed(N)
+                return "infeasible", None
+            s, u = self.solve_horizon(x0, xd, N)
+            if high is not None and N >= high and s != "feasible":
+                raise Refuted
+            return s, u
+
+        try:
+            best, why, hi = self._bisect(ask, lo, start)
+        except Refuted:
+            best, why, hi = None, "refuted", None
+        if best is not None and not why and hi >= low and (
+                hi > low or hi - 1 <= lo
+                or self.solve_horizon(x0, xd, hi - 1)[0] == "infeasible"):
+            self._last_steps = hi           # an infeasible solve leaves the state as it is
+            return best, ""
+        self._active_hint, self._last_steps = saved
+        return None
 
     def states(self, x0, u) -> np.ndarray:
         """Grid states :math:`x_k = \Phi_k x_0 + \Gamma_k u` for ``k = 0..N``."""
