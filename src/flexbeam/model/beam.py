@@ -126,12 +126,19 @@ def mode_shape_curvature_unscaled(beta: float, s):
 
 def _gauss_nodes(beta_max: float):
     """Composite Gauss-Legendre nodes/weights on [0, 1], fine enough for shapes up to beta_max."""
-    panels = max(8, int(np.ceil(beta_max / np.pi)) * 4)
+    return _gauss_panels(max(8, int(np.ceil(beta_max / np.pi)) * 4))
+
+
+@lru_cache(maxsize=16)
+def _gauss_panels(panels: int):
+    """:func:`_gauss_nodes` on ``panels`` equal panels, remembered (read-only arrays)."""
     xg, wg = np.polynomial.legendre.leggauss(16)
     edges = np.linspace(0.0, 1.0, panels + 1)
     h = np.diff(edges)
     s = (edges[:-1, None] + 0.5 * h[:, None] * (xg[None, :] + 1.0)).ravel()
     w = (0.5 * h[:, None] * wg[None, :]).ravel()
+    s.flags.writeable = False
+    w.flags.writeable = False
     return s, w
 
 

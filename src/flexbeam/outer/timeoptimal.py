@@ -236,7 +236,7 @@ class TimeOptimalPlanner:
         rows = self._seed_rows(len(lo_s))
         for _ in range(50):
             A = np.vstack([Rs[rows], Ts_])
-            blo, bhi = np.r_[lo_s[rows], tl], np.r_[hi_s[rows], th]
+            blo, bhi = np.concatenate((lo_s[rows], tl)), np.concatenate((hi_s[rows], th))
             status = "failed"
             if self.solver == "daqp":
                 status, u = self._daqp(A, blo, bhi, N, ub, equal=(tl == th))
@@ -272,8 +272,8 @@ class TimeOptimalPlanner:
         m = A.shape[0]
         sense = np.zeros(N + m, dtype=c_int)
         sense[N + m - len(equal):][equal] = 5            # equality rows
-        bu = np.r_[np.full(N, ub), hi]
-        bl = np.r_[np.full(N, -ub), lo]
+        bu = np.concatenate((np.full(N, ub), hi))
+        bl = np.concatenate((np.full(N, -ub), lo))
         u, _, exitflag, _ = daqp.solve(np.eye(N), np.zeros(N), np.ascontiguousarray(A), bu, bl,
                                        sense, primal_tol=1e-9, iter_limit=20000)
         if exitflag in (1, 2):
