@@ -106,3 +106,53 @@ def test_equal_safety_rows_name_the_tuned_limits():
     assert rows[2] == ["ZVD fastest", "0.8", "1.6", "8.96", "-", "0.5", "0.48", "0.5", "0.5",
                        "2", "tip_deflection_rate"]
     assert equal_safety_text({}, {}, {}) == ""
+
+
+def test_the_envelope_keeps_every_bins_extremes_and_draws_the_same_pixels():
+    """A 30 s trace at 5 kHz thinned by :func:`envelope` keeps its first and last samples and
+    each bin's minimum and maximum (so every stretch of whole bins has the same extremes), and
+    drawn at the figure's resolution it colours the same pixels as the whole trace, but for
+    the antialiased edges."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from flexbeam.analysis.figures import DPI, envelope
+
+    rng = np.random.default_rng(3)
+    t = np.arange(150_000) / 5000.0
+    y = np.sin(2 * np.pi * 0.2 * t) + 0.05 * rng.standard_normal(len(t)) \
+        + np.where((t > 12.0) & (t < 12.001), 0.8, 0.0)               # a spike of 5 samples
+    cols = 1760
+    te, ye = envelope(t, y, cols)
+    assert te[0] == t[0] and te[-1] == t[-1] and np.all(np.diff(te) >= 0)
+    assert len(te) <= 2 * cols + 2 and ye.max() == y.max() and ye.min() == y.min()
+    k = -(-len(y) // cols)
+    for a in (0, 37 * k, 900 * k):                 # stretches of whole bins
+        b = a + 25 * k
+        inside = (te >= t[a]) & (te <= t[b - 1])
+        assert ye[inside].max() == y[a:b].max() and ye[inside].min() == y[a:b].min()
+    short = np.arange(10.0)
+    assert envelope(short, short, 8)[0] is short   # short traces are kept whole
+
+    def pixels(tt, yy):
+        fig, ax = plt.subplots(figsize=(8, 4))
+        ax.plot(tt, yy, lw=1, color="k")
+        ax.set_xlim(0, 30)
+        ax.set_ylim(-1.3, 1.9)
+        fig.canvas.draw()
+        img = np.asarray(fig.canvas.buffer_rgba())[..., 0].astype(float) / 255.0
+        plt.close(fig)
+        return img
+
+    fig_dpi = plt.rcParams["figure.dpi"]
+    plt.rcParams["figure.dpi"] = DPI
+    try:
+        full, thin = pixels(t, y), pixels(te, ye)
+    finally:
+        plt.rcParams["figure.dpi"] = fig_dpi
+    ink_full, ink_thin = full < 0.5, thin < 0.5
+    assert ink_full.sum() > 10_000
+    assert np.sum(ink_full != ink_thin) < 0.03 * ink_full.sum()
+    assert np.sum(np.abs(full - thin) > 0.5) < 0.03 * ink_full.sum()

@@ -10,7 +10,10 @@ from ..model.beam import BeamModes
 
 __all__ = ["plot_mode_shapes", "plot_plan", "move_starts", "tip_positions_figure",
            "plot_tip_positions",
-           "comparison_figures"]
+           "comparison_figures", "envelope", "DPI"]
+
+#: Resolution of the comparison figures (PNG; the SVG is vector).
+DPI = 110
 
 
 def _write_figure(fig, path, dpi: int) -> None:
@@ -100,12 +103,64 @@ def _style(name: str) -> dict:
 
 
 def _save(fig, out: Path, stem: str) -> list[Path]:
+    """Write ``fig`` as PNG, then SVG: the constrained layout is solved once, in the PNG's
+    draw, and kept for the SVG (a second solve would find the same positions)."""
     paths = []
     for ext in ("png", "svg"):
         p = out / f"{stem}.{ext}"
-        _write_figure(fig, p, dpi=110)
+        _write_figure(fig, p, dpi=DPI)
+        fig.set_layout_engine("none")
+        _freeze_legends(fig)
         paths.append(p)
     return paths
+
+
+def _freeze_legends(fig) -> None:
+    """Pin each legend placed at ``loc="best"`` where the last draw put it (its lower-left
+    corner in axes coordinates): a later draw then does not search the data again."""
+    for ax in fig.axes:
+        leg = ax.get_legend()
+        if leg is None or leg._loc not in (0, "best"):
+            continue
+        box = leg.get_window_extent().transformed(ax.transAxes.inverted())
+        leg.set_loc((float(box.x0), float(box.y0)))
+
+
+def envelope(t, y, columns: int) -> tuple[np.ndarray, np.ndarray]:
+    r"""A trace thinned to ``columns`` bins of consecutive samples, each kept as its minimum
+    and its maximum in their order in time (and the first and last samples). Drawn on an
+    axis at most ``columns`` pixels wide, the line covers the same pixels as the whole trace:
+    in every pixel column it spans the same range. Traces of at most ``4 columns`` samples are
+    returned as they are.
+
+    Returns
+    -------
+    (t, y) : the kept samples (indices increasing).
+    """
+    t = np.asarray(t)
+    y = np.asarray(y)
+    n = len(y)
+    if n <= 4 * columns:
+        return t, y
+    k = -(-n // columns)
+    rows = -(-n // k)
+    pad = np.full(rows * k, y[-1], dtype=float)
+    pad[:n] = y
+    block = pad.reshape(rows, k)
+    base = np.arange(rows) * k
+    i_min = np.minimum(base + np.argmin(block, axis=1), n - 1)
+    i_max = np.minimum(base + np.argmax(block, axis=1), n - 1)
+    idx = np.empty(2 * rows + 2, dtype=np.intp)
+    idx[0], idx[-1] = 0, n - 1
+    idx[1:-1:2] = np.minimum(i_min, i_max)
+    idx[2:-1:2] = np.maximum(i_min, i_max)
+    return t[idx], y[idx]
+
+
+def _columns(fig, share: float) -> int:
+    """Bins of :func:`envelope` for an axis spanning ``share`` of the figure's width: two per
+    pixel column of the PNG (a bin then never straddles more than two columns)."""
+    return max(16, 2 * int(np.ceil(fig.get_figwidth() * DPI * share)))
 
 
 def move_starts(target) -> np.ndarray:
@@ -127,9 +182,11 @@ def tip_positions_figure(results: dict, transient: float = 1.5):
     fig = plt.figure(figsize=(max(8, 3.2 * k), 9), constrained_layout=True)
     gs = fig.add_gridspec(3, k, height_ratios=[1.0, 1.2, 1.0])
     ax = fig.add_subplot(gs[0, :])
+    cols = _columns(fig, 1.0)            # the layout only shrinks the axes
     for name, r in results.items():
-        ax.plot(r.t, r.log["tip_position"], label=name.upper(), **_style(name))
-    ax.plot(first.t, first.log["target"], "k:", lw=0.8, label="target")
+        ax.plot(*envelope(r.t, r.log["tip_position"], cols), label=name.upper(),
+                **_style(name))
+    ax.plot(*envelope(first.t, first.log["target"], cols), "k:", lw=0.8, label="target")
     ax.set_xlabel("time (s)")
     ax.set_ylabel("tip position $p_e$ (m)")
     more = f", the first {k} of {len(starts)} moves" if len(starts) > k else ""
@@ -141,11 +198,12 @@ def tip_positions_figure(results: dict, transient: float = 1.5):
         t0 = first.t[i0]
         top = fig.add_subplot(gs[1, j])
         bottom = fig.add_subplot(gs[2, j], sharex=top)
+        zc = _columns(fig, 1.0 / k)
         for name, r in results.items():
             m = (r.t >= t0) & (r.t <= t0 + transient)
-            top.plot(r.t[m] - t0, r.log["tip_position"][m], **_style(name))
-            bottom.plot(r.t[m] - t0, r.log["tip_position"][m] - r.log["target"][m],
-                        **_style(name))
+            top.plot(*envelope(r.t[m] - t0, r.log["tip_position"][m], zc), **_style(name))
+            bottom.plot(*envelope(r.t[m] - t0, r.log["tip_position"][m] - r.log["target"][m],
+                                  zc), **_style(name))
         m = (first.t >= t0) & (first.t <= t0 + transient)
         top.plot(first.t[m] - t0, first.log["target"][m], "k:", lw=0.8)
         top.set_title(f"move {j + 1}: from t = {t0:g} s", fontsize=9)
@@ -171,49 +229,94 @@ def plot_tip_positions(results: dict, path_stem: Path, transient: float = 1.5) -
 def comparison_figures(results: dict, cfg, out: str | Path, transient: float = 1.5) -> list[Path]:
     """The paper's figures 5 (tip positions, whole run and each move's first ``transient`` s),
     6 (inputs), 7 (deflections) for all controllers, and 10 (C1's constrained outputs against
-    X), as PNG and SVG in ``out``."""
-    plt = _pyplot()
+    X), as PNG and SVG in ``out``. Figure 5 (the largest) is written by a forked process while
+    this one writes the others (:func:`_in_two_processes`)."""
+    _pyplot()
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    paths = plot_tip_positions(results, out / "fig5_tip_positions", transient)
+    jobs = [("fig5_tip_positions",
+             lambda: plot_tip_positions(results, out / "fig5_tip_positions", transient))]
     for key, stem, title, unit in (("u", "fig6_inputs", "Fig. 6: control inputs", "u (V)"),
                                    ("tip_deflection", "fig7_deflections",
                                     "Fig. 7: beam deflections", "w(L) (m)")):
-        fig, ax = plt.subplots(figsize=(8, 4), constrained_layout=True)
-        for name, r in results.items():
-            m = r.t <= transient
-            ax.plot(r.t[m], r.log[key][m], label=name.upper(), **_style(name))
-        if key == "tip_deflection":
-            lo, hi = cfg.constraints.state.bounds("tip_deflection")
-            ax.axhline(lo, color="r", ls="--", lw=0.8)
-            ax.axhline(hi, color="r", ls="--", lw=0.8, label="X")
-        else:
-            ax.axhline(cfg.stage.input_limit, color="r", ls="--", lw=0.8, label="$u_M$")
-            ax.axhline(-cfg.stage.input_limit, color="r", ls="--", lw=0.8)
-        ax.set_xlabel("time (s)")
-        ax.set_ylabel(unit)
-        ax.set_title(title + " (transient)")
-        ax.legend(ncol=5, fontsize=7)
-        paths += _save(fig, out, stem)
-        plt.close(fig)
+        jobs.append((stem, lambda key=key, stem=stem, title=title, unit=unit: _transients_figure(
+            results, cfg, out, transient, key, stem, title, unit)))
     if "c1" in results:
-        from ..config import CONSTRAINED_OUTPUTS
+        jobs.append(("fig10_c1_constraints",
+                     lambda: _constraints_figure(results["c1"], cfg, out, transient)))
+    _in_two_processes(jobs[0][1], [fn for _, fn in jobs[1:]])
+    return [out / f"{stem}.{ext}" for stem, _ in jobs for ext in ("png", "svg")]
 
-        r = results["c1"]
+
+def _in_two_processes(first, rest) -> None:
+    """Run ``first()`` in a forked child while this process runs each of ``rest``; if the
+    child fails (or ``fork`` is not available), ``first()`` runs here, raising its error."""
+    import multiprocessing as mp
+    import os
+
+    def child():
+        try:
+            first()
+        except BaseException:
+            os._exit(1)
+
+    proc = None
+    if "fork" in mp.get_all_start_methods():
+        proc = mp.get_context("fork").Process(target=child, daemon=True)
+        proc.start()
+    try:
+        for fn in rest:
+            fn()
+    finally:
+        if proc is not None:
+            proc.join()
+    if proc is None or proc.exitcode != 0:
+        first()
+
+
+def _transients_figure(results: dict, cfg, out: Path, transient: float, key: str, stem: str,
+                       title: str, unit: str) -> None:
+    """Figure 6 (``key = "u"``) or 7 (``"tip_deflection"``): every controller's first
+    ``transient`` s, with the input limit or the deflection bounds of X."""
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(8, 4), constrained_layout=True)
+    cols = _columns(fig, 1.0)
+    for name, r in results.items():
         m = r.t <= transient
-        fig, axes = plt.subplots(4, 1, figsize=(8, 8), sharex=True, constrained_layout=True)
-        units = ["m", "m/s", "m", "m/s"]
-        for ax, k, unit in zip(axes, CONSTRAINED_OUTPUTS, units):
-            ax.plot(r.t[m], r.log[k][m], color="C0", lw=1)
-            lo, hi = cfg.constraints.state.bounds(k)
-            plo, phi = cfg.constraints.reference.bounds(k)
-            ax.axhline(lo, color="r", ls="--", lw=0.8)
-            ax.axhline(hi, color="r", ls="--", lw=0.8)
-            ax.axhline(plo, color="orange", ls=":", lw=0.8)
-            ax.axhline(phi, color="orange", ls=":", lw=0.8)
-            ax.set_ylabel(f"{k.replace('_', ' ')}\n({unit})", fontsize=8)
-        axes[0].set_title("Fig. 10: C1's constrained outputs, X (red) and X' (orange)")
-        axes[-1].set_xlabel("time (s)")
-        paths += _save(fig, out, "fig10_c1_constraints")
-        plt.close(fig)
-    return paths
+        ax.plot(*envelope(r.t[m], r.log[key][m], cols), label=name.upper(), **_style(name))
+    if key == "tip_deflection":
+        lo, hi = cfg.constraints.state.bounds("tip_deflection")
+        ax.axhline(lo, color="r", ls="--", lw=0.8)
+        ax.axhline(hi, color="r", ls="--", lw=0.8, label="X")
+    else:
+        ax.axhline(cfg.stage.input_limit, color="r", ls="--", lw=0.8, label="$u_M$")
+        ax.axhline(-cfg.stage.input_limit, color="r", ls="--", lw=0.8)
+    ax.set_xlabel("time (s)")
+    ax.set_ylabel(unit)
+    ax.set_title(title + " (transient)")
+    ax.legend(ncol=5, fontsize=7)
+    _save(fig, out, stem)
+    plt.close(fig)
+
+
+def _constraints_figure(r, cfg, out: Path, transient: float) -> None:
+    """Figure 10: C1's four constrained outputs over the first ``transient`` s, with X and X'."""
+    from ..config import CONSTRAINED_OUTPUTS
+
+    plt = _pyplot()
+    m = r.t <= transient
+    fig, axes = plt.subplots(4, 1, figsize=(8, 8), sharex=True, constrained_layout=True)
+    units = ["m", "m/s", "m", "m/s"]
+    for ax, k, unit in zip(axes, CONSTRAINED_OUTPUTS, units):
+        ax.plot(*envelope(r.t[m], r.log[k][m], _columns(fig, 1.0)), color="C0", lw=1)
+        lo, hi = cfg.constraints.state.bounds(k)
+        plo, phi = cfg.constraints.reference.bounds(k)
+        ax.axhline(lo, color="r", ls="--", lw=0.8)
+        ax.axhline(hi, color="r", ls="--", lw=0.8)
+        ax.axhline(plo, color="orange", ls=":", lw=0.8)
+        ax.axhline(phi, color="orange", ls=":", lw=0.8)
+        ax.set_ylabel(f"{k.replace('_', ' ')}\n({unit})", fontsize=8)
+    axes[0].set_title("Fig. 10: C1's constrained outputs, X (red) and X' (orange)")
+    axes[-1].set_xlabel("time (s)")
+    _save(fig, out, "fig10_c1_constraints")
+    plt.close(fig)
