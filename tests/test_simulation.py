@@ -301,3 +301,16 @@ def test_references_of_a_whole_run_equal_the_per_sample_ones(hiwin, name):
         one = np.array([b.reference(tk, pk) for tk, pk in zip(t, targets)])
     assert np.ptp(many[:, 0] if many.ndim == 2 else many) > 0.2
     np.testing.assert_array_equal(many, one)
+
+
+def test_targets_on_arrays_equal_the_targets_sample_by_sample():
+    """``samples(t)`` of the square wave and the constant is their per-sample call, bit for
+    bit, on the times of a 30 s run at 5 kHz (every switch of the square wave included)."""
+    from flexbeam.simulation.targets import constant_target, parse_target
+
+    t = np.arange(150_000) * 2e-4
+    t = np.r_[t, 15.0, 30.0, np.nextafter(15.0, 0.0), 44.99999999]
+    for target in (parse_target("square:0,0.4@15"), parse_target("square:-0.1,0.25@0.3"),
+                   parse_target("0.2"), constant_target(0.137)):
+        per_sample = np.array([target(x) for x in t])
+        assert target.samples(t).tobytes() == per_sample.tobytes()

@@ -14,6 +14,7 @@ from ..model.plant import state_space
 from ..outer.setup import planner_for
 from ..simulation.disturbance import Disturbance
 from ..simulation.run import CONTROLLER_NAMES, simulate
+from ..simulation.targets import constant_target
 from .spec import Case
 
 __all__ = ["Controllers", "truth_config", "assumptions", "disturbance_of", "run_case",
@@ -134,9 +135,7 @@ def simulate_case(ctl: Controllers, case: Case, controller: str = "c1",
     x0 = np.zeros(2 * max(tcfg.simulation.truth_modes, tcfg.modes) + 2)
     x0[-2] = case.start
 
-    def target(t, p=case.target):
-        return p
-
+    target = constant_target(case.target)
     r = simulate(tcfg, controller, duration=duration, target=target, disturbance=dist,
                  design=ctl.design, seed=case.seed, controller_cfg=ctl.cfg,
                  planner=ctl.planner, x0=x0, law=ctl.law if controller == "c1" else None)
