@@ -4,7 +4,9 @@
 
 Tables: the 30 s two-rate C1 run through the Python API (against the C fast loop alone on the
 same reference, the floor); the baselines C2, C3, C4 on their C loops (against the same law
-in Python stepping the same C plant); the replans of a run (wall and CPU time); the CLI
+in Python stepping the same C plant); the replans of a run (wall and CPU time); the cold
+horizon search of campaign moves (learned minimum horizons against the full search); the
+comparison figures (as written against one by one); the CLI
 commands (against a bare ``import numpy, scipy.linalg``); a campaign (cases/s and the peak
 resident memory of the parent at two sizes, for the per-case slope). Times are the best of a
 few repetitions (the machine is shared); ratios are within this run.
@@ -126,6 +128,83 @@ def closed_loop() -> None:
           ("wall", "CPU", "wall p99"), rows)
 
 
+def planner_search(moves: int = 400) -> None:
+    """The cold horizon search of campaign cases (rest at a random start to a random target):
+    the full search against the search with the learned minimum horizons, same moves, same
+    process; the plans are compared bit for bit."""
+    from flexbeam import load_config
+    from flexbeam.campaign.spec import load_spec, sample_case
+    from flexbeam.inner.design import design_inner
+    from flexbeam.outer.setup import planner_for
+
+    cfg = load_config(CONFIG)
+    design = design_inner(cfg)
+    learner, _ = planner_for(cfg, design=design)
+    full, _ = planner_for(cfg, design=design)
+    spec = load_spec(ROOT / "configs" / "campaigns" / "rig.toml")
+    g = learner.grid
+    stats = {"full": [0.0, 0, 0.0, 0], "learned": [0.0, 0, 0.0, 0]}
+    same = 0
+    for cid in range(moves):
+        c = sample_case(spec, 3, cid, 3)
+        x0 = g.rest_state(c.start)
+        learner.reset()
+        full.reset()
+        full._horizons = ([], [])                   # the full search every time
+        t0 = time.perf_counter()
+        p = learner.solve(x0, c.target)
+        t1 = time.perf_counter()
+        q = full.solve(x0, c.target)
+        t2 = time.perf_counter()
+        same += p.u.tobytes() == q.u.tobytes()
+        half = "late" if cid >= moves // 2 else "early"
+        for key, dt, n in (("learned", t1 - t0, p.solves), ("full", t2 - t1, q.solves)):
+            if half == "late":
+                stats[key][2] += dt
+                stats[key][3] += n
+            stats[key][0] += dt
+            stats[key][1] += n
+    late = moves - moves // 2
+    rows = [(f"{k}: all {moves} moves", v[0] / moves * 1e3, v[1] / moves,
+             stats["full"][0] / v[0]) for k, v in stats.items()]
+    rows += [(f"{k}: moves {moves // 2 + 1}-{moves}", v[2] / late * 1e3, v[3] / late,
+              stats["full"][2] / v[2]) for k, v in stats.items()]
+    table(f"Cold horizon search of campaign moves ({same}/{moves} plans bit-identical)",
+          ("ms/move", "QPs/move", "x full"), rows)
+
+
+def figures() -> None:
+    """The comparison figures of a 30 s run as written (traces thinned to min/max envelopes
+    at the PNG's resolution, the layout solved once per figure, "best" legends pinned),
+    against the same figures with the whole traces and the layout and legends solved again
+    for each format (how they were written before), in this process."""
+    import tempfile
+    from unittest import mock
+
+    from flexbeam import load_config
+    from flexbeam.analysis import figures as F
+    from flexbeam.analysis.compare import compare
+    from flexbeam.simulation import parse_disturbance, parse_target
+
+    cfg = load_config(CONFIG)
+    r = compare(cfg, duration=30.0, target=parse_target("square:0,0.4@15"),
+                disturbance=parse_disturbance("none", cfg.disturbance_bound)).results
+    F._pyplot()
+
+    def before(fig, out, stem):
+        return [F._write_figure(fig, out / f"{stem}.{ext}", dpi=F.DPI) for ext in ("png", "svg")]
+
+    with tempfile.TemporaryDirectory() as tmp:
+        out = Path(tmp)
+        now = best(lambda: F.comparison_figures(r, cfg, out), 2)
+        with mock.patch.object(F, "envelope", lambda t, y, columns: (t, y)), \
+                mock.patch.object(F, "_save", before):
+            old = best(lambda: F.comparison_figures(r, cfg, out), 2)
+    table("Comparison figures (4 figures, PNG + SVG each)", ("wall (s)", "x before"),
+          [("whole traces, layout and legends solved per format (before)", old, 1.0),
+           ("as written now", now, old / now)])
+
+
 def cli() -> None:
     exe = Path(sys.executable).parent / "flexbeam"
     runs = [("python -c 'import numpy, scipy.linalg, scipy.optimize' (baseline)",
@@ -159,10 +238,19 @@ def campaign(cases: int) -> None:
                              text=True).stdout.split()
         wall, rss = float(out[0]), float(out[1]) / 1024
         rows.append((f"{n} cases, 2 workers", wall, n / wall, rss))
+    n = cases // 4
+    t0 = time.perf_counter()
+    subprocess.run([str(exe), "campaign", str(CONFIG), "--cases", str(n), "--seed", "3",
+                    "--spec", str(spec), "--controllers", "c1,c3,zvd", "--workers", "2",
+                    "--out", str(ROOT / "build" / "bench-campaign-3")], check=True,
+                   capture_output=True)
+    wall3 = time.perf_counter() - t0
     slope = (rows[1][3] - rows[0][3]) / (cases - cases // 4) * 1e3
     rows.append(("peak RSS per 1000 cases (slope, MB)", "", "", slope))
     rows.append(("1e5 cases, peak RSS extrapolated (MB)", "", "",
                  rows[1][3] + slope * (1e5 - cases) / 1e3))
+    rows.append((f"{n} cases x c1,c3,zvd, 2 workers (goal >= 1000 cases/s)", wall3,
+                 n / wall3, ""))
     table("Campaign, rig spec, C1 (goal >= 2000 cases/s); peak RSS of the largest process",
           ("wall (s)", "cases/s", "peak RSS MB"), rows)
 
@@ -179,6 +267,8 @@ def main(argv=None) -> int:
     if not args.skip_closed_loop:
         with threadpool_limits(limits=1):     # as campaign workers run: tiny matrices
             closed_loop()
+            planner_search()
+        figures()
     if not args.skip_cli:
         cli()
     if not args.skip_campaign:

@@ -229,8 +229,7 @@ def plot_tip_positions(results: dict, path_stem: Path, transient: float = 1.5) -
 def comparison_figures(results: dict, cfg, out: str | Path, transient: float = 1.5) -> list[Path]:
     """The paper's figures 5 (tip positions, whole run and each move's first ``transient`` s),
     6 (inputs), 7 (deflections) for all controllers, and 10 (C1's constrained outputs against
-    X), as PNG and SVG in ``out``. Figure 5 (the largest) is written by a forked process while
-    this one writes the others (:func:`_in_two_processes`)."""
+    X), as PNG and SVG in ``out``."""
     _pyplot()
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -244,34 +243,9 @@ def comparison_figures(results: dict, cfg, out: str | Path, transient: float = 1
     if "c1" in results:
         jobs.append(("fig10_c1_constraints",
                      lambda: _constraints_figure(results["c1"], cfg, out, transient)))
-    _in_two_processes(jobs[0][1], [fn for _, fn in jobs[1:]])
+    for _, fn in jobs:
+        fn()
     return [out / f"{stem}.{ext}" for stem, _ in jobs for ext in ("png", "svg")]
-
-
-def _in_two_processes(first, rest) -> None:
-    """Run ``first()`` in a forked child while this process runs each of ``rest``; if the
-    child fails (or ``fork`` is not available), ``first()`` runs here, raising its error."""
-    import multiprocessing as mp
-    import os
-
-    def child():
-        try:
-            first()
-        except BaseException:
-            os._exit(1)
-
-    proc = None
-    if "fork" in mp.get_all_start_methods():
-        proc = mp.get_context("fork").Process(target=child, daemon=True)
-        proc.start()
-    try:
-        for fn in rest:
-            fn()
-    finally:
-        if proc is not None:
-            proc.join()
-    if proc is None or proc.exitcode != 0:
-        first()
 
 
 def _transients_figure(results: dict, cfg, out: Path, transient: float, key: str, stem: str,
