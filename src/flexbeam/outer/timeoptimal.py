@@ -136,6 +136,13 @@ class TimeOptimalPlanner:
     horizon unique (the least-effort minimum-time plan); its solution is the plan, so the
     search needs no extra solve.
 
+    The planner remembers the minimum horizon of each rest-to-rest move it searched, by
+    length. A later move whose length lies between two remembered ones takes the same path
+    of horizons, but solves none of those below the shorter move's minimum horizon (their
+    answer would be "infeasible"), and checks the one answer it relies on. The plan is the
+    full search's, bit for bit (:meth:`_search_predicted`); a campaign's cold moves need
+    about half the QPs.
+
     Lower bound: the centre of mass of stage and beam moves under :math:`ku - b\dot p_b` only,
     so for a rest-to-rest move of length :math:`D` the time is at least :math:`2\sqrt{D/a}`,
     :math:`a = (k\bar u + b v_{\max})/M_b`.
