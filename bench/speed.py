@@ -231,8 +231,8 @@ def campaign(cases: int) -> None:
         code = (f"import resource, subprocess, time; t0 = time.perf_counter(); "
                 f"subprocess.run([{str(exe)!r}, 'campaign', {str(CONFIG)!r}, '--cases', '{n}', "
                 f"'--seed', '3', '--spec', {str(spec)!r}, '--controllers', 'c1', '--workers', "
-                f"'2', '--out', {str(ROOT / 'build' / f'bench-campaign-{n}')!r}], check=True, "
-                "capture_output=True); print(time.perf_counter() - t0, "
+                f"'2', '--force', '--out', {str(ROOT / 'build' / f'bench-campaign-{n}')!r}], "
+                "check=True, capture_output=True); print(time.perf_counter() - t0, "
                 "resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss)")
         out = subprocess.run([sys.executable, "-c", code], check=True, capture_output=True,
                              text=True).stdout.split()
@@ -242,7 +242,7 @@ def campaign(cases: int) -> None:
     t0 = time.perf_counter()
     subprocess.run([str(exe), "campaign", str(CONFIG), "--cases", str(n), "--seed", "3",
                     "--spec", str(spec), "--controllers", "c1,c3,zvd", "--workers", "2",
-                    "--out", str(ROOT / "build" / "bench-campaign-3")], check=True,
+                    "--force", "--out", str(ROOT / "build" / "bench-campaign-3")], check=True,
                    capture_output=True)
     wall3 = time.perf_counter() - t0
     slope = (rows[1][3] - rows[0][3]) / (cases - cases // 4) * 1e3
