@@ -119,55 +119,43 @@ def test_cmake_build(exported, tmp_path):
     assert (tmp_path / "build" / "example").is_file()
 
 
-def test_two_rate_loop_reproduces_python_sample_for_sample(exported, demo_law, hiwin):
+@pytest.mark.parametrize("disturbance", [0.0, 1.0, 2.0])
+def test_two_rate_loop_reproduces_python_bit_for_bit(exported, demo_law, hiwin, disturbance):
     """The exported controller (inner law on the Kalman filter, explicit law, its plan tails)
-    against the C plant equals `simulate_c1(..., law=law, law_tails=True)`, the same outer
-    step in Python: |du| <= 1e-9 V on every sample of the demo move under a 1 V disturbance.
-    The periods where the law has no region are served by the plan tail (in C and in
-    Python); the online planner, Python's default fallback there, gives the same inputs to
-    solver precision (the principle of optimality)."""
+    against the C plant equals `flexbeam simulate --controller c1 --law` (`simulate_c1`'s
+    default outer loop with a law: the C controller's own outer step) bit for bit on every
+    sample of the demo move: u, u_r, the positions and the statuses, with no disturbance, 1 V
+    and 2 V. The periods where the law has no region are served by the plan tail in both.
+    Python's other fallback (`law_fallback="planner"`, the online planner, numpy's
+    propagation of x_r) gives the same u_r to solver precision (the principle of
+    optimality), but u deviates by volts at 0 V and 2 V (docs/paper-notes.md N32)."""
     from flexbeam.simulation.closed_loop import simulate_c1
     from flexbeam.simulation.disturbance import Disturbance
+    from flexbeam.simulation.run import simulate
 
     _, example = exported
-    log, err = _run(example, "--duration", "1", "--target", "0.4", "--disturbance", "1.0",
-                    "--out", str(example.parent / "log.csv"))
-    kw = dict(duration=1.0, target=lambda t: 0.4, disturbance=Disturbance("constant", 1.0),
-              law=demo_law[1])
-    py = simulate_c1(hiwin, law_tails=True, **kw)
+    log, err = _run(example, "--duration", "1", "--target", "0.4", "--disturbance",
+                    repr(disturbance), "--out", str(example.parent / "log.csv"))
+    dist = Disturbance("constant", disturbance) if disturbance else Disturbance("none")
+    kw = dict(duration=1.0, target=lambda t: 0.4, disturbance=dist, law=demo_law[1])
+    py = simulate(hiwin, "c1", **kw)                   # what `flexbeam simulate --law` runs
     assert len(log) == len(py.t) == 5000
     e = py.explicit
-    assert e["fell_back"] >= 1 and e["served_by_tail"] == e["fell_back"]   # tails exercised
+    assert e["fallback"] == "controller" and e["fell_back"] >= 1          # tails exercised
+    assert e["served_by_tail"] == e["fell_back"] and e["braked"] == e["held"] == 0
     assert f"law {e['served']}, at rest {e['at_rest']}, fallbacks: tail {e['fell_back']}, " \
         "brake 0, hold 0" in err, err
-    np.testing.assert_allclose(log["u_r"], py.log["u_r"], rtol=0, atol=1e-12)
-    np.testing.assert_allclose(log["u"], py.log["u"], rtol=0, atol=1e-9)
-    np.testing.assert_allclose(log["base_position"], py.log["base_position"], rtol=0,
-                               atol=1e-9)
+    for a, b in (("u", "u"), ("u_r", "u_r"), ("base_position", "base_position"),
+                 ("tip_position", "tip_position"), ("tip_deflection", "tip_deflection")):
+        assert np.array_equal(log[a], py.log[b]), (a, np.max(np.abs(log[a] - py.log[b])))
     assert np.array_equal(log["status"].astype(int), py.log["status"])
     assert abs(log["tip_position"][-1] - 0.4) < 1e-4        # the move is done
-    online = simulate_c1(hiwin, **kw)                       # the online planner's fallback
-    np.testing.assert_allclose(online.log["u_r"], py.log["u_r"], rtol=0, atol=1e-10)
-
-
-def test_two_rate_loop_other_disturbances_same_reference(exported, demo_law, hiwin):
-    """Under other disturbances the reference inputs still agree to 1e-12 V, but u only
-    until the loop's discontinuities (Coulomb stick/slip, the quantiser) amplify the
-    last-bit differences of x_r(kT) (numpy against C sums): measured in docs/paper-notes.md,
-    not a tolerance of this test."""
-    from flexbeam.simulation.closed_loop import simulate_c1
-    from flexbeam.simulation.disturbance import Disturbance
-
-    _, example = exported
-    log, _ = _run(example, "--duration", "1", "--target", "0.4", "--disturbance", "0",
-                  "--out", str(example.parent / "log.csv"))
-    py = simulate_c1(hiwin, duration=1.0, target=lambda t: 0.4,
-                     disturbance=Disturbance("none"), law=demo_law[1], law_tails=True)
-    np.testing.assert_allclose(log["u_r"], py.log["u_r"], rtol=0, atol=1e-12)
-    first = int(np.argmax(np.abs(log["u_r"] - py.log["u_r"]) > 0))
-    assert first > 0
-    np.testing.assert_allclose(log["u"][:first], py.log["u"][:first], rtol=0, atol=1e-9)
-    assert abs(log["tip_position"][-1] - py.log["tip_position"][-1]) < 1e-5
+    if disturbance == 1.0:
+        online = simulate_c1(hiwin, law_fallback="planner", **kw)
+        assert online.explicit["fallback"] == "planner"
+        np.testing.assert_allclose(online.log["u_r"], py.log["u_r"], rtol=0, atol=1e-10)
+        with pytest.raises(ValueError, match="law_fallback = 'tails'"):
+            simulate_c1(hiwin, law_fallback="tails", **kw)
 
 
 def test_inner_loop_on_a_fixed_reference_reproduces_the_fast_loop(tmp_path, hiwin):
@@ -308,7 +296,7 @@ def test_float_controller_against_the_double_closed_loop(tmp_path, hiwin, demo_l
     log, err = _run(example, "--duration", "1", "--target", "0.4", "--disturbance", "1.0",
                     "--out", str(example.parent / "log.csv"))
     py = simulate_c1(hiwin, duration=1.0, target=lambda t: 0.4,
-                     disturbance=Disturbance("constant", 1.0), law=demo_law[1], law_tails=True)
+                     disturbance=Disturbance("constant", 1.0), law=demo_law[1])
     assert len(log) == 5000 and "brake 0, hold 0" in err, err
     np.testing.assert_allclose(log["u_r"], py.log["u_r"], rtol=0, atol=1e-4)
     c = {k: log[k] for k in log.dtype.names}
@@ -342,7 +330,7 @@ def test_realtime_runner_log_replays_the_sil_run(exported, demo_law, hiwin):
     assert "wake-up latency inner" in r.stdout and "compute outer step" in r.stdout, r.stdout
     log = np.genfromtxt(out, delimiter=",", names=True)
     py = simulate_c1(hiwin, duration=1.0, target=lambda t: 0.4,
-                     disturbance=Disturbance("constant", 1.0), law=demo_law[1], law_tails=True)
+                     disturbance=Disturbance("constant", 1.0), law=demo_law[1])
     assert len(log) == len(py.t)
     np.testing.assert_allclose(log["u_r"], py.log["u_r"], rtol=0, atol=1e-12)
     mc = move_metrics(log["t"], {k: log[k] for k in log.dtype.names}, 0, len(log), hiwin)

@@ -193,44 +193,37 @@ def test_another_communication_step_is_an_error(fmus, capsys):
 
 
 # ------------------------------------------------------------------- coupled loops
-def test_coupled_fmus_reproduce_flexbeam_simulate_c1(fmus, hiwin, demo_law):
+@pytest.mark.parametrize("disturbance", [0.0, 1.0, 2.0])
+def test_coupled_fmus_reproduce_flexbeam_simulate_c1(fmus, hiwin, demo_law, disturbance):
     """Controller FMU + plant FMU (the FMPy master of flexbeam.fmu.cosim) against
     `flexbeam simulate CONFIG --controller c1 --law LAW` (same sensors, no noise) on the demo
-    move under a constant 1 V disturbance: |du| <= 1e-9 V on every sample, against the
-    simulator's default outer loop (the law, the online planner where the law has no region)
-    and against the plan tails that the C controller uses there (docs/paper-notes.md N32)."""
+    move with no disturbance, 1 V and 2 V: bit for bit on every sample (u, u_r, the true
+    positions, the statuses), since the simulator's outer loop with a law is the C
+    controller's outer step itself, plan tails included (docs/paper-notes.md N32, N38)."""
     from flexbeam.fmu import cosimulate
-    from flexbeam.simulation.closed_loop import simulate_c1
     from flexbeam.simulation.disturbance import Disturbance
     from flexbeam.simulation.run import simulate
 
     c, p, _ = fmus
-    r = cosimulate(c.path, p.path, duration=1.0, target=lambda t: 0.4, disturbance=1.0)
-    kw = dict(duration=1.0, target=lambda t: 0.4, disturbance=Disturbance("constant", 1.0),
-              law=demo_law)
-    cli = simulate(hiwin, "c1", **kw)                     # what `flexbeam simulate` runs
-    tails = simulate_c1(hiwin, law_tails=True, **kw)
-    assert len(r.t) == len(cli.t) == 5000
-    assert np.sum(r.log["outer_action"] == 4) > 0          # the tails were exercised
-    for py, atol_ur in ((cli, 1e-11), (tails, 1e-12)):
-        np.testing.assert_allclose(r.log["u"], py.log["u"], rtol=0, atol=1e-9)
-        np.testing.assert_allclose(r.log["u_r"], py.log["u_r"], rtol=0, atol=atol_ur)
-        np.testing.assert_allclose(r.log["true_base_position"], py.log["base_position"],
-                                   rtol=0, atol=1e-9)
-        assert np.array_equal(r.log["status"], py.log["status"])
+    r = cosimulate(c.path, p.path, duration=1.0, target=lambda t: 0.4, disturbance=disturbance)
+    dist = Disturbance("constant", disturbance) if disturbance else Disturbance("none")
+    py = simulate(hiwin, "c1", duration=1.0, target=lambda t: 0.4, disturbance=dist,
+                  law=demo_law)                           # what `flexbeam simulate` runs
+    assert len(r.t) == len(py.t) == 5000
+    per_period = round(hiwin.outer.period / DT)            # outer_action is logged per sample
+    assert np.sum(r.log["outer_action"] == 4) == per_period * py.explicit["served_by_tail"] > 0
+    for a, b in (("u", "u"), ("u_r", "u_r"), ("true_base_position", "base_position"),
+                 ("true_tip_position", "tip_position")):
+        assert np.array_equal(r.log[a], py.log[b]), (a, np.max(np.abs(r.log[a] - py.log[b])))
+    assert np.array_equal(r.log["status"], py.log["status"])
     assert abs(r.log["true_tip_position"][-1] - 0.4) < 1e-4
 
 
 def test_coupled_fmus_without_disturbance_and_the_exported_sil(fmus, hiwin, demo_law, tmp_path):
     """With no disturbance the coupled FMUs are bit for bit the exported controller's
-    software-in-the-loop run (`flexbeam export`'s example: the same C code), and against
-    Python the reference inputs agree to 1e-12 V, but u only until Coulomb stick/slip and the
-    quantiser amplify last-bit differences of x_r(kT) (numpy against C sums): max |du| is
-    measured in docs/paper-notes.md, not a tolerance of this test (N32)."""
+    software-in-the-loop run (`flexbeam export`'s example: the same C code)."""
     from flexbeam.export import export_controller
     from flexbeam.fmu import cosimulate
-    from flexbeam.simulation.closed_loop import simulate_c1
-    from flexbeam.simulation.disturbance import Disturbance
 
     c, p, _ = fmus
     r = cosimulate(c.path, p.path, duration=1.0, target=lambda t: 0.4, disturbance=0.0)
@@ -243,13 +236,6 @@ def test_coupled_fmus_without_disturbance_and_the_exported_sil(fmus, hiwin, demo
     for a, b in (("u", "u"), ("u_r", "u_r"), ("true_tip_position", "tip_position"),
                  ("true_base_position", "base_position")):
         assert np.array_equal(r.log[a], sil[b]), a
-    py = simulate_c1(hiwin, duration=1.0, target=lambda t: 0.4, disturbance=Disturbance("none"),
-                     law=demo_law, law_tails=True)
-    np.testing.assert_allclose(r.log["u_r"], py.log["u_r"], rtol=0, atol=1e-12)
-    first = int(np.argmax(np.abs(r.log["u_r"] - py.log["u_r"]) > 0))
-    assert first > 0
-    np.testing.assert_allclose(r.log["u"][:first], py.log["u"][:first], rtol=0, atol=1e-9)
-    assert abs(r.log["true_tip_position"][-1] - py.log["tip_position"][-1]) < 1e-5
 
 
 def test_a_users_pid_on_the_plant_fmu_is_c3(fmus, hiwin):

@@ -613,7 +613,8 @@ def cmd_simulate(args) -> int:
         law = _law(cfg, args.law)
         try:
             r = simulate(cfg, args.controller, duration=args.duration, target=target,
-                         disturbance=dist, seed=args.seed, law=law)
+                         disturbance=dist, seed=args.seed, law=law,
+                         law_fallback=args.law_fallback)
         except ValueError as exc:
             raise UsageError(str(exc)) from None
     m = run_metrics(r, cfg)
@@ -634,11 +635,20 @@ def cmd_simulate(args) -> int:
     if "peak_V_over_c2" in m:
         print(f"peak V/c2 = {m['peak_V_over_c2']:.4g} (Omega: V <= c2)")
     if "explicit_law" in m:
-        e = m["explicit_law"]
-        why = ", ".join(f"{v} {k}" for k, v in e["fallback_reasons"].items()) or "none"
-        print(f"explicit law: served {e['served']} of {e['periods']} periods, {e['at_rest']} at "
-              f"rest, {e['fell_back']} fell back to the online planner ({why})")
+        _print_law_summary(m["explicit_law"])
     return 0
+
+
+def _print_law_summary(e: dict) -> None:
+    """``simulate --law``: what served the periods (the law, rest, each fallback)."""
+    why = ", ".join(f"{v} {k}" for k, v in e["fallback_reasons"].items()) or "none"
+    if e.get("fallback") == "controller":
+        then = (f"tail {e['served_by_tail']}, brake {e['braked']}, hold {e['held']} (the C "
+                "controller's fallbacks)")
+    else:
+        then = "the online planner"
+    print(f"explicit law: served {e['served']} of {e['periods']} periods, {e['at_rest']} at "
+          f"rest, {e['fell_back']} fell back to {then} ({why})")
 
 
 def _replay(args):
@@ -757,7 +767,8 @@ def cmd_campaign(args) -> int:
     st = summary["controllers"].get("c1", {})
     if "explicit_served" in st:
         print(f"explicit law (C1): served {st['explicit_served']} periods, "
-              f"{st['explicit_fell_back']} fell back to the online planner")
+              f"{st['explicit_fell_back']} fell back (to the C controller's plan tail, brake "
+              "or hold)")
     print(f"table: {table}\nreport: {out / 'campaign.html'}")
     return 0
 
@@ -1156,7 +1167,13 @@ def build_parser() -> argparse.ArgumentParser:
         sp.add_argument("--seed", type=int, default=None)
         sp.add_argument("--law", metavar="LAW.npz",
                         help="run C1's outer loop from this explicit law (flexbeam explicit "
-                             "build), the online planner as its fallback")
+                             "build), as the exported C controller does")
+        if cmd == "simulate":
+            sp.add_argument("--law-fallback", choices=("controller", "planner"),
+                            default="controller",
+                            help="with --law, outside the law's partition: the C controller's "
+                                 "fallbacks (plan tail, brake, hold; its outer step itself, "
+                                 "default) or the online planner")
         sp.add_argument("--json", action="store_true")
         sp.set_defaults(func=cmd_simulate if cmd == "simulate" else cmd_compare)
     c = sub.add_parser("campaign", help="robustness campaign: seeded Monte Carlo cases, "

@@ -28,10 +28,10 @@ PLANT_SOURCES = ("include/flexbeam_sim.h", "src/sim.c")
 #: The example and the build files, copied as they are.
 _TEMPLATES = ("export/example.c", "export/flexbeam_rt.c", "export/Makefile",
               "export/CMakeLists.txt")
-#: Must equal ``FLEXBEAM_MAX_CONSTRAINTS`` in flexbeam.h.
-MAX_CONSTRAINTS = 8
-#: Must equal ``FLEXBEAM_MAX_PLAN`` in flexbeam.h.
-MAX_PLAN = 512
+#: ``FLEXBEAM_MAX_CONSTRAINTS`` of flexbeam.h (the binding's copy).
+MAX_CONSTRAINTS = runtime.MAX_CONSTRAINTS
+#: ``FLEXBEAM_MAX_PLAN`` of flexbeam.h (the binding's copy).
+MAX_PLAN = runtime.MAX_PLAN
 #: Containment tolerance of the point location in float (rows have unit norm): float
 #: rounding of theta and of the rows is about 1e-7 relative.
 FLOAT_PWA_TOLERANCE = 1e-6
@@ -331,9 +331,9 @@ def generate_sources(cfg: Config, *, law=None, law_source: str | None = None,
     """
     if precision not in ("double", "float"):
         raise ExportError(f"--float = {precision!r}: must be 'double' or 'float'")
+    from .controller_data import controller_data, tail_arrays
     from .inner.design import design_inner
-    from .inner.law import law_parameters
-    from .outer.explicit import BASE_INDEX, check_law_matches, plan_tails
+    from .outer.explicit import BASE_INDEX, check_law_matches
     from .outer.setup import planner_for
     from .simulation.closed_loop import fast_loop_setup
     from .simulation.disturbance import Disturbance
@@ -348,8 +348,10 @@ def generate_sources(cfg: Config, *, law=None, law_source: str | None = None,
             raise ExportError(f"the law's grid {law.sample_period!r} s must equal the outer "
                               f"period [outer] period = {T!r} s")
     _, kw = fast_loop_setup(cfg, design, Disturbance("none"))
-    ip = law_parameters(design)
-    est = design.estimator
+    data = controller_data(design, planner, Ad_ref=kw["Ad_ref"], Bd_ref=kw["Bd_ref"],
+                           dt=kw["dt"], law=law)
+    ip = data.inner
+    est = data.estimator
     n = ip.n
     dt = kw["dt"]
     steps = int(round(T / dt))
@@ -359,9 +361,8 @@ def generate_sources(cfg: Config, *, law=None, law_source: str | None = None,
         _check_size("estimator states", est.n, runtime.MAX_STATES, "FLEXBEAM_MAX_STATES")
     _check_size("constrained outputs", grid.H.shape[0], MAX_CONSTRAINTS,
                 "FLEXBEAM_MAX_CONSTRAINTS")
-    tails = None
+    tails = data.tails
     if law is not None:
-        tails = plan_tails(law, planner)
         longest = max((len(t) for t in tails), default=0)
         if longest > MAX_PLAN:
             raise ExportError(f"the law's longest plan tail has {longest} inputs: must be at "
@@ -437,14 +438,14 @@ def generate_sources(cfg: Config, *, law=None, law_source: str | None = None,
     structs.append(_struct("flexbeam_controller", "flexbeam_data_controller", [
         ("inner", "&fbd_inner"), ("estimator", "&fbd_estimator" if est is not None else "0"),
         ("law", "&fbd_law" if law is not None else "0"), ("n_ref", str(n)),
-        ("Ad_ref", d.array("Ad_ref", kw["Ad_ref"])), ("Bd_ref", d.array("Bd_ref", kw["Bd_ref"])),
-        ("Ad_period", d.array("Ad_period", grid.Ad)),
-        ("Bd_period", d.array("Bd_period", grid.Bd)),
-        ("steps_per_period", str(steps)), ("base_index", str(n - 2)),
-        ("velocity_index", str(n - 1)), ("n_constraints", str(grid.H.shape[0])),
-        ("H", d.array("H", grid.H)), ("ref_lower", d.array("ref_lower", grid.lower)),
-        ("ref_upper", d.array("ref_upper", grid.upper)),
-        ("budget", rf(grid.budget, "budget"))] + _tail_fields(d, tails),
+        ("Ad_ref", d.array("Ad_ref", data.Ad_ref)), ("Bd_ref", d.array("Bd_ref", data.Bd_ref)),
+        ("Ad_period", d.array("Ad_period", data.Ad_period)),
+        ("Bd_period", d.array("Bd_period", data.Bd_period)),
+        ("steps_per_period", str(steps)), ("base_index", str(data.base_index)),
+        ("velocity_index", str(data.velocity_index)), ("n_constraints", str(data.H.shape[0])),
+        ("H", d.array("H", data.H)), ("ref_lower", d.array("ref_lower", data.ref_lower)),
+        ("ref_upper", d.array("ref_upper", data.ref_upper)),
+        ("budget", rf(data.budget, "budget"))] + _tail_fields(d, tail_arrays(tails, n)),
         static=False))
     data_h = _banner("flexbeam_controller_data.h", "the designed controller", provenance) + f"""\
 #ifndef FLEXBEAM_CONTROLLER_DATA_H
@@ -522,17 +523,15 @@ def _set_line(path: Path, old: str, new: str) -> None:
     path.write_text(text.replace(old + "\n", new + "\n", 1))
 
 
-def _tail_fields(d: _Data, tails) -> list[tuple[str, str]]:
-    """The plan tails of :func:`~flexbeam.outer.explicit.plan_tails` as the controller's
+def _tail_fields(d: _Data, arrays) -> list[tuple[str, str]]:
+    """The plan tails (:func:`~flexbeam.controller_data.tail_arrays`) as the controller's
     ``tail_start``, ``tail_gain``, ``tail_offset`` (none without a law)."""
-    if tails is None:
+    start, gain, offset = arrays
+    if start is None:
         return [("tail_start", "0"), ("tail_gain", "0"), ("tail_offset", "0")]
-    p = tails[0].shape[1] - 1 if tails else 1
-    start = np.r_[0, np.cumsum([len(t) for t in tails])]
-    rows = np.concatenate(tails) if tails else np.zeros((0, p + 1))
     return [("tail_start", d.array("tail_start", start, "int")),
-            ("tail_gain", d.array("tail_gain", rows[:, 1:])),
-            ("tail_offset", d.array("tail_offset", rows[:, 0]))]
+            ("tail_gain", d.array("tail_gain", gain)),
+            ("tail_offset", d.array("tail_offset", offset))]
 
 
 def _readme(provenance, estimated: bool, has_law: bool, steps: int, dt: float,

@@ -5,6 +5,7 @@ from __future__ import annotations
 import ctypes
 import os
 import sys
+from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
 
@@ -17,12 +18,17 @@ __all__ = ["RuntimeError_", "load_library", "LAYOUT_VERSION", "MAX_STATES", "sat
            "inner_params", "InnerLaw", "PwaStruct", "PwaLaw", "SimParams", "SimState",
            "FastLoop", "PidLoop", "LinearLoop", "Plant", "SIM_LOG_FIELDS", "EstimatorParams",
            "EstimatorState", "estimator_params", "EstimatedInnerLaw", "c_array", "status_message",
-           "PWA_TOLERANCE"]
+           "PWA_TOLERANCE", "MAX_CONSTRAINTS", "MAX_PLAN", "ControllerStruct", "ControllerState",
+           "OuterOutput", "OuterStep", "Controller", "OUTER_ACTIONS"]
 
 #: Must equal ``FLEXBEAM_LAYOUT_VERSION`` in ``runtime/include/flexbeam.h``.
 LAYOUT_VERSION = 8
 #: Must equal ``FLEXBEAM_MAX_STATES``.
 MAX_STATES = 42
+#: Must equal ``FLEXBEAM_MAX_CONSTRAINTS``.
+MAX_CONSTRAINTS = 8
+#: Must equal ``FLEXBEAM_MAX_PLAN``.
+MAX_PLAN = 512
 
 #: Containment tolerance of the explicit law's point location (rows have unit norm).
 PWA_TOLERANCE = 1e-9
@@ -166,6 +172,49 @@ class PwaStruct(ctypes.Structure):
                 ("node_normal", ctypes.POINTER(ctypes.c_double))]
 
 
+class ControllerStruct(ctypes.Structure):
+    """Mirror of ``flexbeam_controller`` (pointers into the arrays that :class:`Controller`
+    keeps alive)."""
+
+    _fields_ = [("inner", ctypes.POINTER(InnerParams)),
+                ("estimator", ctypes.POINTER(EstimatorParams)),
+                ("law", ctypes.POINTER(PwaStruct)), ("n_ref", ctypes.c_int),
+                ("Ad_ref", ctypes.POINTER(ctypes.c_double)),
+                ("Bd_ref", ctypes.POINTER(ctypes.c_double)),
+                ("Ad_period", ctypes.POINTER(ctypes.c_double)),
+                ("Bd_period", ctypes.POINTER(ctypes.c_double)),
+                ("steps_per_period", ctypes.c_int), ("base_index", ctypes.c_int),
+                ("velocity_index", ctypes.c_int), ("n_constraints", ctypes.c_int),
+                ("H", ctypes.POINTER(ctypes.c_double)),
+                ("ref_lower", ctypes.POINTER(ctypes.c_double)),
+                ("ref_upper", ctypes.POINTER(ctypes.c_double)), ("budget", ctypes.c_double),
+                ("tail_start", ctypes.POINTER(ctypes.c_int)),
+                ("tail_gain", ctypes.POINTER(ctypes.c_double)),
+                ("tail_offset", ctypes.POINTER(ctypes.c_double))]
+
+
+class ControllerState(ctypes.Structure):
+    """Mirror of ``flexbeam_controller_state``."""
+
+    _fields_ = [("inner", InnerState), ("estimator", EstimatorState),
+                ("x_ref", ctypes.c_double * MAX_STATES),
+                ("x_period", ctypes.c_double * MAX_STATES), ("u_r", ctypes.c_double),
+                ("target", ctypes.c_double), ("sample", ctypes.c_int), ("region", ctypes.c_int),
+                ("plan", ctypes.c_double * MAX_PLAN), ("plan_length", ctypes.c_int),
+                ("plan_next", ctypes.c_int), ("plan_target", ctypes.c_double)]
+
+
+class OuterOutput(ctypes.Structure):
+    """Mirror of ``flexbeam_outer_output``."""
+
+    _fields_ = [("u_r", ctypes.c_double), ("region", ctypes.c_int), ("action", ctypes.c_int),
+                ("law_status", ctypes.c_int)]
+
+
+#: ``flexbeam_outer_action`` values, by index: what the outer step did.
+OUTER_ACTIONS = ("law", "at_rest", "brake", "hold", "tail")
+
+
 def _library_name() -> str:
     if sys.platform == "darwin":
         return "libflexbeam_runtime.dylib"
@@ -280,6 +329,16 @@ def _declare(lib: ctypes.CDLL) -> None:
         ctypes.POINTER(EstimatorState), ctypes.POINTER(InnerState), ctypes.POINTER(SimState),
         ctypes.c_int, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p]
     lib.flexbeam_sim_run_estimated.restype = ctypes.c_int
+    lib.flexbeam_controller_check.argtypes = [ctypes.POINTER(ControllerStruct)]
+    lib.flexbeam_controller_check.restype = ctypes.c_int
+    lib.flexbeam_controller_init.argtypes = [ctypes.POINTER(ControllerStruct),
+                                             ctypes.POINTER(ControllerState), _dp,
+                                             ctypes.c_double]
+    lib.flexbeam_controller_init.restype = ctypes.c_int
+    lib.flexbeam_controller_outer_step.argtypes = [ctypes.POINTER(ControllerStruct),
+                                                   ctypes.POINTER(ControllerState),
+                                                   ctypes.c_double, ctypes.POINTER(OuterOutput)]
+    lib.flexbeam_controller_outer_step.restype = ctypes.c_int
 
 
 def _check_structs(lib: ctypes.CDLL) -> None:
@@ -312,7 +371,9 @@ def _check_structs(lib: ctypes.CDLL) -> None:
 MIRRORS = {"flexbeam_inner_params": InnerParams, "flexbeam_inner_state": InnerState,
            "flexbeam_inner_output": InnerOutput, "flexbeam_estimator_params": EstimatorParams,
            "flexbeam_estimator_state": EstimatorState, "flexbeam_sim_params": SimParams,
-           "flexbeam_sim_state": SimState, "flexbeam_pwa": PwaStruct}
+           "flexbeam_sim_state": SimState, "flexbeam_pwa": PwaStruct,
+           "flexbeam_controller": ControllerStruct,
+           "flexbeam_controller_state": ControllerState, "flexbeam_outer_output": OuterOutput}
 
 
 def check_fields(lib: ctypes.CDLL, mirrors: dict | None = None) -> None:
@@ -639,6 +700,135 @@ class PwaLaw:
             ctypes.byref(self._c), self._theta.ctypes.data_as(_dp), float(target),
             ctypes.byref(self._u), ctypes.byref(self._region))
         return self._u.value, self._region.value, status
+
+
+@dataclass(frozen=True)
+class OuterStep:
+    """What one outer step of the C controller did (``flexbeam_controller_outer_step``).
+
+    Attributes
+    ----------
+    u_r : float
+        :math:`u_r` of the new period (V).
+    x_period : ndarray
+        :math:`x_r(kT)` of the new period, propagated by the controller.
+    region : int
+        Region of the explicit law, or -1.
+    action : str
+        One of :data:`OUTER_ACTIONS`: the law's region, at rest at the target, or the
+        fallback (tail, brake, hold).
+    law_status : int
+        Status of the law's evaluation (0 at rest or in a region).
+    status : int
+        Status of the step: 0, or the fallback flag OR ``law_status``.
+    """
+
+    u_r: float
+    x_period: np.ndarray
+    region: int
+    action: str
+    law_status: int
+    status: int
+
+
+class Controller:
+    r"""The C two-rate controller (``flexbeam_controller``) with its state, for its outer
+    step from Python: the one arithmetic of :math:`x_r((k+1)T) = A_T x_r(kT) + B_T u_r` and
+    of the explicit law's step and fallbacks (law region, rest, plan tail, brake, hold),
+    shared with ``flexbeam export`` and the FMUs.
+
+    Parameters
+    ----------
+    inner : InnerLawParameters
+        The inner law (:func:`~flexbeam.inner.law.law_parameters`).
+    estimator : ModalEstimator or None
+    law : dict
+        :meth:`~flexbeam.outer.explicit.ExplicitLaw.flat`.
+    Ad_ref, Bd_ref, Ad_period, Bd_period : array_like
+        The reference model's ZOH pairs at :math:`1/f_s` and at :math:`T`.
+    steps_per_period, base_index, velocity_index : int
+    H, ref_lower, ref_upper : array_like
+        X' on the grid: :math:`\text{ref\_lower} \le H x_r \le \text{ref\_upper}`.
+    budget : float
+        :math:`|u_r|` limit (V).
+    tail_start, tail_gain, tail_offset : array_like, optional
+        The plan tails (``flexbeam_controller``'s fields of the same names).
+
+    Raises
+    ------
+    ValueError
+        If ``flexbeam_controller_check`` refuses the data (its message).
+    """
+
+    def __init__(self, *, inner, estimator, law: dict, Ad_ref, Bd_ref, Ad_period, Bd_period,
+                 steps_per_period: int, base_index: int, velocity_index: int, H, ref_lower,
+                 ref_upper, budget: float, tail_start=None, tail_gain=None, tail_offset=None):
+        self._lib = load_library()
+        n = inner.n
+        c = ControllerStruct()
+        self._inner = inner_params(inner)
+        c.inner = ctypes.pointer(self._inner)
+        self._est = None if estimator is None else estimator_params(estimator)
+        if self._est is not None:
+            c.estimator = ctypes.pointer(self._est)
+        self._law = PwaLaw(law)
+        c.law = ctypes.pointer(self._law._c)
+        H = c_array(H, "H", (-1, n))
+        m = H.shape[0]
+        arrays = {"Ad_ref": c_array(Ad_ref, "Ad_ref", (n, n)),
+                  "Bd_ref": c_array(np.ravel(Bd_ref), "Bd_ref", (n,)),
+                  "Ad_period": c_array(Ad_period, "Ad_period", (n, n)),
+                  "Bd_period": c_array(np.ravel(Bd_period), "Bd_period", (n,)),
+                  "H": H, "ref_lower": c_array(ref_lower, "ref_lower", (m,)),
+                  "ref_upper": c_array(ref_upper, "ref_upper", (m,))}
+        if tail_start is not None:
+            start = c_array(tail_start, "tail_start", (-1,), dtype=np.intc)
+            rows = int(start[-1]) if start.size else 0
+            arrays["tail_start"] = start
+            arrays["tail_gain"] = c_array(np.reshape(tail_gain, (rows, n)), "tail_gain",
+                                          (rows, n))
+            arrays["tail_offset"] = c_array(np.ravel(tail_offset), "tail_offset", (rows,))
+        for name, a in arrays.items():
+            setattr(c, name, a.ctypes.data_as(_ip if name == "tail_start" else _dp))
+        self._arrays = arrays            # the struct points into them
+        c.n_ref, c.steps_per_period = n, int(steps_per_period)
+        c.base_index, c.velocity_index = int(base_index), int(velocity_index)
+        c.n_constraints, c.budget = m, float(budget)
+        status = self._lib.flexbeam_controller_check(ctypes.byref(c))
+        if status:
+            raise ValueError(f"controller refused by flexbeam_controller_check: "
+                             f"{status_message(status)}")
+        self._c = c
+        self._state = ControllerState()
+        self._out = OuterOutput()
+        self.n = n
+
+    def init(self, x_ref0, target: float) -> None:
+        """``flexbeam_controller_init``: :math:`x_r(0)`, :math:`u_r = 0` on the first period.
+
+        Raises
+        ------
+        ValueError
+            For a non-finite ``x_ref0`` or ``target``.
+        """
+        x = c_array(x_ref0, "x_ref0", (self.n,))
+        status = self._lib.flexbeam_controller_init(ctypes.byref(self._c),
+                                                    ctypes.byref(self._state),
+                                                    x.ctypes.data_as(_dp), float(target))
+        if status:
+            raise ValueError(f"flexbeam_controller_init: {status_message(status)}")
+
+    def outer_step(self, target: float) -> OuterStep:
+        """``flexbeam_controller_outer_step``: the end of the current period (its inner
+        samples are not run here: the outer step reads only :math:`x_r(kT)` and
+        :math:`u_r`), then the new period's :math:`u_r` for ``target``."""
+        status = self._lib.flexbeam_controller_outer_step(
+            ctypes.byref(self._c), ctypes.byref(self._state), float(target),
+            ctypes.byref(self._out))
+        o = self._out
+        return OuterStep(u_r=o.u_r, x_period=np.array(self._state.x_period[:self.n]),
+                         region=o.region, action=OUTER_ACTIONS[o.action],
+                         law_status=o.law_status, status=status)
 
 
 def _fill(dst, values) -> None:

@@ -7,7 +7,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .explicit import BASE_INDEX
 from .timeoptimal import Plan, PlanStatus, TimeOptimalPlanner
 
 __all__ = ["Segment", "Replanner"]
@@ -63,21 +62,16 @@ class Replanner:
     law : ExplicitLaw, optional
         The explicit law (29) on the grid :math:`T_s = T`: then (31) is
         :math:`u_r = f(x_r((k+1)T), p_{ed})` evaluated by the C point location every period,
-        with the online planner as the fallback outside the partition.
-    tails : list of ndarray, optional
-        With ``law``: each region's plan tail (:func:`~flexbeam.outer.explicit.plan_tails`).
-        A period the law serves then stores the rest of the region's plan, and a period
-        outside the partition follows it (same target, within the budget) before the online
-        planner is asked: the outer step of the exported C controller
-        (``flexbeam_controller_outer_step``).
+        with the online planner as the fallback outside the partition. (The exported C
+        controller's own outer step, whose fallbacks are the plan tail, the brake and hold,
+        is :class:`~flexbeam.outer.law_loop.ControllerOuterLoop`.)
     cache : PlanCache, optional
         Without a law: rest-to-rest plans served from the cache (and its mirror images)
         instead of solved (:class:`~flexbeam.outer.plan_cache.PlanCache`); :meth:`prepare`
         fills it before the run.
     """
 
-    def __init__(self, planner: TimeOptimalPlanner, period: float, law=None, tails=None,
-                 cache=None):
+    def __init__(self, planner: TimeOptimalPlanner, period: float, law=None, cache=None):
         Ts = planner.grid.Ts
         ratio = period / Ts
         if abs(ratio - round(ratio)) > 1e-9 * ratio or round(ratio) < 1:
@@ -100,13 +94,10 @@ class Replanner:
         self._A_T = powers[m]
         self._G_T = np.column_stack([powers[m - 1 - j] @ g.Bd for j in range(m)])
         self.law = None
-        self.tails = None
         self.cache = cache
         #: Wall time of :meth:`prepare` (s): the plans solved before the run.
         self.prepare_time_s = 0.0
         self.explicit_hits = 0
-        #: Periods outside the partition that the stored plan tail served.
-        self.explicit_tail = 0
         #: Periods the law did not serve, by reason (``"outside the partition"``, ...).
         self.explicit_misses: dict[str, int] = {}
         if law is not None:
@@ -118,13 +109,6 @@ class Replanner:
 
             check_law_matches(law, planner)
             self.law = PwaLaw(law.flat())
-            if tails is not None:
-                if len(tails) != len(law.regions):
-                    raise ValueError(f"tails: {len(tails)} entries for {len(law.regions)} "
-                                     "regions")
-                self.tails = [np.asarray(t, dtype=float) for t in tails]
-        elif tails is not None:
-            raise ValueError("tails: given without a law")
 
     @property
     def explicit_summary(self) -> dict | None:
@@ -135,16 +119,13 @@ class Replanner:
         missed = sum(self.explicit_misses.values())
         out = {"periods": self.k, "served": self.explicit_hits,
                "at_rest": self.k - self.explicit_hits - missed, "fell_back": missed,
-               "fallback_reasons": dict(self.explicit_misses)}
-        if self.tails is not None:
-            out["served_by_tail"] = self.explicit_tail
+               "fallback_reasons": dict(self.explicit_misses), "fallback": "planner"}
         return out
 
     def start(self, x0, target: float) -> Segment:
         """Begin at :math:`x_r(0) = x_0` with :math:`u_r = 0` on the first period."""
         self.k = 0
         self.explicit_hits = 0
-        self.explicit_tail = 0
         self.explicit_misses = {}
         self.x_r = np.array(x0, dtype=float)
         self.plan = None
@@ -202,26 +183,13 @@ class Replanner:
 
                 why = status_message(status)
                 self.explicit_misses[why] = self.explicit_misses.get(why, 0) + 1
-            tail_ok = (self.tails is not None and plan is not None and plan.target == target
-                       and plan.status == PlanStatus.TAIL and plan.steps > 0
-                       and abs(plan.u[0]) <= self.planner.grid.budget * (1 + 1e-6))
-            if self.tails is not None and region >= 0:
-                self.explicit_hits += 1
-                theta = x_next.copy()
-                theta[BASE_INDEX] -= target
-                u_plan = np.r_[u_e, self.tails[region] @ np.r_[1.0, theta]]
-                plan = Plan(u=u_plan, x=self.planner.grid.simulate(x_next, u_plan),
-                            sample_period=self.planner.grid.Ts, target=target,
-                            status=PlanStatus.OPTIMAL, message="explicit law")
-            elif region >= 0 or at_rest:
+            if region >= 0 or at_rest:
                 self.explicit_hits += region >= 0
                 plan = Plan(u=np.array([u_e if region >= 0 else 0.0]),
                             x=np.vstack([x_next, self.propagate(x_next, [u_e if region >= 0 else 0.0])]),
                             sample_period=self.planner.grid.Ts, target=target,
                             status=PlanStatus.OPTIMAL if region >= 0 else PlanStatus.AT_TARGET,
                             message="explicit law" if region >= 0 else "")
-            elif tail_ok:
-                self.explicit_tail += 1        # the stored plan begins at x_next: follow it
             else:
                 plan = self.planner.solve(x_next, target)
         elif not reuse:     # the stored plan begins at x_next; otherwise search a new one

@@ -92,7 +92,7 @@ def simulate_c1(cfg: Config, *, duration: float, target, disturbance: Disturbanc
                 x0=None, engine: str = "c", design: InnerDesign | None = None,
                 exact_velocity: bool = False, noise_seed: int = 0,
                 progress: bool = False, planner=None, law=None,
-                law_tails: bool = False, plan_cache: bool = False) -> SimulationResult:
+                law_fallback: str = "controller", plan_cache: bool = False) -> SimulationResult:
     r"""Simulate C1 (inner law + replanner) on the truth plant of ``cfg``.
 
     Every outer period :math:`T`: the replanner gives the segment of :math:`u_r` and advances
@@ -118,13 +118,16 @@ def simulate_c1(cfg: Config, *, duration: float, target, disturbance: Disturbanc
         :func:`~flexbeam.outer.setup.planner_for` with that design): campaigns and benchmarks
         build it once for many runs.
     law : ExplicitLaw, optional
-        Run the outer loop from the explicit law (31) on the grid :math:`T_s = T`, with the
-        online planner on the same grid as its fallback; the result's ``explicit`` says how
-        many periods the law served. The law must have been built for this config.
-    law_tails : bool
-        With ``law``: outside the partition, follow the rest of the last region's plan
-        (:func:`~flexbeam.outer.explicit.plan_tails`) before asking the online planner, as
-        the exported C controller does (``flexbeam export``).
+        Run the outer loop from the explicit law (31) on the grid :math:`T_s = T`; the
+        result's ``explicit`` says how many periods the law served and what served the
+        others. The law must have been built for this config.
+    law_fallback : {"controller", "planner"}
+        With ``law``: ``"controller"`` runs the C controller's outer step itself
+        (:class:`~flexbeam.outer.law_loop.ControllerOuterLoop`: law region, rest, the last
+        region's plan tail, brake, hold), so that ``flexbeam export``'s controller and the
+        controller FMU reproduce the run bit for bit; ``"planner"`` evaluates the law from
+        Python (:class:`~flexbeam.outer.replanner.Replanner`) and asks the online planner
+        where it has no region (numpy's propagation of :math:`x_r`).
     plan_cache : bool
         Without ``law``: the first plan is always solved before the run (the target at
         :math:`T` is known) and served from an exact cache, which leaves the run unchanged.
@@ -134,6 +137,8 @@ def simulate_c1(cfg: Config, *, duration: float, target, disturbance: Disturbanc
         ``symmetric=True``): no solve during the run, at the price of differences at the
         solver's tolerance that the quantised loop can grow to a few sensor quanta.
     """
+    if law_fallback not in ("controller", "planner"):
+        raise ValueError(f"law_fallback = {law_fallback!r}: must be 'controller' or 'planner'")
     if engine not in ("c", "python"):
         raise ValueError(f"engine = {engine!r}: must be 'c' or 'python'")
     if not duration > 0:
@@ -145,14 +150,20 @@ def simulate_c1(cfg: Config, *, duration: float, target, disturbance: Disturbanc
         planner, _ = planner_for(cfg, design=design,
                                  sample_period=T if law is not None else None)
     planner.reset()
-    tails = None
-    if law is not None and law_tails:
-        from ..outer.explicit import plan_tails
-
-        tails = plan_tails(law, planner)
-    replanner = Replanner(planner, T, law=law, tails=tails,
-                          cache=PlanCache(planner, symmetric=plan_cache) if law is None else None)
     truth, kw = _truth_and_loop(cfg, design, disturbance, x0, exact_velocity)
+    if law is not None and law_fallback == "controller":
+        from ..controller_data import controller_data
+        from ..outer.explicit import check_law_matches
+        from ..outer.law_loop import ControllerOuterLoop
+
+        check_law_matches(law, planner)
+        replanner = ControllerOuterLoop(controller_data(
+            design, planner, Ad_ref=kw["Ad_ref"], Bd_ref=kw["Bd_ref"], dt=kw["dt"],
+            law=law).binding())
+    else:
+        replanner = Replanner(planner, T, law=law,
+                              cache=PlanCache(planner, symmetric=plan_cache) if law is None
+                              else None)
     dt = kw["dt"]
     per_period = int(round(T / dt))
     hold = int(round(planner.grid.Ts / dt))

@@ -124,13 +124,15 @@ def runtime_status(u: float, u_max: float) -> int:
 def simulate(cfg: Config, name: str, *, duration: float, target, disturbance: Disturbance,
              design: InnerDesign | None = None, seed: int = 0,
              controller_cfg: Config | None = None, planner=None, x0=None,
-             law=None) -> SimulationResult:
+             law=None, law_fallback: str = "controller") -> SimulationResult:
     """Simulate the controller ``name`` (one of :data:`CONTROLLER_NAMES`).
 
     ``cfg`` gives the truth plant and sensors; ``controller_cfg`` (default ``cfg``), or the
     prebuilt ``design`` and ``planner``, the controller. ``x0`` is the truth's start state.
     ``law`` (an :class:`~flexbeam.outer.explicit.ExplicitLaw`) runs C1's outer loop from the
-    explicit law; the baselines ignore it.
+    explicit law, with the fallbacks ``law_fallback`` of
+    :func:`~flexbeam.simulation.closed_loop.simulate_c1` (default: the C controller's own);
+    the baselines ignore them.
 
     Raises
     ------
@@ -143,7 +145,8 @@ def simulate(cfg: Config, name: str, *, duration: float, target, disturbance: Di
         if design is None and controller_cfg is not None:
             design = design_inner(controller_cfg)
         return simulate_c1(cfg, duration=duration, target=target, disturbance=disturbance,
-                           design=design, noise_seed=seed, planner=planner, x0=x0, law=law)
+                           design=design, noise_seed=seed, planner=planner, x0=x0, law=law,
+                           law_fallback=law_fallback)
     if name not in BASELINES:
         raise ValueError(f"--controller = {name!r}: must be one of {', '.join(CONTROLLER_NAMES)}")
     return simulate_baseline(cfg, BASELINES[name](), duration=duration, target=target,
