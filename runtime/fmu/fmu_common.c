@@ -99,6 +99,51 @@ fmi2Status flexbeam_fmu_check_step(flexbeam_fmu_base *b, fmi2Real t, fmi2Real h,
     return fmi2OK;
 }
 
+void flexbeam_fmu_restart(flexbeam_fmu_base *b)
+{
+    b->samples = 0;
+    b->start_time = 0.0;
+    b->phase = FLEXBEAM_FMU_INSTANTIATED;
+}
+
+fmi2Status flexbeam_fmu_step_ok(flexbeam_fmu_base *b, fmi2Real t, fmi2Real h, int multiples,
+                                long *substeps)
+{
+    if (flexbeam_fmu_phase_ok(b, FLEXBEAM_FMU_IN(FLEXBEAM_FMU_STEPPING), "fmi2DoStep") != fmi2OK) {
+        return fmi2Error;
+    }
+    return flexbeam_fmu_check_step(b, t, h, multiples, substeps);
+}
+
+fmi2Status flexbeam_fmu_get_ok(flexbeam_fmu_base *b, const char *function, const char *kind,
+                               const fmi2ValueReference vr[], size_t nvr, int count)
+{
+    size_t i;
+    if (flexbeam_fmu_phase_ok(b, FLEXBEAM_FMU_READABLE, function) != fmi2OK) {
+        return fmi2Error;
+    }
+    for (i = 0; i < nvr; ++i) {
+        if (vr[i] >= (fmi2ValueReference)count) {
+            FLEXBEAM_FMU_LOG(b, fmi2Error, "%s: value reference %u: no such %s variable (0..%d)",
+                             function, (unsigned)vr[i], kind, count - 1);
+            return fmi2Error;
+        }
+    }
+    return fmi2OK;
+}
+
+fmi2Status flexbeam_fmu_refuse_set(fmi2Component c, size_t nvr, const char *message)
+{
+    flexbeam_fmu_base *b = (flexbeam_fmu_base *)c;
+    if (nvr == 0) {
+        return fmi2OK;
+    }
+    if (b) {
+        FLEXBEAM_FMU_LOG(b, fmi2Error, "%s", message);
+    }
+    return fmi2Error;
+}
+
 /* ------------------------------------------------------------ functions of both wrappers */
 const char *fmi2GetTypesPlatform(void)
 {

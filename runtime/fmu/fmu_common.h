@@ -74,5 +74,40 @@ fmi2Status flexbeam_fmu_check_step(flexbeam_fmu_base *b, fmi2Real t, fmi2Real h,
 
 /** @brief Bit mask of phases for ::flexbeam_fmu_phase_ok. */
 #define FLEXBEAM_FMU_IN(p) (1 << (p))
+/** The phases in which inputs (and parameters) may be set. */
+#define FLEXBEAM_FMU_SETTABLE (FLEXBEAM_FMU_IN(FLEXBEAM_FMU_INSTANTIATED) \
+                               | FLEXBEAM_FMU_IN(FLEXBEAM_FMU_INITIALIZING) \
+                               | FLEXBEAM_FMU_IN(FLEXBEAM_FMU_STEPPING))
+/** The phases in which variables may be read. */
+#define FLEXBEAM_FMU_READABLE (FLEXBEAM_FMU_IN(FLEXBEAM_FMU_INITIALIZING) \
+                               | FLEXBEAM_FMU_IN(FLEXBEAM_FMU_STEPPING) \
+                               | FLEXBEAM_FMU_IN(FLEXBEAM_FMU_TERMINATED))
+
+/** Log an error and put the instance in the failed phase; the expression is fmi2Error. */
+#define FLEXBEAM_FMU_FAIL(b, ...) \
+    (FLEXBEAM_FMU_LOG(b, fmi2Error, __VA_ARGS__), (b)->phase = FLEXBEAM_FMU_FAILED, fmi2Error)
+
+/** @brief fmi2Reset's common part: time 0, no samples, the instantiated phase. */
+void flexbeam_fmu_restart(flexbeam_fmu_base *b);
+
+/**
+ * @brief fmi2DoStep's checks: the step mode (::flexbeam_fmu_phase_ok), then
+ *        ::flexbeam_fmu_check_step.
+ */
+fmi2Status flexbeam_fmu_step_ok(flexbeam_fmu_base *b, fmi2Real t, fmi2Real h, int multiples,
+                                long *substeps);
+
+/**
+ * @brief A getter's checks: a readable phase, and every value reference below `count` (the
+ *        variables of type `kind`, "Real" or "Integer"); logs and returns fmi2Error otherwise.
+ */
+fmi2Status flexbeam_fmu_get_ok(flexbeam_fmu_base *b, const char *function, const char *kind,
+                               const fmi2ValueReference vr[], size_t nvr, int count);
+
+/**
+ * @brief A setter that has nothing to set: fmi2OK for nvr = 0, else fmi2Error with `message`
+ *        logged (c may be NULL).
+ */
+fmi2Status flexbeam_fmu_refuse_set(fmi2Component c, size_t nvr, const char *message);
 
 #endif /* FLEXBEAM_FMU_COMMON_H */

@@ -75,9 +75,7 @@ fmi2Status fmi2Reset(fmi2Component c)
     m->trial_valid = 0;
     m->outer_status = 0;
     m->outer_action = -1;
-    m->base.samples = 0;
-    m->base.start_time = 0.0;
-    m->base.phase = FLEXBEAM_FMU_INSTANTIATED;
+    flexbeam_fmu_restart(&m->base);
     return fmi2OK;
 }
 
@@ -123,12 +121,10 @@ fmi2Status fmi2ExitInitializationMode(fmi2Component c)
         return fmi2Error;
     }
     if (!(p0 >= m->c->law->base_lower && p0 <= m->c->law->base_upper)) {
-        FLEXBEAM_FMU_LOG(&m->base, fmi2Error, "fmi2ExitInitializationMode: base_position = %g m: "
-                         "must be inside the reference constraints [%g, %g] m of X' (the "
-                         "reference starts at rest at the measured base position)", p0,
-                         m->c->law->base_lower, m->c->law->base_upper);
-        m->base.phase = FLEXBEAM_FMU_FAILED;
-        return fmi2Error;
+        return FLEXBEAM_FMU_FAIL(&m->base, "fmi2ExitInitializationMode: base_position = %g m: "
+                                 "must be inside the reference constraints [%g, %g] m of X' "
+                                 "(the reference starts at rest at the measured base "
+                                 "position)", p0, m->c->law->base_lower, m->c->law->base_upper);
     }
     for (i = 0; i < m->c->n_ref; ++i) {
         x_ref0[i] = 0.0;
@@ -136,10 +132,8 @@ fmi2Status fmi2ExitInitializationMode(fmi2Component c)
     x_ref0[m->c->base_index] = p0;
     status = flexbeam_controller_init(m->c, &m->state, x_ref0, m->in[FLEXBEAM_FMU_VR_TARGET]);
     if (status != FLEXBEAM_OK) {
-        FLEXBEAM_FMU_LOG(&m->base, fmi2Error, "fmi2ExitInitializationMode: %s",
-                         flexbeam_status_message(status));
-        m->base.phase = FLEXBEAM_FMU_FAILED;
-        return fmi2Error;
+        return FLEXBEAM_FMU_FAIL(&m->base, "fmi2ExitInitializationMode: %s",
+                                 flexbeam_status_message(status));
     }
     m->trial_valid = 0;
     m->base.phase = FLEXBEAM_FMU_STEPPING;
@@ -154,19 +148,13 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint,
     long substeps;
     int status;
     (void)noSetFMUStatePriorToCurrentPoint;
-    if (flexbeam_fmu_phase_ok(&m->base, FLEXBEAM_FMU_IN(FLEXBEAM_FMU_STEPPING), "fmi2DoStep")
-        != fmi2OK) {
-        return fmi2Error;
-    }
-    if (flexbeam_fmu_check_step(&m->base, currentCommunicationPoint, communicationStepSize, 0,
-                                &substeps) != fmi2OK) {
+    if (flexbeam_fmu_step_ok(&m->base, currentCommunicationPoint, communicationStepSize, 0,
+                             &substeps) != fmi2OK) {
         return fmi2Error;
     }
     status = compute(m);
     if (status & (FLEXBEAM_BAD_SIZE | FLEXBEAM_BAD_PARAMS | FLEXBEAM_BAD_LAW)) {
-        FLEXBEAM_FMU_LOG(&m->base, fmi2Error, "fmi2DoStep: %s", flexbeam_status_message(status));
-        m->base.phase = FLEXBEAM_FMU_FAILED;
-        return fmi2Error;
+        return FLEXBEAM_FMU_FAIL(&m->base, "fmi2DoStep: %s", flexbeam_status_message(status));
     }
     m->state = m->trial;
     m->outer_status = m->iout[FLEXBEAM_FMU_VR_OUTER_STATUS];
@@ -186,9 +174,7 @@ fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nv
 {
     controller_fmu *m = (controller_fmu *)c;
     size_t i;
-    if (flexbeam_fmu_phase_ok(&m->base, FLEXBEAM_FMU_IN(FLEXBEAM_FMU_INSTANTIATED)
-                              | FLEXBEAM_FMU_IN(FLEXBEAM_FMU_INITIALIZING)
-                              | FLEXBEAM_FMU_IN(FLEXBEAM_FMU_STEPPING), "fmi2SetReal") != fmi2OK) {
+    if (flexbeam_fmu_phase_ok(&m->base, FLEXBEAM_FMU_SETTABLE, "fmi2SetReal") != fmi2OK) {
         return fmi2Error;
     }
     for (i = 0; i < nvr; ++i) {
@@ -211,18 +197,9 @@ fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nv
 {
     controller_fmu *m = (controller_fmu *)c;
     size_t i;
-    if (flexbeam_fmu_phase_ok(&m->base, FLEXBEAM_FMU_IN(FLEXBEAM_FMU_INITIALIZING)
-                              | FLEXBEAM_FMU_IN(FLEXBEAM_FMU_STEPPING)
-                              | FLEXBEAM_FMU_IN(FLEXBEAM_FMU_TERMINATED), "fmi2GetReal")
+    if (flexbeam_fmu_get_ok(&m->base, "fmi2GetReal", "Real", vr, nvr, FLEXBEAM_FMU_REALS)
         != fmi2OK) {
         return fmi2Error;
-    }
-    for (i = 0; i < nvr; ++i) {
-        if (vr[i] >= FLEXBEAM_FMU_REALS) {
-            FLEXBEAM_FMU_LOG(&m->base, fmi2Error, "fmi2GetReal: value reference %u: no such "
-                             "Real variable (0..%d)", (unsigned)vr[i], FLEXBEAM_FMU_REALS - 1);
-            return fmi2Error;
-        }
     }
     if (m->base.phase != FLEXBEAM_FMU_INITIALIZING) {
         compute(m);
@@ -236,17 +213,9 @@ fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nv
 fmi2Status fmi2SetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
                           const fmi2Integer value[])
 {
-    controller_fmu *m = (controller_fmu *)c;
     (void)vr;
     (void)value;
-    if (nvr == 0) {
-        return fmi2OK;
-    }
-    if (m) {
-        FLEXBEAM_FMU_LOG(&m->base, fmi2Error, "fmi2SetInteger: the Integer variables are "
-                         "outputs");
-    }
-    return fmi2Error;
+    return flexbeam_fmu_refuse_set(c, nvr, "fmi2SetInteger: the Integer variables are outputs");
 }
 
 fmi2Status fmi2GetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
@@ -254,19 +223,9 @@ fmi2Status fmi2GetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t
 {
     controller_fmu *m = (controller_fmu *)c;
     size_t i;
-    if (flexbeam_fmu_phase_ok(&m->base, FLEXBEAM_FMU_IN(FLEXBEAM_FMU_INITIALIZING)
-                              | FLEXBEAM_FMU_IN(FLEXBEAM_FMU_STEPPING)
-                              | FLEXBEAM_FMU_IN(FLEXBEAM_FMU_TERMINATED), "fmi2GetInteger")
-        != fmi2OK) {
+    if (flexbeam_fmu_get_ok(&m->base, "fmi2GetInteger", "Integer", vr, nvr,
+                            FLEXBEAM_FMU_INTEGERS) != fmi2OK) {
         return fmi2Error;
-    }
-    for (i = 0; i < nvr; ++i) {
-        if (vr[i] >= FLEXBEAM_FMU_INTEGERS) {
-            FLEXBEAM_FMU_LOG(&m->base, fmi2Error, "fmi2GetInteger: value reference %u: no such "
-                             "Integer variable (0..%d)", (unsigned)vr[i],
-                             FLEXBEAM_FMU_INTEGERS - 1);
-            return fmi2Error;
-        }
     }
     if (m->base.phase != FLEXBEAM_FMU_INITIALIZING) {
         compute(m);

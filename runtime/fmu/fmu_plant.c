@@ -51,9 +51,7 @@ fmi2Status fmi2Reset(fmi2Component c)
     memset(&m->st, 0, sizeof m->st);
     memset(m->real, 0, sizeof m->real);
     m->real[FLEXBEAM_FMU_VR_START_POSITION] = FLEXBEAM_FMU_START_POSITION_DEFAULT;
-    m->base.samples = 0;
-    m->base.start_time = 0.0;
-    m->base.phase = FLEXBEAM_FMU_INSTANTIATED;
+    flexbeam_fmu_restart(&m->base);
     return fmi2OK;
 }
 
@@ -83,10 +81,8 @@ fmi2Status fmi2ExitInitializationMode(fmi2Component c)
     }
     p0 = m->real[FLEXBEAM_FMU_VR_START_POSITION];
     if (!isfinite(p0)) {
-        FLEXBEAM_FMU_LOG(&m->base, fmi2Error, "fmi2ExitInitializationMode: start_position is "
-                         "not finite");
-        m->base.phase = FLEXBEAM_FMU_FAILED;
-        return fmi2Error;
+        return FLEXBEAM_FMU_FAIL(&m->base, "fmi2ExitInitializationMode: start_position is not "
+                                 "finite");
     }
     memset(&m->st, 0, sizeof m->st);
     m->st.x[m->p->n_truth - 2] = p0;      /* at rest at p0, the beam undeflected */
@@ -103,12 +99,8 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint,
     long k, substeps;
     double drive;
     (void)noSetFMUStatePriorToCurrentPoint;
-    if (flexbeam_fmu_phase_ok(&m->base, FLEXBEAM_FMU_IN(FLEXBEAM_FMU_STEPPING), "fmi2DoStep")
-        != fmi2OK) {
-        return fmi2Error;
-    }
-    if (flexbeam_fmu_check_step(&m->base, currentCommunicationPoint, communicationStepSize, 1,
-                                &substeps) != fmi2OK) {
+    if (flexbeam_fmu_step_ok(&m->base, currentCommunicationPoint, communicationStepSize, 1,
+                             &substeps) != fmi2OK) {
         return fmi2Error;
     }
     drive = flexbeam_saturate(m->real[FLEXBEAM_FMU_VR_U], m->p->input_limit)
@@ -131,9 +123,7 @@ fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nv
 {
     plant_fmu *m = (plant_fmu *)c;
     size_t i;
-    if (flexbeam_fmu_phase_ok(&m->base, FLEXBEAM_FMU_IN(FLEXBEAM_FMU_INSTANTIATED)
-                              | FLEXBEAM_FMU_IN(FLEXBEAM_FMU_INITIALIZING)
-                              | FLEXBEAM_FMU_IN(FLEXBEAM_FMU_STEPPING), "fmi2SetReal") != fmi2OK) {
+    if (flexbeam_fmu_phase_ok(&m->base, FLEXBEAM_FMU_SETTABLE, "fmi2SetReal") != fmi2OK) {
         return fmi2Error;
     }
     for (i = 0; i < nvr; ++i) {
@@ -157,18 +147,9 @@ fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nv
 {
     plant_fmu *m = (plant_fmu *)c;
     size_t i;
-    if (flexbeam_fmu_phase_ok(&m->base, FLEXBEAM_FMU_IN(FLEXBEAM_FMU_INITIALIZING)
-                              | FLEXBEAM_FMU_IN(FLEXBEAM_FMU_STEPPING)
-                              | FLEXBEAM_FMU_IN(FLEXBEAM_FMU_TERMINATED), "fmi2GetReal")
+    if (flexbeam_fmu_get_ok(&m->base, "fmi2GetReal", "Real", vr, nvr, FLEXBEAM_FMU_REALS)
         != fmi2OK) {
         return fmi2Error;
-    }
-    for (i = 0; i < nvr; ++i) {
-        if (vr[i] >= FLEXBEAM_FMU_REALS) {
-            FLEXBEAM_FMU_LOG(&m->base, fmi2Error, "fmi2GetReal: value reference %u: no such "
-                             "Real variable (0..%d)", (unsigned)vr[i], FLEXBEAM_FMU_REALS - 1);
-            return fmi2Error;
-        }
     }
     for (i = 0; i < nvr; ++i) {
         value[i] = m->real[vr[i]];
@@ -181,14 +162,7 @@ fmi2Status fmi2SetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t
 {
     (void)vr;
     (void)value;
-    if (nvr == 0) {
-        return fmi2OK;
-    }
-    if (c) {
-        FLEXBEAM_FMU_LOG(&((plant_fmu *)c)->base, fmi2Error, "fmi2SetInteger: the FMU has no "
-                         "Integer variables");
-    }
-    return fmi2Error;
+    return flexbeam_fmu_refuse_set(c, nvr, "fmi2SetInteger: the FMU has no Integer variables");
 }
 
 fmi2Status fmi2GetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
