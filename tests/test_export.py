@@ -312,8 +312,9 @@ def test_float_controller_against_the_double_closed_loop(tmp_path, hiwin, demo_l
 def test_realtime_runner_log_replays_the_sil_run(exported, demo_law, hiwin):
     """flexbeam-rt: three periodic threads (plant, inner, outer; plans through a double
     buffer). The plant emulation is in lockstep with the inner loop, so whatever the
-    latencies (measured, printed, not asserted), its log gives the SIL run's metrics: the
-    same reference inputs (1e-12 V) and the move's metrics within the sensor quantum."""
+    latencies and deadline misses (measured, printed, not asserted), its log is the SIL run,
+    and so `flexbeam simulate --law`'s, bit for bit: the same u and u_r on every sample and
+    the same move metrics."""
     from flexbeam.analysis.metrics import move_metrics
     from flexbeam.simulation.closed_loop import simulate_c1
     from flexbeam.simulation.disturbance import Disturbance
@@ -332,13 +333,12 @@ def test_realtime_runner_log_replays_the_sil_run(exported, demo_law, hiwin):
     py = simulate_c1(hiwin, duration=1.0, target=lambda t: 0.4,
                      disturbance=Disturbance("constant", 1.0), law=demo_law[1])
     assert len(log) == len(py.t)
-    np.testing.assert_allclose(log["u_r"], py.log["u_r"], rtol=0, atol=1e-12)
+    for k in ("u", "u_r", "tip_position", "base_position"):
+        assert np.array_equal(log[k], py.log[k]), (k, np.max(np.abs(log[k] - py.log[k])))
     mc = move_metrics(log["t"], {k: log[k] for k in log.dtype.names}, 0, len(log), hiwin)
     mp = move_metrics(py.t, py.log, 0, len(py.t), hiwin)
-    q = hiwin.simulation.sensor_resolution
-    assert mc["violations"] == mp["violations"] and mc["settling_time"] == mp["settling_time"]
-    for k in ("peak_tip_deflection", "steady_state_error"):
-        assert abs(mc[k] - mp[k]) <= q, (k, mc[k], mp[k])
+    for k in ("violations", "settling_time", "peak_tip_deflection", "steady_state_error"):
+        assert mc[k] == mp[k], (k, mc[k], mp[k])
 
 
 def test_cli_json(tmp_path):
