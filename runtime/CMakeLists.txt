@@ -29,9 +29,11 @@ if(SKBUILD)
   install(FILES ${FLEXBEAM_CONTROLLER_SOURCES} src/sim.c DESTINATION flexbeam/csrc/src)
   install(FILES export/example.c export/flexbeam_rt.c export/Makefile export/CMakeLists.txt
           DESTINATION flexbeam/csrc/export)
-  # the FMI 2.0 wrappers of `flexbeam fmu` and the FMI headers (2-clause BSD, in their text)
+  # the FMI 2.0 wrappers of `flexbeam fmu`, the FMI 3.0 adapter and the FMI headers
+  # (2-clause BSD, in their text)
   install(FILES fmu/fmu_common.h fmu/fmu_common.c fmu/fmu_controller.c fmu/fmu_plant.c
-          fmu/fmi2Functions.h fmu/fmi2FunctionTypes.h fmu/fmi2TypesPlatform.h
+          fmu/fmu_fmi3.c fmu/fmi2Functions.h fmu/fmi2FunctionTypes.h fmu/fmi2TypesPlatform.h
+          fmu/fmi3Functions.h fmu/fmi3FunctionTypes.h fmu/fmi3PlatformTypes.h
           DESTINATION flexbeam/csrc/fmu)
 else()
   add_library(flexbeam_controller STATIC ${FLEXBEAM_CONTROLLER_SOURCES})

@@ -853,7 +853,8 @@ def _export_parser(sub) -> None:
 
 # ------------------------------------------------------------------------ fmu (issue 15)
 def cmd_fmu(args) -> int:
-    """``flexbeam fmu controller|plant``: FMI 2.0 co-simulation units (:mod:`flexbeam.fmu`)."""
+    """``flexbeam fmu controller|plant``: FMI 2.0 or 3.0 co-simulation units
+    (:mod:`flexbeam.fmu`)."""
     from .fmu import build_controller_fmu, build_plant_fmu
     from .fmu.package import check_output_file
 
@@ -867,26 +868,28 @@ def cmd_fmu(args) -> int:
             from .outer.explicit import ExplicitLaw
 
             law = None if args.law is None else ExplicitLaw.load(args.law)   # matched later
-            result = build_controller_fmu(cfg, args.out, law=law, law_source=args.law)
+            result = build_controller_fmu(cfg, args.out, law=law, law_source=args.law,
+                                          fmi_version=args.fmi_version)
         else:
-            result = build_plant_fmu(cfg, args.out)
+            result = build_plant_fmu(cfg, args.out, fmi_version=args.fmi_version)
     except ValueError as exc:             # FMUError, ExportError, LawFileError
         raise UsageError(str(exc)) from None
     if args.json:
         _print_json({"path": str(result.path), "guid": result.guid,
                      "model_identifier": result.identifier, "files": list(result.files),
                      "step_size": result.step_size, "config_sha256": result.config_sha256,
-                     "regions": result.regions})
+                     "regions": result.regions, "fmi_version": args.fmi_version})
     else:
-        print(f"wrote {result.path}: FMI 2.0 co-simulation, {result.identifier}, step "
-              f"{result.step_size:g} s, {len(result.files)} files (linux64 binary and sources)"
+        print(f"wrote {result.path}: FMI {args.fmi_version}.0 co-simulation, "
+              f"{result.identifier}, step {result.step_size:g} s, {len(result.files)} files "
+              "(linux x86-64 binary and sources)"
               + (f", {result.regions} law regions" if args.unit == "controller" else ""))
     return 0
 
 
 def _fmu_parser(sub) -> None:
-    f = sub.add_parser("fmu", help="FMI 2.0 co-simulation units of the controller and of the "
-                                   "rig's truth plant")
+    f = sub.add_parser("fmu", help="FMI 2.0 (or 3.0) co-simulation units of the controller "
+                                   "and of the rig's truth plant")
     units = f.add_subparsers(dest="unit", required=True)
     c = units.add_parser("controller", help="the certified controller (the exported C "
                                             "controller) at the inner rate")
@@ -900,6 +903,8 @@ def _fmu_parser(sub) -> None:
         q.add_argument("--out", required=True, metavar="X.fmu", help=f"file to write (e.g. "
                                                                      f"{default})")
         q.add_argument("--json", action="store_true", help="print one JSON object")
+        q.add_argument("--fmi-version", type=int, choices=(2, 3), default=2,
+                       help="FMI 2.0 (default) or 3.0 co-simulation")
         q.set_defaults(func=cmd_fmu)
 
 

@@ -7,7 +7,8 @@ from pathlib import Path
 from ..config import Config
 from ..export import CONTROLLER_SOURCES, generate_sources
 from .description import ModelDescription, Variable
-from .package import FMUError, FMUResult, check_output_file, digest, write_fmu
+from .package import (FMUError, FMUResult, check_output_file, digest,
+                      wrapper_c_files, write_fmu)
 
 __all__ = ["CONTROLLER_VARIABLES", "CONTROLLER_IDENTIFIER", "build_controller_fmu"]
 
@@ -59,9 +60,9 @@ def _require_certified(cfg: Config) -> None:
                        "bakes in certified designs only")
 
 
-def build_controller_fmu(cfg: Config, out: str | Path, *, law, law_source: str | None = None
-                         ) -> FMUResult:
-    r"""Write the controller of ``cfg`` as an FMI 2.0 co-simulation FMU.
+def build_controller_fmu(cfg: Config, out: str | Path, *, law, law_source: str | None = None,
+                         fmi_version: int = 2) -> FMUResult:
+    r"""Write the controller of ``cfg`` as an FMI 2.0 (or 3.0) co-simulation FMU.
 
     The FMU is the exported controller (:func:`flexbeam.export.generate_sources`: the same
     generated ``static const`` design, the same ``flexbeam.h`` sources) behind a thin FMI
@@ -86,6 +87,8 @@ def build_controller_fmu(cfg: Config, out: str | Path, *, law, law_source: str |
         (``flexbeam explicit build``): a target has no online planner.
     law_source : str, optional
         Where the law came from (for the provenance comments).
+    fmi_version : {2, 3}
+        FMI 3.0 adds the thin adapter ``runtime/fmu/fmu_fmi3.c`` onto the same wrapper.
 
     Raises
     ------
@@ -96,6 +99,8 @@ def build_controller_fmu(cfg: Config, out: str | Path, *, law, law_source: str |
         As :func:`flexbeam.export.export_controller`.
     """
     out = check_output_file(out)
+    if fmi_version not in (2, 3):
+        raise FMUError(f"--fmi-version = {fmi_version!r}: must be 2 or 3")
     if law is None:
         raise FMUError("--law: the controller FMU needs the explicit law of the outer loop "
                        "(flexbeam explicit build CONFIG --out LAW.npz): the C controller has no "
@@ -110,8 +115,8 @@ def build_controller_fmu(cfg: Config, out: str | Path, *, law, law_source: str |
     gen = generate_sources(cfg, law=law, law_source=law_source)
     generated = {k: v for k, v in gen.files.items() if k.startswith("flexbeam_controller_data")}
     c_files = tuple(sorted([Path(f).name for f in CONTROLLER_SOURCES if f.endswith(".c")]
-                           + ["flexbeam_controller_data.c", "fmu_common.c",
-                              "fmu_controller.c"]))
+                           + ["flexbeam_controller_data.c"]
+                           + list(wrapper_c_files("fmu_controller.c", fmi_version))))
     md = ModelDescription(
         model_name="flexbeam_controller",
         identifier=CONTROLLER_IDENTIFIER,
@@ -124,7 +129,7 @@ def build_controller_fmu(cfg: Config, out: str | Path, *, law, law_source: str |
                      f"C controller, flexbeam commit {gen.commit}."),
         variables=CONTROLLER_VARIABLES,
         step_size=gen.dt, stop_time=1.0, multiple_steps=False, feedthrough=True,
-        sources=c_files, digest=digest(generated))
+        sources=c_files, digest=digest(generated), fmi_version=fmi_version)
     return write_fmu(out, md, generated,
                      tuple(CONTROLLER_SOURCES) + ("fmu/fmu_controller.c",),
                      config_sha256=gen.config_sha256, regions=gen.regions)

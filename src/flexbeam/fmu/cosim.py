@@ -1,4 +1,4 @@
-"""A small co-simulation master (FMPy): the controller FMU and the plant FMU in one loop at the inner rate."""
+"""A small co-simulation master (FMPy): the controller FMU and the plant FMU in one loop at the inner rate (FMI 2.0 or 3.0)."""
 
 from __future__ import annotations
 
@@ -36,17 +36,18 @@ def _fmpy():
     try:
         import fmpy
         from fmpy.fmi2 import FMU2Slave
+        from fmpy.fmi3 import FMU3Slave
     except ImportError:
         raise ImportError("the FMU master needs FMPy: pip install 'flexbeam[fmu]'") from None
-    return fmpy, FMU2Slave
+    return fmpy, {"2.0": FMU2Slave, "3.0": FMU3Slave}
 
 
 def open_fmu(path: str | Path, name: str):
-    """Extract and instantiate a co-simulation FMU with FMPy.
+    """Extract and instantiate a co-simulation FMU (FMI 2.0 or 3.0) with FMPy.
 
     Returns
     -------
-    slave : fmpy.fmi2.FMU2Slave
+    slave : fmpy.fmi2.FMU2Slave or fmpy.fmi3.FMU3Slave
         Instantiated.
     refs : dict
         Variable name -> value reference.
@@ -55,18 +56,41 @@ def open_fmu(path: str | Path, name: str):
     step : float
         The model description's default step size (s).
     """
-    fmpy, FMU2Slave = _fmpy()
+    fmpy, slaves = _fmpy()
     md = fmpy.read_model_description(str(path))
+    if md.fmiVersion not in slaves:
+        raise ValueError(f"{path}: fmiVersion {md.fmiVersion!r}: must be 2.0 or 3.0")
     folder = fmpy.extract(str(path))
     try:
-        slave = FMU2Slave(guid=md.guid, unzipDirectory=folder,
-                          modelIdentifier=md.coSimulation.modelIdentifier, instanceName=name)
+        slave = slaves[md.fmiVersion](guid=md.guid, unzipDirectory=folder,
+                                      modelIdentifier=md.coSimulation.modelIdentifier,
+                                      instanceName=name)
         slave.instantiate()
     except BaseException:
         shutil.rmtree(folder, ignore_errors=True)
         raise
     refs = {v.name: v.valueReference for v in md.modelVariables}
     return slave, refs, folder, float(md.defaultExperiment.stepSize)
+
+
+class _Calls:
+    """The calls of :func:`cosimulate` on one slave, whatever its FMI version."""
+
+    def __init__(self, slave):
+        from fmpy.fmi3 import FMU3Slave
+
+        self.slave = slave
+        self.fmi3 = isinstance(slave, FMU3Slave)
+        self.set_real = slave.setFloat64 if self.fmi3 else slave.setReal
+        self.get_real = slave.getFloat64 if self.fmi3 else slave.getReal
+        self.get_integer = slave.getInt32 if self.fmi3 else slave.getInteger
+
+    def enter_initialization(self) -> None:
+        if self.fmi3:
+            self.slave.enterInitializationMode(startTime=0.0)
+        else:
+            self.slave.setupExperiment(startTime=0.0)
+            self.slave.enterInitializationMode()
 
 
 _CONTROLLER_REALS = ("u", "u_r", "V_over_c2", "reference_base_position")
@@ -125,22 +149,22 @@ def cosimulate(controller: str | Path, plant: str | Path, *, duration: float,
         c_out = [cr[k] for k in _CONTROLLER_REALS]
         c_int = [cr[k] for k in _CONTROLLER_INTEGERS]
         p_in = [pr["u"], pr["disturbance"]]
-        for s in (c, p):
-            s.setupExperiment(startTime=0.0)
-            s.enterInitializationMode()
-        p.setReal([pr["start_position"]], [float(start_position)])
+        cc, pc = _Calls(c), _Calls(p)
+        for s in (cc, pc):
+            s.enter_initialization()
+        pc.set_real([pr["start_position"]], [float(start_position)])
         p.exitInitializationMode()
-        y = p.getReal(meas_refs)
-        c.setReal(c_in, [y[0], y[1], float(target(0.0))])
+        y = pc.get_real(meas_refs)
+        cc.set_real(c_in, [y[0], y[1], float(target(0.0))])
         c.exitInitializationMode()
         for k in range(n):
             t = k * dt
-            y = p.getReal(meas_refs)
+            y = pc.get_real(meas_refs)
             p_ed = float(target(t))
-            c.setReal(c_in, [y[0], y[1], p_ed])
-            out = c.getReal(c_out)
-            ints = c.getInteger(c_int)
-            p.setReal(p_in, [out[0], float(d[k])])
+            cc.set_real(c_in, [y[0], y[1], p_ed])
+            out = cc.get_real(c_out)
+            ints = cc.get_integer(c_int)
+            pc.set_real(p_in, [out[0], float(d[k])])
             for name, v in zip(_PLANT_OUTPUTS, y):
                 log[name][k] = v
             for name, v in zip(_CONTROLLER_REALS, out):

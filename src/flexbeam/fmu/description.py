@@ -8,7 +8,13 @@ from xml.sax.saxutils import quoteattr
 
 from .. import __version__
 
-__all__ = ["Variable", "ModelDescription", "UNITS"]
+__all__ = ["Variable", "ModelDescription", "UNITS", "FMI_VERSIONS"]
+
+#: The FMI versions written: 2 (FMI 2.0) and 3 (FMI 3.0, co-simulation).
+FMI_VERSIONS = (2, 3)
+
+#: FMI 3.0's type element of each variable type.
+_FMI3_TYPES = {"Real": "Float64", "Integer": "Int32"}
 
 #: The units the FMUs use (SI), as FMI 2.0 <Unit> elements: name -> (description, SI
 #: exponents kg, m, s, A).
@@ -58,11 +64,14 @@ class Variable:
 
 @dataclass(frozen=True)
 class ModelDescription:
-    r"""An FMI 2.0 co-simulation model description.
+    r"""An FMI 2.0 or 3.0 co-simulation model description.
 
     Value references are given per type in the order of ``variables`` (Real 0, 1, ...;
     Integer 0, 1, ...); the Real inputs come first, so that the C wrapper keeps them in
-    ``FLEXBEAM_FMU_REAL_INPUTS`` slots.
+    ``FLEXBEAM_FMU_REAL_INPUTS`` slots. FMI 3.0 wants them unique over all types: there the
+    Float64 keep the Real references, an Int32 is the number of Reals plus its Integer
+    reference, and the independent variable ``time`` comes last (``runtime/fmu/fmu_fmi3.c``
+    maps them back).
 
     Attributes
     ----------
@@ -84,6 +93,7 @@ class ModelDescription:
     digest : str
         What the GUID is derived from (the generated data's sha256): the same design gives the
         same GUID.
+    fmi_version : {2, 3}
     """
 
     model_name: str
@@ -96,12 +106,20 @@ class ModelDescription:
     feedthrough: bool
     sources: tuple
     digest: str
+    fmi_version: int = 2
+
+    def __post_init__(self):
+        if self.fmi_version not in FMI_VERSIONS:
+            raise ValueError(f"--fmi-version = {self.fmi_version!r}: must be 2 or 3")
 
     @property
     def guid(self) -> str:
-        """``{uuid}``, a UUID-5 of the digest and the variables."""
+        """``{uuid}``, a UUID-5 of the digest and the variables (FMI 3.0's
+        ``instantiationToken``)."""
         key = self.digest + ";" + ";".join(f"{v.name}:{v.type}:{v.causality}"
                                            for v in self.variables)
+        if self.fmi_version == 3:
+            key += ";fmi3"
         return "{" + str(uuid.uuid5(uuid.NAMESPACE_URL, "flexbeam-fmu:" + key)) + "}"
 
     def value_references(self) -> dict:
@@ -112,20 +130,35 @@ class ModelDescription:
             counts[v.type] += 1
         return out
 
-    def xml(self) -> str:
-        """The text of modelDescription.xml."""
+    def value_references3(self) -> dict:
+        """name -> FMI 3.0 value reference (unique over all types; ``time`` last)."""
         vr = self.value_references()
-        used = sorted({v.unit for v in self.variables if v.unit})
-        units = []
-        for u in used:
+        reals = sum(v.type == "Real" for v in self.variables)
+        out = {v.name: vr[v.name] + (reals if v.type == "Integer" else 0) for v in self.variables}
+        out["time"] = len(self.variables)
+        return out
+
+    def _units(self) -> str:
+        rows = []
+        for u in sorted({v.unit for v in self.variables if v.unit}):
             text, exps = UNITS[u]
             attrs = "".join(f' {k}="{e}"' for k, e in exps.items())
-            units.append(f'    <Unit name={quoteattr(u)}><BaseUnit{attrs}/></Unit>  <!-- {text} -->')
+            rows.append(f'    <Unit name={quoteattr(u)}><BaseUnit{attrs}/></Unit>  <!-- {text} -->')
+        return "\n".join(rows)
+
+    def _variability(self, v: Variable) -> str:
+        return ("continuous" if v.type == "Real" and v.causality != "parameter"
+                and not self.feedthrough else
+                "fixed" if v.causality == "parameter" else "discrete")
+
+    def xml(self) -> str:
+        """The text of modelDescription.xml (FMI 2.0 or 3.0 by :attr:`fmi_version`)."""
+        if self.fmi_version == 3:
+            return self._xml3()
+        vr = self.value_references()
         rows = []
         for v in self.variables:
-            var = ("continuous" if v.type == "Real" and v.causality != "parameter"
-                   and not self.feedthrough else
-                   "fixed" if v.causality == "parameter" else "discrete")
+            var = self._variability(v)
             attrs = [f"name={quoteattr(v.name)}", f'valueReference="{vr[v.name]}"',
                      f"description={quoteattr(v.description)}",
                      f'causality="{v.causality}"', f'variability="{var}"']
@@ -175,7 +208,7 @@ class ModelDescription:
     </SourceFiles>
   </CoSimulation>
   <UnitDefinitions>
-{chr(10).join(units)}
+{self._units()}
   </UnitDefinitions>
   <LogCategories>
     <Category name="logStatusWarning" description="a warning: a non-finite input"/>
@@ -195,6 +228,87 @@ class ModelDescription:
     </InitialUnknowns>
   </ModelStructure>
 </fmiModelDescription>
+"""
+
+    def _xml3(self) -> str:
+        vr = self.value_references3()
+        rows = [f'    <Float64 name="time" valueReference="{vr["time"]}" causality="independent" '
+                'variability="continuous" description="simulation time"/>']
+        for v in self.variables:
+            attrs = [f"name={quoteattr(v.name)}", f'valueReference="{vr[v.name]}"',
+                     f"description={quoteattr(v.description)}",
+                     f'causality="{v.causality}"', f'variability="{self._variability(v)}"']
+            if v.causality == "parameter":
+                attrs.append('initial="exact"')
+            elif v.causality == "output":
+                attrs.append('initial="calculated"')
+            if v.unit:
+                attrs.append(f"unit={quoteattr(v.unit)}")
+            if v.start is not None:
+                attrs.append(f'start="{v.start!r}"' if v.type == "Real" else
+                             f'start="{int(v.start)}"')
+            rows.append(f"    <{_FMI3_TYPES[v.type]} {' '.join(attrs)}/>")
+        inputs = " ".join(str(vr[v.name]) for v in self.variables if v.causality == "input")
+        outs = [v for v in self.variables if v.causality == "output"]
+        deps = f' dependencies="{inputs}"' if self.feedthrough else ' dependencies=""'
+        structure = "\n".join(f'    <Output valueReference="{vr[v.name]}"{deps}/>' for v in outs)
+        initial = "\n".join(f'    <InitialUnknown valueReference="{vr[v.name]}"/>' for v in outs)
+        fixed = "" if self.multiple_steps else f'\n    fixedInternalStepSize="{self.step_size!r}"'
+        return f"""<?xml version="1.0" encoding="UTF-8"?>
+<fmiModelDescription
+  fmiVersion="3.0"
+  modelName={quoteattr(self.model_name)}
+  instantiationToken="{self.guid}"
+  description={quoteattr(self.description)}
+  generationTool="flexbeam {__version__}"
+  variableNamingConvention="flat">
+  <CoSimulation
+    modelIdentifier={quoteattr(self.identifier)}
+    needsExecutionTool="false"
+    canBeInstantiatedOnlyOncePerProcess="false"
+    canGetAndSetFMUState="false"
+    canSerializeFMUState="false"
+    providesDirectionalDerivatives="false"
+    providesAdjointDerivatives="false"
+    providesPerElementDependencies="false"
+    maxOutputDerivativeOrder="0"
+    providesIntermediateUpdate="false"
+    mightReturnEarlyFromDoStep="false"
+    canReturnEarlyAfterIntermediateUpdate="false"
+    canHandleVariableCommunicationStepSize="{str(self.multiple_steps).lower()}"{fixed}
+    hasEventMode="false"
+    providesEvaluateDiscreteStates="false"/>
+  <UnitDefinitions>
+{self._units()}
+  </UnitDefinitions>
+  <LogCategories>
+    <Category name="logStatusWarning" description="a warning: a non-finite input"/>
+    <Category name="logStatusError" description="an error: a refused call, its reason"/>
+    <Category name="logAll" description="everything"/>
+  </LogCategories>
+  <DefaultExperiment startTime="0.0" stopTime="{self.stop_time!r}" stepSize="{self.step_size!r}"/>
+  <ModelVariables>
+{chr(10).join(rows)}
+  </ModelVariables>
+  <ModelStructure>
+{structure}
+{initial}
+  </ModelStructure>
+</fmiModelDescription>
+"""
+
+    def build_description(self) -> str:
+        """FMI 3.0's ``sources/buildDescription.xml``: the C99 files that build the binary."""
+        files = "\n".join(f"        <SourceFile name={quoteattr(f)}/>" for f in self.sources)
+        return f"""<?xml version="1.0" encoding="UTF-8"?>
+<fmiBuildDescription fmiVersion="3.0">
+  <BuildConfiguration modelIdentifier={quoteattr(self.identifier)}>
+    <SourceFileSet language="C99">
+{files}
+    </SourceFileSet>
+    <Library name="m"/>
+  </BuildConfiguration>
+</fmiBuildDescription>
 """
 
     def header(self) -> str:

@@ -17,13 +17,22 @@ from ..export import ExportError, runtime_source_root
 from ..files import atomic_write
 from .description import ModelDescription
 
-__all__ = ["FMUError", "FMUResult", "WRAPPER_SOURCES", "FMI_HEADERS", "check_output_file",
-           "write_fmu", "compiler_command", "digest"]
+__all__ = ["FMUError", "FMUResult", "WRAPPER_SOURCES", "FMI_HEADERS", "FMI3_SOURCES",
+           "FMI3_WRAPPER", "check_output_file", "write_fmu", "compiler_command", "digest",
+           "wrapper_c_files"]
 
 #: The FMI wrapper's files (runtime/fmu/), common to both FMUs.
 WRAPPER_SOURCES = ("fmu/fmu_common.h", "fmu/fmu_common.c")
 #: The FMI 2.0 headers (Modelica Association, 2-clause BSD licence, in their text).
 FMI_HEADERS = ("fmu/fmi2Functions.h", "fmu/fmi2FunctionTypes.h", "fmu/fmi2TypesPlatform.h")
+#: The FMI 3.0 adapter (onto the FMI 2.0 functions of the same wrapper).
+FMI3_WRAPPER = "fmu/fmu_fmi3.c"
+#: What an FMI 3.0 FMU adds: the adapter and the FMI 3.0 headers (Modelica Association,
+#: 2-clause BSD licence, in their text; copied from FMPy's c-code/).
+FMI3_SOURCES = (FMI3_WRAPPER, "fmu/fmi3Functions.h", "fmu/fmi3FunctionTypes.h",
+                "fmu/fmi3PlatformTypes.h")
+#: The binaries' folder of each FMI version (linux, x86-64).
+_BINARIES = {2: "binaries/linux64", 3: "binaries/x86_64-linux"}
 #: The compiler's flags: C99, position-independent, the FMI functions visible.
 _CFLAGS = ("-std=c99", "-O2", "-fPIC", "-shared", "-Wall", "-Wextra", "-pedantic",
            "-Wl,--no-undefined")
@@ -111,13 +120,20 @@ def compiler_command() -> list[str]:
     return cc
 
 
+def wrapper_c_files(model_c: str, fmi_version: int) -> tuple:
+    """The wrapper's C files of an FMU: ``fmu_common.c``, the model's (``model_c``) and, for
+    FMI 3.0, the adapter ``fmu_fmi3.c``."""
+    return ("fmu_common.c", model_c) + ((Path(FMI3_WRAPPER).name,) if fmi_version == 3 else ())
+
+
 def write_fmu(out: Path, md: ModelDescription, generated: dict, runtime_files: tuple,
               *, config_sha256: str, regions: int = 0) -> FMUResult:
     r"""Compile ``md``'s shared library and write the ``.fmu`` (a zip) atomically.
 
-    The archive holds ``modelDescription.xml``, ``binaries/linux64/<identifier>.so`` and
-    ``sources/`` (every C file and header, flat, with a ``build.sh``), so that a user can
-    rebuild the binary for another platform.
+    The archive holds ``modelDescription.xml``, the binary (``binaries/linux64/<identifier>.so``
+    for FMI 2.0, ``binaries/x86_64-linux/`` for FMI 3.0) and ``sources/`` (every C file and
+    header, flat, with a ``build.sh``; FMI 3.0 adds ``buildDescription.xml``), so that a user
+    can rebuild the binary for another platform.
 
     Parameters
     ----------
@@ -138,7 +154,8 @@ def write_fmu(out: Path, md: ModelDescription, generated: dict, runtime_files: t
     cc = compiler_command()
     files = dict(generated)
     files["flexbeam_fmu_model.h"] = md.header()
-    for rel in runtime_files + WRAPPER_SOURCES + FMI_HEADERS:
+    extra = FMI3_SOURCES if md.fmi_version == 3 else ()
+    for rel in runtime_files + WRAPPER_SOURCES + FMI_HEADERS + extra:
         path = root / rel
         if not path.is_file():
             raise ExportError(f"{path}: a source of the FMU is missing; reinstall the package")
@@ -165,9 +182,11 @@ def write_fmu(out: Path, md: ModelDescription, generated: dict, runtime_files: t
             raise FMUError(f"the FMU's sources do not compile ({' '.join(cc)}):\n"
                            + (r.stderr or r.stdout)[-4000:])
         members = {"modelDescription.xml": md.xml().encode("utf-8"),
-                   f"binaries/linux64/{md.identifier}.so": lib.read_bytes()}
+                   f"{_BINARIES[md.fmi_version]}/{md.identifier}.so": lib.read_bytes()}
         members.update({f"sources/{name}": text.encode("utf-8")
                         for name, text in sorted(files.items())})
+        if md.fmi_version == 3:
+            members["sources/buildDescription.xml"] = md.build_description().encode("utf-8")
     with atomic_write(out, "wb") as fh:
         with zipfile.ZipFile(fh, "w", zipfile.ZIP_DEFLATED) as z:
             for name, data in members.items():

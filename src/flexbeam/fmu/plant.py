@@ -7,7 +7,7 @@ from pathlib import Path
 from ..config import Config
 from ..export import PLANT_SOURCES, generate_sources
 from .description import ModelDescription, Variable
-from .package import FMUError, FMUResult, check_output_file, digest, write_fmu
+from .package import FMUError, FMUResult, check_output_file, digest, wrapper_c_files, write_fmu
 
 __all__ = ["PLANT_VARIABLES", "PLANT_IDENTIFIER", "build_plant_fmu"]
 
@@ -39,8 +39,8 @@ PLANT_VARIABLES = (
 )
 
 
-def build_plant_fmu(cfg: Config, out: str | Path) -> FMUResult:
-    r"""Write the truth plant of ``cfg`` as an FMI 2.0 co-simulation FMU.
+def build_plant_fmu(cfg: Config, out: str | Path, *, fmi_version: int = 2) -> FMUResult:
+    r"""Write the truth plant of ``cfg`` as an FMI 2.0 (or 3.0) co-simulation FMU.
 
     The plant is the simulator's (``flexbeam_sim.h``: ``[simulation] truth_modes`` modes,
     Coulomb friction with stiction, the position sensors' quantum), with the data that
@@ -57,6 +57,8 @@ def build_plant_fmu(cfg: Config, out: str | Path) -> FMUResult:
     cfg : Config
     out : path
         The ``.fmu`` file to write (atomically).
+    fmi_version : {2, 3}
+        FMI 3.0 adds the thin adapter ``runtime/fmu/fmu_fmi3.c`` onto the same wrapper.
 
     Raises
     ------
@@ -67,15 +69,19 @@ def build_plant_fmu(cfg: Config, out: str | Path) -> FMUResult:
         As :func:`flexbeam.export.export_controller`.
     """
     out = check_output_file(out)
+    if fmi_version not in (2, 3):
+        raise FMUError(f"--fmi-version = {fmi_version!r}: must be 2 or 3")
     if cfg.simulation.position_noise > 0:
         raise FMUError(f"[simulation] position_noise = {cfg.simulation.position_noise!r}: the "
                        "plant FMU's sensors are deterministic (the quantum only); set it to 0 "
                        "and add noise in the master")
     gen = generate_sources(cfg)
     generated = {k: v for k, v in gen.files.items() if k.startswith("flexbeam_plant_data")}
-    runtime_files = tuple(PLANT_SOURCES) + _SIM_NEEDS + ("fmu/fmu_plant.c",)
+    runtime_files = tuple(PLANT_SOURCES) + _SIM_NEEDS
     c_files = tuple(sorted([Path(f).name for f in runtime_files if f.endswith(".c")]
-                           + ["flexbeam_plant_data.c", "fmu_common.c"]))
+                           + ["flexbeam_plant_data.c"]
+                           + list(wrapper_c_files("fmu_plant.c", fmi_version))))
+    runtime_files += ("fmu/fmu_plant.c",)
     md = ModelDescription(
         model_name="flexbeam_rig",
         identifier=PLANT_IDENTIFIER,
@@ -89,5 +95,5 @@ def build_plant_fmu(cfg: Config, out: str | Path) -> FMUResult:
                      f" {gen.dt!r} s. Built from flexbeam's C simulator, commit {gen.commit}."),
         variables=PLANT_VARIABLES,
         step_size=gen.dt, stop_time=1.0, multiple_steps=True, feedthrough=False,
-        sources=c_files, digest=digest(generated))
+        sources=c_files, digest=digest(generated), fmi_version=fmi_version)
     return write_fmu(out, md, generated, runtime_files, config_sha256=gen.config_sha256)
