@@ -1,5 +1,5 @@
-"""flexbeam fmu: the controller and the rig as FMI 2.0 co-simulation units, checked with FMPy
-(validation, simulation, the coupled loop against `flexbeam simulate`, a user's PID)."""
+"""flexbeam fmu: the controller and the rig as FMI 2.0 and 3.0 co-simulation units, checked with
+FMPy (validation, simulation, the coupled loop against `flexbeam simulate`, a user's PID)."""
 
 import os
 import re
@@ -309,6 +309,134 @@ def test_the_readme_fmpy_example_runs(fmus, tmp_path, monkeypatch, capsys):
     monkeypatch.chdir(tmp_path)
     exec(compile(fmpy_blocks[0], "README.md FMPy example", "exec"), {})
     assert "base at" in capsys.readouterr().out
+
+
+# ------------------------------------------------------------------------- FMI 3.0
+@pytest.fixture(scope="module")
+def fmus3(tmp_path_factory, hiwin, demo_law):
+    from flexbeam.fmu import build_controller_fmu, build_plant_fmu
+
+    folder = tmp_path_factory.mktemp("fmu3")
+    c = build_controller_fmu(hiwin, folder / "flexbeam_controller.fmu", law=demo_law,
+                             fmi_version=3)
+    p = build_plant_fmu(hiwin, folder / "flexbeam_rig.fmu", fmi_version=3)
+    return c, p
+
+
+def test_fmi3_model_and_build_descriptions(fmus3, fmus):
+    """FMI 3.0: FMPy's validation (the fmi3 schema, one independent variable, value references
+    unique over all types) finds nothing; the binary is in binaries/x86_64-linux; the build
+    description validates against FMPy's fmi3BuildDescription.xsd and lists the C files of
+    sources/; the variables are FMI 2.0's, with the same units, starts and causalities."""
+    from lxml import etree
+    from fmpy.validation import validate_fmu
+
+    xsd = Path(fmpy.__file__).parent / "schema" / "fmi3" / "fmi3BuildDescription.xsd"
+    schema = etree.XMLSchema(etree.parse(str(xsd)))
+    for r3, r2, ident in ((fmus3[0], fmus[0], "flexbeam_controller"),
+                          (fmus3[1], fmus[1], "flexbeam_rig")):
+        assert validate_fmu(str(r3.path)) == [], r3.path
+        md = fmpy.read_model_description(str(r3.path))
+        assert md.fmiVersion == "3.0" and md.coSimulation.modelIdentifier == ident
+        assert md.guid == r3.guid != r2.guid and float(md.defaultExperiment.stepSize) == DT
+        names = zipfile.ZipFile(r3.path).namelist()
+        assert f"binaries/x86_64-linux/{ident}.so" in names
+        build = etree.fromstring(zipfile.ZipFile(r3.path).read("sources/buildDescription.xml"))
+        assert schema.validate(build), schema.error_log
+        listed = {f"sources/{e.get('name')}" for e in build.iter("SourceFile")}
+        assert "sources/fmu_fmi3.c" in listed and listed <= set(names)
+        assert {f for f in names if f.endswith(".c")} == listed
+        md2 = fmpy.read_model_description(str(r2.path))
+        v3 = {v.name: v for v in md.modelVariables}
+        assert v3.pop("time").causality == "independent"
+        for v in md2.modelVariables:
+            w = v3.pop(v.name)
+            assert (w.causality, w.unit, w.start) == (v.causality, v.unit, v.start), v.name
+            assert w.type == {"Real": "Float64", "Integer": "Int32"}[v.type]
+        assert not v3
+    md = fmpy.read_model_description(str(fmus3[0].path))
+    assert md.coSimulation.canHandleVariableCommunicationStepSize is False
+    assert float(md.coSimulation.fixedInternalStepSize) == DT
+
+
+@pytest.mark.parametrize("disturbance", [0.0, 1.0, 2.0])
+def test_fmi3_coupled_fmus_reproduce_flexbeam_simulate_c1(fmus3, hiwin, demo_law, disturbance):
+    """The FMI 3.0 controller and plant (FMPy's FMU3Slave) coupled as the FMI 2.0 pair:
+    `flexbeam simulate --controller c1 --law` bit for bit at 0, 1 and 2 V."""
+    from flexbeam.fmu import cosimulate
+    from flexbeam.simulation.disturbance import Disturbance
+    from flexbeam.simulation.run import simulate
+
+    c, p = fmus3
+    r = cosimulate(c.path, p.path, duration=1.0, target=lambda t: 0.4, disturbance=disturbance)
+    dist = Disturbance("constant", disturbance) if disturbance else Disturbance("none")
+    py = simulate(hiwin, "c1", duration=1.0, target=lambda t: 0.4, disturbance=dist,
+                  law=demo_law)
+    assert len(r.t) == len(py.t) == 5000
+    for a, b in (("u", "u"), ("u_r", "u_r"), ("true_base_position", "base_position"),
+                 ("true_tip_position", "tip_position")):
+        assert np.array_equal(r.log[a], py.log[b]), (a, np.max(np.abs(r.log[a] - py.log[b])))
+    assert np.array_equal(r.log["status"], py.log["status"])
+    assert np.sum(r.log["outer_action"] == 4) > 0                       # the tails served
+
+
+def test_fmi3_fmus_simulate_in_fmpy(fmus3, fmus, capsys):
+    """fmpy.simulate_fmu on the FMI 3.0 FMUs: the plant gives the FMI 2.0 plant's run exactly
+    (the same C code), in one step or five at a time; the controller plans the move; another
+    communication step is refused by the controller with the FMI 2.0 wrapper's message."""
+    from fmpy.fmi1 import FMICallException
+
+    kw = dict(stop_time=0.02, start_values={"u": 2.0})
+    a = fmpy.simulate_fmu(str(fmus3[1].path), output_interval=DT, **kw)
+    b = fmpy.simulate_fmu(str(fmus[1].path), output_interval=DT, **kw)
+    five = fmpy.simulate_fmu(str(fmus3[1].path), output_interval=5 * DT, **kw)
+    assert len(a) == len(b) == 101
+    for k in b.dtype.names:
+        assert np.array_equal(a[k], b[k]), k
+    assert five["true_tip_position"][-1] == a["true_tip_position"][-1]
+    r = fmpy.simulate_fmu(str(fmus3[0].path), stop_time=0.1, output_interval=DT,
+                          start_values={"target": 0.4}, output=["u", "u_r", "outer_action"])
+    assert len(r) == 501 and np.all(np.isfinite(r["u"])) and np.max(r["u_r"]) > 0.5
+    with pytest.raises(FMICallException):
+        fmpy.simulate_fmu(str(fmus3[0].path), stop_time=0.01, output_interval=2 * DT)
+    assert "must equal the inner sample period" in capsys.readouterr().out
+
+
+@pytest.mark.skipif(shutil.which("gcc") is None, reason="needs gcc (its sanitizers)")
+def test_the_fmi3_adapter_under_address_and_undefined_behaviour_sanitizers(fmus3, tmp_path):
+    """tests/fmu3_master.c, a C FMI 3.0 master, drives each FMU's sources (with
+    -fsanitize=address,undefined): the life cycle through the adapter, value references over
+    all types and `time`, the refusals (wrong token, event mode, Model Exchange, a Float64 as
+    an Int32, a wrong step), Reset and FreeInstance."""
+    for r in fmus3:
+        folder = tmp_path / r.identifier
+        zipfile.ZipFile(r.path).extractall(folder)
+        src = folder / "sources"
+        exe = folder / "master3"
+        cmd = ["gcc", "-std=c99", "-g", "-O1", "-Wall", "-Wextra", "-Werror",
+               "-fsanitize=address,undefined", "-fno-sanitize-recover=all", f"-I{src}", "-o",
+               str(exe), str(ROOT / "tests" / "fmu3_master.c")] + \
+            [str(f) for f in sorted(src.glob("*.c"))] + ["-lm"]
+        out = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+        assert out.returncode == 0, out.stderr
+        run = subprocess.run([str(exe)], capture_output=True, text=True, timeout=120)
+        assert run.returncode == 0 and run.stdout.rstrip().endswith("OK"), \
+            run.stdout[-3000:] + run.stderr[-3000:]
+        assert "fmuGUID = {not-the-token}" in run.stdout          # formatted by the adapter
+
+
+def test_cli_fmi_version(tmp_path):
+    r = _cli("plant", CONFIGS / "hiwin.toml", "--out", tmp_path / "rig.fmu", "--fmi-version",
+             "3", "--json")
+    assert r.returncode == 0, r.stderr
+    import json
+
+    d = json.loads(r.stdout)
+    assert d["fmi_version"] == 3 and "binaries/x86_64-linux/flexbeam_rig.so" in d["files"]
+    r = _cli("plant", CONFIGS / "hiwin.toml", "--out", tmp_path / "rig4.fmu", "--fmi-version",
+             "4")
+    assert r.returncode == 2 and "--fmi-version" in r.stderr and "Traceback" not in r.stderr
+    assert not (tmp_path / "rig4.fmu").exists()
 
 
 # ------------------------------------------------------------------------- bad input
