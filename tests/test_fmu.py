@@ -104,20 +104,26 @@ def test_the_wrappers_under_address_and_undefined_behaviour_sanitizers(fmus, tmp
     refusals (wrong GUID or type, no allocateMemory, a call out of phase, a bad value
     reference, a wrong time or step size), Reset and FreeInstance."""
     for r in fmus[:2]:
-        folder = tmp_path / r.identifier
-        zipfile.ZipFile(r.path).extractall(folder)
-        src = folder / "sources"
-        exe = folder / "master"
-        cmd = ["gcc", "-std=c99", "-g", "-O1", "-Wall", "-Wextra", "-Werror",
-               "-fsanitize=address,undefined", "-fno-sanitize-recover=all", f"-I{src}", "-o",
-               str(exe), str(ROOT / "tests" / "fmu_master.c")] + \
-            [str(f) for f in sorted(src.glob("*.c"))] + ["-lm"]
-        out = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
-        assert out.returncode == 0, out.stderr
-        run = subprocess.run([str(exe)], capture_output=True, text=True, timeout=120)
-        assert run.returncode == 0 and run.stdout.rstrip().endswith("OK"), \
-            run.stdout[-3000:] + run.stderr[-3000:]
-        assert "fmuGUID = {not-the-guid}" in run.stdout
+        assert "fmuGUID = {not-the-guid}" in _run_c_master(r, "fmu_master.c", tmp_path)
+
+
+def _run_c_master(fmu, master: str, tmp_path) -> str:
+    """Compile tests/<master> with the FMU's sources under -fsanitize=address,undefined, run
+    it, check it ends with OK and return its output."""
+    folder = tmp_path / fmu.identifier
+    zipfile.ZipFile(fmu.path).extractall(folder)
+    src = folder / "sources"
+    exe = folder / Path(master).stem
+    cmd = ["gcc", "-std=c99", "-g", "-O1", "-Wall", "-Wextra", "-Werror",
+           "-fsanitize=address,undefined", "-fno-sanitize-recover=all", f"-I{src}", "-o",
+           str(exe), str(ROOT / "tests" / master)] + \
+        [str(f) for f in sorted(src.glob("*.c"))] + ["-lm"]
+    out = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr
+    run = subprocess.run([str(exe)], capture_output=True, text=True, timeout=120)
+    assert run.returncode == 0 and run.stdout.rstrip().endswith("OK"), \
+        run.stdout[-3000:] + run.stderr[-3000:]
+    return run.stdout
 
 
 # ------------------------------------------------------------------------- simulate
@@ -409,20 +415,8 @@ def test_the_fmi3_adapter_under_address_and_undefined_behaviour_sanitizers(fmus3
     all types and `time`, the refusals (wrong token, event mode, Model Exchange, a Float64 as
     an Int32, a wrong step), Reset and FreeInstance."""
     for r in fmus3:
-        folder = tmp_path / r.identifier
-        zipfile.ZipFile(r.path).extractall(folder)
-        src = folder / "sources"
-        exe = folder / "master3"
-        cmd = ["gcc", "-std=c99", "-g", "-O1", "-Wall", "-Wextra", "-Werror",
-               "-fsanitize=address,undefined", "-fno-sanitize-recover=all", f"-I{src}", "-o",
-               str(exe), str(ROOT / "tests" / "fmu3_master.c")] + \
-            [str(f) for f in sorted(src.glob("*.c"))] + ["-lm"]
-        out = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
-        assert out.returncode == 0, out.stderr
-        run = subprocess.run([str(exe)], capture_output=True, text=True, timeout=120)
-        assert run.returncode == 0 and run.stdout.rstrip().endswith("OK"), \
-            run.stdout[-3000:] + run.stderr[-3000:]
-        assert "fmuGUID = {not-the-token}" in run.stdout          # formatted by the adapter
+        out = _run_c_master(r, "fmu3_master.c", tmp_path)
+        assert "fmuGUID = {not-the-token}" in out                 # formatted by the adapter
 
 
 def test_cli_fmi_version(tmp_path):

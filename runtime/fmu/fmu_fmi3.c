@@ -128,6 +128,15 @@ fmi3Instance fmi3InstantiateCoSimulation(fmi3String instanceName, fmi3String ins
     return a;
 }
 
+static fmi3Instance co_simulation_only(fmi3InstanceEnvironment env, fmi3LogMessageCallback log,
+                                       const char *message)
+{
+    if (log) {
+        log(env, fmi3Error, "logStatusError", message);
+    }
+    return NULL;
+}
+
 fmi3Instance fmi3InstantiateModelExchange(fmi3String instanceName,
                                           fmi3String instantiationToken,
                                           fmi3String resourcePath, fmi3Boolean visible,
@@ -140,36 +149,8 @@ fmi3Instance fmi3InstantiateModelExchange(fmi3String instanceName,
     (void)resourcePath;
     (void)visible;
     (void)loggingOn;
-    if (logMessage) {
-        logMessage(instanceEnvironment, fmi3Error, "logStatusError",
-                   "fmi3InstantiateModelExchange: this FMU is for co-simulation only");
-    }
-    return NULL;
-}
-
-fmi3Instance fmi3InstantiateScheduledExecution(fmi3String instanceName,
-                                               fmi3String instantiationToken,
-                                               fmi3String resourcePath, fmi3Boolean visible,
-                                               fmi3Boolean loggingOn,
-                                               fmi3InstanceEnvironment instanceEnvironment,
-                                               fmi3LogMessageCallback logMessage,
-                                               fmi3ClockUpdateCallback clockUpdate,
-                                               fmi3LockPreemptionCallback lockPreemption,
-                                               fmi3UnlockPreemptionCallback unlockPreemption)
-{
-    (void)clockUpdate;
-    (void)lockPreemption;
-    (void)unlockPreemption;
-    (void)instanceName;
-    (void)instantiationToken;
-    (void)resourcePath;
-    (void)visible;
-    (void)loggingOn;
-    if (logMessage) {
-        logMessage(instanceEnvironment, fmi3Error, "logStatusError",
-                   "fmi3InstantiateScheduledExecution: this FMU is for co-simulation only");
-    }
-    return NULL;
+    return co_simulation_only(instanceEnvironment, logMessage, "fmi3InstantiateModelExchange: "
+                              "this FMU is for co-simulation only");
 }
 
 void fmi3FreeInstance(fmi3Instance instance)
@@ -595,6 +576,21 @@ fmi3Status fmi3GetNumberOfEventIndicators(fmi3Instance instance, size_t *nEventI
 fmi3Status fmi3GetNumberOfContinuousStates(fmi3Instance instance, size_t *nContinuousStates)
 {
     return refuse(instance, "fmi3GetNumberOfContinuousStates (co-simulation only)");
+}
+
+fmi3Instance fmi3InstantiateScheduledExecution(fmi3String instanceName,
+                                               fmi3String instantiationToken,
+                                               fmi3String resourcePath, fmi3Boolean visible,
+                                               fmi3Boolean loggingOn,
+                                               fmi3InstanceEnvironment instanceEnvironment,
+                                               fmi3LogMessageCallback logMessage,
+                                               fmi3ClockUpdateCallback clockUpdate,
+                                               fmi3LockPreemptionCallback lockPreemption,
+                                               fmi3UnlockPreemptionCallback unlockPreemption)
+{
+    return co_simulation_only(instanceEnvironment, logMessage,
+                              "fmi3InstantiateScheduledExecution: this FMU is for co-simulation "
+                              "only");
 }
 
 fmi3Status fmi3ActivateModelPartition(fmi3Instance instance, fmi3ValueReference clockReference,

@@ -146,6 +146,35 @@ class ModelDescription:
             rows.append(f'    <Unit name={quoteattr(u)}><BaseUnit{attrs}/></Unit>  <!-- {text} -->')
         return "\n".join(rows)
 
+    def _shared_elements(self) -> str:
+        """The elements FMI 2.0 and 3.0 write alike: units, log categories, the experiment."""
+        return f"""  <UnitDefinitions>
+{self._units()}
+  </UnitDefinitions>
+  <LogCategories>
+    <Category name="logStatusWarning" description="a warning: a non-finite input"/>
+    <Category name="logStatusError" description="an error: a refused call, its reason"/>
+    <Category name="logAll" description="everything"/>
+  </LogCategories>
+  <DefaultExperiment startTime="0.0" stopTime="{self.stop_time!r}" stepSize="{self.step_size!r}"/>
+"""
+
+    def _attributes(self, v: Variable, vr: int) -> list:
+        """A variable's attributes common to FMI 2.0 and 3.0."""
+        attrs = [f"name={quoteattr(v.name)}", f'valueReference="{vr}"',
+                 f"description={quoteattr(v.description)}", f'causality="{v.causality}"',
+                 f'variability="{self._variability(v)}"']
+        if v.causality == "parameter":
+            attrs.append('initial="exact"')
+        elif v.causality == "output":
+            attrs.append('initial="calculated"')
+        return attrs
+
+    def _start(self, v: Variable) -> list:
+        if v.start is None:
+            return []
+        return [f'start="{v.start!r}"' if v.type == "Real" else f'start="{int(v.start)}"']
+
     def _variability(self, v: Variable) -> str:
         return ("continuous" if v.type == "Real" and v.causality != "parameter"
                 and not self.feedthrough else
@@ -158,20 +187,8 @@ class ModelDescription:
         vr = self.value_references()
         rows = []
         for v in self.variables:
-            var = self._variability(v)
-            attrs = [f"name={quoteattr(v.name)}", f'valueReference="{vr[v.name]}"',
-                     f"description={quoteattr(v.description)}",
-                     f'causality="{v.causality}"', f'variability="{var}"']
-            if v.causality == "parameter":
-                attrs.append('initial="exact"')
-            elif v.causality == "output":
-                attrs.append('initial="calculated"')
-            inner = []
-            if v.unit:
-                inner.append(f"unit={quoteattr(v.unit)}")
-            if v.start is not None:
-                inner.append(f'start="{v.start!r}"' if v.type == "Real" else
-                             f'start="{int(v.start)}"')
+            attrs = self._attributes(v, vr[v.name])
+            inner = ([f"unit={quoteattr(v.unit)}"] if v.unit else []) + self._start(v)
             rows.append(f"    <ScalarVariable {' '.join(attrs)}>\n"
                         f"      <{v.type} {' '.join(inner)}/>\n    </ScalarVariable>")
         index = {v.name: i + 1 for i, v in enumerate(self.variables)}
@@ -207,16 +224,7 @@ class ModelDescription:
 {files}
     </SourceFiles>
   </CoSimulation>
-  <UnitDefinitions>
-{self._units()}
-  </UnitDefinitions>
-  <LogCategories>
-    <Category name="logStatusWarning" description="a warning: a non-finite input"/>
-    <Category name="logStatusError" description="an error: a refused call, its reason"/>
-    <Category name="logAll" description="everything"/>
-  </LogCategories>
-  <DefaultExperiment startTime="0.0" stopTime="{self.stop_time!r}" stepSize="{self.step_size!r}"/>
-  <ModelVariables>
+{self._shared_elements()}  <ModelVariables>
 {chr(10).join(rows)}
   </ModelVariables>
   <ModelStructure>
@@ -235,18 +243,8 @@ class ModelDescription:
         rows = [f'    <Float64 name="time" valueReference="{vr["time"]}" causality="independent" '
                 'variability="continuous" description="simulation time"/>']
         for v in self.variables:
-            attrs = [f"name={quoteattr(v.name)}", f'valueReference="{vr[v.name]}"',
-                     f"description={quoteattr(v.description)}",
-                     f'causality="{v.causality}"', f'variability="{self._variability(v)}"']
-            if v.causality == "parameter":
-                attrs.append('initial="exact"')
-            elif v.causality == "output":
-                attrs.append('initial="calculated"')
-            if v.unit:
-                attrs.append(f"unit={quoteattr(v.unit)}")
-            if v.start is not None:
-                attrs.append(f'start="{v.start!r}"' if v.type == "Real" else
-                             f'start="{int(v.start)}"')
+            attrs = (self._attributes(v, vr[v.name])
+                     + ([f"unit={quoteattr(v.unit)}"] if v.unit else []) + self._start(v))
             rows.append(f"    <{_FMI3_TYPES[v.type]} {' '.join(attrs)}/>")
         inputs = " ".join(str(vr[v.name]) for v in self.variables if v.causality == "input")
         outs = [v for v in self.variables if v.causality == "output"]
@@ -278,16 +276,7 @@ class ModelDescription:
     canHandleVariableCommunicationStepSize="{str(self.multiple_steps).lower()}"{fixed}
     hasEventMode="false"
     providesEvaluateDiscreteStates="false"/>
-  <UnitDefinitions>
-{self._units()}
-  </UnitDefinitions>
-  <LogCategories>
-    <Category name="logStatusWarning" description="a warning: a non-finite input"/>
-    <Category name="logStatusError" description="an error: a refused call, its reason"/>
-    <Category name="logAll" description="everything"/>
-  </LogCategories>
-  <DefaultExperiment startTime="0.0" stopTime="{self.stop_time!r}" stepSize="{self.step_size!r}"/>
-  <ModelVariables>
+{self._shared_elements()}  <ModelVariables>
 {chr(10).join(rows)}
   </ModelVariables>
   <ModelStructure>
