@@ -1,4 +1,4 @@
-"""FMI 2.0 co-simulation units of the controller and of the rig's truth plant (`flexbeam fmu`)."""
+"""FMI 2.0 and 3.0 co-simulation units of the controller and of the rig's truth plant (`flexbeam fmu`)."""
 
 from .controller import CONTROLLER_VARIABLES, build_controller_fmu
 from .cosim import CoSimulation, cosimulate

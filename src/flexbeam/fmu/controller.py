@@ -1,4 +1,4 @@
-"""The controller FMU: the exported C controller (`flexbeam export`'s data and sources) as an FMI 2.0 co-simulation unit at the inner rate."""
+"""The controller FMU: the exported C controller (`flexbeam export`'s data and sources) as an FMI 2.0 (or 3.0) co-simulation unit at the inner rate."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Building an FMU: the sources compiled into the linux64 shared library and zipped with modelDescription.xml, atomically."""
+"""Building an FMU: the sources compiled into the linux x86-64 shared library and zipped with modelDescription.xml, atomically."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""The plant FMU: the simulator's truth plant of the rig (modes, Coulomb friction, quantised sensors) as an FMI 2.0 co-simulation unit."""
+"""The plant FMU: the simulator's truth plant of the rig (modes, Coulomb friction, quantised sensors) as an FMI 2.0 (or 3.0) co-simulation unit."""
 
 from __future__ import annotations
 
