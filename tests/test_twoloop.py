@@ -84,16 +84,25 @@ def test_run_campaign_checks_the_spec_against_the_config_as_the_cli_does():
 
 def test_twoloop_with_an_explicit_law_serves_periods_from_it(tmp_path):
     """A law built for the config (on the replanning grid) is accepted and used by
-    simulate; a law built for another budget is refused by name."""
+    simulate; a law built for another budget is refused by name. The outer loop with a law
+    is the C controller's (law, rest, tail, brake, hold): a sampled law that has no region at
+    the move's start leaves the reference braked at rest (no move), as on a target."""
     from flexbeam.outer.explicit import build_explicit_law
 
     cfg = flexbeam.load_config(HIWIN)
     planner, _ = flexbeam.planner_for(cfg, sample_period=cfg.outer.period)
+    demo = build_explicit_law(planner, samples=0, trajectory_moves=0, moves_between=(0.0, 0.4),
+                              seed=1, progress=False)
+    run = flexbeam.TwoLoop.from_config(HIWIN, law=demo.save(tmp_path / "demo.npz")).simulate(
+        duration=1.0, target=0.4)
+    assert run.explicit is not None and run.explicit["served"] > 0
+    assert abs(run.log["tip_position"][-1] - 0.4) < 1e-4
     law = build_explicit_law(planner, samples=30, trajectory_moves=4, seed=2, progress=False)
     path = law.save(tmp_path / "law.npz")
-    c1 = flexbeam.TwoLoop.from_config(HIWIN, law=path)
-    run = c1.simulate(duration=1.0, target=0.4)
-    assert run.explicit is not None and run.explicit["served"] > 0
+    sparse = flexbeam.TwoLoop.from_config(HIWIN, law=path).simulate(duration=1.0, target=0.4)
+    e = sparse.explicit
+    assert e["served"] == 0 and e["braked"] == e["periods"] == 50, e
+    assert np.max(np.abs(sparse.log["u_r"])) == 0.0
     other = tmp_path / "other.toml"
     other.write_text(HIWIN.read_text().replace("input_limit = 10.0", "input_limit = 9.0"))
     with pytest.raises(flexbeam.LawFileError):
