@@ -643,12 +643,12 @@ def _print_law_summary(e: dict) -> None:
     """``simulate --law``: what served the periods (the law, rest, each fallback)."""
     why = ", ".join(f"{v} {k}" for k, v in e["fallback_reasons"].items()) or "none"
     if e.get("fallback") == "controller":
-        then = (f"tail {e['served_by_tail']}, brake {e['braked']}, hold {e['held']} (the C "
-                "controller's fallbacks)")
+        then = (f"to the C controller's fallbacks: tail {e['served_by_tail']}, brake "
+                f"{e['braked']}, hold {e['held']}")
     else:
-        then = "the online planner"
+        then = "to the online planner"
     print(f"explicit law: served {e['served']} of {e['periods']} periods, {e['at_rest']} at "
-          f"rest, {e['fell_back']} fell back to {then} ({why})")
+          f"rest, {e['fell_back']} fell back {then} ({why})")
 
 
 def _replay(args):
