@@ -625,7 +625,8 @@ def cmd_simulate(args) -> int:
         law = _law(cfg, args.law)
         try:
             r = simulate(cfg, args.controller, duration=args.duration, target=target,
-                         disturbance=dist, seed=args.seed, law=law)
+                         disturbance=dist, seed=args.seed, law=law,
+                         law_fallback=args.law_fallback)
         except ValueError as exc:
             raise UsageError(str(exc)) from None
     m = run_metrics(r, cfg)
@@ -646,11 +647,20 @@ def cmd_simulate(args) -> int:
     if "peak_V_over_c2" in m:
         print(f"peak V/c2 = {m['peak_V_over_c2']:.4g} (Omega: V <= c2)")
     if "explicit_law" in m:
-        e = m["explicit_law"]
-        why = ", ".join(f"{v} {k}" for k, v in e["fallback_reasons"].items()) or "none"
-        print(f"explicit law: served {e['served']} of {e['periods']} periods, {e['at_rest']} at "
-              f"rest, {e['fell_back']} fell back to the online planner ({why})")
+        _print_law_summary(m["explicit_law"])
     return 0
+
+
+def _print_law_summary(e: dict) -> None:
+    """``simulate --law``: what served the periods (the law, rest, each fallback)."""
+    why = ", ".join(f"{v} {k}" for k, v in e["fallback_reasons"].items()) or "none"
+    if e.get("fallback") == "controller":
+        then = (f"to the C controller's fallbacks: tail {e['served_by_tail']}, brake "
+                f"{e['braked']}, hold {e['held']}")
+    else:
+        then = "to the online planner"
+    print(f"explicit law: served {e['served']} of {e['periods']} periods, {e['at_rest']} at "
+          f"rest, {e['fell_back']} fell back {then} ({why})")
 
 
 def _replay(args):
@@ -769,7 +779,8 @@ def cmd_campaign(args) -> int:
     st = summary["controllers"].get("c1", {})
     if "explicit_served" in st:
         print(f"explicit law (C1): served {st['explicit_served']} periods, "
-              f"{st['explicit_fell_back']} fell back to the online planner")
+              f"{st['explicit_fell_back']} fell back (to the C controller's plan tail, brake "
+              "or hold)")
     print(f"table: {table}\nreport: {out / 'campaign.html'}")
     return 0
 
@@ -854,7 +865,8 @@ def _export_parser(sub) -> None:
 
 # ------------------------------------------------------------------------ fmu (issue 15)
 def cmd_fmu(args) -> int:
-    """``flexbeam fmu controller|plant``: FMI 2.0 co-simulation units (:mod:`flexbeam.fmu`)."""
+    """``flexbeam fmu controller|plant``: FMI 2.0 or 3.0 co-simulation units
+    (:mod:`flexbeam.fmu`)."""
     from .fmu import build_controller_fmu, build_plant_fmu
     from .fmu.package import check_output_file
 
@@ -868,26 +880,28 @@ def cmd_fmu(args) -> int:
             from .outer.explicit import ExplicitLaw
 
             law = None if args.law is None else ExplicitLaw.load(args.law)   # matched later
-            result = build_controller_fmu(cfg, args.out, law=law, law_source=args.law)
+            result = build_controller_fmu(cfg, args.out, law=law, law_source=args.law,
+                                          fmi_version=args.fmi_version)
         else:
-            result = build_plant_fmu(cfg, args.out)
+            result = build_plant_fmu(cfg, args.out, fmi_version=args.fmi_version)
     except ValueError as exc:             # FMUError, ExportError, LawFileError
         raise UsageError(str(exc)) from None
     if args.json:
         _print_json({"path": str(result.path), "guid": result.guid,
                      "model_identifier": result.identifier, "files": list(result.files),
                      "step_size": result.step_size, "config_sha256": result.config_sha256,
-                     "regions": result.regions})
+                     "regions": result.regions, "fmi_version": args.fmi_version})
     else:
-        print(f"wrote {result.path}: FMI 2.0 co-simulation, {result.identifier}, step "
-              f"{result.step_size:g} s, {len(result.files)} files (linux64 binary and sources)"
+        print(f"wrote {result.path}: FMI {args.fmi_version}.0 co-simulation, "
+              f"{result.identifier}, step {result.step_size:g} s, {len(result.files)} files "
+              "(linux x86-64 binary and sources)"
               + (f", {result.regions} law regions" if args.unit == "controller" else ""))
     return 0
 
 
 def _fmu_parser(sub) -> None:
-    f = sub.add_parser("fmu", help="FMI 2.0 co-simulation units of the controller and of the "
-                                   "rig's truth plant")
+    f = sub.add_parser("fmu", help="FMI 2.0 (or 3.0) co-simulation units of the controller "
+                                   "and of the rig's truth plant")
     units = f.add_subparsers(dest="unit", required=True)
     c = units.add_parser("controller", help="the certified controller (the exported C "
                                             "controller) at the inner rate")
@@ -901,6 +915,8 @@ def _fmu_parser(sub) -> None:
         q.add_argument("--out", required=True, metavar="X.fmu", help=f"file to write (e.g. "
                                                                      f"{default})")
         q.add_argument("--json", action="store_true", help="print one JSON object")
+        q.add_argument("--fmi-version", type=int, choices=(2, 3), default=2,
+                       help="FMI 2.0 (default) or 3.0 co-simulation")
         q.set_defaults(func=cmd_fmu)
 
 
@@ -1175,7 +1191,13 @@ def build_parser() -> argparse.ArgumentParser:
         sp.add_argument("--seed", type=int, default=None)
         sp.add_argument("--law", metavar="LAW.npz",
                         help="run C1's outer loop from this explicit law (flexbeam explicit "
-                             "build), the online planner as its fallback")
+                             "build), as the exported C controller does")
+        if cmd == "simulate":
+            sp.add_argument("--law-fallback", choices=("controller", "planner"),
+                            default="controller",
+                            help="with --law, outside the law's partition: the C controller's "
+                                 "fallbacks (plan tail, brake, hold; its outer step itself, "
+                                 "default) or the online planner")
         sp.add_argument("--json", action="store_true")
         sp.set_defaults(func=cmd_simulate if cmd == "simulate" else cmd_compare)
     c = sub.add_parser("campaign", help="robustness campaign: seeded Monte Carlo cases, "
