@@ -100,6 +100,13 @@ def test_the_rig_s_linear_law_lies_above_the_limit():
     assert "no such law" in performance_limit_text(lim)
 
 
+def test_a_plant_the_measurements_cannot_stabilise_is_refused():
+    """A rigid body seen only through its velocity: its position is not detectable."""
+    A = [[1.0, T], [0.0, 1.0]]
+    with pytest.raises(ValueError, match="not detectable"):
+        peak_limit(A, [0.0, T], [[0.0, 1.0]], [1.0, 0.0], 1.0, [1e-3], input_limit=10.0)
+
+
 def test_bad_arguments_are_named():
     with pytest.raises(ValueError, match="horizon = 1"):
         peak_limit([[1.0]], [T], [[1.0]], [1.0], 1.0, [0.0], input_limit=1.0, horizon=1)

@@ -117,7 +117,8 @@ def peak_limit(A, B, Cy, cz, disturbance_bound: float, noise_bounds, *, input_li
     Raises
     ------
     ValueError
-        For bad sizes or bounds, or if the linear programme fails.
+        For bad sizes or bounds, a plant that no linear law stabilises from ``Cy``, or if the
+        linear programme fails.
     """
     from scipy.optimize import linprog
 
@@ -140,11 +141,20 @@ def peak_limit(A, B, Cy, cz, disturbance_bound: float, noise_bounds, *, input_li
     H = int(horizon)
     # a stabilising pair (F, L); the bound does not depend on it, only the conditioning does
     Qf = 1e3 * np.eye(n) + 1e8 * Cy.T @ Cy / max(np.max(np.abs(Cy)), 1e-300) ** 2
-    X = solve_discrete_are(A, B[:, None], Qf, np.eye(1))
-    F = (B @ X @ A) / (1.0 + B @ X @ B)
     W = np.outer(B, B) * max(disturbance_bound, 1e-9) ** 2 + 1e-12 * np.eye(n)
     R = np.diag(np.maximum(nb, 1e-12) ** 2)
-    Y = solve_discrete_are(A.T, Cy.T, W, R)
+    try:
+        X = solve_discrete_are(A, B[:, None], Qf, np.eye(1))
+    except np.linalg.LinAlgError:
+        raise ValueError("the plant is not stabilisable from its input: no linear law "
+                         "exists, so there is no limit to compute") from None
+    try:
+        Y = solve_discrete_are(A.T, Cy.T, W, R)
+    except np.linalg.LinAlgError:
+        raise ValueError("the plant is not detectable from the measurements Cy: no "
+                         "stabilising linear law exists, so there is no limit to compute"
+                         ) from None
+    F = (B @ X @ A) / (1.0 + B @ X @ B)
     L = A @ Y @ Cy.T @ np.linalg.inv(Cy @ Y @ Cy.T + R)
     # closed loop with Q = 0 on (x, x - x_hat); exogenous inputs (Delta, v)
     BF = np.outer(B, F)
