@@ -18,8 +18,9 @@ from hypothesis import strategies as st
 from conftest import CONFIGS
 from flexbeam import runtime
 from flexbeam.files import atomic_write
-from flexbeam.outer.explicit import (ExplicitLaw, LawFileError, _digest, build_explicit_law,
+from flexbeam.outer.explicit import (ExplicitLaw, LawFileError, build_explicit_law,
                                      check_law_matches)
+from flexbeam.outer.law import _digest
 from flexbeam.outer.replanner import Replanner
 from flexbeam.outer.setup import planner_for
 

@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 
 from flexbeam import runtime
-from flexbeam.outer.explicit import ExplicitLaw, _prune, law_dependencies
+from flexbeam.outer.law import ExplicitLaw, law_dependencies
+from flexbeam.outer.mpqp import _prune
 from flexbeam.outer.law_check import check_explicit_law
 from flexbeam.outer.partition import build_complete_law, parameter_box
 from flexbeam.outer.setup import planner_for

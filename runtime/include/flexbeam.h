@@ -53,7 +53,7 @@ typedef double flexbeam_real;
 /** Longest plan tail the controller state holds (the outer loop's max_horizon). */
 #define FLEXBEAM_MAX_PLAN 512
 /** Version of the shared data layouts; Python refuses a library with another value. */
-#define FLEXBEAM_LAYOUT_VERSION 8
+#define FLEXBEAM_LAYOUT_VERSION 9
 /** A reference state within this distance (each coordinate) of the rest state at the target
  *  is at rest: the outer step holds u_r = 0 there (the explicit law has no region at 0).
  *  In float, x_r reaches rest only to its rounding (about 1e-8 m at 0.4 m). */
@@ -257,6 +257,12 @@ int flexbeam_estimated_inner_step(const flexbeam_inner_params *ip,
  * leaf_items[node_left[k] .. node_right[k]-1] are the regions that meet its cell, sorted by
  * horizon; otherwise a point with node_normal_k' theta <= node_split[k] goes to node_left[k],
  * else to node_right[k]. Node 0 is the root; children come after their parent.
+ *
+ * The base-position limits of a located region are checked exactly when the region has base
+ * rows: base_start[i] .. base_start[i+1]-1 index the rows of base_rows (n_params + 1 doubles
+ * each, [c0, c']) with p_b(t_j) - p_ed = c0 + c' theta along the region's plan; every
+ * p_ed + c0 + c' theta must lie in [base_lower, base_upper]. A region without base rows (or a
+ * law with base_start NULL) is checked with its region-wide ranges base_lo .. travel_hi.
  */
 typedef struct {
     int n_params;              /**< Parameter dimension p. */
@@ -288,6 +294,9 @@ typedef struct {
     flexbeam_real input_bound;        /**< The |u_r| budget the law was built with; a larger value is
                                     refused (::FLEXBEAM_BAD_LAW). */
     const flexbeam_real *node_normal; /**< Normal of each node's hyperplane, n_params per node. */
+    const int *base_start;     /**< n_regions + 1 offsets into base_rows, or NULL (no base rows). */
+    const flexbeam_real *base_rows;   /**< Exact base rows [c0, c'], n_params + 1 per row. */
+    int n_base_rows;           /**< Rows of base_rows. */
 } flexbeam_pwa;
 
 /**

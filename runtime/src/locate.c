@@ -110,7 +110,50 @@ int flexbeam_pwa_check(const flexbeam_pwa *law)
             return FLEXBEAM_BAD_LAW;
         }
     }
+    if (law->base_start) {
+        if (law->n_base_rows < 0 || law->base_start[0] != 0
+            || law->base_start[nr] != law->n_base_rows
+            || (law->n_base_rows > 0 && (!law->base_rows
+                || !all_finite(law->base_rows, (long)law->n_base_rows * (p + 1))))) {
+            return FLEXBEAM_BAD_LAW;
+        }
+        for (i = 0; i < nr; ++i) {
+            if (law->base_start[i + 1] < law->base_start[i]) {
+                return FLEXBEAM_BAD_LAW;
+            }
+        }
+    }
     return FLEXBEAM_OK;
+}
+
+/* Whether the plan of region i from x_r to target keeps the base in the limits: exactly at
+ * theta with the region's base rows, else by its region-wide ranges. */
+static int base_limits_hold(const flexbeam_pwa *law, int i, const flexbeam_real *x_r,
+                            const flexbeam_real *theta, flexbeam_real target)
+{
+    int p = law->n_params;
+    if (law->base_start && law->base_start[i] >= 0 && law->base_start[i] < law->base_start[i + 1]
+        && law->base_start[i + 1] <= law->n_base_rows) {
+        int r, j;
+        for (r = law->base_start[i]; r < law->base_start[i + 1]; ++r) {
+            const flexbeam_real *c = law->base_rows + (long)r * (p + 1);
+            flexbeam_real y = target + c[0];
+            for (j = 0; j < p; ++j) {
+                y += c[1 + j] * theta[j];
+            }
+            if (!(law->base_lower <= y && y <= law->base_upper)) {
+                return 0;
+            }
+        }
+        return 1;
+    }
+    {
+        flexbeam_real pb = x_r[law->base_index];
+        flexbeam_real hi1 = target + law->base_hi[i], hi2 = pb + law->travel_hi[i];
+        flexbeam_real lo1 = target + law->base_lo[i], lo2 = pb + law->travel_lo[i];
+        flexbeam_real hi = hi1 < hi2 ? hi1 : hi2, lo = lo1 > lo2 ? lo1 : lo2;
+        return law->base_lower <= lo && hi <= law->base_upper;
+    }
 }
 
 int flexbeam_pwa_evaluate(const flexbeam_pwa *law, const flexbeam_real *theta, flexbeam_real *u, int *region)
@@ -194,11 +237,7 @@ int flexbeam_pwa_reference_input(const flexbeam_pwa *law, const flexbeam_real *x
     theta[law->base_index] -= target;
     status = flexbeam_pwa_evaluate(law, theta, u, region);
     if (status == FLEXBEAM_OK) {
-        flexbeam_real pb = x_r[law->base_index];
-        flexbeam_real hi1 = target + law->base_hi[*region], hi2 = pb + law->travel_hi[*region];
-        flexbeam_real lo1 = target + law->base_lo[*region], lo2 = pb + law->travel_lo[*region];
-        flexbeam_real hi = hi1 < hi2 ? hi1 : hi2, lo = lo1 > lo2 ? lo1 : lo2;
-        if (law->base_lower <= lo && hi <= law->base_upper) {
+        if (base_limits_hold(law, *region, x_r, theta, target)) {
             return status;
         }
         *u = 0.0;

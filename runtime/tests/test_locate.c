@@ -124,6 +124,7 @@ int main(int argc, char **argv)
     double u;
     int p = (int)v[0];
 
+    memset(&law, 0, sizeof law);                 /* no exact base rows: the ranges */
     nq = (long)v[2];
     pos = load_pwa(v, &law, ints);
     CHECK(count == pos + nq * (p + 4), "pwa.bin has %ld doubles, expected %ld", count, pos + nq * (p + 4));

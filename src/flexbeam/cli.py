@@ -363,6 +363,9 @@ def cmd_explicit_build(args) -> int:
                              f"[{g.lower[2]:.6g}, {g.upper[2]:.6g}]")
     meta = {"config": str(args.config), "certified": design.certified,
             "config_text": Path(args.config).read_text()}
+    if not args.complete and (args.workers is not None or args.checkpoint is not None):
+        raise UsageError("--workers and --checkpoint: only with --complete (the sampled "
+                         "builder runs in one process)")
     if args.complete:
         return _explicit_build_complete(args, planner, anchors, meta)
     law = build_explicit_law(planner, samples=args.samples, trajectory_moves=args.moves,
@@ -392,11 +395,19 @@ def _explicit_build_complete(args, planner, anchors, meta) -> int:
         raise UsageError(f"--box-scale = {args.box_scale}: must lie in (0, 1]")
     if args.survey < 0 or args.survey > 10**6:
         raise UsageError(f"--survey = {args.survey}: must lie in 0..1000000")
-    law = build_complete_law(planner, progress=sys.stderr.isatty() or args.progress,
-                             max_regions=args.max_regions or 200_000,
-                             time_limit_s=args.time_limit, seed=args.seed,
-                             samples=0,
-                             moves_between=anchors, box_scale=args.box_scale, meta=meta)
+    if args.checkpoint is not None:
+        ck = Path(args.checkpoint)
+        if ck.is_dir() or not ck.parent.is_dir() or not os.access(ck.parent, os.W_OK):
+            raise UsageError(f"--checkpoint = {args.checkpoint!r}: not a writable file path")
+    try:
+        law = build_complete_law(planner, progress=sys.stderr.isatty() or args.progress,
+                                 max_regions=args.max_regions or 200_000,
+                                 time_limit_s=args.time_limit, seed=args.seed,
+                                 samples=0, moves_between=anchors, box_scale=args.box_scale,
+                                 workers=args.workers or 1, checkpoint=args.checkpoint,
+                                 meta=meta)
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
     if args.survey:
         sv = survey_box(law, planner, args.survey, seed=args.seed)
         law.meta["box_survey"] = {k: int(v) for k, v in vars(sv).items()}
@@ -410,7 +421,9 @@ def _explicit_build_complete(args, planner, anchors, meta) -> int:
         f"INCOMPLETE ({ex['unresolved_pieces']} facet pieces unresolved)")
     print(f"flexbeam explicit build --complete: {len(law.regions)} regions, "
           f"{law.storage_bytes()} bytes, built in {law.build_time_s:.1f} s "
-          f"(regions {m['time_regions_s']:.1f} s, search tree {m['time_tree_s']:.1f} s), "
+          f"(regions {m['time_regions_s']:.1f} s, search tree {m['time_tree_s']:.1f} s; "
+          f"{m['rounds']} rounds on {m['workers']} worker(s)"
+          f"{', resumed from the checkpoint' if m['resumed'] else ''}), "
           f"peak memory {peak:.0f} MB -> {args.out}")
     print(f"  partition: {state}; horizons {min(m['regions_per_horizon'], default='-')}.."
           f"{max(m['regions_per_horizon'], default='-')}; {ex['critical_regions']} critical "
@@ -1111,6 +1124,12 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--survey", type=int, default=500, metavar="N",
                    help="--complete: classify N seeded points of the box (feasible, located, "
                         "why infeasible); 0: none")
+    b.add_argument("--workers", type=_positive_int("--workers"),
+                   help="--complete: local processes for the exploration (default 1; the "
+                        "partition does not depend on it)")
+    b.add_argument("--checkpoint", metavar="FILE",
+                   help="--complete: write the exploration's state to FILE (every minute and "
+                        "at the end) and continue from FILE when it exists")
     b.set_defaults(func=cmd_explicit_build)
     ch = exs.add_parser("check", help="compare a law with the online planner on seeded "
                         "parameters in its box")

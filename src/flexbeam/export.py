@@ -433,7 +433,10 @@ def generate_sources(cfg: Config, *, law=None, law_source: str | None = None,
                ("n_rows", _c_int(len(f["b"]), "rows")),
                ("n_nodes", _c_int(len(f["node_dim"]), "nodes")),
                ("n_leaf_items", _c_int(len(f["leaf_items"]), "leaf items")),
-               ("input_bound", rf(f["budget"][0], "budget"))]))
+               ("input_bound", rf(f["budget"][0], "budget")),
+               ("base_start", d.array("law_base_start", f["base_start"], "int")),
+               ("base_rows", d.array("law_base_rows", f["base_rows"])),
+               ("n_base_rows", _c_int(len(f["base_rows"]), "base rows"))]))
     structs.append(_struct("flexbeam_controller", "flexbeam_data_controller", [
         ("inner", "&fbd_inner"), ("estimator", "&fbd_estimator" if est is not None else "0"),
         ("law", "&fbd_law" if law is not None else "0"), ("n_ref", str(n)),

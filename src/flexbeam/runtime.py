@@ -20,7 +20,7 @@ __all__ = ["RuntimeError_", "load_library", "LAYOUT_VERSION", "MAX_STATES", "sat
            "PWA_TOLERANCE"]
 
 #: Must equal ``FLEXBEAM_LAYOUT_VERSION`` in ``runtime/include/flexbeam.h``.
-LAYOUT_VERSION = 8
+LAYOUT_VERSION = 9
 #: Must equal ``FLEXBEAM_MAX_STATES``.
 MAX_STATES = 42
 
@@ -163,7 +163,10 @@ class PwaStruct(ctypes.Structure):
                 ("tolerance", ctypes.c_double),
                 ("n_rows", ctypes.c_int), ("n_nodes", ctypes.c_int),
                 ("n_leaf_items", ctypes.c_int), ("input_bound", ctypes.c_double),
-                ("node_normal", ctypes.POINTER(ctypes.c_double))]
+                ("node_normal", ctypes.POINTER(ctypes.c_double)),
+                ("base_start", ctypes.POINTER(ctypes.c_int)),
+                ("base_rows", ctypes.POINTER(ctypes.c_double)),
+                ("n_base_rows", ctypes.c_int)]
 
 
 def _library_name() -> str:
@@ -577,7 +580,9 @@ class PwaLaw:
     Parameters
     ----------
     flat : dict
-        :meth:`flexbeam.outer.explicit.ExplicitLaw.flat` (indices are converted to C ints).
+        :meth:`flexbeam.outer.law.ExplicitLaw.flat` (indices are converted to C ints). Without
+        ``base_start``/``base_rows`` (or with no rows) the C point location checks the base
+        limits with the region-wide ranges.
     tolerance : float
         Containment tolerance (rows have unit norm).
     """
@@ -609,6 +614,12 @@ class PwaLaw:
             a = c_array(flat[k], k, shapes[k], dtype=np.intc if k in self._INT else np.float64)
             self._arrays[k] = a
             setattr(c, k, a.ctypes.data_as(_ip if k in self._INT else _dp))
+        if "base_start" in flat and np.asarray(flat["base_rows"]).size:
+            bs = c_array(flat["base_start"], "base_start", (regions + 1,), dtype=np.intc)
+            br = c_array(flat["base_rows"], "base_rows", (-1, p + 1))
+            self._arrays["base_start"], self._arrays["base_rows"] = bs, br
+            c.base_start, c.base_rows = bs.ctypes.data_as(_ip), br.ctypes.data_as(_dp)
+            c.n_base_rows = len(br)
         nodes = self._arrays["node_dim"].size
         for k in ("node_split", "node_left", "node_right", "node_normal"):
             if len(self._arrays[k]) != nodes:

@@ -146,7 +146,8 @@ def pwa_vectors(seed: int = 4) -> np.ndarray:
     array of :data:`PWA_INT_KEYS` + :data:`PWA_DBL_KEYS` its length and values, then per query
     ``x_r (p), target, u, region, status``."""
     from .config import parse_config
-    from .outer.explicit import _TOL, build_explicit_law
+    from .outer.law import _TOL
+    from .outer.sampled import build_explicit_law
     from .outer.setup import planner_for
 
     cfg = parse_config(REFERENCE_RIG, source="REFERENCE_RIG")

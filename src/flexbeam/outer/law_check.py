@@ -6,7 +6,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from .explicit import BASE_INDEX, ExplicitLaw
+from .law import BASE_INDEX, ExplicitLaw
 from .timeoptimal import TimeOptimalPlanner
 
 __all__ = ["LawCheck", "check_explicit_law"]
@@ -32,7 +32,7 @@ class LawCheck:
         Outside points in no region (of the problem without base-position rows).
     refused_base_limits : int
         Outside points in a region whose stored base-position ranges (over the whole region,
-        :func:`~flexbeam.outer.explicit.base_limits_hold`) do not prove the limits for this
+        :func:`~flexbeam.outer.law.base_limits_hold`) do not prove the limits for this
         target: the law's answer is refused although the point is in the partition.
     located_infeasible : int
         Points the law locates where the online problem has no plan.
@@ -69,7 +69,7 @@ def _compare(law: ExplicitLaw, planner: TimeOptimalPlanner, thetas, targets, pro
 
     c = PwaLaw(law.flat())
     horizon = np.array([r.horizon for r in law.regions])
-    from .explicit import locate_python
+    from .search_tree import locate_python
 
     feasible = located = outside = located_inf = same = refused = 0
     dev = 0.0
@@ -128,7 +128,7 @@ def check_explicit_law(law: ExplicitLaw, planner: TimeOptimalPlanner, *, samples
     ValueError
         For ``samples < 1``, a negative seed, or a law built for another design.
     """
-    from .explicit import check_law_matches
+    from .law import check_law_matches
 
     if isinstance(samples, bool) or not isinstance(samples, (int, np.integer)) or samples < 1:
         raise ValueError(f"samples = {samples!r}: must be an integer >= 1")

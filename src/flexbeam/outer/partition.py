@@ -4,16 +4,18 @@ from __future__ import annotations
 
 import heapq
 import time
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
-from .explicit import (BASE_INDEX, _FREE, ExplicitLaw, Region, _box_vertices, _build_tree,
-                       _parametric_rows, law_dependencies)
+from .law import BASE_INDEX, ExplicitLaw, Region, law_dependencies
+from .mpqp import _parametric_rows, base_extremes, parameter_box, relaxed_planner
+from .search_tree import build_tree
 from .timeoptimal import TimeOptimalPlanner
 
 __all__ = ["build_complete_law", "relaxed_planner", "parameter_box", "survey_box",
-           "BoxSurvey"]
+           "BoxSurvey", "CHECKPOINT_VERSION"]
 
 #: Distances in the normalised parameter :math:`z \in [-1, 1]^p` (see :func:`parameter_box`).
 _ON_FACET = 1e-7          # a vertex lies on a facet
@@ -29,43 +31,13 @@ _MAX_PIECES = 400         # facet pieces examined per facet before it counts as 
 _THROUGH = 2e-5           # reach of a cell found across a thin region (relaxes its rows)
 
 
-# ----------------------------------------------------------------------------- set-up
-def relaxed_planner(planner: TimeOptimalPlanner) -> TimeOptimalPlanner:
-    r"""The planner's problem without base-position limits (the law checks them per region,
-    :func:`~flexbeam.outer.explicit.base_limits_hold`): the relaxed problem depends on the
-    parameter :math:`\theta = x_r - p_{ed}e_{p_b}` only. Built as in
-    :func:`~flexbeam.outer.explicit.build_explicit_law`."""
-    g = planner.grid
-    lo_free, hi_free = g.lower.copy(), g.upper.copy()
-    lo_free[BASE_INDEX], hi_free[BASE_INDEX] = -_FREE, _FREE
-    return TimeOptimalPlanner(replace(g, lower=lo_free, upper=hi_free), planner.max_horizon,
-                              force_constant=planner.force_constant,
-                              viscous_friction=planner.viscous_friction, solver=planner.solver)
+_BATCH = 16               # kept cells whose facets one round covers (not the worker count)
+
+#: Version of the checkpoint file of :func:`build_complete_law`.
+CHECKPOINT_VERSION = 1
 
 
-def parameter_box(planner: TimeOptimalPlanner) -> tuple[np.ndarray, np.ndarray]:
-    r"""The parameter box ``(lower, upper)`` of the law: the state box implied by X'
-    (:math:`H` is invertible for one mode) with the relative base position
-    :math:`p_b - p_{ed} \in [-(p_{max} - p_{min}), p_{max} - p_{min}]`, as in
-    :func:`~flexbeam.outer.explicit.build_explicit_law`.
-
-    Raises
-    ------
-    ValueError
-        For a reference model with more than one mode (``H`` not square).
-    """
-    g = planner.grid
-    if g.H.shape[0] != g.H.shape[1]:
-        raise ValueError(f"the explicit law needs a one-mode reference model (the four "
-                         f"constrained outputs fix the state); this one has {g.n} states")
-    Hinv = np.linalg.inv(g.H)
-    span = g.upper[BASE_INDEX] - g.lower[BASE_INDEX]
-    box_lo, box_hi = g.lower.copy(), g.upper.copy()
-    box_lo[BASE_INDEX], box_hi[BASE_INDEX] = -span, span
-    xs = _box_vertices(box_lo, box_hi) @ Hinv.T
-    return xs.min(axis=0), xs.max(axis=0)
-
-
+# ----------------------------------------------------------------------------- solvers
 def _qp(G, h, E, e):
     """``min 1/2|u|^2`` s.t. ``G u <= h``, ``E u = e`` by DAQP: ``("feasible", active)`` with
     the rows of positive multiplier (a linearly independent set), ``("infeasible", None)``,
@@ -106,7 +78,7 @@ def _region(G, w, S, E, F, active, mid, half):
     :math:`u = M^T(MM^T)^{-1}c(\theta)`, :math:`\lambda = -[(MM^T)^{-1}c(\theta)]_{\mathcal A}`,
     and the region is :math:`\{G_{\bar{\mathcal A}}u(\theta) \le w_{\bar{\mathcal A}}
     + S_{\bar{\mathcal A}}\theta,\ \lambda(\theta) \ge 0\}` (as
-    :func:`~flexbeam.outer.explicit._critical_region`). Its rows are reduced in :math:`z`:
+    :func:`~flexbeam.outer.mpqp._critical_region`). Its rows are reduced in :math:`z`:
     rows implied by the box are dropped, the Chebyshev centre :math:`c` (an LP, with the box)
     must have radius at least :data:`_THIN`, and the irredundant rows are the vertices of the
     convex hull of :math:`a_i/(b_i - a_i^Tc)` (Qhull), whose facets give the region's
@@ -263,7 +235,7 @@ class _Store:
 
 class _Layer:
     r"""The horizon-``N`` problem of the relaxed planner, ``G u <= w + S theta``,
-    ``E u = F theta`` (:func:`~flexbeam.outer.explicit._parametric_rows`, the terminal rows
+    ``E u = F theta`` (:func:`~flexbeam.outer.mpqp._parametric_rows`, the terminal rows
     scaled to unit norm), and its cells."""
 
     def __init__(self, relaxed: TimeOptimalPlanner, N: int, p: int):
@@ -284,7 +256,7 @@ class _Layer:
         return status, active
 
 
-# ----------------------------------------------------------------------------- builder
+# ----------------------------------------------------------------------------- explorer
 def _volume(vz) -> float:
     from scipy.spatial import ConvexHull, QhullError
 
@@ -294,30 +266,46 @@ def _volume(vz) -> float:
         return 0.0
 
 
-class _Builder:
-    """State of one build (see :func:`build_complete_law`): the layers, the kept regions and
-    the kept cells whose facets are still to cover (largest first)."""
+def _zero_stats() -> dict:
+    """The counters of the exploration (work done: solves, facets, pieces, seeds)."""
+    return {"critical_regions": 0, "qp_solves": 0, "lp_solves": 0, "degenerate_sets": 0,
+            "degenerate": {}, "dropped_inside_previous": 0, "facets": 0,
+            "facets_one_neighbour": 0, "pieces": 0, "pieces_boundary": 0, "pieces_box": 0,
+            "climbs": 0, "unresolved_pieces": 0, "unresolved_radius_max": 0.0,
+            "facets_over_budget": 0, "pieces_through_thin": 0, "seeds_used": 0,
+            "seeds_covered": 0, "seeds_infeasible": 0, "seeds_missed": 0}
 
-    def __init__(self, planner, relaxed, lower, upper, *, max_regions, deadline, rng, bar):
-        self.planner, self.relaxed = planner, relaxed
-        self.lower, self.upper = lower, upper
-        self.mid, self.half = 0.5 * (lower + upper), 0.5 * (upper - lower)
-        self.p = len(lower)
-        self.max_regions, self.deadline = max_regions, deadline
-        self.rng, self.bar = rng, bar
+
+#: Counters of :func:`_zero_stats` that count distinct cells (set when results are merged,
+#: not summed over tasks, which may find the same cell).
+_CELL_COUNTS = ("critical_regions", "degenerate_sets", "degenerate", "dropped_inside_previous")
+
+
+def _add_stats(total: dict, part: dict) -> None:
+    for k, v in part.items():
+        if k in _CELL_COUNTS:
+            continue
+        total[k] = max(total[k], v) if k == "unresolved_radius_max" else total[k] + v
+
+
+class _Explorer:
+    r"""The cells of every horizon found so far (:class:`_Layer`), and the exploration of one
+    seed or one facet against them (:meth:`task`).
+
+    A task adds the cells it finds to the layers while it runs and takes them out again at
+    its end, returning them; the layers change only by :meth:`apply`, in the order in which
+    the build merges the tasks' results. A task's result is thus a function of the merged
+    state and the task alone, whichever process runs it and whatever else its round holds,
+    and a build gives the same partition with any number of workers."""
+
+    def __init__(self, relaxed: TimeOptimalPlanner, lower, upper):
+        self.relaxed = relaxed
+        self.lower, self.upper = np.asarray(lower, float), np.asarray(upper, float)
+        self.mid, self.half = 0.5 * (self.lower + self.upper), 0.5 * (self.upper - self.lower)
+        self.p = len(self.lower)
         self.layers: dict[int, _Layer] = {}
-        self.regions: list[Region] = []
-        self.heap: list = []                  # (-volume, tie, horizon, cell index)
-        self.tie = 0
-        self.stopped: str | None = None
-        self.stats = {"critical_regions": 0, "qp_solves": 0, "lp_solves": 0,
-                      "degenerate_sets": 0, "degenerate": {}, "dropped_inside_previous": 0,
-                      "facets": 0, "facets_one_neighbour": 0, "pieces": 0,
-                      "pieces_boundary": 0, "pieces_box": 0, "climbs": 0,
-                      "unresolved_pieces": 0, "unresolved_radius_max": 0.0,
-                      "facets_over_budget": 0, "pieces_through_thin": 0,
-                      "seeds_used": 0, "seeds_covered": 0, "seeds_infeasible": 0,
-                      "seeds_missed": 0}
+        self.stats = _zero_stats()
+        self._found: list = []
 
     # ------------------------------------------------------------------ coordinates
     def to_z(self, theta):
@@ -335,13 +323,48 @@ class _Builder:
         self.stats["qp_solves"] += 1
         return layer.solve(theta)
 
-    def budget_left(self) -> bool:
-        if self.stopped is None:
-            if len(self.regions) >= self.max_regions:
-                self.stopped = "max_regions"
-            elif self.deadline is not None and time.perf_counter() > self.deadline:
-                self.stopped = "time_limit"
-        return self.stopped is None
+    # ------------------------------------------------------------------ the state
+    def _add(self, layer: _Layer, active: tuple, Az, bz, vz, kept: bool) -> _Cell:
+        cell = _Cell(index=len(layer.store.cells), horizon=layer.N, active=active, Az=Az,
+                     bz=bz, vz=vz, kept=kept)
+        layer.store.add(cell)
+        layer.keys[active] = cell.index
+        return cell
+
+    def apply(self, entries) -> list:
+        """Merge found cells ``(N, active, data)`` in order (``data``: ``(Az, bz, vz, kept,
+        ...)``, or the reason a degenerate active set failed); returns the new ones."""
+        new = []
+        for N, active, data in entries:
+            layer = self.layer(N)
+            if active in layer.keys:
+                continue
+            if isinstance(data, str):
+                layer.keys[active] = _FAILED
+            else:
+                self._add(layer, active, *data[:4])
+            new.append((N, active, data))
+        return new
+
+    def task(self, payload) -> tuple[list, dict]:
+        """Run ``("seed", theta)`` (:meth:`seed`) or ``("facet", (N, index, i))`` (cover
+        facet ``i`` of cell ``index`` of horizon ``N``, :meth:`cover`) and return the cells
+        it found, in order, with the task's counters; the layers are left as they were."""
+        kind, arg = payload
+        self.stats, self._found = _zero_stats(), []
+        marks = {N: len(layer.store.cells) for N, layer in self.layers.items()}
+        try:
+            if kind == "seed":
+                self.seed(np.asarray(arg, float))
+            else:
+                N, index, i = arg
+                self.cover(self.layers[N].store.cells[index], i)
+        finally:
+            for N, active, _ in self._found:
+                del self.layers[N].keys[active]
+            for N, layer in self.layers.items():
+                del layer.store.cells[marks.get(N, 0):]
+        return self._found, self.stats
 
     # ------------------------------------------------------------------------ cells
     def cell(self, layer: _Layer, active: tuple) -> _Cell | None:
@@ -349,39 +372,26 @@ class _Builder:
         k = layer.keys.get(active)
         if k is not None:
             return None if k == _FAILED else layer.store.cells[k]
-        self.stats["critical_regions"] += 1
         self.stats["lp_solves"] += 1                 # the Chebyshev LP of _region
         res, why = _region(layer.G, layer.w, layer.S, layer.E, layer.F, list(active),
                            self.mid, self.half)
         if res is None:
             layer.keys[active] = _FAILED
-            self.stats["degenerate_sets"] += 1
-            self.stats["degenerate"][why] = self.stats["degenerate"].get(why, 0) + 1
+            self._found.append((layer.N, active, why))
             return None
         U, Az, bz, vz = res
         kept = not self.inside_previous(layer.N, vz)
-        cell = _Cell(index=len(layer.store.cells), horizon=layer.N, active=active, Az=Az,
-                     bz=bz, vz=vz, kept=kept)
-        layer.store.add(cell)
-        layer.keys[active] = cell.index
-        if not kept:
-            self.stats["dropped_inside_previous"] += 1
-            return cell
-        self.store(layer, active, U, Az, bz, vz)
-        heapq.heappush(self.heap, (-_volume(vz), self.tie, layer.N, cell.index))
-        self.tie += 1
-        if self.bar is not None:
-            self.bar.update(1)
-            self.bar.set_postfix(horizon=layer.N, pending=len(self.heap), refresh=False)
+        cell = self._add(layer, active, Az, bz, vz, kept)
+        region = self.region(layer, active, U, Az, bz, vz) if kept else None
+        self._found.append((layer.N, active,
+                            (Az, bz, vz, kept, region, _volume(vz) if kept else 0.0)))
         return cell
 
-    def store(self, layer: _Layer, active, U, Az, bz, vz) -> None:
-        r"""Store a kept region as :class:`~flexbeam.outer.explicit.Region`: rows in
-        :math:`\theta` with unit norm in :math:`z`, the first input :math:`u_0 = f^T\theta + g` from
-        ``U``, and the ranges of the base position along its plans from its vertices, as
-        :func:`~flexbeam.outer.explicit.build_explicit_law` does: relative to the target,
-        :math:`y_b(\theta) = R_b u(\theta) + O_b\theta` (one entry per sub-step) and the
-        start :math:`\theta_{p_b}`; relative to the start, :math:`y_b - \theta_{p_b}`."""
+    def region(self, layer: _Layer, active, U, Az, bz, vz) -> Region:
+        r"""A kept cell as a :class:`~flexbeam.outer.law.Region`: rows in :math:`\theta`
+        with unit norm in :math:`z`, the first input :math:`u_0 = f^T\theta + g` from ``U``,
+        and the base position along its plans (:func:`~flexbeam.outer.mpqp.base_extremes`:
+        the ranges and the exact rows) from its vertices."""
         # Az z <= bz  <=>  A theta <= b; the rows keep unit norm in z, so the point
         # location's tolerance (1e-9) is a distance in the normalised parameter: with unit
         # rows in theta it would be 1e-6 of the deflection's range, where the law's gain
@@ -392,15 +402,9 @@ class _Builder:
         span = self.upper - self.lower
         blo = np.maximum(verts.min(axis=0) - 1e-9 * span, self.lower)
         bhi = np.minimum(verts.max(axis=0) + 1e-9 * span, self.upper)
-        ub = verts @ U[:, 1:].T + U[:, 0]
-        yb = ub @ layer.Rb.T + verts @ layer.Ob.T
-        e0 = verts[:, BASE_INDEX]
-        travel = yb - e0[:, None]                         # p_b(t) - p_b(0)
-        self.regions.append(Region(
-            A=A, b=b, f=U[0, 1:].copy(), g=float(U[0, 0]), horizon=layer.N, active=active,
-            box_lo=blo, box_hi=bhi,
-            base_lo=float(min(yb.min(), e0.min())), base_hi=float(max(yb.max(), e0.max())),
-            travel_lo=float(min(travel.min(), 0.0)), travel_hi=float(max(travel.max(), 0.0))))
+        return Region(A=A, b=b, f=U[0, 1:].copy(), g=float(U[0, 0]), horizon=layer.N,
+                      active=active, box_lo=blo, box_hi=bhi,
+                      **base_extremes(verts, U, layer.Rb, layer.Ob))
 
     def inside_previous(self, N: int, vz) -> bool:
         r"""Whether the cell of vertices ``vz`` lies in :math:`F_{N-1}` (convex): every vertex,
@@ -464,17 +468,6 @@ class _Builder:
         status, c = self.cell_at(layer, z)
         self.stats["seeds_used" if status == "ok" else "seeds_missed"] += 1
 
-    def run(self) -> None:
-        """Cover the facets of the kept cells, largest cell first, until none is left or the
-        budget is spent."""
-        while self.heap and self.budget_left():
-            item = heapq.heappop(self.heap)
-            cell = self.layers[item[2]].store.cells[item[3]]
-            for i in range(len(cell.bz)):
-                if not self.cover(cell, i):
-                    heapq.heappush(self.heap, item)     # its facets are not all covered
-                    return
-
     def beyond(self, centre, a, h: int):
         r"""The cell beyond the facet point ``centre`` (outward normal ``a``) of the smallest
         horizon :math:`\ge h` feasible there: ``("cell", cell)``, ``("boundary", None)``
@@ -527,8 +520,8 @@ class _Builder:
         :data:`_PIECE`, covered, beyond the box, or on the boundary of
         :math:`F_{N_{max}}`. Horizons only grow along a facet: if a point beyond the
         facet is infeasible for :math:`h`, the facet's hyperplane supports the convex
-        :math:`F_h`, so the whole facet borders :math:`h' > h`. Returns False when the
-        build's budget ran out before the facet was covered."""
+        :math:`F_h`, so the whole facet borders :math:`h' > h`. Returns True (a facet over
+        :data:`_MAX_PIECES` pieces is counted in ``facets_over_budget``)."""
         st = self.stats
         st["facets"] += 1
         p = self.p
@@ -541,8 +534,6 @@ class _Builder:
         pieces = [(np.zeros((0, p)), np.zeros(0), cell.horizon, fv if len(fv) >= p else None)]
         seen = 0
         while pieces:
-            if not self.budget_left():
-                return False
             exA, exb, h, verts = pieces.pop()
             if seen >= _MAX_PIECES:
                 st["unresolved_pieces"] += len(pieces) + 1
@@ -589,6 +580,7 @@ class _Builder:
         return True
 
 
+
 # ------------------------------------------------------------------------------- survey
 @dataclass(frozen=True)
 class BoxSurvey:
@@ -619,7 +611,7 @@ def survey_box(law: ExplicitLaw, planner: TimeOptimalPlanner, samples: int, seed
                ) -> BoxSurvey:
     """Classify ``samples`` seeded uniform parameters of the law's box (:class:`BoxSurvey`)
     with the relaxed problem (no base-position rows; the law checks those per region)."""
-    from .explicit import locate_python
+    from .search_tree import locate_python
 
     g = planner.grid
     relaxed = relaxed_planner(planner)
@@ -643,10 +635,119 @@ def survey_box(law: ExplicitLaw, planner: TimeOptimalPlanner, samples: int, seed
 
 
 # ------------------------------------------------------------------------------ builder
+class _Build:
+    """The merged state of one build: the explorer's layers, the kept regions in the order
+    found, the kept cells whose facets are still to cover (largest first), the counters,
+    and the history of merged cells (what a worker or a checkpoint replays)."""
+
+    def __init__(self, explorer: _Explorer):
+        self.explorer = explorer
+        self.regions: list[Region] = []
+        self.heap: list = []                  # (-volume, tie, horizon, cell index)
+        self.tie = 0
+        self.rounds = 0
+        self.seeded = False
+        self.elapsed_s = 0.0
+        self.stats = _zero_stats()
+        self.history: list = []               # merged cells, without regions (for workers)
+
+    def merge(self, results) -> int:
+        """Merge the tasks' results in order; returns the number of new kept regions."""
+        st = self.stats
+        added = 0
+        for found, part in results:
+            _add_stats(st, part)
+            for N, active, data in self.explorer.apply(found):
+                self.history.append((N, active, data if isinstance(data, str) else data[:4]))
+                if isinstance(data, str):
+                    st["degenerate_sets"] += 1
+                    st["degenerate"][data] = st["degenerate"].get(data, 0) + 1
+                    continue
+                st["critical_regions"] += 1
+                Az, bz, vz, kept, region, volume = data
+                if not kept:
+                    st["dropped_inside_previous"] += 1
+                    continue
+                self.regions.append(region)
+                index = self.explorer.layers[N].keys[active]
+                heapq.heappush(self.heap, (-volume, self.tie, N, index))
+                self.tie += 1
+                added += 1
+        return added
+
+    def next_round(self) -> tuple[list, list]:
+        """The next batch of kept cells (up to :data:`_BATCH`, largest first) and the tasks
+        that cover all their facets."""
+        batch = [heapq.heappop(self.heap) for _ in range(min(_BATCH, len(self.heap)))]
+        tasks = [("facet", (N, index, i)) for _, _, N, index in batch
+                 for i in range(len(self.explorer.layers[N].store.cells[index].bz))]
+        return batch, tasks
+
+    # ------------------------------------------------------------------ checkpoints
+    def save(self, path, fingerprint: dict) -> None:
+        """Write the state after a round (atomically; a pickle: read only your own)."""
+        import pickle
+
+        from ..files import atomic_write
+
+        state = {"version": CHECKPOINT_VERSION, "fingerprint": fingerprint,
+                 "history": self.history, "regions": self.regions, "heap": self.heap,
+                 "tie": self.tie, "rounds": self.rounds, "seeded": self.seeded,
+                 "elapsed_s": self.elapsed_s, "stats": self.stats}
+        with atomic_write(path, "wb") as fh:
+            pickle.dump(state, fh, protocol=pickle.HIGHEST_PROTOCOL)
+
+    def restore(self, path, fingerprint: dict) -> None:
+        """Continue from a checkpoint written by :meth:`save` for the same build.
+
+        Raises
+        ------
+        ValueError
+            Naming the file and the item that differs (another design, box, seeds or
+            version), or when it is not a checkpoint.
+        """
+        import pickle
+
+        try:
+            with open(path, "rb") as fh:
+                state = pickle.load(fh)
+        except Exception as exc:
+            raise ValueError(f"checkpoint {path}: not readable as a checkpoint ({exc})") from None
+        if not isinstance(state, dict) or state.get("version") != CHECKPOINT_VERSION:
+            version = state.get("version") if isinstance(state, dict) else None
+            raise ValueError(f"checkpoint {path}: version {version!r} must be "
+                             f"{CHECKPOINT_VERSION}")
+        have = state.get("fingerprint", {})
+        for k, v in fingerprint.items():
+            if have.get(k) != v:
+                raise ValueError(f"checkpoint {path}: written for another build: {k} = "
+                                 f"{have.get(k)!r} there, {v!r} here")
+        self.explorer.apply(state["history"])
+        self.history = list(state["history"])
+        for k in ("regions", "heap", "tie", "rounds", "seeded", "elapsed_s", "stats"):
+            setattr(self, k, state[k])
+
+
+def _explorer(relaxed, lower, upper) -> _Explorer:
+    """A worker's explorer (module level: the factory of :class:`~.build_pool.MirrorPool`)."""
+    return _Explorer(relaxed, lower, upper)
+
+
+def _fingerprint(planner, lower, upper, thetas) -> dict:
+    """What a checkpoint must match: the design, the box, the seeds and the batch."""
+    import hashlib
+
+    seeds = hashlib.sha256(np.ascontiguousarray(np.asarray(thetas, float)).tobytes()).hexdigest()
+    return {"depends_on": law_dependencies(planner), "lower": [float(v) for v in lower],
+            "upper": [float(v) for v in upper], "seeds": seeds, "batch": _BATCH}
+
+
 def build_complete_law(planner: TimeOptimalPlanner, *, progress: bool = False,
                        max_regions: int = 200_000, time_limit_s: float | None = None,
                        seed: int = 0, samples: int = 0, moves_between: tuple[float, ...] = (),
-                       box_scale: float = 1.0, meta: dict | None = None) -> ExplicitLaw:
+                       box_scale: float = 1.0, workers: int = 1,
+                       checkpoint: str | None = None, checkpoint_interval_s: float = 60.0,
+                       meta: dict | None = None) -> ExplicitLaw:
     r"""The explicit minimum-time law on the planner's grid (use T as ``Ts``), complete over
     the parameter box: every parameter whose relaxed problem (no base-position rows) has a
     plan within ``max_horizon`` steps lies in a stored region of its minimum horizon.
@@ -656,7 +757,7 @@ def build_complete_law(planner: TimeOptimalPlanner, *, progress: bool = False,
     .. math:: \min_u \tfrac12\|u\|^2 \ \text{s.t.}\ G_N u \le w_N + S_N\theta,\
               E_N u = F_N\theta
 
-    is feasible (:func:`~flexbeam.outer.explicit._parametric_rows`). A rest state stays at
+    is feasible (:func:`~flexbeam.outer.mpqp._parametric_rows`). A rest state stays at
     rest, so :math:`F_{N-1} \subseteq F_N`, all convex; on
     :math:`D_N = F_N \setminus F_{N-1}` the minimum-time law is the first input of the
     horizon-:math:`N` optimiser, affine on each critical region (:func:`_region`). Point
@@ -668,7 +769,7 @@ def build_complete_law(planner: TimeOptimalPlanner, *, progress: bool = False,
     Exploration (the geometric algorithm of the mp-QP literature: Tøndel, Johansen and
     Bemporad 2003; Spjøtvold et al. 2006 for facets without the facet-to-facet property), in
     the parameter normalised to :math:`z \in [-1, 1]^p`: every facet of every kept region is
-    *covered* (:meth:`_Builder.cover`): a point of the facet is moved a small distance
+    *covered* (:meth:`_Explorer.cover`): a point of the facet is moved a small distance
     across it, the optimal active set there (DAQP) gives the neighbouring critical region,
     which is subtracted from the facet, and so on until nothing of the facet is left. Beyond
     a facet on :math:`\partial F_N` the same is done with the smallest horizon feasible
@@ -684,15 +785,28 @@ def build_complete_law(planner: TimeOptimalPlanner, *, progress: bool = False,
     order. Tolerances (in :math:`z`): facet pieces thinner than :data:`_PIECE` and regions
     thinner than :data:`_THIN` are neglected; steps across a facet are :data:`_STEPS`.
 
+    The exploration runs in rounds. A round takes the :data:`_BATCH` largest kept cells whose
+    facets are not covered yet and covers each of their facets as an independent task
+    (:meth:`_Explorer.task`: a DAQP solve and an LP per piece, against the cells merged so
+    far); the tasks' new cells are merged in the order of the tasks. The batch does not
+    depend on ``workers``, so neither does the partition: ``workers`` processes
+    (:class:`~flexbeam.outer.build_pool.MirrorPool`) only run a round's tasks side by side.
+    With ``checkpoint`` the state is written there after a round (every
+    ``checkpoint_interval_s``, and when the build stops), and a build given an existing
+    checkpoint continues from it: an interrupted build resumed gives the partition of an
+    uninterrupted one. The budgets are checked between rounds.
+
     Parameters
     ----------
     planner : TimeOptimalPlanner
     progress : bool
         A progress bar (tqdm) of the stored regions on standard error.
     max_regions : int
-        Stop when this many regions are stored (``meta["complete"]`` is then False).
+        Stop after the round in which this many regions are stored, and keep the first
+        ``max_regions`` of them (``meta["complete"]`` is then False).
     time_limit_s : float, optional
-        Stop after this much wall time (``meta["complete"]`` is then False).
+        Stop after the round that exceeds this much wall time (of this call;
+        ``meta["complete"]`` is then False).
     seed : int
         Seed of the optional samples.
     samples : int
@@ -702,6 +816,12 @@ def build_complete_law(planner: TimeOptimalPlanner, *, progress: bool = False,
     box_scale : float
         The declared parameter box: :func:`parameter_box` scaled by this factor around the
         rest state :math:`\theta = 0` (the law's box; 1 is the whole box of X').
+    workers : int
+        Local processes that run a round's tasks (1: in this process).
+    checkpoint : str or Path, optional
+        File of the resumable state (a pickle: load only your own files).
+    checkpoint_interval_s : float
+        Least time between two checkpoints (0: after every round).
     meta : dict, optional
         Provenance merged into the law's metadata.
 
@@ -712,7 +832,12 @@ def build_complete_law(planner: TimeOptimalPlanner, *, progress: bool = False,
         with no unresolved facet piece), ``stopped`` (why not), ``regions_per_horizon``,
         ``pending_regions`` (kept regions whose facets were not covered), ``exploration``
         (counts: critical regions, degenerate active sets by reason, QP and LP solves,
-        facets, pieces by outcome), timings, and ``depends_on``.
+        facets, pieces by outcome), ``rounds``, ``workers``, timings, and ``depends_on``.
+
+    Raises
+    ------
+    ValueError
+        For a bad argument, or a checkpoint of another build (naming the item).
     """
     from tqdm import tqdm
 
@@ -723,19 +848,19 @@ def build_complete_law(planner: TimeOptimalPlanner, *, progress: bool = False,
         raise ValueError(f"time_limit_s = {time_limit_s!r}: must be > 0")
     if samples < 0:
         raise ValueError(f"samples = {samples!r}: must be >= 0")
+    if isinstance(workers, bool) or not isinstance(workers, (int, np.integer)) or workers < 1:
+        raise ValueError(f"workers = {workers!r}: must be an integer >= 1")
+    if not checkpoint_interval_s >= 0:
+        raise ValueError(f"checkpoint_interval_s = {checkpoint_interval_s!r}: must be >= 0")
+    if not 0.0 < box_scale <= 1.0:
+        raise ValueError(f"box_scale = {box_scale!r}: must lie in (0, 1]")
     t0 = time.perf_counter()
     g = planner.grid
     n = g.n
     lower, upper = parameter_box(planner)
-    if not 0.0 < box_scale <= 1.0:
-        raise ValueError(f"box_scale = {box_scale!r}: must lie in (0, 1]")
     lower, upper = box_scale * lower, box_scale * upper     # around the rest state theta = 0
     relaxed = relaxed_planner(planner)
     rng = np.random.default_rng(np.random.SeedSequence([seed, 0x9A57]))
-    bar = tqdm(desc="complete law", unit="region", disable=not progress, leave=False)
-    deadline = None if time_limit_s is None else t0 + float(time_limit_s)
-    b = _Builder(planner, relaxed, lower, upper, max_regions=max_regions, deadline=deadline,
-                 rng=rng, bar=bar)
     # the rest state theta = 0: F_n holds a ball around it (n steps: controllable)
     half = 0.5 * (upper - lower)
     thetas = [1e-4 * half * rng.standard_normal(n) for _ in range(4)]
@@ -746,30 +871,87 @@ def build_complete_law(planner: TimeOptimalPlanner, *, progress: bool = False,
                 plan = planner.solve(g.rest_state(a), c)
                 if plan.feasible:
                     thetas += [x - c * np.eye(n)[BASE_INDEX] for x in plan.x[:-1]]
-    for theta in thetas:
-        b.seed(theta)
-    t_seeds = time.perf_counter() - t0
-    b.run()
-    bar.close()
+    fingerprint = _fingerprint(planner, lower, upper, thetas)
+    b = _Build(_Explorer(relaxed, lower, upper))
+    resumed = checkpoint is not None and Path(checkpoint).exists()
+    if resumed:
+        b.restore(checkpoint, fingerprint)
+    start_elapsed = b.elapsed_s
+    deadline = None if time_limit_s is None else t0 + float(time_limit_s)
+    bar = tqdm(desc="complete law", unit="region", disable=not progress, leave=False,
+               initial=len(b.regions))
+    pool = None
+    if workers > 1:
+        from functools import partial
+
+        from .build_pool import MirrorPool
+
+        pool = MirrorPool(int(workers), partial(_explorer, relaxed, lower, upper))
+    sent = 0
+
+    def run(tasks):
+        nonlocal sent
+        if pool is None:
+            return [b.explorer.task(t) for t in tasks]
+        pool.apply(b.history[sent:])
+        sent = len(b.history)
+        return pool.run(tasks)
+
+    last_save = time.perf_counter()
+    stopped = None
+    try:
+        if not b.seeded:
+            b.merge(run([("seed", th) for th in thetas]))
+            b.seeded = True
+        t_seeds = time.perf_counter() - t0
+        while b.heap:
+            if len(b.regions) >= max_regions:
+                stopped = "max_regions"
+            elif deadline is not None and time.perf_counter() > deadline:
+                stopped = "time_limit"
+            if stopped:
+                break
+            batch, tasks = b.next_round()
+            bar.update(b.merge(run(tasks)))
+            b.rounds += 1
+            bar.set_postfix(round=b.rounds, horizon=max(b.explorer.layers),
+                            pending=len(b.heap), refresh=False)
+            now = time.perf_counter()
+            if checkpoint is not None and now - last_save >= checkpoint_interval_s:
+                b.elapsed_s = start_elapsed + now - t0
+                b.save(checkpoint, fingerprint)
+                last_save = now
+    finally:
+        if pool is not None:
+            pool.close()
+        bar.close()
+    b.elapsed_s = start_elapsed + time.perf_counter() - t0
+    if checkpoint is not None:
+        b.save(checkpoint, fingerprint)
     t_build = time.perf_counter() - t0
-    law = ExplicitLaw(regions=list(b.regions), lower=lower, upper=upper, sample_period=g.Ts,
+    # a build stopped by max_regions keeps the first max_regions regions (the state, and the
+    # checkpoint, keep the whole round: a resumed build continues it unchanged)
+    regions = b.regions[:max_regions] if stopped == "max_regions" else list(b.regions)
+    law = ExplicitLaw(regions=regions, lower=lower, upper=upper, sample_period=g.Ts,
                       budget=g.budget, base_lower=float(g.lower[BASE_INDEX]),
                       base_upper=float(g.upper[BASE_INDEX]))
-    law.tree = _build_tree(law)
+    law.tree = build_tree(law)
     st = dict(b.stats)
-    hs = np.array([r.horizon for r in b.regions], dtype=int)
+    hs = np.array([r.horizon for r in regions], dtype=int)
     per = {int(N): int(np.sum(hs == N)) for N in np.unique(hs)}
     stats = {
         "builder": "complete (facet exploration)",
-        "complete": b.stopped is None and not b.heap and st["unresolved_pieces"] == 0,
-        "stopped": b.stopped,
+        "complete": stopped is None and not b.heap and st["unresolved_pieces"] == 0,
+        "stopped": stopped,
         "regions_per_horizon": per,
-        "pending_regions": len(b.heap),
+        "pending_regions": len(b.heap) + len(b.regions) - len(regions),
         "exploration": st,
+        "rounds": b.rounds, "workers": int(workers), "resumed": bool(resumed),
         "seeds": len(thetas), "box_scale": float(box_scale),
         "tolerances": {"step": list(_STEPS), "piece": _PIECE, "thin": _THIN,
                        "on_facet": _ON_FACET, "reach": _REACH, "through": _THROUGH},
         "time_seeds_s": t_seeds, "time_regions_s": t_build,
+        "time_regions_total_s": b.elapsed_s,
         "time_tree_s": time.perf_counter() - t0 - t_build,
     }
     law.build_time_s = time.perf_counter() - t0

@@ -7,7 +7,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .explicit import BASE_INDEX
+from .law import BASE_INDEX
 from .timeoptimal import Plan, PlanStatus, TimeOptimalPlanner
 
 __all__ = ["Segment", "Replanner"]
@@ -65,7 +65,7 @@ class Replanner:
         :math:`u_r = f(x_r((k+1)T), p_{ed})` evaluated by the C point location every period,
         with the online planner as the fallback outside the partition.
     tails : list of ndarray, optional
-        With ``law``: each region's plan tail (:func:`~flexbeam.outer.explicit.plan_tails`).
+        With ``law``: each region's plan tail (:func:`~flexbeam.outer.mpqp.plan_tails`).
         A period the law serves then stores the rest of the region's plan, and a period
         outside the partition follows it (same target, within the budget) before the online
         planner is asked: the outer step of the exported C controller
@@ -114,7 +114,7 @@ class Replanner:
                 raise ValueError(f"the explicit law's grid {law.sample_period!r} and the "
                                  f"planner's {Ts!r} must both equal the period {period!r}")
             from ..runtime import PwaLaw
-            from .explicit import check_law_matches
+            from .law import check_law_matches
 
             check_law_matches(law, planner)
             self.law = PwaLaw(law.flat())

@@ -4,7 +4,10 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["build_search_tree", "tree_cost", "region_vertices", "SIDE_TOLERANCE"]
+from .law import _TOL
+
+__all__ = ["build_search_tree", "build_tree", "locate_python", "tree_cost", "region_vertices",
+           "SIDE_TOLERANCE"]
 
 #: A region goes to the side of a node's hyperplane that any of its vertices reaches within
 #: this distance (the rows have unit norm): wider than the containment tolerance of the
@@ -17,7 +20,7 @@ def region_vertices(A, b, lower, upper) -> np.ndarray:
     (Qhull by polarity from a Chebyshev centre); for a region Qhull cannot handle, the
     vertices of its bounding box (computed by LP), which contain it: the tree then keeps it
     on both sides of more hyperplanes, never fewer."""
-    from .explicit import _bounding_box, _box_vertices, _prune
+    from .mpqp import _bounding_box, _box_vertices, _prune
 
     lower, upper = np.asarray(lower, float), np.asarray(upper, float)
     res = _prune(np.asarray(A, float), np.asarray(b, float), lower, upper)
@@ -152,3 +155,34 @@ def tree_cost(tree: dict, rows_per_region) -> dict:
             "median_dot_products": float(np.median(costs)) if len(costs) else 0.0,
             "leaves": len(costs), "largest_leaf": int(max(sizes)) if sizes else 0,
             "depth": int(max(depths)) if depths else 0, "nodes": int(len(nd))}
+
+
+def build_tree(law) -> dict:
+    """The point-location structure of an :class:`~flexbeam.outer.law.ExplicitLaw`: the
+    search tree over its regions' hyperplanes (:func:`build_search_tree`)."""
+    return build_search_tree(law.regions, np.asarray(law.lower, float),
+                             np.asarray(law.upper, float))
+
+
+def locate_python(law, theta: np.ndarray) -> tuple[float, int]:
+    """Reference point location (the C runtime does the same walk)."""
+    if not np.all(np.isfinite(theta)):
+        return 0.0, -1
+    if np.any(theta < law.lower - _TOL) or np.any(theta > law.upper + _TOL):
+        return 0.0, -1
+    if law.tree is None:
+        law.tree = build_tree(law)
+    t = law.tree
+    if not law.regions:
+        return 0.0, -1
+    k = 0
+    while t["node_dim"][k] >= 0:
+        side = float(np.dot(t["node_normal"][k], theta))
+        k = t["node_left"][k] if side <= t["node_split"][k] else t["node_right"][k]
+    for i in t["leaf_items"][t["node_left"][k]:t["node_right"][k]]:
+        r = law.regions[i]
+        if np.all(r.A @ theta <= r.b + _TOL):
+            return float(r.f @ theta + r.g), int(i)
+    return 0.0, -1
+
+

@@ -31,7 +31,7 @@ def planner_for(cfg: Config, *, sample_period: float | None = None, solver: str 
 
 def load_law(cfg: Config, path, design: InnerDesign | None = None):
     """The explicit law in ``path``, checked completely
-    (:meth:`~flexbeam.outer.explicit.ExplicitLaw.load`) and against the planner of ``cfg``
+    (:meth:`~flexbeam.outer.law.ExplicitLaw.load`) and against the planner of ``cfg``
     on the replanning grid ``[outer] period``, for which laws are built.
 
     Raises
@@ -40,7 +40,7 @@ def load_law(cfg: Config, path, design: InnerDesign | None = None):
         For an unreadable or corrupted file, or a law built for another design (naming the
         first item that differs).
     """
-    from .explicit import ExplicitLaw, check_law_matches
+    from .law import ExplicitLaw, check_law_matches
 
     law = ExplicitLaw.load(path)
     planner, _ = planner_for(cfg, sample_period=cfg.outer.period, design=design)
