@@ -12,6 +12,7 @@ from flexbeam.outer.law_check import check_explicit_law
 from flexbeam.outer.mpqp import _plan_map, _prune, relaxed_planner
 from flexbeam.outer.partition import _Layer, build_complete_law
 from flexbeam.outer.setup import planner_for
+from test_campaign import dask_cluster  # noqa: F401  (the fixture: a scheduler, two workers)
 
 
 @pytest.fixture(scope="module")
@@ -245,3 +246,12 @@ def test_cli_build_complete_with_workers_and_a_checkpoint(tmp_path):
     r = subprocess.run(cmd[:-7] + ["--workers", "2", "--out", str(out)], capture_output=True,
                        text=True, timeout=300)
     assert r.returncode == 2 and "--workers" in r.stderr and "Traceback" not in r.stderr
+
+
+def test_dask_scheduler_gives_the_local_partition(planner, small, dask_cluster):
+    """The rounds' tasks on a Dask scheduler (two single-threaded workers) give the regions of
+    the local build."""
+    addr, _ = dask_cluster
+    remote = build_complete_law(planner, box_scale=0.01, seed=0, scheduler=addr)
+    assert remote.meta["workers"] == addr and remote.meta["complete"]
+    _same(small, remote)

@@ -363,9 +363,10 @@ def cmd_explicit_build(args) -> int:
                              f"[{g.lower[2]:.6g}, {g.upper[2]:.6g}]")
     meta = {"config": str(args.config), "certified": design.certified,
             "config_text": Path(args.config).read_text()}
-    if not args.complete and (args.workers is not None or args.checkpoint is not None):
-        raise UsageError("--workers and --checkpoint: only with --complete (the sampled "
-                         "builder runs in one process)")
+    if not args.complete and (args.workers is not None or args.checkpoint is not None
+                              or args.scheduler is not None):
+        raise UsageError("--workers, --scheduler and --checkpoint: only with --complete (the "
+                         "sampled builder runs in one process)")
     if args.complete:
         return _explicit_build_complete(args, planner, anchors, meta)
     law = build_explicit_law(planner, samples=args.samples, trajectory_moves=args.moves,
@@ -395,6 +396,9 @@ def _explicit_build_complete(args, planner, anchors, meta) -> int:
         raise UsageError(f"--box-scale = {args.box_scale}: must lie in (0, 1]")
     if args.survey < 0 or args.survey > 10**6:
         raise UsageError(f"--survey = {args.survey}: must lie in 0..1000000")
+    if args.scheduler is not None and not re.fullmatch(r"(tcp|tls)://[^\s/:]+:\d{1,5}",
+                                                         args.scheduler):
+        raise UsageError(f"--scheduler = {args.scheduler!r}: must be tcp://HOST:PORT")
     if args.checkpoint is not None:
         ck = Path(args.checkpoint)
         if ck.is_dir() or not ck.parent.is_dir() or not os.access(ck.parent, os.W_OK):
@@ -404,9 +408,9 @@ def _explicit_build_complete(args, planner, anchors, meta) -> int:
                                  max_regions=args.max_regions or 200_000,
                                  time_limit_s=args.time_limit, seed=args.seed,
                                  samples=0, moves_between=anchors, box_scale=args.box_scale,
-                                 workers=args.workers or 1, checkpoint=args.checkpoint,
-                                 meta=meta)
-    except ValueError as exc:
+                                 workers=args.workers or 1, scheduler=args.scheduler,
+                                 checkpoint=args.checkpoint, meta=meta)
+    except (ValueError, ConnectionError, ImportError) as exc:
         raise UsageError(str(exc)) from None
     if args.survey:
         sv = survey_box(law, planner, args.survey, seed=args.seed)
@@ -422,7 +426,8 @@ def _explicit_build_complete(args, planner, anchors, meta) -> int:
     print(f"flexbeam explicit build --complete: {len(law.regions)} regions, "
           f"{law.storage_bytes()} bytes, built in {law.build_time_s:.1f} s "
           f"(regions {m['time_regions_s']:.1f} s, search tree {m['time_tree_s']:.1f} s; "
-          f"{m['rounds']} rounds on {m['workers']} worker(s)"
+          f"{m['rounds']} rounds on "
+          f"{m['workers'] if args.scheduler else str(m['workers']) + ' worker(s)'}"
           f"{', resumed from the checkpoint' if m['resumed'] else ''}), "
           f"peak memory {peak:.0f} MB -> {args.out}")
     print(f"  partition: {state}; horizons {min(m['regions_per_horizon'], default='-')}.."
@@ -497,7 +502,10 @@ def cmd_explicit_info(args) -> int:
             "tree_nodes": cost["nodes"], "tree_depth": cost["depth"],
             "tree_largest_leaf": cost["largest_leaf"],
             "worst_case_dot_products": cost["worst_dot_products"],
-            "median_leaf_dot_products": cost["median_dot_products"]}
+            "median_leaf_dot_products": cost["median_dot_products"],
+            # the located region's exact base rows, checked once after the walk
+            "worst_case_base_rows": int(max((0 if r.base_rows is None else len(r.base_rows)
+                                             for r in law.regions), default=0))}
     if args.json:
         _print_json(info)
     else:
@@ -1127,6 +1135,8 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--workers", type=_positive_int("--workers"),
                    help="--complete: local processes for the exploration (default 1; the "
                         "partition does not depend on it)")
+    b.add_argument("--scheduler", metavar="tcp://HOST:PORT",
+                   help="--complete: run the exploration's tasks on this Dask scheduler")
     b.add_argument("--checkpoint", metavar="FILE",
                    help="--complete: write the exploration's state to FILE (every minute and "
                         "at the end) and continue from FILE when it exists")

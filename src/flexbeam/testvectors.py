@@ -145,6 +145,8 @@ def pwa_vectors(seed: int = 4) -> np.ndarray:
     locator's answers ``(u, region, status)``. Layout: ``[p, tolerance, queries]``, then for each
     array of :data:`PWA_INT_KEYS` + :data:`PWA_DBL_KEYS` its length and values, then per query
     ``x_r (p), target, u, region, status``."""
+    from dataclasses import replace
+
     from .config import parse_config
     from .outer.law import _TOL
     from .outer.sampled import build_explicit_law
@@ -153,6 +155,9 @@ def pwa_vectors(seed: int = 4) -> np.ndarray:
     cfg = parse_config(REFERENCE_RIG, source="REFERENCE_RIG")
     planner, _ = planner_for(cfg, sample_period=0.02)
     law = build_explicit_law(planner, samples=40, trajectory_moves=4, seed=seed, progress=False)
+    # the vectors hold the arrays of PWA_INT_KEYS + PWA_DBL_KEYS only: the base limits are
+    # checked with the region-wide ranges (the exact base rows are tested through ctypes)
+    law.regions = [replace(r, base_rows=None) for r in law.regions]
     flat = law.flat()
     rng = np.random.default_rng(seed)
     g = planner.grid

@@ -4,7 +4,10 @@ from __future__ import annotations
 
 from typing import Any, Callable
 
-__all__ = ["MirrorPool"]
+__all__ = ["MirrorPool", "DaskMirror"]
+
+#: The mirrors a Dask worker process holds, by build: ``[state, deltas applied, lock]``.
+_MIRRORS: dict = {}
 
 
 def _worker(conn, factory: Callable[[], Any]) -> None:
@@ -113,6 +116,102 @@ class MirrorPool:
                 p.terminate()
 
     def __enter__(self) -> "MirrorPool":
+        return self
+
+    def __exit__(self, exc_type, exc, tb) -> None:
+        self.close()
+
+
+def _dask_chunk(build: str, factory: Callable[[], Any], deltas: list, payloads: list) -> list:
+    """A chunk of tasks on a Dask worker: the worker's mirror of ``build`` (made by
+    ``factory`` once per process) brought up to date with ``deltas`` (every update so far, in
+    order; only the new ones are applied), then ``state.task`` of each payload. One chunk at a
+    time per process (a lock), as a task changes the state while it runs."""
+    import threading
+
+    from threadpoolctl import threadpool_limits
+
+    entry = _MIRRORS.setdefault(build, [None, 0, threading.Lock()])
+    with entry[2], threadpool_limits(limits=1):
+        if entry[0] is None:
+            entry[0] = factory()
+        for d in deltas[entry[1]:]:
+            entry[0].apply(d)
+        entry[1] = len(deltas)
+        return [entry[0].task(p) for p in payloads]
+
+
+def _forget(build: str) -> None:
+    """Drop a finished build's mirror from a Dask worker process."""
+    _MIRRORS.pop(build, None)
+
+
+class DaskMirror:
+    r"""The interface of :class:`MirrorPool` on a Dask scheduler (as the campaigns use).
+
+    Every update is scattered to all workers once (:meth:`apply`); a chunk of tasks carries
+    the list of all updates so far, and a worker applies those its mirror has not seen
+    (:func:`_dask_chunk`). The results come back in the order of the payloads.
+
+    Parameters
+    ----------
+    scheduler : str
+        ``tcp://HOST:PORT`` of a running Dask scheduler.
+    factory : callable
+        Builds the state on a worker (picklable).
+    chunks_per_worker : int
+        Chunks a round is cut into, per worker of the scheduler.
+
+    Raises
+    ------
+    ConnectionError
+        Naming the address, when the scheduler cannot be reached.
+    ImportError
+        Saying how to install ``distributed``.
+    """
+
+    def __init__(self, scheduler: str, factory: Callable[[], Any], chunks_per_worker: int = 4):
+        import uuid
+
+        from ..campaign.execute import probe_scheduler, require_distributed
+
+        require_distributed()
+        from distributed import Client
+
+        probe_scheduler(scheduler)
+        try:
+            self._client = Client(scheduler, timeout="10s")
+        except (OSError, TimeoutError) as exc:
+            raise ConnectionError(f"--scheduler = {scheduler!r}: cannot connect ({exc})") from None
+        self._factory = factory
+        self._build = uuid.uuid4().hex
+        self._deltas: list = []
+        self._per = int(chunks_per_worker)
+
+    def apply(self, delta) -> None:
+        """Scatter an update to every worker."""
+        # one item in a list: Dask scatters the items of a list separately
+        self._deltas.append(self._client.scatter([delta], broadcast=True, hash=False)[0])
+
+    def run(self, payloads: list) -> list:
+        """Results of ``state.task(p)`` for every payload, in the payloads' order."""
+        workers = max(1, len(self._client.scheduler_info().get("workers", {})))
+        size = max(1, -(-len(payloads) // (self._per * workers)))
+        futs = [self._client.submit(_dask_chunk, self._build, self._factory, self._deltas,
+                                    payloads[i:i + size], pure=False, retries=3)
+                for i in range(0, len(payloads), size)]
+        return [r for chunk in self._client.gather(futs) for r in chunk]
+
+    def close(self) -> None:
+        """Drop the workers' mirrors, release the updates and close the connection."""
+        try:
+            self._client.run(_forget, self._build)
+        except (OSError, TimeoutError):
+            pass
+        self._deltas.clear()
+        self._client.close()
+
+    def __enter__(self) -> "DaskMirror":
         return self
 
     def __exit__(self, exc_type, exc, tb) -> None:

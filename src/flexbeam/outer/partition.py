@@ -745,7 +745,7 @@ def _fingerprint(planner, lower, upper, thetas) -> dict:
 def build_complete_law(planner: TimeOptimalPlanner, *, progress: bool = False,
                        max_regions: int = 200_000, time_limit_s: float | None = None,
                        seed: int = 0, samples: int = 0, moves_between: tuple[float, ...] = (),
-                       box_scale: float = 1.0, workers: int = 1,
+                       box_scale: float = 1.0, workers: int = 1, scheduler: str | None = None,
                        checkpoint: str | None = None, checkpoint_interval_s: float = 60.0,
                        meta: dict | None = None) -> ExplicitLaw:
     r"""The explicit minimum-time law on the planner's grid (use T as ``Ts``), complete over
@@ -818,6 +818,9 @@ def build_complete_law(planner: TimeOptimalPlanner, *, progress: bool = False,
         rest state :math:`\theta = 0` (the law's box; 1 is the whole box of X').
     workers : int
         Local processes that run a round's tasks (1: in this process).
+    scheduler : str, optional
+        ``tcp://HOST:PORT`` of a Dask scheduler whose workers run the rounds' tasks instead
+        (:class:`~flexbeam.outer.build_pool.DaskMirror`; ``workers`` is then ignored).
     checkpoint : str or Path, optional
         File of the resumable state (a pickle: load only your own files).
     checkpoint_interval_s : float
@@ -881,12 +884,14 @@ def build_complete_law(planner: TimeOptimalPlanner, *, progress: bool = False,
     bar = tqdm(desc="complete law", unit="region", disable=not progress, leave=False,
                initial=len(b.regions))
     pool = None
-    if workers > 1:
+    if scheduler is not None or workers > 1:
         from functools import partial
 
-        from .build_pool import MirrorPool
+        from .build_pool import DaskMirror, MirrorPool
 
-        pool = MirrorPool(int(workers), partial(_explorer, relaxed, lower, upper))
+        factory = partial(_explorer, relaxed, lower, upper)
+        pool = (DaskMirror(scheduler, factory) if scheduler is not None
+                else MirrorPool(int(workers), factory))
     sent = 0
 
     def run(tasks):
@@ -946,7 +951,8 @@ def build_complete_law(planner: TimeOptimalPlanner, *, progress: bool = False,
         "regions_per_horizon": per,
         "pending_regions": len(b.heap) + len(b.regions) - len(regions),
         "exploration": st,
-        "rounds": b.rounds, "workers": int(workers), "resumed": bool(resumed),
+        "rounds": b.rounds, "workers": int(workers) if scheduler is None else scheduler,
+        "resumed": bool(resumed),
         "seeds": len(thetas), "box_scale": float(box_scale),
         "tolerances": {"step": list(_STEPS), "piece": _PIECE, "thin": _THIN,
                        "on_facet": _ON_FACET, "reach": _REACH, "through": _THROUGH},
