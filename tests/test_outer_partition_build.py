@@ -255,3 +255,28 @@ def test_dask_scheduler_gives_the_local_partition(planner, small, dask_cluster):
     remote = build_complete_law(planner, box_scale=0.01, seed=0, scheduler=addr)
     assert remote.meta["workers"] == addr and remote.meta["complete"]
     _same(small, remote)
+
+
+def test_plan_tails_of_the_complete_law(planner, small):
+    """Every region of the 1 % law gives its plan's tail (its active set is that of the
+    builder's unit terminal rows; with the raw rows region 48 was refused as ill-conditioned),
+    and the tail is the relaxed online plan's inputs after the first."""
+    from flexbeam.outer.mpqp import plan_tails
+
+    tails = plan_tails(small, planner)
+    assert len(tails) == len(small.regions)
+    relaxed = relaxed_planner(planner)
+    rng = np.random.default_rng(8)
+    compared = 0
+    for i in rng.choice(len(small.regions), 15, replace=False):
+        r = small.regions[i]
+        verts = _prune(r.A, r.b, small.lower, small.upper)[4]
+        theta = rng.dirichlet(np.ones(len(verts))) @ verts
+        relaxed.reset()
+        plan = relaxed.solve(theta, 0.0)
+        if plan.steps != r.horizon:
+            continue
+        tail = tails[i][:, 0] + tails[i][:, 1:] @ theta
+        np.testing.assert_allclose(tail, plan.u[1:], atol=1e-6)
+        compared += 1
+    assert compared >= 10, compared

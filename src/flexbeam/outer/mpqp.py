@@ -7,7 +7,8 @@ import numpy as np
 from .law import BASE_INDEX, ExplicitLaw, LawFileError, Region
 from .timeoptimal import TimeOptimalPlanner
 
-__all__ = ["relaxed_planner", "parameter_box", "plan_tails", "base_extremes"]
+__all__ = ["relaxed_planner", "parameter_box", "plan_tails", "base_extremes",
+           "unit_terminal_rows"]
 
 #: Base-position bounds of the relaxed problem (the limits are checked per region instead).
 _FREE = 1e6
@@ -38,6 +39,15 @@ def _parametric_rows(planner: TimeOptimalPlanner, N: int):
     # scale: output rows by their half-widths, input rows by the budget (slack is relative)
     scale = np.r_[sc, sc, np.full(2 * N, 1.0 / g.budget)]
     return G * scale[:, None], w * scale, S * scale[:, None], E, F, R[~keep], O[~keep]
+
+
+def unit_terminal_rows(E, F):
+    r"""The terminal equalities :math:`Eu = F\theta` with unit rows of :math:`E`: the same
+    equalities, but :math:`MM^T` of the KKT system (and DAQP's tolerances) no longer see the
+    scale of the state (row norms 3e-4 .. 0.2). The complete builder's active sets are
+    computed on these rows, so :func:`plan_tails` recomputes its plans on them too."""
+    d = 1.0 / np.maximum(np.linalg.norm(E, axis=1), 1e-300)
+    return E * d[:, None], F * d[:, None]
 
 
 def _plan_map(G, w, S, E, F, active):
@@ -163,7 +173,8 @@ def plan_tails(law: ExplicitLaw, planner: TimeOptimalPlanner) -> list[np.ndarray
     r"""The rest of each region's plan: for region :math:`i` of horizon :math:`N_i`, the
     inputs :math:`u_1..u_{N_i-1}` of its least-effort minimum-time plan, affine in the
     :math:`\theta` where the region served, as rows :math:`[g_j, f_j^T]`
-    (:math:`u_j = f_j^T\theta + g_j`), recomputed from the region's horizon and active set.
+    (:math:`u_j = f_j^T\theta + g_j`), recomputed from the region's horizon and active set
+    on the terminal rows its builder used (:func:`unit_terminal_rows` for a complete law).
 
     By the principle of optimality the tail of the plan from :math:`\theta` is the least-effort
     minimum-time plan from where it arrives, so an outer loop can follow it for the periods
@@ -177,6 +188,9 @@ def plan_tails(law: ExplicitLaw, planner: TimeOptimalPlanner) -> list[np.ndarray
         relative), i.e. the law was built for another planner.
     """
     relaxed = relaxed_planner(planner)
+    # the terminal rows the builder found the active sets on: unit rows for the complete
+    # builder (partition), the raw ones for the sampled builder
+    unit = str(law.meta.get("builder", "")).startswith("complete")
     rows: dict = {}
     out = []
     for i, r in enumerate(law.regions):
@@ -185,8 +199,9 @@ def plan_tails(law: ExplicitLaw, planner: TimeOptimalPlanner) -> list[np.ndarray
             out.append(np.zeros((0, law.parameters + 1)))
             continue
         if N not in rows:
-            rows[N] = _parametric_rows(relaxed, N)
-        G, w, S, E, F, _, _ = rows[N]
+            G, w, S, E, F, _, _ = _parametric_rows(relaxed, N)
+            rows[N] = (G, w, S) + (unit_terminal_rows(E, F) if unit else (E, F))
+        G, w, S, E, F = rows[N]
         pm = _plan_map(G, w, S, E, F, list(r.active))
         U = None if pm is None else pm[0]
         scale = 1.0 + float(np.max(np.abs(r.f))) + abs(r.g)

@@ -10,7 +10,8 @@ from pathlib import Path
 import numpy as np
 
 from .law import BASE_INDEX, ExplicitLaw, Region, law_dependencies
-from .mpqp import _parametric_rows, base_extremes, parameter_box, relaxed_planner
+from .mpqp import (_parametric_rows, base_extremes, parameter_box, relaxed_planner,
+                   unit_terminal_rows)
 from .search_tree import build_tree
 from .timeoptimal import TimeOptimalPlanner
 
@@ -241,10 +242,7 @@ class _Layer:
     def __init__(self, relaxed: TimeOptimalPlanner, N: int, p: int):
         self.N = N
         self.G, self.w, self.S, E, F, self.Rb, self.Ob = _parametric_rows(relaxed, N)
-        # terminal rows to unit norm: the same equalities, but M M^T of the KKT system (and
-        # DAQP's tolerances) no longer see the scale of the state (row norms 3e-4 .. 0.2)
-        d = 1.0 / np.maximum(np.linalg.norm(E, axis=1), 1e-300)
-        self.E, self.F = E * d[:, None], F * d[:, None]
+        self.E, self.F = unit_terminal_rows(E, F)
         self.keys: dict[tuple, int] = {}          # active set -> cell index or _FAILED
         self.store = _Store(p)
 
