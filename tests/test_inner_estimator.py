@@ -152,6 +152,49 @@ def test_c_equals_python_with_the_computation_delay(kalman_design):
     assert worst < 1e-12
 
 
+@pytest.mark.parametrize("delay", [0, 1])
+def test_c_equals_python_with_a_youla_filter(kalman_design, delay):
+    """The Youla term on the innovation (state, direct gains, its own state advanced each
+    sample) in C equals `estimated_inner_step` (2000 seeded samples, 1e-12), and it acts:
+    the input differs from the law without it (the plain law runs on its own)."""
+    from dataclasses import replace
+
+    from flexbeam.inner.youla import YoulaFilter, youla_basis
+
+    _, d = kalman_design
+    rng = np.random.default_rng(17)
+    Ab, bb = youla_basis((500.0, 50.0), (72.5, 80.0), 0.1, 1.0 / d.sample_rate)
+    nb = Ab.shape[0]
+    B = np.zeros((2 * nb, 2))
+    B[:nb, 0], B[nb:, 1] = bb, bb
+    q = YoulaFilter(A=np.kron(np.eye(2), Ab), B=B, C=rng.normal(0, 2e3, 2 * nb),
+                    D=rng.normal(0, 2e3, 2))
+    est = replace(d.estimator, delay=delay, youla=q)
+    p = law_parameters(d)
+    x_pred = est.initial_state(np.zeros(4))
+    law = runtime.EstimatedInnerLaw(p, est, x_pred)
+    plain = runtime.EstimatedInnerLaw(p, replace(est, youla=None), x_pred)
+    held, xi, worst, moved = 0.0, None, 0.0, 0.0
+    for _ in range(2000):
+        y, x_r, u_r = estimator_law_inputs(rng, largest=-4.0)
+        py = estimated_inner_step(p, est, x_pred, y, x_r, u_r, u_held=held, youla_state=xi)
+        u, status = law.step(y, x_r, u_r)
+        u0, _ = plain.step(y, x_r, u_r)
+        assert status == py.status
+        worst = max(worst, abs(u - py.u) / max(1.0, abs(py.u)), float(
+            np.max(np.abs(law.x_pred - py.x_pred)) / max(1.0, np.max(np.abs(py.x_pred)))),
+            float(np.max(np.abs(law.youla_state - py.youla_state))
+                  / max(1.0, np.max(np.abs(py.youla_state)))))
+        moved = max(moved, abs(u - u0))
+        x_pred, held, xi = py.x_pred, py.u_held, py.youla_state
+        # one sample at a time: both continue from Python's state (a recursive filter
+        # would otherwise accumulate the rounding of two summation orders)
+        runtime._fill(law._es.x, x_pred)
+        runtime._fill(law._es.xq, xi)
+    assert worst < 1e-12
+    assert moved > 1e-3
+
+
 def test_input_smoothness_measures():
     t = np.arange(5000) / 5000.0
     slow = np.sin(2 * np.pi * 5 * t)

@@ -14,6 +14,7 @@ from flexbeam.config import CONSTRAINED_OUTPUTS, load_config
 from flexbeam.inner.design import design_inner
 from flexbeam.inner.estimator import estimated_inner_step
 from flexbeam.inner.law import law_parameters
+from flexbeam.inner.youla import YoulaFilter, youla_basis
 from flexbeam.inner.peak import (DEFAULT_HORIZON, _l1, counterexample, l1_certificate, loop_peaks,
                                  reference_mismatch_peak, sampled_loop,
                                  truth_vertices, worst_disturbance)
@@ -33,18 +34,32 @@ def rig():
     return cfg, design_inner(cfg)
 
 
-@pytest.mark.parametrize("scale, delay", [((1.0, 1.0, 1.0), 0), ((0.9, 1.05, 1.1), 0),
-                                          ((0.9, 1.05, 1.1), 1)])
-def test_the_loop_equals_the_law_run_on_the_truth_with_the_clips_open(rig, scale, delay):
+def _random_youla(rng, sample_rate):
+    """A Youla filter of random gains on a small basis (two corners, one resonance)."""
+    Ab, bb = youla_basis((300.0, 3000.0), (72.5,), 0.2, 1.0 / sample_rate)
+    nb = Ab.shape[0]
+    B = np.zeros((2 * nb, 2))
+    B[:nb, 0], B[nb:, 1] = bb, bb
+    return YoulaFilter(A=np.kron(np.eye(2), Ab), B=B, C=rng.normal(0, 50.0, 2 * nb),
+                       D=rng.normal(0, 50.0, 2))
+
+
+@pytest.mark.parametrize("scale, delay, youla", [((1.0, 1.0, 1.0), 0, False),
+                                                 ((0.9, 1.05, 1.1), 0, False),
+                                                 ((0.9, 1.05, 1.1), 1, False),
+                                                 ((0.9, 1.05, 1.1), 0, True),
+                                                 ((1.1, 0.95, 1.0), 1, True)])
+def test_the_loop_equals_the_law_run_on_the_truth_with_the_clips_open(rig, scale, delay, youla):
     """The error-coordinate loop of `sampled_loop`, driven by the disturbance, the sensors'
     errors and the reference mismatch, reproduces the Python law (`estimated_inner_step`, clips
     and switching out of reach) run on the ZOH truth against the one-mode reference, sample
     for sample; also with the one-sample computation delay (the input applied one sample
-    late, the filter predicting with it)."""
+    late, the filter predicting with it), and with a Youla filter on the innovation."""
     cfg, des = rig
     rng = np.random.default_rng(7)
     p = replace(law_parameters(des), c1=1e300, c2=2e300, integrator_bound=1e300)
-    est = replace(des.estimator, modes_limit=1e300, input_limit=1e300, delay=delay)
+    est = replace(des.estimator, modes_limit=1e300, input_limit=1e300, delay=delay,
+                  youla=_random_youla(rng, des.sample_rate) if youla else None)
     des = replace(des, estimator=est)
     T = 1.0 / des.sample_rate
     tm = _truth(cfg, scale, 1.0)
@@ -63,10 +78,12 @@ def test_the_loop_equals_the_law_run_on_the_truth_with_the_clips_open(rig, scale
     D_q = loop.feedthrough["quantisation"]
     worst = 0.0
     held = 0.0
+    xi = None
     for k in range(N):
         y = np.array([tm.output("tip_deflection") @ xt, tm.output("base_position") @ xt]) \
             + noise[k]
-        s = estimated_inner_step(p, est, xp, y, xr, u_r[k], u_held=held)
+        s = estimated_inner_step(p, est, xp, y, xr, u_r[k], u_held=held, youla_state=xi)
+        xi = s.youla_state
         err_true = np.array([tm.output(n) @ xt - des.model.output(n) @ xr
                              for n in CONSTRAINED_OUTPUTS])
         err_loop = (loop.C @ e + D_q @ noise[k])[rows]

@@ -127,7 +127,8 @@ static int estimator_ok(const flexbeam_inner_params *ip, const flexbeam_estimato
     int i;
     if (ip->n < 1 || ip->n > FLEXBEAM_MAX_STATES || ep->n < 1 || ep->n > FLEXBEAM_MAX_STATES
         || ep->n_ref != ip->n || ep->disturbance_index < 0 || ep->disturbance_index >= ep->n
-        || (ep->delay != 0 && ep->delay != 1)) {
+        || (ep->delay != 0 && ep->delay != 1) || ep->nq < 0 || ep->nq > FLEXBEAM_MAX_STATES
+        || (!ep->QD && ep->nq != 0) || (ep->nq > 0 && (!ep->QA || !ep->QB || !ep->QC))) {
         return 0;
     }
     for (i = 0; i < ep->n_ref; ++i) {
@@ -190,6 +191,27 @@ int flexbeam_estimated_inner_step(const flexbeam_inner_params *ip,
             damp = -ep->modes_limit;
         }
         u -= damp;
+    }
+    if (ep->QD) {
+        /* the Youla term r = QC xq + QD nu, then xq+ = QA xq + QB nu */
+        flexbeam_real xq[FLEXBEAM_MAX_STATES], r = 0.0;
+        const int nq = ep->nq;
+        for (i = 0; i < nq; ++i) {
+            r += ep->QC[i] * es->xq[i];
+        }
+        r += ep->QD[0] * innov[0] + ep->QD[1] * innov[1];
+        u += r;
+        for (i = 0; i < nq; ++i) {
+            const flexbeam_real *Ai = ep->QA + i * nq;
+            flexbeam_real a = 0.0;
+            for (j = 0; j < nq; ++j) {
+                a += Ai[j] * es->xq[j];
+            }
+            xq[i] = a + ep->QB[2 * i] * innov[0] + ep->QB[2 * i + 1] * innov[1];
+        }
+        for (i = 0; i < nq; ++i) {
+            es->xq[i] = xq[i];
+        }
     }
     if (FLEXBEAM_FABS(u) > ip->input_limit) {
         status |= FLEXBEAM_SATURATED;

@@ -130,6 +130,29 @@ def _pairs(ev) -> list[list[float]]:
     return [[float(e.real), float(e.imag)] for e in np.asarray(ev, dtype=complex)]
 
 
+def _design_youla(args, cfg):
+    """``design --youla OUT.toml``: design the filter, write the config, return it loaded."""
+    from .files import atomic_write
+    from .inner.youla import youla_config_text, youla_design
+
+    _check_output_file(args.youla, "--youla")
+    if cfg.inner.estimator != "kalman" or cfg.inner.switching != "none":
+        raise UsageError(f"--youla needs [inner] estimator = \"kalman\" and switching = "
+                         f"\"none\" (the config has {cfg.inner.estimator!r}, "
+                         f"{cfg.inner.switching!r})")
+    res = youla_design(cfg, iterations=args.youla_iterations, progress=sys.stderr.isatty())
+    text = youla_config_text(Path(args.config).read_text(), res)
+    with atomic_write(args.youla) as f:
+        f.write(text)
+    accepted = sum(1 for h in res.history if h[3])
+    print(f"youla design: largest check / limit {res.start:.4g} -> {res.worst:.4g} "
+          f"({len(res.history)} iterations, {accepted} accepted; spectral radius "
+          f"{res.spectral_radius:.6f}); wrote {args.youla}; its certificate follows",
+          file=sys.stderr)
+    args.config = args.youla            # what follows reports (and replays) the new config
+    return load_config(args.youla)
+
+
 def cmd_design(args) -> int:
     from .inner.report import design_report
 
@@ -146,6 +169,8 @@ def cmd_design(args) -> int:
     cfg = load_config(args.config)
     if args.limit_horizon < 2:
         raise UsageError(f"--limit-horizon = {args.limit_horizon}: must be >= 2")
+    if args.youla:
+        cfg = _design_youla(args, cfg)
     if args.counterexample:
         _check_output_file(args.counterexample, "--counterexample")
     if args.move_counterexample:
@@ -1130,6 +1155,13 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--limit-horizon", type=_positive_int("--limit-horizon"), default=200,
                    metavar="H", help="samples of the impulse responses in --limits "
                                      "(default 200)")
+    d.add_argument("--youla", metavar="OUT.toml",
+                   help="design a Youla filter on the Kalman filter's innovation that "
+                        "minimises the largest check of the move certificate (a sequential "
+                        "LP, about 15 s per iteration), write the config with it to OUT.toml, "
+                        "and report the certificate of that config")
+    d.add_argument("--youla-iterations", type=_positive_int("--youla-iterations"), default=30,
+                   metavar="N", help="iterations of --youla (default 30)")
     d.set_defaults(func=cmd_design)
 
     pl = sub.add_parser("plan", help="time-optimal reference (28) from a state to a target")

@@ -141,7 +141,7 @@ class Constraints:
 
 @dataclass(frozen=True)
 class InnerSettings:
-    """Inner-loop design settings (section V); any of them may be left out.
+    r"""Inner-loop design settings (section V); any of them may be left out.
 
     Exactly one of ``gains`` (K), ``poles`` (placement) or ``lqr_weights`` (diagonal of the
     LQR state weight, with ``lqr_input_weight``) selects K; ``epsilon``, ``c1``, ``c2`` are
@@ -183,6 +183,17 @@ class InnerSettings:
     the mode-damping clip, as for the switching law; with it the budget is the one given, and
     what certifies it is the certificate of the moves (:mod:`flexbeam.inner.moves`), which
     checks :math:`|u| \le u_M` itself (docs/paper-notes.md N36).
+
+    ``youla_corners`` (rad/s), ``youla_resonances`` (rad/s), ``youla_resonance_damping``,
+    ``youla_gains_tip``, ``youla_gains_base`` (with ``estimator = "kalman"`` and
+    ``switching = "none"``): a stable filter :math:`Q` on the Kalman filter's innovation
+    :math:`\nu = y - C\hat x_{k|k-1}` added to the input (a Youla parameter of the law:
+    :math:`u \mathrel{+}= Q\nu`). For each measured signal (tip, base), :math:`Q` is a direct
+    gain plus a sum of basis filters, the exact ZOH of :math:`a/(s+a)` for each corner
+    :math:`a` and of :math:`\omega^2/(s^2+2\zeta\omega s+\omega^2)` (state form with
+    output its first state) for each resonance; each gains list holds the direct gain, then
+    one gain per basis state (1 per corner, 2 per resonance), in V/m. Designed by
+    :func:`flexbeam.inner.youla.youla_design` (docs/paper-notes.md N41).
     """
 
     gains: tuple[float, ...] | None = None
@@ -214,6 +225,18 @@ class InnerSettings:
     estimator_mode_damping_limit: float = 0.2
     switching: str = "paper"
     reference_budget: float | None = None
+    youla_corners: tuple[float, ...] = ()
+    youla_resonances: tuple[float, ...] = ()
+    youla_resonance_damping: float = 0.1
+    youla_gains_tip: tuple[float, ...] | None = None
+    youla_gains_base: tuple[float, ...] | None = None
+
+    @property
+    def youla_size(self) -> int:
+        """States of the Youla filter per measured signal (0: no filter)."""
+        if self.youla_gains_tip is None:
+            return 0
+        return len(self.youla_corners) + 2 * len(self.youla_resonances)
 
 
 #: Values of ``[inner] switching``: the term of (17) beyond c1.
@@ -490,6 +513,39 @@ def parse_config(data: dict, source: str = "<dict>") -> Config:
                   disturbance_bound=d, inner=inner, outer=outer, simulation=sim, source=source)
 
 
+#: Most states of the Youla filter per measured signal (the C runtime holds both signals'
+#: states within FLEXBEAM_MAX_STATES = 42).
+MAX_YOULA_STATES = 21
+
+
+def _parse_youla(r: _Reader, t: dict) -> dict:
+    """The ``youla_*`` keys of ``[inner]`` (see :class:`InnerSettings`)."""
+    corners = r.number_list(t, "inner", "youla_corners", required=False, positive=True)
+    res = r.number_list(t, "inner", "youla_resonances", required=False, positive=True)
+    zeta = r.number(t, "inner", "youla_resonance_damping",
+                    default=_default(InnerSettings, "youla_resonance_damping"), positive=True)
+    if not zeta < 1:
+        r.fail("inner.youla_resonance_damping", zeta, "must be < 1 (a resonant pair)")
+    corners, res = tuple(corners or ()), tuple(res or ())
+    size = len(corners) + 2 * len(res)
+    if size > MAX_YOULA_STATES:
+        r.fail("inner.youla_corners", list(corners), f"with inner.youla_resonances: "
+               f"{size} states per signal, must be <= {MAX_YOULA_STATES}")
+    gains = {}
+    for key in ("youla_gains_tip", "youla_gains_base"):
+        g = r.number_list(t, "inner", key, required=False, length=size + 1)
+        gains[key] = None if g is None else tuple(g)
+    if (gains["youla_gains_tip"] is None) != (gains["youla_gains_base"] is None):
+        given = "youla_gains_tip" if gains["youla_gains_tip"] is not None else "youla_gains_base"
+        other = "youla_gains_base" if given == "youla_gains_tip" else "youla_gains_tip"
+        r.fail("inner." + given, list(gains[given]), f"needs inner.{other} too")
+    if gains["youla_gains_tip"] is None and (corners or res):
+        r.fail("inner.youla_corners", list(corners), "needs inner.youla_gains_tip and "
+               "inner.youla_gains_base")
+    return {"youla_corners": corners, "youla_resonances": res,
+            "youla_resonance_damping": zeta, **gains}
+
+
 def _parse_inner(r: _Reader, data: dict, modes: int) -> InnerSettings:
     keys = {"gains", "poles", "lqr_weights", "lqr_input_weight", "lyapunov_weights", "epsilon",
             "c1", "c2", "c1_fraction", "c2_fraction", "relax_factor", "integrator_gain",
@@ -497,7 +553,9 @@ def _parse_inner(r: _Reader, data: dict, modes: int) -> InnerSettings:
             "estimator_modes", "estimator_mode_noise", "estimator_stage_noise",
             "estimator_disturbance_noise", "estimator_measurement_noise",
             "estimator_mode_damping", "estimator_mode_damping_limit", "switching",
-            "lqg_output_weights", "lqg_mode_weights", "computation_delay", "reference_budget"}
+            "lqg_output_weights", "lqg_mode_weights", "computation_delay", "reference_budget",
+            "youla_corners", "youla_resonances", "youla_resonance_damping",
+            "youla_gains_tip", "youla_gains_base"}
     t = r.table(data, "inner", keys, required=False)
     n = 2 * modes + 2
     gains = r.number_list(t, "inner", "gains", required=False, length=n)
@@ -558,6 +616,7 @@ def _parse_inner(r: _Reader, data: dict, modes: int) -> InnerSettings:
         switching=t.get("switching", _default(InnerSettings, "switching")),
         reference_budget=(r.number(t, "inner", "reference_budget", positive=True)
                           if "reference_budget" in t else None),
+        **_parse_youla(r, t),
     )
     if s.computation_delay > 1:
         r.fail("inner.computation_delay", s.computation_delay,
@@ -585,6 +644,14 @@ def _parse_inner(r: _Reader, data: dict, modes: int) -> InnerSettings:
         if lqg_modes is not None and len(lqg_modes) != extra:
             r.fail("inner.lqg_mode_weights", list(lqg_modes),
                    f"needs one value per estimated mode beyond the model's ({extra})")
+    if s.youla_gains_tip is not None:
+        if s.estimator != "kalman":
+            r.fail("inner.youla_gains_tip", list(s.youla_gains_tip),
+                   f"needs inner.estimator = \"kalman\" (not {s.estimator!r})")
+        if s.switching != "none":
+            r.fail("inner.youla_gains_tip", list(s.youla_gains_tip),
+                   f"needs inner.switching = \"none\" (not {s.switching!r}): the filter "
+                   f"is certified by the move certificate of a linear law")
     if s.spillover_modes > 40:
         r.fail("inner.spillover_modes", s.spillover_modes, "must be <= 40")
     for key in ("c1_fraction", "c2_fraction"):

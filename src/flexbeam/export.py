@@ -169,6 +169,15 @@ class _Data:
         return cname
 
 
+def _youla_fields(d, est) -> list:
+    """The Youla filter's fields of ``flexbeam_estimator_params`` (none: ``QD = 0``)."""
+    q = getattr(est, "youla", None)
+    if q is None:
+        return [("nq", "0"), ("QA", "0"), ("QB", "0"), ("QC", "0"), ("QD", "0")]
+    return [("nq", str(q.n)), ("QA", d.array("youla_A", q.A)), ("QB", d.array("youla_B", q.B)),
+            ("QC", d.array("youla_C", q.C)), ("QD", d.array("youla_D", q.D))]
+
+
 def _struct(ctype: str, name: str, fields: list[tuple[str, str]], static: bool = True) -> str:
     body = ",\n".join(f"    .{k} = {v}" for k, v in fields)
     return f"{'static ' if static else ''}const {ctype} {name} = {{\n{body}\n}};"
@@ -415,7 +424,7 @@ def generate_sources(cfg: Config, *, law=None, law_source: str | None = None,
             ("K_modes", d.array("est_K_modes", est.K_modes)),
             ("modes_limit", rf(est.modes_limit, "modes_limit")),
             ("input_limit", rf(est.input_limit, "input_limit")),
-            ("delay", str(int(est.delay)))]))
+            ("delay", str(int(est.delay)))] + _youla_fields(d, est)))
     if law is not None:
         f = law.flat()
         ints = ("row_start", "horizon", "node_dim", "node_left", "node_right", "leaf_items")

@@ -22,7 +22,7 @@ __all__ = ["RuntimeError_", "load_library", "LAYOUT_VERSION", "MAX_STATES", "sat
            "OuterOutput", "OuterStep", "Controller", "OUTER_ACTIONS"]
 
 #: Must equal ``FLEXBEAM_LAYOUT_VERSION`` in ``runtime/include/flexbeam.h``.
-LAYOUT_VERSION = 9
+LAYOUT_VERSION = 10
 #: Must equal ``FLEXBEAM_MAX_STATES``.
 MAX_STATES = 42
 #: Must equal ``FLEXBEAM_MAX_CONSTRAINTS``.
@@ -102,13 +102,19 @@ class EstimatorParams(ctypes.Structure):
         ("modes_limit", ctypes.c_double),
         ("input_limit", ctypes.c_double),
         ("delay", ctypes.c_int),
+        ("nq", ctypes.c_int),
+        ("QA", ctypes.POINTER(ctypes.c_double)),
+        ("QB", ctypes.POINTER(ctypes.c_double)),
+        ("QC", ctypes.POINTER(ctypes.c_double)),
+        ("QD", ctypes.POINTER(ctypes.c_double)),
     ]
 
 
 class EstimatorState(ctypes.Structure):
     """Mirror of ``flexbeam_estimator_state``."""
 
-    _fields_ = [("x", ctypes.c_double * MAX_STATES), ("u_held", ctypes.c_double)]
+    _fields_ = [("x", ctypes.c_double * MAX_STATES), ("u_held", ctypes.c_double),
+                ("xq", ctypes.c_double * MAX_STATES)]
 
 
 class RuntimeError_(RuntimeError):
@@ -582,6 +588,13 @@ def estimator_params(est) -> EstimatorParams:
               "C": c_array(est.C, "C", (ESTIMATOR_OUTPUTS, n)),
               "L": c_array(est.L, "L", (n, ESTIMATOR_OUTPUTS)),
               "K_modes": c_array(np.ravel(est.K_modes), "K_modes", (n,))}
+    q = getattr(est, "youla", None)
+    c.nq = 0 if q is None else q.n
+    if q is not None:
+        if q.n > MAX_STATES:
+            raise RuntimeError_(f"Youla filter states nq = {q.n}: must be <= {MAX_STATES}")
+        arrays.update({"QA": c_array(q.A, "QA", (q.n, q.n)), "QB": c_array(q.B, "QB", (q.n, 2)),
+                       "QC": c_array(q.C, "QC", (q.n,)), "QD": c_array(q.D, "QD", (2,))})
     for name, a in arrays.items():
         setattr(c, name, a.ctypes.data_as(_ip if name == "ref_index" else _dp))
     c._arrays = arrays                   # the struct points into them
@@ -617,6 +630,11 @@ class EstimatedInnerLaw:
     @property
     def x_pred(self) -> np.ndarray:
         return np.array(self._es.x[:self._n])
+
+    @property
+    def youla_state(self) -> np.ndarray:
+        """The Youla filter's state (empty without one)."""
+        return np.array(self._es.xq[:self._e.nq])
 
     @property
     def delta_hat(self) -> float:

@@ -9,6 +9,7 @@ from scipy.linalg import solve_discrete_are
 
 from ..config import Config
 from ..model.plant import StateSpaceModel, state_space, zoh
+from .youla import YoulaFilter, youla_filter
 from .law import (STATUS_NONFINITE_INPUT, STATUS_OUTSIDE_OMEGA, STATUS_SATURATED,
                   InnerLawParameters, sigma)
 
@@ -59,6 +60,10 @@ class ModalEstimator:
         sample :math:`k+1`, so the prediction uses :math:`S(u_{k-1})`.
     poles : ndarray
         Eigenvalues of the error dynamics :math:`(I - LC)A` (inside the unit circle).
+    youla : YoulaFilter or None
+        ``[inner] youla_*``: the filter :math:`Q` on the innovation
+        :math:`\nu = y - C\hat x_{k|k-1}` whose output is added to the input
+        (:mod:`flexbeam.inner.youla`).
     """
 
     model: StateSpaceModel
@@ -73,6 +78,12 @@ class ModalEstimator:
     input_limit: float
     poles: np.ndarray
     delay: int = 0
+    youla: YoulaFilter | None = None
+
+    @property
+    def youla_states(self) -> int:
+        """States of the Youla filter (0: none)."""
+        return 0 if self.youla is None else self.youla.n
 
     @property
     def n(self) -> int:
@@ -137,7 +148,7 @@ def design_estimator(cfg: Config, controller_model: StateSpaceModel) -> ModalEst
     return ModalEstimator(model=model, A=A, B=B, C=C, L=L, K_modes=K_modes, modes_limit=limit,
                           ref_index=ref_index,
                           disturbance_index=n, input_limit=cfg.stage.input_limit, poles=poles,
-                          delay=s.computation_delay)
+                          delay=s.computation_delay, youla=youla_filter(s))
 
 
 def lqg_gains(cfg: Config, est: ModalEstimator, n_controller_modes: int
@@ -205,20 +216,25 @@ class EstimatedStep:
     delta_hat: float
     x_pred: np.ndarray
     u_held: float = 0.0
+    youla_state: np.ndarray | None = None
 
 
 def estimated_inner_step(p: InnerLawParameters, est: ModalEstimator, x_pred, y, x_r, u_r,
-                         u_held: float = 0.0) -> EstimatedStep:
-    """One sample of the inner law on the estimated state (the Python reference of
-    ``flexbeam_estimated_inner_step``): correct, apply (17)-(18), (24), predict. With
-    ``est.delay`` the prediction uses ``u_held`` (:math:`S(u)` of the last sample) and the
-    result's ``u_held`` is this sample's :math:`S(u)`."""
+                         u_held: float = 0.0, youla_state=None) -> EstimatedStep:
+    r"""One sample of the inner law on the estimated state (the Python reference of
+    ``flexbeam_estimated_inner_step``): correct, apply (17)-(18), (24), add the Youla term,
+    predict. With ``est.delay`` the prediction uses ``u_held`` (:math:`S(u)` of the last
+    sample) and the result's ``u_held`` is this sample's :math:`S(u)`. ``youla_state``: the
+    Youla filter's state :math:`\xi_k` (default 0); the result's is :math:`\xi_{k+1}`."""
     x_pred = np.asarray(x_pred, float)
     y = np.asarray(y, float)
     x_r = np.asarray(x_r, float)
+    q = est.youla
+    xi = (np.zeros(0 if q is None else q.n) if youla_state is None
+          else np.asarray(youla_state, float))
     if not (np.all(np.isfinite(y)) and np.all(np.isfinite(x_r)) and np.isfinite(u_r)):
         return EstimatedStep(0.0, STATUS_NONFINITE_INPUT, 0.0, 0.0, 0.0, 0.0, x_pred.copy(),
-                             float(u_held))
+                             float(u_held), xi.copy())
     innov = y - est.C @ x_pred
     xh = x_pred + est.L @ innov
     z = xh[est.ref_index] - x_r
@@ -226,10 +242,13 @@ def estimated_inner_step(p: InnerLawParameters, est: ModalEstimator, x_pred, y, 
     dh = float(np.clip(xh[est.disturbance_index], -p.integrator_bound, p.integrator_bound))
     damp = float(np.clip(est.K_modes @ xh, -est.modes_limit, est.modes_limit))
     u = float(u_r - sig[0] - dh - damp)
+    if q is not None:
+        u += float(q.C @ xi + q.D @ innov)
+        xi = q.A @ xi + q.B @ innov
     status = STATUS_OUTSIDE_OMEGA if V[0] > p.c2 else 0
     if abs(u) > p.input_limit:
         status |= STATUS_SATURATED
     s_u = min(max(u, -est.input_limit), est.input_limit)
     applied = float(u_held) if est.delay else s_u
     return EstimatedStep(u, status, float(V[0]), float(sig[0]), float(zPB[0]), dh,
-                         est.A @ xh + est.B * applied, s_u)
+                         est.A @ xh + est.B * applied, s_u, xi)

@@ -13,7 +13,7 @@ from .certificate import Check, CheckList
 from .peak import (TAIL_BLOCK, DEFAULT_HORIZON, _l1, loop_peaks, reference_augmented, sampled_loop,
                    truth_vertices)
 
-__all__ = ["MoveFamily", "move_family", "exact_move_family", "move_vertices", "MoveResponse", "move_response", "move_signals", "MoveCertificate",
+__all__ = ["move_limits", "MoveFamily", "move_family", "exact_move_family", "move_vertices", "MoveResponse", "move_response", "move_signals", "MoveCertificate",
            "move_certificate", "move_certificate_text", "MoveCounterexample", "move_counterexample",
            "DEFAULT_SPACING", "DEFAULT_SETTLE", "SHORT_MOVES", "MOVE_SIGNALS"]
 
@@ -462,17 +462,8 @@ def move_vertices(cfg: Config, combinations: bool = False) -> list[tuple]:
     return out
 
 
-def move_certificate(cfg: Config, design, family: MoveFamily | None = None,
-                     combinations: bool = False, horizon: int = DEFAULT_HORIZON,
-                     spacing: float = DEFAULT_SPACING, progress: bool = False,
-                     l1=None, vertices=None) -> MoveCertificate:
-    """Check :class:`MoveCertificate` at every vertex of :func:`move_vertices` (and the
-    tip-mass ends when the tip mass is not 0), or at the frequency scales ``vertices``
-    given. ``l1``: an :class:`~flexbeam.inner.peak.L1Certificate` of the same design and
-    horizon, whose per-vertex peaks are reused instead of recomputed."""
-    if family is None:
-        family = move_family(cfg, design, spacing=spacing, progress=progress)
-    d = design.disturbance_bound
+def move_limits(cfg: Config, design) -> dict:
+    """The limit of each check of :func:`move_certificate`: signal -> ``(limit, what)``."""
     lim = {k: (_symmetric_limit(cfg, k), "X") for k in ("tip_deflection",
                                                        "tip_deflection_rate", "base_velocity")}
     (lo, hi), (plo, phi) = (cfg.constraints.state.bounds("base_position"),
@@ -485,6 +476,21 @@ def move_certificate(cfg: Config, design, family: MoveFamily | None = None,
         lim["mode_damping"] = (est.modes_limit, "the clip of the mode damping never acts")
     if design.switching != "none":
         lim["lyapunov_level"] = (design.c1, "c1: the switching term never acts")
+    return lim
+
+
+def move_certificate(cfg: Config, design, family: MoveFamily | None = None,
+                     combinations: bool = False, horizon: int = DEFAULT_HORIZON,
+                     spacing: float = DEFAULT_SPACING, progress: bool = False,
+                     l1=None, vertices=None) -> MoveCertificate:
+    """Check :class:`MoveCertificate` at every vertex of :func:`move_vertices` (and the
+    tip-mass ends when the tip mass is not 0), or at the frequency scales ``vertices``
+    given. ``l1``: an :class:`~flexbeam.inner.peak.L1Certificate` of the same design and
+    horizon, whose per-vertex peaks are reused instead of recomputed."""
+    if family is None:
+        family = move_family(cfg, design, spacing=spacing, progress=progress)
+    d = design.disturbance_bound
+    lim = move_limits(cfg, design)
     checks, responses, reach = [], [], np.inf
     dm = cfg.beam.tip_mass_uncertainty if cfg.beam.tip_mass > 0 else 0.0
     masses = (1.0,) if dm == 0 else (1.0 - dm, 1.0, 1.0 + dm)

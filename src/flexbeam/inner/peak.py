@@ -67,6 +67,14 @@ class SampledLoop:
     reference_rows : dict
         Constrained output -> row ``(n_r,)`` with which the truth's own signal is
         :math:`C_t x_t = C_t e_t + C_tE\,x_r` (the first term is the row of ``C``).
+    innovation : ndarray (2, n)
+        The Kalman filter's innovation :math:`\nu = C_\nu e + v` (the quantisation errors
+        :math:`v` enter with the identity).
+    law_target : ndarray (n,)
+        The column through which an input term added to the law acts on the state (with the
+        output ``law_input`` receiving it directly).
+    youla_states : int
+        The last ``youla_states`` states are the Youla filter's (:mod:`flexbeam.inner.youla`).
     """
 
     A: np.ndarray
@@ -77,6 +85,9 @@ class SampledLoop:
     scale: tuple
     tip_mass_scale: float
     reference_rows: dict = None
+    innovation: np.ndarray = None
+    law_target: np.ndarray = None
+    youla_states: int = 0
 
     @property
     def spectral_radius(self) -> float:
@@ -133,24 +144,37 @@ def sampled_loop(cfg: Config, design, scale=None, tip_mass_scale: float = 1.0) -
     Hx = np.hstack([est.L @ Ct, np.eye(ne) - est.L @ est.C])
     Hv = est.L
     delay = int(getattr(est, "delay", 0))
-    m = nt + ne                           # truth and prediction; then (delay) the held input
-    n = m + delay
+    yq = est.youla
+    nq = 0 if yq is None else yq.n
+    m = nt + ne                           # truth and prediction; then (delay) the held input,
+    n = m + delay + nq                    # then the Youla filter's state
     A = np.zeros((n, n))
     A[:nt, :nt] = At
     A[nt:m, :m] = est.A @ Hx
     bu = np.r_[Bt, est.B]
-    # the row that receives -G eh: the plant and the prediction now, or (delay) the held
+    # the innovation nu = Cin [e_t; e_p] + v; the law u - u_r = -G eh + Cq xi + Dq nu
+    Cin = np.hstack([Ct, -est.C])
+    law_x = np.zeros(n)
+    law_x[:m] = -G @ Hx
+    law_v = -G @ Hv
+    if nq:
+        law_x[:m] += yq.D @ Cin
+        law_x[m + delay:] = yq.C
+        law_v = law_v + yq.D
+        A[m + delay:, :m] = yq.B @ Cin
+        A[m + delay:, m + delay:] = yq.A
+    # the row that receives the law: the plant and the prediction now, or (delay) the held
     # input h = u_{k-1} - u_{r,k-1}, which drives them over the next sample
-    target = np.r_[bu, np.zeros(delay)]
+    target = np.r_[bu, np.zeros(n - m)]
     if delay:
-        A[:m, n - 1] = bu
-        target = np.eye(n)[n - 1]
-    A[:, :m] -= np.outer(target, G @ Hx)
-    pad = np.zeros(delay)
+        A[:m, m] = bu
+        target = np.eye(n)[m]
+    A += np.outer(target, law_x)
+    pad = np.zeros(n - m)
     B_dist = np.r_[Bt, np.zeros(ne), pad][:, None]
-    B_q = np.vstack([np.zeros((nt, 2)), est.A @ Hv, np.zeros((delay, 2))]) \
-        - np.outer(target, G @ Hv)
-    Mx = np.vstack([At @ E - E @ An, est.A @ F - F @ An, np.zeros((delay, nr))])
+    B_q = np.vstack([np.zeros((nt, 2)), est.A @ Hv, np.zeros((delay, 2)),
+                     np.zeros((nq, 2)) if not nq else yq.B]) + np.outer(target, law_v)
+    Mx = np.vstack([At @ E - E @ An, est.A @ F - F @ An, np.zeros((n - m, nr))])
     Mu = np.r_[Bt - E @ Bn, est.B - F @ Bn, pad]
     # the reference's base position never enters (translation invariance): drop its column
     keep = [j for j in range(nr) if j != nr - 2]
@@ -187,23 +211,24 @@ def sampled_loop(cfg: Config, design, scale=None, tip_mass_scale: float = 1.0) -
     for k in CONSTRAINED_OUTPUTS:
         rows.append(np.r_[tm.output(k), np.zeros(ne), pad])
         names.append(k)
-    Hx_ = np.hstack([Hx, np.zeros((ne, delay))])
-    law = -G @ Hx_
-    rows += [law, Hx_[est.disturbance_index], est.K_modes @ Hx_]
+    Hx_ = np.hstack([Hx, np.zeros((ne, delay + nq))])
+    rows += [law_x, Hx_[est.disturbance_index], est.K_modes @ Hx_]
     names += ["law_input", "disturbance_estimate", "mode_damping"]
     Lp = np.linalg.cholesky(design.P).T            # z'Pz = |Lp z|^2
     zrows = Lp @ Hx_[est.ref_index]
     rows += list(zrows)
     names += [f"_z{i}" for i in range(zrows.shape[0])]
     C = np.array(rows)
-    D_q = np.vstack([np.zeros((4, 2)), -G @ Hv, Hv[est.disturbance_index], est.K_modes @ Hv,
+    D_q = np.vstack([np.zeros((4, 2)), law_v, Hv[est.disturbance_index], est.K_modes @ Hv,
                      Lp @ Hv[est.ref_index]])
     feed = {"disturbance": np.zeros((C.shape[0], 1)), "quantisation": D_q,
             "reference_mismatch": np.zeros((C.shape[0], B_ref.shape[1]))}
     return SampledLoop(A=A, inputs=inputs, feedthrough=feed,
                        outputs={k: i for i, k in enumerate(names)}, C=C, scale=scale,
                        tip_mass_scale=float(tip_mass_scale),
-                       reference_rows={k: tm.output(k) @ E for k in CONSTRAINED_OUTPUTS})
+                       reference_rows={k: tm.output(k) @ E for k in CONSTRAINED_OUTPUTS},
+                       innovation=np.hstack([Cin, np.zeros((2, n - m))]), law_target=target,
+                       youla_states=nq)
 
 
 def _l1(A, B, C, D, horizon, block=TAIL_BLOCK):

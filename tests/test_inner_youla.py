@@ -1,0 +1,158 @@
+"""The Youla filter on the innovation: config, basis, exact gradients, design, config text, CLI."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+from scipy.linalg import solve
+
+import tomllib
+
+from flexbeam.config import ConfigError, load_config, parse_config
+from flexbeam.inner.design import design_inner
+from flexbeam.inner.moves import MOVE_SIGNALS, move_certificate, move_family, move_limits
+from flexbeam.inner.peak import sampled_loop
+from flexbeam.inner.youla import (_vertex_rows, _with_gains, youla_basis, youla_config_text,
+                                  youla_design, youla_filter)
+
+CERTIFIED = Path(__file__).resolve().parents[1] / "configs" / "hiwin-certified.toml"
+
+
+def loads_config(text):
+    return parse_config(tomllib.loads(text), source="test")
+
+
+def _small(cfg, tip=(0.0,) * 5, base=(0.0,) * 5):
+    s = replace(cfg.inner, youla_corners=(500.0, 50.0), youla_resonances=(72.5,),
+                youla_gains_tip=tuple(tip), youla_gains_base=tuple(base))
+    return replace(cfg, inner=s)
+
+
+@pytest.fixture(scope="module")
+def small():
+    cfg = _small(load_config(CERTIFIED))
+    des = design_inner(cfg)
+    fam = move_family(cfg, des, distances=[0.05, 0.3])
+    return cfg, des, fam
+
+
+def test_the_basis_has_the_closed_form_dc_gains_and_stable_poles():
+    """Each corner is a unit low-pass (DC gain 1); each resonance's two states have the DC
+    gains of the continuous pair, -A_c^{-1} B_c (the ZOH keeps DC); all poles inside."""
+    T = 2e-4
+    zeta, w = 0.1, 72.5
+    Ab, bb = youla_basis((500.0, 50.0), (w,), zeta, T)
+    assert Ab.shape == (4, 4) and np.all(np.abs(np.linalg.eigvals(Ab)) < 1)
+    dc = solve(np.eye(4) - Ab, bb)
+    wd = w * np.sqrt(1 - zeta**2)
+    Ac = np.array([[-zeta * w, -wd], [wd, -zeta * w]])
+    assert dc[:2] == pytest.approx([1.0, 1.0], rel=1e-12)
+    assert dc[2:] == pytest.approx(-solve(Ac, np.array([w, 0.0])), rel=1e-10)
+    assert np.exp(-500.0 * T) == pytest.approx(Ab[0, 0], rel=1e-15)
+
+
+def test_the_config_builds_the_filter_and_refuses_bad_keys():
+    text = CERTIFIED.read_text()
+    good = text + ""
+    cfg = load_config(CERTIFIED)
+    assert cfg.inner.youla_size == 0 and youla_filter(cfg.inner) is None
+    lines = ("youla_corners = [500.0, 50.0]\nyoula_resonances = [72.5]\n"
+             "youla_gains_tip = [1, 2, 3, 4, 5]\nyoula_gains_base = [6, 7, 8, 9, 10]\n")
+    good = text.replace("[outer]", lines + "\n[outer]")
+    c = loads_config(good)
+    q = youla_filter(c.inner)
+    assert q.n == 8 and list(q.D) == [1.0, 6.0] and list(q.C) == [2, 3, 4, 5, 7, 8, 9, 10]
+    assert design_inner(c).estimator.youla.n == 8
+    bad = [
+        (lines.replace("[1, 2, 3, 4, 5]", "[1, 2, 3]"), "inner.youla_gains_tip"),
+        (lines.replace("youla_gains_base = [6, 7, 8, 9, 10]\n", ""), "inner.youla_gains_tip"),
+        ("youla_corners = [500.0]\n", "inner.youla_corners"),
+        (lines.replace("[500.0, 50.0]", "[500.0, -50.0]"), "inner.youla_corners"),
+        (lines + "youla_resonance_damping = 1.5\n", "inner.youla_resonance_damping"),
+    ]
+    for extra, key in bad:
+        with pytest.raises(ConfigError, match=key.replace(".", r"\.")):
+            loads_config(text.replace("[outer]", extra + "\n[outer]"))
+    with pytest.raises(ConfigError, match=r"inner\.youla_gains_tip.*switching"):
+        loads_config(good.replace('switching = "none"', 'switching = "paper"')
+                     .replace("reference_budget = 1.6", ""))
+
+
+def test_the_gradients_equal_finite_differences(small):
+    """The exact derivative of every check in every gain (the convolution of the law-input
+    response with the feature's response) equals a finite difference of the check."""
+    cfg, des, fam = small
+    lim = {k: v[0] for k, v in move_limits(cfg, des).items()}
+    names = [k for k in MOVE_SIGNALS if k in lim]
+    theta = np.random.default_rng(1).normal(0, 300, 10)
+
+    def rows(th):
+        _, d = _with_gains(cfg, des, th, 4)
+        return _vertex_rows(cfg, d, sampled_loop(cfg, d, (0.95, 1.05, 1.0)), fam, names, lim,
+                            3000)
+
+    r0 = rows(theta)
+    checked = 0
+    for p in (0, 3, 7):
+        h = 1e-3 * max(1.0, abs(theta[p]))
+        r1 = rows(theta + h * np.eye(10)[p])
+        for a, b in zip(r0, r1):
+            if a[2].startswith("disturbance_estimate"):
+                continue          # its peak is the tail bound of another move (not smooth)
+            fd = (b[0] - a[0]) / h
+            assert fd == pytest.approx(a[1][p], rel=2e-3, abs=1e-15)
+            checked += 1
+    assert checked > 50
+
+
+def test_the_design_lowers_the_largest_check_and_the_certificate_agrees(small):
+    """Three iterations on the nominal vertex lower the largest normalised check, and the
+    move certificate of the resulting law (60000 samples and the tail bound) gives the same
+    largest check within the design's truncation."""
+    cfg, des, fam = small
+    res = youla_design(cfg, des, iterations=3, horizon=20_000, family=fam,
+                       vertices=[(1.0, 1.0, 1.0)])
+    assert res.worst < res.start - 1e-3
+    assert len(res.history) == 3 and res.spectral_radius < 1
+    c2 = replace(cfg, inner=res.settings)
+    d2 = design_inner(c2)
+    cert = move_certificate(c2, d2, family=fam, vertices=[(1.0, 1.0, 1.0)])
+    worst = max(c.value / c.limit for c in cert.checks if not c.name.startswith("stable"))
+    assert worst == pytest.approx(res.worst, rel=2e-3)
+
+
+def test_the_config_text_keeps_every_other_line_and_loads_back(small):
+    cfg, des, fam = small
+    res = youla_design(cfg, des, iterations=0, horizon=2000, family=fam,
+                       vertices=[(1.0, 1.0, 1.0)])
+    res = replace(res, settings=replace(res.settings, youla_gains_tip=(1.5, 2, 3, 4, 5e5)))
+    text = CERTIFIED.read_text()
+    out = youla_config_text(text, res)
+    assert out.count("youla_gains_tip") == 1
+    again = youla_config_text(out, res)
+    assert again == out
+    c = loads_config(out)
+    assert c.inner.youla_gains_tip == (1.5, 2.0, 3.0, 4.0, 5e5)
+    assert c.inner.youla_corners == (500.0, 50.0)
+    kept = [ln for ln in text.splitlines() if ln.strip()]
+    assert all(ln in out.splitlines() for ln in kept)
+
+
+def test_youla_design_refuses_a_switching_law():
+    cfg = load_config(Path(__file__).resolve().parents[1] / "configs" / "hiwin.toml")
+    with pytest.raises(ValueError, match="switching"):
+        youla_design(cfg, iterations=1)
+
+
+def test_cli_youla_refuses_a_switching_config(tmp_path):
+    hiwin = Path(__file__).resolve().parents[1] / "configs" / "hiwin.toml"
+    r = subprocess.run([sys.executable, "-m", "flexbeam.cli", "design", str(hiwin), "--youla",
+                        str(tmp_path / "out.toml")], capture_output=True, text=True,
+                       timeout=300)
+    assert r.returncode == 2 and "--youla needs" in r.stderr and "Traceback" not in r.stderr
+    assert not (tmp_path / "out.toml").exists()
