@@ -189,6 +189,50 @@ def test_inner_loop_on_a_fixed_reference_reproduces_the_fast_loop(tmp_path, hiwi
     assert abs(log["base_position"][-1] - target) < 1e-4
 
 
+def test_exported_youla_filter_runs_as_the_binding_does(tmp_path):
+    """A config with a Youla filter on the innovation: the exported inner loop (its filter in
+    exact-size static arrays) equals runtime.FastLoop fed by the binding, and the filter
+    acts (the input differs from the same law without it)."""
+    from dataclasses import replace
+
+    from flexbeam import load_config, runtime
+    from flexbeam.export import export_controller
+    from flexbeam.inner.design import design_inner
+    from flexbeam.simulation.closed_loop import fast_loop_setup
+    from flexbeam.simulation.disturbance import Disturbance
+
+    text = (CONFIGS / "hiwin-certified.toml").read_text().replace("[outer]", (
+        "youla_corners = [500.0, 50.0]\nyoula_resonances = [72.5]\n"
+        "youla_gains_tip = [2000, -1500, 800, 300, -200]\n"
+        "youla_gains_base = [400, -300, 200, 100, 50]\n\n[outer]"))
+    path = tmp_path / "youla.toml"
+    path.write_text(text)
+    cfg = load_config(path)
+    result = export_controller(cfg, tmp_path / "inner")
+    assert "youla_A" in (result.folder / "flexbeam_controller_data.c").read_text()
+    example = _build(result.folder)
+    target, d = 0.002, 0.5
+    log, _ = _run(example, "--duration", "0.2", "--target", str(target), "--disturbance",
+                  str(d), "--out", str(example.parent / "log.csv"))
+    design = design_inner(cfg)
+    per = int(round(cfg.outer.period * design.sample_rate))
+    rest = np.zeros(design.model.n_states)
+    rest[-2] = target
+
+    def fast(des):
+        _, kw = fast_loop_setup(cfg, des, Disturbance("constant", d))
+        loop = runtime.FastLoop(**kw)
+        logs = []
+        for k in range(len(log) // per):
+            loop.set_reference(kw["x_ref0"] if k == 0 else rest)
+            logs.append(loop.run(np.zeros(per), np.full(per, d))[0])
+        return np.vstack(logs)[:, 0]
+
+    np.testing.assert_allclose(log["u"], fast(design), rtol=0, atol=1e-9)
+    plain = replace(design, estimator=replace(design.estimator, youla=None))
+    assert np.max(np.abs(log["u"] - fast(plain))) > 1e-3
+
+
 # ------------------------------------------------------------------------- bad input
 def _cli(*args):
     return subprocess.run([sys.executable, "-m", "flexbeam.cli", "export", *map(str, args)],

@@ -96,6 +96,44 @@ int main(void)
     ep.n = FLEXBEAM_MAX_STATES + 1;
     CHECK(flexbeam_estimated_inner_step(&ip, &ep, &es, &s, y, x_r, 1.0, &out)
           == FLEXBEAM_BAD_SIZE);
+    ep.n = 5;
+
+    /* a one-state Youla filter: r = QC xq + QD nu, xq+ = QA xq + QB nu, by hand */
+    {
+        static const double QA[1] = {0.5}, QB[2] = {1.0, 2.0}, QC[1] = {3.0}, QD[2] = {4.0, 5.0};
+        double nu0, nu1, u_plain;
+        memset(&es, 0, sizeof es);
+        y[0] = 1e-6;
+        y[1] = 2e-6;
+        status = flexbeam_estimated_inner_step(&ip, &ep, &es, &s, y, x_r, 1.0, &out);
+        CHECK(status == FLEXBEAM_OK);
+        u_plain = out.u;
+        memset(&es, 0, sizeof es);
+        es.xq[0] = 0.25;
+        ep.nq = 1;
+        ep.QA = QA;
+        ep.QB = QB;
+        ep.QC = QC;
+        ep.QD = QD;
+        nu0 = y[0];          /* the prediction is 0: nu = y */
+        nu1 = y[1];
+        status = flexbeam_estimated_inner_step(&ip, &ep, &es, &s, y, x_r, 1.0, &out);
+        CHECK(status == FLEXBEAM_OK);
+        CHECK(fabs(out.u - (u_plain + 3.0 * 0.25 + 4.0 * nu0 + 5.0 * nu1)) < 1e-15);
+        CHECK(fabs(es.xq[0] - (0.5 * 0.25 + 1.0 * nu0 + 2.0 * nu1)) < 1e-18);
+        ep.nq = FLEXBEAM_MAX_STATES + 1;
+        CHECK(flexbeam_estimated_inner_step(&ip, &ep, &es, &s, y, x_r, 1.0, &out)
+              == FLEXBEAM_BAD_SIZE);
+        ep.nq = 1;
+        ep.QA = NULL;
+        CHECK(flexbeam_estimated_inner_step(&ip, &ep, &es, &s, y, x_r, 1.0, &out)
+              == FLEXBEAM_BAD_SIZE);
+        ep.QA = QA;
+        ep.QD = NULL;        /* states without the filter */
+        CHECK(flexbeam_estimated_inner_step(&ip, &ep, &es, &s, y, x_r, 1.0, &out)
+              == FLEXBEAM_BAD_SIZE);
+        ep.nq = 0;
+    }
     CHECK(flexbeam_sim_run_estimated(NULL, &ip, NULL, NULL, &s, NULL, 0, NULL, NULL, NULL,
                                      NULL) == FLEXBEAM_BAD_SIZE);
     if (failures) {
