@@ -17,7 +17,7 @@ from flexbeam.config import ConfigError, load_config, parse_config
 from flexbeam.inner.design import design_inner
 from flexbeam.inner.moves import MOVE_SIGNALS, move_certificate, move_family, move_limits
 from flexbeam.inner.peak import sampled_loop
-from flexbeam.inner.youla import (_vertex_rows, _with_gains, youla_basis, youla_config_text,
+from flexbeam.inner.youla import (_vertex_model, _with_gains, youla_basis, youla_config_text,
                                   youla_design, youla_filter)
 
 CERTIFIED = Path(__file__).resolve().parents[1] / "configs" / "hiwin-certified.toml"
@@ -83,31 +83,38 @@ def test_the_config_builds_the_filter_and_refuses_bad_keys():
                      .replace("reference_budget = 1.6", ""))
 
 
-def test_the_gradients_equal_finite_differences(small):
-    """The exact derivative of every check in every gain (the convolution of the law-input
-    response with the feature's response) equals a finite difference of the check."""
+def test_the_model_has_the_values_and_exact_derivatives_of_the_checks(small):
+    """At the iterate the convex model of each check equals the check, and its derivative in
+    every gain (the convolution of the law-input response with the feature's response)
+    equals a finite difference of the true check."""
     cfg, des, fam = small
     lim = {k: v[0] for k, v in move_limits(cfg, des).items()}
     names = [k for k in MOVE_SIGNALS if k in lim]
     theta = np.random.default_rng(1).normal(0, 300, 10)
 
-    def rows(th):
+    def models(th):
         _, d = _with_gains(cfg, des, th, 4)
-        return _vertex_rows(cfg, d, sampled_loop(cfg, d, (0.95, 1.05, 1.0)), fam, names, lim,
-                            3000)
+        return _vertex_model(cfg, d, sampled_loop(cfg, d, (0.95, 1.05, 1.0)), fam, names, lim,
+                             3000, 1000)
 
-    r0 = rows(theta)
+    zero = np.zeros(10)
+    m0 = models(theta)
+    assert [m.label.split("@")[0] for m in m0] == names
     checked = 0
     for p in (0, 3, 7):
         h = 1e-3 * max(1.0, abs(theta[p]))
-        r1 = rows(theta + h * np.eye(10)[p])
-        for a, b in zip(r0, r1):
-            if a[2].startswith("disturbance_estimate"):
+        step = h * np.eye(10)[p]
+        m1 = models(theta + step)
+        for a, b in zip(m0, m1):
+            va, ga = a.value(zero)
+            if a.label.startswith("disturbance_estimate"):
                 continue          # its peak is the tail bound of another move (not smooth)
-            fd = (b[0] - a[0]) / h
-            assert fd == pytest.approx(a[1][p], rel=2e-3, abs=1e-15)
+            fd = (b.value(zero)[0] - va) / h
+            assert fd == pytest.approx(ga[p], rel=2e-3, abs=1e-15)
+            # the model moved by the step predicts the true check to first order
+            assert a.value(step)[0] == pytest.approx(b.value(zero)[0], rel=1e-6)
             checked += 1
-    assert checked > 50
+    assert checked >= 18
 
 
 def test_the_design_lowers_the_largest_check_and_the_certificate_agrees(small):
@@ -156,3 +163,19 @@ def test_cli_youla_refuses_a_switching_config(tmp_path):
                        timeout=300)
     assert r.returncode == 2 and "--youla needs" in r.stderr and "Traceback" not in r.stderr
     assert not (tmp_path / "out.toml").exists()
+
+
+def test_the_stacked_models_equal_each_model(small):
+    """The stacked evaluation of the design step gives each model's value and subgradient."""
+    from flexbeam.inner.youla import _Models
+
+    cfg, des, fam = small
+    lim = {k: v[0] for k, v in move_limits(cfg, des).items()}
+    names = [k for k in MOVE_SIGNALS if k in lim]
+    _, d = _with_gains(cfg, des, np.random.default_rng(2).normal(0, 300, 10), 4)
+    models = _vertex_model(cfg, d, sampled_loop(cfg, d), fam, names, lim, 2000, 500)
+    delta = np.random.default_rng(3).normal(0, 1e4, 10)
+    vals, grads = _Models(models).values(delta)
+    for m, v, g in zip(models, vals, grads):
+        mv, mg = m.value(delta)
+        assert v == pytest.approx(mv, rel=1e-12) and np.allclose(g, mg, rtol=1e-10, atol=0)

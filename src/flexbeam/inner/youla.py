@@ -6,6 +6,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from scipy.linalg import block_diag, expm
+from scipy.sparse import csr_matrix
 
 from ..config import InnerSettings
 
@@ -102,10 +103,9 @@ DEFAULT_RESONANCE_DAMPING = 0.1
 #: Samples of the impulse responses the design sums (the certificate sums 60000 and bounds
 #: the rest).
 DESIGN_HORIZON = 30_000
-#: Samples apart of the peaks of one move response linearised as separate rows.
-_PEAK_SEPARATION = 100
-#: Peaks per move response linearised.
-_PEAKS = 4
+#: Samples of each impulse response modelled sample by sample in a design step (the rest
+#: linearly).
+DESIGN_HEAD = 4000
 
 
 @dataclass(frozen=True)
@@ -165,11 +165,49 @@ def _features(loop):
     return np.array(Fs), np.array(Fv)
 
 
-def _vertex_rows(cfg, design, loop, family, names, limits, horizon):
-    """Value and gradient (per gain) of each check of the move certificate at one vertex,
-    normalised by its limit: rows ``(value, grad, label)``."""
-    from scipy.signal import fftconvolve
+class _CheckModel:
+    r"""The convex model of one check in the gain step :math:`\delta` (normalised by its
+    limit): the worst move's samples and the first ``head`` samples of each channel's impulse
+    response affine in :math:`\delta` (exact derivatives), the rest of each response linear.
 
+    .. math::
+
+        m(\delta) = \frac1{\text{lim}}\Big(\max_i |y_i + G_i\delta| + f
+        + \sum_j b_j\big(\|h_j + J_j\delta\|_1 + \tau_j + t_j^T\delta\big)\Big)
+    """
+
+    def __init__(self, label, limit, y, G, floor, bounds, heads, jacobians, tails, tail_grads):
+        self.label, self.limit = label, float(limit)
+        self.y, self.G, self.floor = y, G, float(floor)
+        self.bounds, self.heads, self.J = bounds, heads, jacobians
+        self.tails, self.tail_grads = tails, tail_grads
+
+    def value(self, delta):
+        """``(value, subgradient)`` of the model at ``delta``."""
+        ym = self.y + self.G @ delta
+        i = int(np.argmax(np.abs(ym)))
+        val = abs(ym[i]) + self.floor
+        grad = np.sign(ym[i]) * self.G[i]
+        for b, h, J, tau, tg in zip(self.bounds, self.heads, self.J, self.tails,
+                                    self.tail_grads):
+            r = h + J @ delta
+            val += b * (np.abs(r).sum() + tau + tg @ delta)
+            grad = grad + b * (np.sign(r) @ J + tg)
+        return val / self.limit, grad / self.limit
+
+
+def _conv_head(a, B, n):
+    """First ``n`` samples of the convolution of ``a`` (m,) with each column of ``B``
+    (m, ...) (FFT)."""
+    m = max(len(a), B.shape[0])
+    nfft = 1 << int(np.ceil(np.log2(2 * m)))
+    fa = np.fft.rfft(a, nfft)
+    fb = np.fft.rfft(B, nfft, axis=0)
+    return np.fft.irfft(fa.reshape((-1,) + (1,) * (B.ndim - 1)) * fb, nfft, axis=0)[:n]
+
+
+def _vertex_model(cfg, design, loop, family, names, limits, horizon, head):
+    """The :class:`_CheckModel` of each check of the move certificate at one vertex."""
     from .moves import _MoveLoop, move_response
     from .peak import reference_augmented
 
@@ -198,50 +236,124 @@ def _vertex_rows(cfg, design, loop, family, names, limits, horizon):
         Y = CF @ M
         h[k], S[k], T2[k] = Y[:no, :3], Y[no:, :3], Y[:no, 3]
         M = A @ M
-    norms = np.abs(h).sum(axis=0)                          # (no, 3)
-    grads = np.empty((no, 3, P))
-    for o in range(no):
-        for j in range(3):
-            sg = np.sign(h[:, o, j])
-            w = fftconvolve(sg[::-1], T2[:, o])[:horizon][::-1]
-            grads[o, j] = w @ S[:, :, j]
-    # the moves: exact peaks from the certificate's own response, gradients from the worst
+    head = min(head, horizon)
+    # the moves: exact peaks from the certificate's own response, derivatives on the worst
     mr = move_response(cfg, design, family, loop=loop)
     ml = _MoveLoop(cfg, design, family.sample_period, loop)
     Aa, Ba = reference_augmented(loop, design)
     nr = design.model.A.shape[0]
     pad = np.zeros(Aa.shape[0] - n - nr)
-    out = []
+    out, runs = [], {}
     for o, k in enumerate(names):
-        chan = norms[o] @ bounds
-        gchan = grads[o].T @ bounds
-        lim = limits[k]
-        j = int(np.argmin(np.abs(family.distances - mr.at[k])))
-        u = np.repeat(np.r_[family.plans[j], np.zeros(int(round(1.0 / family.sample_period)))],
+        # channels: head affine, tail linear (the correlation of its signs with T2)
+        J = _conv_head(T2[:head, o], S[:head], head)         # (head, P, 3)
+        tails, tgrads = [], []
+        for j in range(3):
+            sg = np.sign(h[:, o, j])
+            sg[:head] = 0.0
+            w = np.fft.irfft(np.fft.rfft(sg[::-1], 2 * horizon)
+                             * np.fft.rfft(T2[:, o], 2 * horizon), 2 * horizon)[:horizon][::-1]
+            tails.append(float(np.abs(h[head:, o, j]).sum()))
+            tgrads.append(w @ S[:, :, j])
+        jj = int(np.argmin(np.abs(family.distances - mr.at[k])))
+        u = np.repeat(np.r_[family.plans[jj], np.zeros(int(round(1.0 / family.sample_period)))],
                       ml.sub)
+        if jj not in runs:                                   # each worst move once
+            X = np.empty((len(u), Aa.shape[0]))
+            x = np.zeros(Aa.shape[0])
+            for i, ui in enumerate(u):
+                X[i] = x
+                x = Aa @ x + Ba * ui
+            phi = X[:, :n] @ Fs.T                               # (len, P)
+            runs[jj] = (X, phi)
+        X, phi = runs[jj]
         ref = (loop.reference_rows[k] if k in loop.reference_rows and k != "base_position"
                else np.zeros(nr))
-        row = np.r_[loop.C[rows_out[o]], ref, pad]
-        X = np.empty((len(u), Aa.shape[0]))
-        x = np.zeros(Aa.shape[0])
-        for i, ui in enumerate(u):
-            X[i] = x
-            x = Aa @ x + Ba * ui
-        y = X @ row + (u if k == "input" else 0.0)
-        phi = X[:, :n] @ Fs.T                               # (len, P)
-        order = np.argsort(-np.abs(y))
-        picked = []
-        for i in order:
-            if all(abs(i - p) >= _PEAK_SEPARATION for p in picked):
-                picked.append(int(i))
-            if len(picked) == _PEAKS:
-                break
+        y = X @ np.r_[loop.C[rows_out[o]], ref, pad] + (u if k == "input" else 0.0)
+        keep = np.flatnonzero(np.abs(y) >= 0.9 * np.abs(y).max())
+        if keep.size > 400:
+            keep = keep[np.argsort(-np.abs(y[keep]))[:400]]
         Tl = T2[:, o] if len(u) <= horizon else np.r_[T2[:, o], np.zeros(len(u) - horizon)]
-        for i in picked:
-            g = Tl[:i + 1][::-1] @ phi[:i + 1] * np.sign(y[i])
-            val = abs(y[i]) if i != picked[0] else max(abs(y[i]), mr.peaks[k])
-            out.append(((val + chan) / lim, (g + gchan) / lim, f"{k}@{loop.scale}"))
+        G = _conv_head(Tl[:len(u)], phi, len(u))[keep]        # (m, P)
+        floor = max(0.0, mr.peaks[k] - np.abs(y[keep]).max())
+        out.append(_CheckModel(f"{k}@{'x'.join(f'{v:g}' for v in loop.scale)}", limits[k],
+                               y[keep], G, floor, bounds,
+                               [h[:head, o, j] for j in range(3)],
+                               [J[:, :, j] for j in range(3)], tails, tgrads))
     return out
+
+
+class _Models:
+    """Every :class:`_CheckModel` stacked, evaluated at once: ``values(delta)`` gives the
+    value and subgradient of each."""
+
+    def __init__(self, models):
+        self.models = models
+        self.limit = np.array([m.limit for m in models])
+        self.floor = np.array([m.floor for m in models])
+        self.y = np.concatenate([m.y for m in models])
+        self.G = np.vstack([m.G for m in models])
+        self.y_start = np.cumsum([0] + [m.y.size for m in models])[:-1]
+        h, J, w, seg, tau, tg = [], [], [], [], [], []
+        for i, m in enumerate(models):
+            for b, hh, JJ, t, g in zip(m.bounds, m.heads, m.J, m.tails, m.tail_grads):
+                h.append(hh)
+                J.append(JJ)
+                w.append(np.full(hh.size, b))
+            tau.append(sum(b * t for b, t in zip(m.bounds, m.tails)))
+            tg.append(sum(b * g for b, g in zip(m.bounds, m.tail_grads)))
+            seg.append(sum(hh.size for hh in m.heads))
+        self.h, self.J, self.w = np.concatenate(h), np.vstack(J), np.concatenate(w)
+        self.h_start = np.cumsum([0] + seg)[:-1]
+        self.indptr = np.cumsum([0] + seg)
+        self.tau, self.tg = np.array(tau), np.array(tg)
+        self.y_end = np.r_[self.y_start[1:], self.y.size]
+
+    def values(self, delta):
+        ym = self.y + self.G @ delta
+        a = np.abs(ym)
+        peak = np.maximum.reduceat(a, self.y_start)
+        # the sample of each peak, for its subgradient
+        idx = np.array([s + int(np.argmax(a[s:e])) for s, e in zip(self.y_start, self.y_end)])
+        r = self.h + self.J @ delta
+        val = peak + self.floor + np.add.reduceat(self.w * np.abs(r), self.h_start) \
+            + self.tau + self.tg @ delta
+        seg = csr_matrix((self.w * np.sign(r), np.arange(r.size), self.indptr),
+                         shape=(len(self.models), r.size))
+        grad = np.sign(ym[idx])[:, None] * self.G[idx] + seg @ self.J + self.tg
+        return val / self.limit, grad / self.limit[:, None]
+
+
+def _model_step(models, radius, scale, max_cuts: int = 150, tol: float = 1e-3):
+    """Minimise the largest model check over :math:`|\delta_p| \le` ``radius`` ``scale_p``
+    (Kelley's cutting planes, HiGHS): ``(delta, model value, lower bound)``."""
+    from scipy.optimize import linprog
+
+    stack = _Models(models)
+    P = scale.size
+    z = np.zeros(P)
+    best_z, best = z, np.inf
+    A_rows, b_rows = [], []
+    lower = -np.inf
+    for _ in range(max_cuts):
+        vals, grads = stack.values(z * scale)
+        F = float(vals.max())
+        if F < best:
+            best, best_z = F, z
+        near = vals >= F - 0.3 * abs(F)                      # the cuts that can bind
+        gs = grads[near] * scale
+        A_rows.append(np.hstack([gs, -np.ones((gs.shape[0], 1))]))
+        b_rows.append(gs @ z - vals[near])
+        res = linprog(np.r_[np.zeros(P), 1.0], A_ub=np.vstack(A_rows),
+                      b_ub=np.concatenate(b_rows),
+                      bounds=[(-radius, radius)] * P + [(None, None)], method="highs")
+        if res.status != 0:
+            break
+        lower = float(res.x[-1])
+        if best - lower <= tol * max(abs(best), 1e-12):
+            break
+        z = res.x[:P]
+    return best_z * scale, best, lower
 
 
 def _with_gains(cfg, design, theta, nb):
@@ -255,20 +367,23 @@ def _with_gains(cfg, design, theta, nb):
 
 def youla_design(cfg, design=None, *, corners=DEFAULT_CORNERS, resonances=None,
                  damping: float = DEFAULT_RESONANCE_DAMPING, iterations: int = 20,
-                 horizon: int = DESIGN_HORIZON, trust_radius: float = 0.3, family=None,
-                 vertices=None, progress: bool = False) -> YoulaDesign:
+                 horizon: int = DESIGN_HORIZON, head: int = DESIGN_HEAD,
+                 trust_radius: float = 1.0, family=None, vertices=None,
+                 progress: bool = False) -> YoulaDesign:
     r"""Gains of a Youla filter that minimise the largest check of the move certificate.
 
     The checks are those of :func:`flexbeam.inner.moves.move_certificate` at each of its
     vertices: for each signal :math:`y` the move's peak plus :math:`d\|h_{\Delta\to y}\|_1 +
     \tfrac q2\|h_{v\to y}\|_1`, over its limit. The loop is affine in the filter's gains
     only on the filter's own model; on the declared truth it is not, so the design is a
-    sequential linear programme with a trust region: at each iterate every check is
-    linearised exactly in the gains (the derivative of an impulse response in a gain is the
-    convolution of the response from the law's input with the response of that gain's
-    feature), the largest linearised check is minimised within the trust region (HiGHS), and
-    the step is kept if the largest true check decreases (then the region grows), else the
-    region shrinks. Only stable loops are accepted.
+    sequential convex programme with a trust region. At each iterate the impulse responses
+    and the worst move's response are made affine in the gain step, with exact derivatives
+    (the derivative of a response in a gain is the convolution of the response from the
+    law's input with that gain's feature), over the first ``head`` samples (the rest of each
+    l1 norm is linearised); the largest check of that convex model is minimised within the
+    trust region by cutting planes (HiGHS), and the step is kept if the largest true check
+    decreases (then the region grows), else the region shrinks. Only stable loops are
+    accepted.
 
     Parameters
     ----------
@@ -282,6 +397,8 @@ def youla_design(cfg, design=None, *, corners=DEFAULT_CORNERS, resonances=None,
     iterations : int
     horizon : int
         Samples of the impulse responses summed.
+    head : int
+        Samples of each response modelled sample by sample in a step.
     trust_radius : float
         Initial trust region, in units of the largest normalised effect of each gain.
     family : MoveFamily, optional
@@ -297,7 +414,6 @@ def youla_design(cfg, design=None, *, corners=DEFAULT_CORNERS, resonances=None,
     """
     from dataclasses import replace
 
-    from scipy.optimize import linprog
 
     from .design import design_inner
     from .moves import MOVE_SIGNALS, move_family, move_limits, move_vertices
@@ -334,48 +450,41 @@ def youla_design(cfg, design=None, *, corners=DEFAULT_CORNERS, resonances=None,
 
     def evaluate(th):
         _, des = _with_gains(cfg, design, th, nb)
-        rows, rho = [], 0.0
+        models, rho = [], 0.0
         for v in scales:
             loop = sampled_loop(cfg, des, v)
             rho = max(rho, loop.spectral_radius)
             if not loop.spectral_radius < 1.0:
                 return np.inf, rho, None
-            rows += _vertex_rows(cfg, des, loop, family, names, limits, horizon)
-        return max(r[0] for r in rows), rho, rows
+            models += _vertex_model(cfg, des, loop, family, names, limits, horizon, head)
+        zero = np.zeros(th.size)
+        return max(m.value(zero)[0] for m in models), rho, models
 
     bar = None
     if progress:
         from tqdm import tqdm
         bar = tqdm(total=iterations, desc="youla design", unit="it", leave=False)
-    worst, rho, rows = evaluate(theta)
-    if rows is None:
+    worst, rho, models = evaluate(theta)
+    if models is None:
         raise ValueError(f"the starting loop is unstable at a vertex (spectral radius "
                          f"{rho:.6g})")
     start, history, radius = worst, [], float(trust_radius)
     for _ in range(iterations):
-        G = np.array([r[1] for r in rows])
-        vals = np.array([r[0] for r in rows])
+        zero = np.zeros(theta.size)
+        G = np.array([m.value(zero)[1] for m in models])
         scale = 1.0 / np.maximum(np.abs(G).max(axis=0), 1e-300)
-        Gs = G * scale
-        P = theta.size
-        # min t  s.t.  vals + Gs z <= t,  |z| <= radius
-        A_ub = np.hstack([Gs, -np.ones((len(vals), 1))])
-        res = linprog(np.r_[np.zeros(P), 1.0], A_ub=A_ub, b_ub=-vals,
-                      bounds=[(-radius, radius)] * P + [(None, None)], method="highs")
-        if res.status != 0:
-            raise ValueError(f"youla design: the linear programme failed ({res.message})")
-        trial = theta + res.x[:P] * scale
-        w_new, rho_new, rows_new = evaluate(trial)
-        predicted = float(res.x[-1])
+        delta, predicted, _ = _model_step(models, radius, scale)
+        trial = theta + delta
+        w_new, rho_new, models_new = evaluate(trial)
         accepted = w_new < worst
-        history.append((float(w_new), predicted, radius, bool(accepted)))
+        history.append((float(w_new), float(predicted), radius, bool(accepted)))
         if accepted:
             gain = (worst - w_new) / max(worst - predicted, 1e-300)
-            theta, worst, rho, rows = trial, w_new, rho_new, rows_new
+            theta, worst, rho, models = trial, w_new, rho_new, models_new
             if gain > 0.5:
-                radius *= 1.5
+                radius *= 2.0
         else:
-            radius *= 0.4
+            radius *= 0.3
         if bar is not None:
             bar.set_postfix(worst=f"{worst:.4f}", radius=f"{radius:.3g}")
             bar.update()
