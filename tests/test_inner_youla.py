@@ -179,3 +179,34 @@ def test_the_stacked_models_equal_each_model(small):
     for m, v, g in zip(models, vals, grads):
         mv, mg = m.value(delta)
         assert v == pytest.approx(mv, rel=1e-12) and np.allclose(g, mg, rtol=1e-10, atol=0)
+
+
+def test_cli_youla_writes_the_config_that_the_report_then_reads(tmp_path, monkeypatch,
+                                                                capsys):
+    """`design CONFIG --youla OUT`: the filter's config is written atomically and loads, and
+    the design report that follows reads OUT (in-process, on a short design; the report
+    itself is the `design` command's, tested elsewhere)."""
+    import argparse
+
+    from flexbeam import cli
+    from flexbeam.inner import youla
+
+    real = youla.youla_design
+
+    def short(cfg, iterations, progress):
+        des = design_inner(cfg)
+        return real(cfg, des, iterations=iterations, horizon=2000, head=500,
+                    corners=(500.0, 50.0), resonances=(72.5,),
+                    family=move_family(cfg, des, distances=[0.05, 0.3]),
+                    vertices=[(1.0, 1.0, 1.0)])
+
+    monkeypatch.setattr(youla, "youla_design", short)
+    out = tmp_path / "y.toml"
+    args = argparse.Namespace(config=str(CERTIFIED), youla=str(out), youla_iterations=1)
+    c = cli._design_youla(args, load_config(CERTIFIED))
+    err = capsys.readouterr().err
+    assert "youla design: largest check / limit" in err and str(out) in err
+    assert args.config == str(out)
+    assert c.inner.youla_size == 4 and len(c.inner.youla_gains_tip) == 5
+    assert load_config(out).inner.youla_gains_base == c.inner.youla_gains_base
+    assert [p.name for p in tmp_path.iterdir()] == ["y.toml"]        # no temporary left
