@@ -228,3 +228,22 @@ def test_search_finds_the_mode_2_counterexample_of_the_shipped_law():
     assert sq.samples_outside_x > 1000 and sq.peak_tip_deflection_rate > 0.4
     assert sq.peak_V_over_c2 < 2.0
     assert not s.passed
+
+
+def test_search_verdict_of_a_linear_law_is_on_x_and_the_input():
+    """For a linear law (switching = "none") the search passes when no run leaves X or
+    saturates the input, whatever V does (it claims no Omega, N31); a switching law must
+    also keep V <= c2. The certified config's runs: inside X, unsaturated, so passed."""
+    from flexbeam.inner.falsify import TruthSearch, TruthTrial
+
+    def trial(V, out, sat):
+        return TruthTrial((1.0,), "none", V, out, 0.01, 0.0, sat)
+
+    assert TruthSearch((trial(50.0, 0, 0),), 1.0, linear=True).passed
+    assert not TruthSearch((trial(50.0, 0, 0),), 1.0, linear=False).passed
+    assert not TruthSearch((trial(0.5, 1, 0),), 1.0, linear=True).passed
+    assert not TruthSearch((trial(0.5, 0, 3),), 1.0, linear=True).passed
+    cfg = load_config(Path(__file__).resolve().parents[1] / "configs" / "hiwin-certified.toml")
+    s = falsify_on_truth(cfg, uncertainty=0.0, frequencies=(11.74,), duration=0.5)
+    assert s.linear and s.passed
+    assert all(t.samples_outside_x == 0 and t.samples_saturated == 0 for t in s.trials)

@@ -276,11 +276,14 @@ def _truth_search_text(cfg, search) -> str:
     left_o = sum(t.peak_V_over_c2 > 1.0 for t in search.trials)
     w, o = search.worst_V, search.worst_outside
     est = cfg.inner.estimator
+    left_u = sum(t.samples_saturated > 0 for t in search.trials)
     lines = [f"  the loop as it runs ({est}; {cfg.simulation.truth_modes}-mode truth, friction, "
              f"sensors, {cfg.inner.sample_rate:g} Hz), falsification search of {n} runs of "
              f"{search.duration:g} s: " + ("PASSED (not a proof)" if search.passed
                                             else "COUNTEREXAMPLES FOUND"),
-             f"    {left_o} runs leave Omega, {left_x} leave X",
+             (f"    {left_x} runs leave X, {left_u} saturate the input ({left_o} pass V = c2, "
+              f"which a linear law does not claim)" if search.linear else
+              f"    {left_o} runs leave Omega, {left_x} leave X"),
              f"    worst V: {w.peak_V_over_c2:.4g} c2 with {w.disturbance}, frequency scale "
              f"{list(w.scale)}",
              f"    worst X: {o.samples_outside_x} samples outside X, peak |w'| "

@@ -26,6 +26,7 @@ class TruthTrial:
     samples_outside_x: int
     peak_tip_deflection_rate: float
     high_frequency_share: float
+    samples_saturated: int = 0
 
 
 @dataclass(frozen=True)
@@ -34,6 +35,7 @@ class TruthSearch:
 
     trials: tuple[TruthTrial, ...]
     duration: float
+    linear: bool = False
 
     @property
     def worst_V(self) -> TruthTrial:
@@ -45,7 +47,12 @@ class TruthSearch:
 
     @property
     def passed(self) -> bool:
-        """No trial leaves Omega or X."""
+        """No trial leaves Omega or X; for a linear law (``switching = "none"``), whose
+        certificate is the one of the moves (X and :math:`|u| \le u_M`, not Omega, N31), no
+        trial leaves X or saturates the input."""
+        if self.linear:
+            return all(t.samples_outside_x == 0 and t.samples_saturated == 0
+                       for t in self.trials)
         return all(t.peak_V_over_c2 <= 1.0 and t.samples_outside_x == 0 for t in self.trials)
 
 
@@ -119,5 +126,7 @@ def falsify_on_truth(cfg: Config, design=None, planner=None, *, uncertainty=None
                 scale=tuple(float(v) for v in scale), disturbance=dist.spec,
                 peak_V_over_c2=float(np.max(r.log["V"]) / design.c2), samples_outside_x=out,
                 peak_tip_deflection_rate=float(np.max(np.abs(r.log["tip_deflection_rate"]))),
-                high_frequency_share=sm["high_frequency_share"]))
-    return TruthSearch(trials=tuple(trials), duration=duration)
+                high_frequency_share=sm["high_frequency_share"],
+                samples_saturated=int(np.sum(np.abs(r.log["u"]) > cfg.stage.input_limit))))
+    return TruthSearch(trials=tuple(trials), duration=duration,
+                       linear=design.switching == "none")
