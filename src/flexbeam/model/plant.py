@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+from collections import OrderedDict
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 from scipy.linalg import expm
@@ -25,11 +27,31 @@ def zoh(A: np.ndarray, B: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray
         \begin{bmatrix} A_d & B_d \\ 0 & I \end{bmatrix}
         = \exp\left(\begin{bmatrix} A & B \\ 0 & 0 \end{bmatrix} \Delta t\right)
     """
-    n, m = B.shape
-    M = np.zeros((n + m, n + m))
-    M[:n, :n], M[:n, n:] = A, B
-    E = expm(M * dt)
-    return E[:n, :n], E[:n, n:]
+    A = np.asarray(A, dtype=float)
+    B = np.asarray(B, dtype=float)
+    key = (A.shape, B.shape, A.tobytes(), B.tobytes(), float(dt))
+    pair = _ZOH.get(key)
+    if pair is None:
+        n, m = B.shape
+        M = np.zeros((n + m, n + m))
+        M[:n, :n], M[:n, n:] = A, B
+        E = expm(M * dt)
+        pair = (E[:n, :n], E[:n, n:])
+        for a in pair:
+            a.flags.writeable = False
+        _ZOH[key] = pair
+        if len(_ZOH) > _ZOH_SIZE:
+            _ZOH.popitem(last=False)
+    else:
+        _ZOH.move_to_end(key)
+    return pair
+
+
+#: :func:`zoh` remembers its last pairs by the bytes of ``A``, ``B`` and ``dt`` (read-only
+#: arrays, shared): a campaign case discretises the same design model, and its truth once
+#: per controller.
+_ZOH: OrderedDict = OrderedDict()
+_ZOH_SIZE = 64
 
 
 @dataclass(frozen=True)
@@ -122,8 +144,20 @@ def state_space(config: Config, modes: int | None = None) -> StateSpaceModel:
     l = config.modes if modes is None else modes
     if l < 1:
         raise ValueError(f"modes = {l!r}: must be >= 1")
-    bm = beam_modes(config.beam, config.stage, l)
-    return state_space_from_modes(bm, config.stage.force_constant, config.stage.viscous_friction)
+    return _state_space(config.beam, config.stage, int(l))
+
+
+@lru_cache(maxsize=64)
+def _state_space(beam, stage, l: int) -> StateSpaceModel:
+    """:func:`state_space`, remembered for the (frozen, hashable) beam and stage, as
+    :func:`~flexbeam.model.beam.beam_modes` is: a campaign case asks for its truth and the
+    nominal model several times. The arrays are read-only (shared)."""
+    model = state_space_from_modes(beam_modes(beam, stage, l), stage.force_constant,
+                                   stage.viscous_friction)
+    for a in (model.A, model.B, model.C, model.outputs, model.mass, model.damping,
+              model.stiffness, model.force):
+        a.flags.writeable = False
+    return model
 
 
 def state_space_from_modes(bm: BeamModes, force_constant: float, viscous_friction: float

@@ -164,6 +164,47 @@ class Replanner:
             x = g.Ad @ x + g.Bd * uk
         return x
 
+    def advance_tail(self, target: float, count: int) -> tuple[np.ndarray, np.ndarray]:
+        r"""``count`` calls of :meth:`advance` with the same ``target`` at once, when each of
+        them would reuse the stored plan's tail (no law, the plan feasible and for this
+        target); otherwise nothing is done.
+
+        Returns the :math:`u_r` of each period, ``(c, T/T_s)``, and :math:`x_r` at each period
+        start, ``(c, n)``, with ``c = count``, or ``c = 0`` when the plan cannot be reused.
+        The state afterwards (period, :math:`x_r`, stored plan, last segment) and every number
+        are those of the ``count`` calls: the same propagation (:meth:`propagate`) in the same
+        order, the plan's inputs in the same slices. What is saved is the per-period Python
+        glue. Each period's latency is recorded as the call's wall time over ``count``.
+        """
+        t0 = time.perf_counter()
+        target = float(target)
+        plan = self.plan
+        m = self.steps_per_period
+        n = len(self.x_r) if self.x_r is not None else 0
+        if (count < 1 or plan is None or self.law is not None or plan.target != target
+                or plan.status not in (PlanStatus.OPTIMAL, PlanStatus.TAIL,
+                                       PlanStatus.AT_TARGET)):
+            return np.zeros((0, m)), np.zeros((0, n))
+        U = np.zeros((count, m))
+        X = np.empty((count, n))
+        x, u = self.x_r, self.segment.u
+        pu, pos = plan.u, 0
+        for i in range(count):
+            x = self.propagate(x, u)
+            X[i] = x
+            take = min(m, len(pu) - pos)
+            U[i, :take] = pu[pos:pos + take]
+            pos += take
+            u = U[i]
+        self.k += count
+        self.x_r = x
+        self.plan = plan.tail(pos)
+        latency = (time.perf_counter() - t0) / count
+        self.latencies.extend([latency] * count)
+        self.segment = Segment(k=self.k, x_start=x.copy(), u=U[-1].copy(), target=target,
+                               status=PlanStatus.TAIL, latency_s=latency, message=plan.message)
+        return U, X
+
     def advance(self, target: float) -> Segment:
         """Move to the next period and return its segment (never raises, never NaN)."""
         t0 = time.perf_counter()

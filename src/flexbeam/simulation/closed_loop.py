@@ -14,6 +14,7 @@ from ..inner.law import law_parameters
 from ..model.plant import zoh
 from ..outer.plan_cache import PlanCache
 from ..outer.replanner import Replanner
+from ..outer.timeoptimal import PlanStatus
 from ..outer.setup import planner_for
 from .disturbance import Disturbance
 from .truth import truth_model
@@ -179,27 +180,60 @@ def simulate_c1(cfg: Config, *, duration: float, target, disturbance: Disturbanc
     targets = np.empty(total)
     xrefs = np.empty((periods, len(kw["x_ref0"])))
     statuses = []
-    steps = range(periods)
+    bar = None
     if progress:
         from tqdm import tqdm
 
-        steps = tqdm(steps, desc="simulate", unit="period", leave=False)
+        bar = tqdm(total=periods, desc="simulate", unit="period", leave=False)
     # the reference first: the replanner never reads the plant, so the whole run's u_r and
     # the x_r at each period start are known before the fast loop runs them
     seg = replanner.start(kw["x_ref0"], target(0.0))
     if periods > 1:                  # the plans the run will need, where the targets are known
         replanner.prepare(target(T), getattr(target, "positions", ()) if plan_cache else ())
-    for k in steps:
-        sl = slice(k * per_period, (k + 1) * per_period)
+    # the targets of the replans (at T, 2T, ...) on one array where the target allows it
+    # (the same values as one call each): a run of one target whose plan the replanner
+    # reuses is then continued in one call (Replanner.advance_tail, the same numbers)
+    many = getattr(target, "samples", None) if law is None else None
+    ahead = np.asarray(many(T * np.arange(1, periods)), dtype=float) if many else None
+
+    def record(j, seg):
+        sl = slice(j * per_period, (j + 1) * per_period)
         u_rs[sl] = np.repeat(seg.u, hold)[:per_period]
         targets[sl] = seg.target
-        xrefs[k] = seg.x_start
+        xrefs[j] = seg.x_start
         statuses.append(seg.status)
+
+    record(0, seg)
+    k = 0                            # the last period whose segment is recorded
+    while True:
         # the segment after the last period is never run: without a law it would cost a
         # solve; with one, its outer step is counted as the exported controller counts its
         # steps (one per period, each fetching the next period's u_r)
-        if k + 1 < periods or law is not None:
-            seg = replanner.advance(target((k + 1) * T))
+        if k + 1 >= periods:
+            if law is not None:
+                replanner.advance(target((k + 1) * T))
+            break
+        if ahead is not None:        # periods k+1 .. k+c with the target ahead[k]
+            same = ahead[k:] == ahead[k]
+            c = len(same) if same.all() else int(np.argmin(same))
+            U, X = replanner.advance_tail(ahead[k], c)
+            if len(U):
+                block = slice((k + 1) * per_period, (k + 1 + c) * per_period)
+                u_rs[block] = np.repeat(U, hold, axis=1)[:, :per_period].reshape(-1)
+                targets[block] = float(ahead[k])
+                xrefs[k + 1:k + 1 + c] = X
+                statuses.extend([PlanStatus.TAIL] * c)
+                k += c
+                if bar is not None:
+                    bar.update(c)
+                continue
+        seg = replanner.advance(ahead[k] if ahead is not None else target((k + 1) * T))
+        k += 1
+        record(k, seg)
+        if bar is not None:
+            bar.update(1)
+    if bar is not None:
+        bar.close()
     if engine == "c":
         runtime.FastLoop(**kw).run_periods(xrefs, u_rs, delta, log, noise)
     else:
