@@ -94,7 +94,21 @@ def min_ratio_on_ellipsoid(P: np.ndarray, Q: np.ndarray, PB: np.ndarray) -> floa
     :math:`\varphi(\mu)` is a trust-region subproblem on the sphere, solved exactly through the
     eigen-decomposition of :math:`\tilde Q` and its secular equation (hard case included);
     :math:`\mu^*` follows by bisection on the monotone :math:`\varphi`.
+
+    Remembered across processes (:func:`flexbeam.cache.cached_arrays`, keyed on the three
+    matrices and this file): the bisections take 60 ms of a ``flexbeam simulate``.
     """
+    from pathlib import Path
+
+    from ..cache import cached_arrays
+
+    P, Q, PB = (np.asarray(a, dtype=float) for a in (P, Q, PB))
+    return float(cached_arrays("min-ratio", (P, Q, PB), (Path(__file__),), lambda: {
+        "mu": _min_ratio_on_ellipsoid(P, Q, PB)})["mu"])
+
+
+def _min_ratio_on_ellipsoid(P: np.ndarray, Q: np.ndarray, PB: np.ndarray) -> float:
+    """:func:`min_ratio_on_ellipsoid` computed."""
     L = np.linalg.cholesky(P)
     Linv = np.linalg.inv(L)
     Qt = Linv @ Q @ Linv.T

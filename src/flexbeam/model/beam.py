@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import sys
 from dataclasses import dataclass
 from functools import lru_cache
+from pathlib import Path
 
 import numpy as np
 
@@ -54,6 +56,23 @@ def frequency_roots(tip_mass_ratio: float, count: int) -> np.ndarray:
         raise ValueError(f"tip_mass_ratio = {tip_mass_ratio!r}: must be finite and >= 0")
     if count < 1:
         raise ValueError(f"count = {count!r}: must be >= 1")
+    if "scipy.optimize" in sys.modules:
+        return _frequency_roots(float(tip_mass_ratio), int(count))
+    # a process that has not imported scipy.optimize (0.2 s) yet, e.g. `flexbeam simulate`:
+    # the roots from the persistent cache (flexbeam.cache), keyed on the inputs, this file
+    # and scipy's version; a campaign's many truths (once scipy.optimize is in) are not kept
+    import scipy
+
+    from ..cache import cached_arrays
+
+    return cached_arrays("frequency-roots", (float(tip_mass_ratio), int(count),
+                                             scipy.__version__), (Path(__file__),),
+                         lambda: {"beta": _frequency_roots(float(tip_mass_ratio),
+                                                           int(count))})["beta"]
+
+
+def _frequency_roots(tip_mass_ratio: float, count: int) -> np.ndarray:
+    """:func:`frequency_roots` computed (valid inputs)."""
     roots: list[float] = []
     step = np.pi / 64
     lo = 1e-6

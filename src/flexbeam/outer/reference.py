@@ -98,7 +98,25 @@ class ReferenceGrid:
 
 
 def _second_derivative_bound(model, H, lo, hi, budget) -> np.ndarray:
-    """max |h (A^2 x + A B u)| over {x : lo <= H x <= hi}, |u| <= budget (inf if unbounded)."""
+    """max |h (A^2 x + A B u)| over {x : lo <= H x <= hi}, |u| <= budget (inf if unbounded).
+
+    Remembered across processes (:func:`flexbeam.cache.cached_arrays`, keyed on the numbers,
+    this file and scipy's version): the LPs need scipy.optimize, 0.2 s of import for a
+    ``flexbeam simulate`` that would use nothing else of it."""
+    from pathlib import Path
+
+    import scipy
+
+    from ..cache import cached_arrays
+
+    key = (model.A, model.B, np.asarray(H, dtype=float), np.asarray(lo, dtype=float),
+           np.asarray(hi, dtype=float), float(budget), scipy.__version__)
+    return cached_arrays("second-derivative-bound", key, (Path(__file__),), lambda: {
+        "bound": _second_derivative_bound_lp(model, H, lo, hi, budget)})["bound"]
+
+
+def _second_derivative_bound_lp(model, H, lo, hi, budget) -> np.ndarray:
+    """:func:`_second_derivative_bound` by HiGHS: two LPs per row."""
     from scipy.optimize import linprog
 
     A2, AB = model.A @ model.A, (model.A @ model.B)[:, 0]
