@@ -112,3 +112,85 @@ def test_runs_with_the_first_plan_prepared_are_unchanged_and_the_option_plans_al
     q = hiwin.simulation.sensor_resolution
     for k in ("tip_position", "base_position"):
         assert np.max(np.abs(s.log[k] - ref.log[k])) <= 5 * q, k
+
+
+def _segments_one_by_one(planner, cache, x0, targets, T):
+    from flexbeam.outer.replanner import Replanner
+
+    planner.reset()
+    rp = Replanner(planner, T, cache=cache)
+    rp.start(x0, targets[0])
+    return rp, [rp.advance(t) for t in targets[1:]]
+
+
+def test_advance_tail_is_the_advance_calls_bit_for_bit(planner, hiwin):
+    """Replanner.advance_tail(target, c) leaves the state and gives the u_r and x_r of c
+    calls of advance(target): a move to 0.3, then a run of 40 periods at it, then a move back
+    (refused at first: the plan is for another target)."""
+    from flexbeam.outer.replanner import Replanner
+
+    T = hiwin.outer.period
+    x0 = planner.grid.rest_state(0.0)
+    targets = [0.3] * 42 + [0.1] * 3
+    ref, segs = _segments_one_by_one(planner, None, x0, targets, T)
+    planner.reset()
+    rp = Replanner(planner, T)
+    rp.start(x0, targets[0])
+    first = rp.advance(0.3)
+    U0, _ = rp.advance_tail(0.1, 3)
+    assert len(U0) == 0 and rp.k == 1                 # another target: nothing done
+    U, X = rp.advance_tail(0.3, 40)
+    assert U.shape == (40, rp.steps_per_period) and rp.k == 41
+    np.testing.assert_array_equal(first.u, segs[0].u)
+    for i in range(40):
+        np.testing.assert_array_equal(U[i], segs[1 + i].u)
+        np.testing.assert_array_equal(X[i], segs[1 + i].x_start)
+    assert rp.segment.status == segs[40].status == "tail"
+    np.testing.assert_array_equal(rp.x_r, segs[40].x_start)
+    tail = [rp.advance(t) for t in targets[42:]]
+    for a, b in zip(tail, segs[41:]):
+        np.testing.assert_array_equal(a.u, b.u)
+        np.testing.assert_array_equal(a.x_start, b.x_start)
+        assert a.status == b.status
+    assert len(rp.latencies) == len(ref.latencies)
+
+
+def test_a_run_whose_targets_are_known_is_planned_before_it(planner, hiwin):
+    """prepare(ahead=...) runs the outer loop over the known targets before the run: the run
+    then asks the planner nothing (every replan a lookup of the exact cache) and its segments
+    equal, bit for bit, those of a replanner without a cache that solves during the run."""
+    from flexbeam.outer.replanner import Replanner
+
+    T = hiwin.outer.period
+    g = planner.grid
+    x0 = g.rest_state(0.0)
+    targets = [0.4] * 30 + [0.0] * 30 + [0.25] * 10
+    _, segs = _segments_one_by_one(planner, None, x0, targets, T)
+    planner.reset()
+    cache = PlanCache(planner)
+    rp = Replanner(planner, T, cache=cache)
+    rp.start(x0, targets[0])
+    rp.prepare(targets[1], ahead=np.array(targets[1:]))
+    solves = planner.solves
+    run = [rp.advance(t) for t in targets[1:]]
+    assert planner.solves == solves
+    # the run's replans (3), and the copy's own lookup of the first plan, solved in prepare
+    assert cache.hits["exact"] == 1 + sum(s.status != "tail" for s in segs) == 4
+    for a, b in zip(run, segs):
+        np.testing.assert_array_equal(a.u, b.u)
+        np.testing.assert_array_equal(a.x_start, b.x_start)
+
+
+def test_simulate_with_known_targets_equals_the_run_that_asks_every_period(hiwin):
+    """simulate_c1 with a target on arrays (the outer loop run before the run, runs of one
+    target in one call) equals the run with the same target called once per period (no
+    samples: neither applies), bit for bit; its replans during the run are lookups."""
+    tg = parse_target("square:0,0.4@0.5")
+    kw = dict(duration=2.0, disturbance=parse_disturbance("none", 1.0))
+    r = simulate_c1(hiwin, target=tg, **kw)
+    plain = simulate_c1(hiwin, design=r.design, target=lambda t: tg(t), **kw)
+    for k in r.log:
+        np.testing.assert_array_equal(r.log[k], plain.log[k], err_msg=k)
+    np.testing.assert_array_equal(r.x_ref, plain.x_ref)
+    assert r.replan_status == plain.replan_status
+    assert len(r.replan_latency_s) == len(plain.replan_latency_s)

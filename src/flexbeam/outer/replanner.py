@@ -134,22 +134,50 @@ class Replanner:
                                target=float(target), status="initial")
         return self.segment
 
-    def prepare(self, target: float, positions=()) -> None:
+    def prepare(self, target: float, positions=(), ahead=None) -> None:
         r"""Solve before the run what it will need where the targets are known: the plan from
         :math:`x_r(T)` (after the initial period at :math:`u_r = 0`) to ``target``, and the
         rest-to-rest moves between ``positions`` (each to each), into the cache; the
-        replans of the run then take them from it. Needs a ``cache`` and no law."""
+        replans of the run then take them from it. Needs a ``cache`` and no law.
+
+        ``ahead``, the targets of the replans at :math:`T, 2T, \dots` when all are known
+        (``ahead[0]`` is ``target``): the outer loop is run over them before the run, on a
+        copy of this replanner sharing the planner and the cache. It never reads the plant,
+        so it meets the same states bit for bit and asks the planner the same questions in the
+        same order: with an exact cache every replan of the run is then a lookup of the solve's
+        own plan, and the run is identical to one that solves during it."""
         if self.cache is None or self.law is not None or self.segment is None:
             return
         t0 = time.perf_counter()
         x1 = self.propagate(self.x_r, self.segment.u)
         self.cache.solve(x1, float(target))
+        if ahead is not None and len(ahead):
+            self._run_ahead(np.asarray(ahead, dtype=float))
         g = self.planner.grid
         for a in positions:
             for b in positions:
                 if a != b and g.lower[2] <= a <= g.upper[2] and g.lower[2] <= b <= g.upper[2]:
                     self.cache.solve(g.rest_state(float(a)), float(b))
         self.prepare_time_s = time.perf_counter() - t0
+
+    def _run_ahead(self, ahead: np.ndarray) -> None:
+        """The outer loop over the known targets ``ahead`` on a copy of this replanner (the
+        same calls as a run makes: :meth:`advance_tail` over runs of one target, else
+        :meth:`advance`), for the plans it leaves in the shared cache."""
+        import copy
+
+        shadow = copy.copy(self)
+        shadow.latencies, shadow.explicit_misses = [], {}
+        k = 0
+        while k < len(ahead):
+            same = ahead[k:] == ahead[k]
+            c = len(same) if same.all() else int(np.argmin(same))
+            U, _ = shadow.advance_tail(ahead[k], c)
+            if len(U):
+                k += c
+                continue
+            shadow.advance(ahead[k])
+            k += 1
 
     def _solve(self, x, target: float):
         return self.planner.solve(x, target) if self.cache is None else \

@@ -132,7 +132,10 @@ def simulate_c1(cfg: Config, *, duration: float, target, disturbance: Disturbanc
     plan_cache : bool
         Without ``law``: the first plan is always solved before the run (the target at
         :math:`T` is known) and served from an exact cache, which leaves the run unchanged.
-        With ``plan_cache``, every rest-to-rest move between the target's known positions
+        When the target has ``samples`` (all its values known) and changes during the run,
+        the whole outer loop is run before the run into that exact cache
+        (:meth:`~flexbeam.outer.replanner.Replanner.prepare` with ``ahead``): every replan
+        of the run is then a lookup, and the run is still unchanged. With ``plan_cache``, every rest-to-rest move between the target's known positions
         (``target.positions``, a square wave's) is solved before the run and its mirror images
         serve the return moves (:class:`~flexbeam.outer.plan_cache.PlanCache` with
         ``symmetric=True``): no solve during the run, at the price of differences at the
@@ -188,13 +191,17 @@ def simulate_c1(cfg: Config, *, duration: float, target, disturbance: Disturbanc
     # the reference first: the replanner never reads the plant, so the whole run's u_r and
     # the x_r at each period start are known before the fast loop runs them
     seg = replanner.start(kw["x_ref0"], target(0.0))
-    if periods > 1:                  # the plans the run will need, where the targets are known
-        replanner.prepare(target(T), getattr(target, "positions", ()) if plan_cache else ())
     # the targets of the replans (at T, 2T, ...) on one array where the target allows it
     # (the same values as one call each): a run of one target whose plan the replanner
     # reuses is then continued in one call (Replanner.advance_tail, the same numbers)
     many = getattr(target, "samples", None) if law is None else None
     ahead = np.asarray(many(T * np.arange(1, periods)), dtype=float) if many else None
+    if periods > 1:                  # the plans the run will need, where the targets are known
+        # when the target changes during the run, its whole outer loop runs before it
+        # (Replanner.prepare with ahead): every replan of the run is then a cache lookup
+        changes = ahead is not None and not plan_cache and bool(np.any(ahead != ahead[0]))
+        replanner.prepare(target(T), getattr(target, "positions", ()) if plan_cache else (),
+                          ahead=ahead if changes else None)
 
     def record(j, seg):
         sl = slice(j * per_period, (j + 1) * per_period)
