@@ -65,3 +65,36 @@ def test_the_sampled_check_from_the_cache_equals_the_search(hiwin, tmp_path, mon
         else:
             assert w == v and type(w) is type(v), k
     design._SAMPLED_CACHE.clear()
+
+
+def test_roots_bound_and_mu_from_the_cache_equal_the_computations(hiwin, tmp_path, monkeypatch):
+    """The three values `flexbeam simulate` reads from the cache instead of importing
+    scipy.optimize or bisecting (frequency roots, the inter-sample bound of X', mu*) equal,
+    bit for bit, the computations themselves, and each is written once then read."""
+    import sys
+
+    from flexbeam.inner.certificate import _min_ratio_on_ellipsoid, min_ratio_on_ellipsoid
+    from flexbeam.inner.design import design_inner
+    from flexbeam.model import beam
+    from flexbeam.outer import reference
+
+    monkeypatch.setenv("FLEXBEAM_CACHE", str(tmp_path))
+    mu = hiwin.beam.tip_mass_ratio
+    direct = beam._frequency_roots(mu, 4)
+    monkeypatch.delitem(sys.modules, "scipy.optimize", raising=False)
+    for _ in range(2):                               # computed and written, then read
+        np.testing.assert_array_equal(beam.frequency_roots(mu, 4), direct)
+    assert len(list((tmp_path / "frequency-roots").iterdir())) == 1
+    d = design_inner(hiwin)
+    P, Q, PB = d.P, d.Q, d.PB
+    assert min_ratio_on_ellipsoid(P, Q, PB) == _min_ratio_on_ellipsoid(P, Q, PB)
+    assert min_ratio_on_ellipsoid(P, Q, PB) == _min_ratio_on_ellipsoid(P, Q, PB)
+    m = d.model
+    H = np.array([m.output(k) for k in ("tip_deflection", "base_position")])
+    lo, hi = np.array([-0.01, 0.0]), np.array([0.01, 0.4])
+    want = reference._second_derivative_bound_lp(m, H, lo, hi, 2.0)
+    for _ in range(2):
+        np.testing.assert_array_equal(reference._second_derivative_bound(m, H, lo, hi, 2.0),
+                                      want)
+    for ns in ("min-ratio", "second-derivative-bound"):
+        assert len(list((tmp_path / ns).iterdir())) >= 1
