@@ -181,16 +181,22 @@ def test_a_run_whose_targets_are_known_is_planned_before_it(planner, hiwin):
         np.testing.assert_array_equal(a.x_start, b.x_start)
 
 
-def test_simulate_with_known_targets_equals_the_run_that_asks_every_period(hiwin):
+def test_simulate_with_known_targets_equals_the_run_that_asks_every_period(hiwin, tmp_path,
+                                                                          monkeypatch):
     """simulate_c1 with a target on arrays (the outer loop run before the run, runs of one
     target in one call) equals the run with the same target called once per period (no
-    samples: neither applies), bit for bit; its replans during the run are lookups."""
+    samples: neither applies), bit for bit, both when the plans are solved (and written to
+    the persistent cache) and when they are read back from it."""
+    monkeypatch.setenv("FLEXBEAM_CACHE", str(tmp_path))
     tg = parse_target("square:0,0.4@0.5")
     kw = dict(duration=2.0, disturbance=parse_disturbance("none", 1.0))
-    r = simulate_c1(hiwin, target=tg, **kw)
-    plain = simulate_c1(hiwin, design=r.design, target=lambda t: tg(t), **kw)
-    for k in r.log:
-        np.testing.assert_array_equal(r.log[k], plain.log[k], err_msg=k)
-    np.testing.assert_array_equal(r.x_ref, plain.x_ref)
-    assert r.replan_status == plain.replan_status
-    assert len(r.replan_latency_s) == len(plain.replan_latency_s)
+    solved = simulate_c1(hiwin, target=tg, **kw)
+    read = simulate_c1(hiwin, design=solved.design, target=tg, **kw)
+    assert len(list((tmp_path / "prepared-runs").iterdir())) == 1
+    plain = simulate_c1(hiwin, design=solved.design, target=lambda t: tg(t), **kw)
+    for r in (solved, read):
+        for k in r.log:
+            np.testing.assert_array_equal(r.log[k], plain.log[k], err_msg=k)
+        np.testing.assert_array_equal(r.x_ref, plain.x_ref)
+        assert r.replan_status == plain.replan_status
+        assert len(r.replan_latency_s) == len(plain.replan_latency_s)

@@ -89,6 +89,13 @@ class PlanCache:
     def __len__(self) -> int:
         return len(self._plans)
 
+    def exact_plans(self) -> list[tuple[np.ndarray, float, Plan]]:
+        """Exact cache: its entries as ``(x0, target, plan)``, in the order stored."""
+        if self.symmetric:
+            raise ValueError("exact_plans: a symmetric cache keeps inputs, not plans")
+        return [(np.frombuffer(x0, dtype=float).copy(), t, plan)
+                for (x0, t), plan in self._plans.items()]
+
     @staticmethod
     def rest_position(x0) -> float | None:
         """The base position of ``x0`` if it is a rest state (within the tolerance)."""

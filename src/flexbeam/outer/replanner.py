@@ -12,6 +12,19 @@ from .timeoptimal import Plan, PlanStatus, TimeOptimalPlanner
 __all__ = ["Segment", "Replanner"]
 
 
+def _plans_as_arrays(cache) -> dict:
+    """The exact cache's plans as named arrays (for :func:`flexbeam.cache.cached_arrays`)."""
+    plans = cache.exact_plans()
+    out = {"count": len(plans)}
+    for i, (x0, t, plan) in enumerate(plans):
+        out.update({f"x0_{i}": x0, f"target_{i}": t,
+                    f"u_{i}": plan.u, f"x_{i}": plan.x, f"Ts_{i}": plan.sample_period,
+                    f"plan_target_{i}": plan.target, f"status_{i}": str(plan.status),
+                    f"time_{i}": plan.solve_time_s, f"solves_{i}": plan.solves,
+                    f"message_{i}": str(plan.message)})
+    return out
+
+
 @dataclass(frozen=True)
 class Segment:
     r"""The reference over one outer period :math:`[kT, (k+1)T]`.
@@ -150,15 +163,58 @@ class Replanner:
             return
         t0 = time.perf_counter()
         x1 = self.propagate(self.x_r, self.segment.u)
-        self.cache.solve(x1, float(target))
         if ahead is not None and len(ahead):
-            self._run_ahead(np.asarray(ahead, dtype=float))
+            self._prepare_ahead(x1, float(target), np.asarray(ahead, dtype=float))
+        else:
+            self.cache.solve(x1, float(target))
         g = self.planner.grid
         for a in positions:
             for b in positions:
                 if a != b and g.lower[2] <= a <= g.upper[2] and g.lower[2] <= b <= g.upper[2]:
                     self.cache.solve(g.rest_state(float(a)), float(b))
         self.prepare_time_s = time.perf_counter() - t0
+
+    def _prepare_ahead(self, x1, target: float, ahead: np.ndarray) -> None:
+        """The first plan and the outer loop over ``ahead`` into the exact cache; remembered
+        across processes (:func:`flexbeam.cache.cached_arrays`) when they start from a fresh
+        planner (after :meth:`~TimeOptimalPlanner.reset`) and an empty cache, the state a run
+        starts from. The key: the grid, the planner's settings, the start, the targets, the
+        versions of DAQP and scipy and the code of the planner, the replanner and the cache;
+        the plans are the solves' own (any status), so the run is the same either way."""
+        p, cache = self.planner, self.cache
+
+        def compute():
+            cache.solve(x1, target)
+            self._run_ahead(ahead)
+            return _plans_as_arrays(cache)
+
+        if cache.symmetric or len(cache) or not p.fresh:
+            compute()
+            return
+        from importlib.metadata import version
+        from pathlib import Path
+
+        import scipy
+
+        from . import plan_cache, timeoptimal
+        from ..cache import cached_arrays
+
+        g = p.grid
+        key = (g.Ad, g.Bd, g.E, g.F, g.H, g.lower, g.upper, g.raw_lower, g.raw_upper,
+               float(g.budget), float(g.Ts), float(g.model.modes.Mb), p.max_horizon,
+               p.solver, p._k, p._b, self.period, self.x_r, np.asarray(self.segment.u, float),
+               float(target), ahead, version("daqp"), scipy.__version__)
+        value = cached_arrays("prepared-runs", key, (Path(__file__), Path(timeoptimal.__file__),
+                                                     Path(plan_cache.__file__)), compute)
+        if not len(cache):                     # read from the disk: fill the cache
+            for i in range(int(value["count"])):
+                plan = Plan(u=value[f"u_{i}"], x=value[f"x_{i}"],
+                            sample_period=float(value[f"Ts_{i}"]),
+                            target=float(value[f"plan_target_{i}"]),
+                            status=str(value[f"status_{i}"]),
+                            solve_time_s=float(value[f"time_{i}"]),
+                            solves=int(value[f"solves_{i}"]), message=str(value[f"message_{i}"]))
+                cache.store(value[f"x0_{i}"], plan, float(value[f"target_{i}"]))
 
     def _run_ahead(self, ahead: np.ndarray) -> None:
         """The outer loop over the known targets ``ahead`` on a copy of this replanner (the

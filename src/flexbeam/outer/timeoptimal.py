@@ -216,6 +216,11 @@ class TimeOptimalPlanner:
             t_hi[-2] = self.grid.upper[2] - free[-2]
         return R, c.lower[:r] - off, c.upper[:r] - off, T, t_lo, t_hi, c.row_scale[:r]
 
+    @property
+    def fresh(self) -> bool:
+        """No warm-start hints (as built, or after :meth:`reset`): the state a run starts from."""
+        return self._last_steps is None and self._active_hint is None
+
     def reset(self) -> None:
         """Forget the warm-start hints (last horizon, active rows) so that a new run starts as
         from a freshly built planner: results then do not depend on earlier runs. The learned
