@@ -1,5 +1,15 @@
 """flexbeam: fast, vibration-free, constraint-safe point-to-point motion of flexible beams."""
 
+import os as _os
+import sys as _sys
+
+if "numpy" not in _sys.modules and _os.path.basename(_sys.argv[0] if _sys.argv else "") == "flexbeam":
+    # the `flexbeam` command: BLAS on one thread unless the user says otherwise. The matrices
+    # are tiny; OpenBLAS's second thread, spinning between calls, cost 0.15-0.2 s of a 0.5 s
+    # `flexbeam simulate` on a busy 2-core machine (docs/paper-notes.md N39). It must be set
+    # before numpy loads OpenBLAS; the results are the same (the CLI outputs compared).
+    _os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
 from .config import Config, ConfigError, load_config, parse_config
 from .model import BeamModes, StateSpaceModel, beam_modes, frequency_roots, state_space
 from .status import Status
