@@ -53,6 +53,10 @@ def _controllers(config_text: str, source: str, law_bytes: bytes | None = None) 
     """The nominal controller of a config (and explicit law), built once per process."""
     key = (config_text, law_bytes)
     if key not in _CACHE:
+        # every case's truth solves its frequency equation (brentq): with scipy.optimize
+        # loaded, frequency_roots computes instead of keeping each case's roots on disk
+        import scipy.optimize  # noqa: F401
+
         _CACHE.clear()
         law = None
         if law_bytes is not None:
