@@ -79,6 +79,12 @@ def closed_loop() -> None:
     rows.append(("C fast loop, one C call per period", best(per_period, 3)))
     rows.append(("simulate_c1, design and planner given (as a campaign)",
                  best(lambda: simulate_c1(cfg, planner=planner, **kw), 3)))
+    import os
+
+    os.environ["FLEXBEAM_CACHE"] = "off"
+    rows.append(("simulate_c1, as a campaign, no persistent cache (plans solved)",
+                 best(lambda: simulate_c1(cfg, planner=planner, **kw), 3)))
+    del os.environ["FLEXBEAM_CACHE"]
     rows.append(("simulate_c1, design given, planner built in the call",
                  best(lambda: simulate_c1(cfg, **kw), 2)))
     rows.append(("simulate_c1, C pieces per sample from Python (engine='python')",
@@ -99,16 +105,23 @@ def closed_loop() -> None:
           ("C (s)", "Python (s)", "x faster"), rows)
 
     rows = []
-    for cache in (False, True):
+    import os
+
+    from flexbeam.outer.plan_cache import PlanCache
+    from flexbeam.outer.replanner import Replanner
+
+    os.environ["FLEXBEAM_CACHE"] = "off"    # the plans solved before the run, not read back
+    T = cfg.outer.period
+    known = np.array([target(k * T) for k in range(1, 3000)])
+    for name, cache, ahead in (("plan_cache=False", False, None),
+                               ("plan_cache=True", True, None),
+                               ("known targets (prepare ahead)", False, known)):
         for _ in range(2):        # the second run: warm planner caches
             lat, cpu = [], []
-            from flexbeam.outer.plan_cache import PlanCache
-            from flexbeam.outer.replanner import Replanner
-
             planner.reset()
             rp = Replanner(planner, cfg.outer.period, cache=PlanCache(planner, symmetric=cache))
             rp.start(planner.grid.rest_state(0.0), 0.4)
-            rp.prepare(0.4, (0.0, 0.4) if cache else ())
+            rp.prepare(0.4, (0.0, 0.4) if cache else (), ahead=ahead)
             for k in range(1, 3000):
                 tgt = target(k * cfg.outer.period)
                 c0, w0 = time.thread_time(), time.perf_counter()
@@ -118,12 +131,13 @@ def closed_loop() -> None:
         lat, cpu = np.array(lat) * 1e3, np.array(cpu) * 1e3
         moves = [k for k in range(len(lat)) if abs(target((k + 1) * cfg.outer.period)
                                                    - target(k * cfg.outer.period)) > 0]
-        rows.append((f"plan_cache={cache}: before the run", rp.prepare_time_s * 1e3, "", ""))
-        rows.append((f"plan_cache={cache}: period 1 (first move)", lat[0], cpu[0], ""))
-        rows.append((f"plan_cache={cache}: target changes, max", lat[moves].max(),
+        rows.append((f"{name}: before the run", rp.prepare_time_s * 1e3, "", ""))
+        rows.append((f"{name}: period 1 (first move)", lat[0], cpu[0], ""))
+        rows.append((f"{name}: target changes, max", lat[moves].max(),
                      cpu[moves].max(), ""))
-        rows.append((f"plan_cache={cache}: every period, max", lat.max(), cpu.max(),
+        rows.append((f"{name}: every period, max", lat.max(), cpu.max(),
                      float(np.percentile(lat, 99))))
+    del os.environ["FLEXBEAM_CACHE"]
     table("Replans of a 60 s square wave (ms; goal: every replan <= 5 ms)",
           ("wall", "CPU", "wall p99"), rows)
 
@@ -207,8 +221,13 @@ def figures() -> None:
 
 def cli() -> None:
     exe = Path(sys.executable).parent / "flexbeam"
+    import os
+
+    one = dict(os.environ, OPENBLAS_NUM_THREADS="1")   # what the flexbeam command sets
     runs = [("python -c 'import numpy, scipy.linalg, scipy.optimize' (baseline)",
              [sys.executable, "-c", "import numpy, scipy.linalg, scipy.optimize"]),
+            ("python -c 'import numpy, scipy.linalg', OPENBLAS_NUM_THREADS=1",
+             [sys.executable, "-c", "import numpy, scipy.linalg"]),
             ("flexbeam simulate --controller c1 --duration 30 (goal <= 0.4 s)",
              [str(exe), "simulate", str(CONFIG), "--controller", "c1", "--duration", "30"]),
             ("flexbeam compare (goal <= 3 s)",
@@ -216,11 +235,13 @@ def cli() -> None:
     rows = []
     base = None
     for name, cmd in runs:
-        t = best(lambda: subprocess.run(cmd, check=True, capture_output=True),
+        env = one if "OPENBLAS" in name else None
+        t = best(lambda: subprocess.run(cmd, check=True, capture_output=True, env=env),
                  1 if "compare" in name else 3)
         base = base or t
         rows.append((name, t, t / base))
-    table("Commands (wall, best of 3; compare once)", ("wall (s)", "x baseline"), rows)
+    table("Commands (wall, best of 3; compare once; the persistent cache warm)",
+          ("wall (s)", "x baseline"), rows)
 
 
 def campaign(cases: int) -> None:
