@@ -155,11 +155,14 @@ def test_advance_tail_is_the_advance_calls_bit_for_bit(planner, hiwin):
     assert len(rp.latencies) == len(ref.latencies)
 
 
-def test_a_run_whose_targets_are_known_is_planned_before_it(planner, hiwin):
+def test_a_run_whose_targets_are_known_is_planned_before_it(planner, hiwin, monkeypatch):
     """prepare(ahead=...) runs the outer loop over the known targets before the run: the run
     then asks the planner nothing (every replan a lookup of the exact cache) and its segments
-    equal, bit for bit, those of a replanner without a cache that solves during the run."""
+    equal, bit for bit, those of a replanner without a cache that solves during the run.
+    (Here without the persistent cache: the plans are solved in this process.)"""
     from flexbeam.outer.replanner import Replanner
+
+    monkeypatch.setenv("FLEXBEAM_CACHE", "off")
 
     T = hiwin.outer.period
     g = planner.grid

@@ -200,8 +200,11 @@ def simulate_c1(cfg: Config, *, duration: float, target, disturbance: Disturbanc
         # when the target changes during the run, its whole outer loop runs before it
         # (Replanner.prepare with ahead): every replan of the run is then a cache lookup
         changes = ahead is not None and not plan_cache and bool(np.any(ahead != ahead[0]))
-        replanner.prepare(target(T), getattr(target, "positions", ()) if plan_cache else (),
-                          ahead=ahead if changes else None)
+        known = getattr(target, "positions", ()) if plan_cache else ()
+        if changes:
+            replanner.prepare(target(T), known, ahead=ahead)
+        else:
+            replanner.prepare(target(T), known)
 
     def record(j, seg):
         sl = slice(j * per_period, (j + 1) * per_period)
