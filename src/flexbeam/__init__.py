@@ -3,7 +3,8 @@
 import os as _os
 import sys as _sys
 
-if "numpy" not in _sys.modules and _os.path.basename(_sys.argv[0] if _sys.argv else "") == "flexbeam":
+_script = _os.path.basename(_sys.argv[0]) if _sys.argv else ""
+if "numpy" not in _sys.modules and _script == "flexbeam":
     # the `flexbeam` command: BLAS on one thread unless the user says otherwise. The matrices
     # are tiny; OpenBLAS's second thread, spinning between calls, cost 0.15-0.2 s of a 0.5 s
     # `flexbeam simulate` on a busy 2-core machine (docs/paper-notes.md N39). It must be set

@@ -135,9 +135,10 @@ def simulate_c1(cfg: Config, *, duration: float, target, disturbance: Disturbanc
         When the target has ``samples`` (all its values known) and changes during the run,
         the whole outer loop is run before the run into that exact cache
         (:meth:`~flexbeam.outer.replanner.Replanner.prepare` with ``ahead``): every replan
-        of the run is then a lookup, and the run is still unchanged. With ``plan_cache``, every rest-to-rest move between the target's known positions
-        (``target.positions``, a square wave's) is solved before the run and its mirror images
-        serve the return moves (:class:`~flexbeam.outer.plan_cache.PlanCache` with
+        of the run is then a lookup, and the run is still unchanged. With ``plan_cache``,
+        every rest-to-rest move between the target's known positions (``target.positions``,
+        a square wave's) is solved before the run and its mirror images serve the return
+        moves (:class:`~flexbeam.outer.plan_cache.PlanCache` with
         ``symmetric=True``): no solve during the run, at the price of differences at the
         solver's tolerance that the quantised loop can grow to a few sensor quanta.
     """
