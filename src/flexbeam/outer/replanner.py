@@ -12,6 +12,19 @@ from .timeoptimal import Plan, PlanStatus, TimeOptimalPlanner
 __all__ = ["Segment", "Replanner"]
 
 
+def _plans_as_arrays(cache) -> dict:
+    """The exact cache's plans as named arrays (for :func:`flexbeam.cache.cached_arrays`)."""
+    plans = cache.exact_plans()
+    out = {"count": len(plans)}
+    for i, (x0, t, plan) in enumerate(plans):
+        out.update({f"x0_{i}": x0, f"target_{i}": t,
+                    f"u_{i}": plan.u, f"x_{i}": plan.x, f"Ts_{i}": plan.sample_period,
+                    f"plan_target_{i}": plan.target, f"status_{i}": str(plan.status),
+                    f"time_{i}": plan.solve_time_s, f"solves_{i}": plan.solves,
+                    f"message_{i}": str(plan.message)})
+    return out
+
+
 @dataclass(frozen=True)
 class Segment:
     r"""The reference over one outer period :math:`[kT, (k+1)T]`.
@@ -134,22 +147,93 @@ class Replanner:
                                target=float(target), status="initial")
         return self.segment
 
-    def prepare(self, target: float, positions=()) -> None:
+    def prepare(self, target: float, positions=(), ahead=None) -> None:
         r"""Solve before the run what it will need where the targets are known: the plan from
         :math:`x_r(T)` (after the initial period at :math:`u_r = 0`) to ``target``, and the
         rest-to-rest moves between ``positions`` (each to each), into the cache; the
-        replans of the run then take them from it. Needs a ``cache`` and no law."""
+        replans of the run then take them from it. Needs a ``cache`` and no law.
+
+        ``ahead``, the targets of the replans at :math:`T, 2T, \dots` when all are known
+        (``ahead[0]`` is ``target``): the outer loop is run over them before the run, on a
+        copy of this replanner sharing the planner and the cache. It never reads the plant,
+        so it meets the same states bit for bit and asks the planner the same questions in the
+        same order: with an exact cache every replan of the run is then a lookup of the solve's
+        own plan, and the run is identical to one that solves during it."""
         if self.cache is None or self.law is not None or self.segment is None:
             return
         t0 = time.perf_counter()
         x1 = self.propagate(self.x_r, self.segment.u)
-        self.cache.solve(x1, float(target))
+        if ahead is not None and len(ahead):
+            self._prepare_ahead(x1, float(target), np.asarray(ahead, dtype=float))
+        else:
+            self.cache.solve(x1, float(target))
         g = self.planner.grid
         for a in positions:
             for b in positions:
                 if a != b and g.lower[2] <= a <= g.upper[2] and g.lower[2] <= b <= g.upper[2]:
                     self.cache.solve(g.rest_state(float(a)), float(b))
         self.prepare_time_s = time.perf_counter() - t0
+
+    def _prepare_ahead(self, x1, target: float, ahead: np.ndarray) -> None:
+        """The first plan and the outer loop over ``ahead`` into the exact cache; remembered
+        across processes (:func:`flexbeam.cache.cached_arrays`) when they start from a fresh
+        planner (after :meth:`~TimeOptimalPlanner.reset`) and an empty cache, the state a run
+        starts from. The key: the grid, the planner's settings, the start, the targets, the
+        versions of DAQP and scipy and the code of the planner, the replanner and the cache;
+        the plans are the solves' own (any status), so the run is the same either way."""
+        p, cache = self.planner, self.cache
+
+        def compute():
+            cache.solve(x1, target)
+            self._run_ahead(ahead)
+            return _plans_as_arrays(cache)
+
+        if cache.symmetric or len(cache) or not p.fresh:
+            compute()
+            return
+        from importlib.metadata import version
+        from pathlib import Path
+
+        import scipy
+
+        from . import plan_cache, timeoptimal
+        from ..cache import cached_arrays
+
+        g = p.grid
+        key = (g.Ad, g.Bd, g.E, g.F, g.H, g.lower, g.upper, g.raw_lower, g.raw_upper,
+               float(g.budget), float(g.Ts), float(g.model.modes.Mb), p.max_horizon,
+               p.solver, p._k, p._b, self.period, self.x_r, np.asarray(self.segment.u, float),
+               float(target), ahead, version("daqp"), scipy.__version__)
+        value = cached_arrays("prepared-runs", key, (Path(__file__), Path(timeoptimal.__file__),
+                                                     Path(plan_cache.__file__)), compute)
+        if not len(cache):                     # read from the disk: fill the cache
+            for i in range(int(value["count"])):
+                plan = Plan(u=value[f"u_{i}"], x=value[f"x_{i}"],
+                            sample_period=float(value[f"Ts_{i}"]),
+                            target=float(value[f"plan_target_{i}"]),
+                            status=str(value[f"status_{i}"]),
+                            solve_time_s=float(value[f"time_{i}"]),
+                            solves=int(value[f"solves_{i}"]), message=str(value[f"message_{i}"]))
+                cache.store(value[f"x0_{i}"], plan, float(value[f"target_{i}"]))
+
+    def _run_ahead(self, ahead: np.ndarray) -> None:
+        """The outer loop over the known targets ``ahead`` on a copy of this replanner (the
+        same calls as a run makes: :meth:`advance_tail` over runs of one target, else
+        :meth:`advance`), for the plans it leaves in the shared cache."""
+        import copy
+
+        shadow = copy.copy(self)
+        shadow.latencies, shadow.explicit_misses = [], {}
+        k = 0
+        while k < len(ahead):
+            same = ahead[k:] == ahead[k]
+            c = len(same) if same.all() else int(np.argmin(same))
+            U, _ = shadow.advance_tail(ahead[k], c)
+            if len(U):
+                k += c
+                continue
+            shadow.advance(ahead[k])
+            k += 1
 
     def _solve(self, x, target: float):
         return self.planner.solve(x, target) if self.cache is None else \
@@ -163,6 +247,47 @@ class Replanner:
         for uk in u:
             x = g.Ad @ x + g.Bd * uk
         return x
+
+    def advance_tail(self, target: float, count: int) -> tuple[np.ndarray, np.ndarray]:
+        r"""``count`` calls of :meth:`advance` with the same ``target`` at once, when each of
+        them would reuse the stored plan's tail (no law, the plan feasible and for this
+        target); otherwise nothing is done.
+
+        Returns the :math:`u_r` of each period, ``(c, T/T_s)``, and :math:`x_r` at each period
+        start, ``(c, n)``, with ``c = count``, or ``c = 0`` when the plan cannot be reused.
+        The state afterwards (period, :math:`x_r`, stored plan, last segment) and every number
+        are those of the ``count`` calls: the same propagation (:meth:`propagate`) in the same
+        order, the plan's inputs in the same slices. What is saved is the per-period Python
+        glue. Each period's latency is recorded as the call's wall time over ``count``.
+        """
+        t0 = time.perf_counter()
+        target = float(target)
+        plan = self.plan
+        m = self.steps_per_period
+        n = len(self.x_r) if self.x_r is not None else 0
+        if (count < 1 or plan is None or self.law is not None or plan.target != target
+                or plan.status not in (PlanStatus.OPTIMAL, PlanStatus.TAIL,
+                                       PlanStatus.AT_TARGET)):
+            return np.zeros((0, m)), np.zeros((0, n))
+        U = np.zeros((count, m))
+        X = np.empty((count, n))
+        x, u = self.x_r, self.segment.u
+        pu, pos = plan.u, 0
+        for i in range(count):
+            x = self.propagate(x, u)
+            X[i] = x
+            take = min(m, len(pu) - pos)
+            U[i, :take] = pu[pos:pos + take]
+            pos += take
+            u = U[i]
+        self.k += count
+        self.x_r = x
+        self.plan = plan.tail(pos)
+        latency = (time.perf_counter() - t0) / count
+        self.latencies.extend([latency] * count)
+        self.segment = Segment(k=self.k, x_start=x.copy(), u=U[-1].copy(), target=target,
+                               status=PlanStatus.TAIL, latency_s=latency, message=plan.message)
+        return U, X
 
     def advance(self, target: float) -> Segment:
         """Move to the next period and return its segment (never raises, never NaN)."""
