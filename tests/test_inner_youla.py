@@ -210,3 +210,23 @@ def test_cli_youla_writes_the_config_that_the_report_then_reads(tmp_path, monkey
     assert c.inner.youla_size == 4 and len(c.inner.youla_gains_tip) == 5
     assert load_config(out).inner.youla_gains_base == c.inner.youla_gains_base
     assert [p.name for p in tmp_path.iterdir()] == ["y.toml"]        # no temporary left
+
+
+def test_the_block_states_equal_the_sample_by_sample_run():
+    from flexbeam.inner.youla import _states
+
+    rng = np.random.default_rng(4)
+    A = rng.normal(0, 0.3, (5, 5))
+    B = rng.normal(0, 1, 5)
+    sub = 4
+    Ak, Bk = np.empty((sub, 5, 5)), np.empty((sub, 5))
+    Ak[0], Bk[0] = np.eye(5), 0.0
+    for i in range(1, sub):
+        Ak[i], Bk[i] = A @ Ak[i - 1], A @ Bk[i - 1] + B
+    u = rng.normal(0, 1, 7)
+    X = _states(A, B, Ak, Bk, u)
+    x, want = np.zeros(5), []
+    for ui in np.repeat(u, sub):
+        want.append(x)
+        x = A @ x + B * ui
+    assert np.allclose(X, np.array(want), rtol=1e-12, atol=1e-12)

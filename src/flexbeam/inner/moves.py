@@ -242,12 +242,22 @@ class MoveResponse:
     lyapunov_components : ndarray
         :math:`\max_s \sup_k |(L_Pz)_i|` per component (for :math:`V`).
     scale : tuple
+    per_move : dict
+        Signal -> the peak of each move of the family (tails included).
     """
 
     peaks: dict
     at: dict
     lyapunov_components: np.ndarray
     scale: tuple
+    per_move: dict = None
+
+    def worst_moves(self, signal: str, count: int = 3, share: float = 0.97) -> list[int]:
+        """Indices (into the family) of up to ``count`` moves whose peak of ``signal`` is
+        within ``share`` of the largest, largest first."""
+        v = self.per_move[signal]
+        order = np.argsort(-v)[:count]
+        return [int(j) for j in order if v[j] >= share * v[order[0]]]
 
 
 class _MoveLoop:
@@ -382,15 +392,16 @@ def move_response(cfg: Config, design, family: MoveFamily, scale=None,
         window += 1.0
     peak = np.maximum(exact, tail)
     u_abs = np.maximum(np.array(u_abs), exact[i_in])
-    best = {}
+    best, per_move = {}, {}
     for k in MOVE_SIGNALS:
         row = np.maximum(u_abs, tail[i_in]) if k == "input" else peak[ml.names.index(k)]
         j = int(np.argmax(row))
         best[k] = (float(row[j]), float(family.distances[j]))
+        per_move[k] = row
     zmax = peak[len(ml.names):].max(axis=1)
     return MoveResponse(peaks={k: v for k, (v, _) in best.items()},
                         at={k: s for k, (_, s) in best.items()},
-                        lyapunov_components=zmax, scale=loop.scale)
+                        lyapunov_components=zmax, scale=loop.scale, per_move=per_move)
 
 
 @dataclass(frozen=True)

@@ -206,6 +206,22 @@ def _conv_head(a, B, n):
     return np.fft.irfft(fa.reshape((-1,) + (1,) * (B.ndim - 1)) * fb, nfft, axis=0)[:n]
 
 
+def _states(A, B, Ak, Bk, u):
+    """The state of ``x+ = A x + B u`` at every inner sample from rest, for an input held
+    over blocks of ``len(Ak)`` samples (one value of ``u`` per block): ``Ak[i] = A^i``,
+    ``Bk[i] = sum_{l<i} A^l B``."""
+    sub, na = Bk.shape
+    A_sub = A @ Ak[-1]
+    B_sub = A @ Bk[-1] + B
+    starts = np.empty((len(u), na))
+    x = np.zeros(na)
+    for j, uj in enumerate(u):
+        starts[j] = x
+        x = A_sub @ x + B_sub * uj
+    X = np.einsum("inm,jm->jin", Ak, starts) + u[:, None, None] * Bk[None]
+    return X.reshape(-1, na)
+
+
 def _vertex_model(cfg, design, loop, family, names, limits, horizon, head):
     """The :class:`_CheckModel` of each check of the move certificate at one vertex."""
     from .moves import _MoveLoop, move_response
@@ -244,6 +260,11 @@ def _vertex_model(cfg, design, loop, family, names, limits, horizon, head):
     nr = design.model.A.shape[0]
     pad = np.zeros(Aa.shape[0] - n - nr)
     out, runs = [], {}
+    na = Aa.shape[0]
+    Ak, Bk = np.empty((ml.sub, na, na)), np.empty((ml.sub, na))
+    Ak[0], Bk[0] = np.eye(na), 0.0
+    for i in range(1, ml.sub):
+        Ak[i], Bk[i] = Aa @ Ak[i - 1], Aa @ Bk[i - 1] + Ba
     for o, k in enumerate(names):
         # channels: head affine, tail linear (the correlation of its signs with T2)
         J = _conv_head(T2[:head, o], S[:head], head)         # (head, P, 3)
@@ -255,29 +276,29 @@ def _vertex_model(cfg, design, loop, family, names, limits, horizon, head):
                              * np.fft.rfft(T2[:, o], 2 * horizon), 2 * horizon)[:horizon][::-1]
             tails.append(float(np.abs(h[head:, o, j]).sum()))
             tgrads.append(w @ S[:, :, j])
-        jj = int(np.argmin(np.abs(family.distances - mr.at[k])))
-        u = np.repeat(np.r_[family.plans[jj], np.zeros(int(round(1.0 / family.sample_period)))],
-                      ml.sub)
-        if jj not in runs:                                   # each worst move once
-            X = np.empty((len(u), Aa.shape[0]))
-            x = np.zeros(Aa.shape[0])
-            for i, ui in enumerate(u):
-                X[i] = x
-                x = Aa @ x + Ba * ui
-            phi = X[:, :n] @ Fs.T                               # (len, P)
-            runs[jj] = (X, phi)
-        X, phi = runs[jj]
+        Tl_full = np.r_[T2[:, o], np.zeros(max(0, max(len(p) for p in family.plans) * ml.sub
+                                                  + int(round(1.0 / family.sample_period))
+                                                  * ml.sub - horizon))]
         ref = (loop.reference_rows[k] if k in loop.reference_rows and k != "base_position"
                else np.zeros(nr))
-        y = X @ np.r_[loop.C[rows_out[o]], ref, pad] + (u if k == "input" else 0.0)
-        keep = np.flatnonzero(np.abs(y) >= 0.9 * np.abs(y).max())
-        if keep.size > 400:
-            keep = keep[np.argsort(-np.abs(y[keep]))[:400]]
-        Tl = T2[:, o] if len(u) <= horizon else np.r_[T2[:, o], np.zeros(len(u) - horizon)]
-        G = _conv_head(Tl[:len(u)], phi, len(u))[keep]        # (m, P)
-        floor = max(0.0, mr.peaks[k] - np.abs(y[keep]).max())
+        ys, Gs = [], []
+        for jj in mr.worst_moves(k):                         # the near-worst moves
+            u = np.repeat(np.r_[family.plans[jj],
+                                np.zeros(int(round(1.0 / family.sample_period)))], ml.sub)
+            if jj not in runs:                               # each move once
+                X = _states(Aa, Ba, Ak, Bk, u[::ml.sub])
+                runs[jj] = (X, X[:, :n] @ Fs.T)
+            X, phi = runs[jj]
+            y = X @ np.r_[loop.C[rows_out[o]], ref, pad] + (u if k == "input" else 0.0)
+            keep = np.flatnonzero(np.abs(y) >= 0.9 * np.abs(y).max())
+            if keep.size > 400:
+                keep = keep[np.argsort(-np.abs(y[keep]))[:400]]
+            ys.append(y[keep])
+            Gs.append(_conv_head(Tl_full[:len(u)], phi, len(u))[keep])   # (m, P)
+        y, G = np.concatenate(ys), np.vstack(Gs)
+        floor = max(0.0, mr.peaks[k] - np.abs(y).max())
         out.append(_CheckModel(f"{k}@{'x'.join(f'{v:g}' for v in loop.scale)}", limits[k],
-                               y[keep], G, floor, bounds,
+                               y, G, floor, bounds,
                                [h[:head, o, j] for j in range(3)],
                                [J[:, :, j] for j in range(3)], tails, tgrads))
     return out
