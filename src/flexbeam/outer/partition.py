@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .highs_lp import solve_lp
 from .law import BASE_INDEX, ExplicitLaw, Region, law_dependencies
 from .mpqp import (_parametric_rows, base_extremes, parameter_box, relaxed_planner,
                    unit_terminal_rows)
@@ -86,7 +87,6 @@ def _region(G, w, S, E, F, active, mid, half):
     vertices; every vertex is checked against every row. Returns ``(U, Az, bz, vz)``:
     :math:`u = U[1; \theta]`, unit rows ``Az z <= bz`` without the box rows, and the
     vertices."""
-    from scipy.optimize import linprog
     from scipy.spatial import ConvexHull, QhullError
 
     N = G.shape[1]
@@ -119,8 +119,8 @@ def _region(G, w, S, E, F, active, mid, half):
     p = len(mid)
     box_A = np.vstack([np.eye(p), -np.eye(p)])
     allA, allb = np.vstack([Az, box_A]), np.r_[bz, np.ones(2 * p)]
-    cheb = linprog(np.r_[np.zeros(p), -1.0], A_ub=np.hstack([allA, np.ones((len(allb), 1))]),
-                   b_ub=allb, bounds=[(None, None)] * p + [(0, None)], method="highs")
+    cheb = solve_lp(np.r_[np.zeros(p), -1.0], np.hstack([allA, np.ones((len(allb), 1))]),
+                    allb, lb=np.r_[np.full(p, -np.inf), 0.0])
     if cheb.status != 0 or -cheb.fun < _THIN:
         return None, "thin"
     c = cheb.x[:p]
@@ -144,14 +144,12 @@ def _facet_centre(A, b, a, beta):
     r"""Chebyshev centre and radius of :math:`\{z : Az \le b,\ a^Tz = \beta\}` measured in the
     hyperplane (each row's norm is that of its component orthogonal to :math:`a`), or
     ``(None, 0)`` when the set is empty."""
-    from scipy.optimize import linprog
-
     p = len(a)
     proj = A - np.outer(A @ a, a)
     nrm = np.linalg.norm(proj, axis=1)
-    res = linprog(np.r_[np.zeros(p), -1.0], A_ub=np.hstack([A, nrm[:, None]]), b_ub=b,
-                  A_eq=np.r_[a, 0.0][None, :], b_eq=[beta],
-                  bounds=[(None, None)] * p + [(0, 1.0)], method="highs")
+    res = solve_lp(np.r_[np.zeros(p), -1.0], np.hstack([A, nrm[:, None]]), b,
+                   np.r_[a, 0.0][None, :], [beta], lb=np.r_[np.full(p, -np.inf), 0.0],
+                   ub=np.r_[np.full(p, np.inf), 1.0])
     if res.status != 0:
         return None, 0.0
     return res.x[:p], float(-res.fun)
@@ -206,32 +204,58 @@ class _Cell:
 
 
 class _Store:
-    """The cells of one horizon with their bounding boxes, for containment queries."""
+    """The cells of one horizon with their bounding boxes and their rows stacked, for
+    containment queries of one point against all candidate cells at once."""
 
     def __init__(self, p: int):
         self.cells: list[_Cell] = []
         self._lo = np.empty((64, p))
         self._hi = np.empty((64, p))
+        self._start = np.zeros(65, dtype=np.intp)      # rows of cell k: _start[k]:_start[k+1]
+        self._kept = np.zeros(64, dtype=bool)
+        self._A = np.empty((1024, p))
+        self._b = np.empty(1024)
 
     def add(self, cell: _Cell) -> None:
         k = len(self.cells)
         if k == len(self._lo):
             self._lo = np.vstack([self._lo, np.empty_like(self._lo)])
             self._hi = np.vstack([self._hi, np.empty_like(self._hi)])
+            self._kept = np.r_[self._kept, np.zeros_like(self._kept)]
+            self._start = np.r_[self._start, np.zeros(k, dtype=np.intp)]
+        r0, m = self._start[k], len(cell.bz)
+        while r0 + m > len(self._b):
+            self._A = np.vstack([self._A, np.empty_like(self._A)])
+            self._b = np.r_[self._b, np.empty_like(self._b)]
+        self._A[r0:r0 + m] = cell.Az
+        self._b[r0:r0 + m] = cell.bz
+        self._start[k + 1] = r0 + m
         self._lo[k] = cell.vz.min(axis=0) - 1e-9
         self._hi[k] = cell.vz.max(axis=0) + 1e-9
+        self._kept[k] = cell.kept
         self.cells.append(cell)
 
+    def truncate(self, k: int) -> None:
+        """Forget the cells from index ``k`` on."""
+        del self.cells[k:]
+
     def find(self, z, kept_only: bool = False, tol: float = _LOOKUP) -> _Cell | None:
-        """A cell (a kept one) that contains ``z`` within ``tol``, or None."""
+        """The first cell (kept cell) that contains ``z`` within ``tol``, or None: the
+        cells whose bounding box holds ``z`` are tested together, row by row."""
         k = len(self.cells)
         hit = np.flatnonzero(np.all((self._lo[:k] <= z + tol) & (z - tol <= self._hi[:k]),
                                     axis=1))
-        for i in hit:
-            c = self.cells[i]
-            if (c.kept or not kept_only) and c.contains(z, tol):
-                return c
-        return None
+        if kept_only:
+            hit = hit[self._kept[hit]]
+        if len(hit) == 0:
+            return None
+        start, count = self._start[hit], self._start[hit + 1] - self._start[hit]
+        rows = np.repeat(start - np.r_[0, np.cumsum(count)[:-1]], count) + np.arange(count.sum())
+        out = np.r_[self._A[rows] @ z > self._b[rows] + tol, False]    # (a cell may have
+        bad = np.logical_or.reduceat(out, np.r_[0, np.cumsum(count)[:-1]])  # no rows)
+        bad[count == 0] = False
+        good = np.flatnonzero(~bad)
+        return self.cells[hit[good[0]]] if len(good) else None
 
 
 class _Layer:
@@ -361,7 +385,7 @@ class _Explorer:
             for N, active, _ in self._found:
                 del self.layers[N].keys[active]
             for N, layer in self.layers.items():
-                del layer.store.cells[marks.get(N, 0):]
+                layer.store.truncate(marks.get(N, 0))
         return self._found, self.stats
 
     # ------------------------------------------------------------------------ cells
