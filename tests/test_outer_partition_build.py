@@ -280,3 +280,67 @@ def test_plan_tails_of_the_complete_law(planner, small):
         np.testing.assert_allclose(tail, plan.u[1:], atol=1e-6)
         compared += 1
     assert compared >= 10, compared
+
+
+def _rows_match(P, Q, tol, relative=True):
+    """Every row of P has a row of Q within tol (relative to the row's norm, or to the
+    largest entry), and back."""
+    if P.shape != Q.shape:
+        return False
+    if relative:
+        P = P / np.maximum(np.linalg.norm(P, axis=1), 1e-300)[:, None]
+        Q = Q / np.maximum(np.linalg.norm(Q, axis=1), 1e-300)[:, None]
+    else:
+        P, Q = P / np.abs(P).max(), Q / np.abs(P).max()
+    d = np.abs(P[:, None, :] - Q[None, :, :]).max(axis=2)
+    return bool(d.min(axis=1).max() <= tol and d.min(axis=0).max() <= tol)
+
+
+def test_reflection_gives_the_directly_built_partition(planner, small):
+    """The build that stores every region with its reflection theta -> -theta (the
+    default) has the regions of the build that explores both halves: the same active sets
+    and horizons, the same rows, gains and base rows within rounding, and the same u_r at
+    seeded points; it covers about half the facets."""
+    from flexbeam.outer.search_tree import locate_python
+
+    direct = build_complete_law(planner, box_scale=0.01, seed=0, reflect=False)
+    assert small.meta["reflect"] and not direct.meta["reflect"]
+    assert small.meta["complete"] and direct.meta["complete"]
+    ex, ed = small.meta["exploration"], direct.meta["exploration"]
+    assert ex["reflected"] > 0.4 * len(small.regions)
+    assert ex["facets"] < 0.7 * ed["facets"]
+    key = lambda r: (r.horizon, tuple(r.active))  # noqa: E731
+    a = {key(r): r for r in direct.regions}
+    b = {key(r): r for r in small.regions}
+    assert len(a) == len(direct.regions) and a.keys() == b.keys()
+    for k, r in a.items():
+        s = b[k]
+        assert _rows_match(np.c_[r.A, r.b], np.c_[s.A, s.b], 1e-7), k
+        np.testing.assert_allclose(s.f, r.f, rtol=1e-7, atol=1e-9 * np.abs(r.f).max())
+        assert s.g == pytest.approx(r.g, abs=1e-7)
+        assert _rows_match(r.base_rows, s.base_rows, 1e-9, relative=False), k
+    rng = np.random.default_rng(5)
+    located = 0
+    for theta in rng.uniform(small.lower, small.upper, (400, small.parameters)):
+        ua, ia = locate_python(direct, theta)
+        ub, ib = locate_python(small, theta)
+        assert (ia >= 0) == (ib >= 0)
+        if ia >= 0:
+            located += 1
+            assert key(direct.regions[ia]) == key(small.regions[ib]) or abs(ua - ub) < 1e-8
+            assert ub == pytest.approx(ua, abs=1e-8)
+    assert located > 300
+
+
+def test_reflection_needs_the_exact_symmetry(planner):
+    """The row permutation of the reflection exists for the default config's rows, and
+    not once one bound is moved."""
+    from flexbeam.outer.partition import _reflection
+
+    layer = _Layer(relaxed_planner(planner), 6, planner.grid.n)
+    perm = layer.reflect
+    assert perm is not None and sorted(perm) == list(range(len(layer.w)))
+    np.testing.assert_array_equal(layer.G[perm], -layer.G)
+    w = layer.w.copy()
+    w[0] *= 1.0 + 1e-12
+    assert _reflection(layer.G, w, layer.S) is None

@@ -376,9 +376,9 @@ def cmd_explicit_build(args) -> int:
     meta = {"config": str(args.config), "certified": design.certified,
             "config_text": Path(args.config).read_text()}
     if not args.complete and (args.workers is not None or args.checkpoint is not None
-                              or args.scheduler is not None):
-        raise UsageError("--workers, --scheduler and --checkpoint: only with --complete (the "
-                         "sampled builder runs in one process)")
+                              or args.scheduler is not None or args.no_reflect):
+        raise UsageError("--workers, --scheduler, --checkpoint and --no-reflect: only with "
+                         "--complete (the sampled builder runs in one process)")
     if args.complete:
         return _explicit_build_complete(args, planner, anchors, meta)
     law = build_explicit_law(planner, samples=args.samples, trajectory_moves=args.moves,
@@ -421,7 +421,8 @@ def _explicit_build_complete(args, planner, anchors, meta) -> int:
                                  time_limit_s=args.time_limit, seed=args.seed,
                                  samples=0, moves_between=anchors, box_scale=args.box_scale,
                                  workers=args.workers or 1, scheduler=args.scheduler,
-                                 checkpoint=args.checkpoint, meta=meta)
+                                 checkpoint=args.checkpoint, reflect=not args.no_reflect,
+                                 meta=meta)
     except (ValueError, ConnectionError, ImportError) as exc:
         raise UsageError(str(exc)) from None
     if args.survey:
@@ -1175,6 +1176,9 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--checkpoint", metavar="FILE",
                    help="--complete: write the exploration's state to FILE (every minute and "
                         "at the end) and continue from FILE when it exists")
+    b.add_argument("--no-reflect", action="store_true",
+                   help="--complete: explore both halves of the box instead of reflecting "
+                        "the regions found through theta -> -theta (same regions; slower)")
     b.set_defaults(func=cmd_explicit_build)
     ch = exs.add_parser("check", help="compare a law with the online planner on seeded "
                         "parameters in its box")

@@ -84,9 +84,9 @@ def _region(G, w, S, E, F, active, mid, half):
     rows implied by the box are dropped, the Chebyshev centre :math:`c` (an LP, with the box)
     must have radius at least :data:`_THIN`, and the irredundant rows are the vertices of the
     convex hull of :math:`a_i/(b_i - a_i^Tc)` (Qhull), whose facets give the region's
-    vertices; every vertex is checked against every row. Returns ``(U, Az, bz, vz)``:
-    :math:`u = U[1; \theta]`, unit rows ``Az z <= bz`` without the box rows, and the
-    vertices."""
+    vertices; every vertex is checked against every row. Returns ``(U, Az, bz, vz, r)``:
+    :math:`u = U[1; \theta]`, unit rows ``Az z <= bz`` without the box rows, the
+    vertices and the Chebyshev radius."""
     from scipy.spatial import ConvexHull, QhullError
 
     N = G.shape[1]
@@ -137,7 +137,7 @@ def _region(G, w, S, E, F, active, mid, half):
     vz = np.unique(np.round(c - eq[:, :-1] / eq[:, -1:], 13), axis=0)
     if len(vz) <= p or np.max(allA @ vz.T - allb[:, None]) > 1e-7:
         return None, "hull"
-    return (U, Az[irred[:len(bz)]], bz[irred[:len(bz)]], vz), ""
+    return (U, Az[irred[:len(bz)]], bz[irred[:len(bz)]], vz, float(-cheb.fun)), ""
 
 
 def _facet_centre(A, b, a, beta):
@@ -258,6 +258,22 @@ class _Store:
         return self.cells[hit[good[0]]] if len(good) else None
 
 
+def _reflection(G, w, S):
+    r"""The row permutation :math:`\pi` with :math:`G_\pi = -G`, :math:`S_\pi = -S`,
+    :math:`w_\pi = w` exactly, or None. With it, :math:`\theta \mapsto -\theta` maps the
+    problem onto itself (:math:`u \mapsto -u`; the terminal rows :math:`Eu = F\theta`
+    always are): the critical region of the active set :math:`\mathcal A` at
+    :math:`\theta` is the reflection of that of :math:`\pi(\mathcal A)`, with the plan
+    :math:`u(\theta) = -u'(-\theta)`."""
+    X = np.hstack([G, S, w[:, None]]) + 0.0          # + 0.0: -0.0 and 0.0 alike
+    Y = np.hstack([-G, -S, w[:, None]]) + 0.0
+    where = {row.tobytes(): j for j, row in enumerate(X)}
+    perm = np.array([where.get(row.tobytes(), -1) for row in Y], dtype=np.intp)
+    if len(where) != len(X) or np.any(perm < 0):
+        return None
+    return perm
+
+
 class _Layer:
     r"""The horizon-``N`` problem of the relaxed planner, ``G u <= w + S theta``,
     ``E u = F theta`` (:func:`~flexbeam.outer.mpqp._parametric_rows`, the terminal rows
@@ -269,6 +285,7 @@ class _Layer:
         self.E, self.F = unit_terminal_rows(E, F)
         self.keys: dict[tuple, int] = {}          # active set -> cell index or _FAILED
         self.store = _Store(p)
+        self.reflect = _reflection(self.G, self.w, self.S)
 
     def solve(self, theta):
         status, active = _qp(self.G, self.w + self.S @ theta, self.E, self.F @ theta)
@@ -279,15 +296,6 @@ class _Layer:
 
 
 # ----------------------------------------------------------------------------- explorer
-def _volume(vz) -> float:
-    from scipy.spatial import ConvexHull, QhullError
-
-    try:
-        return float(ConvexHull(vz).volume)
-    except (QhullError, ValueError):
-        return 0.0
-
-
 def _zero_stats() -> dict:
     """The counters of the exploration (work done: solves, facets, pieces, seeds)."""
     return {"critical_regions": 0, "qp_solves": 0, "lp_solves": 0, "degenerate_sets": 0,
@@ -295,12 +303,13 @@ def _zero_stats() -> dict:
             "facets_one_neighbour": 0, "pieces": 0, "pieces_boundary": 0, "pieces_box": 0,
             "climbs": 0, "unresolved_pieces": 0, "unresolved_radius_max": 0.0,
             "facets_over_budget": 0, "pieces_through_thin": 0, "seeds_used": 0,
-            "seeds_covered": 0, "seeds_infeasible": 0, "seeds_missed": 0}
+            "seeds_covered": 0, "seeds_infeasible": 0, "seeds_missed": 0, "reflected": 0}
 
 
 #: Counters of :func:`_zero_stats` that count distinct cells (set when results are merged,
 #: not summed over tasks, which may find the same cell).
-_CELL_COUNTS = ("critical_regions", "degenerate_sets", "degenerate", "dropped_inside_previous")
+_CELL_COUNTS = ("critical_regions", "degenerate_sets", "degenerate", "dropped_inside_previous",
+                "reflected")
 
 
 def _add_stats(total: dict, part: dict) -> None:
@@ -320,11 +329,13 @@ class _Explorer:
     state and the task alone, whichever process runs it and whatever else its round holds,
     and a build gives the same partition with any number of workers."""
 
-    def __init__(self, relaxed: TimeOptimalPlanner, lower, upper):
+    def __init__(self, relaxed: TimeOptimalPlanner, lower, upper, reflect: bool = False):
         self.relaxed = relaxed
         self.lower, self.upper = np.asarray(lower, float), np.asarray(upper, float)
         self.mid, self.half = 0.5 * (self.lower + self.upper), 0.5 * (self.upper - self.lower)
         self.p = len(self.lower)
+        # theta -> -theta is z -> -z only in a box symmetric about theta = 0
+        self.reflect = bool(reflect) and np.array_equal(-self.lower, self.upper)
         self.layers: dict[int, _Layer] = {}
         self.stats = _zero_stats()
         self._found: list = []
@@ -397,17 +408,36 @@ class _Explorer:
         self.stats["lp_solves"] += 1                 # the Chebyshev LP of _region
         res, why = _region(layer.G, layer.w, layer.S, layer.E, layer.F, list(active),
                            self.mid, self.half)
+        twin = self.twin(layer, active)
         if res is None:
             layer.keys[active] = _FAILED
             self._found.append((layer.N, active, why))
+            if twin is not None:
+                layer.keys[twin] = _FAILED
+                self._found.append((layer.N, twin, why))
             return None
-        U, Az, bz, vz = res
+        U, Az, bz, vz, radius = res
         kept = not self.inside_previous(layer.N, vz)
         cell = self._add(layer, active, Az, bz, vz, kept)
         region = self.region(layer, active, U, Az, bz, vz) if kept else None
-        self._found.append((layer.N, active,
-                            (Az, bz, vz, kept, region, _volume(vz) if kept else 0.0)))
+        size = radius if kept else 0.0       # the order of exploration: largest first
+        self._found.append((layer.N, active, (Az, bz, vz, kept, region, size, False)))
+        if twin is not None:
+            # the reflected cell: rows -Az z <= bz, vertices -vz, plan u(theta) = -u(-theta)
+            tA, tv, tU = 0.0 - Az, 0.0 - vz, U.copy()
+            tU[:, 0] = 0.0 - U[:, 0]
+            self._add(layer, twin, tA, bz.copy(), tv, kept)
+            tregion = self.region(layer, twin, tU, tA, bz, tv) if kept else None
+            self._found.append((layer.N, twin, (tA, bz.copy(), tv, kept, tregion, size, True)))
         return cell
+
+    def twin(self, layer: _Layer, active: tuple) -> tuple | None:
+        """The active set of the reflected cell when the build uses the reflection and it
+        is another, not yet known set; else None."""
+        if not self.reflect or layer.reflect is None:
+            return None
+        twin = tuple(sorted(int(j) for j in layer.reflect[list(active)]))
+        return None if twin == tuple(active) or twin in layer.keys else twin
 
     def region(self, layer: _Layer, active, U, Az, bz, vz) -> Region:
         r"""A kept cell as a :class:`~flexbeam.outer.law.Region`: rows in :math:`\theta`
@@ -665,7 +695,7 @@ class _Build:
     def __init__(self, explorer: _Explorer):
         self.explorer = explorer
         self.regions: list[Region] = []
-        self.heap: list = []                  # (-volume, tie, horizon, cell index)
+        self.heap: list = []                  # (-Chebyshev radius, tie, horizon, cell index)
         self.tie = 0
         self.rounds = 0
         self.seeded = False
@@ -686,15 +716,18 @@ class _Build:
                     st["degenerate"][data] = st["degenerate"].get(data, 0) + 1
                     continue
                 st["critical_regions"] += 1
-                Az, bz, vz, kept, region, volume = data
+                Az, bz, vz, kept, region, size, twin = data
+                st["reflected"] += bool(twin)
                 if not kept:
                     st["dropped_inside_previous"] += 1
                     continue
                 self.regions.append(region)
-                index = self.explorer.layers[N].keys[active]
-                heapq.heappush(self.heap, (-volume, self.tie, N, index))
-                self.tie += 1
                 added += 1
+                if twin:            # its facets are the reflections of its original's
+                    continue
+                index = self.explorer.layers[N].keys[active]
+                heapq.heappush(self.heap, (-size, self.tie, N, index))
+                self.tie += 1
         return added
 
     def next_round(self) -> tuple[list, list]:
@@ -750,18 +783,20 @@ class _Build:
             setattr(self, k, state[k])
 
 
-def _explorer(relaxed, lower, upper) -> _Explorer:
+def _explorer(relaxed, lower, upper, reflect) -> _Explorer:
     """A worker's explorer (module level: the factory of :class:`~.build_pool.MirrorPool`)."""
-    return _Explorer(relaxed, lower, upper)
+    return _Explorer(relaxed, lower, upper, reflect)
 
 
-def _fingerprint(planner, lower, upper, thetas) -> dict:
-    """What a checkpoint must match: the design, the box, the seeds and the batch."""
+def _fingerprint(planner, lower, upper, thetas, reflect) -> dict:
+    """What a checkpoint must match: the design, the box, the seeds, the batch and whether
+    the reflection is used."""
     import hashlib
 
     seeds = hashlib.sha256(np.ascontiguousarray(np.asarray(thetas, float)).tobytes()).hexdigest()
     return {"depends_on": law_dependencies(planner), "lower": [float(v) for v in lower],
-            "upper": [float(v) for v in upper], "seeds": seeds, "batch": _BATCH}
+            "upper": [float(v) for v in upper], "seeds": seeds, "batch": _BATCH,
+            "reflect": bool(reflect)}
 
 
 def build_complete_law(planner: TimeOptimalPlanner, *, progress: bool = False,
@@ -769,7 +804,7 @@ def build_complete_law(planner: TimeOptimalPlanner, *, progress: bool = False,
                        seed: int = 0, samples: int = 0, moves_between: tuple[float, ...] = (),
                        box_scale: float = 1.0, workers: int = 1, scheduler: str | None = None,
                        checkpoint: str | None = None, checkpoint_interval_s: float = 60.0,
-                       meta: dict | None = None) -> ExplicitLaw:
+                       reflect: bool = True, meta: dict | None = None) -> ExplicitLaw:
     r"""The explicit minimum-time law on the planner's grid (use T as ``Ts``), complete over
     the parameter box: every parameter whose relaxed problem (no base-position rows) has a
     plan within ``max_horizon`` steps lies in a stored region of its minimum horizon.
@@ -807,7 +842,8 @@ def build_complete_law(planner: TimeOptimalPlanner, *, progress: bool = False,
     order. Tolerances (in :math:`z`): facet pieces thinner than :data:`_PIECE` and regions
     thinner than :data:`_THIN` are neglected; steps across a facet are :data:`_STEPS`.
 
-    The exploration runs in rounds. A round takes the :data:`_BATCH` largest kept cells whose
+    The exploration runs in rounds. A round takes the :data:`_BATCH` largest (Chebyshev
+    radius) kept cells whose
     facets are not covered yet and covers each of their facets as an independent task
     (:meth:`_Explorer.task`: a DAQP solve and an LP per piece, against the cells merged so
     far); the tasks' new cells are merged in the order of the tasks. The batch does not
@@ -847,6 +883,16 @@ def build_complete_law(planner: TimeOptimalPlanner, *, progress: bool = False,
         File of the resumable state (a pickle: load only your own files).
     checkpoint_interval_s : float
         Least time between two checkpoints (0: after every round).
+    reflect : bool
+        Use the problem's point symmetry when it has one (a box symmetric about
+        :math:`\theta = 0`, and rows with :math:`G_\pi = -G`, :math:`S_\pi = -S`,
+        :math:`w_\pi = w` exactly, :func:`_reflection`): every new critical region is
+        stored with its reflection :math:`\{-\theta\}` (active set :math:`\pi(\mathcal A)`,
+        plan :math:`-u(-\theta)`), and only the facets of the regions found by exploration
+        are covered; those of a reflection are the reflections of its original's, covered
+        by the reflections of the cells found there. The same regions as without (in
+        another order; arrays within rounding), with about half the facets covered.
+        ``meta["reflect"]`` says whether it was used.
     meta : dict, optional
         Provenance merged into the law's metadata.
 
@@ -896,8 +942,8 @@ def build_complete_law(planner: TimeOptimalPlanner, *, progress: bool = False,
                 plan = planner.solve(g.rest_state(a), c)
                 if plan.feasible:
                     thetas += [x - c * np.eye(n)[BASE_INDEX] for x in plan.x[:-1]]
-    fingerprint = _fingerprint(planner, lower, upper, thetas)
-    b = _Build(_Explorer(relaxed, lower, upper))
+    b = _Build(_Explorer(relaxed, lower, upper, reflect))
+    fingerprint = _fingerprint(planner, lower, upper, thetas, b.explorer.reflect)
     resumed = checkpoint is not None and Path(checkpoint).exists()
     if resumed:
         b.restore(checkpoint, fingerprint)
@@ -911,7 +957,7 @@ def build_complete_law(planner: TimeOptimalPlanner, *, progress: bool = False,
 
         from .build_pool import DaskMirror, MirrorPool
 
-        factory = partial(_explorer, relaxed, lower, upper)
+        factory = partial(_explorer, relaxed, lower, upper, b.explorer.reflect)
         pool = (DaskMirror(scheduler, factory) if scheduler is not None
                 else MirrorPool(int(workers), factory))
     sent = 0
@@ -976,6 +1022,7 @@ def build_complete_law(planner: TimeOptimalPlanner, *, progress: bool = False,
         "rounds": b.rounds, "workers": int(workers) if scheduler is None else scheduler,
         "resumed": bool(resumed),
         "seeds": len(thetas), "box_scale": float(box_scale),
+        "reflect": bool(b.explorer.reflect),
         "tolerances": {"step": list(_STEPS), "piece": _PIECE, "thin": _THIN,
                        "on_facet": _ON_FACET, "reach": _REACH, "through": _THROUGH},
         "time_seeds_s": t_seeds, "time_regions_s": t_build,
