@@ -246,6 +246,16 @@ def test_cli_build_complete_with_workers_and_a_checkpoint(tmp_path):
     r = subprocess.run(cmd[:-7] + ["--workers", "2", "--out", str(out)], capture_output=True,
                        text=True, timeout=300)
     assert r.returncode == 2 and "--workers" in r.stderr and "Traceback" not in r.stderr
+    # --no-reflect: both halves explored, the same number of regions; the reflected build's
+    # checkpoint is refused for it, naming the item
+    r = subprocess.run(cmd + ["--no-reflect", "--checkpoint", str(ck)], capture_output=True,
+                       text=True, timeout=300)
+    assert r.returncode == 2 and "reflect" in r.stderr and "Traceback" not in r.stderr
+    r = subprocess.run(cmd + ["--no-reflect"], capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    direct = ExplicitLaw.load(out)
+    assert first.meta["reflect"] and not direct.meta["reflect"]
+    assert len(direct.regions) == len(first.regions) and direct.meta["complete"]
 
 
 def test_dask_scheduler_gives_the_local_partition(planner, small, dask_cluster):
