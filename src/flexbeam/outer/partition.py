@@ -730,6 +730,20 @@ class _Build:
                 self.tie += 1
         return added
 
+    def pending(self) -> int:
+        """Kept regions whose facets are not covered yet: the cells in the heap and the
+        reflections stored with them (whose facets are covered by reflection only once
+        their original's are)."""
+        ex = self.explorer
+        twins = 0
+        for _, _, N, index in self.heap:
+            layer = ex.layers[N]
+            if ex.reflect and layer.reflect is not None:
+                active = layer.store.cells[index].active
+                twin = tuple(sorted(int(j) for j in layer.reflect[list(active)]))
+                twins += twin != tuple(active) and layer.keys.get(twin, _FAILED) != _FAILED
+        return len(self.heap) + twins
+
     def next_round(self) -> tuple[list, list]:
         """The next batch of kept cells (up to :data:`_BATCH`, largest first) and the tasks
         that cover all their facets."""
@@ -988,7 +1002,7 @@ def build_complete_law(planner: TimeOptimalPlanner, *, progress: bool = False,
             bar.update(b.merge(run(tasks)))
             b.rounds += 1
             bar.set_postfix(round=b.rounds, horizon=max(b.explorer.layers),
-                            pending=len(b.heap), refresh=False)
+                            pending=len(b.heap), refresh=False)   # originals only
             now = time.perf_counter()
             if checkpoint is not None and now - last_save >= checkpoint_interval_s:
                 b.elapsed_s = start_elapsed + now - t0
@@ -1017,7 +1031,7 @@ def build_complete_law(planner: TimeOptimalPlanner, *, progress: bool = False,
         "complete": stopped is None and not b.heap and st["unresolved_pieces"] == 0,
         "stopped": stopped,
         "regions_per_horizon": per,
-        "pending_regions": len(b.heap) + len(b.regions) - len(regions),
+        "pending_regions": b.pending() + len(b.regions) - len(regions),
         "exploration": st,
         "rounds": b.rounds, "workers": int(workers) if scheduler is None else scheduler,
         "resumed": bool(resumed),
