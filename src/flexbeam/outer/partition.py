@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .highs_lp import solve_lp
 from .law import BASE_INDEX, ExplicitLaw, Region, law_dependencies
 from .mpqp import (_parametric_rows, base_extremes, parameter_box, relaxed_planner,
                    unit_terminal_rows)
@@ -83,10 +84,9 @@ def _region(G, w, S, E, F, active, mid, half):
     rows implied by the box are dropped, the Chebyshev centre :math:`c` (an LP, with the box)
     must have radius at least :data:`_THIN`, and the irredundant rows are the vertices of the
     convex hull of :math:`a_i/(b_i - a_i^Tc)` (Qhull), whose facets give the region's
-    vertices; every vertex is checked against every row. Returns ``(U, Az, bz, vz)``:
-    :math:`u = U[1; \theta]`, unit rows ``Az z <= bz`` without the box rows, and the
-    vertices."""
-    from scipy.optimize import linprog
+    vertices; every vertex is checked against every row. Returns ``(U, Az, bz, vz, r)``:
+    :math:`u = U[1; \theta]`, unit rows ``Az z <= bz`` without the box rows, the
+    vertices and the Chebyshev radius."""
     from scipy.spatial import ConvexHull, QhullError
 
     N = G.shape[1]
@@ -119,8 +119,8 @@ def _region(G, w, S, E, F, active, mid, half):
     p = len(mid)
     box_A = np.vstack([np.eye(p), -np.eye(p)])
     allA, allb = np.vstack([Az, box_A]), np.r_[bz, np.ones(2 * p)]
-    cheb = linprog(np.r_[np.zeros(p), -1.0], A_ub=np.hstack([allA, np.ones((len(allb), 1))]),
-                   b_ub=allb, bounds=[(None, None)] * p + [(0, None)], method="highs")
+    cheb = solve_lp(np.r_[np.zeros(p), -1.0], np.hstack([allA, np.ones((len(allb), 1))]),
+                    allb, lb=np.r_[np.full(p, -np.inf), 0.0])
     if cheb.status != 0 or -cheb.fun < _THIN:
         return None, "thin"
     c = cheb.x[:p]
@@ -137,21 +137,19 @@ def _region(G, w, S, E, F, active, mid, half):
     vz = np.unique(np.round(c - eq[:, :-1] / eq[:, -1:], 13), axis=0)
     if len(vz) <= p or np.max(allA @ vz.T - allb[:, None]) > 1e-7:
         return None, "hull"
-    return (U, Az[irred[:len(bz)]], bz[irred[:len(bz)]], vz), ""
+    return (U, Az[irred[:len(bz)]], bz[irred[:len(bz)]], vz, float(-cheb.fun)), ""
 
 
 def _facet_centre(A, b, a, beta):
     r"""Chebyshev centre and radius of :math:`\{z : Az \le b,\ a^Tz = \beta\}` measured in the
     hyperplane (each row's norm is that of its component orthogonal to :math:`a`), or
     ``(None, 0)`` when the set is empty."""
-    from scipy.optimize import linprog
-
     p = len(a)
     proj = A - np.outer(A @ a, a)
     nrm = np.linalg.norm(proj, axis=1)
-    res = linprog(np.r_[np.zeros(p), -1.0], A_ub=np.hstack([A, nrm[:, None]]), b_ub=b,
-                  A_eq=np.r_[a, 0.0][None, :], b_eq=[beta],
-                  bounds=[(None, None)] * p + [(0, 1.0)], method="highs")
+    res = solve_lp(np.r_[np.zeros(p), -1.0], np.hstack([A, nrm[:, None]]), b,
+                   np.r_[a, 0.0][None, :], [beta], lb=np.r_[np.full(p, -np.inf), 0.0],
+                   ub=np.r_[np.full(p, np.inf), 1.0])
     if res.status != 0:
         return None, 0.0
     return res.x[:p], float(-res.fun)
@@ -206,32 +204,74 @@ class _Cell:
 
 
 class _Store:
-    """The cells of one horizon with their bounding boxes, for containment queries."""
+    """The cells of one horizon with their bounding boxes and their rows stacked, for
+    containment queries of one point against all candidate cells at once."""
 
     def __init__(self, p: int):
         self.cells: list[_Cell] = []
         self._lo = np.empty((64, p))
         self._hi = np.empty((64, p))
+        self._start = np.zeros(65, dtype=np.intp)      # rows of cell k: _start[k]:_start[k+1]
+        self._kept = np.zeros(64, dtype=bool)
+        self._A = np.empty((1024, p))
+        self._b = np.empty(1024)
 
     def add(self, cell: _Cell) -> None:
         k = len(self.cells)
         if k == len(self._lo):
             self._lo = np.vstack([self._lo, np.empty_like(self._lo)])
             self._hi = np.vstack([self._hi, np.empty_like(self._hi)])
+            self._kept = np.r_[self._kept, np.zeros_like(self._kept)]
+            self._start = np.r_[self._start, np.zeros(k, dtype=np.intp)]
+        r0, m = self._start[k], len(cell.bz)
+        while r0 + m > len(self._b):
+            self._A = np.vstack([self._A, np.empty_like(self._A)])
+            self._b = np.r_[self._b, np.empty_like(self._b)]
+        self._A[r0:r0 + m] = cell.Az
+        self._b[r0:r0 + m] = cell.bz
+        self._start[k + 1] = r0 + m
         self._lo[k] = cell.vz.min(axis=0) - 1e-9
         self._hi[k] = cell.vz.max(axis=0) + 1e-9
+        self._kept[k] = cell.kept
         self.cells.append(cell)
 
+    def truncate(self, k: int) -> None:
+        """Forget the cells from index ``k`` on."""
+        del self.cells[k:]
+
     def find(self, z, kept_only: bool = False, tol: float = _LOOKUP) -> _Cell | None:
-        """A cell (a kept one) that contains ``z`` within ``tol``, or None."""
+        """The first cell (kept cell) that contains ``z`` within ``tol``, or None: the
+        cells whose bounding box holds ``z`` are tested together, row by row."""
         k = len(self.cells)
         hit = np.flatnonzero(np.all((self._lo[:k] <= z + tol) & (z - tol <= self._hi[:k]),
                                     axis=1))
-        for i in hit:
-            c = self.cells[i]
-            if (c.kept or not kept_only) and c.contains(z, tol):
-                return c
+        if kept_only:
+            hit = hit[self._kept[hit]]
+        if len(hit) == 0:
+            return None
+        start, count = self._start[hit], self._start[hit + 1] - self._start[hit]
+        rows = np.repeat(start - np.r_[0, np.cumsum(count)[:-1]], count) + np.arange(count.sum())
+        out = np.r_[self._A[rows] @ z > self._b[rows] + tol, False]    # (a cell may have
+        bad = np.logical_or.reduceat(out, np.r_[0, np.cumsum(count)[:-1]])  # no rows)
+        bad[count == 0] = False
+        good = np.flatnonzero(~bad)
+        return self.cells[hit[good[0]]] if len(good) else None
+
+
+def _reflection(G, w, S):
+    r"""The row permutation :math:`\pi` with :math:`G_\pi = -G`, :math:`S_\pi = -S`,
+    :math:`w_\pi = w` exactly, or None. With it, :math:`\theta \mapsto -\theta` maps the
+    problem onto itself (:math:`u \mapsto -u`; the terminal rows :math:`Eu = F\theta`
+    always are): the critical region of the active set :math:`\mathcal A` at
+    :math:`\theta` is the reflection of that of :math:`\pi(\mathcal A)`, with the plan
+    :math:`u(\theta) = -u'(-\theta)`."""
+    X = np.hstack([G, S, w[:, None]]) + 0.0          # + 0.0: -0.0 and 0.0 alike
+    Y = np.hstack([-G, -S, w[:, None]]) + 0.0
+    where = {row.tobytes(): j for j, row in enumerate(X)}
+    perm = np.array([where.get(row.tobytes(), -1) for row in Y], dtype=np.intp)
+    if len(where) != len(X) or np.any(perm < 0):
         return None
+    return perm
 
 
 class _Layer:
@@ -245,6 +285,7 @@ class _Layer:
         self.E, self.F = unit_terminal_rows(E, F)
         self.keys: dict[tuple, int] = {}          # active set -> cell index or _FAILED
         self.store = _Store(p)
+        self.reflect = _reflection(self.G, self.w, self.S)
 
     def solve(self, theta):
         status, active = _qp(self.G, self.w + self.S @ theta, self.E, self.F @ theta)
@@ -255,15 +296,6 @@ class _Layer:
 
 
 # ----------------------------------------------------------------------------- explorer
-def _volume(vz) -> float:
-    from scipy.spatial import ConvexHull, QhullError
-
-    try:
-        return float(ConvexHull(vz).volume)
-    except (QhullError, ValueError):
-        return 0.0
-
-
 def _zero_stats() -> dict:
     """The counters of the exploration (work done: solves, facets, pieces, seeds)."""
     return {"critical_regions": 0, "qp_solves": 0, "lp_solves": 0, "degenerate_sets": 0,
@@ -271,12 +303,13 @@ def _zero_stats() -> dict:
             "facets_one_neighbour": 0, "pieces": 0, "pieces_boundary": 0, "pieces_box": 0,
             "climbs": 0, "unresolved_pieces": 0, "unresolved_radius_max": 0.0,
             "facets_over_budget": 0, "pieces_through_thin": 0, "seeds_used": 0,
-            "seeds_covered": 0, "seeds_infeasible": 0, "seeds_missed": 0}
+            "seeds_covered": 0, "seeds_infeasible": 0, "seeds_missed": 0, "reflected": 0}
 
 
 #: Counters of :func:`_zero_stats` that count distinct cells (set when results are merged,
 #: not summed over tasks, which may find the same cell).
-_CELL_COUNTS = ("critical_regions", "degenerate_sets", "degenerate", "dropped_inside_previous")
+_CELL_COUNTS = ("critical_regions", "degenerate_sets", "degenerate", "dropped_inside_previous",
+                "reflected")
 
 
 def _add_stats(total: dict, part: dict) -> None:
@@ -296,11 +329,13 @@ class _Explorer:
     state and the task alone, whichever process runs it and whatever else its round holds,
     and a build gives the same partition with any number of workers."""
 
-    def __init__(self, relaxed: TimeOptimalPlanner, lower, upper):
+    def __init__(self, relaxed: TimeOptimalPlanner, lower, upper, reflect: bool = False):
         self.relaxed = relaxed
         self.lower, self.upper = np.asarray(lower, float), np.asarray(upper, float)
         self.mid, self.half = 0.5 * (self.lower + self.upper), 0.5 * (self.upper - self.lower)
         self.p = len(self.lower)
+        # theta -> -theta is z -> -z only in a box symmetric about theta = 0
+        self.reflect = bool(reflect) and np.array_equal(-self.lower, self.upper)
         self.layers: dict[int, _Layer] = {}
         self.stats = _zero_stats()
         self._found: list = []
@@ -361,7 +396,7 @@ class _Explorer:
             for N, active, _ in self._found:
                 del self.layers[N].keys[active]
             for N, layer in self.layers.items():
-                del layer.store.cells[marks.get(N, 0):]
+                layer.store.truncate(marks.get(N, 0))
         return self._found, self.stats
 
     # ------------------------------------------------------------------------ cells
@@ -373,17 +408,36 @@ class _Explorer:
         self.stats["lp_solves"] += 1                 # the Chebyshev LP of _region
         res, why = _region(layer.G, layer.w, layer.S, layer.E, layer.F, list(active),
                            self.mid, self.half)
+        twin = self.twin(layer, active)
         if res is None:
             layer.keys[active] = _FAILED
             self._found.append((layer.N, active, why))
+            if twin is not None:
+                layer.keys[twin] = _FAILED
+                self._found.append((layer.N, twin, why))
             return None
-        U, Az, bz, vz = res
+        U, Az, bz, vz, radius = res
         kept = not self.inside_previous(layer.N, vz)
         cell = self._add(layer, active, Az, bz, vz, kept)
         region = self.region(layer, active, U, Az, bz, vz) if kept else None
-        self._found.append((layer.N, active,
-                            (Az, bz, vz, kept, region, _volume(vz) if kept else 0.0)))
+        size = radius if kept else 0.0       # the order of exploration: largest first
+        self._found.append((layer.N, active, (Az, bz, vz, kept, region, size, False)))
+        if twin is not None:
+            # the reflected cell: rows -Az z <= bz, vertices -vz, plan u(theta) = -u(-theta)
+            tA, tv, tU = 0.0 - Az, 0.0 - vz, U.copy()
+            tU[:, 0] = 0.0 - U[:, 0]
+            self._add(layer, twin, tA, bz.copy(), tv, kept)
+            tregion = self.region(layer, twin, tU, tA, bz, tv) if kept else None
+            self._found.append((layer.N, twin, (tA, bz.copy(), tv, kept, tregion, size, True)))
         return cell
+
+    def twin(self, layer: _Layer, active: tuple) -> tuple | None:
+        """The active set of the reflected cell when the build uses the reflection and it
+        is another, not yet known set; else None."""
+        if not self.reflect or layer.reflect is None:
+            return None
+        twin = tuple(sorted(int(j) for j in layer.reflect[list(active)]))
+        return None if twin == tuple(active) or twin in layer.keys else twin
 
     def region(self, layer: _Layer, active, U, Az, bz, vz) -> Region:
         r"""A kept cell as a :class:`~flexbeam.outer.law.Region`: rows in :math:`\theta`
@@ -641,7 +695,7 @@ class _Build:
     def __init__(self, explorer: _Explorer):
         self.explorer = explorer
         self.regions: list[Region] = []
-        self.heap: list = []                  # (-volume, tie, horizon, cell index)
+        self.heap: list = []                  # (-Chebyshev radius, tie, horizon, cell index)
         self.tie = 0
         self.rounds = 0
         self.seeded = False
@@ -662,16 +716,33 @@ class _Build:
                     st["degenerate"][data] = st["degenerate"].get(data, 0) + 1
                     continue
                 st["critical_regions"] += 1
-                Az, bz, vz, kept, region, volume = data
+                Az, bz, vz, kept, region, size, twin = data
+                st["reflected"] += bool(twin)
                 if not kept:
                     st["dropped_inside_previous"] += 1
                     continue
                 self.regions.append(region)
-                index = self.explorer.layers[N].keys[active]
-                heapq.heappush(self.heap, (-volume, self.tie, N, index))
-                self.tie += 1
                 added += 1
+                if twin:            # its facets are the reflections of its original's
+                    continue
+                index = self.explorer.layers[N].keys[active]
+                heapq.heappush(self.heap, (-size, self.tie, N, index))
+                self.tie += 1
         return added
+
+    def pending(self) -> int:
+        """Kept regions whose facets are not covered yet: the cells in the heap and the
+        reflections stored with them (whose facets are covered by reflection only once
+        their original's are)."""
+        ex = self.explorer
+        twins = 0
+        for _, _, N, index in self.heap:
+            layer = ex.layers[N]
+            if ex.reflect and layer.reflect is not None:
+                active = layer.store.cells[index].active
+                twin = tuple(sorted(int(j) for j in layer.reflect[list(active)]))
+                twins += twin != tuple(active) and layer.keys.get(twin, _FAILED) != _FAILED
+        return len(self.heap) + twins
 
     def next_round(self) -> tuple[list, list]:
         """The next batch of kept cells (up to :data:`_BATCH`, largest first) and the tasks
@@ -726,18 +797,20 @@ class _Build:
             setattr(self, k, state[k])
 
 
-def _explorer(relaxed, lower, upper) -> _Explorer:
+def _explorer(relaxed, lower, upper, reflect) -> _Explorer:
     """A worker's explorer (module level: the factory of :class:`~.build_pool.MirrorPool`)."""
-    return _Explorer(relaxed, lower, upper)
+    return _Explorer(relaxed, lower, upper, reflect)
 
 
-def _fingerprint(planner, lower, upper, thetas) -> dict:
-    """What a checkpoint must match: the design, the box, the seeds and the batch."""
+def _fingerprint(planner, lower, upper, thetas, reflect) -> dict:
+    """What a checkpoint must match: the design, the box, the seeds, the batch and whether
+    the reflection is used."""
     import hashlib
 
     seeds = hashlib.sha256(np.ascontiguousarray(np.asarray(thetas, float)).tobytes()).hexdigest()
     return {"depends_on": law_dependencies(planner), "lower": [float(v) for v in lower],
-            "upper": [float(v) for v in upper], "seeds": seeds, "batch": _BATCH}
+            "upper": [float(v) for v in upper], "seeds": seeds, "batch": _BATCH,
+            "reflect": bool(reflect)}
 
 
 def build_complete_law(planner: TimeOptimalPlanner, *, progress: bool = False,
@@ -745,7 +818,7 @@ def build_complete_law(planner: TimeOptimalPlanner, *, progress: bool = False,
                        seed: int = 0, samples: int = 0, moves_between: tuple[float, ...] = (),
                        box_scale: float = 1.0, workers: int = 1, scheduler: str | None = None,
                        checkpoint: str | None = None, checkpoint_interval_s: float = 60.0,
-                       meta: dict | None = None) -> ExplicitLaw:
+                       reflect: bool = True, meta: dict | None = None) -> ExplicitLaw:
     r"""The explicit minimum-time law on the planner's grid (use T as ``Ts``), complete over
     the parameter box: every parameter whose relaxed problem (no base-position rows) has a
     plan within ``max_horizon`` steps lies in a stored region of its minimum horizon.
@@ -783,7 +856,8 @@ def build_complete_law(planner: TimeOptimalPlanner, *, progress: bool = False,
     order. Tolerances (in :math:`z`): facet pieces thinner than :data:`_PIECE` and regions
     thinner than :data:`_THIN` are neglected; steps across a facet are :data:`_STEPS`.
 
-    The exploration runs in rounds. A round takes the :data:`_BATCH` largest kept cells whose
+    The exploration runs in rounds. A round takes the :data:`_BATCH` largest (Chebyshev
+    radius) kept cells whose
     facets are not covered yet and covers each of their facets as an independent task
     (:meth:`_Explorer.task`: a DAQP solve and an LP per piece, against the cells merged so
     far); the tasks' new cells are merged in the order of the tasks. The batch does not
@@ -823,6 +897,16 @@ def build_complete_law(planner: TimeOptimalPlanner, *, progress: bool = False,
         File of the resumable state (a pickle: load only your own files).
     checkpoint_interval_s : float
         Least time between two checkpoints (0: after every round).
+    reflect : bool
+        Use the problem's point symmetry when it has one (a box symmetric about
+        :math:`\theta = 0`, and rows with :math:`G_\pi = -G`, :math:`S_\pi = -S`,
+        :math:`w_\pi = w` exactly, :func:`_reflection`): every new critical region is
+        stored with its reflection :math:`\{-\theta\}` (active set :math:`\pi(\mathcal A)`,
+        plan :math:`-u(-\theta)`), and only the facets of the regions found by exploration
+        are covered; those of a reflection are the reflections of its original's, covered
+        by the reflections of the cells found there. The same regions as without (in
+        another order; arrays within rounding), with about half the facets covered.
+        ``meta["reflect"]`` says whether it was used.
     meta : dict, optional
         Provenance merged into the law's metadata.
 
@@ -872,8 +956,8 @@ def build_complete_law(planner: TimeOptimalPlanner, *, progress: bool = False,
                 plan = planner.solve(g.rest_state(a), c)
                 if plan.feasible:
                     thetas += [x - c * np.eye(n)[BASE_INDEX] for x in plan.x[:-1]]
-    fingerprint = _fingerprint(planner, lower, upper, thetas)
-    b = _Build(_Explorer(relaxed, lower, upper))
+    b = _Build(_Explorer(relaxed, lower, upper, reflect))
+    fingerprint = _fingerprint(planner, lower, upper, thetas, b.explorer.reflect)
     resumed = checkpoint is not None and Path(checkpoint).exists()
     if resumed:
         b.restore(checkpoint, fingerprint)
@@ -887,7 +971,7 @@ def build_complete_law(planner: TimeOptimalPlanner, *, progress: bool = False,
 
         from .build_pool import DaskMirror, MirrorPool
 
-        factory = partial(_explorer, relaxed, lower, upper)
+        factory = partial(_explorer, relaxed, lower, upper, b.explorer.reflect)
         pool = (DaskMirror(scheduler, factory) if scheduler is not None
                 else MirrorPool(int(workers), factory))
     sent = 0
@@ -918,7 +1002,7 @@ def build_complete_law(planner: TimeOptimalPlanner, *, progress: bool = False,
             bar.update(b.merge(run(tasks)))
             b.rounds += 1
             bar.set_postfix(round=b.rounds, horizon=max(b.explorer.layers),
-                            pending=len(b.heap), refresh=False)
+                            pending=len(b.heap), refresh=False)   # originals only
             now = time.perf_counter()
             if checkpoint is not None and now - last_save >= checkpoint_interval_s:
                 b.elapsed_s = start_elapsed + now - t0
@@ -947,11 +1031,12 @@ def build_complete_law(planner: TimeOptimalPlanner, *, progress: bool = False,
         "complete": stopped is None and not b.heap and st["unresolved_pieces"] == 0,
         "stopped": stopped,
         "regions_per_horizon": per,
-        "pending_regions": len(b.heap) + len(b.regions) - len(regions),
+        "pending_regions": b.pending() + len(b.regions) - len(regions),
         "exploration": st,
         "rounds": b.rounds, "workers": int(workers) if scheduler is None else scheduler,
         "resumed": bool(resumed),
         "seeds": len(thetas), "box_scale": float(box_scale),
+        "reflect": bool(b.explorer.reflect),
         "tolerances": {"step": list(_STEPS), "piece": _PIECE, "thin": _THIN,
                        "on_facet": _ON_FACET, "reach": _REACH, "through": _THROUGH},
         "time_seeds_s": t_seeds, "time_regions_s": t_build,
