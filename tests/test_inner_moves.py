@@ -187,6 +187,7 @@ def test_twoloop_certify_names_its_references():
 
 
 CERTIFIED = ROOT / "configs" / "hiwin-certified.toml"
+YOULA = ROOT / "configs" / "hiwin-youla.toml"
 
 
 def _replay(cfg, design, ce, path):
@@ -219,7 +220,7 @@ def test_the_move_counterexample_reaches_its_linear_peak(tmp_path):
     assert ce.linear_peak <= nominal.value <= ce.linear_peak * 1.2   # + the quantum's share
 
 
-@pytest.mark.parametrize("config,leaves", [(LQG, True), (CERTIFIED, False)])
+@pytest.mark.parametrize("config,leaves", [(LQG, True), (CERTIFIED, False), (YOULA, False)])
 def test_the_move_counterexample_on_the_loop_as_it_runs(tmp_path, config, leaves):
     """The nominal move counterexample replayed on the loop as it runs (3-mode truth, 5 N
     friction, 0.5 um sensors): hiwin-lqg.toml, not certified, leaves X (measured 0.0899 m/s,
@@ -249,6 +250,26 @@ def test_hiwin_certified_is_certified_and_says_why():
                                          disturbance_bound=1.03 * rep.moves.disturbance_reach),
                             family=rep.moves.family)
     assert not more.certified
+
+
+def test_hiwin_youla_is_certified_and_plans_faster():
+    """N41: configs/hiwin-youla.toml (the LQG law plus a designed Youla filter): the move
+    certificate holds at every vertex with a reach above d, and its demo move (0 -> 0.4 m)
+    takes 0.535 s against hiwin-certified.toml's 0.75 s."""
+    from flexbeam.inner.report import design_report
+    from flexbeam.outer.setup import planner_for
+
+    cfg = load_config(YOULA)
+    rep = design_report(cfg)
+    assert rep.design.estimator.youla.n == 30
+    assert rep.certified and rep.moves.certified
+    assert rep.moves.disturbance_reach > cfg.disturbance_bound
+    times = []
+    for c in (cfg, load_config(CERTIFIED)):
+        planner, _ = planner_for(c)
+        g = planner.grid
+        times.append(planner.solve(g.rest_state(0.0), 0.4).t_f)
+    assert times == pytest.approx([0.535, 0.75], abs=1e-9)
 
 
 @pytest.mark.slow
