@@ -281,7 +281,7 @@ def _truth_search_text(cfg, search) -> str:
              f"sensors, {cfg.inner.sample_rate:g} Hz), falsification search of {n} runs of "
              f"{search.duration:g} s: " + ("PASSED (not a proof)" if search.passed
                                             else "COUNTEREXAMPLES FOUND"),
-             (f"    {left_x} runs leave X, {left_u} saturate the input ({left_o} pass V = c2, "
+             (f"    {left_x} runs leave X, {left_u} saturate the input ({left_o} exceed V = c2, "
               f"which a linear law does not claim)" if search.linear else
               f"    {left_o} runs leave Omega, {left_x} leave X"),
              f"    worst V: {w.peak_V_over_c2:.4g} c2 with {w.disturbance}, frequency scale "
