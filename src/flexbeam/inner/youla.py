@@ -210,7 +210,7 @@ def _states(A, B, Ak, Bk, u):
     """The state of ``x+ = A x + B u`` at every inner sample from rest, for an input held
     over blocks of ``len(Ak)`` samples (one value of ``u`` per block): ``Ak[i] = A^i``,
     ``Bk[i] = sum_{l<i} A^l B``."""
-    sub, na = Bk.shape
+    na = Bk.shape[1]
     A_sub = A @ Ak[-1]
     B_sub = A @ Bk[-1] + B
     starts = np.empty((len(u), na))
@@ -224,7 +224,7 @@ def _states(A, B, Ak, Bk, u):
 
 def _vertex_model(cfg, design, loop, family, names, limits, horizon, head):
     """The :class:`_CheckModel` of each check of the move certificate at one vertex."""
-    from .moves import _MoveLoop, move_response
+    from .moves import move_response
     from .peak import reference_augmented
 
     A = loop.A
@@ -255,15 +255,15 @@ def _vertex_model(cfg, design, loop, family, names, limits, horizon, head):
     head = min(head, horizon)
     # the moves: exact peaks from the certificate's own response, derivatives on the worst
     mr = move_response(cfg, design, family, loop=loop)
-    ml = _MoveLoop(cfg, design, family.sample_period, loop)
+    sub = int(round(family.sample_period * design.sample_rate))   # move_response checks it
     Aa, Ba = reference_augmented(loop, design)
     nr = design.model.A.shape[0]
     pad = np.zeros(Aa.shape[0] - n - nr)
     out, runs = [], {}
     na = Aa.shape[0]
-    Ak, Bk = np.empty((ml.sub, na, na)), np.empty((ml.sub, na))
+    Ak, Bk = np.empty((sub, na, na)), np.empty((sub, na))
     Ak[0], Bk[0] = np.eye(na), 0.0
-    for i in range(1, ml.sub):
+    for i in range(1, sub):
         Ak[i], Bk[i] = Aa @ Ak[i - 1], Aa @ Bk[i - 1] + Ba
     for o, k in enumerate(names):
         # channels: head affine, tail linear (the correlation of its signs with T2)
@@ -276,17 +276,17 @@ def _vertex_model(cfg, design, loop, family, names, limits, horizon, head):
                              * np.fft.rfft(T2[:, o], 2 * horizon), 2 * horizon)[:horizon][::-1]
             tails.append(float(np.abs(h[head:, o, j]).sum()))
             tgrads.append(w @ S[:, :, j])
-        Tl_full = np.r_[T2[:, o], np.zeros(max(0, max(len(p) for p in family.plans) * ml.sub
+        Tl_full = np.r_[T2[:, o], np.zeros(max(0, max(len(p) for p in family.plans) * sub
                                                   + int(round(1.0 / family.sample_period))
-                                                  * ml.sub - horizon))]
+                                                  * sub - horizon))]
         ref = (loop.reference_rows[k] if k in loop.reference_rows and k != "base_position"
                else np.zeros(nr))
         ys, Gs = [], []
         for jj in mr.worst_moves(k):                         # the near-worst moves
             u = np.repeat(np.r_[family.plans[jj],
-                                np.zeros(int(round(1.0 / family.sample_period)))], ml.sub)
+                                np.zeros(int(round(1.0 / family.sample_period)))], sub)
             if jj not in runs:                               # each move once
-                X = _states(Aa, Ba, Ak, Bk, u[::ml.sub])
+                X = _states(Aa, Ba, Ak, Bk, u[::sub])
                 runs[jj] = (X, X[:, :n] @ Fs.T)
             X, phi = runs[jj]
             y = X @ np.r_[loop.C[rows_out[o]], ref, pad] + (u if k == "input" else 0.0)
