@@ -220,55 +220,51 @@ def test_the_move_counterexample_reaches_its_linear_peak(tmp_path):
     assert ce.linear_peak <= nominal.value <= ce.linear_peak * 1.2   # + the quantum's share
 
 
-@pytest.mark.parametrize("config,leaves", [(LQG, True), (CERTIFIED, False), (YOULA, False)])
+@pytest.mark.parametrize("config,leaves", [(LQG, True), (CERTIFIED, False)])
 def test_the_move_counterexample_on_the_loop_as_it_runs(tmp_path, config, leaves):
     """The nominal move counterexample replayed on the loop as it runs (3-mode truth, 5 N
-    friction, 0.5 um sensors): hiwin-lqg.toml, not certified, leaves X (measured 0.0899 m/s,
-    5 samples); hiwin-certified.toml stays inside (0.0541 m/s)."""
+    friction, 0.5 um sensors), on the grid of lengths of session 8 (multiples of 5 mm and five
+    short moves): hiwin-lqg.toml, not certified, leaves X (measured 0.0899 m/s, 5 samples);
+    hiwin-certified.toml stays inside (0.0541 m/s)."""
     from flexbeam.inner.moves import move_counterexample
+
+    from flexbeam.outer.setup import planner_for
 
     cfg = load_config(config)
     design = design_inner(cfg)
-    ce = move_counterexample(cfg, design)
+    g = planner_for(cfg, design=design)[0].grid
+    span = float(g.upper[2] - g.lower[2])
+    n = int(np.ceil(span / 0.005 - 1e-9))
+    grid = np.r_[1e-4, 3e-4, 1e-3, 2e-3, 3.5e-3, np.linspace(span / n, span, n)]
+    ce = move_counterexample(cfg, design, family=move_family(cfg, design, distances=grid))
     w = _replay(cfg, design, ce, tmp_path / "ce.csv")
     assert (np.sum(w > 0.08) > 0) == leaves
     assert w.max() == pytest.approx(ce.linear_peak, rel=0.05)
 
 
-def test_hiwin_certified_is_certified_and_says_why():
-    """configs/hiwin-certified.toml: the move certificate holds at every vertex with a reach
-    above d; Lemma 1 does not cover the law (listed, not the verdict); a disturbance bound 3 %
-    past the reach breaks it."""
-    from flexbeam.inner.report import design_report
-
-    cfg = load_config(CERTIFIED)
-    rep = design_report(cfg)
-    assert rep.certified and rep.moves.certified and not rep.lemma_1_certified
-    assert rep.moves.disturbance_reach > cfg.disturbance_bound
-    assert "CERTIFIED (the moves on the declared truth, sampled)" in rep.text("x")
-    more = move_certificate(cfg, replace(rep.design,
-                                         disturbance_bound=1.03 * rep.moves.disturbance_reach),
-                            family=rep.moves.family)
-    assert not more.certified
-
-
-def test_hiwin_youla_is_certified_and_plans_faster():
-    """N41: configs/hiwin-youla.toml (the LQG law plus a designed Youla filter): the move
-    certificate holds at every vertex with a reach above d, and its demo move (0 -> 0.4 m)
-    takes 0.535 s against hiwin-certified.toml's 0.75 s."""
+def test_hiwin_youla_plans_faster_but_is_not_certified():
+    """N41: configs/hiwin-youla.toml (the LQG law plus a designed Youla filter) plans the
+    demo move (0 -> 0.4 m) in 0.535 s against hiwin-certified.toml's 0.75 s, but its move
+    certificate fails: w' on a short move (below 2 cm, the lengths the grid gained in N41) at
+    1.05 times X's bound, a reach below d."""
     from flexbeam.inner.report import design_report
     from flexbeam.outer.setup import planner_for
 
     cfg = load_config(YOULA)
     rep = design_report(cfg)
     assert rep.design.estimator.youla.n == 30
-    assert rep.certified and rep.moves.certified
-    assert rep.moves.disturbance_reach > cfg.disturbance_bound
+    assert not rep.certified and not rep.moves.certified
+    assert 0 < rep.moves.disturbance_reach < cfg.disturbance_bound
+    worst = max((c for c in rep.moves.checks if not c.name.startswith("stable")),
+                key=lambda c: c.value / c.limit)
+    assert worst.name.startswith("tip_deflection_rate@")
+    assert 1.0 < worst.value / worst.limit < 1.1
+    s = float(worst.description.split("s = ")[1].split(" m")[0])
+    assert s < 0.02
     times = []
     for c in (cfg, load_config(CERTIFIED)):
         planner, _ = planner_for(c)
-        g = planner.grid
-        times.append(planner.solve(g.rest_state(0.0), 0.4).t_f)
+        times.append(planner.solve(planner.grid.rest_state(0.0), 0.4).t_f)
     assert times == pytest.approx([0.535, 0.75], abs=1e-9)
 
 

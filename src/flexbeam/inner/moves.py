@@ -19,8 +19,11 @@ __all__ = ["move_limits", "MoveFamily", "move_family", "exact_move_family", "mov
 
 #: Spacing of the move lengths checked (m).
 DEFAULT_SPACING = 0.005
-#: Lengths checked below the first multiple of the spacing (m).
-SHORT_MOVES = (1e-4, 3e-4, 1e-3, 2e-3, 3.5e-3)
+#: Lengths checked besides the multiples of the spacing (m): a few, and 48 log-spaced from
+#: 1 um to 2 cm, where a law that answers the plan's short pulses can peak between the grid
+#: points (N41: a Youla filter certified on the grid alone failed at 0.2 mm).
+SHORT_MOVES = tuple(sorted({1e-4, 3e-4, 1e-3, 2e-3, 3.5e-3}
+                           | {float(x) for x in np.geomspace(1e-6, 0.02, 48)}))
 #: Time simulated after each plan ends, before the tail bound takes over (s).
 DEFAULT_SETTLE = 1.0
 #: Longest exact window after a plan (s); it grows from ``settle`` until the tail bound of
@@ -120,8 +123,10 @@ def move_family(cfg: Config, design, planner=None, distances=None,
         if not spacing > 0:
             raise ValueError(f"spacing = {spacing!r}: must be > 0")
         n = int(np.ceil(span / spacing - 1e-9))
-        short = [x for x in SHORT_MOVES if x < span / n]
-        distances = np.r_[short, np.linspace(span / n, span, n)]
+        grid = np.linspace(span / n, span, n)
+        short = [x for x in SHORT_MOVES
+                 if x < span and np.min(np.abs(grid - x)) > 1e-9 * span]
+        distances = np.unique(np.r_[short, grid])
     s = np.asarray(distances, dtype=float)
     if s.ndim != 1 or s.size == 0 or not np.all(s > 0) or np.any(np.diff(s) <= 0):
         raise ValueError(f"distances = {distances!r}: must be increasing lengths > 0")

@@ -423,7 +423,8 @@ def youla_design(cfg, design=None, *, corners=DEFAULT_CORNERS, resonances=None,
     trust_radius : float
         Initial trust region, in units of the largest normalised effect of each gain.
     family : MoveFamily, optional
-        The moves (default :func:`~flexbeam.inner.moves.move_family`).
+        The moves (default :func:`~flexbeam.inner.moves.move_family`, the certificate's
+        grid; ``flexbeam design --exact-moves`` checks every length).
     vertices : list of tuple, optional
         Frequency scales (default :func:`~flexbeam.inner.moves.move_vertices`).
     progress : bool
