@@ -1148,7 +1148,8 @@ def build_parser() -> argparse.ArgumentParser:
                         "(l1) and nominal plus the 2^modes corners (moves)")
     d.add_argument("--exact-moves", action="store_true",
                    help="the move certificate over every move length, from the plan's "
-                        "critical regions (about 2 min), instead of a grid of lengths")
+                        "critical regions (minutes for an LQG law, about 35 min with a Youla "
+                        "filter), instead of a grid of lengths")
     d.add_argument("--move-counterexample", metavar="FILE.csv",
                    help="write the worst disturbance for w' on the worst move of the move "
                         "certificate (nominal truth), with the replay command")

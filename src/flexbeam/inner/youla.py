@@ -183,7 +183,8 @@ class _CheckModel:
         self.tails, self.tail_grads = tails, tail_grads
 
     def value(self, delta):
-        """``(value, subgradient)`` of the model at ``delta``."""
+        """``(value, subgradient)`` of the model at ``delta`` (the reference of the stacked
+        :class:`_Models`, which the design uses)."""
         ym = self.y + self.G @ delta
         i = int(np.argmax(np.abs(ym)))
         val = abs(ym[i]) + self.floor
@@ -479,8 +480,7 @@ def youla_design(cfg, design=None, *, corners=DEFAULT_CORNERS, resonances=None,
             if not loop.spectral_radius < 1.0:
                 return np.inf, rho, None
             models += _vertex_model(cfg, des, loop, family, names, limits, horizon, head)
-        zero = np.zeros(th.size)
-        return max(m.value(zero)[0] for m in models), rho, models
+        return float(_Models(models).values(np.zeros(th.size))[0].max()), rho, models
 
     bar = None
     if progress:
@@ -492,8 +492,7 @@ def youla_design(cfg, design=None, *, corners=DEFAULT_CORNERS, resonances=None,
                          f"{rho:.6g})")
     start, history, radius = worst, [], float(trust_radius)
     for _ in range(iterations):
-        zero = np.zeros(theta.size)
-        G = np.array([m.value(zero)[1] for m in models])
+        G = _Models(models).values(np.zeros(theta.size))[1]
         scale = 1.0 / np.maximum(np.abs(G).max(axis=0), 1e-300)
         delta, predicted, _ = _model_step(models, radius, scale)
         trial = theta + delta
