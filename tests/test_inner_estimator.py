@@ -154,9 +154,10 @@ def test_c_equals_python_with_the_computation_delay(kalman_design):
 
 @pytest.mark.parametrize("delay", [0, 1])
 def test_c_equals_python_with_a_youla_filter(kalman_design, delay):
-    """The Youla term on the innovation (state, direct gains, its own state advanced each
-    sample) in C equals `estimated_inner_step` (2000 seeded samples, 1e-12), and it acts:
-    the input differs from the law without it (the plain law runs on its own)."""
+    """The Youla term on the innovation and the reference input (state, direct gains, its own
+    state advanced each sample) in C equals `estimated_inner_step` (2000 seeded samples,
+    1e-12), and it acts: the input differs from the law without it (the plain law runs on
+    its own)."""
     from dataclasses import replace
 
     from flexbeam.inner.youla import YoulaFilter, youla_basis
@@ -165,10 +166,11 @@ def test_c_equals_python_with_a_youla_filter(kalman_design, delay):
     rng = np.random.default_rng(17)
     Ab, bb = youla_basis((500.0, 50.0), (72.5, 80.0), 0.1, 1.0 / d.sample_rate)
     nb = Ab.shape[0]
-    B = np.zeros((2 * nb, 2))
-    B[:nb, 0], B[nb:, 1] = bb, bb
-    q = YoulaFilter(A=np.kron(np.eye(2), Ab), B=B, C=rng.normal(0, 2e3, 2 * nb),
-                    D=rng.normal(0, 2e3, 2))
+    B = np.zeros((3 * nb, 3))
+    B[:nb, 0], B[nb:2 * nb, 1], B[2 * nb:, 2] = bb, bb, bb
+    q = YoulaFilter(A=np.kron(np.eye(3), Ab), B=B,
+                    C=np.r_[rng.normal(0, 2e3, 2 * nb), rng.normal(0, 0.3, nb)],
+                    D=np.r_[rng.normal(0, 2e3, 2), 0.2])
     est = replace(d.estimator, delay=delay, youla=q)
     p = law_parameters(d)
     x_pred = est.initial_state(np.zeros(4))

@@ -34,32 +34,41 @@ def rig():
     return cfg, design_inner(cfg)
 
 
-def _random_youla(rng, sample_rate):
-    """A Youla filter of random gains on a small basis (two corners, one resonance)."""
+def _random_youla(rng, sample_rate, reference=False):
+    """A Youla filter of random gains on a small basis (two corners, one resonance), on the
+    innovations, and (``reference``) on u_r too."""
     Ab, bb = youla_basis((300.0, 3000.0), (72.5,), 0.2, 1.0 / sample_rate)
     nb = Ab.shape[0]
-    B = np.zeros((2 * nb, 2))
-    B[:nb, 0], B[nb:, 1] = bb, bb
-    return YoulaFilter(A=np.kron(np.eye(2), Ab), B=B, C=rng.normal(0, 50.0, 2 * nb),
-                       D=rng.normal(0, 50.0, 2))
+    ch = 3 if reference else 2
+    B = np.zeros((ch * nb, 3))
+    for i in range(ch):
+        B[i * nb:(i + 1) * nb, i] = bb
+    C = rng.normal(0, 50.0, 2 * nb)
+    if reference:
+        C = np.r_[C, rng.normal(0, 0.5, nb)]
+    return YoulaFilter(A=np.kron(np.eye(ch), Ab), B=B, C=C, D=np.r_[rng.normal(0, 50.0, 2), 0])
 
 
 @pytest.mark.parametrize("scale, delay, youla", [((1.0, 1.0, 1.0), 0, False),
                                                  ((0.9, 1.05, 1.1), 0, False),
                                                  ((0.9, 1.05, 1.1), 1, False),
                                                  ((0.9, 1.05, 1.1), 0, True),
-                                                 ((1.1, 0.95, 1.0), 1, True)])
+                                                 ((1.1, 0.95, 1.0), 1, True),
+                                                 ((0.9, 1.05, 1.1), 0, "reference"),
+                                                 ((1.1, 0.95, 1.0), 1, "reference")])
 def test_the_loop_equals_the_law_run_on_the_truth_with_the_clips_open(rig, scale, delay, youla):
     """The error-coordinate loop of `sampled_loop`, driven by the disturbance, the sensors'
     errors and the reference mismatch, reproduces the Python law (`estimated_inner_step`, clips
     and switching out of reach) run on the ZOH truth against the one-mode reference, sample
     for sample; also with the one-sample computation delay (the input applied one sample
-    late, the filter predicting with it), and with a Youla filter on the innovation."""
+    late, the filter predicting with it), and with a Youla filter on the innovation (and on
+    the reference input: a feedforward filter)."""
     cfg, des = rig
     rng = np.random.default_rng(7)
     p = replace(law_parameters(des), c1=1e300, c2=2e300, integrator_bound=1e300)
     est = replace(des.estimator, modes_limit=1e300, input_limit=1e300, delay=delay,
-                  youla=_random_youla(rng, des.sample_rate) if youla else None)
+                  youla=_random_youla(rng, des.sample_rate, youla == "reference")
+                  if youla else None)
     des = replace(des, estimator=est)
     T = 1.0 / des.sample_rate
     tm = _truth(cfg, scale, 1.0)

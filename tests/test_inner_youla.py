@@ -66,9 +66,18 @@ def test_the_config_builds_the_filter_and_refuses_bad_keys():
     good = text.replace("[outer]", lines + "\n[outer]")
     c = loads_config(good)
     q = youla_filter(c.inner)
-    assert q.n == 8 and list(q.D) == [1.0, 6.0] and list(q.C) == [2, 3, 4, 5, 7, 8, 9, 10]
+    assert q.n == 8 and list(q.D) == [1.0, 6.0, 0.0] and list(q.C) == [2, 3, 4, 5, 7, 8, 9, 10]
     assert design_inner(c).estimator.youla.n == 8
+    # the feedforward: the basis once more, driven by u_r (input 3), gains on its states only
+    c = loads_config(text.replace("[outer]", lines + "youla_gains_reference = [0.5, -1, 2, 3]"
+                                  "\n[outer]"))
+    q = youla_filter(c.inner)
+    assert q.n == 12 and list(q.C[8:]) == [0.5, -1, 2, 3] and q.D[2] == 0.0
+    assert np.array_equal(q.B[8:, 2], q.B[:4, 0]) and not np.any(q.B[8:, :2])
+    assert not np.any(q.B[:8, 2]) and np.array_equal(q.A[8:, 8:], q.A[:4, :4])
     bad = [
+        (lines + "youla_gains_reference = [1, 2, 3]\n", "inner.youla_gains_reference"),
+        ("youla_gains_reference = [1, 2]\n", "inner.youla_gains_reference"),
         (lines.replace("[1, 2, 3, 4, 5]", "[1, 2, 3]"), "inner.youla_gains_tip"),
         (lines.replace("youla_gains_base = [6, 7, 8, 9, 10]\n", ""), "inner.youla_gains_tip"),
         ("youla_corners = [500.0]\n", "inner.youla_corners"),
@@ -83,27 +92,33 @@ def test_the_config_builds_the_filter_and_refuses_bad_keys():
                      .replace("reference_budget = 1.6", ""))
 
 
-def test_the_model_has_the_values_and_exact_derivatives_of_the_checks(small):
+@pytest.mark.parametrize("reference", [False, True])
+def test_the_model_has_the_values_and_exact_derivatives_of_the_checks(small, reference):
     """At the iterate the convex model of each check equals the check, and its derivative in
     every gain (the convolution of the law-input response with the feature's response)
-    equals a finite difference of the true check."""
+    equals a finite difference of the true check; also for the feedforward gains (the basis
+    driven by u_r), on which only the moves' responses depend."""
     cfg, des, fam = small
     lim = {k: v[0] for k, v in move_limits(cfg, des).items()}
     names = [k for k in MOVE_SIGNALS if k in lim]
-    theta = np.random.default_rng(1).normal(0, 300, 10)
+    P = 14 if reference else 10
+    theta = np.random.default_rng(1).normal(0, 300, P)
+    if reference:
+        cfg = replace(cfg, inner=replace(cfg.inner, youla_gains_reference=(0.0,) * 4))
+        theta[10:] = np.random.default_rng(4).normal(0, 0.05, 4)
 
     def models(th):
         _, d = _with_gains(cfg, des, th, 4)
         return _vertex_model(cfg, d, sampled_loop(cfg, d, (0.95, 1.05, 1.0)), fam, names, lim,
-                             3000, 1000)
+                             3000, 1000, 4)
 
-    zero = np.zeros(10)
+    zero = np.zeros(P)
     m0 = models(theta)
     assert [m.label.split("@")[0] for m in m0] == names
     checked = 0
-    for p in (0, 3, 7):
-        h = 1e-3 * max(1.0, abs(theta[p]))
-        step = h * np.eye(10)[p]
+    for p in ((0, 3, 7, 10, 13) if reference else (0, 3, 7)):
+        h = 1e-3 * max(1.0 if p < 10 else 0.01, abs(theta[p]))
+        step = h * np.eye(P)[p]
         m1 = models(theta + step)
         for a, b in zip(m0, m1):
             va, ga = a.value(zero)
@@ -114,7 +129,7 @@ def test_the_model_has_the_values_and_exact_derivatives_of_the_checks(small):
             # the model moved by the step predicts the true check to first order
             assert a.value(step)[0] == pytest.approx(b.value(zero)[0], rel=1e-6)
             checked += 1
-    assert checked >= 18
+    assert checked >= (30 if reference else 18)
 
 
 def test_the_design_lowers_the_largest_check_and_the_certificate_agrees(small):
@@ -128,6 +143,27 @@ def test_the_design_lowers_the_largest_check_and_the_certificate_agrees(small):
     assert len(res.history) == 3 and res.spectral_radius < 1
     c2 = replace(cfg, inner=res.settings)
     d2 = design_inner(c2)
+    cert = move_certificate(c2, d2, family=fam, vertices=[(1.0, 1.0, 1.0)])
+    worst = max(c.value / c.limit for c in cert.checks if not c.name.startswith("stable"))
+    assert worst == pytest.approx(res.worst, rel=2e-3)
+
+
+def test_the_feedforward_alone_lowers_the_check_and_leaves_the_loop_as_it_was(small):
+    """With ``feedback=False`` only the feedforward gains move: the loop's dynamics (its
+    spectral radius, the disturbance's l1 norms) stay those of the start, the largest check
+    decreases, and the certificate of the result agrees with the design's value."""
+    cfg, des, fam = small
+    res = youla_design(cfg, des, iterations=3, horizon=20_000, family=fam,
+                       vertices=[(1.0, 1.0, 1.0)], corners=(500.0, 50.0), resonances=(72.5,),
+                       reference=True, feedback=False)
+    s = res.settings
+    assert not any(s.youla_gains_tip) and not any(s.youla_gains_base)
+    assert any(s.youla_gains_reference)
+    assert res.worst < res.start - 1e-3
+    c2 = replace(cfg, inner=s)
+    d2 = design_inner(c2)
+    rho = sampled_loop(cfg, des).spectral_radius
+    assert sampled_loop(c2, d2).spectral_radius == pytest.approx(rho, rel=1e-12)
     cert = move_certificate(c2, d2, family=fam, vertices=[(1.0, 1.0, 1.0)])
     worst = max(c.value / c.limit for c in cert.checks if not c.name.startswith("stable"))
     assert worst == pytest.approx(res.worst, rel=2e-3)
@@ -173,7 +209,7 @@ def test_the_stacked_models_equal_each_model(small):
     lim = {k: v[0] for k, v in move_limits(cfg, des).items()}
     names = [k for k in MOVE_SIGNALS if k in lim]
     _, d = _with_gains(cfg, des, np.random.default_rng(2).normal(0, 300, 10), 4)
-    models = _vertex_model(cfg, d, sampled_loop(cfg, d), fam, names, lim, 2000, 500)
+    models = _vertex_model(cfg, d, sampled_loop(cfg, d), fam, names, lim, 2000, 500, 4)
     delta = np.random.default_rng(3).normal(0, 1e4, 10)
     vals, grads = _Models(models).values(delta)
     for m, v, g in zip(models, vals, grads):
@@ -193,21 +229,23 @@ def test_cli_youla_writes_the_config_that_the_report_then_reads(tmp_path, monkey
 
     real = youla.youla_design
 
-    def short(cfg, iterations, progress):
+    def short(cfg, iterations, reference, progress):
         des = design_inner(cfg)
         return real(cfg, des, iterations=iterations, horizon=2000, head=500,
-                    corners=(500.0, 50.0), resonances=(72.5,),
+                    corners=(500.0, 50.0), resonances=(72.5,), reference=reference,
                     family=move_family(cfg, des, distances=[0.05, 0.3]),
                     vertices=[(1.0, 1.0, 1.0)])
 
     monkeypatch.setattr(youla, "youla_design", short)
     out = tmp_path / "y.toml"
-    args = argparse.Namespace(config=str(CERTIFIED), youla=str(out), youla_iterations=1)
+    args = argparse.Namespace(config=str(CERTIFIED), youla=str(out), youla_iterations=1,
+                              youla_reference=True)
     c = cli._design_youla(args, load_config(CERTIFIED))
     err = capsys.readouterr().err
     assert "youla design: largest check / limit" in err and str(out) in err
     assert args.config == str(out)
     assert c.inner.youla_size == 4 and len(c.inner.youla_gains_tip) == 5
+    assert len(c.inner.youla_gains_reference) == 4          # --youla-reference: designed too
     assert load_config(out).inner.youla_gains_base == c.inner.youla_gains_base
     assert [p.name for p in tmp_path.iterdir()] == ["y.toml"]        # no temporary left
 

@@ -48,12 +48,14 @@ typedef double flexbeam_real;
 /**@{*/
 /** Largest state dimension 2l+2 handled by the runtime (l <= 20 modes). */
 #define FLEXBEAM_MAX_STATES 42
+/** Largest number of states of the Youla filter of the estimated law (21 per input). */
+#define FLEXBEAM_MAX_YOULA_STATES 63
 /** Largest number of constrained outputs of X' checked by the outer step's fallback. */
 #define FLEXBEAM_MAX_CONSTRAINTS 8
 /** Longest plan tail the controller state holds (the outer loop's max_horizon). */
 #define FLEXBEAM_MAX_PLAN 512
 /** Version of the shared data layouts; Python refuses a library with another value. */
-#define FLEXBEAM_LAYOUT_VERSION 10
+#define FLEXBEAM_LAYOUT_VERSION 11
 /** A reference state within this distance (each coordinate) of the rest state at the target
  *  is at rest: the outer step holds u_r = 0 there (the explicit law has no region at 0).
  *  In float, x_r reaches rest only to its rounding (about 1e-8 m at 0.4 m). */
@@ -183,6 +185,9 @@ int flexbeam_inner_step(const flexbeam_inner_params *p, flexbeam_inner_state *s,
 /** Number of measured signals of the modal state estimator: tip deflection w(L), base p_b. */
 #define FLEXBEAM_ESTIMATOR_OUTPUTS 2
 
+/** Inputs of the Youla filter of the estimated law: the two innovations, then u_r. */
+#define FLEXBEAM_YOULA_INPUTS 3
+
 /**
  * @brief A discrete-time modal state estimator (steady-state Kalman filter, current form) for
  *        the inner law: the controller's state and the matched disturbance estimated from the
@@ -198,9 +203,10 @@ int flexbeam_inner_step(const flexbeam_inner_params *p, flexbeam_inner_state *s,
  * clip(xh_k|k[disturbance_index], -dbar, dbar) in place of the projection integrator, and
  * adds the active damping -clip(K_modes xh_k|k, +-modes_limit) of the modes that the
  * controller model leaves out. Optionally (QD not NULL) a Youla filter Q on the innovation
- * nu = y - C xh_k|k-1 adds r = QC xq + QD nu to the input, with its state xq (nq values)
- * advanced as xq+ = QA xq + QB nu. Arrays are caller-owned: ref_index n_ref values, A n x n,
- * B and K_modes n values, C 2 x n, L n x 2, QA nq x nq, QB nq x 2, QC nq, QD 2 (row-major).
+ * nu = y - C xh_k|k-1 and the reference input u_r, iota = (nu, u_r), adds r = QC xq + QD iota
+ * to the input, with its state xq (nq values) advanced as xq+ = QA xq + QB iota. Arrays are
+ * caller-owned: ref_index n_ref values, A n x n, B and K_modes n values, C 2 x n, L n x 2,
+ * QA nq x nq, QB nq x 3, QC nq, QD 3 (row-major).
  */
 typedef struct {
     int n;                     /**< Estimator states (modal, stage and disturbance), <= max. */
@@ -216,12 +222,12 @@ typedef struct {
     flexbeam_real input_limit;        /**< u_M: the prediction uses the applied S(u). */
     int delay;                 /**< 0, or 1: the input is applied one sample after it is
                                     computed ([inner] computation_delay). */
-    int nq;                    /**< Youla filter states, 0..::FLEXBEAM_MAX_STATES (0 with
+    int nq;                    /**< Youla filter states, 0..::FLEXBEAM_MAX_YOULA_STATES (0 with
                                     QD NULL: no filter). */
     const flexbeam_real *QA;          /**< Youla filter: state matrix, nq x nq, */
-    const flexbeam_real *QB;          /**< input matrix on the innovation, nq x 2, */
+    const flexbeam_real *QB;          /**< input matrix on (nu, u_r), nq x 3, */
     const flexbeam_real *QC;          /**< output row, nq values, */
-    const flexbeam_real *QD;          /**< direct gains on the innovation, 2 (NULL: none). */
+    const flexbeam_real *QD;          /**< direct gains on (nu, u_r), 3 (NULL: none). */
 } flexbeam_estimator_params;
 
 /** Mutable state of the estimator: the prediction xh_k|k-1. */
@@ -229,7 +235,7 @@ typedef struct {
     flexbeam_real x[FLEXBEAM_MAX_STATES];       /**< Predicted estimator state (first n used). */
     flexbeam_real u_held;      /**< delay = 1: S(u) computed at the last sample, applied over
                                     this one (0 at start). */
-    flexbeam_real xq[FLEXBEAM_MAX_STATES];      /**< Youla filter state (first nq used; 0 at
+    flexbeam_real xq[FLEXBEAM_MAX_YOULA_STATES]; /**< Youla filter state (first nq used; 0 at
                                                      start). */
 } flexbeam_estimator_state;
 

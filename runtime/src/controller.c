@@ -65,12 +65,12 @@ static int check_estimator(const flexbeam_estimator_params *e, int n_ref)
         || !finite_nonneg(e->modes_limit) || !(isfinite(e->input_limit) && e->input_limit > 0.0)) {
         return FLEXBEAM_BAD_PARAMS;
     }
-    if (e->nq < 0 || e->nq > FLEXBEAM_MAX_STATES || (!e->QD && e->nq != 0)) {
+    if (e->nq < 0 || e->nq > FLEXBEAM_MAX_YOULA_STATES || (!e->QD && e->nq != 0)) {
         return FLEXBEAM_BAD_SIZE;
     }
-    if (e->QD && (!finite_array(e->QD, FLEXBEAM_ESTIMATOR_OUTPUTS)
+    if (e->QD && (!finite_array(e->QD, FLEXBEAM_YOULA_INPUTS)
                   || (e->nq > 0 && (!finite_array(e->QA, (long)e->nq * e->nq)
-                                    || !finite_array(e->QB, FLEXBEAM_ESTIMATOR_OUTPUTS * (long)e->nq)
+                                    || !finite_array(e->QB, FLEXBEAM_YOULA_INPUTS * (long)e->nq)
                                     || !finite_array(e->QC, e->nq))))) {
         return FLEXBEAM_BAD_PARAMS;
     }
@@ -183,9 +183,11 @@ int flexbeam_controller_init(const flexbeam_controller *c, flexbeam_controller_s
     s->estimator.u_held = 0.0;
     for (i = 0; i < FLEXBEAM_MAX_STATES; ++i) {
         s->estimator.x[i] = 0.0;
-        s->estimator.xq[i] = 0.0;
         s->x_ref[i] = 0.0;
         s->x_period[i] = 0.0;
+    }
+    for (i = 0; i < FLEXBEAM_MAX_YOULA_STATES; ++i) {
+        s->estimator.xq[i] = 0.0;
     }
     if (c->estimator) {
         for (i = 0; i < c->n_ref; ++i) {

@@ -127,7 +127,7 @@ static int estimator_ok(const flexbeam_inner_params *ip, const flexbeam_estimato
     int i;
     if (ip->n < 1 || ip->n > FLEXBEAM_MAX_STATES || ep->n < 1 || ep->n > FLEXBEAM_MAX_STATES
         || ep->n_ref != ip->n || ep->disturbance_index < 0 || ep->disturbance_index >= ep->n
-        || (ep->delay != 0 && ep->delay != 1) || ep->nq < 0 || ep->nq > FLEXBEAM_MAX_STATES
+        || (ep->delay != 0 && ep->delay != 1) || ep->nq < 0 || ep->nq > FLEXBEAM_MAX_YOULA_STATES
         || (!ep->QD && ep->nq != 0) || (ep->nq > 0 && (!ep->QA || !ep->QB || !ep->QC))) {
         return 0;
     }
@@ -193,13 +193,14 @@ int flexbeam_estimated_inner_step(const flexbeam_inner_params *ip,
         u -= damp;
     }
     if (ep->QD) {
-        /* the Youla term r = QC xq + QD nu, then xq+ = QA xq + QB nu */
-        flexbeam_real xq[FLEXBEAM_MAX_STATES], r = 0.0;
+        /* the Youla term r = QC xq + QD iota, then xq+ = QA xq + QB iota, with the filter's
+           input iota = (nu, u_r): the innovation and the reference input */
+        flexbeam_real xq[FLEXBEAM_MAX_YOULA_STATES], r = 0.0;
         const int nq = ep->nq;
         for (i = 0; i < nq; ++i) {
             r += ep->QC[i] * es->xq[i];
         }
-        r += ep->QD[0] * innov[0] + ep->QD[1] * innov[1];
+        r += ep->QD[0] * innov[0] + ep->QD[1] * innov[1] + ep->QD[2] * u_r;
         u += r;
         for (i = 0; i < nq; ++i) {
             const flexbeam_real *Ai = ep->QA + i * nq;
@@ -207,7 +208,8 @@ int flexbeam_estimated_inner_step(const flexbeam_inner_params *ip,
             for (j = 0; j < nq; ++j) {
                 a += Ai[j] * es->xq[j];
             }
-            xq[i] = a + ep->QB[2 * i] * innov[0] + ep->QB[2 * i + 1] * innov[1];
+            const flexbeam_real *Bi = ep->QB + FLEXBEAM_YOULA_INPUTS * i;
+            xq[i] = a + Bi[0] * innov[0] + Bi[1] * innov[1] + Bi[2] * u_r;
         }
         for (i = 0; i < nq; ++i) {
             es->xq[i] = xq[i];

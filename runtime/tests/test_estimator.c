@@ -98,9 +98,11 @@ int main(void)
           == FLEXBEAM_BAD_SIZE);
     ep.n = 5;
 
-    /* a one-state Youla filter: r = QC xq + QD nu, xq+ = QA xq + QB nu, by hand */
+    /* a one-state Youla filter on iota = (nu, u_r): r = QC xq + QD iota,
+       xq+ = QA xq + QB iota, by hand (u_r = 1 here) */
     {
-        static const double QA[1] = {0.5}, QB[2] = {1.0, 2.0}, QC[1] = {3.0}, QD[2] = {4.0, 5.0};
+        static const double QA[1] = {0.5}, QB[3] = {1.0, 2.0, 0.125}, QC[1] = {3.0},
+                            QD[3] = {4.0, 5.0, 0.0625};
         double nu0, nu1, u_plain;
         memset(&es, 0, sizeof es);
         y[0] = 1e-6;
@@ -119,9 +121,9 @@ int main(void)
         nu1 = y[1];
         status = flexbeam_estimated_inner_step(&ip, &ep, &es, &s, y, x_r, 1.0, &out);
         CHECK(status == FLEXBEAM_OK);
-        CHECK(fabs(out.u - (u_plain + 3.0 * 0.25 + 4.0 * nu0 + 5.0 * nu1)) < 1e-15);
-        CHECK(fabs(es.xq[0] - (0.5 * 0.25 + 1.0 * nu0 + 2.0 * nu1)) < 1e-18);
-        ep.nq = FLEXBEAM_MAX_STATES + 1;
+        CHECK(fabs(out.u - (u_plain + 3.0 * 0.25 + 4.0 * nu0 + 5.0 * nu1 + 0.0625)) < 1e-15);
+        CHECK(fabs(es.xq[0] - (0.5 * 0.25 + 1.0 * nu0 + 2.0 * nu1 + 0.125)) < 1e-18);
+        ep.nq = FLEXBEAM_MAX_YOULA_STATES + 1;
         CHECK(flexbeam_estimated_inner_step(&ip, &ep, &es, &s, y, x_r, 1.0, &out)
               == FLEXBEAM_BAD_SIZE);
         ep.nq = 1;

@@ -140,7 +140,8 @@ def _design_youla(args, cfg):
         raise UsageError(f"--youla needs [inner] estimator = \"kalman\" and switching = "
                          f"\"none\" (the config has {cfg.inner.estimator!r}, "
                          f"{cfg.inner.switching!r})")
-    res = youla_design(cfg, iterations=args.youla_iterations, progress=sys.stderr.isatty())
+    res = youla_design(cfg, iterations=args.youla_iterations, reference=args.youla_reference,
+                       progress=sys.stderr.isatty())
     text = youla_config_text(Path(args.config).read_text(), res)
     with atomic_write(args.youla) as f:
         f.write(text)
@@ -1167,6 +1168,9 @@ def build_parser() -> argparse.ArgumentParser:
                         "and report the certificate of that config")
     d.add_argument("--youla-iterations", type=_positive_int("--youla-iterations"), default=30,
                    metavar="N", help="iterations of --youla (default 30)")
+    d.add_argument("--youla-reference", action="store_true",
+                   help="with --youla: design the feedforward gains too (the basis driven by "
+                        "u_r, youla_gains_reference), from 0 if the config has none")
     d.set_defaults(func=cmd_design)
 
     pl = sub.add_parser("plan", help="time-optimal reference (28) from a state to a target")

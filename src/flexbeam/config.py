@@ -194,6 +194,10 @@ class InnerSettings:
     output its first state) for each resonance; each gains list holds the direct gain, then
     one gain per basis state (1 per corner, 2 per resonance), in V/m. Designed by
     :func:`flexbeam.inner.youla.youla_design` (docs/paper-notes.md N41).
+    ``youla_gains_reference`` (optional, V/V): the same basis driven by the reference input
+    :math:`u_r`, one gain per basis state (no direct gain), added to the input too: a
+    feedforward filter, the second degree of freedom of the parametrisation. It changes
+    nothing in the loop's dynamics, only what the reference excites (docs/paper-notes.md N42).
     """
 
     gains: tuple[float, ...] | None = None
@@ -230,6 +234,7 @@ class InnerSettings:
     youla_resonance_damping: float = 0.1
     youla_gains_tip: tuple[float, ...] | None = None
     youla_gains_base: tuple[float, ...] | None = None
+    youla_gains_reference: tuple[float, ...] | None = None
 
     @property
     def youla_size(self) -> int:
@@ -513,8 +518,8 @@ def parse_config(data: dict, source: str = "<dict>") -> Config:
                   disturbance_bound=d, inner=inner, outer=outer, simulation=sim, source=source)
 
 
-#: Most states of the Youla filter per measured signal (the C runtime holds both signals'
-#: states within FLEXBEAM_MAX_STATES = 42).
+#: Most states of the Youla filter per input (the C runtime holds the three inputs' states,
+#: the two innovations and u_r, within FLEXBEAM_MAX_YOULA_STATES = 63).
 MAX_YOULA_STATES = 21
 
 
@@ -535,6 +540,11 @@ def _parse_youla(r: _Reader, t: dict) -> dict:
     for key in ("youla_gains_tip", "youla_gains_base"):
         g = r.number_list(t, "inner", key, required=False, length=size + 1)
         gains[key] = None if g is None else tuple(g)
+    g = r.number_list(t, "inner", "youla_gains_reference", required=False, length=size)
+    gains["youla_gains_reference"] = None if g is None else tuple(g)
+    if g is not None and gains["youla_gains_tip"] is None:
+        r.fail("inner.youla_gains_reference", list(g), "needs inner.youla_gains_tip and "
+               "inner.youla_gains_base")
     if (gains["youla_gains_tip"] is None) != (gains["youla_gains_base"] is None):
         given = "youla_gains_tip" if gains["youla_gains_tip"] is not None else "youla_gains_base"
         other = "youla_gains_base" if given == "youla_gains_tip" else "youla_gains_tip"
@@ -555,7 +565,7 @@ def _parse_inner(r: _Reader, data: dict, modes: int) -> InnerSettings:
             "estimator_mode_damping", "estimator_mode_damping_limit", "switching",
             "lqg_output_weights", "lqg_mode_weights", "computation_delay", "reference_budget",
             "youla_corners", "youla_resonances", "youla_resonance_damping",
-            "youla_gains_tip", "youla_gains_base"}
+            "youla_gains_tip", "youla_gains_base", "youla_gains_reference"}
     t = r.table(data, "inner", keys, required=False)
     n = 2 * modes + 2
     gains = r.number_list(t, "inner", "gains", required=False, length=n)

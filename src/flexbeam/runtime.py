@@ -22,9 +22,13 @@ __all__ = ["RuntimeError_", "load_library", "LAYOUT_VERSION", "MAX_STATES", "sat
            "OuterOutput", "OuterStep", "Controller", "OUTER_ACTIONS"]
 
 #: Must equal ``FLEXBEAM_LAYOUT_VERSION`` in ``runtime/include/flexbeam.h``.
-LAYOUT_VERSION = 10
+LAYOUT_VERSION = 11
 #: Must equal ``FLEXBEAM_MAX_STATES``.
 MAX_STATES = 42
+#: Must equal ``FLEXBEAM_MAX_YOULA_STATES`` (the estimator state's size checks it).
+MAX_YOULA_STATES = 63
+#: Inputs of the Youla filter: the two innovations, then u_r (``FLEXBEAM_YOULA_INPUTS``).
+YOULA_INPUTS = 3
 #: Must equal ``FLEXBEAM_MAX_CONSTRAINTS``.
 MAX_CONSTRAINTS = 8
 #: Must equal ``FLEXBEAM_MAX_PLAN``.
@@ -114,7 +118,7 @@ class EstimatorState(ctypes.Structure):
     """Mirror of ``flexbeam_estimator_state``."""
 
     _fields_ = [("x", ctypes.c_double * MAX_STATES), ("u_held", ctypes.c_double),
-                ("xq", ctypes.c_double * MAX_STATES)]
+                ("xq", ctypes.c_double * MAX_YOULA_STATES)]
 
 
 class RuntimeError_(RuntimeError):
@@ -591,10 +595,13 @@ def estimator_params(est) -> EstimatorParams:
     q = getattr(est, "youla", None)
     c.nq = 0 if q is None else q.n
     if q is not None:
-        if q.n > MAX_STATES:
-            raise RuntimeError_(f"Youla filter states nq = {q.n}: must be <= {MAX_STATES}")
-        arrays.update({"QA": c_array(q.A, "QA", (q.n, q.n)), "QB": c_array(q.B, "QB", (q.n, 2)),
-                       "QC": c_array(q.C, "QC", (q.n,)), "QD": c_array(q.D, "QD", (2,))})
+        if q.n > MAX_YOULA_STATES:
+            raise RuntimeError_(f"Youla filter states nq = {q.n}: must be <= "
+                                f"{MAX_YOULA_STATES}")
+        arrays.update({"QA": c_array(q.A, "QA", (q.n, q.n)),
+                       "QB": c_array(q.B, "QB", (q.n, YOULA_INPUTS)),
+                       "QC": c_array(q.C, "QC", (q.n,)),
+                       "QD": c_array(q.D, "QD", (YOULA_INPUTS,))})
     for name, a in arrays.items():
         setattr(c, name, a.ctypes.data_as(_ip if name == "ref_index" else _dp))
     c._arrays = arrays                   # the struct points into them

@@ -243,8 +243,9 @@ def estimated_inner_step(p: InnerLawParameters, est: ModalEstimator, x_pred, y, 
     damp = float(np.clip(est.K_modes @ xh, -est.modes_limit, est.modes_limit))
     u = float(u_r - sig[0] - dh - damp)
     if q is not None:
-        u += float(q.C @ xi + q.D @ innov)
-        xi = q.A @ xi + q.B @ innov
+        inp = np.r_[innov, u_r]
+        u += float(q.C @ xi + q.D @ inp)
+        xi = q.A @ xi + q.B @ inp
     status = STATUS_OUTSIDE_OMEGA if V[0] > p.c2 else 0
     if abs(u) > p.input_limit:
         status |= STATUS_SATURATED

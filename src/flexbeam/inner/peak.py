@@ -158,11 +158,13 @@ def sampled_loop(cfg: Config, design, scale=None, tip_mass_scale: float = 1.0) -
     law_x[:m] = -G @ Hx
     law_v = -G @ Hv
     if nq:
-        law_x[:m] += yq.D @ Cin
+        law_x[:m] += yq.D[:2] @ Cin
         law_x[m + delay:] = yq.C
-        law_v = law_v + yq.D
-        A[m + delay:, :m] = yq.B @ Cin
+        law_v = law_v + yq.D[:2]
+        A[m + delay:, :m] = yq.B[:, :2] @ Cin
         A[m + delay:, m + delay:] = yq.A
+        if yq.D[2] != 0.0:
+            raise ValueError("the Youla filter has no direct gain on u_r")
     # the row that receives the law: the plant and the prediction now, or (delay) the held
     # input h = u_{k-1} - u_{r,k-1}, which drives them over the next sample
     target = np.r_[bu, np.zeros(n - m)]
@@ -173,9 +175,11 @@ def sampled_loop(cfg: Config, design, scale=None, tip_mass_scale: float = 1.0) -
     pad = np.zeros(n - m)
     B_dist = np.r_[Bt, np.zeros(ne), pad][:, None]
     B_q = np.vstack([np.zeros((nt, 2)), est.A @ Hv, np.zeros((delay, 2)),
-                     np.zeros((nq, 2)) if not nq else yq.B]) + np.outer(target, law_v)
+                     np.zeros((nq, 2)) if not nq else yq.B[:, :2]]) + np.outer(target, law_v)
     Mx = np.vstack([At @ E - E @ An, est.A @ F - F @ An, np.zeros((n - m, nr))])
     Mu = np.r_[Bt - E @ Bn, est.B - F @ Bn, pad]
+    if nq:
+        Mu[m + delay:] = yq.B[:, 2]              # the filter's feedforward states (u_r)
     # the reference's base position never enters (translation invariance): drop its column
     keep = [j for j in range(nr) if j != nr - 2]
     if np.max(np.abs(Mx[:, nr - 2])) > 1e-9 * max(1.0, np.max(np.abs(Mx))):

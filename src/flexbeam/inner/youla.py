@@ -22,8 +22,12 @@ class YoulaFilter:
 
     .. math::
 
-        r_k = C_q\,\xi_k + D_q\,\nu_k,\qquad \xi_{k+1} = A_q\,\xi_k + B_q\,\nu_k,
-        \qquad u \mathrel{+}= r.
+        r_k = C_q\,\xi_k + D_q\,\iota_k,\qquad \xi_{k+1} = A_q\,\xi_k + B_q\,\iota_k,
+        \qquad u \mathrel{+}= r,\qquad \iota_k = (\nu_k, u_{r,k}).
+
+    The third input, the reference input :math:`u_r`, makes the filter a feedforward too
+    (``youla_gains_reference``); it never changes the loop's dynamics, only what the
+    reference excites.
 
     With the filter's model exact, the closed loop is affine in :math:`Q` (Youla): every
     stable :math:`Q` keeps the loop stable, and the loop's responses are those of the law
@@ -32,9 +36,10 @@ class YoulaFilter:
     Attributes
     ----------
     A : ndarray (nq, nq)
-    B : ndarray (nq, 2)
+    B : ndarray (nq, 3)
     C : ndarray (nq,)
-    D : ndarray (2,)
+    D : ndarray (3,)
+        The direct gains; the last (on :math:`u_r`) is 0.
     """
 
     A: np.ndarray
@@ -77,21 +82,29 @@ def youla_basis(corners, resonances, damping: float, sample_period: float):
 
 
 def youla_filter(s: InnerSettings) -> YoulaFilter | None:
-    """The filter of ``[inner] youla_*`` at ``[inner] sample_rate`` (None without one).
+    r"""The filter of ``[inner] youla_*`` at ``[inner] sample_rate`` (None without one).
 
-    State :math:`\\xi = (\\xi_w, \\xi_{p_b})`, the basis of :func:`youla_basis` driven by each
-    innovation; :math:`D_q` = the two direct gains, :math:`C_q` the gains on the basis states.
+    Inputs :math:`(\nu_w, \nu_{p_b}, u_r)`; state :math:`\xi = (\xi_w, \xi_{p_b}[,
+    \xi_r])`, the basis of :func:`youla_basis` driven by each innovation (and, with
+    ``youla_gains_reference``, by the reference input :math:`u_r`: a feedforward filter, the
+    second degree of freedom of the parametrisation); :math:`D_q` = the two direct gains
+    (none on :math:`u_r`), :math:`C_q` the gains on the basis states.
     """
     if s.youla_gains_tip is None:
         return None
     Ab, bb = youla_basis(s.youla_corners, s.youla_resonances, s.youla_resonance_damping,
                          1.0 / s.sample_rate)
     nb = Ab.shape[0]
-    A = block_diag(Ab, Ab) if nb else np.zeros((0, 0))
-    B = np.zeros((2 * nb, 2))
-    B[:nb, 0], B[nb:, 1] = bb, bb
+    ch = 2 if s.youla_gains_reference is None else 3
+    A = block_diag(*([Ab] * ch)) if nb else np.zeros((0, 0))
+    B = np.zeros((ch * nb, 3))
+    for i in range(ch):
+        B[i * nb:(i + 1) * nb, i] = bb
     gt, gb = np.asarray(s.youla_gains_tip, float), np.asarray(s.youla_gains_base, float)
-    return YoulaFilter(A=A, B=B, C=np.r_[gt[1:], gb[1:]], D=np.array([gt[0], gb[0]]))
+    C = np.r_[gt[1:], gb[1:]]
+    if ch == 3:
+        C = np.r_[C, np.asarray(s.youla_gains_reference, float)]
+    return YoulaFilter(A=A, B=B, C=C, D=np.array([gt[0], gb[0], 0.0]))
 
 
 #: Corners of the default basis (rad/s): low-passes from 0.1 ms to 0.1 s.
@@ -106,6 +119,14 @@ DESIGN_HORIZON = 30_000
 #: Samples of each impulse response modelled sample by sample in a design step (the rest
 #: linearly).
 DESIGN_HEAD = 4000
+#: Moves of each check in a design step's model: up to this many, those whose peak is within
+#: this share of the largest (a step can make another move the worst; the feedforward gains
+#: change every move's response).
+MODEL_MOVES = 12
+MODEL_SHARE = 0.8
+#: Rejected steps after which the model takes the trial's samples and the step is solved
+#: again in the same trust region, before the region shrinks.
+MAX_MERGES = 2
 
 
 @dataclass(frozen=True)
@@ -147,14 +168,16 @@ class YoulaDesign:
             f"youla_resonances = {fmt(s.youla_resonances)}   # rad/s",
             f"youla_resonance_damping = {s.youla_resonance_damping:.10g}",
             f"youla_gains_tip = {fmt(s.youla_gains_tip)}   # V/m",
-            f"youla_gains_base = {fmt(s.youla_gains_base)}   # V/m"]) + "\n"
+            f"youla_gains_base = {fmt(s.youla_gains_base)}   # V/m"]
+            + ([f"youla_gains_reference = {fmt(s.youla_gains_reference)}   # V/V"]
+               if s.youla_gains_reference is not None else [])) + "\n"
 
 
-def _features(loop):
+def _features(loop, nb):
     """Rows ``Fs`` (P, n) and ``Fv`` (P, 2) of the filter's features: per measured signal its
-    innovation, then its basis states (the order of the gains)."""
+    innovation, then its basis states, then (feedforward) the basis states driven by
+    :math:`u_r` (the order of the gains)."""
     n, nq = loop.A.shape[0], loop.youla_states
-    nb = nq // 2
     Fs, Fv = [], []
     for i in range(2):
         Fs.append(loop.innovation[i])
@@ -162,6 +185,9 @@ def _features(loop):
         for j in range(nb):
             Fs.append(np.eye(n)[n - nq + i * nb + j])
             Fv.append(np.zeros(2))
+    for j in range(nq - 2 * nb):
+        Fs.append(np.eye(n)[n - nq + 2 * nb + j])
+        Fv.append(np.zeros(2))
     return np.array(Fs), np.array(Fv)
 
 
@@ -181,6 +207,16 @@ class _CheckModel:
         self.y, self.G, self.floor = y, G, float(floor)
         self.bounds, self.heads, self.J = bounds, heads, jacobians
         self.tails, self.tail_grads = tails, tail_grads
+
+    def merged(self, other, shift):
+        """This model with the move samples of ``other``, a model of the same check made at
+        the gains ``shift`` away, moved here to first order (:math:`y - G\,\text{shift}`):
+        the samples that became the worst there (exact for the feedforward gains, on which
+        the moves' responses are affine)."""
+        out = _CheckModel(self.label, self.limit, np.r_[self.y, other.y - other.G @ shift],
+                          np.vstack([self.G, other.G]), self.floor, self.bounds, self.heads,
+                          self.J, self.tails, self.tail_grads)
+        return out
 
     def value(self, delta):
         """``(value, subgradient)`` of the model at ``delta`` (the reference of the stacked
@@ -223,14 +259,15 @@ def _states(A, B, Ak, Bk, u):
     return X.reshape(-1, na)
 
 
-def _vertex_model(cfg, design, loop, family, names, limits, horizon, head):
-    """The :class:`_CheckModel` of each check of the move certificate at one vertex."""
+def _vertex_model(cfg, design, loop, family, names, limits, horizon, head, nb):
+    """The :class:`_CheckModel` of each check of the move certificate at one vertex (``nb``
+    basis states per signal)."""
     from .moves import move_response
     from .peak import reference_augmented
 
     A = loop.A
     n = A.shape[0]
-    Fs, Fv = _features(loop)
+    Fs, Fv = _features(loop, nb)
     P = Fs.shape[0]
     rows_out = [loop.outputs["law_input" if k == "input" else k] for k in names]
     C = loop.C[rows_out]
@@ -283,7 +320,7 @@ def _vertex_model(cfg, design, loop, family, names, limits, horizon, head):
         ref = (loop.reference_rows[k] if k in loop.reference_rows and k != "base_position"
                else np.zeros(nr))
         ys, Gs = [], []
-        for jj in mr.worst_moves(k):                         # the near-worst moves
+        for jj in mr.worst_moves(k, count=MODEL_MOVES, share=MODEL_SHARE):   # near-worst
             u = np.repeat(np.r_[family.plans[jj],
                                 np.zeros(int(round(1.0 / family.sample_period)))], sub)
             if jj not in runs:                               # each move once
@@ -381,8 +418,12 @@ def _model_step(models, radius, scale, max_cuts: int = 150, tol: float = 1e-3):
 def _with_gains(cfg, design, theta, nb):
     from dataclasses import replace
 
+    ref = theta[2 * nb + 2:]
     s = replace(cfg.inner, youla_gains_tip=tuple(float(x) for x in theta[:nb + 1]),
-                youla_gains_base=tuple(float(x) for x in theta[nb + 1:]))
+                youla_gains_base=tuple(float(x) for x in theta[nb + 1:2 * nb + 2]),
+                youla_gains_reference=(tuple(float(x) for x in ref)
+                                       if cfg.inner.youla_gains_reference is not None
+                                       else None))
     est = replace(design.estimator, youla=youla_filter(s))
     return s, replace(design, estimator=est)
 
@@ -391,6 +432,7 @@ def youla_design(cfg, design=None, *, corners=DEFAULT_CORNERS, resonances=None,
                  damping: float = DEFAULT_RESONANCE_DAMPING, iterations: int = 20,
                  horizon: int = DESIGN_HORIZON, head: int = DESIGN_HEAD,
                  trust_radius: float = 1.0, family=None, vertices=None,
+                 reference: bool = False, feedback: bool = True,
                  progress: bool = False) -> YoulaDesign:
     r"""Gains of a Youla filter that minimise the largest check of the move certificate.
 
@@ -428,6 +470,13 @@ def youla_design(cfg, design=None, *, corners=DEFAULT_CORNERS, resonances=None,
         grid; ``flexbeam design --exact-moves`` checks every length).
     vertices : list of tuple, optional
         Frequency scales (default :func:`~flexbeam.inner.moves.move_vertices`).
+    reference : bool
+        Design the feedforward gains too (``youla_gains_reference``: the basis driven by
+        :math:`u_r`), from 0 when the config has none. The moves' responses are affine in
+        them exactly; the disturbance's and the quantum's do not depend on them.
+    feedback : bool
+        Design the gains on the innovations (else they stay as given: with ``reference``, a
+        design of the feedforward alone, on which the checks are convex).
     progress : bool
         A progress bar on stderr.
 
@@ -462,7 +511,11 @@ def youla_design(cfg, design=None, *, corners=DEFAULT_CORNERS, resonances=None,
                     youla_gains_tip=(0.0,) * (nb + 1), youla_gains_base=(0.0,) * (nb + 1))
         cfg = replace(cfg, inner=s)
     nb = s.youla_size
-    theta = np.r_[s.youla_gains_tip, s.youla_gains_base].astype(float)
+    if reference and s.youla_gains_reference is None:
+        s = replace(s, youla_gains_reference=(0.0,) * nb)
+        cfg = replace(cfg, inner=s)
+    theta = np.r_[s.youla_gains_tip, s.youla_gains_base,
+                  s.youla_gains_reference or ()].astype(float)
     if design is None:
         design = design_inner(cfg)
     if family is None:
@@ -479,7 +532,7 @@ def youla_design(cfg, design=None, *, corners=DEFAULT_CORNERS, resonances=None,
             rho = max(rho, loop.spectral_radius)
             if not loop.spectral_radius < 1.0:
                 return np.inf, rho, None
-            models += _vertex_model(cfg, des, loop, family, names, limits, horizon, head)
+            models += _vertex_model(cfg, des, loop, family, names, limits, horizon, head, nb)
         return float(_Models(models).values(np.zeros(th.size))[0].max()), rho, models
 
     bar = None
@@ -491,9 +544,12 @@ def youla_design(cfg, design=None, *, corners=DEFAULT_CORNERS, resonances=None,
         raise ValueError(f"the starting loop is unstable at a vertex (spectral radius "
                          f"{rho:.6g})")
     start, history, radius = worst, [], float(trust_radius)
+    merges = 0
     for _ in range(iterations):
         G = _Models(models).values(np.zeros(theta.size))[1]
         scale = 1.0 / np.maximum(np.abs(G).max(axis=0), 1e-300)
+        if not feedback:
+            scale[:2 * nb + 2] = 0.0
         delta, predicted, _ = _model_step(models, radius, scale)
         trial = theta + delta
         w_new, rho_new, models_new = evaluate(trial)
@@ -502,10 +558,16 @@ def youla_design(cfg, design=None, *, corners=DEFAULT_CORNERS, resonances=None,
         if accepted:
             gain = (worst - w_new) / max(worst - predicted, 1e-300)
             theta, worst, rho, models = trial, w_new, rho_new, models_new
+            merges = 0
             if gain > 0.5:
                 radius *= 2.0
+        elif models_new is not None and merges < MAX_MERGES:
+            # the model missed where the trial's peaks went: add its samples, same region
+            models = [m.merged(t, delta) for m, t in zip(models, models_new)]
+            merges += 1
         else:
             radius *= 0.3
+            merges = 0
         if bar is not None:
             bar.set_postfix(worst=f"{worst:.4f}", radius=f"{radius:.3g}")
             bar.update()
