@@ -5,9 +5,9 @@ from __future__ import annotations
 from dataclasses import dataclass, replace
 
 import numpy as np
-from scipy.linalg import solve_continuous_are, solve_continuous_lyapunov
 
 from ..config import CONSTRAINED_OUTPUTS, Config, InnerSettings
+from ..linalg import solve_continuous_are, solve_continuous_lyapunov
 from ..model.plant import StateSpaceModel, state_space, zoh
 from .certificate import Certificate, Check, ellipsoid_extent, min_ratio_on_ellipsoid, sigma_bound
 from .estimator import ModalEstimator, design_estimator, lqg_gains

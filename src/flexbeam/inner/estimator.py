@@ -5,9 +5,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.linalg import solve_discrete_are
 
 from ..config import Config
+from ..linalg import solve_discrete_are
 from ..model.plant import StateSpaceModel, state_space, zoh
 from .youla import YoulaFilter, youla_filter
 from .law import (STATUS_NONFINITE_INPUT, STATUS_OUTSIDE_OMEGA, STATUS_SATURATED,

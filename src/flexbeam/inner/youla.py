@@ -5,10 +5,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.linalg import block_diag, expm
-from scipy.sparse import csr_matrix
 
 from ..config import InnerSettings
+from ..linalg import expm
 
 __all__ = ["YoulaFilter", "YoulaDesign", "youla_filter", "youla_basis", "youla_design",
            "youla_config_text",
@@ -73,6 +72,8 @@ def youla_basis(corners, resonances, damping: float, sample_period: float):
         cols.append(E[:2, 2])
     if not blocks:
         return np.zeros((0, 0)), np.zeros(0)
+    from scipy.linalg import block_diag   # on first use: scipy.linalg is 0.15 s of import
+
     return block_diag(*blocks), np.concatenate(cols)
 
 
@@ -87,6 +88,8 @@ def youla_filter(s: InnerSettings) -> YoulaFilter | None:
     Ab, bb = youla_basis(s.youla_corners, s.youla_resonances, s.youla_resonance_damping,
                          1.0 / s.sample_rate)
     nb = Ab.shape[0]
+    from scipy.linalg import block_diag
+
     A = block_diag(Ab, Ab) if nb else np.zeros((0, 0))
     B = np.zeros((2 * nb, 2))
     B[:nb, 0], B[nb:, 1] = bb, bb
@@ -340,6 +343,8 @@ class _Models:
         r = self.h + self.J @ delta
         val = peak + self.floor + np.add.reduceat(self.w * np.abs(r), self.h_start) \
             + self.tau + self.tg @ delta
+        from scipy.sparse import csr_matrix
+
         seg = csr_matrix((self.w * np.sign(r), np.arange(r.size), self.indptr),
                          shape=(len(self.models), r.size))
         grad = np.sign(ym[idx])[:, None] * self.G[idx] + seg @ self.J + self.tg

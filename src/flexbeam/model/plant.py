@@ -7,9 +7,9 @@ from dataclasses import dataclass
 from functools import lru_cache
 
 import numpy as np
-from scipy.linalg import expm
 
 from ..config import Config
+from ..linalg import expm
 from .beam import BeamModes, beam_modes
 
 __all__ = ["OUTPUT_NAMES", "StateSpaceModel", "state_space", "zoh"]
