@@ -1,10 +1,12 @@
 """Speed of the simulator (issue 16): one table per goal, each with a baseline measured in the same run.
 
     python bench/speed.py [--cases 2000] [--skip-closed-loop] [--skip-cli] [--skip-campaign]
+                          [--only {replans,figures,cli}]
 
 Tables: the 30 s two-rate C1 run through the Python API (against the C fast loop alone on the
 same reference, the floor); the baselines C2, C3, C4 on their C loops (against the same law
-in Python stepping the same C plant); the replans of a run (wall and CPU time); the cold
+in Python stepping the same C plant); the replans of a run (wall and CPU time), with its
+targets known and not known in advance; the cold
 horizon search of campaign moves (learned minimum horizons against the full search); the
 comparison figures (as written against one by one); the CLI
 commands (against a bare ``import numpy, scipy.linalg``); a campaign (cases/s and the peak
@@ -142,6 +144,49 @@ def closed_loop() -> None:
           ("wall", "CPU", "wall p99"), rows)
 
 
+def replans_unknown(targets: int = 40, dwell: float = 1.0, seed: int = 0) -> None:
+    """Replans of a run whose targets are not known in advance: a fresh planner (this
+    process's first solve included), the target a plain function (no ``samples``, so nothing
+    is prepared), a new uniform random target in X' every ``dwell`` s. Each period's wall and
+    CPU time, and the QPs it solved."""
+    import os
+
+    from flexbeam import load_config
+    from flexbeam.inner.design import design_inner
+    from flexbeam.outer.replanner import Replanner
+    from flexbeam.outer.setup import planner_for
+
+    os.environ["FLEXBEAM_CACHE"] = "off"
+    cfg = load_config(CONFIG)
+    planner, _ = planner_for(cfg, design=design_inner(cfg))
+    g = planner.grid
+    T = cfg.outer.period
+    per = int(round(dwell / T))
+    goals = np.random.default_rng(seed).uniform(g.lower[2], g.upper[2], targets)
+    rp = Replanner(planner, T)
+    rp.start(g.rest_state(0.0), float(goals[0]))
+    lat, cpu, qps = [], [], []
+    for k in range(1, targets * per):
+        tgt = float(goals[k // per])
+        s0, c0, w0 = planner.solves, time.thread_time(), time.perf_counter()
+        rp.advance(tgt)
+        cpu.append(time.thread_time() - c0)
+        lat.append(time.perf_counter() - w0)
+        qps.append(planner.solves - s0)
+    del os.environ["FLEXBEAM_CACHE"]
+    lat, cpu, qps = np.array(lat) * 1e3, np.array(cpu) * 1e3, np.array(qps)
+    s = np.flatnonzero(qps > 0)
+    rows = [("period 1 (the first solve of the process)", lat[0], cpu[0], float(qps[0])),
+            (f"replans with a search ({len(s)}), median", float(np.median(lat[s])),
+             float(np.median(cpu[s])), float(np.median(qps[s]))),
+            ("replans with a search, max", lat[s].max(), cpu[s].max(), float(qps[s].max())),
+            (f"replans over 5 ms (of {len(s)})", float((lat[s] > 5).sum()),
+             float((cpu[s] > 5).sum()), ""),
+            ("every period, max", lat.max(), cpu.max(), "")]
+    table(f"Replans, {targets} random targets not known in advance, {dwell:g} s apart (ms; "
+          f"goal: every replan <= 5 ms)", ("wall", "CPU", "QPs"), rows)
+
+
 def planner_search(moves: int = 400) -> None:
     """The cold horizon search of campaign cases (rest at a random start to a random target):
     the full search against the search with the learned minimum horizons, same moves, same
@@ -210,13 +255,20 @@ def figures() -> None:
 
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp)
-        now = best(lambda: F.comparison_figures(r, cfg, out), 2)
+        now, zlib6 = [], []
+        for _ in range(3):                # alternated: the machine is shared
+            now.append(best(lambda: F.comparison_figures(r, cfg, out), 1))
+            with mock.patch.object(F, "PNG_COMPRESS_LEVEL", 6):
+                zlib6.append(best(lambda: F.comparison_figures(r, cfg, out), 1))
+        now, zlib6 = min(now), min(zlib6)
         with mock.patch.object(F, "envelope", lambda t, y, columns: (t, y)), \
-                mock.patch.object(F, "_save", before):
+                mock.patch.object(F, "_save", before), \
+                mock.patch.object(F, "PNG_COMPRESS_LEVEL", 6):
             old = best(lambda: F.comparison_figures(r, cfg, out), 2)
     table("Comparison figures (4 figures, PNG + SVG each)", ("wall (s)", "x before"),
-          [("whole traces, layout and legends solved per format (before)", old, 1.0),
-           ("as written now", now, old / now)])
+          [("whole traces, layout and legends solved per format, zlib 6 (before)", old, 1.0),
+           ("as written in session 9 (PNG zlib level 6, Pillow's default)", zlib6, old / zlib6),
+           ("as written now (PNG zlib level 1)", now, old / now)])
 
 
 def cli() -> None:
@@ -282,12 +334,19 @@ def main(argv=None) -> int:
     ap.add_argument("--skip-closed-loop", action="store_true")
     ap.add_argument("--skip-cli", action="store_true")
     ap.add_argument("--skip-campaign", action="store_true")
+    ap.add_argument("--only", choices=("replans", "figures", "cli"),
+                    help="run one table only")
     args = ap.parse_args(argv)
     from threadpoolctl import threadpool_limits
 
+    if args.only:
+        with threadpool_limits(limits=1):
+            {"replans": replans_unknown, "figures": figures, "cli": cli}[args.only]()
+        return 0
     if not args.skip_closed_loop:
         with threadpool_limits(limits=1):     # as campaign workers run: tiny matrices
             closed_loop()
+            replans_unknown()
             planner_search()
         figures()
     if not args.skip_cli:

@@ -156,3 +156,31 @@ def test_the_envelope_keeps_every_bins_extremes_and_draws_the_same_pixels():
     assert ink_full.sum() > 10_000
     assert np.sum(ink_full != ink_thin) < 0.03 * ink_full.sum()
     assert np.sum(np.abs(full - thin) > 0.5) < 0.03 * ink_full.sum()
+
+
+def test_the_png_compression_level_leaves_every_pixel_as_it_was(tmp_path, monkeypatch):
+    """The PNGs are written at zlib level :data:`PNG_COMPRESS_LEVEL` (1, for speed): decoded,
+    a figure's pixels equal those of the same figure written at Pillow's default level 6,
+    and the level is really applied (the files differ)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from PIL import Image
+
+    from flexbeam.analysis import figures as F
+
+    assert F.PNG_COMPRESS_LEVEL == 1
+    rng = np.random.default_rng(5)
+    fig, ax = plt.subplots(figsize=(8, 4), constrained_layout=True)
+    t = np.linspace(0.0, 30.0, 4000)
+    ax.plot(t, np.sin(t) + 0.05 * rng.standard_normal(t.size), label="noisy")
+    ax.legend()
+    F._write_figure(fig, tmp_path / "fast.png", F.DPI)
+    monkeypatch.setattr(F, "PNG_COMPRESS_LEVEL", 6)
+    F._write_figure(fig, tmp_path / "default.png", F.DPI)
+    plt.close(fig)
+    a = np.asarray(Image.open(tmp_path / "fast.png"))
+    b = np.asarray(Image.open(tmp_path / "default.png"))
+    assert a.shape == b.shape and np.array_equal(a, b)
+    assert (tmp_path / "fast.png").read_bytes() != (tmp_path / "default.png").read_bytes()

@@ -14,6 +14,9 @@ __all__ = ["plot_mode_shapes", "plot_plan", "move_starts", "tip_positions_figure
 
 #: Resolution of the comparison figures (PNG; the SVG is vector).
 DPI = 110
+#: zlib level of the PNGs (Pillow's default is 6): the same pixels, written about 2x faster,
+#: in files about 1.3x larger (docs/paper-notes.md N39, session 10).
+PNG_COMPRESS_LEVEL = 1
 
 
 def _write_figure(fig, path, dpi: int) -> None:
@@ -22,8 +25,10 @@ def _write_figure(fig, path, dpi: int) -> None:
 
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
+    fmt = path.suffix.lstrip(".").lower() or "png"
+    extra = {"pil_kwargs": {"compress_level": PNG_COMPRESS_LEVEL}} if fmt == "png" else {}
     with atomic_write(path, "wb") as fh:
-        fig.savefig(fh, format=path.suffix.lstrip(".").lower() or "png", dpi=dpi)
+        fig.savefig(fh, format=fmt, dpi=dpi, **extra)
 
 
 def _pyplot():
