@@ -70,6 +70,21 @@ def test_moves_of_a_target_form_one_chain():
     assert moves_of(parse_target("0"), 1.0, dt) == []
 
 
+def test_moves_of_on_the_targets_array_equal_the_per_sample_calls():
+    """With the target's ``samples`` the moves are read off one array: the same list as
+    calling the target at every sample (a plain function wrapping it has no ``samples``)."""
+    for spec, duration, dt, start in (("square:0,0.4@15", 60.0, 2e-4, 0.0),
+                                      ("square:0.1,0.3@0.7", 10.0, 1e-3, 0.3),
+                                      ("square:0.05,0.35@0.0333", 3.0, 2e-4, 0.05),
+                                      ("step:0.2", 1.0, 1e-3, 0.2), ("0.25", 1.0, 1e-3, 0.0)):
+        target = parse_target(spec)
+        assert hasattr(target, "samples")
+        want = moves_of(lambda t, f=target: f(t), duration, dt, start)
+        got = moves_of(target, duration, dt, start)
+        assert got == want and all(type(a) is float and type(b) is float for a, b in got)
+    assert moves_of(parse_target("square:0.1,0.3@0.7"), 10.0, 1e-3, 0.3)[0] == (0.3, 0.1)
+
+
 @pytest.fixture(scope="module")
 def zvd_fastest(hiwin, tmp_path_factory):
     cache = tmp_path_factory.mktemp("fastest-cache")

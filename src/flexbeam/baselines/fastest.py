@@ -160,7 +160,20 @@ def moves_of(target: Callable[[float], float], duration: float, dt: float,
     rest at ``start``, in order, up to the first move that repeats (one period of a square
     wave): a chain, each move starting where the one before ends."""
     moves, p = [], float(start)
-    for k in range(int(round(duration / dt))):
+    n = int(round(duration / dt))
+    samples = getattr(target, "samples", None)
+    if samples is not None:
+        # the same values on one array (``samples`` has the target's arithmetic; ``k * dt``
+        # is the same product for an int and for its float64): only the changes are visited
+        qs = np.asarray(samples(np.arange(n) * dt), dtype=float)
+        for k in np.flatnonzero(qs != np.r_[p, qs[:-1]]):
+            q = float(qs[k])
+            if (p, q) in moves:
+                break
+            moves.append((p, q))
+            p = q
+        return moves
+    for k in range(n):
         q = float(target(k * dt))
         if q != p:
             if (p, q) in moves:
