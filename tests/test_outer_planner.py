@@ -182,6 +182,45 @@ def test_learned_horizons_skip_solves_and_leave_every_plan_bit_identical(hiwin, 
     assert skipped > 3 * len(lengths) // 2      # most moves after the first dozen skip solves
 
 
+def test_moves_from_a_rounded_rest_use_the_learned_horizons_and_stay_bit_identical(hiwin,
+                                                                                   design):
+    """In a run whose targets are not known in advance, each move starts where the last one
+    ended: the propagated x_r is a rest state up to rounding, not exactly. Those starts are
+    predicted from the learned table too (within NEAR_REST); every segment of the run equals,
+    bit for bit, that of a run whose planner never learns, and solves are skipped."""
+    from flexbeam.outer.replanner import Replanner
+    from flexbeam.outer.setup import planner_for
+    from flexbeam.outer.timeoptimal import NEAR_REST
+
+    learner, _ = planner_for(hiwin, design=design)
+    fresh, _ = planner_for(hiwin, design=design)
+    g = learner.grid
+    T = hiwin.outer.period
+    goals = np.random.default_rng(11).uniform(g.lower[2], g.upper[2], 16)
+    runs = [Replanner(learner, T), Replanner(fresh, T)]
+    for rp in runs:
+        rp.start(g.rest_state(0.0), float(goals[0]))
+    rounded, solves = 0, [0, 0]
+    for k in range(1, 16 * 40):
+        tgt = float(goals[k // 40])
+        x_next = runs[0].propagate(runs[0].x_r, runs[0].segment.u)
+        fresh._horizons = ([], [])                 # a planner that never learns
+        segs = []
+        for i, rp in enumerate(runs):
+            s0 = rp.planner.solves
+            segs.append(rp.advance(tgt))
+            solves[i] += rp.planner.solves - s0
+        if tgt != float(goals[(k - 1) // 40]):      # a new move starts at x_next
+            off = max(np.max(np.abs(x_next[:-2])), abs(x_next[-1]))
+            rounded += 0 < off <= NEAR_REST
+        a, b = segs
+        assert a.u.tobytes() == b.u.tobytes() and a.x_start.tobytes() == b.x_start.tobytes()
+        assert a.status == b.status
+    assert learner._last_steps == fresh._last_steps
+    assert rounded >= 8                            # the case this test is about
+    assert solves[0] < 0.9 * solves[1]            # 106 against 132 when written
+
+
 @pytest.mark.parametrize("shift", [-6, 6])
 def test_a_wrong_learned_horizon_is_refuted_and_the_full_search_runs(hiwin, design, shift):
     """A table that predicts a minimum horizon too short (the horizons at and above it are

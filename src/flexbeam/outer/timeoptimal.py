@@ -16,6 +16,9 @@ __all__ = ["Plan", "PlanStatus", "TimeOptimalPlanner", "SOLVERS"]
 SOLVERS = ("daqp", "highs")
 #: Rest-to-rest moves whose minimum horizon a planner remembers (a few kB).
 _HORIZON_TABLE_SIZE = 4096
+#: A start whose modal states and base velocity are within this of 0 counts as at rest for
+#: the learned minimum horizons (a prediction, checked at each use): a move's end, rounded.
+NEAR_REST = 1e-9
 
 
 class PlanStatus:
@@ -432,8 +435,15 @@ class TimeOptimalPlanner:
     # -------------------------------------------------- minimum horizons of rest-to-rest moves
     @staticmethod
     def _rest_move_length(x0, xd) -> float | None:
-        """:math:`|x_d - x_0|` in base position when both are rest states (else None)."""
-        if np.any(x0[:-2] != 0) or x0[-1] != 0 or np.any(xd[:-2] != 0) or xd[-1] != 0:
+        """:math:`|x_d - x_0|` in base position when both are rest states (else None).
+
+        The start may be within :data:`NEAR_REST` of rest in every other state: where a
+        move has ended, the propagated reference :math:`x_r` is a rest state up to rounding
+        (about 1e-16), and the next move is then predicted from the table too. The table is
+        a prediction only: each use is checked, and the plan is the full search's either way
+        (:meth:`_search_predicted`)."""
+        if (np.any(np.abs(x0[:-2]) > NEAR_REST) or abs(x0[-1]) > NEAR_REST
+                or np.any(xd[:-2] != 0) or xd[-1] != 0):
             return None
         return float(abs(xd[-2] - x0[-2]))
 
