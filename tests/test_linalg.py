@@ -76,6 +76,7 @@ def test_without_scipy_linalg_loaded_the_call_reads_the_cache(tmp_path, monkeypa
     path = tmp_path / "linalg" / _files(tmp_path)[0]
     stamp = path.stat().st_mtime_ns
     monkeypatch.delitem(sys.modules, "scipy.linalg")
+    monkeypatch.delitem(sys.modules, "scipy.optimize", raising=False)   # loaded by others
     np.testing.assert_array_equal(linalg.expm(M), want)
     assert "scipy.linalg" not in sys.modules and path.stat().st_mtime_ns == stamp
 
