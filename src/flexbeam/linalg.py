@@ -34,11 +34,11 @@ def linalg_call(name: str, *args: np.ndarray) -> np.ndarray:
     name : str
         One of :data:`SOLVERS`.
     *args : ndarray
-        The solver's positional arguments, as float arrays.
+        The solver's positional arguments (arrays; their dtype is part of the key).
     """
     if name not in SOLVERS:
         raise ValueError(f"name = {name!r}: must be one of {SOLVERS}")
-    arrays = tuple(np.asarray(a, dtype=float) for a in args)
+    arrays = tuple(np.asarray(a) for a in args)
     from .cache import cache_folder
 
     if ("scipy.optimize" in sys.modules or ("scipy.linalg" in sys.modules and not _FILLING)
