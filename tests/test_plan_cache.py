@@ -203,3 +203,28 @@ def test_simulate_with_known_targets_equals_the_run_that_asks_every_period(hiwin
         np.testing.assert_array_equal(r.x_ref, plain.x_ref)
         assert r.replan_status == plain.replan_status
         assert len(r.replan_latency_s) == len(plain.replan_latency_s)
+
+
+def test_a_run_with_unknown_targets_loads_the_fallback_solver_before_any_solve(hiwin,
+                                                                              monkeypatch):
+    """A target without ``samples`` may make a replan search during the run, and a solve DAQP
+    cannot decide goes to HiGHS (scipy.optimize: 0.3 s of import in a process whose grid came
+    from the cache). simulate_c1 then loads it before the run's first solve; a target on
+    arrays (every plan prepared before the run) does not."""
+    from flexbeam.outer.timeoptimal import TimeOptimalPlanner
+
+    monkeypatch.setenv("FLEXBEAM_CACHE", "off")       # the prepared plans are solved
+    pl, _ = planner_for(hiwin)
+    events = []
+    solve = pl.solve
+    monkeypatch.setattr(pl, "solve", lambda x0, t, guess=None: events.append("solve")
+                        or solve(x0, t, guess))
+    monkeypatch.setattr(TimeOptimalPlanner, "load_fallback",
+                        staticmethod(lambda: events.append("load")))
+    tg = parse_target("square:0,0.2@0.3")
+    kw = dict(duration=1.0, disturbance=parse_disturbance("none", 1.0), planner=pl)
+    simulate_c1(hiwin, target=lambda t: tg(t), **kw)
+    assert events[0] == "load" and events.count("load") == 1 and "solve" in events
+    events.clear()
+    simulate_c1(hiwin, target=tg, **kw)
+    assert "load" not in events and "solve" in events

@@ -298,6 +298,14 @@ class TimeOptimalPlanner:
         return f"failed: daqp exit flag {exitflag}", None
 
     @staticmethod
+    def load_fallback() -> None:
+        """Import what the HiGHS back end needs (scipy.optimize, 0.3 s), now. A process whose
+        grid came from the persistent cache (``flexbeam simulate``) has not imported it, and
+        the first solve that DAQP cannot decide would pay the import inside a replan (265 ms,
+        docs/paper-notes.md N39, session 10). Nothing else changes."""
+        import scipy.optimize  # noqa: F401
+
+    @staticmethod
     def _highs(A, lo, hi, N, ub):
         from scipy.optimize import linprog
 

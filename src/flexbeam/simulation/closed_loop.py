@@ -197,6 +197,10 @@ def simulate_c1(cfg: Config, *, duration: float, target, disturbance: Disturbanc
     # reuses is then continued in one call (Replanner.advance_tail, the same numbers)
     many = getattr(target, "samples", None) if law is None else None
     ahead = np.asarray(many(T * np.arange(1, periods)), dtype=float) if many else None
+    if ahead is None and periods > 1 and isinstance(replanner, Replanner):
+        # targets not known before the run: a replan during it may search, and one that
+        # DAQP cannot decide falls back to HiGHS, whose import (0.3 s) is paid here instead
+        planner.load_fallback()
     if periods > 1:                  # the plans the run will need, where the targets are known
         # when the target changes during the run, its whole outer loop runs before it
         # (Replanner.prepare with ahead): every replan of the run is then a cache lookup
