@@ -1,7 +1,7 @@
 """Speed of the simulator (issue 16): one table per goal, each with a baseline measured in the same run.
 
     python bench/speed.py [--cases 2000] [--skip-closed-loop] [--skip-cli] [--skip-campaign]
-                          [--only {replans,figures,cli}]
+                          [--only {replans,search,figures,cli}]
 
 Tables: the 30 s two-rate C1 run through the Python API (against the C fast loop alone on the
 same reference, the floor); the baselines C2, C3, C4 on their C loops (against the same law
@@ -203,6 +203,7 @@ def planner_search(moves: int = 400) -> None:
     spec = load_spec(ROOT / "configs" / "campaigns" / "rig.toml")
     g = learner.grid
     stats = {"full": [0.0, 0, 0.0, 0], "learned": [0.0, 0, 0.0, 0]}
+    worst = {"full": [0.0, 0.0], "learned": [0.0, 0.0]}     # max ms/move: all, late half
     same = 0
     for cid in range(moves):
         c = sample_case(spec, 3, cid, 3)
@@ -218,18 +219,20 @@ def planner_search(moves: int = 400) -> None:
         same += p.u.tobytes() == q.u.tobytes()
         half = "late" if cid >= moves // 2 else "early"
         for key, dt, n in (("learned", t1 - t0, p.solves), ("full", t2 - t1, q.solves)):
+            worst[key][0] = max(worst[key][0], dt * 1e3)
             if half == "late":
+                worst[key][1] = max(worst[key][1], dt * 1e3)
                 stats[key][2] += dt
                 stats[key][3] += n
             stats[key][0] += dt
             stats[key][1] += n
     late = moves - moves // 2
-    rows = [(f"{k}: all {moves} moves", v[0] / moves * 1e3, v[1] / moves,
+    rows = [(f"{k}: all {moves} moves", v[0] / moves * 1e3, worst[k][0], v[1] / moves,
              stats["full"][0] / v[0]) for k, v in stats.items()]
-    rows += [(f"{k}: moves {moves // 2 + 1}-{moves}", v[2] / late * 1e3, v[3] / late,
-              stats["full"][2] / v[2]) for k, v in stats.items()]
+    rows += [(f"{k}: moves {moves // 2 + 1}-{moves}", v[2] / late * 1e3, worst[k][1],
+              v[3] / late, stats["full"][2] / v[2]) for k, v in stats.items()]
     table(f"Cold horizon search of campaign moves ({same}/{moves} plans bit-identical)",
-          ("ms/move", "QPs/move", "x full"), rows)
+          ("ms/move", "max ms/move", "QPs/move", "x full"), rows)
 
 
 def figures() -> None:
@@ -334,14 +337,15 @@ def main(argv=None) -> int:
     ap.add_argument("--skip-closed-loop", action="store_true")
     ap.add_argument("--skip-cli", action="store_true")
     ap.add_argument("--skip-campaign", action="store_true")
-    ap.add_argument("--only", choices=("replans", "figures", "cli"),
+    ap.add_argument("--only", choices=("replans", "search", "figures", "cli"),
                     help="run one table only")
     args = ap.parse_args(argv)
     from threadpoolctl import threadpool_limits
 
     if args.only:
         with threadpool_limits(limits=1):
-            {"replans": replans_unknown, "figures": figures, "cli": cli}[args.only]()
+            {"replans": replans_unknown, "search": planner_search, "figures": figures,
+             "cli": cli}[args.only]()
         return 0
     if not args.skip_closed_loop:
         with threadpool_limits(limits=1):     # as campaign workers run: tiny matrices
