@@ -200,6 +200,7 @@ def planner_search(moves: int = 400) -> None:
     design = design_inner(cfg)
     learner, _ = planner_for(cfg, design=design)
     full, _ = planner_for(cfg, design=design)
+    learner.load_fallback()         # a move DAQP cannot decide: HiGHS, without its import
     spec = load_spec(ROOT / "configs" / "campaigns" / "rig.toml")
     g = learner.grid
     stats = {"full": [0.0, 0, 0.0, 0], "learned": [0.0, 0, 0.0, 0]}
