@@ -107,14 +107,16 @@ def test_the_model_has_the_values_and_exact_derivatives_of_the_checks(small, ref
         cfg = replace(cfg, inner=replace(cfg.inner, youla_gains_reference=(0.0,) * 4))
         theta[10:] = np.random.default_rng(4).normal(0, 0.05, 4)
 
+    settle = (0.02, np.full(len(fam.plans), 1e-4)) if reference else None
+
     def models(th):
         _, d = _with_gains(cfg, des, th, 4)
         return _vertex_model(cfg, d, sampled_loop(cfg, d, (0.95, 1.05, 1.0)), fam, names, lim,
-                             3000, 1000, 4)
+                             8000 if reference else 3000, 1000, 4, settle)
 
     zero = np.zeros(P)
     m0 = models(theta)
-    assert [m.label.split("@")[0] for m in m0] == names
+    assert [m.label.split("@")[0] for m in m0] == names + (["settling"] if reference else [])
     checked = 0
     for p in ((0, 3, 7, 10, 13) if reference else (0, 3, 7)):
         h = 1e-3 * max(1.0 if p < 10 else 0.01, abs(theta[p]))
@@ -125,11 +127,11 @@ def test_the_model_has_the_values_and_exact_derivatives_of_the_checks(small, ref
             if a.label.startswith("disturbance_estimate"):
                 continue          # its peak is the tail bound of another move (not smooth)
             fd = (b.value(zero)[0] - va) / h
-            assert fd == pytest.approx(ga[p], rel=2e-3, abs=1e-15)
+            assert fd == pytest.approx(ga[p], rel=2e-3, abs=1e-15), (a.label, p)
             # the model moved by the step predicts the true check to first order
             assert a.value(step)[0] == pytest.approx(b.value(zero)[0], rel=1e-6)
             checked += 1
-    assert checked >= (30 if reference else 18)
+    assert checked >= (35 if reference else 18)
 
 
 def test_the_design_lowers_the_largest_check_and_the_certificate_agrees(small):
@@ -167,6 +169,29 @@ def test_the_feedforward_alone_lowers_the_check_and_leaves_the_loop_as_it_was(sm
     cert = move_certificate(c2, d2, family=fam, vertices=[(1.0, 1.0, 1.0)])
     worst = max(c.value / c.limit for c in cert.checks if not c.name.startswith("stable"))
     assert worst == pytest.approx(res.worst, rel=2e-3)
+
+
+def test_the_settling_error_of_the_moves_equals_the_signals_run_sample_by_sample(small):
+    """`move_response(settle_after=)` gives, per move, the largest tip-position error
+    |p_b - p_r + w| from that time after the plan's end on, as `move_signals` (the same loop
+    run on one move) shows it; the design's settling model starts from the same value."""
+    from flexbeam.inner.moves import move_response, move_signals
+
+    cfg, des, fam = small
+    _, d = _with_gains(cfg, des, np.random.default_rng(5).normal(0, 300, 10), 4)
+    loop = sampled_loop(cfg, d)
+    mr = move_response(cfg, d, fam, loop=loop, settle_after=0.03)
+    for j, u in enumerate(fam.plans):
+        s = move_signals(cfg, d, u, fam.sample_period, loop=loop)
+        first = len(u) * round(fam.sample_period * d.sample_rate) + round(0.03 * d.sample_rate)
+        e = s["base_position"] + s["tip_deflection"]
+        assert mr.per_move["settling"][j] == pytest.approx(np.abs(e[first:]).max(), rel=1e-9)
+    lim = {k: v[0] for k, v in move_limits(cfg, des).items()}
+    names = [k for k in MOVE_SIGNALS if k in lim]
+    limit = np.full(len(fam.plans), 1e-4)
+    m = _vertex_model(cfg, d, loop, fam, names, lim, 2000, 500, 4, (0.03, limit))[-1]
+    assert m.label.startswith("settling@")
+    assert m.value(np.zeros(10))[0] == pytest.approx(mr.peaks["settling"] / 1e-4, rel=1e-9)
 
 
 def test_the_config_text_keeps_every_other_line_and_loads_back(small):
@@ -229,7 +254,7 @@ def test_cli_youla_writes_the_config_that_the_report_then_reads(tmp_path, monkey
 
     real = youla.youla_design
 
-    def short(cfg, iterations, reference, progress):
+    def short(cfg, iterations, reference, settling, progress):
         des = design_inner(cfg)
         return real(cfg, des, iterations=iterations, horizon=2000, head=500,
                     corners=(500.0, 50.0), resonances=(72.5,), reference=reference,

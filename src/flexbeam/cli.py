@@ -140,7 +140,12 @@ def _design_youla(args, cfg):
         raise UsageError(f"--youla needs [inner] estimator = \"kalman\" and switching = "
                          f"\"none\" (the config has {cfg.inner.estimator!r}, "
                          f"{cfg.inner.switching!r})")
+    settling = getattr(args, "youla_settling", None)
+    if settling is not None and not (settling[0] >= 0 and settling[1] > 0):
+        raise UsageError(f"--youla-settling {settling[0]!r} {settling[1]!r}: needs AFTER >= 0 s "
+                         f"and BAND > 0 m")
     res = youla_design(cfg, iterations=args.youla_iterations, reference=args.youla_reference,
+                       settling=None if settling is None else tuple(settling),
                        progress=sys.stderr.isatty())
     text = youla_config_text(Path(args.config).read_text(), res)
     with atomic_write(args.youla) as f:
@@ -1171,6 +1176,10 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--youla-reference", action="store_true",
                    help="with --youla: design the feedforward gains too (the basis driven by "
                         "u_r, youla_gains_reference), from 0 if the config has none")
+    d.add_argument("--youla-settling", type=float, nargs=2, metavar=("AFTER", "BAND"),
+                   help="with --youla: also keep the tip-position error of the moves within "
+                        "BAND (m) from AFTER (s) after each plan's end (a feedforward can "
+                        "otherwise lag the reference to lower its peaks)")
     d.set_defaults(func=cmd_design)
 
     pl = sub.add_parser("plan", help="time-optimal reference (28) from a state to a target")

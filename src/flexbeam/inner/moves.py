@@ -342,7 +342,7 @@ def move_signals(cfg: Config, design, u, sample_period: float, scale=None,
 
 def move_response(cfg: Config, design, family: MoveFamily, scale=None,
                   tip_mass_scale: float = 1.0, settle: float = DEFAULT_SETTLE,
-                  loop=None) -> MoveResponse:
+                  loop=None, settle_after: float | None = None) -> MoveResponse:
     r"""Run every move of ``family`` through the loop of
     :func:`~flexbeam.inner.peak.sampled_loop` driven by its reference
     (:func:`~flexbeam.inner.peak.reference_augmented`): exactly over the plan and
@@ -351,6 +351,11 @@ def move_response(cfg: Config, design, family: MoveFamily, scale=None,
     then bounded
     by :func:`_sup_gains` (once the plan has ended the reference is at rest and the loop,
     without the reference's base position, is autonomous and stable).
+
+    With ``settle_after`` (s) the result also holds ``"settling"``: the largest tip-position
+    error :math:`|p_b + w(L) - p_{ed}|` from ``settle_after`` seconds after the plan's end to
+    the end of the first window (a performance measure of the design, not a check of the
+    certificate; the reference is at rest at :math:`p_{ed}` then).
 
     Raises
     ------
@@ -366,6 +371,8 @@ def move_response(cfg: Config, design, family: MoveFamily, scale=None,
     m = len(family.plans)
     exact = np.zeros((ml.P.shape[1], m))        # (ny, moves)
     u_abs = np.zeros(m)
+    settling = np.zeros(m)
+    i_pb, i_w = ml.names.index("base_position"), ml.names.index("tip_deflection")
     X = np.zeros((ml.na, m))                    # (na, moves): autonomous after the window
     by_length: dict[int, list[int]] = {}
     for j, u in enumerate(family.plans):
@@ -377,12 +384,19 @@ def move_response(cfg: Config, design, family: MoveFamily, scale=None,
         Xc = np.zeros((ml.na, cols.size))
         ex = np.zeros((ml.P.shape[1], cols.size))
         ua = np.zeros(cols.size)
-        for uj in U:
+        se = np.zeros(cols.size)
+        first = (None if settle_after is None
+                 else n_steps * ml.sub + int(np.ceil(settle_after * design.sample_rate)))
+        for step, uj in enumerate(U):
             Y = np.einsum("iyn,nm->iym", ml.P, Xc) + ml.Q[:, :, None] * uj[None, None, :]
             ex = np.maximum(ex, np.abs(Y).max(axis=0))
             ua = np.maximum(ua, np.abs(Y[:, i_in, :] + uj[None, :]).max(axis=0))
+            if first is not None and (step + 1) * ml.sub > first:
+                k0 = max(0, first - step * ml.sub)
+                se = np.maximum(se, np.abs(Y[k0:, i_pb, :] + Y[k0:, i_w, :]).max(axis=0))
             Xc = ml.A_sub @ Xc + np.outer(ml.B_sub, uj)
         exact[:, cols], u_abs[cols], X[:, cols] = ex, ua, Xc
+        settling[cols] = se
     K, S, g = ml.keep, ml.S, ml.gains
     window = settle
     while True:
@@ -403,6 +417,10 @@ def move_response(cfg: Config, design, family: MoveFamily, scale=None,
         j = int(np.argmax(row))
         best[k] = (float(row[j]), float(family.distances[j]))
         per_move[k] = row
+    if settle_after is not None:
+        j = int(np.argmax(settling))
+        best["settling"] = (float(settling[j]), float(family.distances[j]))
+        per_move["settling"] = settling
     zmax = peak[len(ml.names):].max(axis=1)
     return MoveResponse(peaks={k: v for k, (v, _) in best.items()},
                         at={k: s for k, (_, s) in best.items()},

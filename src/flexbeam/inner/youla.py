@@ -142,9 +142,9 @@ class YoulaDesign:
         ``[inner]`` with the filter (basis and gains).
     worst : float
         The largest check of the move certificate over its limit, as the design evaluates it
-        (impulse responses summed over ``horizon`` samples, no tail bound): below 1 is the
-        design's target, the certificate (:func:`flexbeam.inner.moves.move_certificate`)
-        decides.
+        (impulse responses summed over ``horizon`` samples, no tail bound), and of the
+        settling requirement when one was given: below 1 is the design's target, the
+        certificate (:func:`flexbeam.inner.moves.move_certificate`) decides.
     start : float
         The same for the law without the filter (or the filter it started from).
     history : tuple of tuple
@@ -262,9 +262,11 @@ def _states(A, B, Ak, Bk, u):
     return X.reshape(-1, na)
 
 
-def _vertex_model(cfg, design, loop, family, names, limits, horizon, head, nb):
+def _vertex_model(cfg, design, loop, family, names, limits, horizon, head, nb, settle=None):
     """The :class:`_CheckModel` of each check of the move certificate at one vertex (``nb``
-    basis states per signal)."""
+    basis states per signal), and with ``settle = (after, limits)`` the settling requirement:
+    the tip-position error of each move (no disturbance) from ``after`` seconds after its
+    plan's end, over that move's limit (``limits``, one per move)."""
     from .moves import move_response
     from .peak import reference_augmented
 
@@ -295,7 +297,8 @@ def _vertex_model(cfg, design, loop, family, names, limits, horizon, head, nb):
         M = A @ M
     head = min(head, horizon)
     # the moves: exact peaks from the certificate's own response, derivatives on the worst
-    mr = move_response(cfg, design, family, loop=loop)
+    mr = move_response(cfg, design, family, loop=loop,
+                       settle_after=None if settle is None else settle[0])
     sub = int(round(family.sample_period * design.sample_rate))   # move_response checks it
     Aa, Ba = reference_augmented(loop, design)
     nr = design.model.A.shape[0]
@@ -342,6 +345,33 @@ def _vertex_model(cfg, design, loop, family, names, limits, horizon, head, nb):
                                y, G, floor, bounds,
                                [h[:head, o, j] for j in range(3)],
                                [J[:, :, j] for j in range(3)], tails, tgrads))
+    if settle is not None:
+        # the tip-position error p_b - p_r + w (the reference at rest at p_ed by then)
+        ob, ow = names.index("base_position"), names.index("tip_deflection")
+        Tl = T2[:, ob] + T2[:, ow]
+        row = np.r_[loop.C[rows_out[ob]] + loop.C[rows_out[ow]],
+                    loop.reference_rows["tip_deflection"], pad]
+        ys, Gs = [], []
+        ratio = mr.per_move["settling"] / settle[1]
+        order = np.argsort(-ratio)[:MODEL_MOVES]
+        for jj in [int(j) for j in order if ratio[j] >= MODEL_SHARE * ratio[order[0]]]:
+            u = np.repeat(np.r_[family.plans[jj],
+                                np.zeros(int(round(1.0 / family.sample_period)))], sub)
+            if jj not in runs:
+                X = _states(Aa, Ba, Ak, Bk, u[::sub])
+                runs[jj] = (X, X[:, :n] @ Fs.T)
+            X, phi = runs[jj]
+            first = len(family.plans[jj]) * sub + int(np.ceil(settle[0] * design.sample_rate))
+            y = (X @ row)[first:]
+            keep = np.flatnonzero(np.abs(y) >= 0.5 * np.abs(y).max())
+            if keep.size > 400:
+                keep = keep[np.argsort(-np.abs(y[keep]))[:400]]
+            Tf = np.r_[Tl, np.zeros(max(0, len(u) - horizon))][:len(u)]
+            ys.append(y[keep] / settle[1][jj])
+            Gs.append(_conv_head(Tf, phi, len(u))[first:][keep] / settle[1][jj])
+        out.append(_CheckModel(f"settling@{'x'.join(f'{v:g}' for v in loop.scale)}",
+                               1.0, np.concatenate(ys), np.vstack(Gs), 0.0, [], [], [],
+                               [], []))
     return out
 
 
@@ -362,12 +392,13 @@ class _Models:
                 h.append(hh)
                 J.append(JJ)
                 w.append(np.full(hh.size, b))
-            tau.append(sum(b * t for b, t in zip(m.bounds, m.tails)))
-            tg.append(sum(b * g for b, g in zip(m.bounds, m.tail_grads)))
+            tau.append(sum((b * t for b, t in zip(m.bounds, m.tails)), 0.0))
+            tg.append(sum((b * g for b, g in zip(m.bounds, m.tail_grads)),
+                          np.zeros(m.G.shape[1])))
             seg.append(sum(hh.size for hh in m.heads))
         self.h, self.J, self.w = np.concatenate(h), np.vstack(J), np.concatenate(w)
-        self.h_start = np.cumsum([0] + seg)[:-1]
         self.indptr = np.cumsum([0] + seg)
+        self.h_row = np.repeat(np.arange(len(models)), seg)     # the model of each sample
         self.tau, self.tg = np.array(tau), np.array(tg)
         self.y_end = np.r_[self.y_start[1:], self.y.size]
 
@@ -378,7 +409,8 @@ class _Models:
         # the sample of each peak, for its subgradient
         idx = np.array([s + int(np.argmax(a[s:e])) for s, e in zip(self.y_start, self.y_end)])
         r = self.h + self.J @ delta
-        val = peak + self.floor + np.add.reduceat(self.w * np.abs(r), self.h_start) \
+        val = peak + self.floor + np.bincount(self.h_row, weights=self.w * np.abs(r),
+                                              minlength=len(self.models)) \
             + self.tau + self.tg @ delta
         from scipy.sparse import csr_matrix
 
@@ -438,7 +470,7 @@ def youla_design(cfg, design=None, *, corners=DEFAULT_CORNERS, resonances=None,
                  horizon: int = DESIGN_HORIZON, head: int = DESIGN_HEAD,
                  trust_radius: float = 1.0, family=None, vertices=None,
                  reference: bool = False, feedback: bool = True,
-                 progress: bool = False) -> YoulaDesign:
+                 settling: tuple | None = None, progress: bool = False) -> YoulaDesign:
     r"""Gains of a Youla filter that minimise the largest check of the move certificate.
 
     The checks are those of :func:`flexbeam.inner.moves.move_certificate` at each of its
@@ -482,6 +514,13 @@ def youla_design(cfg, design=None, *, corners=DEFAULT_CORNERS, resonances=None,
     feedback : bool
         Design the gains on the innovations (else they stay as given: with ``reference``, a
         design of the feedforward alone, on which the checks are convex).
+    settling : (float, float), optional
+        ``(after, band)``: also require the tip-position error of every move (no
+        disturbance), from ``after`` (s) after its plan's end on, to stay within the larger
+        of ``band`` (m) and what the starting law leaves on that move, as one more check over
+        its limit at each vertex: the design may not slow the settling. A performance goal,
+        not part of the certificate; without it a feedforward can lag the reference, which
+        lowers its peaks and lengthens the move.
     progress : bool
         A progress bar on stderr.
 
@@ -504,6 +543,9 @@ def youla_design(cfg, design=None, *, corners=DEFAULT_CORNERS, resonances=None,
         raise ValueError(f"iterations = {iterations!r}: must be >= 0")
     if horizon < 1000:
         raise ValueError(f"horizon = {horizon!r}: must be >= 1000 samples")
+    if settling is not None and not (len(settling) == 2 and settling[0] >= 0
+                                     and settling[1] > 0):
+        raise ValueError(f"settling = {settling!r}: needs (after >= 0 s, band > 0 m)")
     if s.youla_gains_tip is None:
         if resonances is None:
             from ..model.plant import state_space
@@ -529,6 +571,16 @@ def youla_design(cfg, design=None, *, corners=DEFAULT_CORNERS, resonances=None,
     limits = {k: v[0] for k, v in move_limits(cfg, design).items()}
     names = [k for k in MOVE_SIGNALS if k in limits]
 
+    from .moves import move_response
+
+    settle_limits = {}
+    if settling is not None:              # per vertex and move: the start's, at least band
+        _, des0 = _with_gains(cfg, design, theta, nb)
+        for v in scales:
+            mr = move_response(cfg, des0, family, loop=sampled_loop(cfg, des0, v),
+                               settle_after=settling[0])
+            settle_limits[tuple(v)] = np.maximum(mr.per_move["settling"], settling[1])
+
     def evaluate(th):
         _, des = _with_gains(cfg, design, th, nb)
         models, rho = [], 0.0
@@ -537,7 +589,9 @@ def youla_design(cfg, design=None, *, corners=DEFAULT_CORNERS, resonances=None,
             rho = max(rho, loop.spectral_radius)
             if not loop.spectral_radius < 1.0:
                 return np.inf, rho, None
-            models += _vertex_model(cfg, des, loop, family, names, limits, horizon, head, nb)
+            models += _vertex_model(cfg, des, loop, family, names, limits, horizon, head, nb,
+                                    None if settling is None
+                                    else (settling[0], settle_limits[tuple(v)]))
         return float(_Models(models).values(np.zeros(th.size))[0].max()), rho, models
 
     bar = None
