@@ -353,13 +353,9 @@ def test_float_controller_against_the_double_closed_loop(tmp_path, hiwin, demo_l
     assert abs(log["tip_position"][-1] - 0.4) < 1e-4
 
 
-def test_realtime_runner_log_replays_the_sil_run(exported, demo_law, hiwin):
-    """flexbeam-rt: three periodic threads (plant, inner, outer; plans through a double
-    buffer). The plant emulation is in lockstep with the inner loop, so whatever the
-    latencies and deadline misses (measured, printed, not asserted), its log is the SIL run,
-    and so `flexbeam simulate --law`'s, bit for bit: the same u and u_r on every sample and
-    the same move metrics."""
-    from flexbeam.analysis.metrics import move_metrics
+@pytest.fixture(scope="module")
+def realtime_runner(exported, demo_law, hiwin):
+    """flexbeam-rt built in the exported folder, and the SIL run its log must replay."""
     from flexbeam.simulation.closed_loop import simulate_c1
     from flexbeam.simulation.disturbance import Disturbance
 
@@ -367,15 +363,30 @@ def test_realtime_runner_log_replays_the_sil_run(exported, demo_law, hiwin):
     r = subprocess.run(["make", "-C", str(folder), "flexbeam-rt"], capture_output=True,
                        text=True, timeout=300)
     assert r.returncode == 0, r.stdout + r.stderr
-    out = folder / "rt.csv"
-    r = subprocess.run([str(folder / "flexbeam-rt"), "--duration", "1", "--target", "0.4",
-                        "--disturbance", "1.0", "--out", str(out)], capture_output=True,
-                       text=True, timeout=120)
-    assert r.returncode in (0, 3), r.stdout + r.stderr       # 3: deadline misses, reported
-    assert "wake-up latency inner" in r.stdout and "compute outer step" in r.stdout, r.stdout
-    log = np.genfromtxt(out, delimiter=",", names=True)
     py = simulate_c1(hiwin, duration=1.0, target=lambda t: 0.4,
                      disturbance=Disturbance("constant", 1.0), law=demo_law[1])
+    return folder / "flexbeam-rt", py
+
+
+def _run_rt(runner, out, *extra):
+    r = subprocess.run([str(runner), "--duration", "1", "--target", "0.4", "--disturbance",
+                        "1.0", "--out", str(out), *extra], capture_output=True, text=True,
+                       timeout=120)
+    assert r.returncode in (0, 3), r.stdout + r.stderr       # 3: deadline misses, reported
+    assert "wake-up latency inner" in r.stdout and "compute outer step" in r.stdout, r.stdout
+    return np.genfromtxt(out, delimiter=",", names=True), r.stdout
+
+
+def test_realtime_runner_log_replays_the_sil_run(realtime_runner, hiwin):
+    """flexbeam-rt: three periodic threads (plant, inner, outer; plans through a double
+    buffer). The plant emulation is in lockstep with the inner loop and the inner loop with
+    the outer one, so whatever the latencies and deadline misses (measured, printed, not
+    asserted), its log is the SIL run, and so `flexbeam simulate --law`'s, bit for bit: the
+    same u and u_r on every sample and the same move metrics."""
+    from flexbeam.analysis.metrics import move_metrics
+
+    runner, py = realtime_runner
+    log, _ = _run_rt(runner, runner.parent / "rt.csv")
     assert len(log) == len(py.t)
     for k in ("u", "u_r", "tip_position", "base_position"):
         assert np.array_equal(log[k], py.log[k]), (k, np.max(np.abs(log[k] - py.log[k])))
@@ -383,6 +394,33 @@ def test_realtime_runner_log_replays_the_sil_run(exported, demo_law, hiwin):
     mp = move_metrics(py.t, py.log, 0, len(py.t), hiwin)
     for k in ("violations", "settling_time", "peak_tip_deflection", "steady_state_error"):
         assert mc[k] == mp[k], (k, mc[k], mp[k])
+
+
+@pytest.mark.parametrize("stall", [("--stall-outer", "5,70"), ("--stall-inner", "510,70"),
+                                   ("--stall-outer", "12,25")])
+def test_realtime_runner_log_replays_the_sil_run_when_a_thread_is_late(realtime_runner, stall):
+    """A late outer thread (its plan for the next period not ready: it used to hold the
+    reference) or a late inner thread (more than a period behind: the outer thread used to
+    overwrite the slot it had not read yet) does not change the log: the waits are counted
+    and the deadline misses reported (exit 3), the samples are the SIL run's. A busy machine
+    did the same by chance (3.6e-11 V in u, session 10); the stalls of 70 ms (3.5 periods)
+    and 25 ms make it deterministic."""
+    runner, py = realtime_runner
+    log, stdout = _run_rt(runner, runner.parent / "rt-stall.csv", *stall)
+    waited = "inner for a plan" if stall[0] == "--stall-outer" else "outer for a free slot"
+    assert f"{waited} 0 polls" not in stdout, stdout
+    assert "deadline misses: inner 0, outer 0;" not in stdout, stdout
+    for k in ("u", "u_r", "tip_position", "base_position"):
+        assert np.array_equal(log[k], py.log[k]), (k, np.max(np.abs(log[k] - py.log[k])))
+
+
+def test_realtime_runner_refuses_a_bad_stall(realtime_runner, tmp_path):
+    runner, _ = realtime_runner
+    for bad in ("10", "-1,5", "3,0", "3,nan"):
+        r = subprocess.run([str(runner), "--stall-outer", bad, "--out", str(tmp_path / "x")],
+                           capture_output=True, text=True, timeout=60)
+        assert r.returncode == 2 and "--stall-outer" in r.stderr and bad in r.stderr, r.stderr
+        assert not (tmp_path / "x").exists()
 
 
 def test_cli_json(tmp_path):

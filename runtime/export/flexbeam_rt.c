@@ -1,7 +1,7 @@
 /* flexbeam_rt.c - the exported controller in real time on POSIX: inner and outer loop threads, the plant emulated in a third thread, measured latency. */
 /*
  * Usage: flexbeam-rt [--duration S] [--square P0,P1,HALF | --target P] [--disturbance V]
- *                    [--out FILE.csv]
+ *                    [--out FILE.csv] [--stall-inner K,MS] [--stall-outer K,MS]
  *
  * Threads (each periodic with clock_nanosleep(CLOCK_MONOTONIC, TIMER_ABSTIME)):
  *  - plant, every dt at t_k: applies u_{k-1} over [t_{k-1}, t_k] (one exact ZOH step of the
@@ -9,10 +9,16 @@
  *    y_k and publishes it: the emulation is in lockstep, so the log replays the SIL run;
  *  - inner, every dt at t_k + dt/4: reads y_k, runs flexbeam_controller_inner_step, publishes
  *    u_k; at a period boundary it first takes the next period's (x_r(kT), u_r) from the
- *    outer thread's double buffer;
+ *    outer thread's double buffer, waiting for it if the outer thread is late (counted);
  *  - outer, every T at t = kT: flexbeam_controller_outer_step for period k+1 (x_r((k+1)T) and
  *    u_r depend only on period k's, known at kT), published through a double buffer indexed
- *    by an atomic period counter, due before (k+1)T.
+ *    by an atomic period counter, due before (k+1)T; it writes period k+1's slot only once
+ *    the inner thread has taken period k-1 from it (waiting if the inner thread is a period
+ *    late, counted), so a slot is never read while it is written nor overwritten unread.
+ * All three are in lockstep, so whatever the latencies and deadline misses the log is the
+ * software-in-the-loop run (`flexbeam simulate --law`), sample for sample. --stall-inner K,MS
+ * and --stall-outer K,MS inject one stall of MS ms before inner sample K or outer period K
+ * (fault injection: the lockstep under a late thread, tests/test_export.py).
  * SCHED_FIFO (priorities 80, 70, 60 for plant, inner, outer) and mlockall where permitted,
  * a warning otherwise. Prints the wake-up latency (p50, p99, max), the compute time per
  * inner and outer step, the deadline misses and the closed-loop figures; writes the log.
@@ -66,6 +72,12 @@ typedef struct {
     double *log;                 /* samples x (FLEXBEAM_SIM_LOG + 2) */
     long long *lat_plant, *lat_inner, *lat_outer, *cpu_inner, *cpu_outer;
     long inner_misses, outer_misses, plant_stale, measurement_stale;   /* waits in 10 us polls */
+    long plan_stale, slot_stale;  /* inner waiting for a plan, outer for a free slot (polls) */
+    /* inner -> outer: the last period taken from its slot (the slot may then be rewritten) */
+    atomic_long consumed;
+    /* fault injection: one stall of stall_ms ms before inner sample / outer period (-1: none) */
+    long stall_inner_at, stall_outer_at;
+    double stall_inner_ms, stall_outer_ms;
     int fallback_periods;
 } rt_shared;
 
@@ -82,6 +94,17 @@ static void sleep_until(long long t)
     ts.tv_sec = (time_t)(t / NS);
     ts.tv_nsec = (long)(t % NS);
     while (clock_nanosleep(CLOCK_MONOTONIC, TIMER_ABSTIME, &ts, NULL) == EINTR) {
+    }
+}
+
+/* Sleep ms milliseconds (relative): the injected stalls. */
+static void stall(double ms)
+{
+    long long ns = (long long)(ms * 1e6);
+    struct timespec ts;
+    ts.tv_sec = (time_t)(ns / NS);
+    ts.tv_nsec = (long)(ns % NS);
+    while (nanosleep(&ts, &ts) == EINTR) {
     }
 }
 
@@ -146,17 +169,22 @@ static void *inner_thread(void *arg)
         int status;
         double u;
         sleep_until(due);
+        if (k == sh->stall_inner_at) {
+            stall(sh->stall_inner_ms);
+        }
         woke = now_ns();
         sh->lat_inner[k] = woke - due;
         if (k % c->steps_per_period == 0 && period > 0) {
-            if (atomic_load_explicit(&sh->published, memory_order_acquire) >= period) {
-                const plan_slot *ps = &sh->slot[period % 2];
-                flexbeam_controller_hold(c, &sh->inner_state, ps->x_period, ps->u_r);
-                sh->inner_state.target = ps->target;
-            } else {
-                ++sh->outer_misses;          /* no plan: hold the reference where it is */
-                flexbeam_controller_hold(c, &sh->inner_state, sh->inner_state.x_ref, 0.0);
+            const plan_slot *ps = &sh->slot[period % 2];
+            /* lockstep: wait for this period's plan (the outer thread is late: counted, and
+             * its deadline miss too); holding the reference instead would leave the SIL run */
+            while (atomic_load_explicit(&sh->published, memory_order_acquire) < period) {
+                ++sh->plan_stale;
+                pause_briefly();
             }
+            flexbeam_controller_hold(c, &sh->inner_state, ps->x_period, ps->u_r);
+            sh->inner_state.target = ps->target;
+            atomic_store_explicit(&sh->consumed, period, memory_order_release);
         }
         while (atomic_load_explicit(&sh->y_seq, memory_order_acquire) < k + 1) {
             ++sh->measurement_stale;          /* the plant is late: wait for y_k */
@@ -205,6 +233,9 @@ static void *outer_thread(void *arg)
         double target = target_at(sh, (double)(k + 1) * T);
         int status;
         sleep_until(due);
+        if (k == sh->stall_outer_at) {
+            stall(sh->stall_outer_ms);
+        }
         woke = now_ns();
         sh->lat_outer[k] = woke - due;
         if (c->law) {
@@ -217,6 +248,12 @@ static void *outer_thread(void *arg)
             flexbeam_real rest[FLEXBEAM_MAX_STATES] = {0};
             rest[c->base_index] = (flexbeam_real)target;
             status = flexbeam_controller_hold(c, &sh->outer_state, rest, 0.0);
+        }
+        /* period k+1 shares its slot with period k-1: write it once the inner thread has
+         * taken k-1 (a blocking wait, counted; the inner thread is then a period late) */
+        while (atomic_load_explicit(&sh->consumed, memory_order_acquire) < k - 1) {
+            ++sh->slot_stale;
+            pause_briefly();
         }
         for (i = 0; i < c->n_ref; ++i) {
             ps->x_period[i] = sh->outer_state.x_period[i];
@@ -288,6 +325,8 @@ int main(int argc, char **argv)
     FILE *out;
 
     sh.square_wave = 1;
+    sh.stall_inner_at = -1;
+    sh.stall_outer_at = -1;
     sh.square[0] = 0.0;
     sh.square[1] = 0.4;
     sh.square[2] = 1.0;
@@ -308,6 +347,19 @@ int main(int argc, char **argv)
             sh.disturbance = atof(argv[i + 1]);
         } else if (strcmp(argv[i], "--out") == 0) {
             path = argv[i + 1];
+        } else if (strcmp(argv[i], "--stall-inner") == 0
+                   || strcmp(argv[i], "--stall-outer") == 0) {
+            int inner = strcmp(argv[i], "--stall-inner") == 0;
+            long at;
+            double ms;
+            if (sscanf(argv[i + 1], "%ld,%lf", &at, &ms) != 2 || at < 0
+                || !(ms > 0.0 && ms <= 10000.0)) {
+                fprintf(stderr, "flexbeam-rt: %s = %s: must be K,MS with K >= 0 and MS in "
+                                "(0, 10000]\n", argv[i], argv[i + 1]);
+                return 2;
+            }
+            *(inner ? &sh.stall_inner_at : &sh.stall_outer_at) = at;
+            *(inner ? &sh.stall_inner_ms : &sh.stall_outer_ms) = ms;
         } else {
             fprintf(stderr, "flexbeam-rt: unknown option %s\n", argv[i]);
             return 2;
@@ -345,6 +397,7 @@ int main(int argc, char **argv)
     atomic_init(&sh.y_seq, 0);
     atomic_init(&sh.u_seq, 0);
     atomic_init(&sh.published, 0);
+    atomic_init(&sh.consumed, 0);
     locked = mlockall(MCL_CURRENT | MCL_FUTURE) == 0;
     if (!locked) {
         fprintf(stderr, "flexbeam-rt: warning: mlockall refused (%s); page faults may add "
@@ -390,8 +443,9 @@ int main(int argc, char **argv)
     stats("compute inner step", sh.cpu_inner, sh.samples);
     stats("compute outer step", sh.cpu_outer, sh.periods - 1);
     printf("deadline misses: inner %ld, outer %ld; plant waited for u %ld times, inner for y "
-           "%ld polls; outer fallbacks %d\n", sh.inner_misses, sh.outer_misses, sh.plant_stale,
-           sh.measurement_stale, sh.fallback_periods);
+           "%ld polls, inner for a plan %ld polls, outer for a free slot %ld polls; outer "
+           "fallbacks %d\n", sh.inner_misses, sh.outer_misses, sh.plant_stale,
+           sh.measurement_stale, sh.plan_stale, sh.slot_stale, sh.fallback_periods);
     printf("closed loop: peak |w| %.4g mm, max |u| %.4g V, final tip %.6g m (target %.6g m); "
            "log %s\n", 1e3 * peak_w, max_u, sh.log[(sh.samples - 1) * cols + 2],
            sh.log[(sh.samples - 1) * cols + FLEXBEAM_SIM_LOG + 1], path);
