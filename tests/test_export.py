@@ -433,3 +433,27 @@ def test_cli_json(tmp_path):
     assert "flexbeam_rt.c" in d["files"] and (tmp_path / "c" / "example.c").is_file()
     r = _cli(CONFIGS / "hiwin.toml", "--out", tmp_path / "c", "--float", "half")
     assert r.returncode == 2 and "--float" in r.stderr
+
+
+def test_export_is_the_same_whatever_the_cache_state(tmp_path):
+    """`flexbeam export` of configs/hiwin.toml in fresh processes with the persistent caches
+    off, cold (computed and written) and warm (read back: roots, sampled check, mu*, the
+    inter-sample bound, the solvers where scipy.linalg is not loaded): the generated data
+    files are the same, byte for byte (every array printed with 17 digits)."""
+    import os
+
+    def export(cache, name):
+        env = dict(os.environ, FLEXBEAM_CACHE=cache)
+        r = subprocess.run([sys.executable, "-m", "flexbeam.cli", "export",
+                            str(CONFIGS / "hiwin.toml"), "--out", str(tmp_path / name)],
+                           env=env, capture_output=True, text=True, timeout=300)
+        assert r.returncode == 0, r.stderr
+        return {p.name: p.read_bytes() for p in sorted((tmp_path / name).iterdir())
+                if p.name.endswith("_data.c")}
+
+    plain = export("off", "off")
+    cold = export(str(tmp_path / "cache"), "cold")
+    assert (tmp_path / "cache").is_dir() and any((tmp_path / "cache").iterdir())
+    warm = export(str(tmp_path / "cache"), "warm")
+    assert set(plain) == {"flexbeam_controller_data.c", "flexbeam_plant_data.c"}
+    assert cold == plain and warm == plain
