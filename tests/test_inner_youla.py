@@ -255,9 +255,11 @@ def test_cli_youla_writes_the_config_that_the_report_then_reads(tmp_path, monkey
     real = youla.youla_design
 
     def short(cfg, iterations, reference, settling, progress):
+        assert settling == youla.DEFAULT_SETTLING        # --youla-reference's default
         des = design_inner(cfg)
         return real(cfg, des, iterations=iterations, horizon=2000, head=500,
                     corners=(500.0, 50.0), resonances=(72.5,), reference=reference,
+                    settling=settling,
                     family=move_family(cfg, des, distances=[0.05, 0.3]),
                     vertices=[(1.0, 1.0, 1.0)])
 

@@ -133,7 +133,7 @@ def _pairs(ev) -> list[list[float]]:
 def _design_youla(args, cfg):
     """``design --youla OUT.toml``: design the filter, write the config, return it loaded."""
     from .files import atomic_write
-    from .inner.youla import youla_config_text, youla_design
+    from .inner.youla import DEFAULT_SETTLING, youla_config_text, youla_design
 
     _check_output_file(args.youla, "--youla")
     if cfg.inner.estimator != "kalman" or cfg.inner.switching != "none":
@@ -141,6 +141,8 @@ def _design_youla(args, cfg):
                          f"\"none\" (the config has {cfg.inner.estimator!r}, "
                          f"{cfg.inner.switching!r})")
     settling = getattr(args, "youla_settling", None)
+    if settling is None and args.youla_reference:
+        settling = DEFAULT_SETTLING
     if settling is not None and not (settling[0] >= 0 and settling[1] > 0):
         raise UsageError(f"--youla-settling {settling[0]!r} {settling[1]!r}: needs AFTER >= 0 s "
                          f"and BAND > 0 m")
@@ -1177,9 +1179,11 @@ def build_parser() -> argparse.ArgumentParser:
                    help="with --youla: design the feedforward gains too (the basis driven by "
                         "u_r, youla_gains_reference), from 0 if the config has none")
     d.add_argument("--youla-settling", type=float, nargs=2, metavar=("AFTER", "BAND"),
-                   help="with --youla: also keep the tip-position error of the moves within "
-                        "BAND (m) from AFTER (s) after each plan's end (a feedforward can "
-                        "otherwise lag the reference to lower its peaks)")
+                   help="with --youla: also keep the tip-position error of each move from "
+                        "AFTER (s) after its plan's end within the larger of BAND (m) and "
+                        "what the starting law leaves (a feedforward can otherwise lag the "
+                        "reference to lower its peaks); with --youla-reference the default "
+                        "is 0.04 5e-5")
     d.set_defaults(func=cmd_design)
 
     pl = sub.add_parser("plan", help="time-optimal reference (28) from a state to a target")

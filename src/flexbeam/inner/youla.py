@@ -11,7 +11,8 @@ from ..linalg import expm
 
 __all__ = ["YoulaFilter", "YoulaDesign", "youla_filter", "youla_basis", "youla_design",
            "youla_config_text",
-           "DEFAULT_CORNERS", "DEFAULT_RESONANCE_FACTORS", "DESIGN_HORIZON"]
+           "DEFAULT_CORNERS", "DEFAULT_RESONANCE_FACTORS", "DESIGN_HORIZON",
+           "DEFAULT_SETTLING"]
 
 
 @dataclass(frozen=True)
@@ -130,6 +131,10 @@ MODEL_SHARE = 0.8
 #: Rejected steps after which the model takes the trial's samples and the step is solved
 #: again in the same trust region, before the region shrinks.
 MAX_MERGES = 2
+#: The settling requirement of a feedforward design from the command line, ``(after, band)``:
+#: from 40 ms after each plan's end, the tip-position error within the larger of 50 um (half
+#: the settling band of the metrics) and what the starting law leaves (N43).
+DEFAULT_SETTLING = (0.04, 5e-5)
 
 
 @dataclass(frozen=True)
