@@ -1,6 +1,7 @@
 """flexbeam export: the generated C99 folder compiles strictly, links nothing it must not, and
 reproduces the Python closed loop sample for sample (software in the loop)."""
 
+import re
 import shutil
 import subprocess
 import sys
@@ -190,9 +191,11 @@ def test_inner_loop_on_a_fixed_reference_reproduces_the_fast_loop(tmp_path, hiwi
 
 
 def test_exported_youla_filter_runs_as_the_binding_does(tmp_path):
-    """A config with a Youla filter on the innovation: the exported inner loop (its filter in
-    exact-size static arrays) equals runtime.FastLoop fed by the binding, and the filter
-    acts (the input differs from the same law without it)."""
+    """A config with a Youla filter on the innovation and on u_r: the exported inner loop (its
+    filter in exact-size static arrays, QB with three columns) equals runtime.FastLoop fed by
+    the binding, and the filter acts (the input differs from the same law without it). This
+    run holds u_r at 0; the feedforward's arithmetic is checked against Python in
+    test_inner_estimator.py."""
     from dataclasses import replace
 
     from flexbeam import load_config, runtime
@@ -204,12 +207,15 @@ def test_exported_youla_filter_runs_as_the_binding_does(tmp_path):
     text = (CONFIGS / "hiwin-certified.toml").read_text().replace("[outer]", (
         "youla_corners = [500.0, 50.0]\nyoula_resonances = [72.5]\n"
         "youla_gains_tip = [2000, -1500, 800, 300, -200]\n"
-        "youla_gains_base = [400, -300, 200, 100, 50]\n\n[outer]"))
+        "youla_gains_base = [400, -300, 200, 100, 50]\n"
+        "youla_gains_reference = [0.3, -0.2, 0.1, 0.05]\n\n[outer]"))
     path = tmp_path / "youla.toml"
     path.write_text(text)
     cfg = load_config(path)
     result = export_controller(cfg, tmp_path / "inner")
-    assert "youla_A" in (result.folder / "flexbeam_controller_data.c").read_text()
+    data = (result.folder / "flexbeam_controller_data.c").read_text()
+    assert "youla_A" in data
+    assert re.search(r"youla_B\[36\]", data) and re.search(r"youla_D\[3\]", data)
     example = _build(result.folder)
     target, d = 0.002, 0.5
     log, _ = _run(example, "--duration", "0.2", "--target", str(target), "--disturbance",

@@ -243,29 +243,28 @@ def test_the_move_counterexample_on_the_loop_as_it_runs(tmp_path, config, leaves
 
 
 def test_hiwin_youla_plans_faster_but_is_not_certified():
-    """N41: configs/hiwin-youla.toml (the LQG law plus a designed Youla filter) plans the
-    demo move (0 -> 0.4 m) in 0.535 s against hiwin-certified.toml's 0.75 s, but its move
-    certificate fails: w' on a short move (below 2 cm, the lengths the grid gained in N41) at
-    1.05 times X's bound, a reach below d."""
+    """N41, N43: configs/hiwin-youla.toml (the LQG law plus a designed Youla filter on the
+    innovation and on u_r) plans the demo move (0 -> 0.4 m) in 0.50 s against
+    hiwin-certified.toml's 0.75 s, but its move certificate fails: w' at 1.02 times X's
+    bound, a reach below d."""
     from flexbeam.inner.report import design_report
     from flexbeam.outer.setup import planner_for
 
     cfg = load_config(YOULA)
     rep = design_report(cfg)
-    assert rep.design.estimator.youla.n == 30
+    assert rep.design.estimator.youla.n == 57            # 19 basis states x 3 inputs
+    assert cfg.inner.youla_gains_reference is not None
     assert not rep.certified and not rep.moves.certified
     assert 0 < rep.moves.disturbance_reach < cfg.disturbance_bound
     worst = max((c for c in rep.moves.checks if not c.name.startswith("stable")),
                 key=lambda c: c.value / c.limit)
     assert worst.name.startswith("tip_deflection_rate@")
-    assert 1.0 < worst.value / worst.limit < 1.1
-    s = float(worst.description.split("s = ")[1].split(" m")[0])
-    assert s < 0.02
+    assert 1.0 < worst.value / worst.limit < 1.05
     times = []
     for c in (cfg, load_config(CERTIFIED)):
         planner, _ = planner_for(c)
         times.append(planner.solve(planner.grid.rest_state(0.0), 0.4).t_f)
-    assert times == pytest.approx([0.535, 0.75], abs=1e-9)
+    assert times == pytest.approx([0.50, 0.75], abs=1e-9)
 
 
 @pytest.mark.slow
