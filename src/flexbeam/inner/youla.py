@@ -314,6 +314,21 @@ def _vertex_model(cfg, design, loop, family, names, limits, horizon, head, nb, s
     Ak[0], Bk[0] = np.eye(na), 0.0
     for i in range(1, sub):
         Ak[i], Bk[i] = Aa @ Ak[i - 1], Aa @ Bk[i - 1] + Ba
+
+    def run(jj):
+        """Move ``jj`` (its plan, then 1 s at rest): ``(u, states, features)``, each once."""
+        u = np.repeat(np.r_[family.plans[jj],
+                            np.zeros(int(round(1.0 / family.sample_period)))], sub)
+        if jj not in runs:
+            X = _states(Aa, Ba, Ak, Bk, u[::sub])
+            runs[jj] = (X, X[:, :n] @ Fs.T)
+        return (u,) + runs[jj]
+
+    def largest(y, share):
+        """Indices of the samples within ``share`` of the largest (at most 400)."""
+        keep = np.flatnonzero(np.abs(y) >= share * np.abs(y).max())
+        return keep if keep.size <= 400 else keep[np.argsort(-np.abs(y[keep]))[:400]]
+
     for o, k in enumerate(names):
         # channels: head affine, tail linear (the correlation of its signs with T2)
         J = _conv_head(T2[:head, o], S[:head], head)         # (head, P, 3)
@@ -332,16 +347,9 @@ def _vertex_model(cfg, design, loop, family, names, limits, horizon, head, nb, s
                else np.zeros(nr))
         ys, Gs = [], []
         for jj in mr.worst_moves(k, count=MODEL_MOVES, share=MODEL_SHARE):   # near-worst
-            u = np.repeat(np.r_[family.plans[jj],
-                                np.zeros(int(round(1.0 / family.sample_period)))], sub)
-            if jj not in runs:                               # each move once
-                X = _states(Aa, Ba, Ak, Bk, u[::sub])
-                runs[jj] = (X, X[:, :n] @ Fs.T)
-            X, phi = runs[jj]
+            u, X, phi = run(jj)
             y = X @ np.r_[loop.C[rows_out[o]], ref, pad] + (u if k == "input" else 0.0)
-            keep = np.flatnonzero(np.abs(y) >= 0.9 * np.abs(y).max())
-            if keep.size > 400:
-                keep = keep[np.argsort(-np.abs(y[keep]))[:400]]
+            keep = largest(y, 0.9)
             ys.append(y[keep])
             Gs.append(_conv_head(Tl_full[:len(u)], phi, len(u))[keep])   # (m, P)
         y, G = np.concatenate(ys), np.vstack(Gs)
@@ -360,17 +368,10 @@ def _vertex_model(cfg, design, loop, family, names, limits, horizon, head, nb, s
         ratio = mr.per_move["settling"] / settle[1]
         order = np.argsort(-ratio)[:MODEL_MOVES]
         for jj in [int(j) for j in order if ratio[j] >= MODEL_SHARE * ratio[order[0]]]:
-            u = np.repeat(np.r_[family.plans[jj],
-                                np.zeros(int(round(1.0 / family.sample_period)))], sub)
-            if jj not in runs:
-                X = _states(Aa, Ba, Ak, Bk, u[::sub])
-                runs[jj] = (X, X[:, :n] @ Fs.T)
-            X, phi = runs[jj]
+            u, X, phi = run(jj)
             first = len(family.plans[jj]) * sub + int(np.ceil(settle[0] * design.sample_rate))
             y = (X @ row)[first:]
-            keep = np.flatnonzero(np.abs(y) >= 0.5 * np.abs(y).max())
-            if keep.size > 400:
-                keep = keep[np.argsort(-np.abs(y[keep]))[:400]]
+            keep = largest(y, 0.5)
             Tf = np.r_[Tl, np.zeros(max(0, len(u) - horizon))][:len(u)]
             ys.append(y[keep] / settle[1][jj])
             Gs.append(_conv_head(Tf, phi, len(u))[first:][keep] / settle[1][jj])
