@@ -484,13 +484,15 @@ def youla_design(cfg, design=None, *, corners=DEFAULT_CORNERS, resonances=None,
     \tfrac q2\|h_{v\to y}\|_1`, over its limit. The loop is affine in the filter's gains
     only on the filter's own model; on the declared truth it is not, so the design is a
     sequential convex programme with a trust region. At each iterate the impulse responses
-    and the worst move's response are made affine in the gain step, with exact derivatives
+    and the near-worst moves' responses (:data:`MODEL_MOVES` per check) are made affine in
+    the gain step, with exact derivatives
     (the derivative of a response in a gain is the convolution of the response from the
     law's input with that gain's feature), over the first ``head`` samples (the rest of each
     l1 norm is linearised); the largest check of that convex model is minimised within the
     trust region by cutting planes (HiGHS), and the step is kept if the largest true check
-    decreases (then the region grows), else the region shrinks. Only stable loops are
-    accepted.
+    decreases (then the region grows). Else the trial's samples are merged into the model
+    and the step solved again in the same region (:data:`MAX_MERGES` times, exact for the
+    feedforward gains), and then the region shrinks. Only stable loops are accepted.
 
     Parameters
     ----------
