@@ -204,11 +204,11 @@ int flexbeam_estimated_inner_step(const flexbeam_inner_params *ip,
         u += r;
         for (i = 0; i < nq; ++i) {
             const flexbeam_real *Ai = ep->QA + i * nq;
+            const flexbeam_real *Bi = ep->QB + FLEXBEAM_YOULA_INPUTS * i;
             flexbeam_real a = 0.0;
             for (j = 0; j < nq; ++j) {
                 a += Ai[j] * es->xq[j];
             }
-            const flexbeam_real *Bi = ep->QB + FLEXBEAM_YOULA_INPUTS * i;
             xq[i] = a + Bi[0] * innov[0] + Bi[1] * innov[1] + Bi[2] * u_r;
         }
         for (i = 0; i < nq; ++i) {
