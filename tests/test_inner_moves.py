@@ -309,3 +309,17 @@ def test_every_short_move_exactly_refuses_the_first_tuning():
                 grid = move_certificate(cfg, design, horizon=20000, vertices=top)
                 assert grid.certified and not rate.ok
     assert verdicts == {"first": False, "shipped": True}
+
+
+def test_simulate_says_a_linear_law_claims_no_omega(capsys):
+    """`flexbeam simulate` reports V/c2 of a linear law (switching = none) for the record
+    only: such a law claims no invariant set (N31); the switching law's line keeps Omega."""
+    from flexbeam.cli import main
+
+    assert main(["simulate", str(CERTIFIED), "--controller", "c1", "--duration", "0.2"]) == 0
+    out = capsys.readouterr().out
+    assert "claims no Omega" in out and "(Omega: V <= c2)" not in out
+    assert main(["simulate", str(CERTIFIED.parent / "hiwin.toml"), "--controller", "c1",
+                 "--duration", "0.2"]) == 0
+    out = capsys.readouterr().out
+    assert "(Omega: V <= c2)" in out and "claims no Omega" not in out

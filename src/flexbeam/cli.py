@@ -703,7 +703,13 @@ def cmd_simulate(args) -> int:
           f"target {args.target}, disturbance {args.disturbance} (wall {r.wall_time_s:.2f} s)")
     print(table_text({args.controller: m}, {}))
     if "peak_V_over_c2" in m:
-        print(f"peak V/c2 = {m['peak_V_over_c2']:.4g} (Omega: V <= c2)")
+        if cfg.inner.switching == "none":
+            # a linear law claims no invariant set (N31): its certificate is the moves' (N36)
+            print(f"peak V/c2 = {m['peak_V_over_c2']:.4g} (for the record: a linear law "
+                  "(switching = none) claims no Omega; its certificate bounds the outputs "
+                  "in X and |u|, see `flexbeam design`)")
+        else:
+            print(f"peak V/c2 = {m['peak_V_over_c2']:.4g} (Omega: V <= c2)")
     if "explicit_law" in m:
         _print_law_summary(m["explicit_law"])
     return 0
