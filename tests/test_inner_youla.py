@@ -83,10 +83,16 @@ def test_the_config_builds_the_filter_and_refuses_bad_keys():
         ("youla_corners = [500.0]\n", "inner.youla_corners"),
         (lines.replace("[500.0, 50.0]", "[500.0, -50.0]"), "inner.youla_corners"),
         (lines + "youla_resonance_damping = 1.5\n", "inner.youla_resonance_damping"),
+        # 41 states per signal: over the runtime's FLEXBEAM_MAX_YOULA_STATES = 120 for three
+        ("youla_corners = [" + ", ".join(f"{10.0 + i}" for i in range(41)) + "]\n",
+         "inner.youla_corners.*41 states per signal, must be <= 40"),
     ]
     for extra, key in bad:
-        with pytest.raises(ConfigError, match=key.replace(".", r"\.")):
+        with pytest.raises(ConfigError, match=key.replace(".", r"\.").replace(r"\.*", ".*")):
             loads_config(text.replace("[outer]", extra + "\n[outer]"))
+    from flexbeam import config as config_module, runtime
+
+    assert 3 * config_module.MAX_YOULA_STATES == runtime.MAX_YOULA_STATES   # the C array holds all
     with pytest.raises(ConfigError, match=r"inner\.youla_gains_tip.*switching"):
         loads_config(good.replace('switching = "none"', 'switching = "paper"')
                      .replace("reference_budget = 1.6", ""))

@@ -48,14 +48,14 @@ typedef double flexbeam_real;
 /**@{*/
 /** Largest state dimension 2l+2 handled by the runtime (l <= 20 modes). */
 #define FLEXBEAM_MAX_STATES 42
-/** Largest number of states of the Youla filter of the estimated law (21 per input). */
-#define FLEXBEAM_MAX_YOULA_STATES 63
+/** Largest number of states of the Youla filter of the estimated law (40 per input). */
+#define FLEXBEAM_MAX_YOULA_STATES 120
 /** Largest number of constrained outputs of X' checked by the outer step's fallback. */
 #define FLEXBEAM_MAX_CONSTRAINTS 8
 /** Longest plan tail the controller state holds (the outer loop's max_horizon). */
 #define FLEXBEAM_MAX_PLAN 512
 /** Version of the shared data layouts; Python refuses a library with another value. */
-#define FLEXBEAM_LAYOUT_VERSION 11
+#define FLEXBEAM_LAYOUT_VERSION 12
 /** A reference state within this distance (each coordinate) of the rest state at the target
  *  is at rest: the outer step holds u_r = 0 there (the explicit law has no region at 0).
  *  In float, x_r reaches rest only to its rounding (about 1e-8 m at 0.4 m). */

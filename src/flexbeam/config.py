@@ -519,8 +519,8 @@ def parse_config(data: dict, source: str = "<dict>") -> Config:
 
 
 #: Most states of the Youla filter per input (the C runtime holds the three inputs' states,
-#: the two innovations and u_r, within FLEXBEAM_MAX_YOULA_STATES = 63).
-MAX_YOULA_STATES = 21
+#: the two innovations and u_r, within FLEXBEAM_MAX_YOULA_STATES = 120).
+MAX_YOULA_STATES = 40
 
 
 def _parse_youla(r: _Reader, t: dict) -> dict:

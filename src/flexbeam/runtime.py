@@ -22,11 +22,11 @@ __all__ = ["RuntimeError_", "load_library", "LAYOUT_VERSION", "MAX_STATES", "sat
            "OuterOutput", "OuterStep", "Controller", "OUTER_ACTIONS"]
 
 #: Must equal ``FLEXBEAM_LAYOUT_VERSION`` in ``runtime/include/flexbeam.h``.
-LAYOUT_VERSION = 11
+LAYOUT_VERSION = 12
 #: Must equal ``FLEXBEAM_MAX_STATES``.
 MAX_STATES = 42
 #: Must equal ``FLEXBEAM_MAX_YOULA_STATES`` (the estimator state's size checks it).
-MAX_YOULA_STATES = 63
+MAX_YOULA_STATES = 120
 #: Inputs of the Youla filter: the two innovations, then u_r (``FLEXBEAM_YOULA_INPUTS``).
 YOULA_INPUTS = 3
 #: Must equal ``FLEXBEAM_MAX_CONSTRAINTS``.
