@@ -145,10 +145,15 @@ def test_the_design_lowers_the_largest_check_and_the_certificate_agrees(small):
     move certificate of the resulting law (60000 samples and the tail bound) gives the same
     largest check within the design's truncation."""
     cfg, des, fam = small
+    seen = []
     res = youla_design(cfg, des, iterations=3, horizon=20_000, family=fam,
-                       vertices=[(1.0, 1.0, 1.0)])
+                       vertices=[(1.0, 1.0, 1.0)], callback=seen.append)
     assert res.worst < res.start - 1e-3
     assert len(res.history) == 3 and res.spectral_radius < 1
+    # the callback saw every accepted iterate, in decreasing order, the last one returned
+    assert len(seen) == sum(h[3] for h in res.history) >= 1
+    assert all(a.worst > b.worst for a, b in zip(seen, seen[1:]))
+    assert seen[-1].worst == res.worst and seen[-1].settings == res.settings
     c2 = replace(cfg, inner=res.settings)
     d2 = design_inner(c2)
     cert = move_certificate(c2, d2, family=fam, vertices=[(1.0, 1.0, 1.0)])
@@ -260,20 +265,31 @@ def test_cli_youla_writes_the_config_that_the_report_then_reads(tmp_path, monkey
 
     real = youla.youla_design
 
-    def short(cfg, iterations, reference, settling, progress):
+    checkpoints = []
+
+    def short(cfg, iterations, reference, settling, progress, callback):
         assert settling == youla.DEFAULT_SETTLING        # --youla-reference's default
+
+        def spy(res):                                    # OUT holds each accepted iterate
+            callback(res)
+            checkpoints.append(load_config(out).inner.youla_gains_tip
+                               == res.settings.youla_gains_tip)
+
         des = design_inner(cfg)
-        return real(cfg, des, iterations=iterations, horizon=2000, head=500,
-                    corners=(500.0, 50.0), resonances=(72.5,), reference=reference,
-                    settling=settling,
-                    family=move_family(cfg, des, distances=[0.05, 0.3]),
-                    vertices=[(1.0, 1.0, 1.0)])
+        res = real(cfg, des, iterations=iterations, horizon=2000, head=500,
+                   corners=(500.0, 50.0), resonances=(72.5,), reference=reference,
+                   settling=settling,
+                   family=move_family(cfg, des, distances=[0.05, 0.3]),
+                   vertices=[(1.0, 1.0, 1.0)], callback=spy)
+        spy(res)                       # as after an accepted step (this short one has none)
+        return res
 
     monkeypatch.setattr(youla, "youla_design", short)
     out = tmp_path / "y.toml"
-    args = argparse.Namespace(config=str(CERTIFIED), youla=str(out), youla_iterations=1,
+    args = argparse.Namespace(config=str(CERTIFIED), youla=str(out), youla_iterations=2,
                               youla_reference=True)
     c = cli._design_youla(args, load_config(CERTIFIED))
+    assert checkpoints and all(checkpoints)
     err = capsys.readouterr().err
     assert "youla design: largest check / limit" in err and str(out) in err
     assert args.config == str(out)

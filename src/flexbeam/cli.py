@@ -146,12 +146,16 @@ def _design_youla(args, cfg):
     if settling is not None and not (settling[0] >= 0 and settling[1] > 0):
         raise UsageError(f"--youla-settling {settling[0]!r} {settling[1]!r}: needs AFTER >= 0 s "
                          f"and BAND > 0 m")
+    source = Path(args.config).read_text()
+
+    def write(res):                     # after every accepted step too: a long design's checkpoint
+        with atomic_write(args.youla) as f:
+            f.write(youla_config_text(source, res))
+
     res = youla_design(cfg, iterations=args.youla_iterations, reference=args.youla_reference,
                        settling=None if settling is None else tuple(settling),
-                       progress=sys.stderr.isatty())
-    text = youla_config_text(Path(args.config).read_text(), res)
-    with atomic_write(args.youla) as f:
-        f.write(text)
+                       progress=sys.stderr.isatty(), callback=write)
+    write(res)
     accepted = sum(1 for h in res.history if h[3])
     print(f"youla design: largest check / limit {res.start:.4g} -> {res.worst:.4g} "
           f"({len(res.history)} iterations, {accepted} accepted; spectral radius "
@@ -1177,8 +1181,9 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--youla", metavar="OUT.toml",
                    help="design a Youla filter on the Kalman filter's innovation that "
                         "minimises the largest check of the move certificate (a sequential "
-                        "LP, about 15 s per iteration), write the config with it to OUT.toml, "
-                        "and report the certificate of that config")
+                        "LP, 15 s to minutes per iteration), write the config with it to "
+                        "OUT.toml (after every accepted step too, so that a stopped design "
+                        "keeps its best iterate), and report the certificate of that config")
     d.add_argument("--youla-iterations", type=_positive_int("--youla-iterations"), default=30,
                    metavar="N", help="iterations of --youla (default 30)")
     d.add_argument("--youla-reference", action="store_true",

@@ -476,7 +476,8 @@ def youla_design(cfg, design=None, *, corners=DEFAULT_CORNERS, resonances=None,
                  horizon: int = DESIGN_HORIZON, head: int = DESIGN_HEAD,
                  trust_radius: float = 1.0, family=None, vertices=None,
                  reference: bool = False, feedback: bool = True,
-                 settling: tuple | None = None, progress: bool = False) -> YoulaDesign:
+                 settling: tuple | None = None, progress: bool = False,
+                 callback=None) -> YoulaDesign:
     r"""Gains of a Youla filter that minimise the largest check of the move certificate.
 
     The checks are those of :func:`flexbeam.inner.moves.move_certificate` at each of its
@@ -531,6 +532,9 @@ def youla_design(cfg, design=None, *, corners=DEFAULT_CORNERS, resonances=None,
         lowers its peaks and lengthens the move.
     progress : bool
         A progress bar on stderr.
+    callback : callable, optional
+        ``callback(result)`` after every accepted step, with the :class:`YoulaDesign` of the
+        iterate so far (to write a checkpoint of a long design, or to stop it by raising).
 
     Returns
     -------
@@ -611,6 +615,12 @@ def youla_design(cfg, design=None, *, corners=DEFAULT_CORNERS, resonances=None,
         raise ValueError(f"the starting loop is unstable at a vertex (spectral radius "
                          f"{rho:.6g})")
     start, history, radius = worst, [], float(trust_radius)
+
+    def _result(th, value):
+        settings, _ = _with_gains(cfg, design, th, nb)
+        return YoulaDesign(settings=settings, worst=float(value), start=float(start),
+                           history=tuple(history), spectral_radius=float(rho))
+
     merges = 0
     for _ in range(iterations):
         G = _Models(models).values(np.zeros(theta.size))[1]
@@ -628,6 +638,8 @@ def youla_design(cfg, design=None, *, corners=DEFAULT_CORNERS, resonances=None,
             merges = 0
             if gain > 0.5:
                 radius *= 2.0
+            if callback is not None:
+                callback(_result(theta, worst))
         elif models_new is not None and merges < MAX_MERGES:
             # the model missed where the trial's peaks went: add its samples, same region
             models = [m.merged(t, delta) for m, t in zip(models, models_new)]
@@ -642,9 +654,7 @@ def youla_design(cfg, design=None, *, corners=DEFAULT_CORNERS, resonances=None,
             break
     if bar is not None:
         bar.close()
-    settings, _ = _with_gains(cfg, design, theta, nb)
-    return YoulaDesign(settings=settings, worst=float(worst), start=float(start),
-                       history=tuple(history), spectral_radius=float(rho))
+    return _result(theta, worst)
 
 
 def youla_config_text(text: str, result: YoulaDesign) -> str:
