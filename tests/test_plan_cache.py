@@ -141,6 +141,9 @@ def test_advance_tail_is_the_advance_calls_bit_for_bit(planner, hiwin):
     assert len(U0) == 0 and rp.k == 1                 # another target: nothing done
     U, X = rp.advance_tail(0.3, 40)
     assert U.shape == (40, rp.steps_per_period) and rp.k == 41
+    # the plan is used up within the 40 periods: the periods after it (u_r = 0, the
+    # shortened loop of advance_tail) are compared too
+    assert U[0].any() and not U[-5:].any()
     np.testing.assert_array_equal(first.u, segs[0].u)
     for i in range(40):
         np.testing.assert_array_equal(U[i], segs[1 + i].u)

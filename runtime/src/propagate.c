@@ -15,13 +15,19 @@ flexbeam_real flexbeam_saturate(flexbeam_real u, flexbeam_real u_max)
     return u;
 }
 
-int flexbeam_propagate(int n, const flexbeam_real *Ad, const flexbeam_real *Bd, flexbeam_real u, flexbeam_real *x)
+/* The ZOH step's body with its size as an argument: flexbeam_propagate runs it with n fixed
+ * at 4 (the one-mode reference model of every shipped config; the constant unrolls the loops,
+ * the same operations in the same order) or with any other n. */
+#if defined(__GNUC__) || defined(__clang__)
+static inline __attribute__((always_inline))
+#else
+static inline
+#endif
+void zoh_step(int n, const flexbeam_real *Ad, const flexbeam_real *Bd, flexbeam_real u,
+              flexbeam_real *x)
 {
     flexbeam_real next[FLEXBEAM_MAX_STATES];
     int i, j;
-    if (n < 1 || n > FLEXBEAM_MAX_STATES) {
-        return FLEXBEAM_BAD_SIZE;
-    }
     for (i = 0; i < n; ++i) {
         flexbeam_real acc = Bd[i] * u;
         const flexbeam_real *row = Ad + (long)i * n;
@@ -32,6 +38,18 @@ int flexbeam_propagate(int n, const flexbeam_real *Ad, const flexbeam_real *Bd, 
     }
     for (i = 0; i < n; ++i) {
         x[i] = next[i];
+    }
+}
+
+int flexbeam_propagate(int n, const flexbeam_real *Ad, const flexbeam_real *Bd, flexbeam_real u, flexbeam_real *x)
+{
+    if (n < 1 || n > FLEXBEAM_MAX_STATES) {
+        return FLEXBEAM_BAD_SIZE;
+    }
+    if (n == 4) {
+        zoh_step(4, Ad, Bd, u, x);
+    } else {
+        zoh_step(n, Ad, Bd, u, x);
     }
     return FLEXBEAM_OK;
 }

@@ -4,14 +4,28 @@
 
 #include "flexbeam_sim.h"
 
-static double quantise(double v, double q)
+/* The plant's pieces are written once, as inline bodies with the sizes as arguments. The
+ * public functions call them with the parameters' sizes; the fast loops call them from one
+ * function per fixed size (the constants unroll the loops and keep the scratch in
+ * registers: the same operations in the same order, so the same bits) and from a generic
+ * fallback for every other size. */
+#ifndef FLEXBEAM_SIM_GENERIC_ONLY  /* 1: the generic fallback only (the C test's reference copy) */
+#define FLEXBEAM_SIM_GENERIC_ONLY 0
+#endif
+#if defined(__GNUC__) || defined(__clang__)
+#define SIM_INLINE static inline __attribute__((always_inline))
+#else
+#define SIM_INLINE static inline
+#endif
+
+SIM_INLINE double quantise(double v, double q)
 {
     return q > 0.0 ? q * floor(v / q + 0.5) : v;
 }
 
 /* The truth plant's exact ZOH step x <- Ad x + Bd u, in double whatever the controller's
  * real type (the plant is the simulator's, not the target's). */
-static void plant_step(int n, const double *Ad, const double *Bd, double u, double *x)
+SIM_INLINE void plant_step(int n, const double *Ad, const double *Bd, double u, double *x)
 {
     double next[FLEXBEAM_MAX_STATES];
     int i, j;
@@ -28,7 +42,7 @@ static void plant_step(int n, const double *Ad, const double *Bd, double u, doub
     }
 }
 
-static double dot(int n, const double *a, const double *b)
+SIM_INLINE double dot(int n, const double *a, const double *b)
 {
     double s = 0.0;
     int i;
@@ -40,11 +54,13 @@ static double dot(int n, const double *a, const double *b)
 
 /* The sensors: quantised tip and base positions (noise added first), velocities by backward
  * differences (or exact); the controller's one-mode state q1 = w / phi1(L), q1', p_b, p_b'. */
-void flexbeam_plant_measure(const flexbeam_sim_params *sp, flexbeam_sim_state *st,
-                            const double *noise_k, double *meas, double *y)
+/* Returns the true tip position tip_row x (the log row's, before noise and quantum). */
+SIM_INLINE double measure(const flexbeam_sim_params *sp, int n, int nr, flexbeam_sim_state *st,
+                          const double *noise_k, double *meas, double *y)
 {
-    const int n = sp->n_truth, nr = sp->n_ref, ib = n - 2, iv = n - 1;
-    double tip = dot(n, sp->tip_row, st->x), base = st->x[ib];
+    const int ib = n - 2, iv = n - 1;
+    const double tip_true = dot(n, sp->tip_row, st->x);
+    double tip = tip_true, base = st->x[ib];
     double w, w_rate = 0.0, v_base = 0.0;
     int i;
     if (noise_k) {
@@ -75,6 +91,13 @@ void flexbeam_plant_measure(const flexbeam_sim_params *sp, flexbeam_sim_state *s
     meas[nr - 1] = v_base;
     y[0] = w;
     y[1] = base;
+    return tip_true;
+}
+
+void flexbeam_plant_measure(const flexbeam_sim_params *sp, flexbeam_sim_state *st,
+                            const double *noise_k, double *meas, double *y)
+{
+    (void)measure(sp, sp->n_truth, sp->n_ref, st, noise_k, meas, y);
 }
 
 double flexbeam_plant_strain(const flexbeam_sim_params *sp, const flexbeam_sim_state *st)
@@ -84,11 +107,11 @@ double flexbeam_plant_strain(const flexbeam_sim_params *sp, const flexbeam_sim_s
 
 /* One log row: u, S(u), then the true tip position, deflection, its rate, base position and
  * velocity, V and the status. */
-void flexbeam_plant_log_row(const flexbeam_sim_params *sp, const flexbeam_sim_state *st, double u,
-                            double s_u, double V, int status, double *row)
+SIM_INLINE void log_row(const flexbeam_sim_params *sp, int n, const flexbeam_sim_state *st,
+                        double pe, double u, double s_u, double V, int status, double *row)
 {
-    const int n = sp->n_truth, ib = n - 2, iv = n - 1;
-    double pe = dot(n, sp->tip_row, st->x), wr = 0.0;
+    const int ib = n - 2, iv = n - 1;
+    double wr = 0.0;
     int i;
     for (i = 0; i + 1 < ib; i += 2) {
         wr += sp->tip_row[i] * st->x[i + 1];
@@ -104,48 +127,55 @@ void flexbeam_plant_log_row(const flexbeam_sim_params *sp, const flexbeam_sim_st
     row[8] = (double)status;
 }
 
+void flexbeam_plant_log_row(const flexbeam_sim_params *sp, const flexbeam_sim_state *st, double u,
+                            double s_u, double V, int status, double *row)
+{
+    log_row(sp, sp->n_truth, st, dot(sp->n_truth, sp->tip_row, st->x), u, s_u, V, status, row);
+}
+
 /* The truth plant over one step with `drive` = S(u) + Delta' (V) held, plus Coulomb friction,
  * in volts: it opposes the velocity and holds a slow stage whose drive is below it (the
  * modal coupling is neglected in that test). Its force never exceeds the Coulomb level, so
  * the friction stays a matched disturbance |F| <= F_c. */
-void flexbeam_plant_advance(const flexbeam_sim_params *sp, flexbeam_sim_state *st, double drive)
+SIM_INLINE void advance(const flexbeam_sim_params *sp, int n, flexbeam_sim_state *st, double drive)
 {
-    const int n = sp->n_truth, ib = n - 2, iv = n - 1;
+    const int ib = n - 2, iv = n - 1;
+    const double fc = sp->coulomb;
     double x_before[FLEXBEAM_MAX_STATES], fric = 0.0;
     double v_before = st->x[iv], p_before = st->x[ib];
     int i;
-    if (sp->coulomb > 0.0) {
+    if (fc > 0.0) {
         if (st->stuck || fabs(v_before) < sp->stick_velocity) {
-            if (fabs(drive) <= sp->coulomb) {
+            if (fabs(drive) <= fc) {
                 fric = -drive;
                 st->stuck = 1;
             } else {
-                fric = drive > 0.0 ? -sp->coulomb : sp->coulomb;
+                fric = drive > 0.0 ? -fc : fc;
                 st->stuck = 0;
             }
         } else {
-            fric = v_before > 0.0 ? -sp->coulomb : sp->coulomb;
+            fric = v_before > 0.0 ? -fc : fc;
         }
     }
-    if (sp->coulomb > 0.0) {
+    if (fc > 0.0) {
         for (i = 0; i < n; ++i) {
             x_before[i] = st->x[i];     /* for a step redone after a reversal */
         }
     }
     plant_step(n, sp->Ad, sp->Bd, drive + fric, st->x);
-    if (sp->coulomb > 0.0) {
+    if (fc > 0.0) {
         if (st->stuck) {
             st->x[iv] = 0.0;                /* a stuck stage stays stuck */
             st->x[ib] = p_before;
         } else if (v_before != 0.0 && st->x[iv] * v_before < 0.0) {
-            if (fabs(drive) <= sp->coulomb) {
+            if (fabs(drive) <= fc) {
                 st->x[iv] = 0.0;            /* friction stops the stage and holds it */
                 st->stuck = 1;
             } else {
                 /* the stage reverses within the step: the friction changes sign at the
                  * crossing (fraction theta of the step); redo the step with its mean */
                 double theta = v_before / (v_before - st->x[iv]);
-                fric = (v_before > 0.0 ? sp->coulomb : -sp->coulomb) * (1.0 - 2.0 * theta);
+                fric = (v_before > 0.0 ? fc : -fc) * (1.0 - 2.0 * theta);
                 for (i = 0; i < n; ++i) {
                     st->x[i] = x_before[i];
                 }
@@ -153,6 +183,11 @@ void flexbeam_plant_advance(const flexbeam_sim_params *sp, flexbeam_sim_state *s
             }
         }
     }
+}
+
+void flexbeam_plant_advance(const flexbeam_sim_params *sp, flexbeam_sim_state *st, double drive)
+{
+    advance(sp, sp->n_truth, st, drive);
 }
 
 #ifndef FLEXBEAM_FLOAT   /* the fast loops call the controller with double arrays */
@@ -163,23 +198,21 @@ static int sizes_ok(const flexbeam_sim_params *sp, int steps)
 }
 
 /* The fast loop of C1: the inner law on the differenced measurements (ep == NULL) or on the
- * estimated state (ep, es). */
-static int run_c1(const flexbeam_sim_params *sp, const flexbeam_inner_params *ip,
-                  const flexbeam_estimator_params *ep, flexbeam_estimator_state *es,
-                  flexbeam_inner_state *is, flexbeam_sim_state *st, int steps,
-                  const double *u_r, const double *delta, const double *noise, double *log)
+ * estimated state (ep, es); n = sp->n_truth and nr = sp->n_ref. */
+SIM_INLINE int run_c1_sized(const flexbeam_sim_params *sp, int n, int nr,
+                            const flexbeam_inner_params *ip, const flexbeam_estimator_params *ep,
+                            flexbeam_estimator_state *es, flexbeam_inner_state *is,
+                            flexbeam_sim_state *st, int steps, const double *u_r,
+                            const double *delta, const double *noise, double *log)
 {
     double meas[FLEXBEAM_MAX_STATES], y[FLEXBEAM_ESTIMATOR_OUTPUTS];
     flexbeam_inner_output out;
     int k, status_all = FLEXBEAM_OK;
 
-    if (!sizes_ok(sp, steps) || sp->n_ref != ip->n) {
-        return FLEXBEAM_BAD_SIZE;
-    }
     for (k = 0; k < steps; ++k) {
-        double u, s_u, drive;
+        double u, s_u, drive, tip;
         int status;
-        flexbeam_plant_measure(sp, st, noise ? noise + 2 * k : NULL, meas, y);
+        tip = measure(sp, n, nr, st, noise ? noise + 2 * k : NULL, meas, y);
         if (ep) {
             status = flexbeam_estimated_inner_step(ip, ep, es, is, y, st->x_ref, u_r[k], &out);
             if (status & FLEXBEAM_BAD_SIZE) {
@@ -201,12 +234,45 @@ static int run_c1(const flexbeam_sim_params *sp, const flexbeam_inner_params *ip
             drive += out.zPB > 0.0 ? sp->adversarial : -sp->adversarial;
         }
         if (log) {
-            flexbeam_plant_log_row(sp, st, u, s_u, out.V, status, log + (long)k * FLEXBEAM_SIM_LOG);
+            log_row(sp, n, st, tip, u, s_u, out.V, status, log + (long)k * FLEXBEAM_SIM_LOG);
         }
-        flexbeam_plant_advance(sp, st, drive);
-        flexbeam_propagate(sp->n_ref, sp->Ad_ref, sp->Bd_ref, u_r[k], st->x_ref);
+        advance(sp, n, st, drive);
+        flexbeam_propagate(nr, sp->Ad_ref, sp->Bd_ref, u_r[k], st->x_ref);
     }
     return status_all;
+}
+
+/* One fixed-size kernel: the 3-mode truth (n = 8) under the one-mode law (nr = 4), every
+ * shipped config's; every other size runs the generic fallback. */
+static int run_c1_8_4(const flexbeam_sim_params *sp, const flexbeam_inner_params *ip,
+                      const flexbeam_estimator_params *ep, flexbeam_estimator_state *es,
+                      flexbeam_inner_state *is, flexbeam_sim_state *st, int steps,
+                      const double *u_r, const double *delta, const double *noise, double *log)
+{
+    return run_c1_sized(sp, 8, 4, ip, ep, es, is, st, steps, u_r, delta, noise, log);
+}
+
+static int run_c1_any(const flexbeam_sim_params *sp, const flexbeam_inner_params *ip,
+                      const flexbeam_estimator_params *ep, flexbeam_estimator_state *es,
+                      flexbeam_inner_state *is, flexbeam_sim_state *st, int steps,
+                      const double *u_r, const double *delta, const double *noise, double *log)
+{
+    return run_c1_sized(sp, sp->n_truth, sp->n_ref, ip, ep, es, is, st, steps, u_r, delta,
+                        noise, log);
+}
+
+static int run_c1(const flexbeam_sim_params *sp, const flexbeam_inner_params *ip,
+                  const flexbeam_estimator_params *ep, flexbeam_estimator_state *es,
+                  flexbeam_inner_state *is, flexbeam_sim_state *st, int steps,
+                  const double *u_r, const double *delta, const double *noise, double *log)
+{
+    if (!sizes_ok(sp, steps) || sp->n_ref != ip->n) {
+        return FLEXBEAM_BAD_SIZE;
+    }
+    if (sp->n_truth == 8 && sp->n_ref == 4 && !FLEXBEAM_SIM_GENERIC_ONLY) {
+        return run_c1_8_4(sp, ip, ep, es, is, st, steps, u_r, delta, noise, log);
+    }
+    return run_c1_any(sp, ip, ep, es, is, st, steps, u_r, delta, noise, log);
 }
 
 int flexbeam_sim_run(const flexbeam_sim_params *sp, const flexbeam_inner_params *ip,

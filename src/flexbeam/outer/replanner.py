@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 
@@ -191,10 +192,7 @@ class Replanner:
         if cache.symmetric or len(cache) or not p.fresh:
             compute()
             return
-        from importlib.metadata import version
         from pathlib import Path
-
-        import scipy
 
         from . import plan_cache, timeoptimal
         from ..cache import cached_arrays
@@ -203,9 +201,10 @@ class Replanner:
         key = (g.Ad, g.Bd, g.E, g.F, g.H, g.lower, g.upper, g.raw_lower, g.raw_upper,
                float(g.budget), float(g.Ts), float(g.model.modes.Mb), p.max_horizon,
                p.solver, p._k, p._b, self.period, self.x_r, np.asarray(self.segment.u, float),
-               float(target), ahead, version("daqp"), scipy.__version__)
+               float(target), ahead) + _solver_versions()
         value = cached_arrays("prepared-runs", key, (Path(__file__), Path(timeoptimal.__file__),
-                                                     Path(plan_cache.__file__)), compute)
+                                                     Path(plan_cache.__file__)), compute,
+                              memo=True)
         if not len(cache):                     # read from the disk: fill the cache
             for i in range(int(value["count"])):
                 plan = Plan(u=value[f"u_{i}"], x=value[f"x_{i}"],
@@ -273,13 +272,28 @@ class Replanner:
         X = np.empty((count, n))
         x, u = self.x_r, self.segment.u
         pu, pos = plan.u, 0
-        for i in range(count):
+        i = 0
+        while i < count:
             x = self.propagate(x, u)
             X[i] = x
             take = min(m, len(pu) - pos)
             U[i, :take] = pu[pos:pos + take]
             pos += take
             u = U[i]
+            i += 1
+            if take == 0:
+                break
+        if i < count:
+            # the plan is used up: every later u is this row of zeros (all +0.0), so its
+            # term G_T u is the same vector each period (a sum of signed zeros, whatever the
+            # order), and each period is A_T x + that vector, as propagate computes it
+            # (np.dot makes the same BLAS gemv call as the matmul operator, with less
+            # overhead), written straight into its row of X
+            g0 = self._G_T @ u
+            A, dot, add = self._A_T, np.dot, np.add
+            for i in range(i, count):
+                x = add(dot(A, x), g0, out=X[i])
+            x = x.copy()
         self.k += count
         self.x_r = x
         self.plan = plan.tail(pos)
@@ -338,3 +352,13 @@ class Replanner:
         if self.plan is not None:
             self.plan = self.plan.tail(take)
         return self.segment
+
+
+@lru_cache(maxsize=1)
+def _solver_versions() -> tuple[str, str]:
+    """DAQP's and scipy's versions (part of the prepared plans' key; read once)."""
+    from importlib.metadata import version
+
+    import scipy
+
+    return version("daqp"), scipy.__version__
