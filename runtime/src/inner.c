@@ -3,6 +3,19 @@
 
 #include "flexbeam.h"
 
+/* The law's bodies take their sizes as arguments: the entry points run them with the sizes
+ * of their parameters, and with the sizes fixed for the one-mode law on the 3-mode filter
+ * (n_ref = 4, n = 9, every shipped config's), where the constants unroll the loops: the same
+ * operations in the same order, so the same bits. */
+#ifndef FLEXBEAM_GENERIC_KERNELS_ONLY  /* 1: the generic bodies only (test_fixed_kernels.c) */
+#define FLEXBEAM_GENERIC_KERNELS_ONLY 0
+#endif
+#if defined(__GNUC__) || defined(__clang__)
+#define INNER_INLINE static inline __attribute__((always_inline))
+#else
+#define INNER_INLINE static inline
+#endif
+
 static int all_finite(int n, const flexbeam_real *v)
 {
     int i;
@@ -24,11 +37,13 @@ static flexbeam_real sigma_1(flexbeam_real zQz, flexbeam_real zPB, flexbeam_real
     return (zPB > 0.0 ? d_total : -d_total) - zQz / (2.0 * zPB);
 }
 
-/* sigma(Kz) of (17) for z = x - x_r, with V, z'PB and Kz; sets FLEXBEAM_OUTSIDE_OMEGA. */
-static int law_sigma(const flexbeam_inner_params *p, const flexbeam_real *z, flexbeam_inner_output *out)
+/* sigma(Kz) of (17) for z = x - x_r, with V, z'PB and Kz; sets FLEXBEAM_OUTSIDE_OMEGA
+ * (n = p->n). */
+static int law_sigma(const flexbeam_inner_params *p, int n, const flexbeam_real *z,
+                           flexbeam_inner_output *out)
 {
     flexbeam_real V = 0.0, zQz = 0.0, zPB = 0.0, Kz = 0.0, sig;
-    int n = p->n, i, j, status = FLEXBEAM_OK;
+    int i, j, status = FLEXBEAM_OK;
 
     for (i = 0; i < n; ++i) {
         const flexbeam_real *Pi = p->P + i * n, *Qi = p->Q + i * n;
@@ -102,7 +117,7 @@ int flexbeam_inner_step(const flexbeam_inner_params *p, flexbeam_inner_state *s,
     for (i = 0; i < n; ++i) {
         z[i] = x[i] - x_r[i];
     }
-    status = law_sigma(p, z, out);
+    status = law_sigma(p, n, z, out);
     u = u_r - out->sigma;
     if (p->integrator) {
         flexbeam_real dh;
@@ -139,15 +154,14 @@ static int estimator_ok(const flexbeam_inner_params *ip, const flexbeam_estimato
     return 1;
 }
 
-int flexbeam_estimated_inner_step(const flexbeam_inner_params *ip,
-                                  const flexbeam_estimator_params *ep,
-                                  flexbeam_estimator_state *es, flexbeam_inner_state *s,
-                                  const flexbeam_real *y, const flexbeam_real *x_r, flexbeam_real u_r,
-                                  flexbeam_inner_output *out)
+/* nr = ip->n, n = ep->n. */
+INNER_INLINE int estimated_step(const flexbeam_inner_params *ip, const flexbeam_estimator_params *ep,
+                                flexbeam_estimator_state *es, flexbeam_inner_state *s,
+                                const flexbeam_real *y, const flexbeam_real *x_r, flexbeam_real u_r,
+                                flexbeam_inner_output *out, int nr, int n)
 {
     flexbeam_real xh[FLEXBEAM_MAX_STATES], z[FLEXBEAM_MAX_STATES];
     flexbeam_real innov[FLEXBEAM_ESTIMATOR_OUTPUTS], u, dh, s_u, dbar = ip->integrator_bound;
-    const int n = ep->n;
     int i, j, status;
 
     clear_output(out);
@@ -168,10 +182,10 @@ int flexbeam_estimated_inner_step(const flexbeam_inner_params *ip,
     for (i = 0; i < n; ++i) {
         xh[i] = es->x[i] + ep->L[2 * i] * innov[0] + ep->L[2 * i + 1] * innov[1];
     }
-    for (i = 0; i < ip->n; ++i) {
+    for (i = 0; i < nr; ++i) {
         z[i] = xh[ep->ref_index[i]] - x_r[i];
     }
-    status = law_sigma(ip, z, out);
+    status = law_sigma(ip, nr, z, out);
     dh = xh[ep->disturbance_index];
     if (dh > dbar) {
         dh = dbar;
@@ -234,4 +248,16 @@ int flexbeam_estimated_inner_step(const flexbeam_inner_params *ip,
         es->u_held = s_u;
     }
     return status;
+}
+
+int flexbeam_estimated_inner_step(const flexbeam_inner_params *ip,
+                                  const flexbeam_estimator_params *ep,
+                                  flexbeam_estimator_state *es, flexbeam_inner_state *s,
+                                  const flexbeam_real *y, const flexbeam_real *x_r, flexbeam_real u_r,
+                                  flexbeam_inner_output *out)
+{
+    if (ip->n == 4 && ep->n == 9 && !FLEXBEAM_GENERIC_KERNELS_ONLY) {
+        return estimated_step(ip, ep, es, s, y, x_r, u_r, out, 4, 9);
+    }
+    return estimated_step(ip, ep, es, s, y, x_r, u_r, out, ip->n, ep->n);
 }

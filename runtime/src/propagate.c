@@ -18,6 +18,9 @@ flexbeam_real flexbeam_saturate(flexbeam_real u, flexbeam_real u_max)
 /* The ZOH step's body with its size as an argument: flexbeam_propagate runs it with n fixed
  * at 4 (the one-mode reference model of every shipped config; the constant unrolls the loops,
  * the same operations in the same order) or with any other n. */
+#ifndef FLEXBEAM_GENERIC_KERNELS_ONLY  /* 1: the generic bodies only (test_fixed_kernels.c) */
+#define FLEXBEAM_GENERIC_KERNELS_ONLY 0
+#endif
 #if defined(__GNUC__) || defined(__clang__)
 static inline __attribute__((always_inline))
 #else
@@ -46,7 +49,7 @@ int flexbeam_propagate(int n, const flexbeam_real *Ad, const flexbeam_real *Bd, 
     if (n < 1 || n > FLEXBEAM_MAX_STATES) {
         return FLEXBEAM_BAD_SIZE;
     }
-    if (n == 4) {
+    if (n == 4 && !FLEXBEAM_GENERIC_KERNELS_ONLY) {
         zoh_step(4, Ad, Bd, u, x);
     } else {
         zoh_step(n, Ad, Bd, u, x);

@@ -9,8 +9,8 @@
  * function per fixed size (the constants unroll the loops and keep the scratch in
  * registers: the same operations in the same order, so the same bits) and from a generic
  * fallback for every other size. */
-#ifndef FLEXBEAM_SIM_GENERIC_ONLY  /* 1: the generic fallback only (the C test's reference copy) */
-#define FLEXBEAM_SIM_GENERIC_ONLY 0
+#ifndef FLEXBEAM_GENERIC_KERNELS_ONLY  /* 1: the generic bodies only (test_fixed_kernels.c) */
+#define FLEXBEAM_GENERIC_KERNELS_ONLY 0
 #endif
 #if defined(__GNUC__) || defined(__clang__)
 #define SIM_INLINE static inline __attribute__((always_inline))
@@ -269,7 +269,7 @@ static int run_c1(const flexbeam_sim_params *sp, const flexbeam_inner_params *ip
     if (!sizes_ok(sp, steps) || sp->n_ref != ip->n) {
         return FLEXBEAM_BAD_SIZE;
     }
-    if (sp->n_truth == 8 && sp->n_ref == 4 && !FLEXBEAM_SIM_GENERIC_ONLY) {
+    if (sp->n_truth == 8 && sp->n_ref == 4 && !FLEXBEAM_GENERIC_KERNELS_ONLY) {
         return run_c1_8_4(sp, ip, ep, es, is, st, steps, u_r, delta, noise, log);
     }
     return run_c1_any(sp, ip, ep, es, is, st, steps, u_r, delta, noise, log);

@@ -1,0 +1,238 @@
+/* test_fixed_kernels.c - the fixed-size kernels (truth n = 8, law n_ref = 4, filter n = 9, reference step n = 4) equal the generic bodies bit for bit. */
+#include "vectors.h"
+
+/* A second copy of the runtime's bodies with the fixed-size kernels switched off, under
+ * other names: the reference each fixed-size kernel is compared with (memcmp). */
+#define FLEXBEAM_GENERIC_KERNELS_ONLY 1
+#define flexbeam_saturate generic_saturate
+#define flexbeam_propagate generic_propagate
+#define flexbeam_inner_step generic_inner_step
+#define flexbeam_estimated_inner_step generic_estimated_inner_step
+#define flexbeam_plant_measure generic_plant_measure
+#define flexbeam_plant_strain generic_plant_strain
+#define flexbeam_plant_log_row generic_plant_log_row
+#define flexbeam_plant_advance generic_plant_advance
+#define flexbeam_sim_run generic_sim_run
+#define flexbeam_sim_run_estimated generic_sim_run_estimated
+#define flexbeam_sim_run_periods generic_sim_run_periods
+#define flexbeam_pid_run generic_pid_run
+#define flexbeam_linear_run generic_linear_run
+#include "../src/propagate.c"
+#include "../src/inner.c"
+#include "../src/sim.c"
+#undef flexbeam_saturate
+#undef flexbeam_propagate
+#undef flexbeam_inner_step
+#undef flexbeam_estimated_inner_step
+#undef flexbeam_plant_measure
+#undef flexbeam_plant_strain
+#undef flexbeam_plant_log_row
+#undef flexbeam_plant_advance
+#undef flexbeam_sim_run
+#undef flexbeam_sim_run_estimated
+#undef flexbeam_sim_run_periods
+#undef flexbeam_pid_run
+#undef flexbeam_linear_run
+
+enum { N = 8, NR = 4, NE = 9, PERIODS = 40, PERIOD_STEPS = 100, STEPS = PERIODS * PERIOD_STEPS };
+
+static unsigned long long lcg_state = 12345u;
+
+/* Uniform in [-1, 1) from a fixed linear congruential sequence (the same data every run). */
+static double uniform(void)
+{
+    lcg_state = (lcg_state * 6364136223846793005ull + 1442695040888963407ull) & 0xffffffffffffull;
+    return (double)(lcg_state >> 8) / (double)(1ull << 39) - 1.0;
+}
+
+/* A damped 3-mode beam on a stage (modal pairs, then base position and velocity), dense
+ * through small couplings, at dt = 2e-4 s. */
+static void make_plant(flexbeam_sim_params *sp)
+{
+    static const double omega[3] = {72.5, 490.0, 1567.0}, zeta[3] = {0.05, 0.05, 0.3};
+    const double dt = 2e-4;
+    int i, j;
+    memset(sp, 0, sizeof *sp);
+    sp->n_truth = N;
+    sp->n_ref = NR;
+    for (i = 0; i < N * N; ++i) {
+        sp->Ad[i] = 1e-6 * uniform();
+    }
+    for (i = 0; i < 3; ++i) {
+        sp->Ad[(2 * i) * N + 2 * i] += 1.0;
+        sp->Ad[(2 * i) * N + 2 * i + 1] += dt;
+        sp->Ad[(2 * i + 1) * N + 2 * i] += -omega[i] * omega[i] * dt;
+        sp->Ad[(2 * i + 1) * N + 2 * i + 1] += 1.0 - 2.0 * zeta[i] * omega[i] * dt;
+        sp->Bd[2 * i + 1] = -0.5 * dt;
+        sp->tip_row[2 * i] = i % 2 ? -6.2 : 6.2;
+    }
+    sp->Ad[6 * N + 6] += 1.0;
+    sp->Ad[6 * N + 7] += dt;
+    sp->Ad[7 * N + 7] += 1.0 - 2.0 * dt;
+    sp->Bd[7] = 3.0 * dt;
+    sp->tip_row[6] = 1.0;
+    for (i = 0; i < N; ++i) {
+        sp->strain_row[i] = 1e-3 * uniform();
+    }
+    for (i = 0; i < NR; ++i) {
+        for (j = 0; j < NR; ++j) {
+            sp->Ad_ref[i * NR + j] = (i == j ? 1.0 : 0.0) + (j == i + 1 ? dt : 0.0)
+                                     + 1e-5 * uniform();
+        }
+        sp->Bd_ref[i] = 1e-4 * uniform();
+    }
+    sp->phi1_tip = 6.2;
+    sp->input_limit = 10.0;
+    sp->dt = dt;
+    sp->stick_velocity = 1e-4;
+}
+
+/* A 9-state filter (the plant's modes and stage, then a disturbance state). */
+static void make_estimator(flexbeam_estimator_params *ep, double *A, double *B, double *C,
+                           double *L, double *K_modes, int *ref_index, const flexbeam_sim_params *sp)
+{
+    int i, j;
+    memset(ep, 0, sizeof *ep);
+    for (i = 0; i < NE; ++i) {
+        for (j = 0; j < NE; ++j) {
+            A[i * NE + j] = (i < N && j < N ? sp->Ad[i * N + j] : (i == j ? 1.0 : 0.0))
+                            + 1e-7 * uniform();
+        }
+        B[i] = i < N ? sp->Bd[i] : 0.0;
+        L[2 * i] = 1e-2 * uniform();
+        L[2 * i + 1] = 1e-2 * uniform();
+        K_modes[i] = i >= 2 && i < 6 ? 5.0 * uniform() : 0.0;
+    }
+    A[7 * NE + 8] = sp->Bd[7];       /* the disturbance enters as an input */
+    for (j = 0; j < NE; ++j) {
+        C[j] = j < 6 ? sp->tip_row[j] : 0.0;
+        C[NE + j] = j == 6 ? 1.0 : 0.0;
+    }
+    ref_index[0] = 0;
+    ref_index[1] = 1;
+    ref_index[2] = 6;
+    ref_index[3] = 7;
+    ep->n = NE;
+    ep->n_ref = NR;
+    ep->ref_index = ref_index;
+    ep->disturbance_index = 8;
+    ep->A = A;
+    ep->B = B;
+    ep->C = C;
+    ep->L = L;
+    ep->K_modes = K_modes;
+    ep->modes_limit = 1.0;
+    ep->input_limit = sp->input_limit;
+}
+
+static int same(const void *a, const void *b, size_t bytes)
+{
+    return memcmp(a, b, bytes) == 0;
+}
+
+int main(int argc, char **argv)
+{
+    const char *dir = argc > 1 ? argv[1] : "vectors";
+    int failures = 0, variant, k, i;
+    long icount;
+    double *iv = read_vectors(dir, "inner.bin", &icount);
+    static flexbeam_sim_params sp;
+    static flexbeam_inner_params ip;
+    static flexbeam_estimator_params ep;
+    static double A[NE * NE], B[NE], C[2 * NE], L[2 * NE], K_modes[NE];
+    static double u_r[STEPS], delta[STEPS], noise[2 * STEPS], starts[PERIODS * FLEXBEAM_MAX_STATES];
+    static double log_a[STEPS * FLEXBEAM_SIM_LOG], log_b[STEPS * FLEXBEAM_SIM_LOG];
+    int ref_index[NR];
+    long regions[3] = {0, 0, 0}, saturated = 0, stuck = 0;
+
+    load_inner_params(iv, &ip);
+    CHECK(ip.n == NR, "inner.bin: n = %d, the fixed kernels need 4", ip.n);
+    make_plant(&sp);
+    make_estimator(&ep, A, B, C, L, K_modes, ref_index, &sp);
+    for (k = 0; k < STEPS; ++k) {
+        u_r[k] = 0.5 * sin(2e-3 * k) + 0.2 * uniform();
+        delta[k] = 0.05 * uniform();
+        noise[2 * k] = 1e-8 * uniform();
+        noise[2 * k + 1] = 1e-8 * uniform();
+    }
+    for (k = 0; k < PERIODS; ++k) {
+        for (i = 0; i < NR; ++i) {
+            starts[k * FLEXBEAM_MAX_STATES + i] = 2e-5 * uniform();
+        }
+    }
+    /* variants: bit 0 the estimator, bit 1 quantum and noise, bit 2 friction, bit 3 delay,
+     * bit 4 the adversarial push and exact velocities */
+    for (variant = 0; variant < 32; ++variant) {
+        const int est = variant & 1;
+        flexbeam_sim_state sa, sb;
+        flexbeam_inner_state ia = {0.0}, ib = {0.0};
+        flexbeam_estimator_state ea, eb;
+        const double *nz = variant & 2 ? noise : NULL;
+        double xr[PERIODS * NR];
+        int ra, rb;
+        sp.quantum = variant & 2 ? 1e-8 : 0.0;
+        sp.coulomb = variant & 4 ? 0.8 : 0.0;
+        sp.delay = ep.delay = variant & 8 ? 1 : 0;
+        sp.adversarial = variant & 16 ? 0.2 : 0.0;
+        sp.exact_velocity = variant & 16 ? 1 : 0;
+        memset(&sa, 0, sizeof sa);
+        memset(&ea, 0, sizeof ea);
+        for (i = 0; i < N; ++i) {
+            sa.x[i] = 2e-5 * uniform();
+        }
+        for (i = 0; i < NE; ++i) {
+            ea.x[i] = i < N ? sa.x[i] : 0.0;
+        }
+        sb = sa;
+        eb = ea;
+        for (k = 0; k < PERIODS; ++k) {
+            for (i = 0; i < NR; ++i) {
+                xr[k * NR + i] = starts[k * FLEXBEAM_MAX_STATES + i];
+            }
+        }
+        ra = flexbeam_sim_run_periods(&sp, &ip, est ? &ep : NULL, est ? &ea : NULL, &ia, &sa,
+                                      PERIODS, PERIOD_STEPS, xr, u_r, delta, nz, log_a);
+        rb = generic_sim_run_periods(&sp, &ip, est ? &ep : NULL, est ? &eb : NULL, &ib, &sb,
+                                     PERIODS, PERIOD_STEPS, xr, u_r, delta, nz, log_b);
+        CHECK(ra == rb && ra != FLEXBEAM_BAD_SIZE, "variant %d: status %d vs %d", variant, ra, rb);
+        CHECK(same(log_a, log_b, sizeof log_a), "variant %d: the logs differ", variant);
+        CHECK(same(&sa, &sb, sizeof sa), "variant %d: the plant states differ", variant);
+        CHECK(same(&ia, &ib, sizeof ia), "variant %d: the law states differ", variant);
+        CHECK(same(&ea, &eb, sizeof ea), "variant %d: the filter states differ", variant);
+        for (k = 0; k < STEPS; ++k) {
+            const double V = log_a[k * FLEXBEAM_SIM_LOG + 7];
+            CHECK(isfinite(log_a[k * FLEXBEAM_SIM_LOG]), "variant %d step %d: u not finite",
+                  variant, k);
+            regions[V <= ip.c1 ? 0 : (V <= ip.c2 ? 1 : 2)] += 1;
+            saturated += ((int)log_a[k * FLEXBEAM_SIM_LOG + 8] & FLEXBEAM_SATURATED) != 0;
+            stuck += log_a[k * FLEXBEAM_SIM_LOG + 6] == 0.0;
+        }
+    }
+    /* the runs cover each branch of the law, the saturation and the friction's stick */
+    CHECK(regions[0] > 0 && regions[1] > 0 && regions[2] > 0,
+          "V regions not all visited: %ld %ld %ld", regions[0], regions[1], regions[2]);
+    CHECK(saturated > 0 && stuck > 0, "saturated %ld, stuck %ld", saturated, stuck);
+    {
+        /* the reference step alone at n = 4, on states of many magnitudes */
+        double xa[NR], xb[NR], Ad[NR * NR], Bd[NR];
+        for (k = 0; k < 10000; ++k) {
+            const double u = 10.0 * uniform();
+            for (i = 0; i < NR * NR; ++i) Ad[i] = uniform() * pow(10.0, 3.0 * uniform());
+            for (i = 0; i < NR; ++i) {
+                Bd[i] = uniform();
+                xa[i] = xb[i] = uniform() * pow(10.0, 6.0 * uniform());
+            }
+            flexbeam_propagate(NR, Ad, Bd, u, xa);
+            generic_propagate(NR, Ad, Bd, u, xb);
+            if (!same(xa, xb, sizeof xa)) {
+                CHECK(0, "propagate %d differs", k);
+                break;
+            }
+        }
+    }
+    free(iv);
+    printf("test_fixed_kernels: 32 variants x %d steps, V regions %ld / %ld / %ld, saturated %ld,"
+           " stuck %ld, %d failures\n", STEPS, regions[0], regions[1], regions[2], saturated,
+           stuck, failures);
+    return failures != 0;
+}
