@@ -323,9 +323,10 @@ int flexbeam_sim_run_periods(const flexbeam_sim_params *sp, const flexbeam_inner
 }
 
 /* The baselines' loops after their law: a non-finite u stops the run; else S(u), the status
- * (saturated or 0), the log row and the plant step with S(u) + Delta'. */
-static int apply_command(const flexbeam_sim_params *sp, flexbeam_sim_state *st, double u,
-                         double delta_k, double *row)
+ * (saturated or 0), the log row and the plant step with S(u) + Delta' (tip: the true tip
+ * position sensed at the start of the sample). */
+SIM_INLINE int apply_command(const flexbeam_sim_params *sp, int n, flexbeam_sim_state *st,
+                             double tip, double u, double delta_k, double *row)
 {
     double s_u;
     int status = FLEXBEAM_OK;
@@ -337,31 +338,29 @@ static int apply_command(const flexbeam_sim_params *sp, flexbeam_sim_state *st, 
         status = FLEXBEAM_SATURATED;
     }
     if (row) {
-        flexbeam_plant_log_row(sp, st, u, s_u, 0.0, status, row);
+        log_row(sp, n, st, tip, u, s_u, 0.0, status, row);
     }
-    flexbeam_plant_advance(sp, st, s_u + delta_k);
+    advance(sp, n, st, s_u + delta_k);
     return status;
 }
 
-int flexbeam_pid_run(const flexbeam_sim_params *sp, const double *gains, double *integral,
-                     flexbeam_sim_state *st, int steps, const double *reference,
-                     const double *delta, const double *noise, double *log)
+/* The motor PID loop (C3, C4, ZV, ZVD, Ruckig); n = sp->n_truth, nr = sp->n_ref. */
+SIM_INLINE int pid_sized(const flexbeam_sim_params *sp, int n, int nr, const double *gains,
+                         double *integral, flexbeam_sim_state *st, int steps,
+                         const double *reference, const double *delta, const double *noise,
+                         double *log)
 {
     const double kg = gains[FLEXBEAM_PID_STRAIN_GAIN];
     double meas[FLEXBEAM_MAX_STATES], y[FLEXBEAM_ESTIMATOR_OUTPUTS];
-    const int nr = sp->n_ref;
     int k, status_all = FLEXBEAM_OK;
 
-    if (!sizes_ok(sp, steps)) {
-        return FLEXBEAM_BAD_SIZE;
-    }
     for (k = 0; k < steps; ++k) {
         const double *r = reference + 3 * k;
-        double e, u;
+        double e, u, tip;
         int status;
-        const double g = kg != 0.0 ? flexbeam_plant_strain(sp, st) / gains[FLEXBEAM_PID_STRAIN_UNIT]
+        const double g = kg != 0.0 ? dot(n, sp->strain_row, st->x) / gains[FLEXBEAM_PID_STRAIN_UNIT]
                                    : 0.0;
-        flexbeam_plant_measure(sp, st, noise ? noise + 2 * k : NULL, meas, y);
+        tip = measure(sp, n, nr, st, noise ? noise + 2 * k : NULL, meas, y);
         e = meas[nr - 2] - r[0];
         *integral += e * sp->dt;
         u = gains[FLEXBEAM_PID_FEEDFORWARD] * r[2] - gains[FLEXBEAM_PID_KP] * e
@@ -372,7 +371,8 @@ int flexbeam_pid_run(const flexbeam_sim_params *sp, const double *gains, double 
             integral[1] += fabs(v) * g * sp->dt;
             u -= kg * g * sgn * integral[1];
         }
-        status = apply_command(sp, st, u, delta[k], log ? log + (long)k * FLEXBEAM_SIM_LOG : NULL);
+        status = apply_command(sp, n, st, tip, u, delta[k],
+                               log ? log + (long)k * FLEXBEAM_SIM_LOG : NULL);
         if (status == FLEXBEAM_NONFINITE_INPUT) {
             return status;
         }
@@ -381,34 +381,92 @@ int flexbeam_pid_run(const flexbeam_sim_params *sp, const double *gains, double 
     return status_all;
 }
 
-int flexbeam_linear_run(const flexbeam_sim_params *sp, const double *K, const double *PB,
-                        double gamma, double *integral, flexbeam_sim_state *st, int steps,
-                        const double *reference, const double *delta, const double *noise,
-                        double *log)
+static int pid_8_4(const flexbeam_sim_params *sp, const double *gains, double *integral,
+                   flexbeam_sim_state *st, int steps, const double *reference,
+                   const double *delta, const double *noise, double *log)
 {
-    double meas[FLEXBEAM_MAX_STATES], y[FLEXBEAM_ESTIMATOR_OUTPUTS], e[FLEXBEAM_MAX_STATES];
-    const int nr = sp->n_ref;
-    int k, i, status_all = FLEXBEAM_OK;
+    return pid_sized(sp, 8, 4, gains, integral, st, steps, reference, delta, noise, log);
+}
 
+static int pid_any(const flexbeam_sim_params *sp, const double *gains, double *integral,
+                   flexbeam_sim_state *st, int steps, const double *reference,
+                   const double *delta, const double *noise, double *log)
+{
+    return pid_sized(sp, sp->n_truth, sp->n_ref, gains, integral, st, steps, reference, delta,
+                     noise, log);
+}
+
+int flexbeam_pid_run(const flexbeam_sim_params *sp, const double *gains, double *integral,
+                     flexbeam_sim_state *st, int steps, const double *reference,
+                     const double *delta, const double *noise, double *log)
+{
     if (!sizes_ok(sp, steps)) {
         return FLEXBEAM_BAD_SIZE;
     }
+    if (sp->n_truth == 8 && sp->n_ref == 4 && !FLEXBEAM_GENERIC_KERNELS_ONLY) {
+        return pid_8_4(sp, gains, integral, st, steps, reference, delta, noise, log);
+    }
+    return pid_any(sp, gains, integral, st, steps, reference, delta, noise, log);
+}
+
+/* The linear output-feedback loop (C2); n = sp->n_truth, nr = sp->n_ref. */
+SIM_INLINE int linear_sized(const flexbeam_sim_params *sp, int n, int nr, const double *K,
+                            const double *PB, double gamma, double *integral,
+                            flexbeam_sim_state *st, int steps, const double *reference,
+                            const double *delta, const double *noise, double *log)
+{
+    double meas[FLEXBEAM_MAX_STATES], y[FLEXBEAM_ESTIMATOR_OUTPUTS], e[FLEXBEAM_MAX_STATES];
+    int k, i, status_all = FLEXBEAM_OK;
+
     for (k = 0; k < steps; ++k) {
         const double *r = reference + (long)nr * k;
-        double u;
+        double u, tip;
         int status;
-        flexbeam_plant_measure(sp, st, noise ? noise + 2 * k : NULL, meas, y);
+        tip = measure(sp, n, nr, st, noise ? noise + 2 * k : NULL, meas, y);
         for (i = 0; i < nr; ++i) {
             e[i] = meas[i] - r[i];
             integral[i] += e[i] * sp->dt;
         }
         u = -dot(nr, K, e) - gamma * dot(nr, PB, integral);
-        status = apply_command(sp, st, u, delta[k], log ? log + (long)k * FLEXBEAM_SIM_LOG : NULL);
+        status = apply_command(sp, n, st, tip, u, delta[k],
+                               log ? log + (long)k * FLEXBEAM_SIM_LOG : NULL);
         if (status == FLEXBEAM_NONFINITE_INPUT) {
             return status;
         }
         status_all |= status;
     }
     return status_all;
+}
+
+static int linear_8_4(const flexbeam_sim_params *sp, const double *K, const double *PB,
+                      double gamma, double *integral, flexbeam_sim_state *st, int steps,
+                      const double *reference, const double *delta, const double *noise,
+                      double *log)
+{
+    return linear_sized(sp, 8, 4, K, PB, gamma, integral, st, steps, reference, delta, noise,
+                        log);
+}
+
+static int linear_any(const flexbeam_sim_params *sp, const double *K, const double *PB,
+                      double gamma, double *integral, flexbeam_sim_state *st, int steps,
+                      const double *reference, const double *delta, const double *noise,
+                      double *log)
+{
+    return linear_sized(sp, sp->n_truth, sp->n_ref, K, PB, gamma, integral, st, steps,
+                        reference, delta, noise, log);
+}
+
+int flexbeam_linear_run(const flexbeam_sim_params *sp, const double *K, const double *PB,
+                        double gamma, double *integral, flexbeam_sim_state *st, int steps,
+                        const double *reference, const double *delta, const double *noise,
+                        double *log)
+{
+    if (!sizes_ok(sp, steps)) {
+        return FLEXBEAM_BAD_SIZE;
+    }
+    if (sp->n_truth == 8 && sp->n_ref == 4 && !FLEXBEAM_GENERIC_KERNELS_ONLY) {
+        return linear_8_4(sp, K, PB, gamma, integral, st, steps, reference, delta, noise, log);
+    }
+    return linear_any(sp, K, PB, gamma, integral, st, steps, reference, delta, noise, log);
 }
 #endif

@@ -1,4 +1,4 @@
-/* test_fixed_kernels.c - the fixed-size kernels (truth n = 8, law n_ref = 4, filter n = 9, reference step n = 4) equal the generic bodies bit for bit. */
+/* test_fixed_kernels.c - the fixed-size kernels (truth n = 8, law n_ref = 4, filter n = 9, reference step n = 4; C1's and the baselines' loops) equal the generic bodies bit for bit. */
 #include "vectors.h"
 
 /* A second copy of the runtime's bodies with the fixed-size kernels switched off, under
@@ -212,6 +212,45 @@ int main(int argc, char **argv)
     CHECK(regions[0] > 0 && regions[1] > 0 && regions[2] > 0,
           "V regions not all visited: %ld %ld %ld", regions[0], regions[1], regions[2]);
     CHECK(saturated > 0 && stuck > 0, "saturated %ld, stuck %ld", saturated, stuck);
+    for (variant = 0; variant < 8; ++variant) {
+        /* the baselines' loops: PID (bit 0: with C4's strain term) or the linear law (bit 1),
+         * bit 2 quantum, noise and friction */
+        static double ref[NR * STEPS];
+        double gains[FLEXBEAM_PID_GAINS] = {2000.0, 3000.0, 50.0, 0.25, 0.0, 1.0};
+        double KL[NR] = {30.0, 0.5, 9000.0, 100.0}, PBL[NR] = {1.0, 0.1, 2.0, 0.3};
+        double ia[NR] = {0.0, 0.0, 0.0, 0.0}, ib[NR] = {0.0, 0.0, 0.0, 0.0};
+        flexbeam_sim_state sa, sb;
+        const double *nz = variant & 4 ? noise : NULL;
+        int ra, rb;
+        sp.quantum = variant & 4 ? 1e-8 : 0.0;
+        sp.coulomb = variant & 4 ? 0.8 : 0.0;
+        sp.delay = 0;
+        sp.adversarial = 0.0;
+        sp.exact_velocity = 0;
+        gains[FLEXBEAM_PID_STRAIN_GAIN] = variant & 1 ? 40.0 : 0.0;
+        gains[FLEXBEAM_PID_STRAIN_UNIT] = 1e-6;
+        for (k = 0; k < NR * STEPS; ++k) {
+            ref[k] = 1e-5 * sin(1e-3 * k) + 1e-6 * uniform();
+        }
+        memset(&sa, 0, sizeof sa);
+        for (i = 0; i < N; ++i) {
+            sa.x[i] = 2e-5 * uniform();
+        }
+        sb = sa;
+        if (variant & 2) {
+            ra = flexbeam_linear_run(&sp, KL, PBL, 0.5, ia, &sa, STEPS, ref, delta, nz, log_a);
+            rb = generic_linear_run(&sp, KL, PBL, 0.5, ib, &sb, STEPS, ref, delta, nz, log_b);
+        } else {
+            ra = flexbeam_pid_run(&sp, gains, ia, &sa, STEPS, ref, delta, nz, log_a);
+            rb = generic_pid_run(&sp, gains, ib, &sb, STEPS, ref, delta, nz, log_b);
+        }
+        CHECK(ra == rb && ra != FLEXBEAM_BAD_SIZE, "baseline variant %d: status %d vs %d",
+              variant, ra, rb);
+        CHECK(same(log_a, log_b, sizeof log_a), "baseline variant %d: the logs differ", variant);
+        CHECK(same(&sa, &sb, sizeof sa), "baseline variant %d: the plant states differ", variant);
+        CHECK(same(ia, ib, sizeof ia), "baseline variant %d: the integrals differ", variant);
+        CHECK(isfinite(log_a[(STEPS - 1) * FLEXBEAM_SIM_LOG]), "baseline variant %d: u", variant);
+    }
     {
         /* the reference step alone at n = 4, on states of many magnitudes */
         double xa[NR], xb[NR], Ad[NR * NR], Bd[NR];
@@ -231,7 +270,7 @@ int main(int argc, char **argv)
         }
     }
     free(iv);
-    printf("test_fixed_kernels: 32 variants x %d steps, V regions %ld / %ld / %ld, saturated %ld,"
+    printf("test_fixed_kernels: 32 C1 and 8 baseline variants x %d steps, V regions %ld / %ld / %ld, saturated %ld,"
            " stuck %ld, %d failures\n", STEPS, regions[0], regions[1], regions[2], saturated,
            stuck, failures);
     return failures != 0;
