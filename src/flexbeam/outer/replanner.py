@@ -291,9 +291,19 @@ class Replanner:
             # overhead), written straight into its row of X
             g0 = self._G_T @ u
             A, dot, add = self._A_T, np.dot, np.add
-            for i in range(i, count):
-                x = add(dot(A, x), g0, out=X[i])
-            x = x.copy()
+            if not g0.any() and not np.signbit(g0).any():
+                # adding +0.0 changes only a -0.0 into +0.0, and a dot product of vectors
+                # that differ only in the signs of zeros has the same value: so the
+                # recurrence runs without the additions, which are made once at the end
+                first = i
+                for i in range(i, count):
+                    x = dot(A, x, out=X[i])
+                X[first:] += g0
+                x = X[-1].copy()
+            else:
+                for i in range(i, count):
+                    x = add(dot(A, x), g0, out=X[i])
+                x = x.copy()
         self.k += count
         self.x_r = x
         self.plan = plan.tail(pos)
