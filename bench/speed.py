@@ -1,10 +1,11 @@
 """Speed of the simulator (issue 16): one table per goal, each with a baseline measured in the same run.
 
     python bench/speed.py [--cases 2000] [--skip-closed-loop] [--skip-cli] [--skip-campaign]
-                          [--only {replans,search,figures,cli}]
+                          [--only {kernels,replans,search,figures,cli}]
 
 Tables: the 30 s two-rate C1 run through the Python API (against the C fast loop alone on the
-same reference, the floor); the baselines C2, C3, C4 on their C loops (against the same law
+same reference, the floor); the fast loop's fixed-size kernels against its generic bodies (the
+same sources built twice in this run); the baselines C2, C3, C4 on their C loops (against the same law
 in Python stepping the same C plant); the replans of a run (wall and CPU time), with its
 targets known and not known in advance; the cold
 horizon search of campaign moves (learned minimum horizons against the full search); the
@@ -300,6 +301,63 @@ def cli() -> None:
           ("wall (s)", "x baseline"), rows)
 
 
+def kernels() -> None:
+    """The C fast loop's fixed-size kernels against the generic bodies, in this process: the
+    same sources built twice with the same compiler command, once with
+    ``-DFLEXBEAM_GENERIC_KERNELS_ONLY=1`` (the baseline), each driving the same
+    :class:`~flexbeam.runtime.FastLoop` on the 30 s C1 run; the logs must be bit-identical."""
+    import ctypes
+    import os
+    import tempfile
+
+    from flexbeam import load_config, runtime
+    from flexbeam.inner.design import design_inner
+    from flexbeam.outer.setup import planner_for
+    from flexbeam.simulation import parse_disturbance, parse_target, simulate_c1
+    from flexbeam.simulation.closed_loop import fast_loop_setup
+
+    cfg = load_config(CONFIG)
+    design = design_inner(cfg)
+    planner, _ = planner_for(cfg, design=design)
+    none = parse_disturbance("none", cfg.disturbance_bound)
+    r = simulate_c1(cfg, planner=planner, duration=30.0, target=parse_target("square:0,0.4@15"),
+                    disturbance=none, design=design)
+    _, lkw = fast_loop_setup(cfg, design, none)
+    src = ROOT / "runtime"
+    order = ("propagate", "inner", "locate", "controller", "status", "sim", "layout")  # CMake's
+    libs = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        for name, flags in (("generic bodies (baseline)", ["-DFLEXBEAM_GENERIC_KERNELS_ONLY=1"]),
+                            ("fixed-size kernels", [])):
+            out = Path(tmp) / f"lib{len(libs)}.so"
+            subprocess.run([os.environ.get("CC", "cc"), "-std=c99", "-O3", "-fPIC", "-shared",
+                            *flags, "-I", str(src / "include"),
+                            *[str(src / "src" / f"{f}.c") for f in order], "-lm", "-o",
+                            str(out)], check=True)
+            libs[name] = ctypes.CDLL(str(out))
+            runtime._declare(libs[name])
+        libs["the installed library (pip's CMake build)"] = runtime.load_library()
+        steps = len(r.t)
+        logs, times = {}, {name: [] for name in libs}
+        z = np.zeros(steps)
+        for _ in range(9):                      # alternated, best of 9
+            for name, lib in libs.items():
+                loop = runtime.FastLoop(**lkw)
+                loop._lib = lib
+                log = np.empty((steps, 9))
+                t0 = time.perf_counter()
+                loop.run_periods(r.x_ref, r.log["u_r"], z, log)
+                times[name].append(time.perf_counter() - t0)
+                logs[name] = log
+    ref = next(iter(logs.values()))
+    base = min(next(iter(times.values())))
+    rows = [(name, min(t) * 1e3, min(t) / steps * 1e9, base / min(t),
+             "yes" if logs[name].tobytes() == ref.tobytes() else "NO")
+            for name, t in times.items()]
+    table("C1 fast loop, 30 s run in one C call: fixed-size kernels against the generic bodies "
+          "(same process)", ("wall (ms)", "ns/step", "x generic", "log same"), rows)
+
+
 def campaign(cases: int) -> None:
     exe = Path(sys.executable).parent / "flexbeam"
     spec = ROOT / "configs" / "campaigns" / "rig.toml"
@@ -338,19 +396,20 @@ def main(argv=None) -> int:
     ap.add_argument("--skip-closed-loop", action="store_true")
     ap.add_argument("--skip-cli", action="store_true")
     ap.add_argument("--skip-campaign", action="store_true")
-    ap.add_argument("--only", choices=("replans", "search", "figures", "cli"),
+    ap.add_argument("--only", choices=("kernels", "replans", "search", "figures", "cli"),
                     help="run one table only")
     args = ap.parse_args(argv)
     from threadpoolctl import threadpool_limits
 
     if args.only:
         with threadpool_limits(limits=1):
-            {"replans": replans_unknown, "search": planner_search, "figures": figures,
-             "cli": cli}[args.only]()
+            {"kernels": kernels, "replans": replans_unknown, "search": planner_search,
+             "figures": figures, "cli": cli}[args.only]()
         return 0
     if not args.skip_closed_loop:
         with threadpool_limits(limits=1):     # as campaign workers run: tiny matrices
             closed_loop()
+            kernels()
             replans_unknown()
             planner_search()
         figures()
