@@ -155,7 +155,8 @@ static int estimator_ok(const flexbeam_inner_params *ip, const flexbeam_estimato
 }
 
 /* nr = ip->n, n = ep->n. */
-INNER_INLINE int estimated_step(const flexbeam_inner_params *ip, const flexbeam_estimator_params *ep,
+INNER_INLINE int estimated_step(const flexbeam_inner_params *ip,
+                                const flexbeam_estimator_params *ep,
                                 flexbeam_estimator_state *es, flexbeam_inner_state *s,
                                 const flexbeam_real *y, const flexbeam_real *x_r, flexbeam_real u_r,
                                 flexbeam_inner_output *out, int nr, int n)

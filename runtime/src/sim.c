@@ -197,9 +197,11 @@ static int sizes_ok(const flexbeam_sim_params *sp, int steps)
            && sp->n_ref <= FLEXBEAM_MAX_STATES && steps >= 0 && (sp->delay == 0 || sp->delay == 1);
 }
 
-/* The fast loop of C1: the inner law on the differenced measurements (ep == NULL) or on the
- * estimated state (ep, es); n = sp->n_truth and nr = sp->n_ref. */
-SIM_INLINE int run_c1_sized(const flexbeam_sim_params *sp, int n, int nr,
+/* The fast loop of C1: the inner law on the differenced measurements or (estimated = 1:
+ * ep != NULL) on the estimated state (ep, es); n = sp->n_truth and nr = sp->n_ref. With the
+ * law on the estimated state the differenced measurements are computed and never read, and
+ * a constant `estimated` lets the compiler drop them (four divisions a step). */
+SIM_INLINE int run_c1_sized(const flexbeam_sim_params *sp, int n, int nr, int estimated,
                             const flexbeam_inner_params *ip, const flexbeam_estimator_params *ep,
                             flexbeam_estimator_state *es, flexbeam_inner_state *is,
                             flexbeam_sim_state *st, int steps, const double *u_r,
@@ -213,7 +215,7 @@ SIM_INLINE int run_c1_sized(const flexbeam_sim_params *sp, int n, int nr,
         double u, s_u, drive, tip;
         int status;
         tip = measure(sp, n, nr, st, noise ? noise + 2 * k : NULL, meas, y);
-        if (ep) {
+        if (estimated) {
             status = flexbeam_estimated_inner_step(ip, ep, es, is, y, st->x_ref, u_r[k], &out);
             if (status & FLEXBEAM_BAD_SIZE) {
                 return FLEXBEAM_BAD_SIZE;
@@ -249,7 +251,8 @@ static int run_c1_8_4(const flexbeam_sim_params *sp, const flexbeam_inner_params
                       flexbeam_inner_state *is, flexbeam_sim_state *st, int steps,
                       const double *u_r, const double *delta, const double *noise, double *log)
 {
-    return run_c1_sized(sp, 8, 4, ip, ep, es, is, st, steps, u_r, delta, noise, log);
+    return ep ? run_c1_sized(sp, 8, 4, 1, ip, ep, es, is, st, steps, u_r, delta, noise, log)
+              : run_c1_sized(sp, 8, 4, 0, ip, ep, es, is, st, steps, u_r, delta, noise, log);
 }
 
 static int run_c1_any(const flexbeam_sim_params *sp, const flexbeam_inner_params *ip,
@@ -257,8 +260,8 @@ static int run_c1_any(const flexbeam_sim_params *sp, const flexbeam_inner_params
                       flexbeam_inner_state *is, flexbeam_sim_state *st, int steps,
                       const double *u_r, const double *delta, const double *noise, double *log)
 {
-    return run_c1_sized(sp, sp->n_truth, sp->n_ref, ip, ep, es, is, st, steps, u_r, delta,
-                        noise, log);
+    return run_c1_sized(sp, sp->n_truth, sp->n_ref, ep != NULL, ip, ep, es, is, st, steps, u_r,
+                        delta, noise, log);
 }
 
 static int run_c1(const flexbeam_sim_params *sp, const flexbeam_inner_params *ip,

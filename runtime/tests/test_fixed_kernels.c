@@ -1,4 +1,4 @@
-/* test_fixed_kernels.c - the fixed-size kernels (truth n = 8, law n_ref = 4, filter n = 9, reference step n = 4; C1's and the baselines' loops) equal the generic bodies bit for bit. */
+/* test_fixed_kernels.c - the fixed-size kernels (C1's and the baselines' loops, the filter, the reference step) equal the generic bodies bit for bit. */
 #include "vectors.h"
 
 /* A second copy of the runtime's bodies with the fixed-size kernels switched off, under
@@ -89,7 +89,8 @@ static void make_plant(flexbeam_sim_params *sp)
 
 /* A 9-state filter (the plant's modes and stage, then a disturbance state). */
 static void make_estimator(flexbeam_estimator_params *ep, double *A, double *B, double *C,
-                           double *L, double *K_modes, int *ref_index, const flexbeam_sim_params *sp)
+                           double *L, double *K_modes, int *ref_index,
+                           const flexbeam_sim_params *sp)
 {
     int i, j;
     memset(ep, 0, sizeof *ep);
@@ -270,8 +271,8 @@ int main(int argc, char **argv)
         }
     }
     free(iv);
-    printf("test_fixed_kernels: 32 C1 and 8 baseline variants x %d steps, V regions %ld / %ld / %ld, saturated %ld,"
-           " stuck %ld, %d failures\n", STEPS, regions[0], regions[1], regions[2], saturated,
-           stuck, failures);
+    printf("test_fixed_kernels: 32 C1 and 8 baseline variants x %d steps, V regions %ld / %ld"
+           " / %ld, saturated %ld, stuck %ld, %d failures\n", STEPS, regions[0], regions[1],
+           regions[2], saturated, stuck, failures);
     return failures != 0;
 }
