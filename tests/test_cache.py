@@ -98,3 +98,31 @@ def test_roots_bound_and_mu_from_the_cache_equal_the_computations(hiwin, tmp_pat
                                       want)
     for ns in ("min-ratio", "second-derivative-bound"):
         assert len(list((tmp_path / ns).iterdir())) >= 1
+
+
+def test_a_memo_value_is_read_once_and_handed_out_as_copies(tmp_path, monkeypatch):
+    """cached_arrays(..., memo=True): the first call reads (or computes) the value, later
+    calls with the same key and code take it from the process, not from the file (a file
+    corrupted after the first read is not seen), and every caller gets its own arrays."""
+    from flexbeam import cache
+
+    monkeypatch.setenv("FLEXBEAM_CACHE", str(tmp_path))
+    monkeypatch.setattr(cache, "_MEMO", {})
+    src = tmp_path / "code.py"
+    src.write_text("")
+    calls = []
+
+    def compute():
+        calls.append(1)
+        return {"x": np.arange(3.0)}
+
+    a = cached_arrays("m", (1,), (src,), compute, memo=True)
+    for f in (tmp_path / "m").iterdir():
+        f.write_bytes(b"not an npz")
+    b = cached_arrays("m", (1,), (src,), compute, memo=True)
+    assert calls == [1] and np.array_equal(b["x"], np.arange(3.0))
+    b["x"][0] = 7.0                                   # a caller's copy, not the memo's
+    c = cached_arrays("m", (1,), (src,), compute, memo=True)
+    assert np.array_equal(c["x"], np.arange(3.0)) and c["x"] is not a["x"]
+    cached_arrays("m", (1,), (src,), compute)         # without memo: the corrupt file
+    assert calls == [1, 1]

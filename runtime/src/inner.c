@@ -40,7 +40,7 @@ static flexbeam_real sigma_1(flexbeam_real zQz, flexbeam_real zPB, flexbeam_real
 /* sigma(Kz) of (17) for z = x - x_r, with V, z'PB and Kz; sets FLEXBEAM_OUTSIDE_OMEGA
  * (n = p->n). */
 static int law_sigma(const flexbeam_inner_params *p, int n, const flexbeam_real *z,
-                           flexbeam_inner_output *out)
+                     flexbeam_inner_output *out)
 {
     flexbeam_real V = 0.0, zQz = 0.0, zPB = 0.0, Kz = 0.0, sig;
     int i, j, status = FLEXBEAM_OK;
