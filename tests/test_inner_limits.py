@@ -107,6 +107,15 @@ def test_a_plant_the_measurements_cannot_stabilise_is_refused():
         peak_limit(A, [0.0, T], [[0.0, 1.0]], [1.0, 0.0], 1.0, [1e-3], input_limit=10.0)
 
 
+def test_a_plant_its_input_cannot_stabilise_is_refused():
+    """Two integrators, the input driving only the second: the first is not stabilisable
+    (the PBH test decides, not the Riccati solver's own failure)."""
+    A = [[1.0, 0.0], [0.0, 1.0]]
+    with pytest.raises(ValueError, match="not stabilisable"):
+        peak_limit(A, [0.0, T], [[1.0, 0.0], [0.0, 1.0]], [1.0, 0.0], 1.0, [1e-3, 1e-3],
+                   input_limit=10.0)
+
+
 def test_bad_arguments_are_named():
     with pytest.raises(ValueError, match="horizon = 1"):
         peak_limit([[1.0]], [T], [[1.0]], [1.0], 1.0, [0.0], input_limit=1.0, horizon=1)

@@ -139,6 +139,14 @@ def peak_limit(A, B, Cy, cz, disturbance_bound: float, noise_bounds, *, input_li
     if delay not in (0, 1):
         raise ValueError(f"delay = {delay}: must be 0 or 1")
     H = int(horizon)
+    # PBH tests on the modes on or outside the unit circle: a DARE solver need not refuse an
+    # undetectable pair (scipy 1.17 returns a non-stabilising solution for one)
+    if not _pbh_covered(A, B[:, None]):
+        raise ValueError("the plant is not stabilisable from its input: no linear law "
+                         "exists, so there is no limit to compute")
+    if not _pbh_covered(A.T, Cy.T):
+        raise ValueError("the plant is not detectable from the measurements Cy: no "
+                         "stabilising linear law exists, so there is no limit to compute")
     # a stabilising pair (F, L); the bound does not depend on it, only the conditioning does
     Qf = 1e3 * np.eye(n) + 1e8 * Cy.T @ Cy / max(np.max(np.abs(Cy)), 1e-300) ** 2
     W = np.outer(B, B) * max(disturbance_bound, 1e-9) ** 2 + 1e-12 * np.eye(n)
@@ -156,6 +164,12 @@ def peak_limit(A, B, Cy, cz, disturbance_bound: float, noise_bounds, *, input_li
                          ) from None
     F = (B @ X @ A) / (1.0 + B @ X @ B)
     L = A @ Y @ Cy.T @ np.linalg.inv(Cy @ Y @ Cy.T + R)
+    for what, M in (("state feedback A - B F", A - np.outer(B, F)),
+                    ("observer A - L Cy", A - L @ Cy)):
+        rho = float(np.max(np.abs(np.linalg.eigvals(M))))
+        if not rho < 1.0:
+            raise ValueError(f"the Riccati solution gives an unstable {what} (spectral radius "
+                             f"{rho:.6g}): no limit computed")
     # closed loop with Q = 0 on (x, x - x_hat); exogenous inputs (Delta, v)
     BF = np.outer(B, F)
     Acl = np.block([[A - BF, BF], [np.zeros((n, n)), A - L @ Cy]])
@@ -324,3 +338,18 @@ def performance_limit_text(lim: PerformanceLimit) -> str:
                      f"{lp['disturbance']:.4g}, quantum {lp['quantisation']:.4g}; its input "
                      f"{lp['input']:.4g} V ({tot / b.value:.2f} x the limit)")
     return "\n".join(lines)
+
+
+def _pbh_covered(A, B, tol: float = 1e-9) -> bool:
+    """Every eigenvalue of ``A`` with modulus >= 1 is reachable from ``B``: rank
+    ``[A - lambda I, B] = n`` (the Popov-Belevitch-Hautus test; with ``A.T, C.T`` it tests
+    detectability)."""
+    n = A.shape[0]
+    scale = max(float(np.linalg.norm(A, 2)), float(np.linalg.norm(B, 2)), 1.0)
+    for lam in np.linalg.eigvals(A):
+        if abs(lam) < 1.0 - 1e-12:
+            continue
+        sv = np.linalg.svd(np.hstack([A - lam * np.eye(n), B]), compute_uv=False)
+        if sv[-1] <= tol * scale:
+            return False
+    return True
