@@ -23,11 +23,12 @@ demo: $(STAMP)
 	$(VENV)/bin/flexbeam plan configs/hiwin.toml --target 0.4 --plot results/plan.png
 	$(VENV)/bin/flexbeam plan configs/hiwin.toml --target 0.4 --json > results/plan.json
 	$(VENV)/bin/flexbeam compare configs/hiwin.toml --out results/compare
-	-$(VENV)/bin/flexbeam design configs/hiwin-lqg.toml > results/design-lqg.txt
-	$(VENV)/bin/flexbeam compare configs/hiwin-lqg.toml --out results/compare-lqg
+	-$(VENV)/bin/flexbeam design configs/hiwin-switching.toml > results/design-switching.txt
+	$(VENV)/bin/flexbeam compare configs/hiwin-switching.toml --out results/compare-switching
 	@echo "wrote results/: mode_shapes.png, design.txt, design-paper.txt, plan.png, plan.json,"
 	@echo "      compare/report.html with the table and figures 5, 6, 7, 10, and the same for"
-	@echo "      the linear LQG law of configs/hiwin-lqg.toml (design-lqg.txt, compare-lqg/)"
+	@echo "      the paper's switching law of configs/hiwin-switching.toml (design-switching.txt,"
+	@echo "      compare-switching/)"
 
 test-c: $(STAMP)
 	$(VENV)/bin/cmake -S runtime -B build/runtime-tests -DFLEXBEAM_SANITIZE=ON -DCMAKE_BUILD_TYPE=Debug >/dev/null

@@ -3,7 +3,7 @@
     python bench/identify_coverage.py [REPS] [SIGNALS] [SEED]
                                   (default 50, chirp,multisine,prbs, noise seeds from 1000)
 
-The truth is configs/identify-truth.toml; the excitation is designed on configs/hiwin.toml
+The truth is configs/identify-truth.toml; the excitation is designed on configs/hiwin-switching.toml
 with 1 % damping (as tests/test_identify.py). Prints, per signal and parameter, the fraction
 of repetitions whose reported interval holds the true value (each family -- the three
 omega, the three zeta, the stage's ratios -- holds together at 95 %, so each interval alone
@@ -28,7 +28,7 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 def main(reps: int, signals: list[str], first_seed: int = 1000) -> None:
-    raw = tomllib.loads((ROOT / "configs/hiwin.toml").read_text())
+    raw = tomllib.loads((ROOT / "configs/hiwin-switching.toml").read_text())
     raw["beam"]["damping_ratios"] = [0.01]
     prior = parse_config(raw, "hiwin 1 %")
     truth = load_config(ROOT / "configs/identify-truth.toml")

@@ -1,7 +1,7 @@
 """The explicit law in the loop on campaign cases (issue 13): periods served inside its box, metrics against the online planner.
 
     python bench/law_campaign.py LAW.npz [--cases 300] [--seed 1] [--moves small|default]
-        [--reference same-grid|default] [--config configs/hiwin.toml]
+        [--reference same-grid|default] [--config configs/hiwin-switching.toml]
 
 Runs each campaign case twice with C1: its outer loop from the law (the C controller's outer
 step, with its fallbacks) and from the online planner (on the law's grid ``Ts = T``, or with
@@ -44,7 +44,7 @@ def main() -> int:
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("law")
-    ap.add_argument("--config", default=str(ROOT / "configs" / "hiwin.toml"))
+    ap.add_argument("--config", default=str(ROOT / "configs" / "hiwin-switching.toml"))
     ap.add_argument("--cases", type=int, default=300)
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--moves", choices=("small", "default"), default="small")

@@ -67,7 +67,7 @@ def replan_timings() -> dict[str, float]:
     from flexbeam.outer.replanner import Replanner
     from flexbeam.outer.setup import planner_for
 
-    cfg = load_config(ROOT / "configs" / "hiwin.toml")
+    cfg = load_config(ROOT / "configs" / "hiwin-switching.toml")
     planner, _ = planner_for(cfg, sample_period=0.005)
     r = Replanner(planner, 0.02)
     r.start(planner.grid.rest_state(0.0), 0.4)
@@ -98,7 +98,7 @@ def closed_loop_timings() -> list[tuple[str, float, float]]:
     from flexbeam.simulation import parse_disturbance, parse_target, simulate_c1
     from flexbeam.simulation.truth import truth_model
 
-    cfg = load_config(ROOT / "configs" / "hiwin.toml")
+    cfg = load_config(ROOT / "configs" / "hiwin-switching.toml")
     design = design_inner(cfg)
     target = parse_target("square:0,0.4@15")
     none = parse_disturbance("none", cfg.disturbance_bound)

@@ -27,7 +27,7 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
-CONFIG = ROOT / "configs" / "hiwin.toml"
+CONFIG = ROOT / "configs" / "hiwin-switching.toml"
 
 
 def best(fn, repeat: int = 3) -> float:

@@ -18,7 +18,7 @@ def slow_scale() -> float:
 def hiwin():
     from flexbeam import load_config
 
-    return load_config(CONFIGS / "hiwin.toml")
+    return load_config(CONFIGS / "hiwin-switching.toml")
 
 
 @pytest.fixture(scope="session")
@@ -33,7 +33,7 @@ def raw_hiwin():
     """The HIWIN configuration as a mutable dict (for bad-input cases)."""
     import tomllib
 
-    return tomllib.loads((CONFIGS / "hiwin.toml").read_text())
+    return tomllib.loads((CONFIGS / "hiwin-switching.toml").read_text())
 
 
 def estimator_law_inputs(rng, largest: float = -3.0):

@@ -16,7 +16,7 @@ from flexbeam.campaign import (CampaignSpec, Controllers, assumptions, load_spec
 from flexbeam.cli import main
 from flexbeam.config import ConfigError
 
-CONFIG = Path(__file__).resolve().parents[1] / "configs" / "hiwin.toml"
+CONFIG = Path(__file__).resolve().parents[1] / "configs" / "hiwin-switching.toml"
 TEXT = CONFIG.read_text()
 SMALL = spec_from_dict({"duration": 0.6})
 
@@ -76,7 +76,7 @@ def test_the_table_does_not_depend_on_workers_or_batches(tmp_path):
 
 @pytest.mark.slow
 def test_c1_keeps_every_case_with_the_assumptions_inside_x():
-    """The issue's goal at test size: C1 on configs/hiwin.toml with the committed held spec
+    """The issue's goal at test size: C1 on configs/hiwin-switching.toml with the committed held spec
     (1-mode truth, disturbance and friction within d, the sensors varied) has no sample
     outside X in any case whose assumptions hold, while C3 on the same cases leaves X in most
     of them (the cases are demanding). The closing note has the 10^4-case run."""
@@ -104,7 +104,7 @@ def test_assumptions_follow_the_disturbance_level_and_the_model():
     over = spec_from_dict({**exact.as_dict(), "level": [1.2, 1.2]})
     row = run_case(ctl, sample_case(over, 0, 0, 1), "c1", 0.3)
     assert not row["disturbance_within_bound"] and not row["assumptions_held"]
-    # hiwin.toml declares 3 truth modes, each within +-10 %, and the tip mass within +-10 %
+    # hiwin-switching.toml declares 3 truth modes, each within +-10 %, and the tip mass within +-10 %
     small = spec_from_dict({**exact.as_dict(), "frequency_mismatch": 0.05, "truth_modes": 3,
                             "tip_mass_scale": [0.95, 1.05]})
     for i in range(5):
@@ -278,7 +278,7 @@ def test_degradation_groups_partition_the_cases():
 @pytest.mark.slow
 def test_c1_on_the_rig_as_it_is_rarely_leaves_x():
     """configs/campaigns/rig.toml (3 modes, +-10 % per mode, disturbances of every shape up to
-    d): at least 90 % of the cases lie within the truth that hiwin.toml declares (N28), and C1
+    d): at least 90 % of the cases lie within the truth that hiwin-switching.toml declares (N28), and C1
     leaves X in under 10 % of all cases and 6 % of the held ones (measured 3.5 % on 10^4; the
     issue's goal, 0 held, is not reached: N28), ZVD in over 90 %."""
     from conftest import slow_scale
@@ -295,6 +295,26 @@ def test_c1_on_the_rig_as_it_is_rarely_leaves_x():
     assert sum(r["violations"] > 0 for r in c1) < 0.10 * n
     assert sum(r["violations"] > 0 for r in held) < 0.06 * len(held)
     assert sum(r["violations"] > 0 for r in zvd) > 0.90 * n
+
+
+@pytest.mark.slow
+def test_the_default_config_never_leaves_x_on_the_held_rig_cases():
+    """Issue 11, N44: configs/hiwin.toml (certified) on configs/campaigns/rig.toml: at least
+    90 % of the cases held, 0 held cases outside X (the closing note has the 10^4-case run);
+    ZVD on the same cases leaves X in most of them."""
+    from conftest import slow_scale
+
+    config = CONFIG.parent / "hiwin.toml"
+    spec = load_spec(CONFIG.parent / "campaigns" / "rig.toml")
+    n = max(60, int(400 * slow_scale()))
+    run = run_campaign(config.read_text(), str(config), spec, cases=n, seed=3,
+                       controllers=["c1", "zvd"], progress=False)
+    c1 = [r for r in run.rows if r["controller"] == "c1"]
+    zvd = [r for r in run.rows if r["controller"] == "zvd"]
+    held = [r for r in c1 if r["assumptions_held"]]
+    assert len(c1) == len(zvd) == n and len(held) >= 0.90 * n
+    assert [r["case_id"] for r in held if r["violations"]] == []
+    assert sum(r["violations"] > 0 for r in zvd) > 0.5 * n
 
 
 @pytest.mark.slow

@@ -19,7 +19,7 @@ def _cli(*args):
 
 
 def test_design_certified_json():
-    r = _cli("design", str(CONFIGS / "hiwin.toml"), "--json")
+    r = _cli("design", str(CONFIGS / "hiwin-switching.toml"), "--json")
     assert r.returncode == 0, r.stderr
     d = json.loads(r.stdout)
     assert KEYS <= set(d)
@@ -47,7 +47,7 @@ def test_design_paper_literal_fails_with_names_and_numbers():
     ("gains = [38.0, 38.0]", "inner.gains = [38.0, 38.0]: must have exactly 4 entries"),
 ])
 def test_design_bad_input_exit_2(tmp_path, edit, message):
-    text = (CONFIGS / "hiwin.toml").read_text().replace("gains = [38.0, 38.0, 12000.0, 150.0]", edit)
+    text = (CONFIGS / "hiwin-switching.toml").read_text().replace("gains = [38.0, 38.0, 12000.0, 150.0]", edit)
     f = tmp_path / "c.toml"
     f.write_text(text)
     r = _cli("design", str(f))

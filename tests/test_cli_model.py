@@ -15,7 +15,7 @@ def _cli(*args):
 
 
 def test_model_json_keys_and_values():
-    r = _cli("model", str(CONFIGS / "hiwin.toml"), "--modes", "3", "--json")
+    r = _cli("model", str(CONFIGS / "hiwin-switching.toml"), "--modes", "3", "--json")
     assert r.returncode == 0, r.stderr
     d = json.loads(r.stdout)
     for k in ("beta", "omega_theory", "omega", "phi_tip", "Mq"):
@@ -26,12 +26,12 @@ def test_model_json_keys_and_values():
 
 
 def test_model_default_modes_and_table():
-    r = _cli("model", str(CONFIGS / "hiwin.toml"))
+    r = _cli("model", str(CONFIGS / "hiwin-switching.toml"))
     assert r.returncode == 0 and "1.87510407" in r.stdout and "open-loop eigenvalues" in r.stdout
 
 
 def test_model_plot(tmp_path):
     out = tmp_path / "sub" / "modes.png"
-    r = _cli("model", str(CONFIGS / "hiwin.toml"), "--modes", "4", "--plot", str(out))
+    r = _cli("model", str(CONFIGS / "hiwin-switching.toml"), "--modes", "4", "--plot", str(out))
     assert r.returncode == 0, r.stderr
     assert out.stat().st_size > 10_000 and out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"

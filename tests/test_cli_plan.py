@@ -14,7 +14,7 @@ def _cli(*args):
 
 def test_plan_json(tmp_path):
     out = tmp_path / "plan.png"
-    r = _cli("plan", str(CONFIGS / "hiwin.toml"), "--target", "0.4", "--sample-period", "0.02",
+    r = _cli("plan", str(CONFIGS / "hiwin-switching.toml"), "--target", "0.4", "--sample-period", "0.02",
              "--json", "--plot", str(out))
     assert r.returncode == 0, r.stderr
     d = json.loads(r.stdout)
@@ -29,12 +29,12 @@ def test_plan_json(tmp_path):
 
 
 def test_plan_from_state_and_errors():
-    r = _cli("plan", str(CONFIGS / "hiwin.toml"), "--target", "0.1", "--from", "0,0,0.3,0",
+    r = _cli("plan", str(CONFIGS / "hiwin-switching.toml"), "--target", "0.1", "--from", "0,0,0.3,0",
              "--sample-period", "0.02", "--json")
     assert r.returncode == 0 and json.loads(r.stdout)["x_r"][0] == [0, 0, 0.3, 0]
-    r = _cli("plan", str(CONFIGS / "hiwin.toml"), "--target", "0.1", "--from", "0,0")
+    r = _cli("plan", str(CONFIGS / "hiwin-switching.toml"), "--target", "0.1", "--from", "0,0")
     assert r.returncode == 2 and "--from = '0,0': must be 4" in r.stderr and "Traceback" not in r.stderr
-    r = _cli("plan", str(CONFIGS / "hiwin.toml"), "--target", "0.1", "--sample-period", "-1")
+    r = _cli("plan", str(CONFIGS / "hiwin-switching.toml"), "--target", "0.1", "--sample-period", "-1")
     assert r.returncode == 2 and "--sample-period" in r.stderr
-    r = _cli("plan", str(CONFIGS / "hiwin.toml"), "--target", "0.9", "--sample-period", "0.02")
+    r = _cli("plan", str(CONFIGS / "hiwin-switching.toml"), "--target", "0.9", "--sample-period", "0.02")
     assert r.returncode == 2 and "--target = 0.9: must lie in X'" in r.stderr

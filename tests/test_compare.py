@@ -58,7 +58,7 @@ def test_the_paper_picture(runs):
 
 
 def test_cli_simulate_json_and_files(tmp_path):
-    r = subprocess.run([sys.executable, "-m", "flexbeam.cli", "simulate", str(CONFIGS / "hiwin.toml"),
+    r = subprocess.run([sys.executable, "-m", "flexbeam.cli", "simulate", str(CONFIGS / "hiwin-switching.toml"),
                         "--controller", "c3", "--duration", "1", "--out", str(tmp_path), "--json",
                         "--mat"], capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr
@@ -67,11 +67,11 @@ def test_cli_simulate_json_and_files(tmp_path):
     assert (tmp_path / "c3_timeseries.csv").stat().st_size > 1000
     assert (tmp_path / "c3_timeseries.mat").exists() and (tmp_path / "c3_metrics.json").exists()
     bad = subprocess.run([sys.executable, "-m", "flexbeam.cli", "simulate",
-                          str(CONFIGS / "hiwin.toml"), "--controller", "c9"],
+                          str(CONFIGS / "hiwin-switching.toml"), "--controller", "c9"],
                          capture_output=True, text=True, timeout=60)
     assert bad.returncode == 2 and "--controller = 'c9'" in bad.stderr
     bad = subprocess.run([sys.executable, "-m", "flexbeam.cli", "simulate",
-                          str(CONFIGS / "hiwin.toml"), "--controller", "c1", "--disturbance",
+                          str(CONFIGS / "hiwin-switching.toml"), "--controller", "c1", "--disturbance",
                           "wobble"], capture_output=True, text=True, timeout=60)
     assert bad.returncode == 2 and "--disturbance = 'wobble'" in bad.stderr
 
@@ -79,7 +79,7 @@ def test_cli_simulate_json_and_files(tmp_path):
 @pytest.mark.slow
 def test_cli_compare_report(tmp_path):
     duration = max(3.0, 30.0 * slow_scale())
-    r = subprocess.run([sys.executable, "-m", "flexbeam.cli", "compare", str(CONFIGS / "hiwin.toml"),
+    r = subprocess.run([sys.executable, "-m", "flexbeam.cli", "compare", str(CONFIGS / "hiwin-switching.toml"),
                         "--out", str(tmp_path), "--duration", str(duration), "--json"],
                        capture_output=True, text=True, timeout=600)
     assert r.returncode == 0, r.stderr

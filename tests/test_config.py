@@ -129,7 +129,7 @@ def test_cli_exit_code_2_without_traceback(raw_hiwin, tmp_path, path, value, mes
 
 
 def test_cli_bad_argument_exit_2():
-    r = _run_cli("model", str(CONFIGS / "hiwin.toml"), "--modes", "0")
+    r = _run_cli("model", str(CONFIGS / "hiwin-switching.toml"), "--modes", "0")
     assert r.returncode == 2 and "--modes = 0: must be >= 1" in r.stderr
     assert "Traceback" not in r.stderr
 

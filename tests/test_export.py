@@ -254,7 +254,7 @@ def law_file(tmp_path_factory, demo_law):
 
 def test_law_of_another_config_is_refused(tmp_path, law_file):
     other = tmp_path / "other.toml"
-    text = (CONFIGS / "hiwin.toml").read_text()
+    text = (CONFIGS / "hiwin-switching.toml").read_text()
     assert "input_limit = 10.0" in text
     other.write_text(text.replace("input_limit = 10.0", "input_limit = 9.0"))
     r = _cli(other, "--law", law_file, "--out", tmp_path / "out")
@@ -268,12 +268,12 @@ def test_corrupt_or_truncated_law_is_refused(tmp_path, law_file):
     data = law_file.read_bytes()
     bad = tmp_path / "truncated.npz"
     bad.write_bytes(data[: len(data) // 2])
-    r = _cli(CONFIGS / "hiwin.toml", "--law", bad, "--out", tmp_path / "out")
+    r = _cli(CONFIGS / "hiwin-switching.toml", "--law", bad, "--out", tmp_path / "out")
     assert r.returncode == 2 and "not an explicit-law file" in r.stderr, r.stderr
     flipped = bytearray(data)
     flipped[len(data) // 2] ^= 0xFF
     bad.write_bytes(bytes(flipped))
-    r = _cli(CONFIGS / "hiwin.toml", "--law", bad, "--out", tmp_path / "out")
+    r = _cli(CONFIGS / "hiwin-switching.toml", "--law", bad, "--out", tmp_path / "out")
     assert r.returncode == 2 and "Traceback" not in r.stderr, r.stderr
     assert not (tmp_path / "out").exists()
 
@@ -281,15 +281,15 @@ def test_corrupt_or_truncated_law_is_refused(tmp_path, law_file):
 def test_bad_out_folder(tmp_path):
     a_file = tmp_path / "file"
     a_file.write_text("x")
-    r = _cli(CONFIGS / "hiwin.toml", "--out", a_file)
+    r = _cli(CONFIGS / "hiwin-switching.toml", "--out", a_file)
     assert r.returncode == 2 and "is a file" in r.stderr, r.stderr
-    r = _cli(CONFIGS / "hiwin.toml", "--out", a_file / "sub")       # a folder inside a file
+    r = _cli(CONFIGS / "hiwin-switching.toml", "--out", a_file / "sub")       # a folder inside a file
     assert r.returncode == 2 and "is a file" in r.stderr and "Traceback" not in r.stderr, \
         r.stderr
     full = tmp_path / "full"
     full.mkdir()
     (full / "mine.txt").write_text("keep")
-    r = _cli(CONFIGS / "hiwin.toml", "--out", full)
+    r = _cli(CONFIGS / "hiwin-switching.toml", "--out", full)
     assert r.returncode == 2 and "not empty" in r.stderr, r.stderr
     assert [p.name for p in full.iterdir()] == ["mine.txt"]
     locked = tmp_path / "locked"
@@ -297,7 +297,7 @@ def test_bad_out_folder(tmp_path):
     locked.chmod(0o500)
     try:
         if not __import__("os").access(locked, __import__("os").W_OK):    # not as root
-            r = _cli(CONFIGS / "hiwin.toml", "--out", locked / "out")
+            r = _cli(CONFIGS / "hiwin-switching.toml", "--out", locked / "out")
             assert r.returncode == 2 and "not writable" in r.stderr, r.stderr
     finally:
         locked.chmod(0o700)
@@ -432,17 +432,17 @@ def test_realtime_runner_refuses_a_bad_stall(realtime_runner, tmp_path):
 def test_cli_json(tmp_path):
     import json
 
-    r = _cli(CONFIGS / "hiwin.toml", "--out", tmp_path / "c", "--json")
+    r = _cli(CONFIGS / "hiwin-switching.toml", "--out", tmp_path / "c", "--json")
     assert r.returncode == 0, r.stderr
     d = json.loads(r.stdout)
     assert d["regions"] == 0 and d["precision"] == "double" and d["estimated"] is True
     assert "flexbeam_rt.c" in d["files"] and (tmp_path / "c" / "example.c").is_file()
-    r = _cli(CONFIGS / "hiwin.toml", "--out", tmp_path / "c", "--float", "half")
+    r = _cli(CONFIGS / "hiwin-switching.toml", "--out", tmp_path / "c", "--float", "half")
     assert r.returncode == 2 and "--float" in r.stderr
 
 
 def test_export_is_the_same_whatever_the_cache_state(tmp_path):
-    """`flexbeam export` of configs/hiwin.toml in fresh processes with the persistent caches
+    """`flexbeam export` of configs/hiwin-switching.toml in fresh processes with the persistent caches
     off, cold (computed and written) and warm (read back: roots, sampled check, mu*, the
     inter-sample bound, the solvers where scipy.linalg is not loaded): the generated data
     files are the same, byte for byte (every array printed with 17 digits)."""
@@ -451,7 +451,7 @@ def test_export_is_the_same_whatever_the_cache_state(tmp_path):
     def export(cache, name):
         env = dict(os.environ, FLEXBEAM_CACHE=cache)
         r = subprocess.run([sys.executable, "-m", "flexbeam.cli", "export",
-                            str(CONFIGS / "hiwin.toml"), "--out", str(tmp_path / name)],
+                            str(CONFIGS / "hiwin-switching.toml"), "--out", str(tmp_path / name)],
                            env=env, capture_output=True, text=True, timeout=300)
         assert r.returncode == 0, r.stderr
         return {p.name: p.read_bytes() for p in sorted((tmp_path / name).iterdir())

@@ -18,7 +18,7 @@ fmpy = pytest.importorskip("fmpy", reason="FMPy is the FMI master of these tests
                                           "pip install 'flexbeam[fmu]' (make test installs it)")
 pytestmark = pytest.mark.skipif(shutil.which("cc") is None, reason="needs a C compiler (cc)")
 
-DT = 2e-4          # 1 / [inner] sample_rate of configs/hiwin.toml
+DT = 2e-4          # 1 / [inner] sample_rate of configs/hiwin-switching.toml
 
 
 @pytest.fixture(scope="module")
@@ -420,14 +420,14 @@ def test_the_fmi3_adapter_under_address_and_undefined_behaviour_sanitizers(fmus3
 
 
 def test_cli_fmi_version(tmp_path):
-    r = _cli("plant", CONFIGS / "hiwin.toml", "--out", tmp_path / "rig.fmu", "--fmi-version",
+    r = _cli("plant", CONFIGS / "hiwin-switching.toml", "--out", tmp_path / "rig.fmu", "--fmi-version",
              "3", "--json")
     assert r.returncode == 0, r.stderr
     import json
 
     d = json.loads(r.stdout)
     assert d["fmi_version"] == 3 and "binaries/x86_64-linux/flexbeam_rig.so" in d["files"]
-    r = _cli("plant", CONFIGS / "hiwin.toml", "--out", tmp_path / "rig4.fmu", "--fmi-version",
+    r = _cli("plant", CONFIGS / "hiwin-switching.toml", "--out", tmp_path / "rig4.fmu", "--fmi-version",
              "4")
     assert r.returncode == 2 and "--fmi-version" in r.stderr and "Traceback" not in r.stderr
     assert not (tmp_path / "rig4.fmu").exists()
@@ -460,12 +460,12 @@ def test_bad_out_paths_and_a_missing_law(tmp_path, fmus, hiwin, monkeypatch):
     locked.chmod(0o500)
     try:
         if not os.access(locked, os.W_OK):                  # not as root
-            r = _cli("plant", CONFIGS / "hiwin.toml", "--out", locked / "rig.fmu")
+            r = _cli("plant", CONFIGS / "hiwin-switching.toml", "--out", locked / "rig.fmu")
             assert r.returncode == 2 and "not writable" in r.stderr, r.stderr
             assert "Traceback" not in r.stderr and os.listdir(locked) == []
     finally:
         locked.chmod(0o700)
-    r = _cli("controller", CONFIGS / "hiwin.toml", "--out", tmp_path / "c.fmu")
+    r = _cli("controller", CONFIGS / "hiwin-switching.toml", "--out", tmp_path / "c.fmu")
     assert r.returncode == 2 and "--law" in r.stderr and "Traceback" not in r.stderr, r.stderr
     from flexbeam.fmu import FMUError, build_plant_fmu
 
@@ -475,7 +475,7 @@ def test_bad_out_paths_and_a_missing_law(tmp_path, fmus, hiwin, monkeypatch):
         build_plant_fmu(hiwin, tmp_path / "rig.zip")
     from flexbeam.config import parse_config
 
-    raw = __import__("tomllib").loads((CONFIGS / "hiwin.toml").read_text())
+    raw = __import__("tomllib").loads((CONFIGS / "hiwin-switching.toml").read_text())
     raw["simulation"]["position_noise"] = 1e-7
     with pytest.raises(FMUError, match=r"position_noise = 1e-07: the plant FMU's sensors"):
         build_plant_fmu(parse_config(raw), tmp_path / "rig.fmu")

@@ -189,7 +189,7 @@ def test_fuzz_value_corruptions_with_a_recomputed_digest(law_setup, tmp_path, da
 
 
 def test_a_law_for_another_config_is_refused(law_setup, hiwin):
-    """The issue: a law built for hiwin.toml used with a config of lower u_M and d."""
+    """The issue: a law built for hiwin-switching.toml used with a config of lower u_M and d."""
     planner, law, path = law_setup
     loaded = ExplicitLaw.load(path)
     Replanner(planner, 0.02, law=loaded)                    # its own design: accepted
@@ -313,7 +313,7 @@ def test_atomic_write_leaves_the_old_file_on_an_interruption(tmp_path):
 def _campaign(out, *extra, cases=3, seed=5, timeout=300, **kw):
     spec = out.parent / "spec.toml"
     spec.write_text("[campaign]\nduration = 0.3\n")
-    cmd = [sys.executable, "-m", "flexbeam.cli", "campaign", str(CONFIGS / "hiwin.toml"),
+    cmd = [sys.executable, "-m", "flexbeam.cli", "campaign", str(CONFIGS / "hiwin-switching.toml"),
            "--cases", str(cases), "--seed", str(seed), "--spec", str(spec), "--out", str(out),
            "--workers", "1", *extra]
     return subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, **kw)
@@ -338,7 +338,7 @@ def test_campaign_folder_holds_one_run(tmp_path):
     assert summary["seed"] == 6
     # a file of another run beside the manifest: the replay refuses it
     (out / "results.csv").write_text((out / "results.csv").read_text() + "\n")
-    cmd = [sys.executable, "-m", "flexbeam.cli", "simulate", str(CONFIGS / "hiwin.toml"),
+    cmd = [sys.executable, "-m", "flexbeam.cli", "simulate", str(CONFIGS / "hiwin-switching.toml"),
            "--case-of", str(out), "0", "--controller", "c1", "--out", str(tmp_path / "replay")]
     r = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
     assert r.returncode == 2 and "results.csv is not the file of run" in r.stderr
@@ -380,7 +380,7 @@ def test_campaign_interrupted_leaves_the_old_run_or_a_marked_partial_one(tmp_pat
     assert _campaign(out, cases=2).returncode == 0
     old = read_run(out)["run_id"]
     spec = tmp_path / "spec.toml"
-    cmd = [sys.executable, "-m", "flexbeam.cli", "campaign", str(CONFIGS / "hiwin.toml"),
+    cmd = [sys.executable, "-m", "flexbeam.cli", "campaign", str(CONFIGS / "hiwin-switching.toml"),
            "--cases", "400", "--seed", "9", "--spec", str(spec), "--out", str(out),
            "--workers", "2", "--batch-size", "2", "--force", "--progress"]
     p = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
@@ -472,7 +472,7 @@ def test_fuzz_disturbance_specs(kind, a, b, form):
 def test_simulate_refuses_bad_numbers_without_a_traceback(argv, message, capsys):
     from flexbeam.cli import main
 
-    code = main(["simulate", str(CONFIGS / "hiwin.toml"), "--controller", "c1", *argv])
+    code = main(["simulate", str(CONFIGS / "hiwin-switching.toml"), "--controller", "c1", *argv])
     err = capsys.readouterr().err
     assert code == 2 and message in err, err
 
@@ -486,7 +486,7 @@ def test_simulate_refuses_bad_numbers_without_a_traceback(argv, message, capsys)
 def test_plan_refuses_bad_numbers(argv, message, capsys):
     from flexbeam.cli import main
 
-    code = main(["plan", str(CONFIGS / "hiwin.toml"), "--target", "0.4", *argv])
+    code = main(["plan", str(CONFIGS / "hiwin-switching.toml"), "--target", "0.4", *argv])
     err = capsys.readouterr().err
     assert code == 2 and message in err, err
 
@@ -494,7 +494,7 @@ def test_plan_refuses_bad_numbers(argv, message, capsys):
 def test_model_plot_reports_the_file_it_writes(tmp_path, capsys):
     from flexbeam.cli import main
 
-    assert main(["model", str(CONFIGS / "hiwin.toml"), "--plot", str(tmp_path / "mplot")]) == 0
+    assert main(["model", str(CONFIGS / "hiwin-switching.toml"), "--plot", str(tmp_path / "mplot")]) == 0
     out = capsys.readouterr().out
     assert (tmp_path / "mplot.png").is_file() and str(tmp_path / "mplot.png") in out
 
@@ -502,7 +502,7 @@ def test_model_plot_reports_the_file_it_writes(tmp_path, capsys):
 def test_case_of_refuses_run_options_it_would_ignore(tmp_path, capsys):
     from flexbeam.cli import main
 
-    code = main(["simulate", str(CONFIGS / "hiwin.toml"), "--controller", "c1", "--case-of",
+    code = main(["simulate", str(CONFIGS / "hiwin-switching.toml"), "--controller", "c1", "--case-of",
                  str(tmp_path), "0", "--duration", "5", "--target", "0.2"])
     err = capsys.readouterr().err
     assert code == 2 and "do not give --duration, --target" in err
@@ -511,10 +511,10 @@ def test_case_of_refuses_run_options_it_would_ignore(tmp_path, capsys):
 def test_explicit_build_checks_seed_and_out_first(tmp_path, capsys):
     from flexbeam.cli import main
 
-    code = main(["explicit", "build", str(CONFIGS / "hiwin.toml"), "--out",
+    code = main(["explicit", "build", str(CONFIGS / "hiwin-switching.toml"), "--out",
                  str(tmp_path / "l.npz"), "--seed", "-1"])
     assert code == 2 and "--seed = -1: must be >= 0" in capsys.readouterr().err
-    code = main(["explicit", "build", str(CONFIGS / "hiwin.toml"), "--out", str(tmp_path)])
+    code = main(["explicit", "build", str(CONFIGS / "hiwin-switching.toml"), "--out", str(tmp_path)])
     assert code == 2 and "not a writable file path" in capsys.readouterr().err
 
 
@@ -523,7 +523,7 @@ def test_simulate_out_that_is_a_file_is_refused_before_the_run(tmp_path, capsys)
 
     f = tmp_path / "f"
     f.write_text("x")
-    code = main(["simulate", str(CONFIGS / "hiwin.toml"), "--controller", "c1", "--out", str(f)])
+    code = main(["simulate", str(CONFIGS / "hiwin-switching.toml"), "--controller", "c1", "--out", str(f)])
     assert code == 2 and "is a file, not a folder" in capsys.readouterr().err
 
 
@@ -531,11 +531,11 @@ def test_plan_exits_3_when_the_result_is_a_fallback(capsys):
     """The stage at 0.40 m moving at 1.9 m/s towards the 0.41 m bound cannot stop in X'."""
     from flexbeam.cli import EXIT_FALLBACK, main
 
-    code = main(["plan", str(CONFIGS / "hiwin.toml"), "--target", "0.0", "--from",
+    code = main(["plan", str(CONFIGS / "hiwin-switching.toml"), "--target", "0.0", "--from",
                  "0,0,0.40,1.9"])
     io = capsys.readouterr()
     assert code == EXIT_FALLBACK == 3 and "fallback" in io.out and "exit 3" in io.err
-    assert main(["plan", str(CONFIGS / "hiwin.toml"), "--target", "0.4"]) == 0
+    assert main(["plan", str(CONFIGS / "hiwin-switching.toml"), "--target", "0.4"]) == 0
 
 
 def test_a_three_mode_lqr_config_can_be_planned():
@@ -548,7 +548,7 @@ def test_a_three_mode_lqr_config_can_be_planned():
     from flexbeam.outer.reference import _second_derivative_bound
     from flexbeam.outer.timeoptimal import PlanStatus
 
-    raw = tomllib.loads((CONFIGS / "hiwin.toml").read_text())
+    raw = tomllib.loads((CONFIGS / "hiwin-switching.toml").read_text())
     raw["model"]["modes"] = 3
     for k in ("gains", "lyapunov_weights"):
         del raw["inner"][k]

@@ -23,9 +23,9 @@ SIGNALS = ("chirp", "multisine", "prbs")
 
 def _prior():
     """The HIWIN config as the prior of a user who expects 1 % damping (9 s periods)."""
-    raw = tomllib.loads((CONFIGS / "hiwin.toml").read_text())
+    raw = tomllib.loads((CONFIGS / "hiwin-switching.toml").read_text())
     raw["beam"]["damping_ratios"] = [0.01]
-    return parse_config(raw, "hiwin.toml with 1 % damping")
+    return parse_config(raw, "hiwin-switching.toml with 1 % damping")
 
 
 @pytest.fixture(scope="module")
@@ -257,7 +257,7 @@ def test_missing_units_and_columns(tmp_path):
 def test_cli_excite_simulate_identify(tmp_path, capsys):
     """One command each, from shaking to a config that `flexbeam design` reads."""
     prior = tmp_path / "prior.toml"
-    raw = (CONFIGS / "hiwin.toml").read_text().replace("damping_ratios = [0.005]",
+    raw = (CONFIGS / "hiwin-switching.toml").read_text().replace("damping_ratios = [0.005]",
                                                       "damping_ratios = [0.01]")
     prior.write_text(raw)
     exc, log, out = tmp_path / "e.csv", tmp_path / "log.csv", tmp_path / "id.toml"
@@ -288,17 +288,17 @@ def test_cli_excite_simulate_identify(tmp_path, capsys):
 
 
 def test_cli_usage_errors(tmp_path, capsys):
-    assert main(["excite", str(CONFIGS / "hiwin.toml"), "--signal", "chirp", "--band", "x",
+    assert main(["excite", str(CONFIGS / "hiwin-switching.toml"), "--signal", "chirp", "--band", "x",
                  "--out", str(tmp_path / "e.csv")]) == 2
     assert "--band = 'x'" in capsys.readouterr().err
-    assert main(["excite", str(CONFIGS / "hiwin.toml"), "--signal", "chirp", "--amplitude",
+    assert main(["excite", str(CONFIGS / "hiwin-switching.toml"), "--signal", "chirp", "--amplitude",
                  "4", "--out", str(tmp_path / "e.csv")]) == 2
     assert "largest amplitude" in capsys.readouterr().err
     assert not (tmp_path / "e.csv").exists()
     write_log(_small_log(), tmp_path / "l.csv")
     assert main(["identify", str(tmp_path / "l.csv"), "--out", str(tmp_path / "x.toml")]) == 2
     assert "--out needs --config" in capsys.readouterr().err
-    assert main(["simulate", str(CONFIGS / "hiwin.toml"), "--excitation",
+    assert main(["simulate", str(CONFIGS / "hiwin-switching.toml"), "--excitation",
                  str(tmp_path / "l.csv")]) == 2
     assert "--log" in capsys.readouterr().err
 
@@ -385,15 +385,15 @@ def test_round_trip_identify_design_simulate(runs, truth):
     """identify -> config -> design -> simulate on the truth that made the log: Lemma 1's
     certificate holds and the demo move (the paper's square wave, 30 s) has no sample
     outside X, with V inside Omega. (The sampled-loop check fails for this config as it does
-    for the shipped hiwin.toml, whose inner settings it keeps: docs/paper-notes.md N29.)"""
+    for the shipped hiwin-switching.toml, whose inner settings it keeps: docs/paper-notes.md N29.)"""
     from flexbeam.analysis.metrics import run_metrics
     from flexbeam.identify.export import identified_config
     from flexbeam.inner.report import design_report
     from flexbeam.simulation import parse_disturbance, parse_target
     from flexbeam.simulation.run import simulate
 
-    raw = tomllib.loads((CONFIGS / "hiwin.toml").read_text())
-    cfg = parse_config(identified_config(raw, runs["prbs"][2], "hiwin.toml"), "identified")
+    raw = tomllib.loads((CONFIGS / "hiwin-switching.toml").read_text())
+    cfg = parse_config(identified_config(raw, runs["prbs"][2], "hiwin-switching.toml"), "identified")
     assert design_report(cfg).certified
     r = simulate(truth, "c1", duration=30.0, target=parse_target("square:0,0.4@15"),
                  disturbance=parse_disturbance("none", truth.disturbance_bound),

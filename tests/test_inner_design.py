@@ -14,7 +14,7 @@ from flexbeam.model import state_space
 
 @pytest.fixture(scope="module")
 def hiwin(hiwin):
-    """These tests are of the paper's switching term sigma_1 of (18); configs/hiwin.toml runs
+    """These tests are of the paper's switching term sigma_1 of (18); configs/hiwin-switching.toml runs
     the one-step form (docs/paper-notes.md N27)."""
     from dataclasses import replace as _replace
 

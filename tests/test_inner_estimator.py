@@ -18,7 +18,7 @@ from flexbeam.inner.law import STATUS_NONFINITE_INPUT, law_parameters
 from flexbeam.simulation.closed_loop import simulate_c1
 from flexbeam.simulation.disturbance import Disturbance
 
-HIWIN = Path(__file__).resolve().parents[1] / "configs" / "hiwin.toml"
+HIWIN = Path(__file__).resolve().parents[1] / "configs" / "hiwin-switching.toml"
 
 
 @pytest.fixture(scope="module")

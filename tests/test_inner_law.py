@@ -13,7 +13,7 @@ from flexbeam.testvectors import inner_cases
 
 @pytest.fixture(scope="module")
 def params(hiwin):
-    """The paper's switching term sigma_1 of (18) (configs/hiwin.toml runs one_step, N27)."""
+    """The paper's switching term sigma_1 of (18) (configs/hiwin-switching.toml runs one_step, N27)."""
     from dataclasses import replace
 
     return replace(law_parameters(design_inner(hiwin)), switching="paper")
@@ -186,5 +186,5 @@ def _model(p):
     from flexbeam import load_config
     from flexbeam.model.plant import state_space
 
-    m = state_space(load_config(Path(__file__).resolve().parents[1] / "configs" / "hiwin.toml"))
+    m = state_space(load_config(Path(__file__).resolve().parents[1] / "configs" / "hiwin-switching.toml"))
     return m.A, m.B

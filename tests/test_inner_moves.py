@@ -187,7 +187,7 @@ def test_twoloop_certify_names_its_references():
 
 
 CERTIFIED = ROOT / "configs" / "hiwin-certified.toml"
-YOULA = ROOT / "configs" / "hiwin-youla.toml"
+DEFAULT = ROOT / "configs" / "hiwin.toml"
 
 
 def _replay(cfg, design, ce, path):
@@ -242,29 +242,53 @@ def test_the_move_counterexample_on_the_loop_as_it_runs(tmp_path, config, leaves
     assert w.max() == pytest.approx(ce.linear_peak, rel=0.05)
 
 
-def test_hiwin_youla_plans_faster_but_is_not_certified():
-    """N41, N43: configs/hiwin-youla.toml (the LQG law plus a designed Youla filter on the
-    innovation and on u_r) plans the demo move (0 -> 0.4 m) in 0.50 s against
-    hiwin-certified.toml's 0.75 s, but its move certificate fails: w' at 1.02 times X's
-    bound, a reach below d."""
+def test_the_default_config_is_certified_and_plans_the_demo_move_in_0_50_s():
+    """Issue 11, N44: configs/hiwin.toml (the LQG law on the 3-mode Kalman filter plus a
+    designed Youla filter, 37 basis states on each innovation and on u_r) is certified on the
+    declared truth over the moves the outer loop sends: every check below its limit at every
+    vertex, stable, the reach above d. It plans the demo move (0 -> 0.4 m) in 0.50 s, against
+    hiwin-certified.toml's 0.75 s."""
     from flexbeam.inner.report import design_report
     from flexbeam.outer.setup import planner_for
 
-    cfg = load_config(YOULA)
+    cfg = load_config(DEFAULT)
     rep = design_report(cfg)
-    assert rep.design.estimator.youla.n == 57            # 19 basis states x 3 inputs
+    assert rep.design.estimator.youla.n == 111            # 37 basis states x 3 inputs
     assert cfg.inner.youla_gains_reference is not None
-    assert not rep.certified and not rep.moves.certified
-    assert 0 < rep.moves.disturbance_reach < cfg.disturbance_bound
+    assert rep.certified and rep.moves.certified
+    assert rep.moves.disturbance_reach > cfg.disturbance_bound
     worst = max((c for c in rep.moves.checks if not c.name.startswith("stable")),
                 key=lambda c: c.value / c.limit)
-    assert worst.name.startswith("tip_deflection_rate@")
-    assert 1.0 < worst.value / worst.limit < 1.05
+    assert worst.value / worst.limit < 1.0
+    assert all(c.value < 1.0 for c in rep.moves.checks if c.name.startswith("stable"))
     times = []
     for c in (cfg, load_config(CERTIFIED)):
         planner, _ = planner_for(c)
         times.append(planner.solve(planner.grid.rest_state(0.0), 0.4).t_f)
     assert times == pytest.approx([0.50, 0.75], abs=1e-9)
+
+
+@pytest.mark.parametrize("disturbance", ["none", "adversarial", "square:2.2222222222222223@16"])
+def test_the_default_config_on_the_rig_as_it_runs(disturbance):
+    """Issue 11's runs of `flexbeam simulate configs/hiwin.toml --controller c1` (the demo's
+    square wave 0 -> 0.4 m, 3-mode truth, 5 N friction, 0.5 um sensors, 2 s): no sample
+    outside X and no saturation, with no disturbance, the greedy adversary, and the square
+    wave of size d at the frequency the falsification search finds worst (16 Hz); at most
+    15 % of the input's energy above 150 Hz; with no disturbance it settles within 0.55 s."""
+    from flexbeam.cli import main
+
+    import contextlib
+    import io
+
+    buf = io.StringIO()
+    with contextlib.redirect_stdout(buf):
+        assert main(["simulate", str(DEFAULT), "--controller", "c1", "--duration", "2",
+                     "--disturbance", disturbance, "--json"]) == 0
+    m = json.loads(buf.getvalue())
+    assert sum(m["violations"].values()) == 0 and m["saturated_samples"] == 0
+    assert m["high_frequency_share"] <= 0.15
+    if disturbance == "none":
+        assert m["settling_time"] <= 0.55
 
 
 @pytest.mark.slow
@@ -319,7 +343,7 @@ def test_simulate_says_a_linear_law_claims_no_omega(capsys):
     assert main(["simulate", str(CERTIFIED), "--controller", "c1", "--duration", "0.2"]) == 0
     out = capsys.readouterr().out
     assert "claims no Omega" in out and "(Omega: V <= c2)" not in out
-    assert main(["simulate", str(CERTIFIED.parent / "hiwin.toml"), "--controller", "c1",
+    assert main(["simulate", str(CERTIFIED.parent / "hiwin-switching.toml"), "--controller", "c1",
                  "--duration", "0.2"]) == 0
     out = capsys.readouterr().out
     assert "(Omega: V <= c2)" in out and "claims no Omega" not in out

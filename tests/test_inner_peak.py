@@ -25,7 +25,7 @@ from flexbeam.simulation.disturbance import (FILE_HEADER, parse_disturbance,
 
 from flexbeam.inner.peak import _truth
 
-HIWIN = Path(__file__).resolve().parents[1] / "configs" / "hiwin.toml"
+HIWIN = Path(__file__).resolve().parents[1] / "configs" / "hiwin-switching.toml"
 
 
 @pytest.fixture(scope="module")

@@ -14,7 +14,7 @@ from flexbeam.simulation import parse_disturbance, parse_target, simulate_c1
 
 @pytest.fixture(scope="module")
 def hiwin(hiwin):
-    """These tests are of the paper's switching term sigma_1 of (18); configs/hiwin.toml runs
+    """These tests are of the paper's switching term sigma_1 of (18); configs/hiwin-switching.toml runs
     the one-step form (docs/paper-notes.md N27)."""
     from dataclasses import replace as _replace
 

@@ -223,13 +223,13 @@ def test_the_config_text_keeps_every_other_line_and_loads_back(small):
 
 
 def test_youla_design_refuses_a_switching_law():
-    cfg = load_config(Path(__file__).resolve().parents[1] / "configs" / "hiwin.toml")
+    cfg = load_config(Path(__file__).resolve().parents[1] / "configs" / "hiwin-switching.toml")
     with pytest.raises(ValueError, match="switching"):
         youla_design(cfg, iterations=1)
 
 
 def test_cli_youla_refuses_a_switching_config(tmp_path):
-    hiwin = Path(__file__).resolve().parents[1] / "configs" / "hiwin.toml"
+    hiwin = Path(__file__).resolve().parents[1] / "configs" / "hiwin-switching.toml"
     r = subprocess.run([sys.executable, "-m", "flexbeam.cli", "design", str(hiwin), "--youla",
                         str(tmp_path / "out.toml")], capture_output=True, text=True,
                        timeout=300)

@@ -97,10 +97,10 @@ print(json.dumps({"linalg": "scipy.linalg" in sys.modules,
 
 def test_a_design_without_scipy_linalg_equals_the_design_with_it(tmp_path):
     """`flexbeam simulate`'s path: in a fresh process with the cache warm, the design of
-    configs/hiwin.toml (K, P, the ZOH, the Kalman filter) is computed without importing
+    configs/hiwin-switching.toml (K, P, the ZOH, the Kalman filter) is computed without importing
     scipy.linalg, and equals, byte for byte, the design in a process that computes every
     solver (cache off) and the one that filled the cache."""
-    cfg = str(Path(__file__).resolve().parents[1] / "configs" / "hiwin.toml")
+    cfg = str(Path(__file__).resolve().parents[1] / "configs" / "hiwin-switching.toml")
 
     def probe(cache):
         env = dict(os.environ, FLEXBEAM_CACHE=cache)

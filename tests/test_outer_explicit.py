@@ -181,7 +181,7 @@ def test_loss_of_time_optimality_of_the_20ms_grid(hiwin):
 def test_cli_explicit(tmp_path):
     out = tmp_path / "law.npz"
     cli = [sys.executable, "-m", "flexbeam.cli"]
-    r = subprocess.run(cli + ["explicit", "build", str(CONFIGS / "hiwin.toml"), "--out", str(out),
+    r = subprocess.run(cli + ["explicit", "build", str(CONFIGS / "hiwin-switching.toml"), "--out", str(out),
                               "--samples", "10", "--moves", "1"], capture_output=True, text=True,
                        timeout=300)
     assert r.returncode == 0, r.stderr
@@ -200,7 +200,7 @@ def test_cli_explicit(tmp_path):
     assert {"samples", "feasible", "located", "outside", "max_deviation", "same_time"} <= set(d)
     assert d["samples"] == 20 and d["located"] + d["outside"] == d["feasible"]
     assert d["max_deviation"] <= 1e-6
-    r = subprocess.run(cli + ["simulate", str(CONFIGS / "hiwin.toml"), "--controller", "c1",
+    r = subprocess.run(cli + ["simulate", str(CONFIGS / "hiwin-switching.toml"), "--controller", "c1",
                               "--duration", "1", "--target", "0.4", "--law", str(out)],
                        capture_output=True, text=True, timeout=300)
     assert r.returncode == 0 and "explicit law: served" in r.stdout, r.stderr

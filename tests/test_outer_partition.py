@@ -231,7 +231,7 @@ def test_cli_build_complete(tmp_path):
 
     out = tmp_path / "complete.npz"
     cli = [sys.executable, "-m", "flexbeam.cli", "explicit"]
-    r = subprocess.run(cli + ["build", str(CONFIGS / "hiwin.toml"), "--complete",
+    r = subprocess.run(cli + ["build", str(CONFIGS / "hiwin-switching.toml"), "--complete",
                               "--box-scale", "0.01", "--survey", "20", "--out", str(out)],
                        capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr
@@ -243,7 +243,7 @@ def test_cli_build_complete(tmp_path):
     d = json.loads(r.stdout)
     assert d["not_in_partition"] == 0 and d["max_deviation"] <= 1e-6
     assert d["not_in_partition"] + d["refused_base_limits"] == d["outside"]
-    r = subprocess.run(cli + ["build", str(CONFIGS / "hiwin.toml"), "--complete",
+    r = subprocess.run(cli + ["build", str(CONFIGS / "hiwin-switching.toml"), "--complete",
                               "--box-scale", "1.5", "--out", str(out)],
                        capture_output=True, text=True, timeout=300)
     assert r.returncode == 2 and "--box-scale = 1.5" in r.stderr

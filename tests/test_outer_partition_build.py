@@ -232,7 +232,7 @@ def test_cli_build_complete_with_workers_and_a_checkpoint(tmp_path):
     from conftest import CONFIGS
 
     out, ck = tmp_path / "law.npz", tmp_path / "law.ckpt"
-    cmd = [sys.executable, "-m", "flexbeam.cli", "explicit", "build", str(CONFIGS / "hiwin.toml"),
+    cmd = [sys.executable, "-m", "flexbeam.cli", "explicit", "build", str(CONFIGS / "hiwin-switching.toml"),
            "--complete", "--box-scale", "0.01", "--survey", "0", "--out", str(out)]
     r = subprocess.run(cmd + ["--workers", "2", "--checkpoint", str(ck)], capture_output=True,
                        text=True, timeout=300)

@@ -39,7 +39,7 @@ def check_plan(plan, grid, target):
 def test_paper_reference_figures(hiwin, hiwin_paper, design, Ts, expected):
     """Paper's budget u_M - d - eps = 6.125 V and X': about 0.44 s at 20 ms, 0.43 s at 5 ms;
     our inter-sample constraint makes the 20 ms plan one step longer. Binding: deflection rate.
-    (The paper's X'; configs/hiwin.toml tightens it, N26.)"""
+    (The paper's X'; configs/hiwin-switching.toml tightens it, N26.)"""
     from dataclasses import replace
 
     cfg = replace(hiwin, constraints=hiwin_paper.constraints)

@@ -10,7 +10,7 @@ import pytest
 import flexbeam
 
 ROOT = Path(__file__).resolve().parents[1]
-HIWIN = ROOT / "configs" / "hiwin.toml"
+HIWIN = ROOT / "configs" / "hiwin-switching.toml"
 
 
 @pytest.fixture(scope="module")
