@@ -483,3 +483,33 @@ def test_bad_out_paths_and_a_missing_law(tmp_path, fmus, hiwin, monkeypatch):
     with pytest.raises(FMUError, match="do not compile"):
         build_plant_fmu(hiwin, tmp_path / "rig.fmu")
     assert _leftovers(tmp_path) == []                       # nothing half-written
+
+
+@pytest.mark.slow
+def test_coupled_fmus_of_the_default_config_with_its_youla_filter(tmp_path):
+    """configs/hiwin.toml (the certified LQG law with its 111-state Youla filter, N44): the
+    controller FMU (whose build checks the certificate, about a minute) and the plant FMU,
+    coupled in FMPy, equal `flexbeam simulate CONFIG --controller c1 --law LAW` bit for bit on
+    the demo move with a 1 V disturbance: the filter's states cross into C exactly."""
+    from flexbeam import load_config
+    from flexbeam.fmu import build_controller_fmu, build_plant_fmu, cosimulate
+    from flexbeam.simulation.disturbance import Disturbance
+    from flexbeam.simulation.run import simulate
+
+    from flexbeam.outer.explicit import build_explicit_law
+    from flexbeam.outer.setup import planner_for
+
+    cfg = load_config(CONFIGS / "hiwin.toml")
+    assert cfg.inner.youla_size == 37 and cfg.inner.youla_gains_reference is not None
+    planner, _ = planner_for(cfg, sample_period=cfg.outer.period)
+    demo_law = build_explicit_law(planner, samples=0, trajectory_moves=0,
+                                  moves_between=(0.0, 0.4), seed=1, progress=False)
+    c = build_controller_fmu(cfg, tmp_path / "c.fmu", law=demo_law)
+    p = build_plant_fmu(cfg, tmp_path / "p.fmu")
+    r = cosimulate(c.path, p.path, duration=0.6, target=lambda t: 0.4, disturbance=1.0)
+    py = simulate(cfg, "c1", duration=0.6, target=lambda t: 0.4,
+                  disturbance=Disturbance("constant", 1.0), law=demo_law)
+    for a, b in (("u", "u"), ("u_r", "u_r"), ("true_base_position", "base_position"),
+                 ("true_tip_position", "tip_position")):
+        assert np.array_equal(r.log[a], py.log[b]), (a, np.max(np.abs(r.log[a] - py.log[b])))
+    assert np.max(np.abs(py.log["u"])) > 1.0          # the move ran
