@@ -268,12 +268,12 @@ def test_the_default_config_is_certified_and_plans_the_demo_move_in_0_50_s():
     assert times == pytest.approx([0.50, 0.75], abs=1e-9)
 
 
-@pytest.mark.parametrize("disturbance", ["none", "adversarial", "square:2.2222222222222223@16"])
+@pytest.mark.parametrize("disturbance", ["none", "adversarial", "square:2.2222222222222223@25"])
 def test_the_default_config_on_the_rig_as_it_runs(disturbance):
     """Issue 11's runs of `flexbeam simulate configs/hiwin.toml --controller c1` (the demo's
     square wave 0 -> 0.4 m, 3-mode truth, 5 N friction, 0.5 um sensors, 2 s): no sample
     outside X and no saturation, with no disturbance, the greedy adversary, and the square
-    wave of size d at the frequency the falsification search finds worst (16 Hz); at most
+    wave of size d at the frequency the falsification search finds worst (25 Hz); at most
     15 % of the input's energy above 150 Hz; with no disturbance it settles within 0.55 s."""
     from flexbeam.cli import main
 
