@@ -20,8 +20,8 @@ CC = os.environ.get("CC", "cc")
 def generic_library(tmp_path_factory):
     """The runtime built with ``-DFLEXBEAM_GENERIC_KERNELS_ONLY=1``: every loop, the filter
     and the reference step at the parameters' sizes, never the fixed-size kernels."""
-    if shutil.which(CC) is None:
-        pytest.skip(f"no C compiler ({CC})")
+    # the package's own build needs the compiler, so its absence is a failure, not a skip
+    assert shutil.which(CC) is not None, f"no C compiler: CC = {CC!r} is not on PATH"
     out = tmp_path_factory.mktemp("generic") / "libflexbeam_generic.so"
     sources = [str(RUNTIME / "src" / f"{f}.c") for f in
                ("propagate", "inner", "locate", "controller", "status", "sim", "layout")]
