@@ -28,4 +28,4 @@ def test_the_readme_python_runs(index, monkeypatch, capsys):
     monkeypatch.chdir(ROOT)
     exec(compile(_python_blocks()[index], f"README.md python block {index}", "exec"), {})
     out = capsys.readouterr().out
-    assert "0.495 optimal" in out or index > 0
+    assert "0.5 optimal" in out or index > 0          # the default plans 0.4 m in 0.50 s (N44)
