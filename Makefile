@@ -50,7 +50,7 @@ chromium:
 		echo "make: chromium could not be installed; tests/test_report_browser.py will say so"
 
 test-py: $(STAMP) clang chromium
-	$(PY) -m pytest --durations=15
+	$(PY) -m pytest -n auto --durations=15
 
 test: test-c test-py
 

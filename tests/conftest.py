@@ -50,6 +50,7 @@ def estimator_law_inputs(rng, largest: float = -3.0):
 
 @pytest.fixture(scope="session", autouse=True)
 def _fastest_cache(tmp_path_factory):
-    """The tests' cache of fastest tunings (flexbeam.baselines.fastest): a fresh folder, not the
-    user's ~/.cache (the CLI tests inherit it through the environment)."""
-    os.environ["FLEXBEAM_CACHE_DIR"] = str(tmp_path_factory.mktemp("flexbeam-cache"))
+    """The tests' cache (flexbeam.cache; the fastest tunings of flexbeam.baselines.fastest
+    too): a fresh folder, not the user's ~/.cache, so that every run of the suite computes
+    what it checks (the CLI tests inherit it through the environment)."""
+    os.environ["FLEXBEAM_CACHE"] = str(tmp_path_factory.mktemp("flexbeam-cache"))

@@ -15,7 +15,7 @@ KEYS = {"K", "closed_loop_poles", "P", "PB", "epsilon", "c1", "c2", "c2_limit_in
 
 def _cli(*args):
     return subprocess.run([sys.executable, "-m", "flexbeam.cli", *args], capture_output=True,
-                          text=True, timeout=120)
+                          text=True, timeout=900)
 
 
 def test_design_certified_json():

@@ -125,6 +125,41 @@ def test_the_tail_bound_holds_and_is_small_over_the_default_horizon(rig):
     assert np.all(tail <= 0.01 * exact + 1e-15)
 
 
+def _l1_sample_by_sample(A, B, C, D, horizon, block):
+    """The sums of `_l1` written out plainly: one product per sample (its former code)."""
+    from scipy.linalg import solve_discrete_lyapunov
+
+    total, X = np.abs(D).astype(float), B.copy()
+    for _ in range(horizon):
+        total += np.abs(C @ X)
+        X = A @ X
+    S = solve_discrete_lyapunov(np.linalg.matrix_power(A, block).T, np.eye(A.shape[0]))
+    S = 0.5 * (S + S.T)
+    gamma = np.sqrt(1.0 - 1.0 / np.linalg.eigvalsh(S)[-1])
+    Si, R, acc = np.linalg.inv(S), C.copy(), np.zeros(C.shape[0])
+    for _ in range(block):
+        acc += np.sqrt(np.maximum(np.einsum("ij,ij->i", R @ Si, R), 0.0))
+        R = R @ A
+    xS = np.sqrt(np.maximum(np.einsum("ij,ij->j", X, S @ X), 0.0))
+    return total, np.outer(acc, xS) / (1.0 - gamma)
+
+
+@pytest.mark.parametrize("chunk", [1, 7, 250])
+def test_the_chunked_l1_is_the_sample_by_sample_sum(rig, chunk):
+    """`_l1` forms its outputs `chunk` samples per product and its tail rows by powers of A
+    (N45): on the loop of hiwin-switching.toml and a horizon that is no
+    multiple of the chunk, it equals the plain recursion within rounding."""
+    cfg, des = rig
+    loop = sampled_loop(cfg, des)
+    for ch in ("disturbance", "quantisation"):
+        B, D = loop.inputs[ch][0], loop.feedthrough[ch]
+        ex, tl = _l1(loop.A, B, loop.C, D, 2_003, block=600, chunk=chunk)
+        ref_ex, ref_tl = _l1_sample_by_sample(loop.A, B, loop.C, D, 2_003, 600)
+        assert np.max(np.abs(ex - ref_ex) / ref_ex.max(axis=0)) < 1e-11, ch
+        assert np.max(np.abs(tl - ref_tl) / ref_tl.max(axis=0)) < 1e-6, ch
+        assert np.max(ex) > 0 and np.max(tl) > 0
+
+
 def test_the_worst_sequence_reaches_the_l1_peak_and_the_shipped_peaks(rig):
     """The disturbance channel's peak of |w'| (an l1 norm) is reached by the sign sequence of
     `worst_disturbance` on the same linear loop (two computations of one number), and it is

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import hashlib
 import json
-import os
 import time
 from dataclasses import asdict, dataclass, replace
 from functools import lru_cache
@@ -13,6 +12,7 @@ from typing import Callable
 
 import numpy as np
 
+from ..cache import cache_folder as package_cache_folder
 from ..config import CONSTRAINED_OUTPUTS, Config
 
 __all__ = ["TUNABLE", "SCALE_RTOL", "SCALE_RATIO", "SETTLE_WINDOW", "FastestTuning",
@@ -183,13 +183,12 @@ def moves_of(target: Callable[[float], float], duration: float, dt: float,
     return moves
 
 
-def cache_folder() -> Path:
-    """Where searches are cached: ``$FLEXBEAM_CACHE_DIR``, else ``$XDG_CACHE_HOME/flexbeam``
-    (``~/.cache/flexbeam``), subfolder ``fastest``."""
-    root = os.environ.get("FLEXBEAM_CACHE_DIR")
-    if not root:
-        root = str(Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "flexbeam")
-    return Path(root) / "fastest"
+def cache_folder() -> Path | None:
+    """Where searches are cached: the subfolder ``fastest`` of the package's cache
+    (:func:`flexbeam.cache.cache_folder`: ``$FLEXBEAM_CACHE``, else ``~/.cache/flexbeam``);
+    None when ``$FLEXBEAM_CACHE`` says ``off``."""
+    root = package_cache_folder()
+    return None if root is None else root / "fastest"
 
 
 @lru_cache(maxsize=1)
@@ -304,7 +303,9 @@ def fastest_tuning(cfg: Config, name: str, moves: list, *, design=None,
                          "(m), finite, from != to, each move starting where the one before "
                          "ends")
     folder = Path(cache_dir) if cache_dir is not None else cache_folder()
-    path = folder / f"{_key(cfg, name, moves, rtol)}.json"
+    if folder is None:
+        cache = False
+    path = None if folder is None else folder / f"{_key(cfg, name, moves, rtol)}.json"
     if cache:
         try:
             d = json.loads(path.read_text())

@@ -10,7 +10,7 @@ from scipy.linalg import solve_discrete_lyapunov
 
 from ..config import CONSTRAINED_OUTPUTS, Config
 from .certificate import Check, CheckList
-from .peak import (TAIL_BLOCK, DEFAULT_HORIZON, _l1, loop_peaks, reference_augmented, sampled_loop,
+from .peak import (TAIL_BLOCK, DEFAULT_HORIZON, _l1, loop_peaks, power_row_norms, reference_augmented, sampled_loop,
                    truth_vertices)
 
 __all__ = ["move_limits", "MoveFamily", "move_family", "exact_move_family", "move_vertices", "MoveResponse", "move_response", "move_signals", "MoveCertificate",
@@ -216,12 +216,7 @@ def _sup_gains(A, C, block=TAIL_BLOCK):
     S = 0.5 * (S + S.T)
     if not np.linalg.eigvalsh(S)[0] > 0:
         raise ValueError("the loop driven by the reference is not stable (no Lyapunov matrix)")
-    Si = np.linalg.inv(S)
-    g = np.zeros(C.shape[0])
-    R = C.copy()
-    for _ in range(block):
-        g = np.maximum(g, np.sqrt(np.maximum(np.einsum("ij,ij->i", R @ Si, R), 0.0)))
-        R = R @ A
+    g = power_row_norms(C, A, np.linalg.inv(S), block).max(axis=0)
     return S, g
 
 
@@ -301,6 +296,7 @@ class _MoveLoop:
             Bk = Aa @ Bk + Ba
             Ak = Aa @ Ak
         self.A_sub, self.B_sub = Ak, Bk
+        self.P_flat = self.P.reshape(sub * ny, na)        # one matrix product a step
         # the tail: the loop without the reference's base position (it never enters)
         self.keep = np.array([j for j in range(na) if j != n + nr - 2])
         self.S, self.gains = _sup_gains(Aa[np.ix_(self.keep, self.keep)], Cy[:, self.keep])
@@ -314,7 +310,8 @@ class _MoveLoop:
         X[0] = 0.0                                 # at rest on the reference: e = 0
         for j, uj in enumerate(uu):
             X[j + 1] = self.A_sub @ X[j] + self.B_sub * uj
-        Y = np.einsum("iyn,jn->jiy", self.P, X[:-1]) + uu[:, None, None] * self.Q[None]
+        Y = ((X[:-1] @ self.P_flat.T).reshape(len(uu), self.sub, -1)
+             + uu[:, None, None] * self.Q[None])
         self.last_state = X[-1]
         xe = X[-1, self.keep]
         tail = self.gains * np.sqrt(max(float(xe @ self.S @ xe), 0.0))
@@ -374,29 +371,29 @@ def move_response(cfg: Config, design, family: MoveFamily, scale=None,
     settling = np.zeros(m)
     i_pb, i_w = ml.names.index("base_position"), ml.names.index("tip_deflection")
     X = np.zeros((ml.na, m))                    # (na, moves): autonomous after the window
-    by_length: dict[int, list[int]] = {}
+    # the plan and the first settling window of every move at once: a move's columns stop
+    # (state and peaks frozen) after its own plan and window, as if run alone
+    lengths = np.array([len(u) for u in family.plans], dtype=int)
+    ends = lengths + steps
+    U = np.zeros((int(ends.max()) if m else 0, m))
     for j, u in enumerate(family.plans):
-        by_length.setdefault(len(u), []).append(j)
-    for n_steps, cols in by_length.items():     # the plan and the first settling window,
-        cols = np.asarray(cols)                 # all plans of one horizon at once
-        U = np.zeros((n_steps + steps, cols.size))
-        U[:n_steps] = np.array([family.plans[j] for j in cols]).T
-        Xc = np.zeros((ml.na, cols.size))
-        ex = np.zeros((ml.P.shape[1], cols.size))
-        ua = np.zeros(cols.size)
-        se = np.zeros(cols.size)
-        first = (None if settle_after is None
-                 else n_steps * ml.sub + int(np.ceil(settle_after * design.sample_rate)))
-        for step, uj in enumerate(U):
-            Y = np.einsum("iyn,nm->iym", ml.P, Xc) + ml.Q[:, :, None] * uj[None, None, :]
-            ex = np.maximum(ex, np.abs(Y).max(axis=0))
-            ua = np.maximum(ua, np.abs(Y[:, i_in, :] + uj[None, :]).max(axis=0))
-            if first is not None and (step + 1) * ml.sub > first:
-                k0 = max(0, first - step * ml.sub)
-                se = np.maximum(se, np.abs(Y[k0:, i_pb, :] + Y[k0:, i_w, :]).max(axis=0))
-            Xc = ml.A_sub @ Xc + np.outer(ml.B_sub, uj)
-        exact[:, cols], u_abs[cols], X[:, cols] = ex, ua, Xc
-        settling[cols] = se
+        U[:lengths[j], j] = u
+    first = (None if settle_after is None
+             else lengths * ml.sub + int(np.ceil(settle_after * design.sample_rate)))
+    sample = np.arange(ml.sub)[:, None]
+    for step, uj in enumerate(U):
+        on = step < ends                            # (moves,)
+        Y = ((ml.P_flat @ X).reshape(ml.sub, -1, m) + ml.Q[:, :, None] * uj[None, None, :])
+        exact = np.where(on, np.maximum(exact, np.abs(Y).max(axis=0)), exact)
+        u_abs = np.where(on, np.maximum(u_abs, np.abs(Y[:, i_in, :] + uj[None, :]).max(axis=0)),
+                         u_abs)
+        if first is not None:
+            late = on & ((step + 1) * ml.sub > first)
+            if late.any():
+                inside = step * ml.sub + sample >= first[None, :]       # (sub, moves)
+                tip = np.where(inside, np.abs(Y[:, i_pb, :] + Y[:, i_w, :]), 0.0)
+                settling = np.where(late, np.maximum(settling, tip.max(axis=0)), settling)
+        X = np.where(on[None, :], ml.A_sub @ X + np.outer(ml.B_sub, uj), X)
     K, S, g = ml.keep, ml.S, ml.gains
     window = settle
     while True:
@@ -406,7 +403,7 @@ def move_response(cfg: Config, design, family: MoveFamily, scale=None,
         if np.all(tail[watch] <= family_peak[:, None]) or window >= MAX_SETTLE:
             break
         for _ in range(int(np.ceil(1.0 / family.sample_period))):     # one more second
-            exact = np.maximum(exact, np.abs(np.einsum("iyn,nm->iym", ml.P, X)).max(axis=0))
+            exact = np.maximum(exact, np.abs((ml.P_flat @ X).reshape(ml.sub, -1, m)).max(axis=0))
             X = ml.A_sub @ X
         window += 1.0
     peak = np.maximum(exact, tail)

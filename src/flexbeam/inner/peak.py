@@ -28,6 +28,8 @@ CLIP_OUTPUTS = ("law_input", "disturbance_estimate", "mode_damping", "lyapunov_l
 DEFAULT_HORIZON = 60_000
 #: Block length of the tail bound (samples).
 TAIL_BLOCK = 8192
+#: Powers of the loop's matrix formed per matrix product in :func:`_l1` (samples).
+POWER_CHUNK = 250
 
 
 @dataclass(frozen=True)
@@ -235,18 +237,58 @@ def sampled_loop(cfg: Config, design, scale=None, tip_mass_scale: float = 1.0) -
                        youla_states=nq)
 
 
-def _l1(A, B, C, D, horizon, block=TAIL_BLOCK):
+def power_row_norms(C, A, W, count: int, chunk: int = POWER_CHUNK):
+    r""":math:`\sqrt{c_iA^kWA^{k\top}c_i^\top}` for :math:`k <` ``count``, per row
+    :math:`c_i` of :math:`C`: shape ``(count, p)``. The rows :math:`CA^k` are formed
+    ``chunk`` powers at a time: the first ``chunk`` by :math:`R_{k+1} = R_kA`, then
+    :math:`R_{k+m} = R_kA^m`, so that each chunk, and its quadratic forms, is one matrix
+    product (these norms enter only the bounds of tails; on the default config they agree
+    with the sample-by-sample recursion within 4e-8 relative: docs/paper-notes.md N45)."""
+    p, n = C.shape
+    m = max(1, min(chunk, count))
+    R, Rk = np.empty((m, p, n)), np.array(C, dtype=float)
+    for i in range(m):
+        R[i] = Rk
+        Rk = Rk @ A
+    Am = np.linalg.matrix_power(A, m)
+    flat = R.reshape(m * p, n)
+    out = np.empty((count, p))
+    for k0 in range(0, count, m):
+        c = min(m, count - k0)
+        rows = flat[:c * p]
+        out[k0:k0 + c] = np.sqrt(np.maximum(np.einsum("ij,ij->i", rows @ W, rows),
+                                            0.0)).reshape(c, p)
+        flat = flat @ Am
+    return out
+
+
+def _l1(A, B, C, D, horizon, block=TAIL_BLOCK, chunk=POWER_CHUNK):
     r""":math:`\sum_{k\ge0} |h_k|` per (output, input) pair, :math:`h_0 = D`,
     :math:`h_{k+1} = CA^kB`: summed exactly over ``horizon`` samples, plus a bound of the
     tail. With :math:`M` = ``block`` and :math:`S` from :math:`(A^M)^TSA^M - S = -I`,
     :math:`\|A^{jM}x\|_S \le \gamma^j\|x\|_S`, :math:`\gamma^2 = 1 - 1/\lambda_{max}(S)`,
     so :math:`\sum_{k\ge N}|cA^kb| \le \sum_{i<M}\|cA^i\|_{S^{-1}}\,
-    \|A^Nb\|_S / (1-\gamma)`."""
+    \|A^Nb\|_S / (1-\gamma)`.
+
+    The states :math:`A^kb` of each input column come from the recursion
+    :math:`x_{k+1} = Ax_k` (a product by :math:`A^m`, fewer products, loses up to 25 times
+    more accuracy on this badly scaled loop: docs/paper-notes.md N45); their outputs
+    ``chunk`` samples at a time are one matrix product."""
     total = np.abs(D).astype(float)
-    X = B.copy()
-    for _ in range(horizon):
-        total += np.abs(C @ X)
-        X = A @ X
+    p, n = C.shape
+    m = max(1, min(chunk, horizon))
+    CT = np.ascontiguousarray(C.T)
+    Xs = np.empty((m, n))
+    X = np.empty((n, B.shape[1]))
+    for col in range(B.shape[1]):
+        x = np.array(B[:, col], dtype=float)
+        for k0 in range(0, horizon, m):
+            c = min(m, horizon - k0)
+            for i in range(c):
+                Xs[i] = x
+                x = A @ x
+            total[:, col] += np.abs(Xs[:c] @ CT).sum(axis=0)
+        X[:, col] = x
     AM = np.linalg.matrix_power(A, block)
     S = solve_discrete_lyapunov(AM.T, np.eye(A.shape[0]))
     S = 0.5 * (S + S.T)
@@ -255,11 +297,7 @@ def _l1(A, B, C, D, horizon, block=TAIL_BLOCK):
         raise ValueError("the closed loop is not stable (no Lyapunov matrix)")
     gamma = np.sqrt(max(0.0, 1.0 - 1.0 / lam[-1]))
     Si = np.linalg.inv(S)
-    acc = np.zeros(C.shape[0])
-    R = C.copy()
-    for _ in range(block):
-        acc += np.sqrt(np.maximum(np.einsum("ij,ij->i", R @ Si, R), 0.0))
-        R = R @ A
+    acc = power_row_norms(C, A, Si, block, chunk).sum(axis=0)
     xS = np.sqrt(np.maximum(np.einsum("ij,ij->j", X, S @ X), 0.0))
     tail = np.outer(acc, xS) / (1.0 - gamma)
     return total, tail
