@@ -488,7 +488,7 @@ def test_bad_out_paths_and_a_missing_law(tmp_path, fmus, hiwin, monkeypatch):
 @pytest.mark.slow
 def test_coupled_fmus_of_the_default_config_with_its_youla_filter(tmp_path):
     """configs/hiwin.toml (the certified LQG law with its 111-state Youla filter, N44): the
-    controller FMU (whose build checks the certificate, about a minute) and the plant FMU,
+    controller FMU (whose build checks the certificate, about half a minute) and the plant FMU,
     coupled in FMPy, equal `flexbeam simulate CONFIG --controller c1 --law LAW` bit for bit on
     the demo move with a 1 V disturbance: the filter's states cross into C exactly."""
     from flexbeam import load_config

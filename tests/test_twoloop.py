@@ -30,7 +30,7 @@ def test_twoloop_equals_the_functions_it_wraps(c1):
     cfg = flexbeam.load_config(HIWIN)
     design = flexbeam.design_inner(cfg)
     planner, _ = flexbeam.planner_for(cfg, design=design)
-    assert np.array_equal(c1.design.K, design.K) and c1.certified == design.certified
+    assert np.array_equal(c1.design.K, design.K) and c1.lemma_1_certified == design.certified
     plan = c1.plan(0.4)
     ref = planner.solve(planner.grid.rest_state(0.0), 0.4)
     assert plan.status == ref.status and np.array_equal(plan.u, ref.u)

@@ -76,9 +76,11 @@ class TwoLoop:
                    law_path=None if law is None else str(law))
 
     @property
-    def certified(self) -> bool:
-        """Lemma 1 holds for the design (continuous time, one mode; see :meth:`certify`
-        for the loop as it runs)."""
+    def lemma_1_certified(self) -> bool:
+        """Lemma 1 holds for the design: the paper's certificate, in continuous time on one
+        mode, of the switching law. A linear law (``switching = "none"``) has no Omega, so
+        this is False for it; the certificate of the loop as it runs, on the declared truth,
+        is :meth:`certify` (what ``flexbeam design`` reports)."""
         return self.design.certified
 
     def plan(self, target: float, start=None):
