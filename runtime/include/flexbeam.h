@@ -55,7 +55,7 @@ typedef double flexbeam_real;
 /** Longest plan tail the controller state holds (the outer loop's max_horizon). */
 #define FLEXBEAM_MAX_PLAN 512
 /** Version of the shared data layouts; Python refuses a library with another value. */
-#define FLEXBEAM_LAYOUT_VERSION 12
+#define FLEXBEAM_LAYOUT_VERSION 13
 /** A reference state within this distance (each coordinate) of the rest state at the target
  *  is at rest: the outer step holds u_r = 0 there (the explicit law has no region at 0).
  *  In float, x_r reaches rest only to its rounding (about 1e-8 m at 0.4 m). */
@@ -228,6 +228,13 @@ typedef struct {
     const flexbeam_real *QB;          /**< input matrix on (nu, u_r), nq x 3, */
     const flexbeam_real *QC;          /**< output row, nq values, */
     const flexbeam_real *QD;          /**< direct gains on (nu, u_r), 3 (NULL: none). */
+    int nq_blocks;             /**< Diagonal blocks of QA: 0 (QA read as dense) or 1..nq, */
+    const int *QA_blocks;      /**< their bounds, nq_blocks + 1 offsets rising from 0 to nq:
+                                    QA is exactly zero outside the square blocks
+                                    QA_blocks[b] .. QA_blocks[b + 1] - 1 on its diagonal
+                                    (::flexbeam_youla_blocks_check), so the step skips those
+                                    products (the same sums, see ::flexbeam_estimated_inner_step);
+                                    NULL with 0. */
 } flexbeam_estimator_params;
 
 /** Mutable state of the estimator: the prediction xh_k|k-1. */
@@ -249,14 +256,31 @@ typedef struct {
  *
  * Non-finite y, x_r or u_r: out->u = 0, the estimator state unchanged, status
  * ::FLEXBEAM_NONFINITE_INPUT.
- * @return As ::flexbeam_inner_step; ::FLEXBEAM_BAD_SIZE if ep->n_ref != ip->n or a size or an
- *         index is out of range.
+ * With ep->nq_blocks > 0 the Youla filter's state step xq+ = QA xq sums, in each row, only
+ * the columns of the row's diagonal block, in the same order: the products it skips are
+ * exact zeros (QA's zeros times a finite xq), which leave every sum unchanged (a sum that
+ * starts at +0.0 is never -0.0 in round-to-nearest, and x + (+-0) = x for x != 0 and
+ * +0 + (+-0) = +0), so xq+ and u are the same bits as the dense product's. When r = QC xq +
+ * QD iota is not finite (some xq or innovation is not), the dense product is used, so that
+ * NaN spreads as before.
+ *
+ * @return As ::flexbeam_inner_step; ::FLEXBEAM_BAD_SIZE if ep->n_ref != ip->n or a size, an
+ *         index or a block bound is out of range.
  */
 int flexbeam_estimated_inner_step(const flexbeam_inner_params *ip,
                                   const flexbeam_estimator_params *ep,
                                   flexbeam_estimator_state *es, flexbeam_inner_state *s,
                                   const flexbeam_real *y, const flexbeam_real *x_r, flexbeam_real u_r,
                                   flexbeam_inner_output *out);
+
+/**
+ * @brief Check the Youla filter's block bounds against QA once (the step checks only that
+ *        the bounds are in range): 0 <= nq_blocks <= nq, QA_blocks rising from 0 to nq, and
+ *        every entry of QA outside the diagonal blocks exactly zero.
+ * @return ::FLEXBEAM_OK; ::FLEXBEAM_BAD_SIZE for bounds out of range or order;
+ *         ::FLEXBEAM_BAD_PARAMS for a nonzero entry of QA outside the blocks.
+ */
+int flexbeam_youla_blocks_check(const flexbeam_estimator_params *ep);
 
 /**
  * @brief A piecewise-affine explicit law u = f_i' theta + g_i on polytopes {A_i theta <= b_i}.

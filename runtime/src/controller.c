@@ -74,7 +74,7 @@ static int check_estimator(const flexbeam_estimator_params *e, int n_ref)
                                     || !finite_array(e->QC, e->nq))))) {
         return FLEXBEAM_BAD_PARAMS;
     }
-    return FLEXBEAM_OK;
+    return flexbeam_youla_blocks_check(e);
 }
 
 int flexbeam_controller_check(const flexbeam_controller *c)

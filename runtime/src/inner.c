@@ -7,7 +7,8 @@
  * of their parameters, and with the sizes fixed for the one-mode law on the 3-mode filter
  * (n_ref = 4, n = 9, every shipped config's), where the constants unroll the loops: the same
  * operations in the same order, so the same bits. */
-#ifndef FLEXBEAM_GENERIC_KERNELS_ONLY  /* 1: the generic bodies only (test_fixed_kernels.c) */
+#ifndef FLEXBEAM_GENERIC_KERNELS_ONLY  /* 1: the generic bodies only, the Youla step dense
+                                          (test_fixed_kernels.c) */
 #define FLEXBEAM_GENERIC_KERNELS_ONLY 0
 #endif
 #if defined(__GNUC__) || defined(__clang__)
@@ -137,13 +138,113 @@ int flexbeam_inner_step(const flexbeam_inner_params *p, flexbeam_inner_state *s,
     return status;
 }
 
+/* The block bounds in range and rising from 0 to nq (QA's zeros: flexbeam_youla_blocks_check). */
+static int blocks_ok(const flexbeam_estimator_params *ep)
+{
+    int b, nb = ep->nq_blocks;
+    if (nb == 0) {
+        return 1;
+    }
+    if (nb < 0 || nb > ep->nq || !ep->QA_blocks || ep->QA_blocks[0] != 0
+        || ep->QA_blocks[nb] != ep->nq) {
+        return 0;
+    }
+    for (b = 0; b < nb; ++b) {
+        if (ep->QA_blocks[b + 1] <= ep->QA_blocks[b]) {
+            return 0;
+        }
+    }
+    return 1;
+}
+
+int flexbeam_youla_blocks_check(const flexbeam_estimator_params *ep)
+{
+    int b, i, j, nq = ep->nq;
+    if (nq < 0 || nq > FLEXBEAM_MAX_YOULA_STATES || !blocks_ok(ep)
+        || (nq > 0 && ep->nq_blocks > 0 && !ep->QA)) {
+        return FLEXBEAM_BAD_SIZE;
+    }
+    for (b = 0; b < ep->nq_blocks; ++b) {
+        const int lo = ep->QA_blocks[b], hi = ep->QA_blocks[b + 1];
+        for (i = lo; i < hi; ++i) {
+            for (j = 0; j < nq; ++j) {
+                if ((j < lo || j >= hi) && ep->QA[(long)i * nq + j] != 0.0) {
+                    return FLEXBEAM_BAD_PARAMS;
+                }
+            }
+        }
+    }
+    return FLEXBEAM_OK;
+}
+
+/* The Youla filter's state step xq+ = QA xq + QB iota into xq_next, QA dense. */
+static void youla_dense(const flexbeam_estimator_params *ep, const flexbeam_real *xq,
+                        const flexbeam_real *innov, flexbeam_real u_r, flexbeam_real *xq_next)
+{
+    const int nq = ep->nq;
+    int i, j;
+    for (i = 0; i < nq; ++i) {
+        const flexbeam_real *Ai = ep->QA + i * nq;
+        const flexbeam_real *Bi = ep->QB + FLEXBEAM_YOULA_INPUTS * i;
+        flexbeam_real a = 0.0;
+        for (j = 0; j < nq; ++j) {
+            a += Ai[j] * xq[j];
+        }
+        xq_next[i] = a + Bi[0] * innov[0] + Bi[1] * innov[1] + Bi[2] * u_r;
+    }
+}
+
+/* The same step by QA's diagonal blocks: each row sums the columns of its block, in the
+ * dense order from +0.0, skipping only products with QA's exact zeros (the same sums while
+ * xq is finite; see flexbeam_estimated_inner_step in flexbeam.h). Blocks of 1 and 2 states
+ * (the basis's low-passes and resonances) are written out. */
+static void youla_blocks(const flexbeam_estimator_params *ep, const flexbeam_real *xq,
+                         const flexbeam_real *innov, flexbeam_real u_r, flexbeam_real *xq_next)
+{
+    const int nq = ep->nq, nb = ep->nq_blocks;
+    const flexbeam_real *QA = ep->QA, *QB = ep->QB;
+    int b, i, j;
+    for (b = 0; b < nb; ++b) {
+        const int lo = ep->QA_blocks[b], hi = ep->QA_blocks[b + 1];
+        if (hi - lo == 1) {
+            const flexbeam_real *Bi = QB + FLEXBEAM_YOULA_INPUTS * lo;
+            flexbeam_real a = 0.0;
+            a += QA[(long)lo * nq + lo] * xq[lo];
+            xq_next[lo] = a + Bi[0] * innov[0] + Bi[1] * innov[1] + Bi[2] * u_r;
+        } else if (hi - lo == 2) {
+            const flexbeam_real *A0 = QA + (long)lo * nq + lo, *A1 = A0 + nq;
+            const flexbeam_real *B0 = QB + FLEXBEAM_YOULA_INPUTS * lo;
+            const flexbeam_real *B1 = B0 + FLEXBEAM_YOULA_INPUTS;
+            const flexbeam_real x0 = xq[lo], x1 = xq[lo + 1];
+            flexbeam_real a0 = 0.0, a1 = 0.0;
+            a0 += A0[0] * x0;
+            a0 += A0[1] * x1;
+            a1 += A1[0] * x0;
+            a1 += A1[1] * x1;
+            xq_next[lo] = a0 + B0[0] * innov[0] + B0[1] * innov[1] + B0[2] * u_r;
+            xq_next[lo + 1] = a1 + B1[0] * innov[0] + B1[1] * innov[1] + B1[2] * u_r;
+        } else {
+            for (i = lo; i < hi; ++i) {
+                const flexbeam_real *Ai = QA + (long)i * nq;
+                const flexbeam_real *Bi = QB + FLEXBEAM_YOULA_INPUTS * i;
+                flexbeam_real a = 0.0;
+                for (j = lo; j < hi; ++j) {
+                    a += Ai[j] * xq[j];
+                }
+                xq_next[i] = a + Bi[0] * innov[0] + Bi[1] * innov[1] + Bi[2] * u_r;
+            }
+        }
+    }
+}
+
 static int estimator_ok(const flexbeam_inner_params *ip, const flexbeam_estimator_params *ep)
 {
     int i;
     if (ip->n < 1 || ip->n > FLEXBEAM_MAX_STATES || ep->n < 1 || ep->n > FLEXBEAM_MAX_STATES
         || ep->n_ref != ip->n || ep->disturbance_index < 0 || ep->disturbance_index >= ep->n
         || (ep->delay != 0 && ep->delay != 1) || ep->nq < 0 || ep->nq > FLEXBEAM_MAX_YOULA_STATES
-        || (!ep->QD && ep->nq != 0) || (ep->nq > 0 && (!ep->QA || !ep->QB || !ep->QC))) {
+        || (!ep->QD && ep->nq != 0) || (ep->nq > 0 && (!ep->QA || !ep->QB || !ep->QC))
+        || !blocks_ok(ep)) {
         return 0;
     }
     for (i = 0; i < ep->n_ref; ++i) {
@@ -217,14 +318,12 @@ INNER_INLINE int estimated_step(const flexbeam_inner_params *ip,
         }
         r += ep->QD[0] * innov[0] + ep->QD[1] * innov[1] + ep->QD[2] * u_r;
         u += r;
-        for (i = 0; i < nq; ++i) {
-            const flexbeam_real *Ai = ep->QA + i * nq;
-            const flexbeam_real *Bi = ep->QB + FLEXBEAM_YOULA_INPUTS * i;
-            flexbeam_real a = 0.0;
-            for (j = 0; j < nq; ++j) {
-                a += Ai[j] * es->xq[j];
-            }
-            xq[i] = a + Bi[0] * innov[0] + Bi[1] * innov[1] + Bi[2] * u_r;
+        /* a finite r means every xq[i] is finite (QC[i] xq[i] is NaN or infinite otherwise),
+           so the block step has the dense step's values; else the dense step spreads NaN */
+        if (ep->nq_blocks > 0 && isfinite(r) && !FLEXBEAM_GENERIC_KERNELS_ONLY) {
+            youla_blocks(ep, es->xq, innov, u_r, xq);
+        } else {
+            youla_dense(ep, es->xq, innov, u_r, xq);
         }
         for (i = 0; i < nq; ++i) {
             es->xq[i] = xq[i];

@@ -173,9 +173,13 @@ def _youla_fields(d, est) -> list:
     """The Youla filter's fields of ``flexbeam_estimator_params`` (none: ``QD = 0``)."""
     q = getattr(est, "youla", None)
     if q is None:
-        return [("nq", "0"), ("QA", "0"), ("QB", "0"), ("QC", "0"), ("QD", "0")]
+        return [("nq", "0"), ("QA", "0"), ("QB", "0"), ("QC", "0"), ("QD", "0"),
+                ("nq_blocks", "0"), ("QA_blocks", "0")]
+    blocks = runtime.youla_blocks(q.A)
     return [("nq", str(q.n)), ("QA", d.array("youla_A", q.A)), ("QB", d.array("youla_B", q.B)),
-            ("QC", d.array("youla_C", q.C)), ("QD", d.array("youla_D", q.D))]
+            ("QC", d.array("youla_C", q.C)), ("QD", d.array("youla_D", q.D)),
+            ("nq_blocks", str(len(blocks) - 1)),
+            ("QA_blocks", d.array("youla_blocks", blocks, kind="int"))]
 
 
 def _struct(ctype: str, name: str, fields: list[tuple[str, str]], static: bool = True) -> str:

@@ -17,12 +17,12 @@ __all__ = ["RuntimeError_", "load_library", "LAYOUT_VERSION", "MAX_STATES", "sat
            "propagate", "as_c_double_array", "InnerParams", "InnerState", "InnerOutput",
            "inner_params", "InnerLaw", "PwaStruct", "PwaLaw", "SimParams", "SimState",
            "FastLoop", "PidLoop", "LinearLoop", "Plant", "SIM_LOG_FIELDS", "EstimatorParams",
-           "EstimatorState", "estimator_params", "EstimatedInnerLaw", "c_array", "status_message",
+           "EstimatorState", "estimator_params", "youla_blocks", "EstimatedInnerLaw", "c_array", "status_message",
            "PWA_TOLERANCE", "MAX_CONSTRAINTS", "MAX_PLAN", "ControllerStruct", "ControllerState",
            "OuterOutput", "OuterStep", "Controller", "OUTER_ACTIONS"]
 
 #: Must equal ``FLEXBEAM_LAYOUT_VERSION`` in ``runtime/include/flexbeam.h``.
-LAYOUT_VERSION = 12
+LAYOUT_VERSION = 13
 #: Must equal ``FLEXBEAM_MAX_STATES``.
 MAX_STATES = 42
 #: Must equal ``FLEXBEAM_MAX_YOULA_STATES`` (the estimator state's size checks it).
@@ -111,6 +111,8 @@ class EstimatorParams(ctypes.Structure):
         ("QB", ctypes.POINTER(ctypes.c_double)),
         ("QC", ctypes.POINTER(ctypes.c_double)),
         ("QD", ctypes.POINTER(ctypes.c_double)),
+        ("nq_blocks", ctypes.c_int),
+        ("QA_blocks", ctypes.POINTER(ctypes.c_int)),
     ]
 
 
@@ -342,6 +344,8 @@ def _declare(lib: ctypes.CDLL) -> None:
         ctypes.POINTER(EstimatorState), ctypes.POINTER(InnerState), ctypes.POINTER(SimState),
         ctypes.c_int, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p]
     lib.flexbeam_sim_run_estimated.restype = ctypes.c_int
+    lib.flexbeam_youla_blocks_check.argtypes = [ctypes.POINTER(EstimatorParams)]
+    lib.flexbeam_youla_blocks_check.restype = ctypes.c_int
     lib.flexbeam_controller_check.argtypes = [ctypes.POINTER(ControllerStruct)]
     lib.flexbeam_controller_check.restype = ctypes.c_int
     lib.flexbeam_controller_init.argtypes = [ctypes.POINTER(ControllerStruct),
@@ -571,6 +575,28 @@ class InnerLaw:
         return self.output.u, status
 
 
+def youla_blocks(A) -> np.ndarray:
+    r"""The finest diagonal blocks of the Youla filter's state matrix ``A`` (nq x nq), as
+    ``flexbeam_estimator_params.QA_blocks``: ``nb + 1`` offsets rising from 0 to nq such
+    that every entry of ``A`` outside the square blocks ``offsets[b] .. offsets[b+1] - 1`` is
+    exactly zero (``A`` dense: one block). The C step sums each row over its block only;
+    ``flexbeam_youla_blocks_check`` verifies the zeros at load.
+
+    A split after state ``k - 1`` is possible when no row above it has a nonzero to the right
+    of ``k - 1`` and no column left of ``k`` has a nonzero below ``k - 1``."""
+    A = np.asarray(A)
+    nq = A.shape[0]
+    if nq == 0:
+        return np.zeros(1, dtype=np.intc)
+    nz = A != 0.0
+    idx = np.arange(nq)
+    last_col = np.where(nz.any(axis=1), nq - 1 - np.argmax(nz[:, ::-1], axis=1), 0)
+    last_row = np.where(nz.any(axis=0), nq - 1 - np.argmax(nz[::-1, :], axis=0), 0)
+    reach = np.maximum.accumulate(np.maximum(np.maximum(last_col, last_row), idx))
+    splits = idx[:-1][reach[:-1] < idx[:-1] + 1] + 1
+    return np.r_[0, splits, nq].astype(np.intc)
+
+
 def estimator_params(est) -> EstimatorParams:
     """Fill a ``flexbeam_estimator_params`` from
     :class:`~flexbeam.inner.estimator.ModalEstimator`.
@@ -601,13 +627,20 @@ def estimator_params(est) -> EstimatorParams:
         arrays.update({"QA": c_array(q.A, "QA", (q.n, q.n)),
                        "QB": c_array(q.B, "QB", (q.n, YOULA_INPUTS)),
                        "QC": c_array(q.C, "QC", (q.n,)),
-                       "QD": c_array(q.D, "QD", (YOULA_INPUTS,))})
+                       "QD": c_array(q.D, "QD", (YOULA_INPUTS,)),
+                       "QA_blocks": youla_blocks(q.A)})
+        c.nq_blocks = len(arrays["QA_blocks"]) - 1
     for name, a in arrays.items():
-        setattr(c, name, a.ctypes.data_as(_ip if name == "ref_index" else _dp))
+        setattr(c, name, a.ctypes.data_as(_ip if a.dtype == np.intc else _dp))
     c._arrays = arrays                   # the struct points into them
     c.modes_limit = float(est.modes_limit)
     c.input_limit = float(est.input_limit)
     c.delay = int(est.delay)
+    if q is not None:
+        status = load_library().flexbeam_youla_blocks_check(ctypes.byref(c))
+        if status:
+            raise RuntimeError_(f"flexbeam_youla_blocks_check refused the Youla filter's "
+                                f"blocks (status {status})")
     return c
 
 
