@@ -135,6 +135,54 @@ int main(void)
         CHECK(flexbeam_estimated_inner_step(&ip, &ep, &es, &s, y, x_r, 1.0, &out)
               == FLEXBEAM_BAD_SIZE);
         ep.nq = 0;
+        ep.QD = QD;
+    }
+    /* the Youla filter's diagonal blocks: the step refuses bounds out of range or order,
+       the one-time check also a nonzero of QA outside the blocks */
+    {
+        static const double QA[9] = {0.5, 0.0, -0.0, 0.0, 0.25, 0.125, -0.0, 0.0625, 0.75},
+                            QB[9] = {1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0},
+                            QC[3] = {1.0, 2.0, 3.0}, QD[3] = {0.0, 0.0, 0.0};
+        static const int good[3] = {0, 1, 3}, coarse[2] = {0, 3}, fine[4] = {0, 1, 2, 3},
+                         unordered[3] = {0, 2, 2}, short_end[3] = {0, 1, 2};
+        ep.nq = 3;
+        ep.QA = QA;
+        ep.QB = QB;
+        ep.QC = QC;
+        ep.QD = QD;
+        ep.nq_blocks = 2;
+        ep.QA_blocks = good;
+        CHECK(flexbeam_youla_blocks_check(&ep) == FLEXBEAM_OK);
+        memset(&es, 0, sizeof es);
+        CHECK(flexbeam_estimated_inner_step(&ip, &ep, &es, &s, y, x_r, 1.0, &out)
+              == FLEXBEAM_OK);
+        ep.nq_blocks = 1;
+        ep.QA_blocks = coarse;          /* one dense block: also true */
+        CHECK(flexbeam_youla_blocks_check(&ep) == FLEXBEAM_OK);
+        ep.nq_blocks = 3;
+        ep.QA_blocks = fine;            /* QA[1][2] = 0.125 lies outside */
+        CHECK(flexbeam_youla_blocks_check(&ep) == FLEXBEAM_BAD_PARAMS);
+        ep.nq_blocks = 2;
+        ep.QA_blocks = unordered;
+        CHECK(flexbeam_youla_blocks_check(&ep) == FLEXBEAM_BAD_SIZE);
+        CHECK(flexbeam_estimated_inner_step(&ip, &ep, &es, &s, y, x_r, 1.0, &out)
+              == FLEXBEAM_BAD_SIZE);
+        ep.QA_blocks = short_end;
+        CHECK(flexbeam_youla_blocks_check(&ep) == FLEXBEAM_BAD_SIZE);
+        CHECK(flexbeam_estimated_inner_step(&ip, &ep, &es, &s, y, x_r, 1.0, &out)
+              == FLEXBEAM_BAD_SIZE);
+        ep.QA_blocks = NULL;
+        CHECK(flexbeam_youla_blocks_check(&ep) == FLEXBEAM_BAD_SIZE);
+        CHECK(flexbeam_estimated_inner_step(&ip, &ep, &es, &s, y, x_r, 1.0, &out)
+              == FLEXBEAM_BAD_SIZE);
+        ep.nq_blocks = 4;               /* more blocks than states */
+        ep.QA_blocks = fine;
+        CHECK(flexbeam_youla_blocks_check(&ep) == FLEXBEAM_BAD_SIZE);
+        ep.nq_blocks = 0;
+        ep.QA_blocks = NULL;
+        CHECK(flexbeam_youla_blocks_check(&ep) == FLEXBEAM_OK);
+        ep.nq = 0;
+        ep.QD = NULL;
     }
     CHECK(flexbeam_sim_run_estimated(NULL, &ip, NULL, NULL, &s, NULL, 0, NULL, NULL, NULL,
                                      NULL) == FLEXBEAM_BAD_SIZE);

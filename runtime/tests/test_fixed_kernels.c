@@ -8,6 +8,7 @@
 #define flexbeam_propagate generic_propagate
 #define flexbeam_inner_step generic_inner_step
 #define flexbeam_estimated_inner_step generic_estimated_inner_step
+#define flexbeam_youla_blocks_check generic_youla_blocks_check
 #define flexbeam_plant_measure generic_plant_measure
 #define flexbeam_plant_strain generic_plant_strain
 #define flexbeam_plant_log_row generic_plant_log_row
@@ -24,6 +25,7 @@
 #undef flexbeam_propagate
 #undef flexbeam_inner_step
 #undef flexbeam_estimated_inner_step
+#undef flexbeam_youla_blocks_check
 #undef flexbeam_plant_measure
 #undef flexbeam_plant_strain
 #undef flexbeam_plant_log_row
@@ -126,6 +128,63 @@ static void make_estimator(flexbeam_estimator_params *ep, double *A, double *B, 
     ep->input_limit = sp->input_limit;
 }
 
+enum { QCH = 3, QBASIS = 10, NQ = QCH * QBASIS, NQ_BLOCKS = QCH * 6 };
+
+/* A Youla filter like inner/youla.py's, per input (the two innovations and u_r): three
+ * low-passes (1 x 1 blocks), two resonances (2 x 2, one with an exact zero inside) and a
+ * dense 3 x 3 block (the generic block body); QA's zeros outside the blocks of both signs. */
+static void make_youla(flexbeam_estimator_params *ep, double *QA, double *QB, double *QC,
+                       double *QD, int *blocks)
+{
+    static const double corner[3] = {0.9, 0.99, 0.999};
+    int c, i, j, b = 0;
+    memset(QA, 0, sizeof(double) * NQ * NQ);
+    memset(QB, 0, sizeof(double) * NQ * FLEXBEAM_YOULA_INPUTS);
+    for (i = 0; i < NQ * NQ; i += 7) {
+        QA[i] = -0.0;
+    }
+    for (c = 0; c < QCH; ++c) {
+        const int o = c * QBASIS;
+        for (i = 0; i < 3; ++i) {
+            QA[(o + i) * NQ + o + i] = corner[i];
+            QB[(o + i) * FLEXBEAM_YOULA_INPUTS + c] = 1.0 - corner[i];
+            blocks[b++] = o + i;
+        }
+        for (i = 0; i < 2; ++i) {
+            const int k = o + 3 + 2 * i;
+            const double r = 0.995, a = 0.05 + 0.03 * i;
+            QA[k * NQ + k] = r * cos(a);
+            QA[k * NQ + k + 1] = -r * sin(a);
+            QA[(k + 1) * NQ + k] = r * sin(a);
+            QA[(k + 1) * NQ + k + 1] = i ? 0.0 : r * cos(a);
+            QB[k * FLEXBEAM_YOULA_INPUTS + c] = 0.01 * (1.0 + uniform());
+            QB[(k + 1) * FLEXBEAM_YOULA_INPUTS + c] = 0.01 * uniform();
+            blocks[b++] = k;
+        }
+        for (i = 0; i < 3; ++i) {
+            for (j = 0; j < 3; ++j) {
+                QA[(o + 7 + i) * NQ + o + 7 + j] = (i == j ? 0.9 : 0.0) + 0.03 * uniform();
+            }
+            QB[(o + 7 + i) * FLEXBEAM_YOULA_INPUTS + c] = 0.1 * uniform();
+        }
+        blocks[b++] = o + 7;
+    }
+    blocks[b] = NQ;
+    for (i = 0; i < NQ; ++i) {
+        QC[i] = 300.0 * uniform();
+    }
+    QD[0] = 50.0 * uniform();
+    QD[1] = 50.0 * uniform();
+    QD[2] = 0.0;
+    ep->nq = NQ;
+    ep->QA = QA;
+    ep->QB = QB;
+    ep->QC = QC;
+    ep->QD = QD;
+    ep->nq_blocks = NQ_BLOCKS;
+    ep->QA_blocks = blocks;
+}
+
 static int same(const void *a, const void *b, size_t bytes)
 {
     return memcmp(a, b, bytes) == 0;
@@ -143,13 +202,19 @@ int main(int argc, char **argv)
     static double A[NE * NE], B[NE], C[2 * NE], L[2 * NE], K_modes[NE];
     static double u_r[STEPS], delta[STEPS], noise[2 * STEPS], starts[PERIODS * FLEXBEAM_MAX_STATES];
     static double log_a[STEPS * FLEXBEAM_SIM_LOG], log_b[STEPS * FLEXBEAM_SIM_LOG];
-    int ref_index[NR];
+    static double QA[NQ * NQ], QB[NQ * FLEXBEAM_YOULA_INPUTS], QC[NQ], QD[FLEXBEAM_YOULA_INPUTS];
+    static int QA_blocks[NQ_BLOCKS + 1];
+    flexbeam_estimator_params ep_plain;
+    int ref_index[NR], youla_variants = 0;
     long regions[3] = {0, 0, 0}, saturated = 0, stuck = 0;
 
     load_inner_params(iv, &ip);
     CHECK(ip.n == NR, "inner.bin: n = %d, the fixed kernels need 4", ip.n);
     make_plant(&sp);
     make_estimator(&ep, A, B, C, L, K_modes, ref_index, &sp);
+    ep_plain = ep;
+    make_youla(&ep, QA, QB, QC, QD, QA_blocks);
+    CHECK(flexbeam_youla_blocks_check(&ep) == FLEXBEAM_OK, "the test's Youla blocks refused");
     for (k = 0; k < STEPS; ++k) {
         u_r[k] = 0.5 * sin(2e-3 * k) + 0.2 * uniform();
         delta[k] = 0.05 * uniform();
@@ -162,9 +227,18 @@ int main(int argc, char **argv)
         }
     }
     /* variants: bit 0 the estimator, bit 1 quantum and noise, bit 2 friction, bit 3 delay,
-     * bit 4 the adversarial push and exact velocities */
-    for (variant = 0; variant < 32; ++variant) {
+     * bit 4 the adversarial push and exact velocities, bit 5 (with bit 0) the Youla filter:
+     * its block step (fixed) against the dense product (generic) */
+    for (variant = 0; variant < 64; ++variant) {
         const int est = variant & 1;
+        const flexbeam_estimator_params ep_saved = ep;
+        if ((variant & 32) && !est) {
+            continue;
+        }
+        if (!(variant & 32)) {
+            ep = ep_plain;
+        }
+        youla_variants += (variant & 32) != 0;
         flexbeam_sim_state sa, sb;
         flexbeam_inner_state ia = {0.0}, ib = {0.0};
         flexbeam_estimator_state ea, eb;
@@ -200,6 +274,15 @@ int main(int argc, char **argv)
         CHECK(same(&sa, &sb, sizeof sa), "variant %d: the plant states differ", variant);
         CHECK(same(&ia, &ib, sizeof ia), "variant %d: the law states differ", variant);
         CHECK(same(&ea, &eb, sizeof ea), "variant %d: the filter states differ", variant);
+        if (variant & 32) {
+            double xq_size = 0.0;
+            for (i = 0; i < NQ; ++i) {
+                xq_size = fmax(xq_size, fabs(ea.xq[i]));
+            }
+            CHECK(xq_size > 1e-9 && isfinite(xq_size), "variant %d: the Youla state %g",
+                  variant, xq_size);
+        }
+        ep = ep_saved;
         for (k = 0; k < STEPS; ++k) {
             const double V = log_a[k * FLEXBEAM_SIM_LOG + 7];
             CHECK(isfinite(log_a[k * FLEXBEAM_SIM_LOG]), "variant %d step %d: u not finite",
@@ -253,6 +336,35 @@ int main(int argc, char **argv)
         CHECK(isfinite(log_a[(STEPS - 1) * FLEXBEAM_SIM_LOG]), "baseline variant %d: u", variant);
     }
     {
+        /* the Youla step on a non-finite state takes the dense product (NaN spreads to
+           every row as before): inf, -inf and NaN in each position, one step */
+        static const double bad[3] = {INFINITY, -INFINITY, NAN};
+        flexbeam_inner_state ia = {0.0}, ib = {0.0};
+        flexbeam_inner_output oa, ob;
+        double y[2] = {1e-6, -2e-6}, xr[NR] = {1e-6, 0.0, 2e-6, 0.0};
+        int q, which;
+        ep.delay = 0;
+        for (q = 0; q < NQ; ++q) {
+            for (which = 0; which < 3; ++which) {
+                static flexbeam_estimator_state ea, eb;
+                int ra, rb;
+                memset(&ea, 0, sizeof ea);
+                for (i = 0; i < NQ; ++i) {
+                    ea.xq[i] = 1e-6 * uniform();
+                }
+                ea.xq[q] = bad[which];
+                eb = ea;
+                ra = flexbeam_estimated_inner_step(&ip, &ep, &ea, &ia, y, xr, 0.3, &oa);
+                rb = generic_estimated_inner_step(&ip, &ep, &eb, &ib, y, xr, 0.3, &ob);
+                CHECK(ra == rb && same(&ea, &eb, sizeof ea) && same(&oa, &ob, sizeof oa)
+                      && same(&ia, &ib, sizeof ia),
+                      "non-finite xq[%d] (%g): the steps differ", q, bad[which]);
+                CHECK(isnan(ea.xq[(q + QBASIS) % NQ]), "xq[%d] = %g: NaN did not spread", q,
+                      bad[which]);
+            }
+        }
+    }
+    {
         /* the reference step alone at n = 4, on states of many magnitudes */
         double xa[NR], xb[NR], Ad[NR * NR], Bd[NR];
         for (k = 0; k < 10000; ++k) {
@@ -271,8 +383,9 @@ int main(int argc, char **argv)
         }
     }
     free(iv);
-    printf("test_fixed_kernels: 32 C1 and 8 baseline variants x %d steps, V regions %ld / %ld"
-           " / %ld, saturated %ld, stuck %ld, %d failures\n", STEPS, regions[0], regions[1],
-           regions[2], saturated, stuck, failures);
+    printf("test_fixed_kernels: 48 C1 (%d with a Youla filter) and 8 baseline variants x %d "
+           "steps, V regions %ld / %ld / %ld, saturated %ld, stuck %ld, %d failures\n",
+           youla_variants, STEPS, regions[0], regions[1], regions[2], saturated, stuck,
+           failures);
     return failures != 0;
 }
