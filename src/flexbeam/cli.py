@@ -603,19 +603,44 @@ def _specs(cfg, args):
     return target, dist
 
 
-def _write_timeseries(result, path: Path, mat: bool) -> None:
-    import csv
+#: Columns of ``simulate --out``'s time series, after ``t``.
+TIMESERIES_KEYS = ("u", "u_applied", "u_r", "target", "tip_position", "tip_deflection",
+                   "tip_deflection_rate", "base_position", "base_velocity", "V", "status")
 
-    keys = ["u", "u_applied", "u_r", "target", "tip_position", "tip_deflection",
-            "tip_deflection_rate", "base_position", "base_velocity", "V", "status"]
+
+def _column_text(values) -> list[str]:
+    """``repr(float(v))`` of each value, by column: a column with few distinct values (the
+    target, the status, a plan's u_r) formats each distinct bit pattern once (so -0.0 stays
+    ``-0.0``)."""
+    a = np.ascontiguousarray(values, dtype=np.float64)
+    if len(a) > 64:
+        bits, inverse = np.unique(a.view(np.int64), return_inverse=True)
+        if 4 * len(bits) <= len(a):
+            text = list(map(float.__repr__, bits.view(np.float64).tolist()))
+            return list(map(text.__getitem__, inverse.tolist()))
+    return list(map(float.__repr__, a.tolist()))
+
+
+def timeseries_csv_rows(t, log, chunk: int = 20_000):
+    """The lines of ``simulate --out``'s CSV, in pieces of ``chunk`` rows: the bytes that
+    :class:`csv.writer` (its ``\r\n`` line ends, no quoting: float reprs hold no delimiter)
+    writes for the header and for the rows ``[repr(float(v)) for v in row]``, formatted column
+    by column."""
+    yield ",".join(("t",) + TIMESERIES_KEYS) + "\r\n"
+    cols = [t] + [log[k] for k in TIMESERIES_KEYS]
+    n = len(t)
+    for start in range(0, n, chunk):
+        text = [_column_text(c[start:start + chunk]) for c in cols]
+        yield "\r\n".join(map(",".join, zip(*text))) + "\r\n"
+
+
+def _write_timeseries(result, path: Path, mat: bool) -> None:
+    keys = list(TIMESERIES_KEYS)
     from .files import atomic_write
 
     with atomic_write(path.with_suffix(".csv"), "w", newline="") as f:
-        w = csv.writer(f)
-        w.writerow(["t"] + keys)
-        cols = [result.t] + [result.log[k] for k in keys]
-        for row in zip(*cols):
-            w.writerow([repr(float(v)) for v in row])
+        for piece in timeseries_csv_rows(result.t, result.log):
+            f.write(piece)
     if mat:
         from scipy.io import savemat
 

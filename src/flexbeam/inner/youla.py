@@ -52,6 +52,19 @@ class YoulaFilter:
         return self.A.shape[0]
 
 
+def _block_diag(blocks) -> np.ndarray:
+    """``scipy.linalg.block_diag`` of square blocks, in numpy (scipy.linalg is 0.15-0.7 s of
+    import, which `flexbeam simulate` needs for nothing else)."""
+    n = sum(b.shape[0] for b in blocks)
+    out = np.zeros((n, n), dtype=np.result_type(*blocks))
+    k = 0
+    for b in blocks:
+        m = b.shape[0]
+        out[k:k + m, k:k + m] = b
+        k += m
+    return out
+
+
 def youla_basis(corners, resonances, damping: float, sample_period: float):
     r"""The basis filters of one measured signal, as one state-space pair ``(A_b, b_b)``.
 
@@ -78,9 +91,7 @@ def youla_basis(corners, resonances, damping: float, sample_period: float):
         cols.append(E[:2, 2])
     if not blocks:
         return np.zeros((0, 0)), np.zeros(0)
-    from scipy.linalg import block_diag   # on first use: scipy.linalg is 0.15 s of import
-
-    return block_diag(*blocks), np.concatenate(cols)
+    return _block_diag(blocks), np.concatenate(cols)
 
 
 def youla_filter(s: InnerSettings) -> YoulaFilter | None:
@@ -97,10 +108,8 @@ def youla_filter(s: InnerSettings) -> YoulaFilter | None:
     Ab, bb = youla_basis(s.youla_corners, s.youla_resonances, s.youla_resonance_damping,
                          1.0 / s.sample_rate)
     nb = Ab.shape[0]
-    from scipy.linalg import block_diag
-
     ch = 2 if s.youla_gains_reference is None else 3
-    A = block_diag(*([Ab] * ch)) if nb else np.zeros((0, 0))
+    A = _block_diag([Ab] * ch) if nb else np.zeros((0, 0))
     B = np.zeros((ch * nb, 3))
     for i in range(ch):
         B[i * nb:(i + 1) * nb, i] = bb
