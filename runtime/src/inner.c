@@ -197,19 +197,25 @@ static void youla_dense(const flexbeam_estimator_params *ep, const flexbeam_real
 /* The same step by QA's diagonal blocks: each row sums the columns of its block, in the
  * dense order from +0.0, skipping only products with QA's exact zeros (the same sums while
  * xq is finite; see flexbeam_estimated_inner_step in flexbeam.h). Blocks of 1 and 2 states
- * (the basis's low-passes and resonances) are written out. */
-static void youla_blocks(const flexbeam_estimator_params *ep, const flexbeam_real *xq,
-                         const flexbeam_real *innov, flexbeam_real u_r, flexbeam_real *xq_next)
+ * (the basis's low-passes and resonances) are written out. Returns QC xq, summed in the
+ * dense order (i rising from +0.0) along the blocks, so that its chain of additions overlaps
+ * the blocks' independent work. */
+static flexbeam_real youla_blocks(const flexbeam_estimator_params *ep, const flexbeam_real *xq,
+                                  const flexbeam_real *innov, flexbeam_real u_r,
+                                  flexbeam_real *xq_next)
 {
     const int nq = ep->nq, nb = ep->nq_blocks;
-    const flexbeam_real *QA = ep->QA, *QB = ep->QB;
+    const flexbeam_real *QA = ep->QA, *QB = ep->QB, *QC = ep->QC;
+    flexbeam_real r = 0.0;
     int b, i, j;
     for (b = 0; b < nb; ++b) {
         const int lo = ep->QA_blocks[b], hi = ep->QA_blocks[b + 1];
         if (hi - lo == 1) {
             const flexbeam_real *Bi = QB + FLEXBEAM_YOULA_INPUTS * lo;
+            const flexbeam_real x0 = xq[lo];
             flexbeam_real a = 0.0;
-            a += QA[(long)lo * nq + lo] * xq[lo];
+            r += QC[lo] * x0;
+            a += QA[(long)lo * nq + lo] * x0;
             xq_next[lo] = a + Bi[0] * innov[0] + Bi[1] * innov[1] + Bi[2] * u_r;
         } else if (hi - lo == 2) {
             const flexbeam_real *A0 = QA + (long)lo * nq + lo, *A1 = A0 + nq;
@@ -217,6 +223,8 @@ static void youla_blocks(const flexbeam_estimator_params *ep, const flexbeam_rea
             const flexbeam_real *B1 = B0 + FLEXBEAM_YOULA_INPUTS;
             const flexbeam_real x0 = xq[lo], x1 = xq[lo + 1];
             flexbeam_real a0 = 0.0, a1 = 0.0;
+            r += QC[lo] * x0;
+            r += QC[lo + 1] * x1;
             a0 += A0[0] * x0;
             a0 += A0[1] * x1;
             a1 += A1[0] * x0;
@@ -228,6 +236,7 @@ static void youla_blocks(const flexbeam_estimator_params *ep, const flexbeam_rea
                 const flexbeam_real *Ai = QA + (long)i * nq;
                 const flexbeam_real *Bi = QB + FLEXBEAM_YOULA_INPUTS * i;
                 flexbeam_real a = 0.0;
+                r += QC[i] * xq[i];
                 for (j = lo; j < hi; ++j) {
                     a += Ai[j] * xq[j];
                 }
@@ -235,6 +244,7 @@ static void youla_blocks(const flexbeam_estimator_params *ep, const flexbeam_rea
             }
         }
     }
+    return r;
 }
 
 static int estimator_ok(const flexbeam_inner_params *ip, const flexbeam_estimator_params *ep)
@@ -313,18 +323,23 @@ INNER_INLINE int estimated_step(const flexbeam_inner_params *ip,
            input iota = (nu, u_r): the innovation and the reference input */
         flexbeam_real xq[FLEXBEAM_MAX_YOULA_STATES], r = 0.0;
         const int nq = ep->nq;
-        for (i = 0; i < nq; ++i) {
-            r += ep->QC[i] * es->xq[i];
-        }
-        r += ep->QD[0] * innov[0] + ep->QD[1] * innov[1] + ep->QD[2] * u_r;
-        u += r;
-        /* a finite r means every xq[i] is finite (QC[i] xq[i] is NaN or infinite otherwise),
-           so the block step has the dense step's values; else the dense step spreads NaN */
-        if (ep->nq_blocks > 0 && isfinite(r) && !FLEXBEAM_GENERIC_KERNELS_ONLY) {
-            youla_blocks(ep, es->xq, innov, u_r, xq);
+        if (ep->nq_blocks > 0 && !FLEXBEAM_GENERIC_KERNELS_ONLY) {
+            r = youla_blocks(ep, es->xq, innov, u_r, xq);
+            r += ep->QD[0] * innov[0] + ep->QD[1] * innov[1] + ep->QD[2] * u_r;
+            /* a finite r means every xq[i] and innovation is finite (QC[i] xq[i] or
+               QD[j] nu_j is NaN or infinite otherwise), so the block step has the dense
+               step's values; else the dense step spreads NaN as before */
+            if (!isfinite(r)) {
+                youla_dense(ep, es->xq, innov, u_r, xq);
+            }
         } else {
+            for (i = 0; i < nq; ++i) {
+                r += ep->QC[i] * es->xq[i];
+            }
+            r += ep->QD[0] * innov[0] + ep->QD[1] * innov[1] + ep->QD[2] * u_r;
             youla_dense(ep, es->xq, innov, u_r, xq);
         }
+        u += r;
         for (i = 0; i < nq; ++i) {
             es->xq[i] = xq[i];
         }
