@@ -1,7 +1,7 @@
 """Speed of the simulator (issue 16): one table per goal, each with a baseline measured in the same run.
 
     python bench/speed.py [--cases 2000] [--skip-closed-loop] [--skip-cli] [--skip-campaign]
-                          [--only {kernels,replans,search,figures,cli}]
+                          [--only {kernels,replans,search,figures,cli,default}]
 
 Tables: the 30 s two-rate C1 run through the Python API (against the C fast loop alone on the
 same reference, the floor); the fast loop's fixed-size kernels against its generic bodies (the
@@ -10,7 +10,9 @@ in Python stepping the same C plant); the replans of a run (wall and CPU time), 
 targets known and not known in advance; the cold
 horizon search of campaign moves (learned minimum horizons against the full search); the
 comparison figures (as written against one by one); the CLI
-commands (against a bare ``import numpy, scipy.linalg``); a campaign (cases/s and the peak
+commands (against a bare ``import numpy, scipy.linalg``); the default config (hiwin.toml: the
+Youla filter's block step against its dense product, the time series writer, its commands and
+campaign); a campaign (cases/s and the peak
 resident memory of the parent at two sizes, for the per-case slope). Times are the best of a
 few repetitions (the machine is shared); ratios are within this run.
 """
@@ -28,6 +30,8 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 CONFIG = ROOT / "configs" / "hiwin-switching.toml"
+#: The certified default (N44): the LQG law on the 3-mode filter with a 111-state Youla filter.
+DEFAULT = ROOT / "configs" / "hiwin.toml"
 
 
 def best(fn, repeat: int = 3) -> float:
@@ -358,6 +362,126 @@ def kernels() -> None:
           "(same process)", ("wall (ms)", "ns/step", "x generic", "log same"), rows)
 
 
+def default(cases: int = 200) -> None:
+    """The default config (configs/hiwin.toml), session 12: the fast loop with the Youla
+    filter's dense product (the generic build, the baseline) against its block step (the
+    same sources, built in this run), logs compared; simulate_c1; the time series writer
+    row by row (the csv module, as it was) against column by column; the commands; its rig
+    campaign on 1 and 2 workers."""
+    import ctypes
+    import csv
+    import io
+    import os
+    import tempfile
+
+    from flexbeam import load_config, runtime
+    from flexbeam.cli import TIMESERIES_KEYS, timeseries_csv_rows
+    from flexbeam.inner.design import design_inner
+    from flexbeam.outer.setup import planner_for
+    from flexbeam.simulation import parse_disturbance, parse_target, simulate_c1
+    from flexbeam.simulation.closed_loop import fast_loop_setup
+
+    cfg = load_config(DEFAULT)
+    design = design_inner(cfg)
+    planner, _ = planner_for(cfg, design=design)
+    none = parse_disturbance("none", cfg.disturbance_bound)
+    kw = dict(duration=30.0, target=parse_target("square:0,0.4@15"), disturbance=none,
+              design=design)
+    r = simulate_c1(cfg, planner=planner, **kw)
+    _, lkw = fast_loop_setup(cfg, design, none)
+    src = ROOT / "runtime"
+    order = ("propagate", "inner", "locate", "controller", "status", "sim", "layout")  # CMake's
+    libs = {}
+    steps = len(r.t)
+    with tempfile.TemporaryDirectory() as tmp:
+        for name, flags in (("Youla filter as the dense product (baseline)",
+                             ["-DFLEXBEAM_GENERIC_KERNELS_ONLY=1"]),
+                            ("Youla filter by QA's diagonal blocks", [])):
+            out = Path(tmp) / f"lib{len(libs)}.so"
+            subprocess.run([os.environ.get("CC", "cc"), "-std=c99", "-O3", "-fPIC", "-shared",
+                            *flags, "-I", str(src / "include"),
+                            *[str(src / "src" / f"{f}.c") for f in order], "-lm", "-o",
+                            str(out)], check=True)
+            libs[name] = ctypes.CDLL(str(out))
+            runtime._declare(libs[name])
+        libs["the installed library (pip's CMake build)"] = runtime.load_library()
+        logs, times = {}, {name: [] for name in libs}
+        z = np.zeros(steps)
+        for k in range(5):                      # alternated, best of 5 (the dense: of 2)
+            for name, lib in libs.items():
+                if k >= 2 and "dense" in name:
+                    continue
+                loop = runtime.FastLoop(**lkw)
+                loop._lib = lib
+                log = np.empty((steps, 9))
+                t0 = time.perf_counter()
+                loop.run_periods(r.x_ref, r.log["u_r"], z, log)
+                times[name].append(time.perf_counter() - t0)
+                logs[name] = log
+    ref = next(iter(logs.values()))
+    base = min(next(iter(times.values())))
+    rows = [(f"C fast loop alone, {name}", min(t) * 1e3, 30.0 / min(t), min(t) / steps * 1e9,
+             base / min(t), "yes" if logs[name].tobytes() == ref.tobytes() else "NO")
+            for name, t in times.items()]
+    t = best(lambda: simulate_c1(cfg, planner=planner, **kw), 5)
+    rows.append(("simulate_c1, design and planner given (as a campaign)", t * 1e3, 30.0 / t,
+                 t / steps * 1e9, base / t, ""))
+    table("Default config (hiwin.toml: LQG + 111-state Youla filter), C1, 30 s square wave "
+          "(same process)", ("wall (ms)", "x real time", "ns/step", "x dense", "log same"), rows)
+
+    def row_by_row():
+        f = io.StringIO(newline="")
+        w = csv.writer(f)
+        w.writerow(["t", *TIMESERIES_KEYS])
+        for row in zip(r.t, *[r.log[k] for k in TIMESERIES_KEYS]):
+            w.writerow([repr(float(v)) for v in row])
+        return f.getvalue()
+
+    texts = {}
+
+    def keep(name, fn):
+        def run():
+            texts[name] = fn()
+        return run
+
+    writers = [("csv.writer, repr per value, row by row (before, baseline)", row_by_row),
+               ("column by column (now)", lambda: "".join(timeseries_csv_rows(r.t, r.log)))]
+    t_w = {name: best(keep(name, fn), 3) for name, fn in writers}
+    b = t_w[writers[0][0]]
+    table(f"simulate --out's CSV of the 30 s run ({steps} rows x 12, "
+          f"{len(texts[writers[0][0]]) / 1e6:.1f} MB, formatting only)",
+          ("wall (s)", "x before", "same text"),
+          [(n, t, b / t, "yes" if texts[n] == texts[writers[0][0]] else "NO")
+           for n, t in t_w.items()])
+
+    exe = Path(sys.executable).parent / "flexbeam"
+    out_dir = ROOT / "build" / "bench-simulate-default"
+    runs = [("python -c 'import numpy' (baseline)", [sys.executable, "-c", "import numpy"]),
+            ("flexbeam simulate hiwin.toml --controller c1 --duration 30 (goal <= 0.4 s)",
+             [str(exe), "simulate", str(DEFAULT), "--controller", "c1", "--duration", "30"]),
+            ("the same with --out (the CSV and the metrics written)",
+             [str(exe), "simulate", str(DEFAULT), "--controller", "c1", "--duration", "30",
+              "--out", str(out_dir)])]
+    spec = ROOT / "configs" / "campaigns" / "rig.toml"
+    for w in (1, 2):
+        runs.append((f"campaign hiwin.toml, rig spec, {cases} cases x c1, {w} worker(s)",
+                     [str(exe), "campaign", str(DEFAULT), "--cases", str(cases), "--seed", "3",
+                      "--spec", str(spec), "--controllers", "c1", "--workers", str(w),
+                      "--force", "--out", str(ROOT / "build" / f"bench-campaign-default-{w}")]))
+    rows = []
+    base = None
+    for name, cmd in runs:
+        t = best(lambda: subprocess.run(cmd, check=True, capture_output=True),
+                 1 if "campaign" in name else 3)
+        base = base or t
+        rows.append((name, t, t / base, f"{cases / t:.1f}" if "campaign" in name else ""))
+    same = ((ROOT / "build" / "bench-campaign-default-1" / "results.csv").read_bytes()
+            == (ROOT / "build" / "bench-campaign-default-2" / "results.csv").read_bytes())
+    table(f"Default config, commands (wall, best of 3, campaigns once; results.csv of 1 and 2 "
+          f"workers {'the same' if same else 'DIFFERENT'})",
+          ("wall (s)", "x baseline", "cases/s"), rows)
+
+
 def campaign(cases: int) -> None:
     exe = Path(sys.executable).parent / "flexbeam"
     spec = ROOT / "configs" / "campaigns" / "rig.toml"
@@ -396,20 +520,21 @@ def main(argv=None) -> int:
     ap.add_argument("--skip-closed-loop", action="store_true")
     ap.add_argument("--skip-cli", action="store_true")
     ap.add_argument("--skip-campaign", action="store_true")
-    ap.add_argument("--only", choices=("kernels", "replans", "search", "figures", "cli"),
-                    help="run one table only")
+    ap.add_argument("--only", choices=("kernels", "replans", "search", "figures", "cli",
+                                       "default"), help="run one table only")
     args = ap.parse_args(argv)
     from threadpoolctl import threadpool_limits
 
     if args.only:
         with threadpool_limits(limits=1):
             {"kernels": kernels, "replans": replans_unknown, "search": planner_search,
-             "figures": figures, "cli": cli}[args.only]()
+             "figures": figures, "cli": cli, "default": default}[args.only]()
         return 0
     if not args.skip_closed_loop:
         with threadpool_limits(limits=1):     # as campaign workers run: tiny matrices
             closed_loop()
             kernels()
+            default()
             replans_unknown()
             planner_search()
         figures()
