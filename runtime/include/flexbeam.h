@@ -206,7 +206,7 @@ int flexbeam_inner_step(const flexbeam_inner_params *p, flexbeam_inner_state *s,
  * nu = y - C xh_k|k-1 and the reference input u_r, iota = (nu, u_r), adds r = QC xq + QD iota
  * to the input, with its state xq (nq values) advanced as xq+ = QA xq + QB iota. Arrays are
  * caller-owned: ref_index n_ref values, A n x n, B and K_modes n values, C 2 x n, L n x 2,
- * QA nq x nq, QB nq x 3, QC nq, QD 3 (row-major).
+ * QA nq x nq, QB nq x 3, QC nq, QD 3 (row-major), QA_blocks nq_blocks + 1.
  */
 typedef struct {
     int n;                     /**< Estimator states (modal, stage and disturbance), <= max. */
