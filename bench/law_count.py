@@ -1,0 +1,278 @@
+"""How many regions the complete explicit law of a box has per minimum horizon N, estimated from seeded samples without building it (issue 13).
+
+    python bench/law_count.py [--config configs/hiwin.toml] [--points 4000] [--seed 1]
+        [--box-scale 1.0] [--strata 8] [--stratified-share 0.5] [--moves 300]
+        [--json OUT.json]
+
+Draws ``--points`` parameters :math:`\\theta = x_r - p_{ed}e_{p_b}` in the law's box (X' scaled
+by ``--box-scale``, :func:`flexbeam.outer.mpqp.parameter_box`): a share uniform in the box, the
+rest (``--stratified-share``) stratified along the move length :math:`|\\theta_{p_b}|` in
+``--strata`` geometric strata :math:`[s 2^{-k}, s 2^{-k+1}]` (the last down to 0), equal
+points per stratum, the other coordinates uniform; short moves (small N) are then sampled
+far more densely than their volume. At each point the relaxed planner of the law
+(:func:`flexbeam.outer.mpqp.relaxed_planner`) gives the minimum horizon N, and DAQP on the
+horizon-N problem of the complete builder (its rows, unit terminal rows) the optimal active
+set: the critical region of the law that holds the point (kept by the builder, since the
+point lies in :math:`F_N \\setminus F_{N-1}`). Its polytope in the normalised parameter
+(:func:`flexbeam.outer.partition._region`, clipped to the box) gives its volume.
+
+Per N the table gives the share of the box (and of its feasible part) at that horizon, the
+points, the distinct active sets seen (a lower bound of the regions), singletons ``f1`` and
+doubletons ``f2``, the Good-Turing sample coverage ``1 - f1/n`` (the share of D_N's sampled
+measure in regions already seen), the bias-corrected Chao1 estimate
+``S + f1 (f1 - 1) / (2 (f2 + 1))`` (a lower-bound estimator for unequal detection
+probabilities; with coverage near 0 it says only "far more than seen"), and a
+Horvitz-Thompson estimate ``sum_j 1 / (v_j q(x_j))`` with :math:`q` the pooled sampling
+density and :math:`v_j` the volume of the point's critical region in the box. For uniform
+sampling of D_N, :math:`E[1/v] = K / |D_N|`, so with the region's volume in D_N it would be
+unbiased; the region's volume in the box is larger (a kept region may reach into
+:math:`F_{N-1}`), so the estimate is biased low. Points whose region the builder does not
+store (thinner than its 1e-7, degenerate) are counted apart. The demo move (0 -> 0.4 -> 0)
+and ``--moves`` rig-campaign moves (``configs/campaigns/rig.toml``'s start and target,
+seed 3) give the share of replanning periods per N: the reference follows its plan, so the
+parameter of period k of a move is the plan's state k on the law's grid (T), whose minimum
+horizon is checked with the relaxed planner on the demo move.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from collections import Counter, defaultdict
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _layers(relaxed):
+    from flexbeam.outer.mpqp import _parametric_rows, unit_terminal_rows
+
+    cache = {}
+
+    def get(N):
+        if N not in cache:
+            G, w, S, E, F, _, _ = _parametric_rows(relaxed, N)
+            cache[N] = (G, w, S) + unit_terminal_rows(E, F)
+        return cache[N]
+    return get
+
+
+def draw(lower, upper, points, share, strata, rng):
+    """Seeded points: ``(theta, stratum)`` with stratum -1 for the uniform part; and the
+    pooled density (relative to uniform) per stratum."""
+    from flexbeam.outer.law import BASE_INDEX
+
+    n_s = int(round(share * points)) if strata > 0 else 0
+    n_u = points - n_s
+    th = [rng.uniform(lower, upper, (n_u, len(lower)))]
+    st = [np.full(n_u, -1)]
+    s = float(upper[BASE_INDEX])
+    edges = s * 2.0 ** -np.arange(strata + 1)[::-1]     # s 2^-strata .. s
+    edges[0] = 0.0
+    widths = np.diff(edges) / s                          # share of |theta_pb| range
+    per = np.full(strata, n_s // strata) if strata else np.zeros(0, int)
+    per[:n_s - per.sum()] += 1
+    for k in range(strata):
+        t = rng.uniform(lower, upper, (per[k], len(lower)))
+        mag = rng.uniform(edges[k], edges[k + 1], per[k])
+        t[:, BASE_INDEX] = np.where(rng.random(per[k]) < 0.5, -mag, mag)
+        th.append(t)
+        st.append(np.full(per[k], k))
+    # pooled density / uniform density (points per unit of box share), per stratum
+    dens = n_u + (per / np.maximum(widths, 1e-300) if strata else np.zeros(0))
+    return np.vstack(th), np.concatenate(st), edges, dens, n_u
+
+
+def main() -> int:
+    from scipy.spatial import ConvexHull, QhullError
+
+    from flexbeam.config import load_config
+    from flexbeam.outer.law import BASE_INDEX
+    from flexbeam.outer.mpqp import parameter_box, relaxed_planner
+    from flexbeam.outer.partition import _qp, _region
+    from flexbeam.outer.setup import planner_for
+
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--config", default=str(ROOT / "configs" / "hiwin.toml"))
+    ap.add_argument("--points", type=int, default=4000)
+    ap.add_argument("--seed", type=int, default=1)
+    ap.add_argument("--box-scale", type=float, default=1.0)
+    ap.add_argument("--strata", type=int, default=8)
+    ap.add_argument("--stratified-share", type=float, default=0.5)
+    ap.add_argument("--moves", type=int, default=300, help="rig-campaign moves (0: none)")
+    ap.add_argument("--json", default=None, help="write the per-point records and the table")
+    args = ap.parse_args()
+    if args.points < 1 or not 0 < args.box_scale <= 1 or args.strata < 0 \
+            or not 0 <= args.stratified_share <= 1:
+        raise SystemExit("--points >= 1, --box-scale in (0, 1], --strata >= 0, "
+                         "--stratified-share in [0, 1]")
+    cfg = load_config(args.config)
+    planner, _ = planner_for(cfg, sample_period=cfg.outer.period)
+    relaxed = relaxed_planner(planner)
+    lower, upper = parameter_box(planner)
+    lower, upper = args.box_scale * lower, args.box_scale * upper
+    mid, half = 0.5 * (lower + upper), 0.5 * (upper - lower)
+    rows = _layers(relaxed)
+    rng = np.random.default_rng(np.random.SeedSequence([args.seed, 0xC0047]))
+    thetas, strat, edges, dens, n_u = draw(lower, upper, args.points,
+                                           args.stratified_share, args.strata, rng)
+
+    def density(theta):          # pooled sampling density relative to uniform (per point)
+        if args.strata == 0:
+            return float(n_u)
+        m = abs(theta[BASE_INDEX])
+        k = int(np.clip(np.searchsorted(edges, m, side="right") - 1, 0, args.strata - 1))
+        return float(dens[k])
+
+    t0 = time.perf_counter()
+    recs = []
+    for theta, k in zip(thetas, strat):
+        relaxed.reset()
+        u = relaxed.minimum_time(theta, 0.0)
+        q = density(theta)
+        if u is None:
+            recs.append({"N": None, "stratum": int(k), "q": q})
+            continue
+        N = len(u)
+        G, w, S, E, F = rows(N)
+        status, active = _qp(G, w + S @ theta, E, F @ theta)
+        rec = {"N": N, "stratum": int(k), "q": q, "active": None, "volume": None,
+               "why": status}
+        if status == "feasible":
+            res, why = _region(G, w, S, E, F, list(active), mid, half)
+            rec["active"] = list(active)
+            rec["why"] = why
+            if res is not None:
+                try:
+                    rec["volume"] = float(ConvexHull(res[3]).volume)
+                except QhullError:      # nearly degenerate vertex set: joggled hull
+                    rec["volume"] = float(ConvexHull(res[3], qhull_options="QJ").volume)
+        recs.append(rec)
+    solve_s = time.perf_counter() - t0
+
+    # ------------------------------------------------------------------ per-N table
+    box_vol = 2.0 ** len(lower)             # the box in z
+    total_w = sum(1.0 / r["q"] for r in recs)        # = points / density ... ~ 1 (box share)
+    by_n = defaultdict(list)
+    for r in recs:
+        by_n[r["N"]].append(r)
+    feas_share = sum(1.0 / r["q"] for r in recs if r["N"] is not None) / total_w
+    table = []
+    for N in sorted(n for n in by_n if n is not None):
+        rs = by_n[N]
+        share = sum(1.0 / r["q"] for r in rs) / total_w
+        stored = [r for r in rs if r["volume"] is not None]
+        keys = Counter(tuple(r["active"]) for r in stored)
+        S_obs = len(keys)
+        f1 = sum(1 for c in keys.values() if c == 1)
+        f2 = sum(1 for c in keys.values() if c == 2)
+        n = len(stored)
+        chao1 = S_obs + f1 * (f1 - 1) / (2.0 * (f2 + 1))
+        # Horvitz-Thompson: K = sum 1/(v q) in units where the box has weight total_w
+        # (every point a term, 0 off this N; the standard error treats the points as iid
+        # draws of the pooled design, which the stratified part is not exactly)
+        terms = np.array([1.0 / (r["volume"] / box_vol * r["q"])
+                          if r["N"] == N and r.get("volume") is not None else 0.0
+                          for r in recs]) / total_w
+        ht = float(terms.sum())
+        ht_se = float(np.sqrt(len(terms)) * terms.std(ddof=1))
+        table.append({"N": N, "points": len(rs), "points_stored": n,
+                      "share_box": share, "share_feasible": share / feas_share,
+                      "not_stored": len(rs) - n,
+                      "distinct": S_obs, "f1": f1, "f2": f2,
+                      "coverage": 1.0 - f1 / n if n else 0.0,
+                      "chao1": chao1, "ht": ht, "ht_se": ht_se,
+                      "median_volume_z": float(np.median([r["volume"] for r in stored]))
+                      if n else None})
+
+    # ------------------------------------------------------------------ moves
+    g = planner.grid
+    e_pb = np.eye(g.n)[BASE_INDEX]
+
+    def move_horizons(a, b):
+        """The law's (relaxed) minimum horizon of the move from rest at ``a`` to ``b``."""
+        relaxed.reset()
+        uu = relaxed.minimum_time(g.rest_state(a) - b * e_pb, 0.0)
+        return None if uu is None else len(uu)
+
+    n1 = move_horizons(0.0, 0.4)
+    relaxed.reset()
+    plan_u = relaxed.minimum_time(g.rest_state(0.0) - 0.4 * e_pb, 0.0)
+    check = []
+    for x in g.simulate(g.rest_state(0.0) - 0.4 * e_pb, plan_u)[:-1]:
+        relaxed.reset()
+        uu = relaxed.minimum_time(x, 0.0)
+        check.append(None if uu is None else len(uu))
+    demo = {"horizon_0_to_0.4": n1, "horizon_0.4_to_0": move_horizons(0.4, 0.0),
+            "relaxed_horizons_along_plan": check,
+            "tail_is_one_step_shorter": check == list(range(n1, 0, -1))}
+    moves = []
+    if args.moves:
+        from flexbeam.campaign.spec import load_spec, sample_case
+
+        spec = load_spec(ROOT / "configs" / "campaigns" / "rig.toml")
+        for cid in range(args.moves):
+            case = sample_case(spec, 3, cid, cfg.modes)
+            moves.append((case.start, case.target, move_horizons(case.start, case.target)))
+        duration = spec.duration
+    T = cfg.outer.period
+
+    def periods_share(horizons, duration):
+        """Per N, the share of the moving periods (N >= 1) and, under key 0, the share of
+        all periods at rest: a move of horizon N0 from rest has its periods at N0, N0 - 1,
+        ..., 1, then rests (N = 0) until ``duration`` (s) ends."""
+        per = Counter()
+        total = 0
+        for N0 in horizons:
+            count = int(round(duration / T))
+            for k in range(count):
+                per[max(N0 - k, 0)] += 1
+            total += count
+        moving = total - per[0]
+        out = {int(N): c / moving for N, c in sorted(per.items()) if N > 0}
+        out[0] = per[0] / total
+        return out
+
+    # the simulate default: square:0,0.4@15 for 30 s, i.e. two legs of 15 s
+    demo["periods_share"] = periods_share([n1, demo["horizon_0.4_to_0"]], 15.0)
+    out = {"config": args.config, "box_scale": args.box_scale, "points": args.points,
+           "seed": args.seed, "strata": args.strata,
+           "stratified_share": args.stratified_share, "solve_s": solve_s,
+           "feasible_share_of_box": feas_share,
+           "infeasible_points": len(by_n.get(None, [])), "table": table, "demo": demo,
+           "rig_moves": len(moves), "rig_duration_s": duration if moves else None,
+           "rig_moves_infeasible": sum(m[2] is None for m in moves),
+           "rig_periods_share": periods_share([m[2] for m in moves if m[2] is not None],
+                                              duration) if moves else None}
+    hdr = (f"{'N':>3} {'pts':>5} {'box%':>7} {'feas%':>7} {'seen':>5} {'f1':>5} {'f2':>4} "
+           f"{'cover':>6} {'chao1':>9} {'HT':>10} {'HT se':>9} {'thin':>4} "
+           f"{'demo%':>6} {'rig%':>6}  (demo, rig: share of the moving periods)")
+    print(f"{args.config}, box x{args.box_scale}, {args.points} points (seed {args.seed}, "
+          f"{args.strata} strata, {args.stratified_share:.0%} stratified), "
+          f"{solve_s:.0f} s; feasible share of the box {feas_share:.3f}")
+    print(hdr)
+    rig = out["rig_periods_share"] or {}
+    for row in table:
+        N = row["N"]
+        print(f"{N:>3} {row['points']:>5} {100 * row['share_box']:>7.3f} "
+              f"{100 * row['share_feasible']:>7.3f} {row['distinct']:>5} {row['f1']:>5} "
+              f"{row['f2']:>4} {row['coverage']:>6.3f} {row['chao1']:>9.0f} "
+              f"{row['ht']:>10.3g} {row['ht_se']:>9.2g} {row['not_stored']:>4} "
+              f"{100 * demo['periods_share'].get(N, 0):>6.2f} {100 * rig.get(N, 0):>6.2f}")
+    print(f"sum: seen {sum(r['distinct'] for r in table)}, chao1 "
+          f"{sum(r['chao1'] for r in table):.0f}, HT {sum(r['ht'] for r in table):.3g}")
+    print(f"demo: {demo['horizon_0_to_0.4']} and {demo['horizon_0.4_to_0']} steps; at rest "
+          f"{100 * demo['periods_share'].get(0, 0):.1f} % of periods; rig: {len(moves)} "
+          f"moves, at rest {100 * rig.get(0, 0):.1f} % of periods; along the demo plan the "
+          f"minimum horizon falls by one a period: {demo['tail_is_one_step_shorter']}")
+    if args.json:
+        out["records"] = recs
+        Path(args.json).write_text(json.dumps(out, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
