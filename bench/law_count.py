@@ -103,6 +103,8 @@ def main() -> int:
     ap.add_argument("--strata", type=int, default=8)
     ap.add_argument("--stratified-share", type=float, default=0.5)
     ap.add_argument("--moves", type=int, default=300, help="rig-campaign moves (0: none)")
+    ap.add_argument("--inner", type=int, default=32,
+                    help="points per sampled region to measure its share in F_{N-1} (0: none)")
     ap.add_argument("--json", default=None, help="write the per-point records and the table")
     args = ap.parse_args()
     if args.points < 1 or not 0 < args.box_scale <= 1 or args.strata < 0 \
@@ -119,6 +121,31 @@ def main() -> int:
     rng = np.random.default_rng(np.random.SeedSequence([args.seed, 0xC0047]))
     thetas, strat, edges, dens, n_u = draw(lower, upper, args.points,
                                            args.stratified_share, args.strata, rng)
+
+    box_A = np.vstack([np.eye(len(lower)), -np.eye(len(lower))])
+
+    def in_previous(Az, bz, vz, M, rng):
+        """The share of the region (``Az z <= bz`` in the box, vertices ``vz``) inside
+        F_M: ``--inner`` hit-and-run points (every 4th step from the vertices' mean), each
+        tested by the horizon-M QP."""
+        A = np.vstack([Az, box_A])
+        b = np.r_[bz, np.ones(len(box_A))]
+        z = vz.mean(axis=0)
+        G, w, S, E, F = rows(M)
+        hits = 0
+        for i in range(4 * args.inner):
+            d = rng.standard_normal(len(z))
+            d /= np.linalg.norm(d)
+            ad, slack = A @ d, b - A @ z
+            with np.errstate(divide="ignore"):
+                t = slack / ad
+            hi = np.min(t[ad > 1e-15], initial=np.inf)
+            lo = np.max(t[ad < -1e-15], initial=-np.inf)
+            z = z + rng.uniform(lo, hi) * d
+            if i % 4 == 3:
+                th = mid + half * z
+                hits += _qp(G, w + S @ th, E, F @ th)[0] == "feasible"
+        return hits / args.inner
 
     def density(theta):          # pooled sampling density relative to uniform (per point)
         if args.strata == 0:
@@ -150,6 +177,8 @@ def main() -> int:
                     rec["volume"] = float(ConvexHull(res[3]).volume)
                 except QhullError:      # nearly degenerate vertex set: joggled hull
                     rec["volume"] = float(ConvexHull(res[3], qhull_options="QJ").volume)
+                if args.inner and N > 1:
+                    rec["in_previous"] = in_previous(res[1], res[2], res[3], N - 1, rng)
         recs.append(rec)
     solve_s = time.perf_counter() - t0
 
@@ -174,17 +203,23 @@ def main() -> int:
         # Horvitz-Thompson: K = sum 1/(v q) in units where the box has weight total_w
         # (every point a term, 0 off this N; the standard error treats the points as iid
         # draws of the pooled design, which the stratified part is not exactly)
-        terms = np.array([1.0 / (r["volume"] / box_vol * r["q"])
+        def ht_of(vol):
+            t = np.array([1.0 / (vol(r) / box_vol * r["q"])
                           if r["N"] == N and r.get("volume") is not None else 0.0
                           for r in recs]) / total_w
-        ht = float(terms.sum())
-        ht_se = float(np.sqrt(len(terms)) * terms.std(ddof=1))
+            return float(t.sum()), float(np.sqrt(len(t)) * t.std(ddof=1))
+
+        ht_box, ht_box_se = ht_of(lambda r: r["volume"])
+        # the region's volume in D_N: its share outside F_{N-1}, at least half a test point
+        floor = 0.5 / max(args.inner, 1)
+        ht, ht_se = ht_of(lambda r: r["volume"] * max(1.0 - r.get("in_previous", 0.0), floor))
         table.append({"N": N, "points": len(rs), "points_stored": n,
                       "share_box": share, "share_feasible": share / feas_share,
                       "not_stored": len(rs) - n,
                       "distinct": S_obs, "f1": f1, "f2": f2,
                       "coverage": 1.0 - f1 / n if n else 0.0,
-                      "chao1": chao1, "ht": ht, "ht_se": ht_se,
+                      "chao1": chao1, "ht": ht, "ht_se": ht_se, "ht_box_volume": ht_box,
+                      "ht_box_volume_se": ht_box_se,
                       "median_volume_z": float(np.median([r["volume"] for r in stored]))
                       if n else None})
 
@@ -248,7 +283,7 @@ def main() -> int:
            "rig_periods_share": periods_share([m[2] for m in moves if m[2] is not None],
                                               duration) if moves else None}
     hdr = (f"{'N':>3} {'pts':>5} {'box%':>7} {'feas%':>7} {'seen':>5} {'f1':>5} {'f2':>4} "
-           f"{'cover':>6} {'chao1':>9} {'HT':>10} {'HT se':>9} {'thin':>4} "
+           f"{'cover':>6} {'chao1':>9} {'HT box':>9} {'HT':>10} {'HT se':>9} {'thin':>4} "
            f"{'demo%':>6} {'rig%':>6}  (demo, rig: share of the moving periods)")
     print(f"{args.config}, box x{args.box_scale}, {args.points} points (seed {args.seed}, "
           f"{args.strata} strata, {args.stratified_share:.0%} stratified), "
@@ -260,10 +295,11 @@ def main() -> int:
         print(f"{N:>3} {row['points']:>5} {100 * row['share_box']:>7.3f} "
               f"{100 * row['share_feasible']:>7.3f} {row['distinct']:>5} {row['f1']:>5} "
               f"{row['f2']:>4} {row['coverage']:>6.3f} {row['chao1']:>9.0f} "
-              f"{row['ht']:>10.3g} {row['ht_se']:>9.2g} {row['not_stored']:>4} "
+              f"{row['ht_box_volume']:>9.3g} {row['ht']:>10.3g} {row['ht_se']:>9.2g} {row['not_stored']:>4} "
               f"{100 * demo['periods_share'].get(N, 0):>6.2f} {100 * rig.get(N, 0):>6.2f}")
     print(f"sum: seen {sum(r['distinct'] for r in table)}, chao1 "
-          f"{sum(r['chao1'] for r in table):.0f}, HT {sum(r['ht'] for r in table):.3g}")
+          f"{sum(r['chao1'] for r in table):.0f}, HT with the box volume "
+          f"{sum(r['ht_box_volume'] for r in table):.3g}, HT {sum(r['ht'] for r in table):.3g}")
     print(f"demo: {demo['horizon_0_to_0.4']} and {demo['horizon_0.4_to_0']} steps; at rest "
           f"{100 * demo['periods_share'].get(0, 0):.1f} % of periods; rig: {len(moves)} "
           f"moves, at rest {100 * rig.get(0, 0):.1f} % of periods; along the demo plan the "
