@@ -23,11 +23,17 @@ measure in regions already seen), the bias-corrected Chao1 estimate
 ``S + f1 (f1 - 1) / (2 (f2 + 1))`` (a lower-bound estimator for unequal detection
 probabilities; with coverage near 0 it says only "far more than seen"), and a
 Horvitz-Thompson estimate ``sum_j 1 / (v_j q(x_j))`` with :math:`q` the pooled sampling
-density and :math:`v_j` the volume of the point's critical region in the box. For uniform
-sampling of D_N, :math:`E[1/v] = K / |D_N|`, so with the region's volume in D_N it would be
-unbiased; the region's volume in the box is larger (a kept region may reach into
-:math:`F_{N-1}`), so the estimate is biased low. Points whose region the builder does not
-store (thinner than its 1e-7, degenerate) are counted apart. The demo move (0 -> 0.4 -> 0)
+density and :math:`v_j` the volume of the point's critical region in D_N. For uniform
+sampling of D_N, :math:`E[1/v] = K / |D_N|`, so the estimate is unbiased, but its terms are
+heavy-tailed (a point in a tiny region counts for many), so a single run is usually low and
+now and then far high: the table also gives the median of 10 group means, and the total
+without its largest terms. The volume in D_N is the region's volume in the box (Qhull on
+its vertices in the normalised parameter) times its share outside F_{N-1}, measured with
+``--inner`` hit-and-run points of the region, each tested by the horizon-(N-1) QP (at least
+half a point's share; "HT box" uses the whole volume in the box, biased low). Points whose
+region the builder does not store (thinner than its 1e-7, degenerate) are counted apart.
+``--law LAW`` compares with a complete law of the same box (its regions per N, and how many
+have a measured part in D_N); ``--records`` reprints the table of an earlier ``--json``. The demo move (0 -> 0.4 -> 0)
 and ``--moves`` rig-campaign moves (``configs/campaigns/rig.toml``'s start and target,
 seed 3) give the share of replanning periods per N: the reference follows its plan, so the
 parameter of period k of a move is the plan's state k on the law's grid (T), whose minimum
@@ -86,6 +92,47 @@ def draw(lower, upper, points, share, strata, rng):
     return np.vstack(th), np.concatenate(st), edges, dens, n_u
 
 
+def calibrate(path, rows, mid, half, in_previous, rng, box_vol, table):
+    """Per N, the law's regions against the estimates: how many have a measurable part
+    in D_N (``--inner`` hit-and-run points, at least one outside F_{N-1}), and the sum of
+    their volumes in D_N against the sampled share of the box."""
+    from scipy.spatial import ConvexHull, QhullError
+
+    from flexbeam.outer.law import ExplicitLaw
+    from flexbeam.outer.partition import _region
+
+    law = ExplicitLaw.load(path)
+    per = defaultdict(list)
+    for r in law.regions:
+        N = r.horizon
+        G, w, S, E, F = rows(N)
+        res, why = _region(G, w, S, E, F, list(r.active), mid, half)
+        if res is None:
+            per[N].append((None, None))
+            continue
+        try:
+            v = float(ConvexHull(res[3]).volume)
+        except QhullError:
+            v = float(ConvexHull(res[3], qhull_options="QJ").volume)
+        share = in_previous(res[1], res[2], res[3], N - 1, rng) if N > 1 else 0.0
+        per[N].append((v, share))
+    est = {row["N"]: row for row in table}
+    print(f"law {path}: {len(law.regions)} regions")
+    print(f"{'N':>3} {'law':>5} {'in D_N':>6} {'sum v_D/box':>11} {'sampled':>8} "
+          f"{'seen':>5} {'chao1':>7} {'HT':>7}")
+    out = {}
+    for N in sorted(per):
+        vs = [(v, s) for v, s in per[N] if v is not None]
+        inside = sum(1 for v, s in vs if s < 1.0)
+        vol_d = sum(v * (1.0 - s) for v, s in vs) / box_vol
+        e = est.get(N, {})
+        out[N] = {"regions": len(per[N]), "with_part_in_D_N": inside, "volume_D_N": vol_d}
+        print(f"{N:>3} {len(per[N]):>5} {inside:>6} {vol_d:>11.4f} "
+              f"{e.get('share_box', 0.0):>8.4f} {e.get('distinct', 0):>5} "
+              f"{e.get('chao1', 0.0):>7.0f} {e.get('ht', 0.0):>7.0f}")
+    return out
+
+
 def main() -> int:
     from scipy.spatial import ConvexHull, QhullError
 
@@ -105,6 +152,10 @@ def main() -> int:
     ap.add_argument("--moves", type=int, default=300, help="rig-campaign moves (0: none)")
     ap.add_argument("--inner", type=int, default=32,
                     help="points per sampled region to measure its share in F_{N-1} (0: none)")
+    ap.add_argument("--law", default=None,
+                    help="a complete law of the same box: compare its regions per N")
+    ap.add_argument("--records", default=None,
+                    help="reuse the points of an earlier --json output (same options)")
     ap.add_argument("--json", default=None, help="write the per-point records and the table")
     args = ap.parse_args()
     if args.points < 1 or not 0 < args.box_scale <= 1 or args.strata < 0 \
@@ -156,6 +207,9 @@ def main() -> int:
 
     t0 = time.perf_counter()
     recs = []
+    if args.records:             # the points of an earlier run (its --json): table only
+        old = json.loads(Path(args.records).read_text())
+        recs, thetas, strat = old["records"], (), ()
     for theta, k in zip(thetas, strat):
         relaxed.reset()
         u = relaxed.minimum_time(theta, 0.0)
@@ -180,7 +234,7 @@ def main() -> int:
                 if args.inner and N > 1:
                     rec["in_previous"] = in_previous(res[1], res[2], res[3], N - 1, rng)
         recs.append(rec)
-    solve_s = time.perf_counter() - t0
+    solve_s = old["solve_s"] if args.records else time.perf_counter() - t0
 
     # ------------------------------------------------------------------ per-N table
     box_vol = 2.0 ** len(lower)             # the box in z
@@ -190,6 +244,7 @@ def main() -> int:
         by_n[r["N"]].append(r)
     feas_share = sum(1.0 / r["q"] for r in recs if r["N"] is not None) / total_w
     table = []
+    all_terms = []
     for N in sorted(n for n in by_n if n is not None):
         rs = by_n[N]
         share = sum(1.0 / r["q"] for r in rs) / total_w
@@ -207,18 +262,24 @@ def main() -> int:
             t = np.array([1.0 / (vol(r) / box_vol * r["q"])
                           if r["N"] == N and r.get("volume") is not None else 0.0
                           for r in recs]) / total_w
-            return float(t.sum()), float(np.sqrt(len(t)) * t.std(ddof=1))
+            return float(t.sum()), float(np.sqrt(len(t)) * t.std(ddof=1)), t
 
-        ht_box, ht_box_se = ht_of(lambda r: r["volume"])
+        ht_box, ht_box_se, _ = ht_of(lambda r: r["volume"])
         # the region's volume in D_N: its share outside F_{N-1}, at least half a test point
         floor = 0.5 / max(args.inner, 1)
-        ht, ht_se = ht_of(lambda r: r["volume"] * max(1.0 - r.get("in_previous", 0.0), floor))
+        ht, ht_se, terms = ht_of(lambda r: r["volume"]
+                                 * max(1.0 - r.get("in_previous", 0.0), floor))
+        all_terms.append(terms)
+        # median of means (10 seeded groups of the points): less swayed by the few tiny
+        # regions that dominate the sum
+        groups = np.array_split(np.random.default_rng(7).permutation(len(terms)), 10)
+        ht_mom = float(np.median([10.0 * terms[g].sum() for g in groups]))
         table.append({"N": N, "points": len(rs), "points_stored": n,
                       "share_box": share, "share_feasible": share / feas_share,
                       "not_stored": len(rs) - n,
                       "distinct": S_obs, "f1": f1, "f2": f2,
                       "coverage": 1.0 - f1 / n if n else 0.0,
-                      "chao1": chao1, "ht": ht, "ht_se": ht_se, "ht_box_volume": ht_box,
+                      "chao1": chao1, "ht": ht, "ht_se": ht_se, "ht_mom": ht_mom, "ht_box_volume": ht_box,
                       "ht_box_volume_se": ht_box_se,
                       "median_volume_z": float(np.median([r["volume"] for r in stored]))
                       if n else None})
@@ -283,7 +344,8 @@ def main() -> int:
            "rig_periods_share": periods_share([m[2] for m in moves if m[2] is not None],
                                               duration) if moves else None}
     hdr = (f"{'N':>3} {'pts':>5} {'box%':>7} {'feas%':>7} {'seen':>5} {'f1':>5} {'f2':>4} "
-           f"{'cover':>6} {'chao1':>9} {'HT box':>9} {'HT':>10} {'HT se':>9} {'thin':>4} "
+           f"{'cover':>6} {'chao1':>9} {'HT box':>9} {'HT':>10} {'HT se':>9} {'HT MoM':>9} "
+           f"{'thin':>4} "
            f"{'demo%':>6} {'rig%':>6}  (demo, rig: share of the moving periods)")
     print(f"{args.config}, box x{args.box_scale}, {args.points} points (seed {args.seed}, "
           f"{args.strata} strata, {args.stratified_share:.0%} stratified), "
@@ -295,15 +357,27 @@ def main() -> int:
         print(f"{N:>3} {row['points']:>5} {100 * row['share_box']:>7.3f} "
               f"{100 * row['share_feasible']:>7.3f} {row['distinct']:>5} {row['f1']:>5} "
               f"{row['f2']:>4} {row['coverage']:>6.3f} {row['chao1']:>9.0f} "
-              f"{row['ht_box_volume']:>9.3g} {row['ht']:>10.3g} {row['ht_se']:>9.2g} {row['not_stored']:>4} "
+              f"{row['ht_box_volume']:>9.3g} {row['ht']:>10.3g} {row['ht_se']:>9.2g} "
+              f"{row['ht_mom']:>9.3g} {row['not_stored']:>4} "
               f"{100 * demo['periods_share'].get(N, 0):>6.2f} {100 * rig.get(N, 0):>6.2f}")
     print(f"sum: seen {sum(r['distinct'] for r in table)}, chao1 "
           f"{sum(r['chao1'] for r in table):.0f}, HT with the box volume "
           f"{sum(r['ht_box_volume'] for r in table):.3g}, HT {sum(r['ht'] for r in table):.3g}")
+    tot = np.sum(all_terms, axis=0) if all_terms else np.zeros(1)
+    top = np.sort(tot)[::-1]
+    groups = np.array_split(np.random.default_rng(7).permutation(len(tot)), 10)
+    out["ht_total"] = float(tot.sum())
+    out["ht_total_mom"] = float(np.median([10.0 * tot[g].sum() for g in groups]))
+    out["ht_total_without_top"] = {k: float(tot.sum() - top[:k].sum()) for k in (1, 10, 100)}
+    print(f"HT total {out['ht_total']:.3g}: median of 10 group means "
+          f"{out['ht_total_mom']:.3g}; without the largest 1, 10, 100 terms "
+          + ", ".join(f"{v:.3g}" for v in out["ht_total_without_top"].values()))
     print(f"demo: {demo['horizon_0_to_0.4']} and {demo['horizon_0.4_to_0']} steps; at rest "
           f"{100 * demo['periods_share'].get(0, 0):.1f} % of periods; rig: {len(moves)} "
           f"moves, at rest {100 * rig.get(0, 0):.1f} % of periods; along the demo plan the "
           f"minimum horizon falls by one a period: {demo['tail_is_one_step_shorter']}")
+    if args.law:
+        out["law"] = calibrate(args.law, rows, mid, half, in_previous, rng, box_vol, table)
     if args.json:
         out["records"] = recs
         Path(args.json).write_text(json.dumps(out, indent=1))
