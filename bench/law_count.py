@@ -1,8 +1,8 @@
 """How many regions the complete explicit law of a box has per minimum horizon N, estimated from seeded samples without building it (issue 13).
 
     python bench/law_count.py [--config configs/hiwin.toml] [--points 4000] [--seed 1]
-        [--box-scale 1.0] [--strata 8] [--stratified-share 0.5] [--moves 300]
-        [--json OUT.json]
+        [--box-scale 1.0] [--strata 8] [--stratified-share 0.5] [--inner 32]
+        [--moves 300] [--law LAW.npz] [--records OLD.json] [--json OUT.json]
 
 Draws ``--points`` parameters :math:`\\theta = x_r - p_{ed}e_{p_b}` in the law's box (X' scaled
 by ``--box-scale``, :func:`flexbeam.outer.mpqp.parameter_box`): a share uniform in the box, the
@@ -33,11 +33,13 @@ its vertices in the normalised parameter) times its share outside F_{N-1}, measu
 half a point's share; "HT box" uses the whole volume in the box, biased low). Points whose
 region the builder does not store (thinner than its 1e-7, degenerate) are counted apart.
 ``--law LAW`` compares with a complete law of the same box (its regions per N, and how many
-have a measured part in D_N); ``--records`` reprints the table of an earlier ``--json``. The demo move (0 -> 0.4 -> 0)
-and ``--moves`` rig-campaign moves (``configs/campaigns/rig.toml``'s start and target,
-seed 3) give the share of replanning periods per N: the reference follows its plan, so the
-parameter of period k of a move is the plan's state k on the law's grid (T), whose minimum
-horizon is checked with the relaxed planner on the demo move.
+have a measured part in D_N); ``--records`` reprints the table of an earlier ``--json``.
+
+The demo move (0 -> 0.4 -> 0, ``simulate``'s default square wave: two legs of 15 s) and
+``--moves`` rig-campaign moves (``configs/campaigns/rig.toml``'s start and target, seed 3,
+its 1.5 s runs) give the share of the replanning periods per N: the reference follows its
+plan, so the parameter of period k of a move is the plan's state k on the law's grid (T),
+one step shorter each period (checked with the relaxed planner along the demo move).
 """
 
 from __future__ import annotations
