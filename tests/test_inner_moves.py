@@ -347,3 +347,24 @@ def test_simulate_says_a_linear_law_claims_no_omega(capsys):
                  "--duration", "0.2"]) == 0
     out = capsys.readouterr().out
     assert "(Omega: V <= c2)" in out and "claims no Omega" not in out
+
+
+def test_the_family_in_one_batch_is_each_move_run_alone():
+    """N45: `move_response` runs every move of the family at once, each column stopping after
+    its own plan and settling window. Every per-move peak (the signals, the settling error)
+    equals a run of that move alone within rounding, for moves of different plan lengths
+    (the longest and the shortest of the grid and three between)."""
+    cfg = load_config(CERTIFIED)
+    design = design_inner(cfg)
+    fam = move_family(cfg, design)
+    order = np.argsort([len(u) for u in fam.plans], kind="stable")
+    pick = sorted({int(order[0]), int(order[-1]), *(int(order[k]) for k in (5, 40, 90))})
+    assert len({len(fam.plans[j]) for j in pick}) >= 4
+    loop = sampled_loop(cfg, design)
+    full = move_response(cfg, design, fam, loop=loop, settle_after=0.05)
+    for j in pick:
+        one = replace(fam, distances=fam.distances[[j]], plans=(fam.plans[j],))
+        alone = move_response(cfg, design, one, loop=loop, settle_after=0.05)
+        for k, v in alone.per_move.items():
+            scale = max(float(np.max(np.abs(full.per_move[k]))), 1e-30)
+            assert abs(full.per_move[k][j] - v[0]) <= 1e-10 * scale, (j, k)
