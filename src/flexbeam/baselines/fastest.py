@@ -17,7 +17,7 @@ from ..config import CONSTRAINED_OUTPUTS, Config
 
 __all__ = ["TUNABLE", "SCALE_RTOL", "SCALE_RATIO", "SETTLE_WINDOW", "FastestTuning",
            "largest_feasible_scale", "scaled_controller", "moves_of", "fastest_tuning",
-           "fastest_tunings", "cache_folder"]
+           "fastest_tunings", "cache_folder", "chain_target"]
 
 #: The baselines whose move limits are tuned (each a :class:`~.base.TrackingController`).
 TUNABLE = ("zv", "zvd", "ruckig")
@@ -214,6 +214,29 @@ def _key(cfg: Config, name: str, moves: list, rtol: float) -> str:
     return hashlib.sha256(text.encode()).hexdigest()
 
 
+def chain_target(goals, ends) -> Callable[[float], float]:
+    """The target that holds ``goals[i]`` until ``ends[i]`` (s; rising) and the last goal
+    after the last end: ``goals[min(searchsorted(ends, t, "right"), len(goals) - 1)]``.
+    ``.samples(t)`` is the same on an array of times (one ``searchsorted`` over the array:
+    the same comparisons, so the same index and value for every sample) and ``.positions``
+    is ``tuple(goals)``."""
+    goals = np.array(goals, dtype=float)
+    ends = np.array(ends, dtype=float)
+    last = len(goals) - 1
+    values = goals.tolist()
+
+    def target(t: float) -> float:
+        return values[min(int(np.searchsorted(ends, t, side="right")), last)]
+
+    def samples(t) -> np.ndarray:
+        i = np.searchsorted(ends, np.asarray(t, dtype=float), side="right")
+        return goals[np.minimum(i, last)]
+
+    target.samples = samples
+    target.positions = tuple(values)
+    return target
+
+
 def _nominal_run(cfg: Config, design, controller, moves: list) -> list:
     """The chain of ``moves`` on the configured truth plant, no disturbance, noise seed 0:
     from rest at the first move's start, each target held for its reference's duration plus
@@ -231,11 +254,7 @@ def _nominal_run(cfg: Config, design, controller, moves: list) -> list:
     controller.start(Context(cfg=cfg, design=design, dt=dt), x0)
     T = [float(controller.profile(a, b, 0.0).duration) for a, b in moves]
     ends = np.cumsum([tk + SETTLE_WINDOW for tk in T])
-    goals = [b for _, b in moves]
-
-    def target(t: float) -> float:
-        return goals[min(int(np.searchsorted(ends, t, side="right")), len(goals) - 1)]
-
+    target = chain_target([b for _, b in moves], ends)
     r = simulate_baseline(cfg, controller, duration=float(ends[-1]), target=target,
                           disturbance=parse_disturbance("none", cfg.disturbance_bound),
                           x0=x0, design=design)
