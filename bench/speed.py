@@ -1,7 +1,7 @@
 """Speed of the simulator (issue 16): one table per goal, each with a baseline measured in the same run.
 
     python bench/speed.py [--cases 2000] [--skip-closed-loop] [--skip-cli] [--skip-campaign]
-                          [--only {kernels,replans,search,figures,cli,default}]
+                          [--only {kernels,replans,search,figures,cli,default,equal-safety}]
 
 Tables: the 30 s two-rate C1 run through the Python API (against the C fast loop alone on the
 same reference, the floor); the fast loop's fixed-size kernels against its generic bodies (the
@@ -9,7 +9,8 @@ same sources built twice in this run); the baselines C2, C3, C4 on their C loops
 in Python stepping the same C plant); the replans of a run (wall and CPU time), with its
 targets known and not known in advance; the cold
 horizon search of campaign moves (learned minimum horizons against the full search); the
-comparison figures (as written against one by one); the CLI
+comparison figures (as written against one by one, in one process); the fastest-tuning
+search of compare (its chained target per sample against on the whole array); the CLI
 commands (against a bare ``import numpy, scipy.linalg``); the default config (hiwin.toml: the
 Youla filter's block step against its dense product, the time series writer, its commands and
 campaign); a campaign (cases/s and the peak
@@ -264,20 +265,64 @@ def figures() -> None:
 
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp)
-        now, zlib6 = [], []
+        now, one, zlib6 = [], [], []
+        pngs = {}
         for _ in range(3):                # alternated: the machine is shared
-            now.append(best(lambda: F.comparison_figures(r, cfg, out), 1))
+            one.append(best(lambda: F.comparison_figures(r, cfg, out / "one", workers=1), 1))
+            now.append(best(lambda: F.comparison_figures(r, cfg, out / "now"), 1))
             with mock.patch.object(F, "PNG_COMPRESS_LEVEL", 6):
-                zlib6.append(best(lambda: F.comparison_figures(r, cfg, out), 1))
-        now, zlib6 = min(now), min(zlib6)
+                zlib6.append(best(lambda: F.comparison_figures(r, cfg, out, workers=1), 1))
+        same = all((out / "one" / p.name).read_bytes() == p.read_bytes()
+                   for p in (out / "now").glob("*.png"))
+        now, one, zlib6 = min(now), min(one), min(zlib6)
         with mock.patch.object(F, "envelope", lambda t, y, columns: (t, y)), \
                 mock.patch.object(F, "_save", before), \
                 mock.patch.object(F, "PNG_COMPRESS_LEVEL", 6):
-            old = best(lambda: F.comparison_figures(r, cfg, out), 2)
-    table("Comparison figures (4 figures, PNG + SVG each)", ("wall (s)", "x before"),
-          [("whole traces, layout and legends solved per format, zlib 6 (before)", old, 1.0),
-           ("as written in session 9 (PNG zlib level 6, Pillow's default)", zlib6, old / zlib6),
-           ("as written now (PNG zlib level 1)", now, old / now)])
+            old = best(lambda: F.comparison_figures(r, cfg, out, workers=1), 2)
+    table("Comparison figures (4 figures, PNG + SVG each)", ("wall (s)", "x before", "PNGs same"),
+          [("whole traces, layout and legends solved per format, zlib 6 (before)", old, 1.0, ""),
+           ("as written in session 9 (PNG zlib level 6, Pillow's default)", zlib6, old / zlib6,
+            ""),
+           ("as written in session 10 (PNG zlib level 1), one process", one, old / one, ""),
+           (f"as written now ({F.FIGURE_WORKERS} forked processes, a figure each)", now,
+            old / now, "yes" if same else "NO")])
+
+
+def equal_safety() -> None:
+    """The fastest-tuning search of ``flexbeam compare`` (ZV, ZVD, Ruckig; 27 runs of the
+    chained moves, not cached) with the chained target evaluated per sample (before) and on
+    the whole array (``chain_target.samples``, now), alternated; the tunings compared."""
+    from unittest import mock
+
+    from flexbeam import load_config
+    from flexbeam.baselines import fastest
+    from flexbeam.inner.design import design_inner
+    from flexbeam.simulation import parse_target
+
+    def per_sample(goals, ends):
+        f = chain_target(goals, ends)
+        return lambda t: f(t)              # no .samples: target_samples calls it per sample
+
+    chain_target = fastest.chain_target
+    rows = []
+    for path in (DEFAULT, CONFIG):
+        cfg = load_config(path)
+        design = design_inner(cfg)
+        moves = fastest.moves_of(parse_target("square:0,0.4@15"), 30.0, 1.0 / design.sample_rate)
+        got, old, new = {}, [], []
+
+        def search(key):
+            got[key] = {k: (v.scale, v.infeasible_scale, v.evaluations) for k, v in
+                        fastest.fastest_tunings(cfg, moves, design=design, cache=False).items()}
+        for _ in range(2):
+            with mock.patch.object(fastest, "chain_target", per_sample):
+                old.append(best(lambda: search("old"), 1))
+            new.append(best(lambda: search("new"), 1))
+        rows += [(f"{path.name}: target per sample (before, baseline)", min(old), 1.0, ""),
+                 (f"{path.name}: target on the whole array (now)", min(new), min(old) / min(new),
+                  "yes" if got["old"] == got["new"] else "NO")]
+    table("Fastest tunings of compare's square wave (ZV, ZVD, Ruckig; not cached)",
+          ("wall (s)", "x before", "same tunings"), rows)
 
 
 def cli() -> None:
@@ -292,7 +337,9 @@ def cli() -> None:
             ("flexbeam simulate --controller c1 --duration 30 (goal <= 0.4 s)",
              [str(exe), "simulate", str(CONFIG), "--controller", "c1", "--duration", "30"]),
             ("flexbeam compare (goal <= 3 s)",
-             [str(exe), "compare", str(CONFIG), "--out", str(ROOT / "build" / "bench-compare")])]
+             [str(exe), "compare", str(CONFIG), "--out", str(ROOT / "build" / "bench-compare")]),
+            ("flexbeam compare hiwin.toml, the default (goal <= 3 s)",
+             [str(exe), "compare", str(DEFAULT), "--out", str(ROOT / "build" / "bench-compare")])]
     rows = []
     base = None
     for name, cmd in runs:
@@ -521,14 +568,15 @@ def main(argv=None) -> int:
     ap.add_argument("--skip-cli", action="store_true")
     ap.add_argument("--skip-campaign", action="store_true")
     ap.add_argument("--only", choices=("kernels", "replans", "search", "figures", "cli",
-                                       "default"), help="run one table only")
+                                       "default", "equal-safety"), help="run one table only")
     args = ap.parse_args(argv)
     from threadpoolctl import threadpool_limits
 
     if args.only:
         with threadpool_limits(limits=1):
             {"kernels": kernels, "replans": replans_unknown, "search": planner_search,
-             "figures": figures, "cli": cli, "default": default}[args.only]()
+             "figures": figures, "cli": cli, "default": default,
+             "equal-safety": equal_safety}[args.only]()
         return 0
     if not args.skip_closed_loop:
         with threadpool_limits(limits=1):     # as campaign workers run: tiny matrices
@@ -537,6 +585,7 @@ def main(argv=None) -> int:
             default()
             replans_unknown()
             planner_search()
+            equal_safety()
         figures()
     if not args.skip_cli:
         cli()

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import numpy as np
@@ -10,7 +11,7 @@ from ..model.beam import BeamModes
 
 __all__ = ["plot_mode_shapes", "plot_plan", "move_starts", "tip_positions_figure",
            "plot_tip_positions",
-           "comparison_figures", "envelope", "DPI"]
+           "comparison_figures", "envelope", "DPI", "FIGURE_WORKERS"]
 
 #: Resolution of the comparison figures (PNG; the SVG is vector).
 DPI = 110
@@ -231,10 +232,44 @@ def plot_tip_positions(results: dict, path_stem: Path, transient: float = 1.5) -
     return paths
 
 
-def comparison_figures(results: dict, cfg, out: str | Path, transient: float = 1.5) -> list[Path]:
+#: Processes that draw the comparison figures: each figure is drawn, as PNG then SVG, by one
+#: of them, forked after the runs so that they read the runs from the parent's memory
+#: (docs/paper-notes.md N39, session 12). 1 draws them in the calling process.
+FIGURE_WORKERS = 2
+
+_JOBS: list = []          # the figures of the pool being run (a forked worker reads its job)
+
+
+def _run_job(i: int) -> None:
+    _JOBS[i]()
+
+
+def _run_jobs(jobs: list, workers: int) -> None:
+    """Call each of ``jobs`` (no arguments, no result), in up to ``workers`` forked processes
+    when the platform forks, else one after the other here. An exception in a job is raised
+    here."""
+    import multiprocessing as mp
+
+    workers = min(int(workers), len(jobs), os.cpu_count() or 1)
+    if workers <= 1 or "fork" not in mp.get_all_start_methods():
+        for fn in jobs:
+            fn()
+        return
+    global _JOBS
+    _JOBS = list(jobs)
+    try:
+        with mp.get_context("fork").Pool(workers) as pool:
+            pool.map(_run_job, range(len(jobs)), chunksize=1)
+    finally:
+        _JOBS = []
+
+
+def comparison_figures(results: dict, cfg, out: str | Path, transient: float = 1.5, *,
+                       workers: int = FIGURE_WORKERS) -> list[Path]:
     """The paper's figures 5 (tip positions, whole run and each move's first ``transient`` s),
     6 (inputs), 7 (deflections) for all controllers, and 10 (C1's constrained outputs against
-    X), as PNG and SVG in ``out``."""
+    X), as PNG and SVG in ``out``. The figures are drawn in up to ``workers`` forked processes
+    (:data:`FIGURE_WORKERS`; the same files as drawn here, one after the other, with 1)."""
     _pyplot()
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -248,8 +283,7 @@ def comparison_figures(results: dict, cfg, out: str | Path, transient: float = 1
     if "c1" in results:
         jobs.append(("fig10_c1_constraints",
                      lambda: _constraints_figure(results["c1"], cfg, out, transient)))
-    for _, fn in jobs:
-        fn()
+    _run_jobs([fn for _, fn in jobs], workers)
     return [out / f"{stem}.{ext}" for stem, _ in jobs for ext in ("png", "svg")]
 
 
