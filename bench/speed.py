@@ -265,16 +265,18 @@ def figures() -> None:
 
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp)
-        now, one, zlib6 = [], [], []
-        pngs = {}
+        now, one, two, zlib6 = [], [], [], []
+        idle = F._idle_cores()
         for _ in range(3):                # alternated: the machine is shared
             one.append(best(lambda: F.comparison_figures(r, cfg, out / "one", workers=1), 1))
+            with mock.patch.object(F, "_idle_cores", lambda: 2):
+                two.append(best(lambda: F.comparison_figures(r, cfg, out / "two", workers=2), 1))
             now.append(best(lambda: F.comparison_figures(r, cfg, out / "now"), 1))
             with mock.patch.object(F, "PNG_COMPRESS_LEVEL", 6):
                 zlib6.append(best(lambda: F.comparison_figures(r, cfg, out, workers=1), 1))
         same = all((out / "one" / p.name).read_bytes() == p.read_bytes()
-                   for p in (out / "now").glob("*.png"))
-        now, one, zlib6 = min(now), min(one), min(zlib6)
+                   == (out / "two" / p.name).read_bytes() for p in (out / "now").glob("*.png"))
+        now, one, two, zlib6 = min(now), min(one), min(two), min(zlib6)
         with mock.patch.object(F, "envelope", lambda t, y, columns: (t, y)), \
                 mock.patch.object(F, "_save", before), \
                 mock.patch.object(F, "PNG_COMPRESS_LEVEL", 6):
@@ -284,8 +286,9 @@ def figures() -> None:
            ("as written in session 9 (PNG zlib level 6, Pillow's default)", zlib6, old / zlib6,
             ""),
            ("as written in session 10 (PNG zlib level 1), one process", one, old / one, ""),
-           (f"as written now ({F.FIGURE_WORKERS} forked processes, a figure each)", now,
-            old / now, "yes" if same else "NO")])
+           ("the same figures in 2 forked processes, a figure each", two, old / two, ""),
+           (f"as written now ({min(F.FIGURE_WORKERS, idle)} process(es): {idle} idle core(s) "
+            "at the start)", now, old / now, "yes" if same else "NO")])
 
 
 def equal_safety() -> None:

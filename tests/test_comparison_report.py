@@ -184,3 +184,60 @@ def test_the_png_compression_level_leaves_every_pixel_as_it_was(tmp_path, monkey
     b = np.asarray(Image.open(tmp_path / "default.png"))
     assert a.shape == b.shape and np.array_equal(a, b)
     assert (tmp_path / "fast.png").read_bytes() != (tmp_path / "default.png").read_bytes()
+
+
+def _short_results(cfg):
+    from flexbeam.simulation.run import simulate
+
+    dist = parse_disturbance("none", cfg.disturbance_bound)
+    target = parse_target("square:0,0.4@0.5")
+    return {n: simulate(cfg, n, duration=1.2, target=target, disturbance=dist)
+            for n in ("c1", "c3", "zv")}
+
+
+def test_the_figures_drawn_in_forked_processes_are_the_ones_drawn_here(hiwin, tmp_path,
+                                                                       monkeypatch):
+    """:func:`comparison_figures` with 2 workers writes the same PNG bytes as with 1 (drawn in
+    this process), and every SVG; a figure that fails in a worker raises here."""
+    import os
+
+    from flexbeam.analysis import figures as F
+
+    monkeypatch.setattr(F, "_idle_cores", lambda: 2)      # fork whatever the machine's load
+    forks = []
+    real_fork = os.fork
+    monkeypatch.setattr(os, "fork", lambda: forks.append(1) or real_fork())
+
+    results = _short_results(hiwin)
+    one = F.comparison_figures(results, hiwin, tmp_path / "one", workers=1)
+    two = F.comparison_figures(results, hiwin, tmp_path / "two", workers=2)
+    assert [p.name for p in one] == [p.name for p in two] and len(one) == 8
+    assert len(forks) == 2                                  # the pool's two workers
+    for a, b in zip(one, two):
+        assert b.stat().st_size > 1000
+        if a.suffix == ".png":
+            assert a.read_bytes() == b.read_bytes(), a.name
+    broken = dict(results)
+    broken["c3"] = SimulationResult(t=results["c3"].t, log={}, x_ref=results["c3"].x_ref,
+                                    wall_time_s=0.0, design=None)
+    with pytest.raises(KeyError):
+        F.comparison_figures(broken, hiwin, tmp_path / "broken", workers=2)
+
+
+def test_the_figures_fork_only_onto_idle_cores(monkeypatch):
+    from flexbeam.analysis import figures as F
+
+    monkeypatch.setattr(F.os, "cpu_count", lambda: 2)
+    for load, idle in ((0.0, 3), (1.0, 2), (1.4, 1), (2.0, 1), (3.1, 1), (9.0, 1)):
+        monkeypatch.setattr(F.os, "getloadavg", lambda load=load: (load, 0.0, 0.0))
+        assert F._idle_cores() == idle, load
+    ran = []
+    monkeypatch.setattr(F, "_idle_cores", lambda: 1)
+    F._run_jobs([lambda: ran.append(os_pid()) for _ in range(3)], 2)
+    assert ran == [os_pid()] * 3                             # in this process, in order
+
+
+def os_pid():
+    import os
+
+    return os.getpid()

@@ -232,9 +232,10 @@ def plot_tip_positions(results: dict, path_stem: Path, transient: float = 1.5) -
     return paths
 
 
-#: Processes that draw the comparison figures: each figure is drawn, as PNG then SVG, by one
-#: of them, forked after the runs so that they read the runs from the parent's memory
-#: (docs/paper-notes.md N39, session 12). 1 draws them in the calling process.
+#: Most processes that draw the comparison figures: each figure is drawn, as PNG then SVG, by
+#: one of them, forked after the runs so that they read the runs from the parent's memory;
+#: only as many as the machine has idle cores (:func:`_idle_cores`), and 1 draws them in the
+#: calling process (docs/paper-notes.md N39, session 12).
 FIGURE_WORKERS = 2
 
 _JOBS: list = []          # the figures of the pool being run (a forked worker reads its job)
@@ -244,13 +245,24 @@ def _run_job(i: int) -> None:
     _JOBS[i]()
 
 
+def _idle_cores() -> int:
+    """Cores not busy by the 1-minute load average, counting this process's own as idle (at
+    least 1): 2 on an idle 2-core machine, 1 when other processes keep a core busy (there a
+    second process only shares this one's time: measured, N39)."""
+    try:
+        load = os.getloadavg()[0]
+    except (AttributeError, OSError):
+        return 1
+    return max(1, 1 + int((os.cpu_count() or 1) - load))
+
+
 def _run_jobs(jobs: list, workers: int) -> None:
     """Call each of ``jobs`` (no arguments, no result), in up to ``workers`` forked processes
-    when the platform forks, else one after the other here. An exception in a job is raised
-    here."""
+    (no more than :func:`_idle_cores`) when the platform forks, else one after the other here.
+    An exception in a job is raised here."""
     import multiprocessing as mp
 
-    workers = min(int(workers), len(jobs), os.cpu_count() or 1)
+    workers = min(int(workers), len(jobs), _idle_cores())
     if workers <= 1 or "fork" not in mp.get_all_start_methods():
         for fn in jobs:
             fn()
