@@ -235,6 +235,14 @@ def test_the_figures_fork_only_onto_idle_cores(monkeypatch):
     monkeypatch.setattr(F, "_idle_cores", lambda: 1)
     F._run_jobs([lambda: ran.append(os_pid()) for _ in range(3)], 2)
     assert ran == [os_pid()] * 3                             # in this process, in order
+    import multiprocessing as mp
+    from types import SimpleNamespace
+
+    ran.clear()
+    monkeypatch.setattr(F, "_idle_cores", lambda: 2)
+    monkeypatch.setattr(mp, "current_process", lambda: SimpleNamespace(daemon=True))
+    F._run_jobs([lambda: ran.append(os_pid()) for _ in range(3)], 2)
+    assert ran == [os_pid()] * 3                             # a daemon (pool worker) may not fork
 
 
 def os_pid():

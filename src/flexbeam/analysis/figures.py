@@ -258,12 +258,14 @@ def _idle_cores() -> int:
 
 def _run_jobs(jobs: list, workers: int) -> None:
     """Call each of ``jobs`` (no arguments, no result), in up to ``workers`` forked processes
-    (no more than :func:`_idle_cores`) when the platform forks, else one after the other here.
-    An exception in a job is raised here."""
+    (no more than :func:`_idle_cores`) when the platform forks and this is not a daemonic
+    process (a pool's worker), else one after the other here. An exception in a job is raised
+    here."""
     import multiprocessing as mp
 
     workers = min(int(workers), len(jobs), _idle_cores())
-    if workers <= 1 or "fork" not in mp.get_all_start_methods():
+    if (workers <= 1 or "fork" not in mp.get_all_start_methods()
+            or mp.current_process().daemon):          # a pool's worker may not fork its own
         for fn in jobs:
             fn()
         return
