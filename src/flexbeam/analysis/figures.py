@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import numpy as np
@@ -10,7 +11,7 @@ from ..model.beam import BeamModes
 
 __all__ = ["plot_mode_shapes", "plot_plan", "move_starts", "tip_positions_figure",
            "plot_tip_positions",
-           "comparison_figures", "envelope", "DPI"]
+           "comparison_figures", "envelope", "DPI", "FIGURE_WORKERS"]
 
 #: Resolution of the comparison figures (PNG; the SVG is vector).
 DPI = 110
@@ -231,10 +232,58 @@ def plot_tip_positions(results: dict, path_stem: Path, transient: float = 1.5) -
     return paths
 
 
-def comparison_figures(results: dict, cfg, out: str | Path, transient: float = 1.5) -> list[Path]:
+#: Most processes that draw the comparison figures: each figure is drawn, as PNG then SVG, by
+#: one of them, forked after the runs so that they read the runs from the parent's memory;
+#: only as many as the machine has idle cores (:func:`_idle_cores`), and 1 draws them in the
+#: calling process (docs/paper-notes.md N39, session 12).
+FIGURE_WORKERS = 2
+
+_JOBS: list = []          # the figures of the pool being run (a forked worker reads its job)
+
+
+def _run_job(i: int) -> None:
+    _JOBS[i]()
+
+
+def _idle_cores() -> int:
+    """Cores not busy by the 1-minute load average, counting this process's own as idle (at
+    least 1): 2 on an idle 2-core machine, 1 when other processes keep a core busy (there a
+    second process only shares this one's time: measured, N39)."""
+    try:
+        load = os.getloadavg()[0]
+    except (AttributeError, OSError):
+        return 1
+    return max(1, 1 + int((os.cpu_count() or 1) - load))
+
+
+def _run_jobs(jobs: list, workers: int) -> None:
+    """Call each of ``jobs`` (no arguments, no result), in up to ``workers`` forked processes
+    (no more than :func:`_idle_cores`) when the platform forks and this is not a daemonic
+    process (a pool's worker), else one after the other here. An exception in a job is raised
+    here."""
+    import multiprocessing as mp
+
+    workers = min(int(workers), len(jobs), _idle_cores())
+    if (workers <= 1 or "fork" not in mp.get_all_start_methods()
+            or mp.current_process().daemon):          # a pool's worker may not fork its own
+        for fn in jobs:
+            fn()
+        return
+    global _JOBS
+    _JOBS = list(jobs)
+    try:
+        with mp.get_context("fork").Pool(workers) as pool:
+            pool.map(_run_job, range(len(jobs)), chunksize=1)
+    finally:
+        _JOBS = []
+
+
+def comparison_figures(results: dict, cfg, out: str | Path, transient: float = 1.5, *,
+                       workers: int = FIGURE_WORKERS) -> list[Path]:
     """The paper's figures 5 (tip positions, whole run and each move's first ``transient`` s),
     6 (inputs), 7 (deflections) for all controllers, and 10 (C1's constrained outputs against
-    X), as PNG and SVG in ``out``."""
+    X), as PNG and SVG in ``out``. The figures are drawn in up to ``workers`` forked processes
+    (:data:`FIGURE_WORKERS`; the same files as drawn here, one after the other, with 1)."""
     _pyplot()
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -248,8 +297,7 @@ def comparison_figures(results: dict, cfg, out: str | Path, transient: float = 1
     if "c1" in results:
         jobs.append(("fig10_c1_constraints",
                      lambda: _constraints_figure(results["c1"], cfg, out, transient)))
-    for _, fn in jobs:
-        fn()
+    _run_jobs([fn for _, fn in jobs], workers)
     return [out / f"{stem}.{ext}" for stem, _ in jobs for ext in ("png", "svg")]
 
 
