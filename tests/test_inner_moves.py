@@ -368,3 +368,19 @@ def test_the_family_in_one_batch_is_each_move_run_alone():
         for k, v in alone.per_move.items():
             scale = max(float(np.max(np.abs(full.per_move[k]))), 1e-30)
             assert abs(full.per_move[k][j] - v[0]) <= 1e-10 * scale, (j, k)
+
+
+def test_the_default_config_fails_a_6_mm_move_that_its_grid_misses():
+    """Session 12 (N44): `flexbeam design configs/hiwin.toml --exact-moves` (every length,
+    4410 affine pieces) is NOT CERTIFIED: a move of about 6.3 mm drives w' over X's bound at
+    every vertex (worst 1.17 x at 1.1/0.9/1.1) and the input over u_M. The default grid of
+    137 lengths certifies because none of its lengths lies near it. This pins the gap: the
+    grid certificate of the default holds at its lengths only."""
+    cfg = load_config(DEFAULT)
+    design = design_inner(cfg)
+    grid = move_family(cfg, design)
+    assert np.min(np.abs(grid.distances - 6.25e-3)) > 0.5e-3
+    fam = move_family(cfg, design, distances=[6.25e-3])
+    cert = move_certificate(cfg, design, family=fam, vertices=[(1.1, 0.9, 1.1)])
+    rate = next(c for c in cert.checks if c.name.startswith("tip_deflection_rate@"))
+    assert not cert.certified and rate.value > 1.05 * rate.limit
