@@ -355,6 +355,30 @@ def cli() -> None:
           ("wall (s)", "x baseline"), rows)
 
 
+def _runtime_variants(tmp: str, variants) -> dict:
+    """The runtime's sources built once per ``(name, flags)`` of ``variants`` with the same
+    ``cc -O3`` command, in CMake's order of the sources, in folder ``tmp``, then the installed
+    library: name -> a loaded, declared library."""
+    import ctypes
+    import os
+
+    from flexbeam import runtime
+
+    src = ROOT / "runtime"
+    order = ("propagate", "inner", "locate", "controller", "status", "sim", "layout")  # CMake's
+    libs = {}
+    for name, flags in variants:
+        out = Path(tmp) / f"lib{len(libs)}.so"
+        subprocess.run([os.environ.get("CC", "cc"), "-std=c99", "-O3", "-fPIC", "-shared",
+                        *flags, "-I", str(src / "include"),
+                        *[str(src / "src" / f"{f}.c") for f in order], "-lm", "-o",
+                        str(out)], check=True)
+        libs[name] = ctypes.CDLL(str(out))
+        runtime._declare(libs[name])
+    libs["the installed library (pip's CMake build)"] = runtime.load_library()
+    return libs
+
+
 def kernels() -> None:
     """The C fast loop's fixed-size kernels against the generic bodies, in this process: the
     same sources built twice with the same compiler command, once with
@@ -377,20 +401,10 @@ def kernels() -> None:
     r = simulate_c1(cfg, planner=planner, duration=30.0, target=parse_target("square:0,0.4@15"),
                     disturbance=none, design=design)
     _, lkw = fast_loop_setup(cfg, design, none)
-    src = ROOT / "runtime"
-    order = ("propagate", "inner", "locate", "controller", "status", "sim", "layout")  # CMake's
-    libs = {}
     with tempfile.TemporaryDirectory() as tmp:
-        for name, flags in (("generic bodies (baseline)", ["-DFLEXBEAM_GENERIC_KERNELS_ONLY=1"]),
-                            ("fixed-size kernels", [])):
-            out = Path(tmp) / f"lib{len(libs)}.so"
-            subprocess.run([os.environ.get("CC", "cc"), "-std=c99", "-O3", "-fPIC", "-shared",
-                            *flags, "-I", str(src / "include"),
-                            *[str(src / "src" / f"{f}.c") for f in order], "-lm", "-o",
-                            str(out)], check=True)
-            libs[name] = ctypes.CDLL(str(out))
-            runtime._declare(libs[name])
-        libs["the installed library (pip's CMake build)"] = runtime.load_library()
+        libs = _runtime_variants(tmp, (("generic bodies (baseline)",
+                                        ["-DFLEXBEAM_GENERIC_KERNELS_ONLY=1"]),
+                                       ("fixed-size kernels", [])))
         steps = len(r.t)
         logs, times = {}, {name: [] for name in libs}
         z = np.zeros(steps)
@@ -439,22 +453,11 @@ def default(cases: int = 200) -> None:
               design=design)
     r = simulate_c1(cfg, planner=planner, **kw)
     _, lkw = fast_loop_setup(cfg, design, none)
-    src = ROOT / "runtime"
-    order = ("propagate", "inner", "locate", "controller", "status", "sim", "layout")  # CMake's
-    libs = {}
     steps = len(r.t)
     with tempfile.TemporaryDirectory() as tmp:
-        for name, flags in (("Youla filter as the dense product (baseline)",
-                             ["-DFLEXBEAM_GENERIC_KERNELS_ONLY=1"]),
-                            ("Youla filter by QA's diagonal blocks", [])):
-            out = Path(tmp) / f"lib{len(libs)}.so"
-            subprocess.run([os.environ.get("CC", "cc"), "-std=c99", "-O3", "-fPIC", "-shared",
-                            *flags, "-I", str(src / "include"),
-                            *[str(src / "src" / f"{f}.c") for f in order], "-lm", "-o",
-                            str(out)], check=True)
-            libs[name] = ctypes.CDLL(str(out))
-            runtime._declare(libs[name])
-        libs["the installed library (pip's CMake build)"] = runtime.load_library()
+        libs = _runtime_variants(tmp, (("Youla filter as the dense product (baseline)",
+                                        ["-DFLEXBEAM_GENERIC_KERNELS_ONLY=1"]),
+                                       ("Youla filter by QA's diagonal blocks", [])))
         logs, times = {}, {name: [] for name in libs}
         z = np.zeros(steps)
         for k in range(5):                      # alternated, best of 5 (the dense: of 2)
