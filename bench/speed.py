@@ -379,6 +379,29 @@ def _runtime_variants(tmp: str, variants) -> dict:
     return libs
 
 
+def _time_fast_loops(libs: dict, lkw: dict, r, repeats: int, fewer=None):
+    """The fast loop of ``lkw`` on the reference of run ``r`` with each library of ``libs``,
+    alternated, ``repeats`` times (a library whose name holds ``fewer[0]``: ``fewer[1]``
+    times): ``(logs, times)`` by name, the last log and every wall time (s)."""
+    from flexbeam import runtime
+
+    steps = len(r.t)
+    logs, times = {}, {name: [] for name in libs}
+    z = np.zeros(steps)
+    for k in range(repeats):
+        for name, lib in libs.items():
+            if fewer is not None and k >= fewer[1] and fewer[0] in name:
+                continue
+            loop = runtime.FastLoop(**lkw)
+            loop._lib = lib
+            log = np.empty((steps, 9))
+            t0 = time.perf_counter()
+            loop.run_periods(r.x_ref, r.log["u_r"], z, log)
+            times[name].append(time.perf_counter() - t0)
+            logs[name] = log
+    return logs, times
+
+
 def kernels() -> None:
     """The C fast loop's fixed-size kernels against the generic bodies, in this process: the
     same sources built twice with the same compiler command, once with
@@ -406,17 +429,7 @@ def kernels() -> None:
                                         ["-DFLEXBEAM_GENERIC_KERNELS_ONLY=1"]),
                                        ("fixed-size kernels", [])))
         steps = len(r.t)
-        logs, times = {}, {name: [] for name in libs}
-        z = np.zeros(steps)
-        for _ in range(9):                      # alternated, best of 9
-            for name, lib in libs.items():
-                loop = runtime.FastLoop(**lkw)
-                loop._lib = lib
-                log = np.empty((steps, 9))
-                t0 = time.perf_counter()
-                loop.run_periods(r.x_ref, r.log["u_r"], z, log)
-                times[name].append(time.perf_counter() - t0)
-                logs[name] = log
+        logs, times = _time_fast_loops(libs, lkw, r, repeats=9)     # alternated, best of 9
     ref = next(iter(logs.values()))
     base = min(next(iter(times.values())))
     rows = [(name, min(t) * 1e3, min(t) / steps * 1e9, base / min(t),
@@ -458,19 +471,8 @@ def default(cases: int = 200) -> None:
         libs = _runtime_variants(tmp, (("Youla filter as the dense product (baseline)",
                                         ["-DFLEXBEAM_GENERIC_KERNELS_ONLY=1"]),
                                        ("Youla filter by QA's diagonal blocks", [])))
-        logs, times = {}, {name: [] for name in libs}
-        z = np.zeros(steps)
-        for k in range(5):                      # alternated, best of 5 (the dense: of 2)
-            for name, lib in libs.items():
-                if k >= 2 and "dense" in name:
-                    continue
-                loop = runtime.FastLoop(**lkw)
-                loop._lib = lib
-                log = np.empty((steps, 9))
-                t0 = time.perf_counter()
-                loop.run_periods(r.x_ref, r.log["u_r"], z, log)
-                times[name].append(time.perf_counter() - t0)
-                logs[name] = log
+        # alternated, best of 5 (the dense: of 2)
+        logs, times = _time_fast_loops(libs, lkw, r, repeats=5, fewer=("dense", 2))
     ref = next(iter(logs.values()))
     base = min(next(iter(times.values())))
     rows = [(f"C fast loop alone, {name}", min(t) * 1e3, 30.0 / min(t), min(t) / steps * 1e9,
