@@ -15,7 +15,7 @@ from .certificate import Check, CheckList
 __all__ = ["SampledLoop", "ChannelPeak", "PeakBound", "LoopPeaks", "L1Certificate",
            "sampled_loop", "loop_peaks", "truth_vertices", "l1_certificate",
            "worst_disturbance", "MismatchPeak", "reference_mismatch_peak", "reference_augmented", "Counterexample", "counterexample", "certificate_text",
-           "CHANNELS", "CLIP_OUTPUTS"]
+           "power_row_norms", "CHANNELS", "CLIP_OUTPUTS", "POWER_CHUNK"]
 
 #: Exogenous inputs of the loop, each bounded sample by sample: the matched disturbance
 #: (:math:`|\Delta'| \le d`), the two sensors' quantisation errors (:math:`\le q/2`), and the
@@ -271,8 +271,8 @@ def _l1(A, B, C, D, horizon, block=TAIL_BLOCK, chunk=POWER_CHUNK):
     \|A^Nb\|_S / (1-\gamma)`.
 
     The states :math:`A^kb` of each input column come from the recursion
-    :math:`x_{k+1} = Ax_k` (a product by :math:`A^m`, fewer products, loses up to 25 times
-    more accuracy on this badly scaled loop: docs/paper-notes.md N45); their outputs
+    :math:`x_{k+1} = Ax_k` (products by :math:`A^m`, fewer of them, lost 25 to 400 times
+    more accuracy on the default config's badly scaled loop: docs/paper-notes.md N45); their outputs
     ``chunk`` samples at a time are one matrix product."""
     total = np.abs(D).astype(float)
     p, n = C.shape
