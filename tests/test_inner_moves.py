@@ -384,3 +384,8 @@ def test_the_default_config_fails_a_6_mm_move_that_its_grid_misses():
     cert = move_certificate(cfg, design, family=fam, vertices=[(1.1, 0.9, 1.1)])
     rate = next(c for c in cert.checks if c.name.startswith("tip_deflection_rate@"))
     assert not cert.certified and rate.value > 1.05 * rate.limit
+    # `flexbeam design`'s first line says a grid verdict's scope
+    from flexbeam.inner.report import design_report
+
+    head = replace(design_report(cfg, moves=False), moves=cert).text(str(DEFAULT)).splitlines()[0]
+    assert "NOT CERTIFIED" in head and "not proven between them: --exact-moves" in head

@@ -59,6 +59,11 @@ class DesignReport:
         d, sp = self.design, self.spillover
         scope = ("the moves on the declared truth, sampled" if self.linear_law
                  else "Lemma 1: continuous time, one mode")
+        if self.linear_law and self.moves is not None:
+            f = self.moves.family
+            scope += ("; every move length" if f.exact else
+                      f"; at the grid's {f.distances.size} move lengths, not proven between "
+                      f"them: --exact-moves for every length (N44)")
         out = [f"flexbeam design: {source}  ->  {'CERTIFIED' if self.certified else 'NOT CERTIFIED'}"
                f" ({scope})",
                f"  K = {np.array2string(d.K, precision=6)}",
