@@ -126,3 +126,46 @@ def test_a_memo_value_is_read_once_and_handed_out_as_copies(tmp_path, monkeypatc
     assert np.array_equal(c["x"], np.arange(3.0)) and c["x"] is not a["x"]
     cached_arrays("m", (1,), (src,), compute)         # without memo: the corrupt file
     assert calls == [1, 1]
+
+
+def test_distribution_version_is_importlib_metadatas(tmp_path, monkeypatch):
+    """distribution_version reads the same version as importlib.metadata.version, for names
+    spelt with '-', '_', '.' and capitals, takes the first sys.path entry that holds the
+    distribution, hands what it cannot read (no Version line) to importlib.metadata, and a
+    missing distribution raises importlib.metadata's error."""
+    import importlib.metadata as md
+    import sys
+
+    import pytest
+
+    from flexbeam import cache
+
+    for name in ("daqp", "scipy", "numpy", "typing_extensions", "typing-extensions",
+                 "Typing.Extensions", "python-dateutil", "PyYAML"):
+        cache.distribution_version.cache_clear()
+        assert cache.distribution_version(name) == md.version(name), name
+    # a fake distribution in front of sys.path: found first, by both
+    site = tmp_path / "site"
+    (site / "Fake_Pkg-9.8.7.dist-info").mkdir(parents=True)
+    (site / "Fake_Pkg-9.8.7.dist-info" / "METADATA").write_text(
+        "Metadata-Version: 2.1\nName: fake-pkg\nVersion: 9.8.7rc1\n\nVersion: 0\n")
+    (site / "numpy-0.0.1.dist-info").mkdir()
+    (site / "numpy-0.0.1.dist-info" / "METADATA").write_text(
+        "Metadata-Version: 2.1\nName: numpy\nversion:  0.0.1 \n")
+    monkeypatch.setattr(sys, "path", [str(site)] + sys.path)
+    for name in ("fake.pkg", "fake-pkg", "numpy"):
+        cache.distribution_version.cache_clear()
+        assert cache.distribution_version(name) == md.version(name), name
+    assert cache.distribution_version("numpy") == "0.0.1 "     # as email reads it
+    (site / "numpy-0.0.1.dist-info" / "METADATA").write_text(
+        "Name: numpy\nVersion: 0.0\n .1\n")                       # a folded header
+    cache.distribution_version.cache_clear()
+    assert cache.distribution_version("numpy") == md.version("numpy")
+    # no Version header: importlib.metadata's answer (None here)
+    (site / "Fake_Pkg-9.8.7.dist-info" / "METADATA").write_text("Name: fake-pkg\n")
+    cache.distribution_version.cache_clear()
+    assert cache.distribution_version("fake_pkg") == md.version("fake_pkg")
+    cache.distribution_version.cache_clear()
+    with pytest.raises(md.PackageNotFoundError):
+        cache.distribution_version("no-such-distribution-here")
+    cache.distribution_version.cache_clear()

@@ -4,12 +4,15 @@ from __future__ import annotations
 
 import hashlib
 import os
+import re
+import sys
+from functools import lru_cache
 from pathlib import Path
 from typing import Callable
 
 import numpy as np
 
-__all__ = ["cache_folder", "cached_arrays", "CACHE_ENV"]
+__all__ = ["cache_folder", "cached_arrays", "distribution_version", "CACHE_ENV"]
 
 #: Environment variable: the cache folder, or ``off`` (also ``0``, empty) for no cache.
 CACHE_ENV = "FLEXBEAM_CACHE"
@@ -98,3 +101,67 @@ def _remember(path: str, value: dict) -> None:
     while len(_MEMO) >= _MEMO_SIZE:
         del _MEMO[next(iter(_MEMO))]
     _MEMO[path] = _copied(value)
+
+
+@lru_cache(maxsize=None)
+def distribution_version(name: str) -> str:
+    """``importlib.metadata.version(name)``, read once per process from the distribution's
+    ``.dist-info/METADATA`` on ``sys.path`` without importing :mod:`importlib.metadata`.
+
+    That import (``email``, ``zipfile``, ``csv``, ...) cost 21-52 ms of a 0.45 s
+    ``flexbeam simulate``, which keys its prepared plans on DAQP's version (a module without
+    ``__version__``; docs/paper-notes.md N39, session 13). The search is importlib.metadata's:
+    the ``sys.path`` entries in order, in each the directory entries in ``os.listdir`` order
+    whose name before the first ``-`` equals ``name`` normalised (runs of ``-_.`` as ``_``,
+    lower case), the ``Version`` field of the first one's headers. Anything else (an
+    ``.egg-info``, a zip entry, no ``Version`` line, no such distribution) is handed to
+    importlib.metadata itself, which also raises its ``PackageNotFoundError``.
+    """
+    want = _normalised(name)
+    for entry in sys.path:
+        try:
+            names = os.listdir(entry or ".")
+        except OSError:
+            continue
+        for n in names:
+            stem, dot, kind = n.lower().rpartition(".")
+            if kind not in ("dist-info", "egg-info") or not dot:
+                continue
+            if _normalised(stem.partition("-")[0]) != want:
+                continue
+            if kind == "dist-info":
+                version = _metadata_version(os.path.join(entry or ".", n, "METADATA"))
+                if version is not None:
+                    return version
+            break                            # the first match is the distribution
+        else:
+            continue
+        break
+    from importlib.metadata import version as metadata_version
+
+    return metadata_version(name)
+
+
+def _normalised(name: str) -> str:
+    return re.sub(r"[-_.]+", "_", name).lower()
+
+
+def _metadata_version(path: str) -> str | None:
+    """The ``Version`` header of a METADATA file as :mod:`email` reads it (the value after
+    the colon without its leading blanks and line end); None when the file is unreadable,
+    has no such header or continues it on the next line."""
+    try:
+        with open(path, encoding="utf-8", newline="") as f:
+            lines = iter(f)
+            for line in lines:
+                if line in ("\n", "\r\n"):       # the end of the headers
+                    return None
+                key, colon, value = line.partition(":")
+                if colon and key.lower() == "version":
+                    following = next(lines, "")
+                    if following[:1] in (" ", "\t"):
+                        return None
+                    return value.lstrip(" \t").rstrip("\r\n")
+    except (OSError, UnicodeDecodeError):
+        return None
+    return None

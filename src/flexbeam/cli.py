@@ -1168,10 +1168,8 @@ def _add_identify_parsers(sub) -> None:
     i.set_defaults(func=cmd_identify)
 
 # -------------------------------------------------------------------------------------- main
-def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="flexbeam", description=__doc__)
-    sub = p.add_subparsers(dest="command", required=True)
-
+def _model_parser(sub) -> None:
+    """``model``."""
     m = sub.add_parser("model", help="modal model of the beam and the state space (8)-(10)")
     m.add_argument("config", help="TOML configuration")
     m.add_argument("--modes", type=_positive_int("--modes"), help="number of modes (default [model] modes)")
@@ -1179,6 +1177,9 @@ def build_parser() -> argparse.ArgumentParser:
     m.add_argument("--plot", metavar="FILE.png", help="draw the mode shapes to FILE")
     m.set_defaults(func=cmd_model)
 
+
+def _design_parser(sub) -> None:
+    """``design``."""
     d = sub.add_parser("design", help="inner-loop design (section V) and its certificate")
     d.add_argument("config", help="TOML configuration")
     d.add_argument("--json", action="store_true", help="print one JSON object")
@@ -1222,6 +1223,9 @@ def build_parser() -> argparse.ArgumentParser:
                         "is 0.04 5e-5")
     d.set_defaults(func=cmd_design)
 
+
+def _plan_parser(sub) -> None:
+    """``plan``."""
     pl = sub.add_parser("plan", help="time-optimal reference (28) from a state to a target")
     pl.add_argument("config", help="TOML configuration")
     pl.add_argument("--target", type=float, required=True, help="tip target p_ed (m)")
@@ -1232,6 +1236,9 @@ def build_parser() -> argparse.ArgumentParser:
     pl.add_argument("--plot", metavar="FILE.png", help="plot the plan")
     pl.set_defaults(func=cmd_plan)
 
+
+def _explicit_parser(sub) -> None:
+    """``explicit build|check|info``."""
     ex = sub.add_parser("explicit", help="the explicit piecewise-affine law (29)")
     exs = ex.add_subparsers(dest="explicit_command", required=True)
     b = exs.add_parser("build", help="compute the law offline (multi-parametric QP)")
@@ -1286,42 +1293,49 @@ def build_parser() -> argparse.ArgumentParser:
     i.add_argument("--json", action="store_true")
     i.set_defaults(func=cmd_explicit_info)
 
-    for cmd, hlp in (("simulate", "closed-loop run of one controller on the truth plant"),
-                     ("compare", "all controllers: metrics table, figures 5-7 and 10, report")):
-        sp = sub.add_parser(cmd, help=hlp)
-        sp.add_argument("config", help="TOML configuration")
-        if cmd == "simulate":
-            sp.add_argument("--controller",
-                            help="c1, c2, c3, c4, zv, zvd or ruckig (or --excitation)")
-            sp.add_argument("--excitation", metavar="EXCITE.csv",
-                            help="play an excitation (flexbeam excite) on the truth plant "
-                                 "under its stabiliser instead of a controller; needs --log")
-            sp.add_argument("--log", metavar="LOG.csv", help="rig log written by --excitation")
-            sp.add_argument("--mat", action="store_true", help="also write a .mat file")
-            sp.add_argument("--out", help="folder for the time series and metrics")
-            sp.add_argument("--case-of", nargs=2, metavar=("DIR", "ID"),
-                            help="replay case ID of the campaign in DIR (its seed, truth, "
-                                 "disturbance and move)")
-        else:
-            sp.add_argument("--out", required=True, help="folder for the report")
-        sp.add_argument("--duration", type=float, default=None, help="seconds (default 30)")
-        sp.add_argument("--target", default=None,
-                        help="square:P0,P1@H | step:P | P (default the paper's square wave)")
-        sp.add_argument("--disturbance", default=None,
-                        help="none | constant:A | step:A@T | sine:A@F | square:A@F | random:A | "
-                             "adversarial[:A]")
-        sp.add_argument("--seed", type=int, default=None)
-        sp.add_argument("--law", metavar="LAW.npz",
-                        help="run C1's outer loop from this explicit law (flexbeam explicit "
-                             "build), as the exported C controller does")
-        if cmd == "simulate":
-            sp.add_argument("--law-fallback", choices=("controller", "planner"),
-                            default="controller",
-                            help="with --law, outside the law's partition: the C controller's "
-                                 "fallbacks (plan tail, brake, hold; its outer step itself, "
-                                 "default) or the online planner")
-        sp.add_argument("--json", action="store_true")
-        sp.set_defaults(func=cmd_simulate if cmd == "simulate" else cmd_compare)
+
+def _run_parser(sub, cmd: str) -> None:
+    """``simulate`` or ``compare`` (the options they share, defined once)."""
+    hlp = {"simulate": "closed-loop run of one controller on the truth plant",
+           "compare": "all controllers: metrics table, figures 5-7 and 10, report"}[cmd]
+    sp = sub.add_parser(cmd, help=hlp)
+    sp.add_argument("config", help="TOML configuration")
+    if cmd == "simulate":
+        sp.add_argument("--controller",
+                        help="c1, c2, c3, c4, zv, zvd or ruckig (or --excitation)")
+        sp.add_argument("--excitation", metavar="EXCITE.csv",
+                        help="play an excitation (flexbeam excite) on the truth plant "
+                             "under its stabiliser instead of a controller; needs --log")
+        sp.add_argument("--log", metavar="LOG.csv", help="rig log written by --excitation")
+        sp.add_argument("--mat", action="store_true", help="also write a .mat file")
+        sp.add_argument("--out", help="folder for the time series and metrics")
+        sp.add_argument("--case-of", nargs=2, metavar=("DIR", "ID"),
+                        help="replay case ID of the campaign in DIR (its seed, truth, "
+                             "disturbance and move)")
+    else:
+        sp.add_argument("--out", required=True, help="folder for the report")
+    sp.add_argument("--duration", type=float, default=None, help="seconds (default 30)")
+    sp.add_argument("--target", default=None,
+                    help="square:P0,P1@H | step:P | P (default the paper's square wave)")
+    sp.add_argument("--disturbance", default=None,
+                    help="none | constant:A | step:A@T | sine:A@F | square:A@F | random:A | "
+                         "adversarial[:A]")
+    sp.add_argument("--seed", type=int, default=None)
+    sp.add_argument("--law", metavar="LAW.npz",
+                    help="run C1's outer loop from this explicit law (flexbeam explicit "
+                         "build), as the exported C controller does")
+    if cmd == "simulate":
+        sp.add_argument("--law-fallback", choices=("controller", "planner"),
+                        default="controller",
+                        help="with --law, outside the law's partition: the C controller's "
+                             "fallbacks (plan tail, brake, hold; its outer step itself, "
+                             "default) or the online planner")
+    sp.add_argument("--json", action="store_true")
+    sp.set_defaults(func=cmd_simulate if cmd == "simulate" else cmd_compare)
+
+
+def _campaign_parser(sub) -> None:
+    """``campaign``."""
     c = sub.add_parser("campaign", help="robustness campaign: seeded Monte Carlo cases, "
                                         "locally or on a Dask cluster")
     c.add_argument("config", help="TOML configuration")
@@ -1342,15 +1356,53 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--progress", action="store_true", help="progress bar even when piped")
     c.add_argument("--json", action="store_true", help="print the summary object")
     c.set_defaults(func=cmd_campaign)
-    _export_parser(sub)
-    _fmu_parser(sub)
-    _add_identify_parsers(sub)
+
+
+#: The sub-commands, in the order of ``flexbeam --help``, each with the function that adds
+#: its parser (``excite`` and ``identify`` share one).
+_SUBCOMMANDS = (("model", _model_parser), ("design", _design_parser), ("plan", _plan_parser),
+                ("explicit", _explicit_parser),
+                ("simulate", lambda sub: _run_parser(sub, "simulate")),
+                ("compare", lambda sub: _run_parser(sub, "compare")),
+                ("campaign", _campaign_parser), ("export", _export_parser),
+                ("fmu", _fmu_parser), ("excite", _add_identify_parsers),
+                ("identify", _add_identify_parsers))
+
+#: The sub-command names.
+COMMANDS = tuple(name for name, _ in _SUBCOMMANDS)
+
+
+def build_parser(command: str | None = None) -> argparse.ArgumentParser:
+    """The ``flexbeam`` argument parser.
+
+    Parameters
+    ----------
+    command : str, optional
+        One of :data:`COMMANDS`: only that sub-command's parser is built under the top
+        level (and ``identify``'s with ``excite``'s, which share a builder), which is what
+        :func:`main` parses a command line with. That sub-command's arguments, defaults,
+        help and errors are those of the whole parser: the top level's usage line names
+        every sub-command either way. Building all 16 parsers took 15-35 ms of a 0.45 s
+        ``flexbeam simulate`` (docs/paper-notes.md N39, session 13). Default: all of them
+        (``flexbeam --help``, an unknown or missing sub-command).
+    """
+    if command is not None and command not in COMMANDS:
+        raise ValueError(f"command = {command!r}: must be one of {', '.join(COMMANDS)}")
+    p = argparse.ArgumentParser(prog="flexbeam", description=__doc__)
+    sub = p.add_subparsers(dest="command", required=True,
+                           metavar=None if command is None else "{%s}" % ",".join(COMMANDS))
+    done = set()
+    for name, add in _SUBCOMMANDS:
+        if (command is None or name == command) and add not in done:
+            add(sub)
+            done.add(add)
     return p
 
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``flexbeam`` console script; returns the exit code."""
-    parser = build_parser()
+    argv = sys.argv[1:] if argv is None else list(argv)
+    parser = build_parser(argv[0] if argv and argv[0] in COMMANDS else None)
     args = parser.parse_args(argv)
     try:
         return int(args.func(args) or 0)

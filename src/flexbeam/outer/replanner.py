@@ -366,9 +366,11 @@ class Replanner:
 
 @lru_cache(maxsize=1)
 def _solver_versions() -> tuple[str, str]:
-    """DAQP's and scipy's versions (part of the prepared plans' key; read once)."""
-    from importlib.metadata import version
-
+    """DAQP's and scipy's versions (part of the prepared plans' key; read once). DAQP has
+    no ``__version__``: its distribution's metadata, read without importing
+    importlib.metadata (:func:`flexbeam.cache.distribution_version`)."""
     import scipy
 
-    return version("daqp"), scipy.__version__
+    from ..cache import distribution_version
+
+    return distribution_version("daqp"), scipy.__version__

@@ -139,14 +139,14 @@ def simulate(cfg: Config, name: str, *, duration: float, target, disturbance: Di
     ValueError
         For an unknown name.
     """
-    from ..baselines import BASELINES
-
     if name == "c1":
         if design is None and controller_cfg is not None:
             design = design_inner(controller_cfg)
         return simulate_c1(cfg, duration=duration, target=target, disturbance=disturbance,
                            design=design, noise_seed=seed, planner=planner, x0=x0, law=law,
                            law_fallback=law_fallback)
+    from ..baselines import BASELINES            # not imported by a C1 run
+
     if name not in BASELINES:
         raise ValueError(f"--controller = {name!r}: must be one of {', '.join(CONTROLLER_NAMES)}")
     return simulate_baseline(cfg, BASELINES[name](), duration=duration, target=target,
