@@ -169,3 +169,70 @@ def test_distribution_version_is_importlib_metadatas(tmp_path, monkeypatch):
     with pytest.raises(md.PackageNotFoundError):
         cache.distribution_version("no-such-distribution-here")
     cache.distribution_version.cache_clear()
+
+
+def test_the_gauss_legendre_rule_from_the_cache_equals_numpys(tmp_path, monkeypatch):
+    """The 16-point rule `flexbeam simulate` reads from the cache instead of importing
+    numpy.polynomial is leggauss(16) bit for bit, written once then read; with
+    numpy.polynomial loaded it is leggauss's own."""
+    import sys
+
+    from flexbeam.model import beam
+
+    monkeypatch.setenv("FLEXBEAM_CACHE", str(tmp_path))
+    want = np.polynomial.legendre.leggauss(16)
+    monkeypatch.delitem(sys.modules, "numpy.polynomial", raising=False)
+    for _ in range(2):                               # computed and written, then read
+        beam._legendre_16.cache_clear()
+        got = beam._legendre_16()
+        for g, w in zip(got, want):
+            assert g.dtype == w.dtype and g.tobytes() == w.tobytes()
+    assert len(list((tmp_path / "gauss-legendre").iterdir())) == 1
+    monkeypatch.undo()
+    beam._legendre_16.cache_clear()
+    for g, w in zip(beam._legendre_16(), want):
+        assert g.tobytes() == w.tobytes()
+
+
+def test_the_cache_file_gives_back_what_numpy_load_gives(tmp_path):
+    """write_arrays/read_arrays against np.savez/np.load: every value with the same type,
+    dtype, shape, memory order (a Fortran-ordered array stays one) and bytes, for scalars,
+    strings, empty, 0-d, strided, transposed, complex and float32 values; a damaged file is a
+    ValueError; an object array is refused (np.load could not read it either)."""
+    import io
+
+    import pytest
+
+    from flexbeam.cache import read_arrays, write_arrays
+
+    rng = np.random.default_rng(1)
+    value = {"a": np.arange(5.0), "F": np.asfortranarray(rng.normal(size=(3, 5))),
+             "s": "text", "e": "", "n": 3, "z": -0.0, "nan": np.nan,
+             "b": np.array([True, False]), "empty": np.zeros((0, 3)),
+             "i32": np.arange(4, dtype=np.int32), "u": np.array(["ab", "cde"]),
+             "strided": rng.normal(size=(4, 6))[::2, 1::2], "big": rng.normal(size=(7, 9, 2)),
+             "T": rng.normal(size=(4, 3)).T, "c": np.array([1 + 2j]), "f32": np.float32(1.5),
+             "last": np.zeros(0)}
+    buf = io.BytesIO()
+    np.savez(buf, **value)
+    buf.seek(0)
+    with np.load(buf, allow_pickle=False) as f:
+        want = {k: f[k] for k in f.files}
+    path = tmp_path / "v.arrays"
+    path.write_bytes(write_arrays(value))
+    got = read_arrays(path)
+    assert list(got) == list(want)
+    for k, w in want.items():
+        g = got[k]
+        assert type(g) is type(w) and g.dtype == w.dtype and g.shape == w.shape, k
+        assert (g.flags.c_contiguous, g.flags.f_contiguous) == (w.flags.c_contiguous,
+                                                                w.flags.f_contiguous), k
+        assert g.tobytes("A") == w.tobytes("A") and g.flags.writeable, k
+    assert got["F"].flags.f_contiguous and not got["F"].flags.c_contiguous
+    data = write_arrays({"a": np.arange(9.0)})
+    for bad in (b"", b"not a cache file", data[:100], data[:30]):
+        path.write_bytes(bad)
+        with pytest.raises(ValueError):
+            read_arrays(path)
+    with pytest.raises(ValueError, match="cannot be stored"):
+        write_arrays({"o": np.array([{}], dtype=object)})

@@ -22,10 +22,19 @@ def cache_folder() -> Path | None:
     """``$FLEXBEAM_CACHE``, else ``$XDG_CACHE_HOME/flexbeam`` (``~/.cache/flexbeam``); None
     when the variable says ``off``."""
     env = os.environ.get(CACHE_ENV)
-    if env is not None:
-        return None if env.strip().lower() in ("", "0", "off", "no", "false") else Path(env)
-    base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
-    return Path(base) / "flexbeam"
+    key = (env, os.environ.get("XDG_CACHE_HOME"), os.environ.get("HOME"))
+    if key not in _FOLDERS:                   # remembered for the variables' values
+        if env is not None:
+            folder = (None if env.strip().lower() in ("", "0", "off", "no", "false")
+                      else Path(env))
+        else:
+            base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
+            folder = Path(base) / "flexbeam"
+        _FOLDERS[key] = folder
+    return _FOLDERS[key]
+
+
+_FOLDERS: dict = {}
 
 
 def _digest(parts, sources) -> str:
@@ -62,7 +71,10 @@ def cached_arrays(namespace: str, key: tuple, sources: tuple, compute: Callable[
     The file name is the SHA-256 of ``key`` (arrays by dtype, shape and bytes, other values by
     ``repr``), the bytes of the ``sources`` files and numpy's version: a value is reused only
     for the same inputs and the same code. A missing, unreadable or foreign file is recomputed;
-    writes are atomic; a folder that cannot be written leaves the value uncached.
+    writes are atomic; a folder that cannot be written leaves the value uncached. The file
+    holds each value as :func:`numpy.savez` and :func:`numpy.load` would give it back (its
+    dtype, shape, memory order and bytes; other values through :func:`numpy.asanyarray`), in
+    a plain layout that is read in one call (:func:`write_arrays`, :func:`read_arrays`).
 
     ``memo``: also keep the value in this process, by file name, and hand out copies of its
     arrays: a later call with the same key and code reads neither the file nor its arrays
@@ -72,28 +84,106 @@ def cached_arrays(namespace: str, key: tuple, sources: tuple, compute: Callable[
     folder = cache_folder()
     if folder is None:
         return compute()
-    path = folder / namespace / (_digest(key, sources) + ".npz")
+    path = folder / namespace / (_digest(key, sources) + SUFFIX)
     if memo and str(path) in _MEMO:
         return _copied(_MEMO[str(path)])
     try:
-        with np.load(path, allow_pickle=False) as f:
-            value = {k: f[k] for k in f.files}
+        value = read_arrays(path)
         if memo:
             _remember(str(path), value)
         return value
-    except (OSError, ValueError, KeyError, EOFError):
+    except (OSError, ValueError):
         pass
     value = compute()
     if memo:
         _remember(str(path), value)
     try:
+        data = write_arrays(value)
+    except ValueError:                   # an object array: not kept (as np.load refused it)
+        return value
+    try:
         from .files import atomic_write
 
         path.parent.mkdir(parents=True, exist_ok=True)
         with atomic_write(path, "wb") as fh:
-            np.savez(fh, **value)
+            fh.write(data)
     except OSError:
         pass
+    return value
+
+
+#: The cache files' name ending and first bytes (the layout of :func:`write_arrays`).
+SUFFIX = ".arrays"
+_MAGIC = b"flexbeam-arrays 1\n"
+_ALIGN = 64
+
+
+def write_arrays(value: dict) -> bytes:
+    """The bytes of a cache file holding ``value`` (names to arrays or scalars).
+
+    The layout: :data:`_MAGIC`, the length of a JSON header as 8 little-endian bytes, the
+    header (per name: dtype string, shape, Fortran order, offset, byte count), then each
+    array's bytes at its offset (a multiple of 64), in the order :func:`numpy.save` writes
+    them (Fortran order for an array that is only Fortran-contiguous, else C order).
+
+    Raises
+    ------
+    ValueError
+        For a value whose dtype holds objects or fields (``numpy.load(allow_pickle=False)``
+        could not have read it back either).
+    """
+    import json
+
+    entries, blobs, offset = [], [], 0
+    for name, v in value.items():
+        a = np.asanyarray(v)
+        if a.dtype.hasobject or a.dtype.fields is not None or a.dtype.subdtype is not None:
+            raise ValueError(f"value[{name!r}]: dtype {a.dtype} cannot be stored")
+        fortran = bool(a.flags.f_contiguous and not a.flags.c_contiguous)
+        blob = a.tobytes("F" if fortran else "C")
+        entries.append([str(name), a.dtype.str, list(a.shape), fortran, offset, len(blob)])
+        blobs.append(blob + b"\0" * (-len(blob) % _ALIGN))
+        offset += len(blobs[-1])
+    header = json.dumps(entries).encode()
+    start = len(_MAGIC) + 8 + len(header)
+    pad = -start % _ALIGN
+    return b"".join([_MAGIC, (len(header) + pad).to_bytes(8, "little"), header, b" " * pad]
+                    + blobs)
+
+
+def read_arrays(path) -> dict:
+    """The value of a file written from :func:`write_arrays`' bytes: arrays of the stored
+    dtype, shape and memory order (writable, over one buffer read in one call).
+
+    Raises
+    ------
+    OSError
+        When the file cannot be read.
+    ValueError
+        When it is not such a file or is cut short.
+    """
+    import json
+
+    with open(path, "rb") as f:
+        buf = bytearray(f.read())
+    n = len(_MAGIC)
+    if buf[:n] != _MAGIC or len(buf) < n + 8:
+        raise ValueError(f"{path}: not a flexbeam cache file")
+    size = int.from_bytes(buf[n:n + 8], "little")
+    start = n + 8 + size
+    try:
+        entries = json.loads(bytes(buf[n + 8:start]))
+        value = {}
+        for name, dtype, shape, fortran, offset, count in entries:
+            dt = np.dtype(dtype)
+            if dt.hasobject or start + offset + count > len(buf):
+                raise ValueError(f"{path}: entry {name!r} out of the file")
+            shape = tuple(int(k) for k in shape)
+            a = np.frombuffer(buf, dtype=dt, count=count // dt.itemsize if dt.itemsize else 0,
+                              offset=start + offset)
+            value[name] = (a.reshape(shape[::-1]).T if fortran else a.reshape(shape))
+    except (TypeError, KeyError, IndexError, AttributeError) as exc:
+        raise ValueError(f"{path}: not a flexbeam cache file ({exc})") from None
     return value
 
 

@@ -151,7 +151,7 @@ def _gauss_nodes(beta_max: float):
 @lru_cache(maxsize=16)
 def _gauss_panels(panels: int):
     """:func:`_gauss_nodes` on ``panels`` equal panels, remembered (read-only arrays)."""
-    xg, wg = np.polynomial.legendre.leggauss(16)
+    xg, wg = _legendre_16()
     edges = np.linspace(0.0, 1.0, panels + 1)
     h = np.diff(edges)
     s = (edges[:-1, None] + 0.5 * h[:, None] * (xg[None, :] + 1.0)).ravel()
@@ -159,6 +159,24 @@ def _gauss_panels(panels: int):
     s.flags.writeable = False
     w.flags.writeable = False
     return s, w
+
+
+@lru_cache(maxsize=1)
+def _legendre_16():
+    """``numpy.polynomial.legendre.leggauss(16)``: nodes and weights on [-1, 1]. A process
+    that has not imported numpy.polynomial (5-7 ms), e.g. ``flexbeam simulate``, reads them
+    from the persistent cache (:func:`flexbeam.cache.cached_arrays`, keyed on numpy's
+    version and this file)."""
+    if "numpy.polynomial" in sys.modules:
+        return np.polynomial.legendre.leggauss(16)
+    from ..cache import cached_arrays
+
+    def compute():
+        xg, wg = np.polynomial.legendre.leggauss(16)
+        return {"x": xg, "w": wg}
+
+    value = cached_arrays("gauss-legendre", (16,), (Path(__file__),), compute)
+    return value["x"], value["w"]
 
 
 @dataclass(frozen=True)
