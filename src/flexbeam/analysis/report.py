@@ -2,11 +2,10 @@
 
 from __future__ import annotations
 
-import base64
-import csv
-import html
 import json
 from pathlib import Path
+
+# html, csv and base64 are imported where used: `flexbeam simulate` prints a table only
 
 __all__ = ["SUMMARY_KEYS", "table_text", "equal_safety_rows", "equal_safety_text",
            "equal_safety_html", "write_csv", "write_html", "html_page", "embedded_png"]
@@ -84,6 +83,8 @@ def equal_safety_text(fastest: dict, metrics: dict, labels: dict) -> str:
 
 def equal_safety_html(fastest: dict, metrics: dict, labels: dict) -> str:
     """:func:`equal_safety_rows` as an HTML section ('' without tunings)."""
+    import html
+
     if not fastest:
         return ""
     head = "".join(f"<th>{html.escape(h)}</th>" for h in EQUAL_SAFETY_HEAD)
@@ -98,6 +99,8 @@ def equal_safety_html(fastest: dict, metrics: dict, labels: dict) -> str:
 
 
 def write_csv(metrics: dict, path: Path) -> Path:
+    import csv
+
     from ..files import atomic_write
 
     with atomic_write(path, "w", newline="") as f:
@@ -117,6 +120,8 @@ def write_html(metrics: dict, labels: dict, figures: list[Path], path: Path, tit
                notes: list[str], sections: list[str] | None = None) -> Path:
     """One self-contained page: the table, the HTML ``sections`` after it and the PNG figures
     embedded as data URIs."""
+    import html
+
     rows = []
     for n, m in metrics.items():
         cells = "".join(f"<td>{html.escape(_fmt(m[k]))}</td>" for k in SUMMARY_KEYS)
@@ -136,6 +141,9 @@ def write_html(metrics: dict, labels: dict, figures: list[Path], path: Path, tit
 
 def embedded_png(path: Path, caption: str | None = None) -> str:
     """A ``<figure>`` with the PNG at ``path`` inside it as a data URI."""
+    import base64
+    import html
+
     data = base64.b64encode(Path(path).read_bytes()).decode()
     cap = html.escape(caption if caption is not None else Path(path).stem)
     return (f'<figure><img src="data:image/png;base64,{data}" alt="{html.escape(Path(path).stem)}">'
@@ -144,6 +152,8 @@ def embedded_png(path: Path, caption: str | None = None) -> str:
 
 def html_page(title: str, body: str) -> str:
     """The self-contained page shell of flexbeam's reports (``body`` is HTML)."""
+    import html
+
     return f"""<!doctype html><html><head><meta charset="utf-8"><title>{html.escape(title)}</title>
 <style>body{{font-family:sans-serif;max-width:1000px;margin:2em auto}}table{{border-collapse:collapse}}
 td,th{{border:1px solid #ccc;padding:4px 8px;text-align:right}}img{{max-width:100%}}
