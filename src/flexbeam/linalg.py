@@ -57,12 +57,11 @@ _FILLING = False
 def _cached_call(name: str, arrays: tuple) -> np.ndarray:
     """:func:`linalg_call` through the persistent cache (whether or not scipy.linalg is
     loaded: the tests call it directly)."""
-    import scipy
+    from .cache import cached_arrays, distribution_version
 
-    from .cache import cached_arrays
-
-    # the memory order is part of the key: LAPACK may round differently on a transposed copy
-    key = (name, scipy.__version__) + tuple(
+    # the memory order is part of the key: LAPACK may round differently on a transposed copy;
+    # scipy's version without importing scipy (12-26 ms; docs/paper-notes.md N39, session 13)
+    key = (name, distribution_version("scipy")) + tuple(
         x for a in arrays for x in (bool(a.flags.c_contiguous), bool(a.flags.f_contiguous), a))
 
     def compute():

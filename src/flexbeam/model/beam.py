@@ -61,12 +61,10 @@ def frequency_roots(tip_mass_ratio: float, count: int) -> np.ndarray:
     # a process that has not imported scipy.optimize (0.2 s) yet, e.g. `flexbeam simulate`:
     # the roots from the persistent cache (flexbeam.cache), keyed on the inputs, this file
     # and scipy's version; a campaign's many truths (once scipy.optimize is in) are not kept
-    import scipy
-
-    from ..cache import cached_arrays
+    from ..cache import cached_arrays, distribution_version
 
     return cached_arrays("frequency-roots", (float(tip_mass_ratio), int(count),
-                                             scipy.__version__), (Path(__file__),),
+                                             distribution_version("scipy")), (Path(__file__),),
                          lambda: {"beta": _frequency_roots(float(tip_mass_ratio),
                                                            int(count))})["beta"]
 

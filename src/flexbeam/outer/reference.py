@@ -105,12 +105,10 @@ def _second_derivative_bound(model, H, lo, hi, budget) -> np.ndarray:
     ``flexbeam simulate`` that would use nothing else of it."""
     from pathlib import Path
 
-    import scipy
-
-    from ..cache import cached_arrays
+    from ..cache import cached_arrays, distribution_version
 
     key = (model.A, model.B, np.asarray(H, dtype=float), np.asarray(lo, dtype=float),
-           np.asarray(hi, dtype=float), float(budget), scipy.__version__)
+           np.asarray(hi, dtype=float), float(budget), distribution_version("scipy"))
     return cached_arrays("second-derivative-bound", key, (Path(__file__),), lambda: {
         "bound": _second_derivative_bound_lp(model, H, lo, hi, budget)})["bound"]
 

@@ -369,8 +369,6 @@ def _solver_versions() -> tuple[str, str]:
     """DAQP's and scipy's versions (part of the prepared plans' key; read once). DAQP has
     no ``__version__``: its distribution's metadata, read without importing
     importlib.metadata (:func:`flexbeam.cache.distribution_version`)."""
-    import scipy
-
     from ..cache import distribution_version
 
-    return distribution_version("daqp"), scipy.__version__
+    return distribution_version("daqp"), distribution_version("scipy")
