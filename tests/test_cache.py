@@ -144,6 +144,9 @@ def test_distribution_version_is_importlib_metadatas(tmp_path, monkeypatch):
                  "Typing.Extensions", "python-dateutil", "PyYAML"):
         cache.distribution_version.cache_clear()
         assert cache.distribution_version(name) == md.version(name), name
+    import scipy                       # the keys that held scipy.__version__ are unchanged
+
+    assert cache.distribution_version("scipy") == scipy.__version__
     # a fake distribution in front of sys.path: found first, by both
     site = tmp_path / "site"
     (site / "Fake_Pkg-9.8.7.dist-info").mkdir(parents=True)
@@ -236,3 +239,65 @@ def test_the_cache_file_gives_back_what_numpy_load_gives(tmp_path):
             read_arrays(path)
     with pytest.raises(ValueError, match="cannot be stored"):
         write_arrays({"o": np.array([{}], dtype=object)})
+
+
+def test_simulate_from_the_cache_is_simulate_without_it_and_a_changed_parameter_misses(
+        tmp_path):
+    """`flexbeam simulate` of the default config: once the cache is filled (a run adds no
+    file), a run reads every value from it, without importing scipy, importlib.metadata or
+    numpy.polynomial, and prints what a run without the cache prints; a config whose tip
+    mass changed by 1e-9 kg misses (new frequency roots, linalg values, prepared plans) and
+    prints what it prints without the cache."""
+    import os
+    import re
+    import subprocess
+    import sys
+
+    from conftest import CONFIGS
+
+    changed = tmp_path / "changed.toml"
+    text = (CONFIGS / "hiwin.toml").read_text()
+    assert text.count("\ntip_mass = 0.0 ") == 1
+    changed.write_text(text.replace("\ntip_mass = 0.0 ", "\ntip_mass = 1e-9 "))
+    probe = ("import sys; sys.argv = ['flexbeam'] + sys.argv[1:]; "
+             "from flexbeam.cli import main; code = main(); "
+             "print('loaded', *[m for m in ('scipy', 'importlib.metadata', 'numpy.polynomial',"
+             " 'zipfile') if m in sys.modules])")
+
+    def run(config, cache):
+        env = dict(os.environ, FLEXBEAM_CACHE=str(cache))
+        r = subprocess.run([sys.executable, "-c", probe, "simulate", str(config),
+                            "--controller", "c1", "--duration", "2", "--target",
+                            "square:0,0.2@1"], capture_output=True, text=True, env=env,
+                           timeout=300, cwd=tmp_path)
+        assert r.returncode == 0, r.stderr
+        table, loaded = r.stdout.rsplit("loaded", 1)
+        return re.sub(r"\(wall [0-9.]+ s\)", "", table), loaded.split()
+
+    def files(cache):
+        return {p.relative_to(cache) for p in cache.rglob("*.arrays")}
+
+    cache = tmp_path / "cache"
+
+    def fill(config, want):
+        """Runs until one adds no file (each miss stores what it can: one that imports
+        scipy.optimize stores no linalg value after it); every table is ``want``."""
+        for _ in range(6):
+            before = files(cache) if cache.exists() else set()
+            table, loaded = run(config, cache)
+            assert table == want
+            if before and files(cache) == before:
+                return before, loaded
+        raise AssertionError("the cache was still filling after 6 runs")
+
+    plain, _ = run(CONFIGS / "hiwin.toml", "off")
+    before, loaded = fill(CONFIGS / "hiwin.toml", plain)
+    assert loaded == []                                  # every value read, nothing imported
+    spaces = {p.parts[0] for p in before}
+    assert {"frequency-roots", "gauss-legendre", "linalg", "prepared-runs"} <= spaces
+    other, _ = run(changed, "off")
+    assert other != plain
+    after, loaded = fill(changed, other)
+    assert loaded == []
+    new = {p.parts[0] for p in after - before}
+    assert {"frequency-roots", "linalg", "prepared-runs"} <= new
