@@ -109,16 +109,39 @@ def _style(name: str) -> dict:
 
 
 def _save(fig, out: Path, stem: str) -> list[Path]:
-    """Write ``fig`` as PNG, then SVG: the constrained layout is solved once, in the PNG's
-    draw, and kept for the SVG (a second solve would find the same positions)."""
+    """Write ``fig`` as PNG, then SVG, each from one draw: the constrained layout is solved
+    once, at the PNG's resolution, and kept for both (a second solve would find the same
+    positions).
+
+    ``savefig`` draws a figure that has a layout engine twice, the first time with the
+    renderer's output switched off, for the layout (and for nothing else: that draw changes
+    no position), and it does so for the placeholder engine that ``set_layout_engine("none")``
+    leaves too. Here the engine is run by itself, as that first draw runs it (the figure at
+    the PNG's dpi, the canvas's Agg renderer), then removed: the PNG and the SVG are the
+    bytes they were, in about two thirds of the time (docs/paper-notes.md N39, session 13)."""
+    _solve_layout(fig, DPI)
     paths = []
     for ext in ("png", "svg"):
         p = out / f"{stem}.{ext}"
         _write_figure(fig, p, dpi=DPI)
-        fig.set_layout_engine("none")
         _freeze_legends(fig)
         paths.append(p)
     return paths
+
+
+def _solve_layout(fig, dpi: int) -> None:
+    """Run ``fig``'s layout engine once at ``dpi`` (as ``savefig`` runs it before it prints),
+    then leave the figure without one, so that ``savefig`` draws it only once."""
+    engine = fig.get_layout_engine()
+    if engine is None:
+        return
+    saved = fig.dpi
+    fig.dpi = dpi
+    try:
+        engine.execute(fig)
+    finally:
+        fig.dpi = saved
+    fig.set_layout_engine(None)
 
 
 def _freeze_legends(fig) -> None:
