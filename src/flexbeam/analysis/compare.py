@@ -66,8 +66,6 @@ def compare(cfg: Config, *, duration: float, target, disturbance, seed: int = 0,
         Also run the fastest tuning of ZV, ZVD and the jerk-limited move that keeps X on the
         nominal plant (:func:`~flexbeam.baselines.fastest.fastest_tunings`, cached).
     """
-    from tqdm import tqdm
-
     from ..baselines import BASELINES
     from ..inner.design import design_inner
     from ..simulation.run import CONTROLLER_NAMES, simulate
@@ -75,7 +73,12 @@ def compare(cfg: Config, *, duration: float, target, disturbance, seed: int = 0,
 
     design = design or design_inner(cfg)
     results, metrics = {}, {}
-    for name in tqdm(CONTROLLER_NAMES, desc="compare", disable=not progress, leave=False):
+    names = CONTROLLER_NAMES
+    if progress:                 # tqdm's import (importlib.metadata for its version) is 50-70 ms
+        from tqdm import tqdm
+
+        names = tqdm(CONTROLLER_NAMES, desc="compare", leave=False)
+    for name in names:
         r = simulate(cfg, name, duration=duration, target=target, disturbance=disturbance,
                      design=design, seed=seed, law=law)
         results[name] = r
