@@ -1,7 +1,8 @@
 """Speed of the simulator (issue 16): one table per goal, each with a baseline measured in the same run.
 
     python bench/speed.py [--cases 2000] [--skip-closed-loop] [--skip-cli] [--skip-campaign]
-                          [--only {kernels,replans,search,figures,cli,default,equal-safety}]
+                          [--only {kernels,replans,search,figures,cli,default,equal-safety,
+                                   startup}]
 
 Tables: the 30 s two-rate C1 run through the Python API (against the C fast loop alone on the
 same reference, the floor); the fast loop's fixed-size kernels against its generic bodies (the
@@ -14,7 +15,9 @@ search of compare (its chained target per sample against on the whole array); th
 commands (against a bare ``import numpy, scipy.linalg``); the default config (hiwin.toml: the
 Youla filter's block step against its dense product, the time series writer, its commands and
 campaign); a campaign (cases/s and the peak
-resident memory of the parent at two sizes, for the per-case slope). Times are the best of a
+resident memory of the parent at two sizes, for the per-case slope); the start-up of
+``simulate`` and ``compare`` (session 13: the code of ``STARTUP_BASE`` against now, outputs
+compared). Times are the best of a
 few repetitions (the machine is shared); ratios are within this run.
 """
 
@@ -263,11 +266,25 @@ def figures() -> None:
     def before(fig, out, stem):
         return [F._write_figure(fig, out / f"{stem}.{ext}", dpi=F.DPI) for ext in ("png", "svg")]
 
+    def session12(fig, out, stem):
+        """_save as written in session 12: the layout solved in the PNG's first draw (savefig
+        draws each file twice when the figure has a layout engine, a placeholder included)."""
+        paths = []
+        for ext in ("png", "svg"):
+            paths.append(out / f"{stem}.{ext}")
+            F._write_figure(fig, paths[-1], dpi=F.DPI)
+            fig.set_layout_engine("none")
+            F._freeze_legends(fig)
+        return paths
+
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp)
-        now, one, two, zlib6 = [], [], [], []
+        now, one, two, zlib6, s12 = [], [], [], [], []
         idle = F._idle_cores()
         for _ in range(3):                # alternated: the machine is shared
+            with mock.patch.object(F, "_save", session12):
+                s12.append(best(lambda: F.comparison_figures(r, cfg, out / "s12", workers=1),
+                                1))
             one.append(best(lambda: F.comparison_figures(r, cfg, out / "one", workers=1), 1))
             with mock.patch.object(F, "_idle_cores", lambda: 2):
                 two.append(best(lambda: F.comparison_figures(r, cfg, out / "two", workers=2), 1))
@@ -275,8 +292,9 @@ def figures() -> None:
             with mock.patch.object(F, "PNG_COMPRESS_LEVEL", 6):
                 zlib6.append(best(lambda: F.comparison_figures(r, cfg, out, workers=1), 1))
         same = all((out / "one" / p.name).read_bytes() == p.read_bytes()
-                   == (out / "two" / p.name).read_bytes() for p in (out / "now").glob("*.png"))
-        now, one, two, zlib6 = min(now), min(one), min(two), min(zlib6)
+                   == (out / "two" / p.name).read_bytes() == (out / "s12" / p.name).read_bytes()
+                   for p in (out / "now").glob("*.png"))
+        now, one, two, zlib6, s12 = min(now), min(one), min(two), min(zlib6), min(s12)
         with mock.patch.object(F, "envelope", lambda t, y, columns: (t, y)), \
                 mock.patch.object(F, "_save", before), \
                 mock.patch.object(F, "PNG_COMPRESS_LEVEL", 6):
@@ -285,7 +303,10 @@ def figures() -> None:
           [("whole traces, layout and legends solved per format, zlib 6 (before)", old, 1.0, ""),
            ("as written in session 9 (PNG zlib level 6, Pillow's default)", zlib6, old / zlib6,
             ""),
-           ("as written in session 10 (PNG zlib level 1), one process", one, old / one, ""),
+           ("as written in session 12 (savefig's two draws per file), one process", s12,
+            old / s12, ""),
+           ("as written in session 13 (the layout solved once, one draw per file), one "
+            "process", one, old / one, ""),
            ("the same figures in 2 forked processes, a figure each", two, old / two, ""),
            (f"as written now ({min(F.FIGURE_WORKERS, idle)} process(es): {idle} idle core(s) "
             "at the start)", now, old / now, "yes" if same else "NO")])
@@ -353,6 +374,113 @@ def cli() -> None:
         rows.append((name, t, t / base))
     table("Commands (wall, best of 3; compare once; the persistent cache warm)",
           ("wall (s)", "x baseline"), rows)
+
+
+#: The commit before session 13's start-up work (main on 2026-12-22): the baseline of
+#: :func:`startup`, its Python files run over this install's C library (runtime/ unchanged).
+STARTUP_BASE = "f3edab9"
+
+
+def _old_package(tmp: Path) -> Path:
+    """:data:`STARTUP_BASE`'s ``src/flexbeam`` in ``tmp``, with the installed package's C
+    library and sources beside it (the same C), for ``PYTHONPATH``."""
+    import io
+    import shutil
+    import tarfile
+
+    import flexbeam
+
+    data = subprocess.run(["git", "-C", str(ROOT), "archive", STARTUP_BASE, "src/flexbeam"],
+                          check=True, capture_output=True).stdout
+    with tarfile.open(fileobj=io.BytesIO(data)) as tar:
+        tar.extractall(tmp, filter="data")
+    pkg = tmp / "src" / "flexbeam"
+    installed = Path(flexbeam.__file__).parent
+    for f in installed.glob("*.so"):
+        shutil.copy2(f, pkg / f.name)
+    if (installed / "csrc").is_dir():
+        shutil.copytree(installed / "csrc", pkg / "csrc", dirs_exist_ok=True)
+    return tmp / "src"
+
+
+def startup(repeats: int = 5) -> None:
+    """Session 13: ``flexbeam simulate`` (no ``--out``) and ``compare`` of both configs, as
+    on :data:`STARTUP_BASE` (its Python files over this install's C library) and as now,
+    alternated in the same minutes, against a bare ``import numpy``; the outputs compared
+    (``simulate --out``'s CSV and JSON; compare's metrics, PNGs and SVGs, the SVGs with a
+    fixed hash salt and date; the printed tables but for the times)."""
+    import os
+    import re
+    import shutil
+    import tempfile
+
+    exe = str(Path(sys.executable).parent / "flexbeam")
+    with tempfile.TemporaryDirectory() as tmp:
+        tmp = Path(tmp)
+        old_path = _old_package(tmp / "old")
+        rc = tmp / "matplotlibrc"
+        rc.write_text("svg.hashsalt: flexbeam-bench\n")
+        envs = {"old": dict(os.environ, PYTHONPATH=str(old_path)),
+                "new": {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}}
+        for e in envs.values():
+            e.update(MATPLOTLIBRC=str(rc), SOURCE_DATE_EPOCH="1766000000")
+        strip = re.compile(r"\(wall [0-9.]+ s\)|[0-9.]+ s(, cached)?\)|^wrote .*$", re.M)
+
+        def run(v, cmd):
+            r = subprocess.run(cmd, check=True, capture_output=True, text=True, env=envs[v],
+                               cwd=tmp)
+            return strip.sub("", r.stdout)
+
+        rows, same = [], {}
+        t = best(lambda: subprocess.run([sys.executable, "-c", "import numpy"], check=True),
+                 repeats)
+        rows.append(("python -c 'import numpy' (baseline)", t, 1.0, ""))
+        base = t
+        for path in (DEFAULT, CONFIG):
+            times = {"old": [], "new": []}
+            printed = {}
+            for _ in range(repeats):
+                for v in ("old", "new"):
+                    cmd = [exe, "simulate", str(path), "--controller", "c1", "--duration", "30"]
+                    t0 = time.perf_counter()
+                    printed[v] = run(v, cmd)
+                    times[v].append(time.perf_counter() - t0)
+            files = {}
+            for v in ("old", "new"):
+                out = tmp / f"sim-{v}"
+                run(v, [exe, "simulate", str(path), "--controller", "c1", "--duration", "30",
+                        "--out", str(out)])
+                files[v] = [(out / f).read_bytes() for f in ("c1_timeseries.csv",
+                                                             "c1_metrics.json")]
+            ok = files["old"] == files["new"] and printed["old"] == printed["new"]
+            for v in ("old", "new"):
+                rows.append((f"simulate {path.name} --controller c1 --duration 30, {v} "
+                             "(goal <= 0.4 s)", min(times[v]), min(times[v]) / base,
+                             ("yes" if ok else "NO") if v == "new" else ""))
+        for path in (DEFAULT, CONFIG):
+            times = {"old": [], "new": []}
+            outs = {}
+            for v in ("old", "new"):          # the tunings searched once per code, not timed
+                run(v, [exe, "compare", str(path), "--out", str(tmp / f"warm-{v}")])
+            for _ in range(max(2, repeats // 2)):
+                for v in ("old", "new"):
+                    out = tmp / f"cmp-{v}"
+                    shutil.rmtree(out, ignore_errors=True)
+                    t0 = time.perf_counter()
+                    outs[v] = run(v, [exe, "compare", str(path), "--out", str(out)])
+                    times[v].append(time.perf_counter() - t0)
+            names = sorted(p.name for p in (tmp / "cmp-new").iterdir()
+                           if p.suffix in (".png", ".svg") or p.name.startswith("metrics."))
+            ok = outs["old"] == outs["new"] and all(
+                (tmp / "cmp-old" / n).read_bytes() == (tmp / "cmp-new" / n).read_bytes()
+                for n in names)
+            for v in ("old", "new"):
+                rows.append((f"compare {path.name}, {v} (goal <= 3 s)", min(times[v]),
+                             min(times[v]) / base,
+                             (f"yes ({len(names)} files)" if ok else "NO") if v == "new" else ""))
+    table(f"Start-up, session 13: {STARTUP_BASE} (old) against now, alternated (best of "
+          f"{repeats}, compare of {max(2, repeats // 2)}; the persistent cache warm; load "
+          f"{os.getloadavg()[0]:.2f})", ("wall (s)", "x baseline", "same output"), rows)
 
 
 def _runtime_variants(tmp: str, variants) -> dict:
@@ -576,7 +704,8 @@ def main(argv=None) -> int:
     ap.add_argument("--skip-cli", action="store_true")
     ap.add_argument("--skip-campaign", action="store_true")
     ap.add_argument("--only", choices=("kernels", "replans", "search", "figures", "cli",
-                                       "default", "equal-safety"), help="run one table only")
+                                       "default", "equal-safety", "startup"),
+                    help="run one table only")
     args = ap.parse_args(argv)
     from threadpoolctl import threadpool_limits
 
@@ -584,7 +713,7 @@ def main(argv=None) -> int:
         with threadpool_limits(limits=1):
             {"kernels": kernels, "replans": replans_unknown, "search": planner_search,
              "figures": figures, "cli": cli, "default": default,
-             "equal-safety": equal_safety}[args.only]()
+             "equal-safety": equal_safety, "startup": startup}[args.only]()
         return 0
     if not args.skip_closed_loop:
         with threadpool_limits(limits=1):     # as campaign workers run: tiny matrices
@@ -597,6 +726,7 @@ def main(argv=None) -> int:
         figures()
     if not args.skip_cli:
         cli()
+        startup()
     if not args.skip_campaign:
         campaign(args.cases)
     print(f"\nmax RSS of this process: {resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024:.0f} MB")
