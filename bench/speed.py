@@ -301,8 +301,8 @@ def figures() -> None:
             old = best(lambda: F.comparison_figures(r, cfg, out, workers=1), 2)
     table("Comparison figures (4 figures, PNG + SVG each)", ("wall (s)", "x before", "PNGs same"),
           [("whole traces, layout and legends solved per format, zlib 6 (before)", old, 1.0, ""),
-           ("as written in session 9 (PNG zlib level 6, Pillow's default)", zlib6, old / zlib6,
-            ""),
+           ("as written now but PNG zlib level 6 (Pillow's default, as in session 9)", zlib6,
+            old / zlib6, ""),
            ("as written in session 12 (savefig's two draws per file), one process", s12,
             old / s12, ""),
            ("as written in session 13 (the layout solved once, one draw per file), one "
