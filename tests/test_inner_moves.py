@@ -261,6 +261,9 @@ def test_the_default_config_is_certified_and_plans_the_demo_move_in_0_50_s():
                 key=lambda c: c.value / c.limit)
     assert worst.value / worst.limit < 1.0
     assert all(c.value < 1.0 for c in rep.moves.checks if c.name.startswith("stable"))
+    # `flexbeam design`'s first line says a grid verdict's scope (every length: --exact-moves)
+    head = rep.text(str(DEFAULT)).splitlines()[0]
+    assert "CERTIFIED" in head and "not proven between them: --exact-moves" in head
     times = []
     for c in (cfg, load_config(CERTIFIED)):
         planner, _ = planner_for(c)
@@ -370,22 +373,38 @@ def test_the_family_in_one_batch_is_each_move_run_alone():
             assert abs(full.per_move[k][j] - v[0]) <= 1e-10 * scale, (j, k)
 
 
-def test_the_default_config_fails_a_6_mm_move_that_its_grid_misses():
-    """Session 12 (N44): `flexbeam design configs/hiwin.toml --exact-moves` (every length,
-    4410 affine pieces) is NOT CERTIFIED: a move of about 6.3 mm drives w' over X's bound at
-    every vertex (worst 1.17 x at 1.1/0.9/1.1) and the input over u_M. The default grid of
-    137 lengths certifies because none of its lengths lies near it. This pins the gap: the
-    grid certificate of the default holds at its lengths only."""
+@pytest.mark.slow
+def test_the_default_config_at_every_short_length():
+    """Session 13 (N46): the default's filter was redesigned with short lengths in its design
+    family, after session 12 found a 6.3 mm move that drove w' 17 % over X's bound between
+    the grid's lengths. Over every length from 1 um to s_max (the plan's critical regions,
+    both ends of each: the peak over a piece is at an end), at every vertex: w' and every
+    other check but the input hold; the input still exceeds u_M, by less than 2 %, and
+    only on moves shorter than 0.1 mm (N46; at every length up to 0.41 m the input reaches
+    11.26 V: not certified). s_max is 7 mm: it holds the 6.3 mm and 3.6 mm moves of sessions
+    12 and 13. The grid still has no length within 0.5 mm of 6.25 mm, and the former filter
+    fails there."""
+    from flexbeam.inner.moves import exact_move_family
+
     cfg = load_config(DEFAULT)
     design = design_inner(cfg)
-    grid = move_family(cfg, design)
-    assert np.min(np.abs(grid.distances - 6.25e-3)) > 0.5e-3
-    fam = move_family(cfg, design, distances=[6.25e-3])
-    cert = move_certificate(cfg, design, family=fam, vertices=[(1.1, 0.9, 1.1)])
-    rate = next(c for c in cert.checks if c.name.startswith("tip_deflection_rate@"))
-    assert not cert.certified and rate.value > 1.05 * rate.limit
-    # `flexbeam design`'s first line says a grid verdict's scope
-    from flexbeam.inner.report import design_report
-
-    head = replace(design_report(cfg, moves=False), moves=cert).text(str(DEFAULT)).splitlines()[0]
-    assert "NOT CERTIFIED" in head and "not proven between them: --exact-moves" in head
+    assert np.min(np.abs(move_family(cfg, design).distances - 6.25e-3)) > 0.5e-3
+    s_max = 7e-3
+    fam = exact_move_family(cfg, design, s_max=s_max)
+    assert fam.exact and fam.gap < 1e-7 and fam.distances[-1] == pytest.approx(s_max)
+    cert = move_certificate(cfg, design, family=fam)
+    assert len(cert.responses) == 9
+    failed = cert.failed
+    assert failed and all(c.name.startswith("input@") for c in failed)
+    assert max(c.value / c.limit for c in failed) < 1.02
+    for mr in cert.responses:
+        if f"input@{'x'.join(f'{v:g}' for v in mr.scale)}" in {c.name for c in failed}:
+            assert mr.at["input"] < 1e-4
+    # the filter of session 12 (tests/data/hiwin-session12.toml), certified on the same grid,
+    # fails at 6.25 mm: w' over X's bound by more than 5 % at 1.1/0.9/1.1
+    old = load_config(ROOT / "tests" / "data" / "hiwin-session12.toml")
+    old_design = design_inner(old)
+    one = move_family(old, old_design, distances=[6.25e-3])
+    bad = move_certificate(old, old_design, family=one, vertices=[(1.1, 0.9, 1.1)])
+    rate = next(c for c in bad.checks if c.name.startswith("tip_deflection_rate@"))
+    assert not bad.certified and rate.value > 1.05 * rate.limit
