@@ -392,8 +392,14 @@ def test_the_default_config_at_every_short_length():
     s_max = 7e-3
     fam = exact_move_family(cfg, design, s_max=s_max)
     assert fam.exact and fam.gap < 1e-7 and fam.distances[-1] == pytest.approx(s_max)
-    cert = move_certificate(cfg, design, family=fam)
-    assert len(cert.responses) == 9
+    # all 9 vertices in the full tier; reduced, nominal and three corners (w' and the input
+    # fail on them in session 12, the input in session 13)
+    from conftest import slow_scale
+
+    tops = None if slow_scale() >= 1 else [(1, 1, 1), (0.9, 0.9, 0.9), (1.1, 0.9, 1.1),
+                                           (1.1, 1.1, 1.1)]
+    cert = move_certificate(cfg, design, family=fam, vertices=tops)
+    assert len(cert.responses) == (9 if tops is None else len(tops))
     failed = cert.failed
     assert failed and all(c.name.startswith("input@") for c in failed)
     assert max(c.value / c.limit for c in failed) < 1.02
