@@ -52,5 +52,13 @@ def estimator_law_inputs(rng, largest: float = -3.0):
 def _fastest_cache(tmp_path_factory):
     """The tests' cache (flexbeam.cache; the fastest tunings of flexbeam.baselines.fastest
     too): a fresh folder, not the user's ~/.cache, so that every run of the suite computes
-    what it checks (the CLI tests inherit it through the environment)."""
-    os.environ["FLEXBEAM_CACHE"] = str(tmp_path_factory.mktemp("flexbeam-cache"))
+    what it checks (the CLI tests inherit it through the environment). One folder per run,
+    shared by the xdist workers (beside their own base folders, in the run's base folder:
+    pytest makes that fresh for every run), so that each value is computed once per run
+    (flexbeam.cache writes atomically; tests/test_cache.py has two writers of one entry)."""
+    base = tmp_path_factory.getbasetemp()
+    if os.environ.get("PYTEST_XDIST_WORKER"):
+        base = base.parent                     # the run's folder, above popen-gw0, gw1, ...
+    folder = base / "flexbeam-cache"
+    folder.mkdir(exist_ok=True)
+    os.environ["FLEXBEAM_CACHE"] = str(folder)

@@ -1,8 +1,13 @@
 """The persistent cache: a value is reused only for the same inputs and the same code; the design is the same with and without it."""
 
+from pathlib import Path
+
 import numpy as np
+import pytest
 
 from flexbeam.cache import cached_arrays
+
+CONFIGS = Path(__file__).resolve().parents[1] / "configs"
 
 
 def test_reuse_only_for_the_same_key_and_code(tmp_path, monkeypatch):
@@ -301,3 +306,186 @@ def test_simulate_from_the_cache_is_simulate_without_it_and_a_changed_parameter_
     assert loaded == []
     new = {p.parts[0] for p in after - before}
     assert {"frequency-roots", "linalg", "prepared-runs"} <= new
+
+
+# ----------------------------------------------- the certificate's parts (N45, session 14)
+def _spy(monkeypatch, module, name):
+    """Count the calls of ``module.name`` (the computation behind a cache entry)."""
+    calls = []
+    real = getattr(module, name)
+
+    def counted(*args, **kwargs):
+        calls.append(name)
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(module, name, counted)
+    return calls
+
+
+def _same(a, b):
+    """Bit for bit: dtype, shape and bytes."""
+    a, b = np.asarray(a), np.asarray(b)
+    return a.dtype == b.dtype and a.shape == b.shape and a.tobytes() == b.tobytes()
+
+
+@pytest.fixture(scope="module")
+def lqg_design():
+    from flexbeam import load_config
+    from flexbeam.inner.design import design_inner
+
+    cfg = load_config(CONFIGS / "hiwin-lqg.toml")
+    return cfg, design_inner(cfg)
+
+
+def test_the_l1_sums_from_the_cache_are_the_computed_ones_and_any_change_misses(
+        lqg_design, tmp_path, monkeypatch):
+    """`_l1` read back from the cache equals `_l1_sums` computed without it, bit for bit; a
+    change of any input (one entry of A by 1 ulp, the horizon, the block, the chunk, the
+    memory order of C) computes again."""
+    import flexbeam.inner.peak as peak
+
+    cfg, design = lqg_design
+    loop = peak.sampled_loop(cfg, design)
+    B, _ = loop.inputs["quantisation"]
+    D = loop.feedthrough["quantisation"]
+    sums = peak._l1_sums
+    plain = sums(loop.A, B, loop.C, D, 3000)
+    monkeypatch.setenv("FLEXBEAM_CACHE", str(tmp_path))
+    calls = _spy(monkeypatch, peak, "_l1_sums")
+    first = peak._l1(loop.A, B, loop.C, D, 3000)            # computes and writes
+    again = peak._l1(loop.A, B, loop.C, D, 3000)            # reads
+    assert len(calls) == 1 and len(list((tmp_path / "l1").iterdir())) == 1
+    for got in (first, again):
+        assert _same(got[0], plain[0]) and _same(got[1], plain[1])
+    A1 = loop.A.copy()
+    A1[3, 5] = np.nextafter(A1[3, 5], np.inf)
+    changed = [((A1, B, loop.C, D, 3000), {}), ((loop.A, B, loop.C, D, 3001), {}),
+               ((loop.A, B, loop.C, D, 3000), {"block": 4096}),
+               ((loop.A, B, loop.C, D, 3000), {"chunk": 100}),
+               ((loop.A, B, np.asfortranarray(loop.C), D, 3000), {})]
+    for n, (args, kw) in enumerate(changed, start=2):
+        got = peak._l1(*args, **kw)
+        assert len(calls) == n, (n, kw)
+        ref = sums(*args, **kw)
+        assert _same(got[0], ref[0]) and _same(got[1], ref[1])
+
+
+def _certificate_values(cert):
+    """Every number of a move certificate: its checks, reach, and every response's arrays."""
+    out = [("reach", cert.disturbance_reach)]
+    out += [(c.name, c.value, c.limit, c.description) for c in cert.checks]
+    for r in cert.responses:
+        out.append(("scale", r.scale))
+        out += [("peak", k, v, r.at[k]) for k, v in r.peaks.items()]
+        out.append(("z", r.lyapunov_components.tobytes()))
+        out += [("per_move", k, v.dtype.str, v.shape, v.tobytes()) for k, v in r.per_move.items()]
+    return out
+
+
+def test_a_cached_move_certificate_is_the_computed_one_and_a_changed_input_misses(
+        lqg_design, tmp_path, monkeypatch):
+    """The move certificate of the LQG law (3 vertices, 4 lengths, a 4000-sample horizon)
+    from a warm cache equals the one computed without a cache in every number, bit for bit
+    (checks, reach, each vertex's peaks, lengths, per-move peaks, Lyapunov components).
+    One gain of the design changed by 1 ulp (one that changes the loop's matrix: the key is
+    the loop's matrices, not the gains) recomputes both the l1 sums and the move
+    responses; another horizon only the sums; another family only the responses."""
+    from dataclasses import replace
+
+    import flexbeam.inner.moves as moves
+    import flexbeam.inner.peak as peak
+
+    cfg, design = lqg_design
+    family = moves.move_family(cfg, design, distances=[1e-4, 0.004, 0.05, 0.3])
+    verts = moves.move_vertices(cfg)[:3]
+
+    def cert(d=design, f=family, horizon=4000):
+        return moves.move_certificate(cfg, d, family=f, horizon=horizon, vertices=verts)
+
+    monkeypatch.setenv("FLEXBEAM_CACHE", "off")
+    plain = _certificate_values(cert())
+    monkeypatch.setenv("FLEXBEAM_CACHE", str(tmp_path))
+    sums = _spy(monkeypatch, peak, "_l1_sums")
+    runs = _spy(monkeypatch, moves, "_response")
+    first = _certificate_values(cert())                     # computes and writes
+    n_sums, n_runs = len(sums), len(runs)
+    assert n_runs == len(verts) and n_sums >= 2 * len(verts)
+    assert _certificate_values(cert()) == first == plain    # read back: the same bits
+    assert (len(sums), len(runs)) == (n_sums, n_runs)
+    K = design.K.copy()
+    K[1] = np.nextafter(K[1], np.inf)        # (K[0] + 1 ulp rounds to the same loop)
+    ulp = replace(design, K=K)
+    assert np.any(peak.sampled_loop(cfg, ulp).A != peak.sampled_loop(cfg, design).A)
+    monkeypatch.setenv("FLEXBEAM_CACHE", "off")
+    plain_ulp = _certificate_values(cert(d=ulp))
+    monkeypatch.setenv("FLEXBEAM_CACHE", str(tmp_path))
+    del sums[:], runs[:]
+    assert _certificate_values(cert(d=ulp)) == plain_ulp
+    assert len(sums) == n_sums and len(runs) == n_runs      # every vertex again
+    del sums[:], runs[:]
+    cert(horizon=4001)
+    assert len(sums) == n_sums and len(runs) == 0
+    del sums[:], runs[:]
+    other = moves.move_family(cfg, design, distances=[1e-4, 0.004, 0.05, 0.31])
+    cert(f=other)
+    assert len(sums) == 0 and len(runs) == n_runs
+
+
+_WRITER = """
+import sys, time
+from pathlib import Path
+import numpy as np
+from flexbeam.cache import cached_arrays
+go, src, count = Path(sys.argv[1]), Path(sys.argv[2]), int(sys.argv[3])
+while not go.exists():
+    time.sleep(0.001)
+computed = 0
+for i in range(count):
+    def compute():
+        global computed
+        computed += 1
+        time.sleep(0.2)                  # both writers miss, then write the same entry
+        return {"x": np.full(250_000, float(i)), "i": i}
+    v = cached_arrays("race", (i,), (src,), compute)
+    assert v["x"].shape == (250_000,) and np.all(v["x"] == i) and int(v["i"]) == i
+print(computed)
+"""
+
+
+def test_two_processes_writing_the_same_entries_leave_whole_files(tmp_path):
+    """The suite's xdist workers share one cache folder: two processes that miss the same
+    entries at once both write them (2 MB each); a reader polling the folder meanwhile only
+    ever finds whole files, and at the end each entry is one whole file, no temporary left."""
+    import os
+    import subprocess
+    import sys
+    import time
+
+    from flexbeam.cache import read_arrays
+
+    folder, go, src = tmp_path / "cache", tmp_path / "go", tmp_path / "code.py"
+    src.write_text("")
+    env = dict(os.environ, FLEXBEAM_CACHE=str(folder))
+    count = 8
+    procs = [subprocess.Popen([sys.executable, "-c", _WRITER, str(go), str(src), str(count)],
+                              env=env, stdout=subprocess.PIPE, text=True) for _ in range(2)]
+    time.sleep(1.0)                              # both started (imports done)
+    go.write_text("")
+    seen = 0
+    while any(p.poll() is None for p in procs):
+        for f in (folder / "race").glob("*.arrays") if (folder / "race").exists() else ():
+            try:
+                v = read_arrays(f)
+            except FileNotFoundError:
+                continue
+            i = int(v["i"])                      # a part of a file would raise ValueError
+            assert v["x"].shape == (250_000,) and np.all(v["x"] == i)
+            seen += 1
+    outs = [p.communicate()[0] for p in procs]
+    assert [p.returncode for p in procs] == [0, 0]
+    computed = [int(o.split()[-1]) for o in outs]
+    assert sum(computed) > count                 # some entries were written by both
+    files = sorted((folder / "race").iterdir())
+    assert len(files) == count and all(f.suffix == ".arrays" for f in files)
+    assert sorted(int(read_arrays(f)["i"]) for f in files) == list(range(count))
+    assert seen > 0

@@ -361,6 +361,68 @@ def move_response(cfg: Config, design, family: MoveFamily, scale=None,
     """
     if loop is None:
         loop = sampled_loop(cfg, design, scale, tip_mass_scale=tip_mass_scale)
+    value = _cached_response(design, family, loop, settle, settle_after, lambda: _response(
+        cfg, design, family, loop, settle, settle_after))
+    signals = MOVE_SIGNALS + (() if settle_after is None else ("settling",))
+    return MoveResponse(peaks={k: float(value[f"peak:{k}"]) for k in signals},
+                        at={k: float(value[f"at:{k}"]) for k in signals},
+                        lyapunov_components=value["lyapunov_components"], scale=loop.scale,
+                        per_move={k: value[f"per_move:{k}"] for k in signals})
+
+
+def _response_key(design, family: MoveFamily, loop, settle, settle_after) -> tuple:
+    """Everything :func:`_response` reads: the whole loop (every matrix by dtype, shape,
+    memory order and bytes), the reference model and the inner rate, the family's period,
+    lengths and plans, the two windows, and the signals' names."""
+    def arr(a):
+        a = np.asarray(a)
+        return (bool(a.flags.c_contiguous), bool(a.flags.f_contiguous), a)
+
+    from ..cache import distribution_version
+
+    key = ["move-response", distribution_version("scipy"), CONSTRAINED_OUTPUTS, MOVE_SIGNALS,
+           tuple(sorted(loop.outputs.items())), tuple(loop.scale), float(loop.tip_mass_scale),
+           int(loop.youla_states), *arr(loop.A), *arr(loop.C)]
+    for name in sorted(loop.inputs):
+        B, bound = loop.inputs[name]
+        key += [name, *arr(B), *arr(bound), *arr(loop.feedthrough[name])]
+    for k in sorted(loop.reference_rows or {}):
+        key += [k, *arr(loop.reference_rows[k])]
+    for a in (loop.innovation, loop.law_target):
+        key += ([None] if a is None else [*arr(a)])
+    key += [*arr(design.model.A), *arr(design.model.B), float(design.sample_rate),
+            float(family.sample_period), *arr(family.distances),
+            *arr(np.array([len(u) for u in family.plans], dtype=np.int64)),
+            *arr(np.concatenate([np.asarray(u, dtype=float) for u in family.plans])
+                 if family.plans else np.zeros(0)),
+            float(settle), None if settle_after is None else float(settle_after)]
+    return tuple(key)
+
+
+def _cached_response(design, family, loop, settle, settle_after, compute) -> dict:
+    """``compute()`` (the arrays of :func:`_response`), remembered across processes
+    (:func:`flexbeam.cache.cached_arrays`, namespace ``move-response``) on
+    :func:`_response_key` and the bytes of the files that compute it (this one,
+    :mod:`~flexbeam.inner.peak` for the augmented loop and the tail rows,
+    :mod:`~flexbeam.model.plant` and :mod:`~flexbeam.linalg` for the reference model's
+    sampling): the stored arrays are the computed ones, bit for bit (docs/paper-notes.md
+    N45, session 14)."""
+    from pathlib import Path
+
+    from .. import linalg
+    from ..cache import cached_arrays
+    from ..model import plant
+    from . import peak
+
+    sources = (Path(__file__), Path(peak.__file__), Path(plant.__file__), Path(linalg.__file__))
+    return cached_arrays("move-response", _response_key(design, family, loop, settle,
+                                                        settle_after), sources, compute)
+
+
+def _response(cfg: Config, design, family: MoveFamily, loop, settle: float,
+              settle_after: float | None) -> dict:
+    """The arrays of :func:`move_response` (computed): ``peak:``, ``at:`` and ``per_move:``
+    of each signal, and ``lyapunov_components``."""
     ml = _MoveLoop(cfg, design, family.sample_period, loop)
     i_in = ml.names.index("law_input")
     watch = [ml.names.index(k) for k in CONSTRAINED_OUTPUTS] + [i_in]
@@ -419,9 +481,11 @@ def move_response(cfg: Config, design, family: MoveFamily, scale=None,
         best["settling"] = (float(settling[j]), float(family.distances[j]))
         per_move["settling"] = settling
     zmax = peak[len(ml.names):].max(axis=1)
-    return MoveResponse(peaks={k: v for k, (v, _) in best.items()},
-                        at={k: s for k, (_, s) in best.items()},
-                        lyapunov_components=zmax, scale=loop.scale, per_move=per_move)
+    value = {"lyapunov_components": zmax}
+    for k, (v, at) in best.items():
+        value[f"peak:{k}"], value[f"at:{k}"] = np.float64(v), np.float64(at)
+        value[f"per_move:{k}"] = per_move[k]
+    return value
 
 
 @dataclass(frozen=True)

@@ -263,6 +263,29 @@ def power_row_norms(C, A, W, count: int, chunk: int = POWER_CHUNK):
 
 
 def _l1(A, B, C, D, horizon, block=TAIL_BLOCK, chunk=POWER_CHUNK):
+    r"""``(exact, tail)`` of :func:`_l1_sums`, remembered across processes
+    (:func:`flexbeam.cache.cached_arrays`, namespace ``l1``): keyed on the four matrices
+    (dtype, shape, memory order and bytes), ``horizon``, ``block``, ``chunk``, scipy's
+    version and the bytes of this file, so that any change of an input or of the code
+    misses. The stored arrays are the computed ones, bit for bit (docs/paper-notes.md N45,
+    session 14)."""
+    from pathlib import Path
+
+    from ..cache import cached_arrays, distribution_version
+
+    arrays = tuple(np.asarray(a) for a in (A, B, C, D))
+    key = ("l1", distribution_version("scipy"), int(horizon), int(block), int(chunk)) + tuple(
+        x for a in arrays for x in (bool(a.flags.c_contiguous), bool(a.flags.f_contiguous), a))
+
+    def compute():
+        exact, tail = _l1_sums(*arrays, horizon, block=block, chunk=chunk)
+        return {"exact": exact, "tail": tail}
+
+    value = cached_arrays("l1", key, (Path(__file__),), compute)
+    return value["exact"], value["tail"]
+
+
+def _l1_sums(A, B, C, D, horizon, block=TAIL_BLOCK, chunk=POWER_CHUNK):
     r""":math:`\sum_{k\ge0} |h_k|` per (output, input) pair, :math:`h_0 = D`,
     :math:`h_{k+1} = CA^kB`: summed exactly over ``horizon`` samples, plus a bound of the
     tail. With :math:`M` = ``block`` and :math:`S` from :math:`(A^M)^TSA^M - S = -I`,
