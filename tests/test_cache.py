@@ -432,11 +432,14 @@ def test_a_cached_move_certificate_is_the_computed_one_and_a_changed_input_misse
 
 
 _WRITER = """
-import sys, time
+import contextlib, sys, time
 from pathlib import Path
 import numpy as np
+import flexbeam.cache
 from flexbeam.cache import cached_arrays
-go, src, count = Path(sys.argv[1]), Path(sys.argv[2]), int(sys.argv[3])
+go, src, count, locked = Path(sys.argv[1]), Path(sys.argv[2]), int(sys.argv[3]), sys.argv[4]
+if locked == "no":                       # as on a file system without flock
+    flexbeam.cache._entry_lock = lambda *a: contextlib.nullcontext()
 while not go.exists():
     time.sleep(0.001)
 computed = 0
@@ -444,7 +447,7 @@ for i in range(count):
     def compute():
         global computed
         computed += 1
-        time.sleep(0.2)                  # both writers miss, then write the same entry
+        time.sleep(0.2)                  # without the lock both writers miss, then write
         return {"x": np.full(250_000, float(i)), "i": i}
     v = cached_arrays("race", (i,), (src,), compute)
     assert v["x"].shape == (250_000,) and np.all(v["x"] == i) and int(v["i"]) == i
@@ -452,10 +455,13 @@ print(computed)
 """
 
 
-def test_two_processes_writing_the_same_entries_leave_whole_files(tmp_path):
-    """The suite's xdist workers share one cache folder: two processes that miss the same
-    entries at once both write them (2 MB each); a reader polling the folder meanwhile only
-    ever finds whole files, and at the end each entry is one whole file, no temporary left."""
+@pytest.mark.parametrize("locked", ["yes", "no"])
+def test_two_processes_missing_the_same_entries_leave_whole_files(tmp_path, locked):
+    """The suite's xdist workers share one cache folder: two processes miss the same entries
+    (2 MB each) at once. With the entry's lock the second waits and reads it: each entry is
+    computed once. Without it (a file system without flock) both compute and write it. Either
+    way a reader polling the folder meanwhile only ever finds whole files, and at the end each
+    entry is one whole file, no temporary file left (the writes are atomic)."""
     import os
     import subprocess
     import sys
@@ -467,8 +473,9 @@ def test_two_processes_writing_the_same_entries_leave_whole_files(tmp_path):
     src.write_text("")
     env = dict(os.environ, FLEXBEAM_CACHE=str(folder))
     count = 8
-    procs = [subprocess.Popen([sys.executable, "-c", _WRITER, str(go), str(src), str(count)],
-                              env=env, stdout=subprocess.PIPE, text=True) for _ in range(2)]
+    procs = [subprocess.Popen([sys.executable, "-c", _WRITER, str(go), str(src), str(count),
+                               locked], env=env, stdout=subprocess.PIPE, text=True)
+             for _ in range(2)]
     time.sleep(1.0)                              # both started (imports done)
     go.write_text("")
     seen = 0
@@ -484,7 +491,11 @@ def test_two_processes_writing_the_same_entries_leave_whole_files(tmp_path):
     outs = [p.communicate()[0] for p in procs]
     assert [p.returncode for p in procs] == [0, 0]
     computed = [int(o.split()[-1]) for o in outs]
-    assert sum(computed) > count                 # some entries were written by both
+    if locked == "yes":
+        assert sum(computed) == count            # each entry once
+        assert len(list((folder / ".locks").iterdir())) == count
+    else:
+        assert sum(computed) > count             # some entries were written by both
     files = sorted((folder / "race").iterdir())
     assert len(files) == count and all(f.suffix == ".arrays" for f in files)
     assert sorted(int(read_arrays(f)["i"]) for f in files) == list(range(count))

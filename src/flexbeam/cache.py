@@ -6,6 +6,7 @@ import hashlib
 import os
 import re
 import sys
+from contextlib import contextmanager
 from functools import lru_cache
 from pathlib import Path
 from typing import Callable
@@ -71,7 +72,9 @@ def cached_arrays(namespace: str, key: tuple, sources: tuple, compute: Callable[
     The file name is the SHA-256 of ``key`` (arrays by dtype, shape and bytes, other values by
     ``repr``), the bytes of the ``sources`` files and numpy's version: a value is reused only
     for the same inputs and the same code. A missing, unreadable or foreign file is recomputed;
-    writes are atomic; a folder that cannot be written leaves the value uncached. The file
+    writes are atomic, and a process that misses an entry that another one is computing waits
+    for it and reads it (a lock per entry, :func:`_entry_lock`); a folder that cannot be
+    written leaves the value uncached. The file
     holds each value as :func:`numpy.savez` and :func:`numpy.load` would give it back (its
     dtype, shape, memory order and bytes; other values through :func:`numpy.asanyarray`), in
     a plain layout that is read in one call (:func:`write_arrays`, :func:`read_arrays`).
@@ -94,13 +97,24 @@ def cached_arrays(namespace: str, key: tuple, sources: tuple, compute: Callable[
         return value
     except (OSError, ValueError):
         pass
-    value = compute()
+    with _entry_lock(folder, namespace, path.name):
+        try:                             # another process computed it while this one waited
+            value = read_arrays(path)
+        except (OSError, ValueError):
+            value = None
+        if value is None:
+            value = compute()
+            _write(path, value)
     if memo:
         _remember(str(path), value)
+    return value
+
+
+def _write(path: Path, value: dict) -> None:
     try:
         data = write_arrays(value)
     except ValueError:                   # an object array: not kept (as np.load refused it)
-        return value
+        return
     try:
         from .files import atomic_write
 
@@ -109,7 +123,32 @@ def cached_arrays(namespace: str, key: tuple, sources: tuple, compute: Callable[
             fh.write(data)
     except OSError:
         pass
-    return value
+
+
+@contextmanager
+def _entry_lock(folder: Path, namespace: str, name: str):
+    """An exclusive lock of one entry while it is computed and written (``flock`` on
+    ``folder/.locks/namespace-name``): a second process that misses the same entry waits,
+    then reads it, instead of computing it too (the suite's xdist workers share one folder).
+    Without ``fcntl`` or a writable folder there is no lock: both compute, and the atomic
+    writes still leave one whole file."""
+    try:
+        import fcntl
+
+        locks = folder / ".locks"
+        locks.mkdir(parents=True, exist_ok=True)
+        fd = os.open(locks / f"{namespace}-{name}", os.O_RDWR | os.O_CREAT, 0o644)
+    except (ImportError, OSError):
+        yield
+        return
+    try:
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX)
+        except OSError:                  # a file system without locks
+            pass
+        yield
+    finally:
+        os.close(fd)                     # releases the lock
 
 
 #: The cache files' name ending and first bytes (the layout of :func:`write_arrays`).
