@@ -9,7 +9,7 @@ same reference, the floor); the fast loop's fixed-size kernels against its gener
 same sources built twice in this run); the baselines C2, C3, C4 on their C loops (against the same law
 in Python stepping the same C plant); the replans of a run (wall and CPU time), with its
 targets known and not known in advance; the cold
-horizon search of campaign moves (learned minimum horizons against the full search); the
+horizon search of campaign moves (from the reach table against the search decided by the QPs alone); the
 comparison figures (as written against one by one, in one process); the fastest-tuning
 search of compare (its chained target per sample against on the whole array); the CLI
 commands (against a bare ``import numpy, scipy.linalg``); the default config (hiwin.toml: the
@@ -198,8 +198,9 @@ def replans_unknown(targets: int = 40, dwell: float = 1.0, seed: int = 0) -> Non
 
 def planner_search(moves: int = 400) -> None:
     """The cold horizon search of campaign cases (rest at a random start to a random target):
-    the full search against the search with the learned minimum horizons, same moves, same
-    process; the plans are compared bit for bit."""
+    the search without the reach table (bisection decided by the QPs alone, the baseline)
+    against the search from the reach table (N47), same moves, same process; the plans are
+    compared (horizons equal, the largest difference of u_r, how many bit for bit)."""
     from flexbeam import load_config
     from flexbeam.campaign.spec import load_spec, sample_case
     from flexbeam.inner.design import design_inner
@@ -207,41 +208,41 @@ def planner_search(moves: int = 400) -> None:
 
     cfg = load_config(CONFIG)
     design = design_inner(cfg)
-    learner, _ = planner_for(cfg, design=design)
+    fast, _ = planner_for(cfg, design=design)
     full, _ = planner_for(cfg, design=design)
-    learner.load_fallback()         # a move DAQP cannot decide: HiGHS, without its import
+    t0 = time.perf_counter()
+    fast.rest_reach()
+    t_reach = time.perf_counter() - t0
+    full._reach = np.zeros(1)                       # no start, no proof: the QPs decide
+    fast.load_fallback()         # a move DAQP cannot decide: HiGHS, without its import
     spec = load_spec(ROOT / "configs" / "campaigns" / "rig.toml")
-    g = learner.grid
-    stats = {"full": [0.0, 0, 0.0, 0], "learned": [0.0, 0, 0.0, 0]}
-    worst = {"full": [0.0, 0.0], "learned": [0.0, 0.0]}     # max ms/move: all, late half
-    same = 0
+    g = fast.grid
+    stats = {"full": [0.0, 0, 0.0], "reach": [0.0, 0, 0.0]}     # time, QPs, max ms
+    same, steps_same, du = 0, 0, 0.0
     for cid in range(moves):
         c = sample_case(spec, 3, cid, 3)
         x0 = g.rest_state(c.start)
-        learner.reset()
+        fast.reset()
         full.reset()
-        full._horizons = ([], [])                   # the full search every time
         t0 = time.perf_counter()
-        p = learner.solve(x0, c.target)
+        p = fast.solve(x0, c.target)
         t1 = time.perf_counter()
         q = full.solve(x0, c.target)
         t2 = time.perf_counter()
         same += p.u.tobytes() == q.u.tobytes()
-        half = "late" if cid >= moves // 2 else "early"
-        for key, dt, n in (("learned", t1 - t0, p.solves), ("full", t2 - t1, q.solves)):
-            worst[key][0] = max(worst[key][0], dt * 1e3)
-            if half == "late":
-                worst[key][1] = max(worst[key][1], dt * 1e3)
-                stats[key][2] += dt
-                stats[key][3] += n
+        steps_same += p.steps == q.steps
+        if p.steps == q.steps:
+            du = max(du, float(np.max(np.abs(p.u - q.u), initial=0.0)))
+        for key, dt, n in (("reach", t1 - t0, p.solves), ("full", t2 - t1, q.solves)):
             stats[key][0] += dt
             stats[key][1] += n
-    late = moves - moves // 2
-    rows = [(f"{k}: all {moves} moves", v[0] / moves * 1e3, worst[k][0], v[1] / moves,
+            stats[key][2] = max(stats[key][2], dt * 1e3)
+    rows = [(f"{k}: {moves} moves", v[0] / moves * 1e3, v[2], v[1] / moves,
              stats["full"][0] / v[0]) for k, v in stats.items()]
-    rows += [(f"{k}: moves {moves // 2 + 1}-{moves}", v[2] / late * 1e3, worst[k][1],
-              v[3] / late, stats["full"][2] / v[2]) for k, v in stats.items()]
-    table(f"Cold horizon search of campaign moves ({same}/{moves} plans bit-identical)",
+    rows.append(("the reach table itself (once per grid, before the run)", t_reach * 1e3, "",
+                 "", ""))
+    table(f"Cold horizon search of campaign moves ({steps_same}/{moves} horizons equal, "
+          f"{same} plans bit for bit, max |du_r| {du:.2g} V)",
           ("ms/move", "max ms/move", "QPs/move", "x full"), rows)
 
 

@@ -148,102 +148,115 @@ def test_replanner_target_change_mid_move(hiwin, design):
     np.testing.assert_allclose(seg.x_start, pl.grid.rest_state(0.1), atol=1e-9)
 
 
-def _fresh_search(cfg, design, x0, target):
-    from flexbeam.outer.setup import planner_for
-
-    pl, _ = planner_for(cfg, design=design)
-    return pl.solve(x0, target)
-
-
-def test_learned_horizons_skip_solves_and_leave_every_plan_bit_identical(hiwin, design):
-    """A planner that remembers the minimum horizons of the rest-to-rest moves it searched
-    skips the solves they predict; every plan is still the fresh full search's, bit for bit,
-    and so is its last horizon (the next warm start)."""
-    from flexbeam.outer.setup import planner_for
-
-    learner, _ = planner_for(hiwin, design=design)
-    fresh, _ = planner_for(hiwin, design=design)
-    g = learner.grid
-    rng = np.random.default_rng(7)
-    lengths = np.r_[np.linspace(0.01, 0.38, 12), rng.uniform(0.01, 0.38, 14)]
-    skipped = 0
-    for k, s in enumerate(lengths):
-        a = float(rng.uniform(0.0, 0.4 - s))
-        start, target = (a, a + s) if k % 2 else (a + s, a)
-        learner.reset()
-        fresh.reset()
-        fresh._horizons = ([], [])              # a planner that never learns
-        x0 = g.rest_state(start)
-        p, q = learner.solve(x0, target), fresh.solve(x0, target)
-        assert p.status == q.status == PlanStatus.OPTIMAL
-        assert p.u.tobytes() == q.u.tobytes() and p.x.tobytes() == q.x.tobytes()
-        assert learner._last_steps == fresh._last_steps == p.steps
-        skipped += q.solves - p.solves
-    assert skipped > 3 * len(lengths) // 2      # most moves after the first dozen skip solves
+def _full_search(planner, x0, target):
+    """The search without the reach table (what the planner did before it): bisection from
+    the centre-of-mass bound, the horizons decided by the QPs alone."""
+    saved = planner._reach
+    planner._reach = np.zeros(1)            # reach_horizon -> None: no start, no proof
+    try:
+        planner.reset()
+        return planner.solve(x0, target)
+    finally:
+        planner._reach = saved
 
 
-def test_moves_from_a_rounded_rest_use_the_learned_horizons_and_stay_bit_identical(hiwin,
-                                                                                   design):
-    """In a run whose targets are not known in advance, each move starts where the last one
-    ended: the propagated x_r is a rest state up to rounding, not exactly. Those starts are
-    predicted from the learned table too (within NEAR_REST); every segment of the run equals,
-    bit for bit, that of a run whose planner never learns, and solves are skipped."""
-    from flexbeam.outer.replanner import Replanner
-    from flexbeam.outer.setup import planner_for
-    from flexbeam.outer.timeoptimal import NEAR_REST
+def test_the_reach_is_the_lp_maximum_and_bounds_the_qp(hiwin, design):
+    """D_N of the reach table against HiGHS on the same LP (independent solver), and its
+    meaning checked by the planner's own QP: a move 1e-5 longer than D_N is infeasible in N
+    steps, one 1e-5 shorter feasible (in the middle of the range, where the base-position
+    bounds do not bind)."""
+    from scipy.optimize import linprog
 
-    learner, _ = planner_for(hiwin, design=design)
-    fresh, _ = planner_for(hiwin, design=design)
-    g = learner.grid
-    T = hiwin.outer.period
-    goals = np.random.default_rng(11).uniform(g.lower[2], g.upper[2], 16)
-    runs = [Replanner(learner, T), Replanner(fresh, T)]
-    for rp in runs:
-        rp.start(g.rest_state(0.0), float(goals[0]))
-    rounded, solves = 0, [0, 0]
-    for k in range(1, 16 * 40):
-        tgt = float(goals[k // 40])
-        x_next = runs[0].propagate(runs[0].x_r, runs[0].segment.u)
-        fresh._horizons = ([], [])                 # a planner that never learns
-        segs = []
-        for i, rp in enumerate(runs):
-            s0 = rp.planner.solves
-            segs.append(rp.advance(tgt))
-            solves[i] += rp.planner.solves - s0
-        if tgt != float(goals[(k - 1) // 40]):      # a new move starts at x_next
-            off = max(np.max(np.abs(x_next[:-2])), abs(x_next[-1]))
-            rounded += 0 < off <= NEAR_REST
-        a, b = segs
-        assert a.u.tobytes() == b.u.tobytes() and a.x_start.tobytes() == b.x_start.tobytes()
-        assert a.status == b.status
-    assert learner._last_steps == fresh._last_steps
-    assert rounded >= 8                            # the case this test is about
-    assert solves[0] < 0.9 * solves[1]            # 106 against 132 when written
-
-
-@pytest.mark.parametrize("shift", [-6, 6])
-def test_a_wrong_learned_horizon_is_refuted_and_the_full_search_runs(hiwin, design, shift):
-    """A table that predicts a minimum horizon too short (the horizons at and above it are
-    infeasible) or too long (the one below it is feasible) is refuted: the plan, its horizon
-    and the warm-start rows are those of the full search."""
     from flexbeam.outer.setup import planner_for
 
     pl, _ = planner_for(hiwin, design=design)
     g = pl.grid
-    x0, target = g.rest_state(0.12), 0.31
-    ref = _fresh_search(hiwin, design, x0, target)
-    # refuted: no plan, and the search's state is left as it was
-    pl.solve(g.rest_state(0.3), 0.05)
-    state = (pl._active_hint.copy(), pl._last_steps)
-    xd = g.rest_state(target)
-    lo = pl.lower_bound_steps(x0, xd)
-    wrong = ref.steps + shift
-    assert pl._search_predicted(x0, xd, lo, lo + 1, wrong, wrong) is None
-    assert np.array_equal(pl._active_hint, state[0]) and pl._last_steps == state[1]
-    pl.reset()
-    pl._horizons = ([0.0, 1.0], [ref.steps + shift] * 2)
-    p = pl.solve(x0, target)
-    assert p.u.tobytes() == ref.u.tobytes() and p.steps == ref.steps
-    assert p.solves > ref.solves                # the refuted attempt cost solves
-    assert pl._horizons == ([0.0, pytest.approx(0.19), 1.0],
-                            [ref.steps + shift, ref.steps, ref.steps + shift])  # learned
+    span = g.upper[2] - g.lower[2]
+    reach = pl.rest_reach()
+    assert reach[0] == 0.0 and np.all(np.diff(reach) >= 0)
+    assert reach[-1] >= span > reach[-2]     # stops at the whole range
+    for N in (12, 37, 64, 85, len(reach) - 1):
+        c = pl.condensed(N)
+        r = N * c.rows_per_step
+        keep = np.ones(r, dtype=bool)
+        keep[2::4] = False                                        # the base-position rows
+        A, lo, hi = c.R[:r, :N][keep], c.lower[:r][keep], c.upper[:r][keep]
+        T = np.delete(c.Gam[N][:, :N], -2, axis=0)
+        res = linprog(-c.Gam[N][-2, :N], A_ub=np.vstack([A, -A]), b_ub=np.r_[hi, -lo],
+                      A_eq=T, b_eq=np.zeros(len(T)), bounds=(-g.budget, g.budget),
+                      method="highs")
+        assert res.status == 0
+        assert reach[N] == pytest.approx(-res.fun, rel=1e-7, abs=1e-12)
+        mid = 0.5 * (g.lower[2] + g.upper[2])
+        for factor, expected in ((1 + 1e-5, "infeasible"), (1 - 1e-5, "feasible")):
+            s = reach[N] * factor
+            if 0 < s < span:
+                x0, xd = g.rest_state(mid - s / 2), g.rest_state(mid + s / 2)
+                assert pl.solve_horizon(x0, xd, N)[0] == expected, (N, factor)
+
+
+def test_the_reach_table_finds_the_minimum_horizon_in_one_solve(hiwin, design):
+    """Seeded random rest-to-rest moves, both directions, of every length (down to 1e-7 m,
+    up to the whole range, a third of them ending at a base-position bound): the minimum
+    horizon is the full search's, the plan equals it to solver rounding, and a move is one
+    solve unless the bounds bind. The horizon below is infeasible by the planner's own QP."""
+    from flexbeam.outer.setup import planner_for
+
+    pl, _ = planner_for(hiwin, design=design)
+    g = pl.grid
+    span = g.upper[2] - g.lower[2]
+    rng = np.random.default_rng(2026)
+    single = 0
+    lengths = np.r_[10 ** rng.uniform(-7, -2, 8), rng.uniform(0, span, 16), span * (1 - 1e-9)]
+    for k, s in enumerate(lengths):
+        a = g.lower[2] + rng.uniform(0, span - s) if k % 3 else g.upper[2] - s
+        start, target = (a, a + s) if k % 2 else (a + s, a)
+        x0 = g.rest_state(start)
+        pl.reset()
+        p = pl.solve(x0, target)
+        q = _full_search(pl, x0, target)
+        assert p.status == q.status == PlanStatus.OPTIMAL, (start, target)
+        assert p.steps == q.steps, (start, target)
+        np.testing.assert_allclose(p.u, q.u, rtol=0, atol=1e-9 * g.budget)
+        assert pl.solve_horizon(x0, g.rest_state(target), p.steps - 1)[0] == "infeasible"
+        single += p.solves == 1
+        assert p.solves <= q.solves
+    assert single >= len(lengths) - 3
+
+
+def test_a_replan_from_a_rounded_rest_is_one_solve(hiwin, design):
+    """Targets not known in advance: each move starts where the last ended, a rest state up
+    to rounding (within NEAR_REST). Each replan is one solve, and every segment equals that
+    of a run whose planner has no reach table, to solver rounding."""
+    from flexbeam.outer.setup import planner_for
+    from flexbeam.outer.timeoptimal import NEAR_REST
+
+    fast, _ = planner_for(hiwin, design=design)
+    full, _ = planner_for(hiwin, design=design)
+    g = fast.grid
+    T = hiwin.outer.period
+    goals = np.random.default_rng(11).uniform(g.lower[2], g.upper[2], 12)
+    runs = [Replanner(fast, T), Replanner(full, T)]
+    for rp in runs:
+        rp.start(g.rest_state(0.0), float(goals[0]))
+    full._reach = np.zeros(1)
+    rounded, solves = 0, [[], []]
+    for k in range(1, 12 * 40):
+        tgt = float(goals[k // 40])
+        x_next = runs[0].propagate(runs[0].x_r, runs[0].segment.u)
+        segs = []
+        for i, rp in enumerate(runs):
+            s0 = rp.planner.solves
+            segs.append(rp.advance(tgt))
+            if rp.planner.solves > s0:
+                solves[i].append(rp.planner.solves - s0)
+        if tgt != float(goals[(k - 1) // 40]):      # a new move starts at x_next
+            off = max(np.max(np.abs(x_next[:-2])), abs(x_next[-1]))
+            rounded += 0 < off <= NEAR_REST
+        a, b = segs
+        assert a.status == b.status
+        np.testing.assert_allclose(a.u, b.u, rtol=0, atol=1e-9 * g.budget)
+        np.testing.assert_allclose(a.x_start, b.x_start, rtol=0, atol=1e-12)
+    assert rounded >= 6                            # the case this test is about
+    assert solves[0] == [1] * len(solves[0]) and len(solves[0]) == 12
+    assert sum(solves[1]) > 3 * len(solves[1])    # the search without the table

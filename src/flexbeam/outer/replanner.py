@@ -137,7 +137,11 @@ class Replanner:
         return out
 
     def start(self, x0, target: float) -> Segment:
-        """Begin at :math:`x_r(0) = x_0` with :math:`u_r = 0` on the first period."""
+        """Begin at :math:`x_r(0) = x_0` with :math:`u_r = 0` on the first period. Without a
+        law, the planner's reach table (:meth:`~TimeOptimalPlanner.rest_reach`) is made
+        now, before the run, so that no replan waits for it."""
+        if self.law is None:
+            self.planner.rest_reach()
         self.k = 0
         self.explicit_hits = 0
         self.explicit_misses = {}

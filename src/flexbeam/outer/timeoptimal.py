@@ -14,10 +14,13 @@ __all__ = ["Plan", "PlanStatus", "TimeOptimalPlanner", "SOLVERS"]
 #: Back ends of the horizon problem: ``"daqp"`` (dual active-set QP, the fast default) and
 #: ``"highs"`` (HiGHS LP feasibility + the same QP objective by HiGHS's QP solver).
 SOLVERS = ("daqp", "highs")
-#: Rest-to-rest moves whose minimum horizon a planner remembers (a few kB).
-_HORIZON_TABLE_SIZE = 4096
+#: Relative and absolute (m) margins by which a rest-to-rest move must exceed the reach
+#: :math:`D_N` of :meth:`TimeOptimalPlanner.rest_reach` to count as out of reach in N steps
+#: without a solve (the reach LP's tolerance, with room: N47).
+REACH_MARGIN = 1e-6
+REACH_MARGIN_M = 1e-8
 #: A start whose modal states and base velocity are within this of 0 counts as at rest for
-#: the learned minimum horizons (a prediction, checked at each use): a move's end, rounded.
+#: the reach table (:meth:`TimeOptimalPlanner.rest_reach`): a move's end, rounded.
 NEAR_REST = 1e-9
 
 
@@ -139,12 +142,11 @@ class TimeOptimalPlanner:
     horizon unique (the least-effort minimum-time plan); its solution is the plan, so the
     search needs no extra solve.
 
-    The planner remembers the minimum horizon of each rest-to-rest move it searched, by
-    length. A later move whose length lies between two remembered ones takes the same path
-    of horizons, but solves none of those below the shorter move's minimum horizon (their
-    answer would be "infeasible"), and checks the one answer it relies on. The plan is the
-    full search's, bit for bit (:meth:`_search_predicted`); a campaign's cold moves need
-    about half the QPs.
+    A rest-to-rest move (the start within :data:`NEAR_REST` of rest) starts at the horizon
+    its length needs by the reach table (:meth:`rest_reach`, one LP per horizon, made once),
+    and the horizon below it is out of reach by the same LP: the search is then one solve,
+    unless the base-position bounds bind (the solve says so, and the search goes on from
+    there).
 
     Lower bound: the centre of mass of stage and beam moves under :math:`ku - b\dot p_b` only,
     so for a rest-to-rest move of length :math:`D` the time is at least :math:`2\sqrt{D/a}`,
@@ -175,9 +177,7 @@ class TimeOptimalPlanner:
         self._cond: _Condensed | None = None
         self._last_steps: int | None = None
         self._active_hint: np.ndarray | None = None   # rows near-active in the last solve
-        #: Minimum horizons of the rest-to-rest moves searched so far, by length (sorted):
-        #: predictions only, confirmed at each use, so results never depend on them.
-        self._horizons: tuple[list[float], list[int]] = ([], [])
+        self._reach: np.ndarray | None = None
         self.solves = 0
 
     # ------------------------------------------------------------------------- one horizon
@@ -226,9 +226,8 @@ class TimeOptimalPlanner:
 
     def reset(self) -> None:
         """Forget the warm-start hints (last horizon, active rows) so that a new run starts as
-        from a freshly built planner: results then do not depend on earlier runs. The learned
-        minimum horizons of rest-to-rest moves are kept: they only skip solves whose answer
-        they predict, and each prediction is checked (:meth:`_search_predicted`)."""
+        from a freshly built planner: results then do not depend on earlier runs. The reach
+        table is kept: it depends on the grid only."""
         self._last_steps = None
         self._active_hint = None
 
@@ -380,24 +379,20 @@ class TimeOptimalPlanner:
     def _search(self, x0, xd, guess):
         """Horizon search: ``(u, "")`` for the minimum horizon, or ``(None, why)``.
 
-        A rest-to-rest move between two lengths met before skips the solves whose answers
-        their minimum horizons predict (:meth:`_search_predicted`); the result is the full
-        search's, bit for bit."""
+        A rest-to-rest move (without a ``guess``) starts from the horizon its length needs by
+        the reach table (:meth:`reach_horizon`), with the horizon below proven out of reach
+        by the same table (:meth:`_beyond_reach`): one solve when the base-position bounds do
+        not bind. Other starts begin at ``guess`` or the last minimum horizon."""
         lo = self.lower_bound_steps(x0, xd)
-        start = int(min(max(guess or self._last_steps or lo + 1, lo + 1), self.max_horizon))
         length = self._rest_move_length(x0, xd)
-        if length is not None:
-            low, high = self._predicted_horizons(length)
-            if low > lo + 1 or high is not None:
-                out = self._search_predicted(x0, xd, lo, start, low, high)
-                if out is not None:
-                    self._learn(length, self._last_steps)
-                    return out
+        if guess is None and length is not None:
+            guess = self.reach_horizon(length)
+            if guess is not None and guess - 1 > lo and self._beyond_reach(length, guess - 1):
+                lo = guess - 1
+        start = int(min(max(guess or self._last_steps or lo + 1, lo + 1), self.max_horizon))
         best, why, hi = self._bisect(lambda N: self.solve_horizon(x0, xd, N), lo, start)
         if hi is not None:
             self._last_steps = hi
-            if length is not None and best is not None:
-                self._learn(length, hi)
         return best, why
 
     def _bisect(self, ask, lo: int, guess: int):
@@ -440,85 +435,131 @@ class TimeOptimalPlanner:
                 break                      # keep the feasible plan found so far
         return best, "", hi
 
-    # -------------------------------------------------- minimum horizons of rest-to-rest moves
+    # -------------------------------------------------------- the reach of rest-to-rest moves
+    def rest_reach(self) -> np.ndarray:
+        r"""The reach :math:`D_N` of rest-to-rest moves for ``N = 0, 1, ...``: the longest
+        move from rest to rest in :math:`N` grid steps under every constraint of (28) but the
+        base-position bounds,
+
+        .. math::
+
+            D_N = \max_u\ e_p^T \Gamma_N u \ \text{s.t.}\ |u_k| \le \bar u,\
+            \text{lower} \le R_N u \le \text{upper (rows of } p_b \text{ dropped)},\
+            \Gamma_N u = 0 \text{ but in } p_b,
+
+        one LP per horizon (DAQP's proximal LP, the rows added lazily as in
+        :meth:`solve_horizon`; HiGHS where DAQP fails), up to the first horizon that reaches
+        the whole base-position range of X' (or ``max_horizon``). The problem is translation
+        invariant, so a move of length :math:`s` away from the bounds has the minimum
+        horizon :math:`\min\{N : D_N \ge s\}` (:meth:`reach_horizon`); the search only
+        starts there, and its answers decide. Non-decreasing in :math:`N` (a move can wait
+        at rest). Computed once per planner and remembered across processes
+        (:func:`flexbeam.cache.cached_arrays`, keyed on the grid, the horizon limit, DAQP's
+        and scipy's versions and this file)."""
+        if self._reach is None:
+            from pathlib import Path
+
+            from ..cache import cached_arrays, distribution_version
+
+            g = self.grid
+            key = (g.Ad, g.Bd, g.E, g.F, g.H, g.lower, g.upper, float(g.budget),
+                   float(g.Ts), self.max_horizon, distribution_version("daqp"),
+                   distribution_version("scipy"))
+            value = cached_arrays("rest-reach", key, (Path(__file__),),
+                                  lambda: {"reach": self._compute_reach()}, memo=True)
+            self._reach = np.asarray(value["reach"], dtype=float)
+        return self._reach
+
+    def reach_horizon(self, length: float) -> int | None:
+        r"""The least horizon :math:`N` with :math:`D_N \ge` ``length`` by
+        :meth:`rest_reach` (None beyond the table): a rest-to-rest move's minimum horizon
+        when the base-position bounds do not bind, and a lower bound otherwise (up to the
+        LPs' tolerance, so it is a start of the search, never an answer)."""
+        reach = self.rest_reach()
+        i = int(np.searchsorted(reach, length, side="left"))
+        return i if 0 < i < len(reach) else None
+
+    def _beyond_reach(self, length: float, N: int) -> bool:
+        """Whether a rest-to-rest move of ``length`` is proven out of reach in ``N`` steps by
+        the reach LP: longer than :math:`D_N` by :data:`REACH_MARGIN` of it. The LP drops
+        only constraints (the base-position bounds), so its maximum bounds every move of the
+        full problem, and with the walls the move is out of reach too; the margin covers the
+        LP's tolerance. Then the search needs no solve of horizon ``N`` (whose answer,
+        "infeasible", would not change the plan)."""
+        reach = self.rest_reach()
+        return 0 <= N < len(reach) and length > reach[N] * (1.0 + REACH_MARGIN) + REACH_MARGIN_M
+
+    def _compute_reach(self) -> np.ndarray:
+        g = self.grid
+        span = float(g.upper[2] - g.lower[2])
+        i_p = np.flatnonzero(g.H[:, -2] != 0)
+        out = [0.0]
+        rows = np.zeros(0, dtype=int)
+        for N in range(1, self.max_horizon + 1):
+            c = self._condensed(N)
+            r = N * c.rows_per_step
+            keep = np.ones(r, dtype=bool)
+            for i in i_p:
+                keep[i::len(g.lower)] = False
+            A = c.R_scaled[:r, :N][keep]
+            lo, hi = (c.lower[:r] * c.row_scale[:r])[keep], (c.upper[:r] * c.row_scale[:r])[keep]
+            T = np.delete(c.Gam[N][:, :N], -2, axis=0)
+            T = T / np.maximum(np.abs(T).max(axis=1), 1e-300)[:, None]
+            gain = c.Gam[N][-2, :N]
+            reach, rows = self._reach_lp(A, lo, hi, T, gain, g.budget, rows[rows < len(lo)])
+            if reach is None:
+                raise RuntimeError(f"the reach LP of horizon {N} failed (DAQP and HiGHS)")
+            out.append(max(reach, out[-1]))
+            if out[-1] >= span:
+                break
+        return np.array(out)
+
+    @staticmethod
+    def _reach_lp(A, lo, hi, T, gain, ub, rows):
+        """``max gain u`` s.t. ``|u| <= ub``, ``lo <= A u <= hi``, ``T u = 0``, the rows of
+        ``A`` added lazily from ``rows``; returns ``(value, rows)`` (None if unsolved)."""
+        import daqp
+        from ctypes import c_int
+        from scipy.optimize import linprog
+
+        N = A.shape[1]
+        scale = np.abs(gain).max()
+        f = -gain / scale if scale > 0 else np.zeros(N)
+        for _ in range(50):
+            M = np.ascontiguousarray(np.vstack([A[rows], T]))
+            bu = np.concatenate((np.full(N, ub), hi[rows], np.zeros(len(T))))
+            bl = np.concatenate((np.full(N, -ub), lo[rows], np.zeros(len(T))))
+            sense = np.zeros(N + len(M), dtype=c_int)
+            sense[N + len(rows):] = 5
+            u, _, flag, _ = daqp.solve(np.zeros((N, N)), f, M, bu, bl, sense, eps_prox=1e-2,
+                                       primal_tol=1e-9, iter_limit=50000)
+            if flag not in (1, 2):
+                res = linprog(f, A_ub=np.vstack([A, -A]), b_ub=np.r_[hi, -lo], A_eq=T,
+                              b_eq=np.zeros(len(T)), bounds=(-ub, ub), method="highs")
+                return (float(gain @ res.x), rows) if res.status == 0 else (None, rows)
+            u = np.asarray(u, dtype=float)
+            y = A @ u
+            bad = np.flatnonzero(np.maximum(y - hi, lo - y) > 1e-7)
+            if bad.size == 0:
+                return float(gain @ u), rows
+            rows = np.union1d(rows, bad)
+        return None, rows
+
     @staticmethod
     def _rest_move_length(x0, xd) -> float | None:
         """:math:`|x_d - x_0|` in base position when both are rest states (else None).
 
         The start may be within :data:`NEAR_REST` of rest in every other state: where a
         move has ended, the propagated reference :math:`x_r` is a rest state up to rounding
-        (about 1e-16), and the next move is then predicted from the table too. The table is
-        a prediction only: each use is checked, and the plan is the full search's either way
-        (:meth:`_search_predicted`)."""
+        (about 1e-16), and the next move starts from the reach table too (its margins,
+        :data:`REACH_MARGIN_M`, cover that rounding)."""
         if (np.any(np.abs(x0[:-2]) > NEAR_REST) or abs(x0[-1]) > NEAR_REST
                 or np.any(xd[:-2] != 0) or xd[-1] != 0):
             return None
         return float(abs(xd[-2] - x0[-2]))
 
-    def _predicted_horizons(self, length: float) -> tuple[int, int | None]:
-        """``(low, high)``: the minimum horizons of the learned moves just shorter and just
-        longer than ``length`` (0 and None where there is none); the minimum time grows with
-        the length, so the move's own is expected between them."""
-        D, N = self._horizons
-        i = int(np.searchsorted(D, length, side="right"))
-        low = N[i - 1] if i > 0 else 0
-        j = int(np.searchsorted(D, length, side="left"))
-        high = N[j] if j < len(D) else None
-        return low, high
-
-    def _learn(self, length: float, steps: int) -> None:
-        D, N = self._horizons
-        if len(D) >= _HORIZON_TABLE_SIZE:
-            return
-        i = int(np.searchsorted(D, length))
-        if i < len(D) and D[i] == length:
-            return
-        D.insert(i, length)
-        N.insert(i, int(steps))
-
-    def _search_predicted(self, x0, xd, lo: int, start: int, low: int, high: int | None):
-        r"""The search of :meth:`_bisect` from ``start``, with the answers below ``low``
-        taken as "infeasible" without a solve. Every other horizon is solved, and those at or
-        above ``high`` must come out feasible. When the search ends at ``low``,
-        ``low - 1`` is then solved and must be infeasible (unless the centre-of-mass bound
-        already says so); otherwise its last infeasible answer was a solve.
-
-        The search's state (the rows of the last feasible solve, its horizon) changes only at
-        feasible solves, and the prediction matrices are grown at every horizon in the same
-        order, so the plan is the full search's bit for bit whenever the solver's answers are
-        monotone in the horizon (as feasibility is, :math:`x_d` being an equilibrium): the
-        skipped solves would all have said "infeasible". Returns ``(u, "")``, or None with the
-        state restored when a prediction is refuted or a solve fails; the full search then
-        runs as if nothing had been tried."""
-        high = None if high is None or high < low else high
-        saved = (self._active_hint, self._last_steps)
-
-        class Refuted(Exception):
-            pass
-
-        def ask(N):
-            if N < low:
-                self._condensed(N)
-                return "infeasible", None
-            s, u = self.solve_horizon(x0, xd, N)
-            if high is not None and N >= high and s != "feasible":
-                raise Refuted
-            return s, u
-
-        try:
-            best, why, hi = self._bisect(ask, lo, start)
-        except Refuted:
-            best, why, hi = None, "refuted", None
-        if best is not None and not why and hi >= low and (
-                hi > low or hi - 1 <= lo
-                or self.solve_horizon(x0, xd, hi - 1)[0] == "infeasible"):
-            self._last_steps = hi           # an infeasible solve leaves the state as it is
-            return best, ""
-        self._active_hint, self._last_steps = saved
-        return None
-
     def states(self, x0, u) -> np.ndarray:
-        """Grid states :math:`x_k = \Phi_k x_0 + \Gamma_k u` for ``k = 0..N``."""
+        r"""Grid states :math:`x_k = \Phi_k x_0 + \Gamma_k u` for ``k = 0..N``."""
         N = len(u)
         c = self._condensed(max(N, 1))
         return np.einsum("kij,j->ki", c.Phi[:N + 1], x0) + c.Gam[:N + 1, :, :N] @ u
