@@ -153,11 +153,13 @@ def closed_loop() -> None:
           ("wall", "CPU", "wall p99"), rows)
 
 
-def replans_unknown(targets: int = 40, dwell: float = 1.0, seed: int = 0) -> None:
+def replans_unknown(targets: int = 40, seed: int = 0) -> None:
     """Replans of a run whose targets are not known in advance: a fresh planner (this
     process's first solve included), the target a plain function (no ``samples``, so nothing
-    is prepared), a new uniform random target in X' every ``dwell`` s. Each period's wall and
-    CPU time, and the QPs it solved."""
+    is prepared), a new uniform random target in X' every ``dwell`` s: 1 s (every move from
+    rest) and 0.2 s (most moves cut short: the replan starts mid-move). Each period's wall
+    and CPU time and the QPs it solved, with the reach table (N47) and without it (the
+    baseline: the search decided by the QPs alone), alternated in this process."""
     import os
 
     from flexbeam import load_config
@@ -167,33 +169,43 @@ def replans_unknown(targets: int = 40, dwell: float = 1.0, seed: int = 0) -> Non
 
     os.environ["FLEXBEAM_CACHE"] = "off"
     cfg = load_config(CONFIG)
-    planner, _ = planner_for(cfg, design=design_inner(cfg))
-    g = planner.grid
+    design = design_inner(cfg)
     T = cfg.outer.period
-    per = int(round(dwell / T))
-    goals = np.random.default_rng(seed).uniform(g.lower[2], g.upper[2], targets)
-    rp = Replanner(planner, T)
-    rp.start(g.rest_state(0.0), float(goals[0]))
-    lat, cpu, qps = [], [], []
-    for k in range(1, targets * per):
-        tgt = float(goals[k // per])
-        s0, c0, w0 = planner.solves, time.thread_time(), time.perf_counter()
-        rp.advance(tgt)
-        cpu.append(time.thread_time() - c0)
-        lat.append(time.perf_counter() - w0)
-        qps.append(planner.solves - s0)
+    for dwell in (1.0, 0.2):
+        rows = []
+        for reach in (False, True):
+            planner, _ = planner_for(cfg, design=design)
+            g = planner.grid
+            if not reach:
+                planner._reach = np.zeros(1)     # no start, no proof: the QPs decide
+            per = int(round(dwell / T))
+            goals = np.random.default_rng(seed).uniform(g.lower[2], g.upper[2], targets)
+            rp = Replanner(planner, T)
+            rp.start(g.rest_state(0.0), float(goals[0]))
+            lat, cpu, qps = [], [], []
+            for k in range(1, targets * per):
+                tgt = float(goals[k // per])
+                s0, c0, w0 = planner.solves, time.thread_time(), time.perf_counter()
+                rp.advance(tgt)
+                cpu.append(time.thread_time() - c0)
+                lat.append(time.perf_counter() - w0)
+                qps.append(planner.solves - s0)
+            lat, cpu, qps = np.array(lat) * 1e3, np.array(cpu) * 1e3, np.array(qps)
+            s = np.flatnonzero(qps > 0)
+            name = "reach table" if reach else "QPs alone (before)"
+            rows += [(f"{name}: period 1 (the first solve of the process)", lat[0], cpu[0],
+                      float(qps[0])),
+                     (f"{name}: replans with a search ({len(s)}), median",
+                      float(np.median(lat[s])), float(np.median(cpu[s])),
+                      float(np.median(qps[s]))),
+                     (f"{name}: replans with a search, max", lat[s].max(), cpu[s].max(),
+                      float(qps[s].max())),
+                     (f"{name}: replans over 5 ms (of {len(s)})", float((lat[s] > 5).sum()),
+                      float((cpu[s] > 5).sum()), ""),
+                     (f"{name}: every period, max", lat.max(), cpu.max(), "")]
+        table(f"Replans, {targets} random targets not known in advance, {dwell:g} s apart "
+              f"(ms; goal: every replan <= 5 ms)", ("wall", "CPU", "QPs"), rows)
     del os.environ["FLEXBEAM_CACHE"]
-    lat, cpu, qps = np.array(lat) * 1e3, np.array(cpu) * 1e3, np.array(qps)
-    s = np.flatnonzero(qps > 0)
-    rows = [("period 1 (the first solve of the process)", lat[0], cpu[0], float(qps[0])),
-            (f"replans with a search ({len(s)}), median", float(np.median(lat[s])),
-             float(np.median(cpu[s])), float(np.median(qps[s]))),
-            ("replans with a search, max", lat[s].max(), cpu[s].max(), float(qps[s].max())),
-            (f"replans over 5 ms (of {len(s)})", float((lat[s] > 5).sum()),
-             float((cpu[s] > 5).sum()), ""),
-            ("every period, max", lat.max(), cpu.max(), "")]
-    table(f"Replans, {targets} random targets not known in advance, {dwell:g} s apart (ms; "
-          f"goal: every replan <= 5 ms)", ("wall", "CPU", "QPs"), rows)
 
 
 def planner_search(moves: int = 400) -> None:
