@@ -490,9 +490,11 @@ class TimeOptimalPlanner:
         return 0 <= N < len(reach) and length > reach[N] * (1.0 + REACH_MARGIN) + REACH_MARGIN_M
 
     def _compute_reach(self) -> np.ndarray:
+        """The table of :meth:`rest_reach`. A horizon whose LP neither DAQP nor HiGHS solves
+        ends it there: the moves beyond are searched without it, as the QPs decide."""
         g = self.grid
-        span = float(g.upper[2] - g.lower[2])
         i_p = np.flatnonzero(g.H[:, -2] != 0)
+        span = float(np.max(g.upper[i_p] - g.lower[i_p]))
         out = [0.0]
         rows = np.zeros(0, dtype=int)
         for N in range(1, self.max_horizon + 1):
@@ -508,7 +510,7 @@ class TimeOptimalPlanner:
             gain = c.Gam[N][-2, :N]
             reach, rows = self._reach_lp(A, lo, hi, T, gain, g.budget, rows[rows < len(lo)])
             if reach is None:
-                raise RuntimeError(f"the reach LP of horizon {N} failed (DAQP and HiGHS)")
+                break
             out.append(max(reach, out[-1]))
             if out[-1] >= span:
                 break
