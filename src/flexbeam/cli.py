@@ -880,6 +880,7 @@ def cmd_campaign(args) -> int:
 
 def cmd_compare(args) -> int:
     from .analysis.compare import compare, write_comparison
+    from .analysis.figures import figure_process
     from .analysis.report import table_text
     from .files import check_writable_folder
     from .inner.design import design_inner
@@ -892,10 +893,15 @@ def cmd_compare(args) -> int:
         out = check_writable_folder(args.out, "--out")
     except ValueError as exc:
         raise UsageError(str(exc)) from None
-    result = compare(cfg, duration=args.duration, target=target, disturbance=dist,
-                     seed=args.seed, law=law, design=design, progress=sys.stderr.isatty(),
-                     description=f"target {args.target}; disturbance {args.disturbance}")
-    figs = write_comparison(result, cfg, out)
+    fp = figure_process(cfg, out)      # imports matplotlib during the runs (None: drawn here)
+    try:
+        result = compare(cfg, duration=args.duration, target=target, disturbance=dist,
+                         seed=args.seed, law=law, design=design, progress=sys.stderr.isatty(),
+                         description=f"target {args.target}; disturbance {args.disturbance}")
+        figs = write_comparison(result, cfg, out, figures=fp)
+    finally:
+        if fp is not None:
+            fp.close()                 # an unsent figure process exits without drawing
     if args.json:
         _print_json(result.summary)
     else:

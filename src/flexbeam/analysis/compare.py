@@ -127,15 +127,26 @@ def _fastest_rows(cfg, design, duration, target, disturbance, seed, results, met
     return tunings
 
 
-def write_comparison(comparison: Comparison, cfg: Config, out: Path) -> list:
+def write_comparison(comparison: Comparison, cfg: Config, out: Path, *,
+                     figures=None) -> list:
     """Write ``metrics.json``, ``metrics.csv``, ``fastest.json`` (the fastest tunings, when
     searched), the figures and ``report.html`` into ``out`` (each file atomically); return the
-    figure files."""
+    figure files.
+
+    Parameters
+    ----------
+    figures : FigureProcess, optional
+        A :class:`~flexbeam.analysis.figures.FigureProcess` started for ``out`` (before the
+        runs): it draws the figures while the metrics are written here. Default: drawn here
+        (:func:`~flexbeam.analysis.figures.comparison_figures`).
+    """
     from ..files import atomic_write
     from .figures import comparison_figures
     from .report import equal_safety_html, write_csv, write_html
 
     out = Path(out)
+    if figures is not None:
+        figures.send(comparison.results)
     with atomic_write(out / "metrics.json") as fh:
         fh.write(json.dumps(comparison.metrics, indent=1))
     if comparison.fastest:
@@ -145,7 +156,8 @@ def write_comparison(comparison: Comparison, cfg: Config, out: Path) -> list:
             fh.write(json.dumps({k: asdict(v) for k, v in comparison.fastest.items()}, indent=1))
     summary = comparison.summary
     write_csv(summary, out / "metrics.csv")
-    figs = comparison_figures(comparison.results, cfg, out)
+    figs = (figures.wait() if figures is not None
+            else comparison_figures(comparison.results, cfg, out))
     write_html(summary, comparison.labels, figs, out / "report.html",
                "flexbeam: the paper's comparison", comparison.notes,
                sections=[equal_safety_html(comparison.fastest, summary, comparison.labels)])

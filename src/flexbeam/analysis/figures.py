@@ -7,11 +7,13 @@ from pathlib import Path
 
 import numpy as np
 
+from ..config import CONSTRAINED_OUTPUTS
 from ..model.beam import BeamModes
 
 __all__ = ["plot_mode_shapes", "plot_plan", "move_starts", "tip_positions_figure",
            "plot_tip_positions",
-           "comparison_figures", "envelope", "DPI", "FIGURE_WORKERS"]
+           "comparison_figures", "FigureProcess", "figure_process", "envelope", "DPI",
+           "FIGURE_WORKERS"]
 
 #: Resolution of the comparison figures (PNG; the SVG is vector).
 DPI = 110
@@ -68,8 +70,6 @@ def plot_mode_shapes(modes: BeamModes, path: str | Path, count: int | None = Non
 
 def plot_plan(plan, grid, path: str | Path) -> Path:
     """Plot a time-optimal plan: u_r and the four constrained outputs against X'."""
-    from ..config import CONSTRAINED_OUTPUTS
-
     plt = _pyplot()
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -120,6 +120,7 @@ def _save(fig, out: Path, stem: str) -> list[Path]:
     the PNG's dpi, the canvas's Agg renderer), then removed: the PNG and the SVG are the
     bytes they were, in about two thirds of the time (docs/paper-notes.md N39, session 13)."""
     _solve_layout(fig, DPI)
+    _freeze_ticks(fig, DPI)
     paths = []
     for ext in ("png", "svg"):
         p = out / f"{stem}.{ext}"
@@ -142,6 +143,43 @@ def _solve_layout(fig, dpi: int) -> None:
     finally:
         fig.dpi = saved
     fig.set_layout_engine(None)
+
+
+def _freeze_ticks(fig, dpi: int) -> None:
+    """Pin each axis's major ticks to those its locator and formatter give now, the layout
+    solved and the figure at ``dpi`` (the resolution its next draw has): a fixed locator of the
+    same locations and fixed labels with the same offset text. The draws that follow then
+    show the same ticks without computing them again (several times per draw). An axis whose
+    ticker is shared (``sharex``) is pinned only when every axis sharing it gives the same
+    ticks."""
+    from matplotlib.ticker import FixedFormatter, FixedLocator, NullLocator
+
+    saved = fig.dpi
+    fig.dpi = dpi
+    try:
+        groups: dict = {}
+        for ax in fig.axes:
+            for axis in (ax.xaxis, ax.yaxis):
+                groups.setdefault(id(axis.major), []).append(axis)
+        for axes in groups.values():
+            ticker = axes[0].major
+            if isinstance(ticker.locator, (FixedLocator, NullLocator)):
+                continue
+            ticks = []
+            for axis in axes:
+                locs = np.asarray(axis.get_majorticklocs())
+                labels = ticker.formatter.format_ticks(locs)
+                ticks.append((locs.dtype.str, locs.tobytes(), tuple(labels),
+                              ticker.formatter.get_offset()))
+            if any(t != ticks[0] for t in ticks[1:]):
+                continue
+            dtype, locs, labels, offset = ticks[0]
+            formatter = FixedFormatter(list(labels))
+            formatter.set_offset_string(offset)
+            axes[0].set_major_locator(FixedLocator(np.frombuffer(locs, dtype=dtype)))
+            axes[0].set_major_formatter(formatter)
+    finally:
+        fig.dpi = saved
 
 
 def _freeze_legends(fig) -> None:
@@ -351,8 +389,6 @@ def _transients_figure(results: dict, cfg, out: Path, transient: float, key: str
 
 def _constraints_figure(r, cfg, out: Path, transient: float) -> None:
     """Figure 10: C1's four constrained outputs over the first ``transient`` s, with X and X'."""
-    from ..config import CONSTRAINED_OUTPUTS
-
     plt = _pyplot()
     m = r.t <= transient
     fig, axes = plt.subplots(4, 1, figsize=(8, 8), sharex=True, constrained_layout=True)
@@ -370,3 +406,192 @@ def _constraints_figure(r, cfg, out: Path, transient: float) -> None:
     axes[-1].set_xlabel("time (s)")
     _save(fig, out, "fig10_c1_constraints")
     plt.close(fig)
+
+
+#: The log columns the comparison figures read, of every run and (``_FIGURE_C1_LOG``) of C1's.
+_FIGURE_LOG = ("tip_position", "target", "u", "tip_deflection")
+_FIGURE_C1_LOG = _FIGURE_LOG + tuple(k for k in CONSTRAINED_OUTPUTS if k not in _FIGURE_LOG)
+
+
+class _Run:
+    """What :func:`comparison_figures` reads of a run (``t`` and some ``log`` columns), as a
+    :class:`FigureProcess` receives it."""
+
+    __slots__ = ("t", "log")
+
+    def __init__(self, t, log):
+        self.t, self.log = t, log
+
+
+def _figure_runs(results: dict) -> tuple[dict, list]:
+    """The columns of ``results`` the figures read: ``(runs, arrays)``, ``runs`` name ->
+    ``(index of t, {column: index})`` into ``arrays``, in which an array with the bits of one
+    already listed (the runs' common time axis, their common target) is listed once."""
+    arrays: list = []
+    listed: dict = {}              # dtype, shape and the first and last elements -> indices
+
+    def bits(a):                   # the same bytes, as unsigned integers (no copy)
+        return a.view(f"u{a.itemsize}") if a.itemsize in (1, 2, 4, 8) else \
+            np.ascontiguousarray(a).view(np.uint8)
+
+    def index(a):
+        a = np.asarray(a)
+        b = bits(a).reshape(-1)
+        key = (a.dtype.str, a.shape) + ((int(b[0]), int(b[-1])) if b.size else ())
+        for i in listed.get(key, ()):
+            if np.array_equal(b, bits(arrays[i]).reshape(-1)):
+                return i
+        listed.setdefault(key, []).append(len(arrays))
+        arrays.append(a)
+        return len(arrays) - 1
+
+    runs = {name: (index(r.t), {k: index(r.log[k])
+                                for k in (_FIGURE_C1_LOG if name == "c1" else _FIGURE_LOG)
+                                if k in r.log})
+            for name, r in results.items()}
+    return runs, arrays
+
+
+def _send_runs(conn, pid: int, results: dict) -> None:
+    """Send the runs' columns (:func:`_figure_runs`) to process ``pid``: the arrays' bytes in
+    an anonymous shared file (``memfd``, its descriptor passed over ``conn``), their layout
+    pickled. A pipe would copy them in 64 kB pieces, one wake-up of the reader each (1.4 s
+    for 60 MB at load 4: measured)."""
+    import mmap
+    from multiprocessing.reduction import send_handle
+
+    runs, arrays = _figure_runs(results)
+    layout, size = [], 0
+    for a in arrays:
+        layout.append((size, a.dtype.str, a.shape))
+        size += -(-max(a.nbytes, 1) // 64) * 64
+    fd = os.memfd_create("flexbeam-figures", getattr(os, "MFD_CLOEXEC", 0))
+    try:
+        os.ftruncate(fd, max(size, 1))
+        with mmap.mmap(fd, max(size, 1)) as mm:
+            for a, (offset, dtype, shape) in zip(arrays, layout):
+                np.frombuffer(mm, dtype=dtype, count=a.size, offset=offset).reshape(shape)[...] = a
+        conn.send((runs, layout, size))
+        send_handle(conn, fd, pid)
+    finally:
+        os.close(fd)
+
+
+def _receive_runs(conn) -> dict:
+    """The runs sent by :func:`_send_runs`, as :class:`_Run` over read-only views of the
+    shared file."""
+    import mmap
+    from multiprocessing.reduction import recv_handle
+
+    runs, layout, size = conn.recv()
+    fd = recv_handle(conn)
+    try:
+        mm = mmap.mmap(fd, max(size, 1), prot=mmap.PROT_READ)
+    finally:
+        os.close(fd)
+    arrays = [np.frombuffer(mm, dtype=dtype, count=int(np.prod(shape, dtype=np.int64)),
+                            offset=offset).reshape(shape) for offset, dtype, shape in layout]
+    return {name: _Run(arrays[it], {k: arrays[i] for k, i in log.items()})
+            for name, (it, log) in runs.items()}
+
+
+def _figure_process_main(conn, cfg, out, transient, workers) -> None:
+    """The forked figure process: import matplotlib, then draw the runs it receives."""
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)       # the parent's Ctrl-C closes the pipe
+    try:
+        _pyplot()
+        runs = _receive_runs(conn)
+    except (EOFError, OSError):                        # the parent gave up (an error, Ctrl-C)
+        return
+    try:
+        reply = ("ok", comparison_figures(runs, cfg, out, transient, workers=workers))
+    except BaseException as exc:                       # raised again in the parent
+        reply = ("error", exc)
+    try:
+        conn.send(reply)
+    except (OSError, ValueError):
+        pass
+    except Exception:                                  # an exception that does not pickle
+        conn.send(("error", RuntimeError(f"{type(reply[1]).__name__}: {reply[1]}")))
+
+
+class FigureProcess:
+    """The comparison figures drawn by a process forked now, before the runs: it imports
+    matplotlib while this process runs the controllers, then draws the runs it is sent with
+    :func:`comparison_figures` (the same files, from the same code). Close it (or use it as a
+    context manager) in every case: an unsent process then exits without drawing.
+
+    Parameters
+    ----------
+    cfg : Config
+    out : path
+        The folder of the figures.
+    transient : float
+    workers : int
+        As in :func:`comparison_figures` (the figure process forks its own pool on idle cores).
+    """
+
+    def __init__(self, cfg, out, transient: float = 1.5, *, workers: int = FIGURE_WORKERS):
+        import multiprocessing as mp
+
+        ctx = mp.get_context("fork")
+        self._conn, child = ctx.Pipe()
+        self._proc = ctx.Process(target=_figure_process_main, name="flexbeam-figures",
+                                 args=(child, cfg, Path(out), transient, workers))
+        self._proc.start()
+        child.close()
+        self._sent = False
+
+    def send(self, results: dict) -> None:
+        """Hand the runs over (:func:`_send_runs`); the process starts drawing."""
+        if self._sent:
+            raise RuntimeError("FigureProcess.send: the runs were sent already")
+        self._sent = True
+        _send_runs(self._conn, self._proc.pid, results)
+
+    def wait(self) -> list[Path]:
+        """The figure files, once written; the figure process's exception is raised here."""
+        if not self._sent:
+            raise RuntimeError("FigureProcess.wait: no runs were sent")
+        try:
+            status, value = self._conn.recv()
+        except EOFError:
+            self.close()
+            raise RuntimeError(f"the figure process exited with code {self._proc.exitcode} "
+                               "before it wrote the figures") from None
+        self.close()
+        if status != "ok":
+            raise value
+        return value
+
+    def draw(self, results: dict) -> list[Path]:
+        """:meth:`send`, then :meth:`wait`."""
+        self.send(results)
+        return self.wait()
+
+    def close(self) -> None:
+        """Close the pipe and reap the process (one that has not been sent runs exits)."""
+        if self._conn is not None:
+            self._conn.close()
+            self._conn = None
+            self._proc.join()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+def figure_process(cfg, out, transient: float = 1.5, *, workers: int = FIGURE_WORKERS):
+    """A started :class:`FigureProcess` when this platform forks and shares anonymous files
+    (``os.memfd_create``, Linux) and this process may fork (not a pool's daemonic worker),
+    else None (draw with :func:`comparison_figures`)."""
+    import multiprocessing as mp
+
+    if ("fork" not in mp.get_all_start_methods() or not hasattr(os, "memfd_create")
+            or mp.current_process().daemon):
+        return None
+    return FigureProcess(cfg, out, transient, workers=workers)
