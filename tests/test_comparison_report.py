@@ -249,3 +249,121 @@ def os_pid():
     import os
 
     return os.getpid()
+
+
+def test_the_figure_process_writes_the_files_drawn_here(hiwin, tmp_path, monkeypatch):
+    """:class:`FigureProcess` (forked before the runs, sent them after) writes the PNG and SVG
+    bytes :func:`comparison_figures` writes in this process (the SVGs with a fixed hash salt
+    and date); its exception is raised here, and one closed unsent exits without drawing."""
+    import matplotlib
+
+    from flexbeam.analysis import figures as F
+
+    monkeypatch.setenv("SOURCE_DATE_EPOCH", "1700000000")
+    monkeypatch.setitem(matplotlib.rcParams, "svg.hashsalt", "flexbeam-test")
+    results = _short_results(hiwin)
+    here = F.comparison_figures(results, hiwin, tmp_path / "here", workers=1)
+    with F.figure_process(hiwin, tmp_path / "forked", workers=1) as fp:
+        assert isinstance(fp, F.FigureProcess)
+        there = fp.draw(results)
+    assert fp._proc.exitcode == 0
+    assert [p.name for p in there] == [p.name for p in here] and len(here) == 8
+    for a, b in zip(here, there):
+        assert a.read_bytes() == b.read_bytes(), a.name
+    broken = dict(results)
+    broken["c3"] = SimulationResult(t=results["c3"].t, log={}, x_ref=results["c3"].x_ref)
+    with F.FigureProcess(hiwin, tmp_path / "broken", workers=1) as fp:
+        with pytest.raises(KeyError):
+            fp.draw(broken)
+    unsent = F.FigureProcess(hiwin, tmp_path / "unsent")
+    unsent.close()
+    assert unsent._proc.exitcode == 0 and not (tmp_path / "unsent").exists()
+    with pytest.raises(RuntimeError, match="no runs were sent"):
+        unsent.wait()
+
+
+def test_the_runs_sent_to_the_figure_process_keep_every_bit():
+    """The columns handed to the figure process: an array with the bits of another is sent
+    once (the common time axis), one that differs only by a signed zero or a NaN's payload
+    is not; what arrives has the same bits, strided columns included."""
+    import multiprocessing as mp
+    import os
+
+    from flexbeam.analysis import figures as F
+
+    t = np.arange(2000) / 5000.0
+    log2d = np.random.default_rng(1).standard_normal((2000, 4))
+    target = np.where(t < 0.2, 0.0, 0.4)
+    minus = target.copy()
+    minus[:5] = -0.0
+    nan = np.full(2000, np.nan)
+    other_nan = nan.copy()
+    other_nan.view(np.uint64)[7] |= 1
+    log = lambda tg, u: {"tip_position": log2d[:, 0], "target": tg, "u": u,
+                         "tip_deflection": log2d[:, 2]}
+    results = {"c1": _fake(t, target, target), "zv": _fake(t.copy(), minus, target),
+               "zvd": _fake(t.copy(), target.copy(), target)}
+    for (name, u) in (("c1", nan), ("zv", nan.copy()), ("zvd", other_nan)):
+        results[name].log.update(log(results[name].log["target"], u))
+    results["c1"].log.update(tip_deflection_rate=log2d[:, 1], base_position=log2d[:, 3],
+                             base_velocity=log2d[::-1, 1])
+    runs, arrays = F._figure_runs(results)
+    assert runs["c1"][0] == runs["zv"][0] == runs["zvd"][0]              # t once
+    assert runs["c1"][1]["target"] == runs["zvd"][1]["target"] != runs["zv"][1]["target"]
+    assert runs["c1"][1]["u"] == runs["zv"][1]["u"] != runs["zvd"][1]["u"]
+    a, b = mp.get_context("fork").Pipe()
+    pid = os.fork()
+    if pid == 0:                                         # echo the received bits back
+        got = F._receive_runs(b)
+        b.send({n: (r.t.tobytes(), {k: v.tobytes() for k, v in r.log.items()})
+                for n, r in got.items()})
+        os._exit(0)
+    F._send_runs(a, pid, results)
+    echoed = a.recv()
+    os.waitpid(pid, 0)
+    for name, r in results.items():
+        assert echoed[name][0] == r.t.tobytes()
+        assert set(echoed[name][1]) == set(F._FIGURE_C1_LOG if name == "c1" else F._FIGURE_LOG)
+        for k, v in echoed[name][1].items():
+            assert v == np.ascontiguousarray(r.log[k]).tobytes(), (name, k)
+
+
+def test_the_ticks_pinned_after_the_layout_draw_the_same_bytes(tmp_path, monkeypatch):
+    """:func:`_freeze_ticks` after the layout solve: fixed locators and labels (the offset
+    text too), and figure 5 (shared x axes) and an axis with an offset written as the same
+    PNG and SVG bytes as with the ticks computed in every draw."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib.ticker import FixedLocator
+
+    from flexbeam.analysis import figures as F
+
+    monkeypatch.setenv("SOURCE_DATE_EPOCH", "1700000000")
+    monkeypatch.setitem(matplotlib.rcParams, "svg.hashsalt", "flexbeam-test")
+    t = np.arange(0, 30.0, 1e-3)
+    target = np.where((t % 10) < 5, 0.4, 0.0)
+    results = {"c1": _fake(t, target, target), "zv": _fake(t, target, 0.99 * target)}
+
+    def offset_figure():
+        fig, ax = plt.subplots(figsize=(8, 4), constrained_layout=True)
+        ax.plot(t, 1e5 + 1e-3 * np.sin(t), label="offset")     # labels with an offset text
+        ax.set_title("offset")
+        ax.legend()
+        return fig
+
+    def draw(stem, pin):
+        monkeypatch.setattr(F, "_freeze_ticks", real if pin else (lambda fig, dpi: None))
+        figs = [F.tip_positions_figure(results), offset_figure()]
+        paths = [p for i, fig in enumerate(figs) for p in F._save(fig, tmp_path / stem, f"f{i}")]
+        return figs, paths
+
+    real = F._freeze_ticks
+    figs, pinned = draw("pinned", True)
+    _, live = draw("live", False)
+    assert isinstance(figs[0].axes[0].xaxis.get_major_locator(), FixedLocator)
+    assert figs[1].axes[0].yaxis.get_major_formatter().get_offset() != ""
+    for a, b in zip(pinned, live):
+        assert a.read_bytes() == b.read_bytes(), a.name
+    plt.close("all")

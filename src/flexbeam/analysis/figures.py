@@ -495,10 +495,11 @@ def _receive_runs(conn) -> dict:
             for name, (it, log) in runs.items()}
 
 
-def _figure_process_main(conn, cfg, out, transient, workers) -> None:
+def _figure_process_main(conn, parent_end, cfg, out, transient, workers) -> None:
     """The forked figure process: import matplotlib, then draw the runs it receives."""
     import signal
 
+    parent_end.close()           # else the parent's close would not end this one's recv
     signal.signal(signal.SIGINT, signal.SIG_IGN)       # the parent's Ctrl-C closes the pipe
     try:
         _pyplot()
@@ -539,7 +540,8 @@ class FigureProcess:
         ctx = mp.get_context("fork")
         self._conn, child = ctx.Pipe()
         self._proc = ctx.Process(target=_figure_process_main, name="flexbeam-figures",
-                                 args=(child, cfg, Path(out), transient, workers))
+                                 args=(child, self._conn, cfg, Path(out), transient,
+                                       workers))
         self._proc.start()
         child.close()
         self._sent = False
