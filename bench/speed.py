@@ -374,6 +374,64 @@ def cli() -> None:
         rows.append((name, t, t / base))
     table("Commands (wall, best of 3; compare once; the persistent cache warm)",
           ("wall (s)", "x baseline"), rows)
+    compare_ab()
+
+
+#: Session 14's branch point (main before the figure process and the pinned ticks): the
+#: baseline of :func:`compare_ab`, its Python files over this install's C library.
+COMPARE_BASE = "0950708"
+
+
+def compare_ab(repeats: int = 3) -> None:
+    """Session 14: ``flexbeam compare`` of both configs as on :data:`COMPARE_BASE` (before,
+    the baseline) and as now, alternated in the same minutes (best and median wall, median
+    CPU of the command and its children); metrics, PNGs and SVGs compared (the SVGs with a
+    fixed hash salt and date)."""
+    import os
+    import resource
+    import shutil
+    import statistics
+    import tempfile
+
+    exe = str(Path(sys.executable).parent / "flexbeam")
+    rows = []
+    with tempfile.TemporaryDirectory() as tmp:
+        tmp = Path(tmp)
+        rc = tmp / "matplotlibrc"
+        rc.write_text("svg.hashsalt: flexbeam-bench\n")
+        envs = {"before": dict(os.environ, PYTHONPATH=str(_old_package(tmp / "old",
+                                                                         COMPARE_BASE))),
+                "now": {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}}
+        for e in envs.values():
+            e.update(MATPLOTLIBRC=str(rc), SOURCE_DATE_EPOCH="1766000000")
+        load = [os.getloadavg()[0]]
+        for path in (DEFAULT, CONFIG):
+            wall, cpu = {"before": [], "now": []}, {"before": [], "now": []}
+            for _ in range(repeats):
+                for v in ("before", "now"):
+                    out = tmp / f"cmp-{v}"
+                    shutil.rmtree(out, ignore_errors=True)
+                    r0 = resource.getrusage(resource.RUSAGE_CHILDREN)
+                    t0 = time.perf_counter()
+                    subprocess.run([exe, "compare", str(path), "--out", str(out)], check=True,
+                                   capture_output=True, env=envs[v], cwd=tmp)
+                    wall[v].append(time.perf_counter() - t0)
+                    r1 = resource.getrusage(resource.RUSAGE_CHILDREN)
+                    cpu[v].append(r1.ru_utime - r0.ru_utime + r1.ru_stime - r0.ru_stime)
+            names = sorted(p.name for p in (tmp / "cmp-now").iterdir()
+                           if p.suffix in (".png", ".svg") or p.name.startswith("metrics."))
+            same = all((tmp / "cmp-before" / n).read_bytes() == (tmp / "cmp-now" / n).read_bytes()
+                       for n in names)
+            for v in ("before", "now"):
+                label = (f"compare {path.name}, {COMPARE_BASE} (before, baseline)" if v == "before"
+                         else f"compare {path.name}, now (goal <= 3 s)")
+                rows.append((label, min(wall[v]), statistics.median(wall[v]),
+                             statistics.median(cpu[v]), min(wall["before"]) / min(wall[v]),
+                             ("yes" if same else "NO") + f" ({len(names)})" if v == "now" else ""))
+        load.append(os.getloadavg()[0])
+    table(f"compare, session 14: {COMPARE_BASE} against now, alternated ({repeats} each; "
+          f"load {load[0]:.1f} -> {load[1]:.1f})",
+          ("best (s)", "median (s)", "CPU (s)", "x before", "same files"), rows)
 
 
 #: The commit before session 13's start-up work (main on 2026-12-22): the baseline of
@@ -381,16 +439,16 @@ def cli() -> None:
 STARTUP_BASE = "f3edab9"
 
 
-def _old_package(tmp: Path) -> Path:
-    """:data:`STARTUP_BASE`'s ``src/flexbeam`` in ``tmp``, with the installed package's C
-    library and sources beside it (the same C), for ``PYTHONPATH``."""
+def _old_package(tmp: Path, commit: str = STARTUP_BASE) -> Path:
+    """``commit``'s ``src/flexbeam`` in ``tmp``, with the installed package's C library and
+    sources beside it (the same C), for ``PYTHONPATH``."""
     import io
     import shutil
     import tarfile
 
     import flexbeam
 
-    data = subprocess.run(["git", "-C", str(ROOT), "archive", STARTUP_BASE, "src/flexbeam"],
+    data = subprocess.run(["git", "-C", str(ROOT), "archive", commit, "src/flexbeam"],
                           check=True, capture_output=True).stdout
     with tarfile.open(fileobj=io.BytesIO(data)) as tar:
         tar.extractall(tmp, filter="data")

@@ -120,7 +120,6 @@ def _save(fig, out: Path, stem: str) -> list[Path]:
     the PNG's dpi, the canvas's Agg renderer), then removed: the PNG and the SVG are the
     bytes they were, in about two thirds of the time (docs/paper-notes.md N39, session 13)."""
     _solve_layout(fig, DPI)
-    _freeze_ticks(fig, DPI)
     paths = []
     for ext in ("png", "svg"):
         p = out / f"{stem}.{ext}"
@@ -143,43 +142,6 @@ def _solve_layout(fig, dpi: int) -> None:
     finally:
         fig.dpi = saved
     fig.set_layout_engine(None)
-
-
-def _freeze_ticks(fig, dpi: int) -> None:
-    """Pin each axis's major ticks to those its locator and formatter give now, the layout
-    solved and the figure at ``dpi`` (the resolution its next draw has): a fixed locator of the
-    same locations and fixed labels with the same offset text. The draws that follow then
-    show the same ticks without computing them again (several times per draw). An axis whose
-    ticker is shared (``sharex``) is pinned only when every axis sharing it gives the same
-    ticks."""
-    from matplotlib.ticker import FixedFormatter, FixedLocator, NullLocator
-
-    saved = fig.dpi
-    fig.dpi = dpi
-    try:
-        groups: dict = {}
-        for ax in fig.axes:
-            for axis in (ax.xaxis, ax.yaxis):
-                groups.setdefault(id(axis.major), []).append(axis)
-        for axes in groups.values():
-            ticker = axes[0].major
-            if isinstance(ticker.locator, (FixedLocator, NullLocator)):
-                continue
-            ticks = []
-            for axis in axes:
-                locs = np.asarray(axis.get_majorticklocs())
-                labels = ticker.formatter.format_ticks(locs)
-                ticks.append((locs.dtype.str, locs.tobytes(), tuple(labels),
-                              ticker.formatter.get_offset()))
-            if any(t != ticks[0] for t in ticks[1:]):
-                continue
-            dtype, locs, labels, offset = ticks[0]
-            formatter = FixedFormatter(list(labels))
-            formatter.set_offset_string(offset)
-            axes[0].set_major_locator(FixedLocator(np.frombuffer(locs, dtype=dtype)))
-            axes[0].set_major_formatter(formatter)
-    finally:
-        fig.dpi = saved
 
 
 def _freeze_legends(fig) -> None:
