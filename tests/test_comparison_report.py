@@ -261,6 +261,9 @@ def test_the_figure_process_writes_the_files_drawn_here(hiwin, tmp_path, monkeyp
 
     monkeypatch.setenv("SOURCE_DATE_EPOCH", "1700000000")
     monkeypatch.setitem(matplotlib.rcParams, "svg.hashsalt", "flexbeam-test")
+    monkeypatch.setattr(F, "_idle_cores", lambda: 1)
+    assert F.figure_process(hiwin, tmp_path / "loaded") is None     # no idle core: drawn here
+    monkeypatch.setattr(F, "_idle_cores", lambda: 2)
     results = _short_results(hiwin)
     here = F.comparison_figures(results, hiwin, tmp_path / "here", workers=1)
     with F.figure_process(hiwin, tmp_path / "forked", workers=1) as fp:

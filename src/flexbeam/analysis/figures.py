@@ -550,12 +550,14 @@ class FigureProcess:
 
 
 def figure_process(cfg, out, transient: float = 1.5, *, workers: int = FIGURE_WORKERS):
-    """A started :class:`FigureProcess` when this platform forks and shares anonymous files
-    (``os.memfd_create``, Linux) and this process may fork (not a pool's daemonic worker),
-    else None (draw with :func:`comparison_figures`)."""
+    """A started :class:`FigureProcess` when a core is idle besides this process's
+    (:func:`_idle_cores`; under load a second process only shares this one's time, and the
+    hand-over costs about 0.05 s: measured, docs/paper-notes.md N39, session 14), this platform
+    forks and shares anonymous files (``os.memfd_create``, Linux) and this process may fork
+    (not a pool's daemonic worker); else None (draw with :func:`comparison_figures`)."""
     import multiprocessing as mp
 
     if ("fork" not in mp.get_all_start_methods() or not hasattr(os, "memfd_create")
-            or mp.current_process().daemon):
+            or mp.current_process().daemon or _idle_cores() < 2):
         return None
     return FigureProcess(cfg, out, transient, workers=workers)
