@@ -111,3 +111,48 @@ def test_profiles_respect_their_limits_and_end_at_rest():
         assert abs(np.trapezoid(pva[:, 1], t) - (pva[-1, 0] - pva[0, 0])) < 2e-3
     f = trapezoid(0.0, 0.4, 0.0, 2.0, 14.0)
     assert f.duration == pytest.approx(2 * 2.0 / 14.0 + (0.4 - 14.0 * (2 / 14) ** 2) / 2.0)
+
+
+def test_cli_compare_with_the_figure_process_writes_the_same_files(tmp_path, monkeypatch, capsys):
+    """``flexbeam compare`` with a core idle (the figures drawn by the process forked before
+    the runs, its own pool of 2) writes the bytes it writes drawing them in this process
+    (PNGs, SVGs with a fixed hash salt and date, metrics) and prints the same; when the runs
+    fail, the figure process is reaped and the error is the runs'."""
+    import multiprocessing as mp
+
+    import matplotlib
+
+    import flexbeam.analysis.compare as C
+    from flexbeam.analysis import figures as F
+    from flexbeam.cli import main
+
+    monkeypatch.setenv("SOURCE_DATE_EPOCH", "1700000000")
+    monkeypatch.setitem(matplotlib.rcParams, "svg.hashsalt", "flexbeam-test")
+    started = []
+    real_init = F.FigureProcess.__init__
+    monkeypatch.setattr(F.FigureProcess, "__init__",
+                        lambda self, *a, **k: started.append(1) or real_init(self, *a, **k))
+    printed = {}
+    for idle in (1, 2):
+        monkeypatch.setattr(F, "_idle_cores", lambda idle=idle: idle)
+        out = tmp_path / f"idle{idle}"
+        assert main(["compare", str(CONFIGS / "hiwin-switching.toml"), "--out", str(out),
+                     "--duration", "3"]) == 0
+        printed[idle] = capsys.readouterr().out.replace(str(out), "OUT")
+        assert len(started) == idle - 1
+    assert printed[1] == printed[2]
+    names = sorted(p.name for p in (tmp_path / "idle1").iterdir()
+                   if p.suffix in (".png", ".svg") or p.name.startswith("metrics."))
+    assert len(names) == 10
+    for n in names:
+        assert (tmp_path / "idle1" / n).read_bytes() == (tmp_path / "idle2" / n).read_bytes(), n
+
+    def fail(*a, **k):
+        raise RuntimeError("the runs failed")
+
+    monkeypatch.setattr(C, "compare", fail)
+    with pytest.raises(RuntimeError, match="the runs failed"):
+        main(["compare", str(CONFIGS / "hiwin-switching.toml"), "--out", str(tmp_path / "f"),
+              "--duration", "3"])
+    assert len(started) == 2 and mp.active_children() == []
+    assert not any(p.suffix == ".png" for p in (tmp_path / "f").iterdir())
