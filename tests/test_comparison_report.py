@@ -278,6 +278,12 @@ def test_the_figure_process_writes_the_files_drawn_here(hiwin, tmp_path, monkeyp
     with F.FigureProcess(hiwin, tmp_path / "broken", workers=1) as fp:
         with pytest.raises(KeyError):
             fp.draw(broken)
+    import os
+
+    monkeypatch.setattr(F, "comparison_figures", lambda *a, **k: os._exit(3))   # dies drawing
+    with F.FigureProcess(hiwin, tmp_path / "dead", workers=1) as fp:
+        with pytest.raises(RuntimeError, match="exited with code 3 before it wrote"):
+            fp.draw(results)
     unsent = F.FigureProcess(hiwin, tmp_path / "unsent")
     unsent.close()
     assert unsent._proc.exitcode == 0 and not (tmp_path / "unsent").exists()

@@ -417,8 +417,9 @@ def _figure_runs(results: dict) -> tuple[dict, list]:
 def _send_runs(conn, pid: int, results: dict) -> None:
     """Send the runs' columns (:func:`_figure_runs`) to process ``pid``: the arrays' bytes in
     an anonymous shared file (``memfd``, its descriptor passed over ``conn``), their layout
-    pickled. A pipe would copy them in 64 kB pieces, one wake-up of the reader each (1.4 s
-    for 60 MB at load 4: measured)."""
+    pickled: one copy, about 0.05 s of CPU for the 42 MB of a 30 s comparison (pickled
+    through the pipe, in 64 kB pieces with a wake-up of the reader each, the hand-over was
+    1.35-1.52 s of wall at load 4; docs/paper-notes.md N39, session 14)."""
     import mmap
     from multiprocessing.reduction import send_handle
 
@@ -521,7 +522,7 @@ class FigureProcess:
             raise RuntimeError("FigureProcess.wait: no runs were sent")
         try:
             status, value = self._conn.recv()
-        except EOFError:
+        except (EOFError, ConnectionResetError):
             self.close()
             raise RuntimeError(f"the figure process exited with code {self._proc.exitcode} "
                                "before it wrote the figures") from None
