@@ -12,7 +12,8 @@ targets known and not known in advance; the cold
 horizon search of campaign moves (learned minimum horizons against the full search); the
 comparison figures (as written against one by one, in one process); the fastest-tuning
 search of compare (its chained target per sample against on the whole array); the CLI
-commands (against a bare ``import numpy, scipy.linalg``); the default config (hiwin.toml: the
+commands (against a bare ``import numpy, scipy.linalg``), and ``compare`` of both configs as
+on ``COMPARE_BASE`` against now (session 14, alternated, files compared); the default config (hiwin.toml: the
 Youla filter's block step against its dense product, the time series writer, its commands and
 campaign); a campaign (cases/s and the peak
 resident memory of the parent at two sizes, for the per-case slope); the start-up of
