@@ -174,7 +174,13 @@ def test_the_reach_is_the_lp_maximum_and_bounds_the_qp(hiwin, design):
     span = g.upper[2] - g.lower[2]
     reach = pl.rest_reach()
     assert reach[0] == 0.0 and np.all(np.diff(reach) >= 0)
-    assert reach[-1] >= span > reach[-2]     # stops at the whole range
+    raw = g.raw_upper[2] - g.raw_lower[2]
+    assert reach[-1] >= raw > reach[-2]      # stops at the whole range of X'
+    # the law's relaxed problem (base-position bounds dropped) shares the same table, bounded
+    # by X' (its moves stay in X'): not one LP per horizon up to max_horizon
+    from flexbeam.outer.mpqp import relaxed_planner
+
+    assert np.array_equal(relaxed_planner(pl).rest_reach(), reach)
     for N in (12, 37, 64, 85, len(reach) - 1):
         c = pl.condensed(N)
         r = N * c.rows_per_step

@@ -462,9 +462,10 @@ class TimeOptimalPlanner:
             from ..cache import cached_arrays, distribution_version
 
             g = self.grid
-            key = (g.Ad, g.Bd, g.E, g.F, g.H, g.lower, g.upper, float(g.budget),
-                   float(g.Ts), self.max_horizon, distribution_version("daqp"),
-                   distribution_version("scipy"))
+            other = np.flatnonzero(g.H[:, -2] == 0)     # the LP drops the base-position rows
+            key = (g.Ad, g.Bd, g.E, g.F, g.H, g.lower[other], g.upper[other], self._span(),
+                   float(g.budget), float(g.Ts), self.max_horizon,
+                   distribution_version("daqp"), distribution_version("scipy"))
             value = cached_arrays("rest-reach", key, (Path(__file__),),
                                   lambda: {"reach": self._compute_reach()}, memo=True)
             self._reach = np.asarray(value["reach"], dtype=float)
@@ -489,12 +490,21 @@ class TimeOptimalPlanner:
         reach = self.rest_reach()
         return 0 <= N < len(reach) and length > reach[N] * (1.0 + REACH_MARGIN) + REACH_MARGIN_M
 
+    def _span(self) -> float:
+        """The longest move the table must cover: the base-position range of X' as declared
+        (``raw_lower``, ``raw_upper``), also for a planner whose base-position bounds are
+        relaxed (:func:`~flexbeam.outer.mpqp.relaxed_planner`, whose moves stay in X')."""
+        g = self.grid
+        i_p = np.flatnonzero(g.H[:, -2] != 0)
+        span = float(np.max(g.raw_upper[i_p] - g.raw_lower[i_p]))
+        return span if np.isfinite(span) else float(np.max(g.upper[i_p] - g.lower[i_p]))
+
     def _compute_reach(self) -> np.ndarray:
         """The table of :meth:`rest_reach`. A horizon whose LP neither DAQP nor HiGHS solves
         ends it there: the moves beyond are searched without it, as the QPs decide."""
         g = self.grid
         i_p = np.flatnonzero(g.H[:, -2] != 0)
-        span = float(np.max(g.upper[i_p] - g.lower[i_p]))
+        span = self._span()
         out = [0.0]
         rows = np.zeros(0, dtype=int)
         for N in range(1, self.max_horizon + 1):
