@@ -131,7 +131,10 @@ def _entry_lock(folder: Path, namespace: str, name: str):
     ``folder/.locks/namespace-name``): a second process that misses the same entry waits,
     then reads it, instead of computing it too (the suite's xdist workers share one folder).
     Without ``fcntl`` or a writable folder there is no lock: both compute, and the atomic
-    writes still leave one whole file."""
+    writes still leave one whole file. The lock is held while ``compute`` runs, so a
+    ``compute`` may call :func:`cached_arrays` for other entries, but two computations that
+    each need the entry the other is computing would wait for each other: nothing in flexbeam
+    nests its entries that way (each entry's inputs are computed before it)."""
     try:
         import fcntl
 
