@@ -88,6 +88,26 @@ class Plan:
                     target=self.target, status=st, message=self.message)
 
 
+def _lazy_rows(A, lo, hi, rows, solve, rounds: int = 50, tol: float = 1e-7):
+    """Cutting planes over the rows of ``lo <= A u <= hi``: ``solve(rows)`` (the problem with
+    those rows and whatever it adds itself) gives ``(status, u)``; every row is checked, the
+    violated ones (by more than ``tol``) are added, and so on. Returns ``(status, u, viol,
+    rows)``: ``solve``'s status when it is not ``"feasible"``, or ``"failed: row generation
+    did not converge"``. An infeasible relaxation proves the full problem infeasible; a
+    relaxed optimum that satisfies every row is the full optimum."""
+    for _ in range(rounds):
+        status, u = solve(rows)
+        if status != "feasible":
+            return status, None, None, rows
+        y = A @ u
+        viol = np.maximum(y - hi, lo - y)
+        bad = np.flatnonzero(viol > tol)
+        if bad.size == 0:
+            return status, u, viol, rows
+        rows = np.union1d(rows, bad)
+    return "failed: row generation did not converge", None, None, rows
+
+
 class _Condensed:
     r"""Prediction matrices for horizons up to ``capacity``.
 
@@ -247,8 +267,8 @@ class TimeOptimalPlanner:
         lo_s, hi_s = lo * scale, hi * scale
         tscale = 1.0 / np.maximum(np.abs(T).max(axis=1), 1e-300)
         Ts_, tl, th = T * tscale[:, None], t_lo * tscale, t_hi * tscale
-        rows = self._seed_rows(len(lo_s))
-        for _ in range(50):
+
+        def solve(rows):
             A = np.vstack([Rs[rows], Ts_])
             blo, bhi = np.concatenate((lo_s[rows], tl)), np.concatenate((hi_s[rows], th))
             status = "failed"
@@ -256,16 +276,11 @@ class TimeOptimalPlanner:
                 status, u = self._daqp(A, blo, bhi, N, ub, equal=(tl == th))
             if status.startswith("failed"):      # HiGHS decides what DAQP could not
                 status, u = self._highs(A, blo, bhi, N, ub)
-            if status != "feasible":
-                return status, None
-            y = Rs @ u
-            viol = np.maximum(y - hi_s, lo_s - y)
-            bad = np.flatnonzero(viol > 1e-7)
-            if bad.size == 0:
-                break
-            rows = np.union1d(rows, bad)
-        else:
-            return "failed: row generation did not converge", None
+            return status, u
+
+        status, u, viol, _ = _lazy_rows(Rs, lo_s, hi_s, self._seed_rows(len(lo_s)), solve)
+        if status != "feasible":
+            return status, None
         self._active_hint = np.flatnonzero(np.abs(viol) < 1e-3)
         tv = np.max(np.abs(Ts_ @ u - np.clip(Ts_ @ u, tl, th)), initial=0.0)
         if not np.all(np.isfinite(u)) or tv > 1e-6 or np.max(np.abs(u)) > ub * (1 + 1e-6):
@@ -537,7 +552,8 @@ class TimeOptimalPlanner:
         N = A.shape[1]
         scale = np.abs(gain).max()
         f = -gain / scale if scale > 0 else np.zeros(N)
-        for _ in range(50):
+
+        def solve(rows):
             M = np.ascontiguousarray(np.vstack([A[rows], T]))
             bu = np.concatenate((np.full(N, ub), hi[rows], np.zeros(len(T))))
             bl = np.concatenate((np.full(N, -ub), lo[rows], np.zeros(len(T))))
@@ -545,16 +561,15 @@ class TimeOptimalPlanner:
             sense[N + len(rows):] = 5
             u, _, flag, _ = daqp.solve(np.zeros((N, N)), f, M, bu, bl, sense, eps_prox=1e-2,
                                        primal_tol=1e-9, iter_limit=50000)
-            if flag not in (1, 2):
-                res = linprog(f, A_ub=np.vstack([A, -A]), b_ub=np.r_[hi, -lo], A_eq=T,
-                              b_eq=np.zeros(len(T)), bounds=(-ub, ub), method="highs")
-                return (float(gain @ res.x), rows) if res.status == 0 else (None, rows)
-            u = np.asarray(u, dtype=float)
-            y = A @ u
-            bad = np.flatnonzero(np.maximum(y - hi, lo - y) > 1e-7)
-            if bad.size == 0:
-                return float(gain @ u), rows
-            rows = np.union1d(rows, bad)
+            return ("feasible", np.asarray(u, dtype=float)) if flag in (1, 2) else ("failed", None)
+
+        status, u, _, rows = _lazy_rows(A, lo, hi, rows, solve)
+        if status == "feasible":
+            return float(gain @ u), rows
+        if status == "failed":                   # DAQP could not: HiGHS on every row
+            res = linprog(f, A_ub=np.vstack([A, -A]), b_ub=np.r_[hi, -lo], A_eq=T,
+                          b_eq=np.zeros(len(T)), bounds=(-ub, ub), method="highs")
+            return (float(gain @ res.x), rows) if res.status == 0 else (None, rows)
         return None, rows
 
     @staticmethod
