@@ -20,6 +20,8 @@ set(FLEXBEAM_WARNINGS -Wall -Wextra -Wpedantic -Wshadow -Wconversion -Wno-sign-c
 add_library(flexbeam_runtime SHARED ${FLEXBEAM_CONTROLLER_SOURCES} ${FLEXBEAM_SIM_SOURCES})
 target_include_directories(flexbeam_runtime PUBLIC include)
 target_compile_options(flexbeam_runtime PRIVATE ${FLEXBEAM_WARNINGS} -O3)
+# the vector kernels in AVX2 lanes where the CPU has them, picked at load (inner.c)
+target_compile_definitions(flexbeam_runtime PRIVATE FLEXBEAM_CLONES)
 target_link_libraries(flexbeam_runtime PRIVATE m)
 
 if(SKBUILD)

@@ -16,22 +16,35 @@ RUNTIME = Path(__file__).resolve().parents[1] / "runtime"
 CC = os.environ.get("CC", "cc")
 
 
+def _build(folder: Path, name: str, *flags: str) -> ctypes.CDLL:
+    """The runtime's sources built as the shared library ``name`` with ``flags``."""
+    # the package's own build needs the compiler, so its absence is a failure, not a skip
+    assert shutil.which(CC) is not None, f"no C compiler: CC = {CC!r} is not on PATH"
+    out = folder / name
+    sources = [str(RUNTIME / "src" / f"{f}.c") for f in
+               ("propagate", "inner", "locate", "controller", "status", "sim", "layout")]
+    subprocess.run([CC, "-std=c99", "-O3", "-fPIC", "-shared", *flags, "-I",
+                    str(RUNTIME / "include"), *sources, "-lm", "-o", str(out)], check=True)
+    lib = ctypes.CDLL(str(out))
+    runtime._declare(lib)
+    return lib
+
+
 @pytest.fixture(scope="module")
 def generic_library(tmp_path_factory):
     """The runtime built with ``-DFLEXBEAM_GENERIC_KERNELS_ONLY=1``: every loop, the filter
     and the reference step at the parameters' sizes, never the fixed-size kernels, and the
     Youla filter's state step as the dense product over all of QA."""
-    # the package's own build needs the compiler, so its absence is a failure, not a skip
-    assert shutil.which(CC) is not None, f"no C compiler: CC = {CC!r} is not on PATH"
-    out = tmp_path_factory.mktemp("generic") / "libflexbeam_generic.so"
-    sources = [str(RUNTIME / "src" / f"{f}.c") for f in
-               ("propagate", "inner", "locate", "controller", "status", "sim", "layout")]
-    subprocess.run([CC, "-std=c99", "-O3", "-fPIC", "-shared",
-                    "-DFLEXBEAM_GENERIC_KERNELS_ONLY=1", "-I", str(RUNTIME / "include"),
-                    *sources, "-lm", "-o", str(out)], check=True)
-    lib = ctypes.CDLL(str(out))
-    runtime._declare(lib)
-    return lib
+    return _build(tmp_path_factory.mktemp("generic"), "libflexbeam_generic.so",
+                  "-DFLEXBEAM_GENERIC_KERNELS_ONLY=1")
+
+
+@pytest.fixture(scope="module")
+def baseline_library(tmp_path_factory):
+    """The runtime built without ``FLEXBEAM_CLONES``, as a target builds it: the vector
+    kernels for the baseline instruction set only (the installed library picks AVX2 where
+    the CPU has it)."""
+    return _build(tmp_path_factory.mktemp("baseline"), "libflexbeam_baseline.so")
 
 
 def test_the_fixed_kernels_run_the_shipped_config_as_the_generic_bodies(hiwin, generic_library,
@@ -68,12 +81,14 @@ def test_the_fixed_kernels_run_the_shipped_config_as_the_generic_bodies(hiwin, g
 
 
 def test_the_youla_block_step_runs_the_default_config_as_the_dense_product(generic_library,
+                                                                           baseline_library,
                                                                            monkeypatch):
     """configs/hiwin.toml, the certified default (an LQG law on the 9-state filter with a
     111-state Youla filter: 84 diagonal blocks of QA, 1 x 1 and 2 x 2): 2 s of C1 with its
     quantum, noise and friction and a sine disturbance give the same log, every column byte
-    for byte, with the block step (the installed library) and with the dense product over
-    all of QA (the generic build), and the same Youla state at the end."""
+    for byte, with the band step (the installed library, in AVX2 lanes where the CPU has
+    them, and the baseline build), with the block step (no bands) and with the dense
+    product over all of QA (the generic build)."""
     from flexbeam import load_config
     from flexbeam.inner.design import design_inner
 
@@ -84,15 +99,24 @@ def test_the_youla_block_step_runs_the_default_config_as_the_dense_product(gener
     blocks = runtime.youla_blocks(q.A)
     per_input = len(cfg.inner.youla_corners) + len(cfg.inner.youla_resonances)
     assert len(blocks) - 1 == 3 * per_input == 84 and set(np.diff(blocks)) == {1, 2}
-    assert runtime.estimator_params(design.estimator).nq_blocks == 84
+    ep = runtime.estimator_params(design.estimator)
+    assert ep.nq_blocks == 84 and bool(ep.QA_bands)
     kw = dict(duration=2.0, target=parse_target("square:0,0.4@1"), design=design,
               disturbance=parse_disturbance("sine:1.5@3", cfg.disturbance_bound))
-    fixed = simulate_c1(cfg, **kw).log
+    runs = {"bands": simulate_c1(cfg, **kw).log}
+    with monkeypatch.context() as m:
+        m.setattr(runtime, "load_library", lambda: baseline_library)
+        runs["bands, baseline build"] = simulate_c1(cfg, **kw).log
+    with monkeypatch.context() as m:
+        m.setattr(runtime, "youla_bands", lambda A, B, blocks: None)
+        assert not runtime.estimator_params(design.estimator).QA_bands
+        runs["blocks"] = simulate_c1(cfg, **kw).log
     monkeypatch.setattr(runtime, "load_library", lambda: generic_library)
     generic = simulate_c1(cfg, **kw).log
-    assert np.all(np.isfinite(fixed["u"])) and np.ptp(fixed["u"]) > 0.1
-    for key in fixed:
-        assert fixed[key].tobytes() == generic[key].tobytes(), key
+    assert np.all(np.isfinite(generic["u"])) and np.ptp(generic["u"]) > 0.1
+    for name, log in runs.items():
+        for key in log:
+            assert log[key].tobytes() == generic[key].tobytes(), (name, key)
 
 
 def test_youla_blocks_are_the_finest_diagonal_blocks_and_c_checks_them():
@@ -127,3 +151,58 @@ def test_youla_blocks_are_the_finest_diagonal_blocks_and_c_checks_them():
         b = np.asarray(bounds, dtype=np.intc)
         ep.nq_blocks, ep.QA_blocks = len(b) - 1, b.ctypes.data_as(ctypes.POINTER(ctypes.c_int))
         assert lib.flexbeam_youla_blocks_check(ctypes.byref(ep)) == status, bounds
+
+
+def test_youla_bands_hold_the_blocks_diagonals_and_c_checks_them():
+    """``runtime.youla_bands`` of random filters with blocks of 1 and 2 states (zeros of
+    both signs inside): the sub-, main and super-diagonal within each block, 0 outside, and
+    QB's columns; ``None`` with a larger block. ``flexbeam_youla_blocks_check`` accepts them,
+    and refuses a band entry that is not QA's or QB's (BAD_PARAMS) and bands beside a block
+    of 3 (BAD_SIZE)."""
+    from scipy.linalg import block_diag
+
+    lib = runtime.load_library()
+    rng = np.random.default_rng(5)
+    for trial in range(40):
+        sizes = rng.integers(1, 3, size=rng.integers(1, 15))
+        A = block_diag(*[rng.standard_normal((k, k)) for k in sizes])
+        A[rng.random(A.shape) < 0.1] = 0.0          # zeros inside the blocks too
+        A[A == 0.0] = rng.choice([0.0, -0.0], size=int(np.sum(A == 0.0)))
+        nq = A.shape[0]
+        B = rng.standard_normal((nq, 3)) * (rng.random((nq, 3)) < 0.5)
+        blocks = np.r_[0, np.cumsum(sizes)].astype(np.intc)
+        bands = runtime.youla_bands(A, B, blocks)
+        assert bands.shape == (6, nq) and bands.flags.c_contiguous
+        for i in range(nq):
+            b = np.searchsorted(blocks, i, side="right") - 1
+            lo, hi = blocks[b], blocks[b + 1]
+            assert bands[0, i] == (A[i, i - 1] if i > lo else 0.0)
+            assert bands[1, i] == A[i, i]
+            assert bands[2, i] == (A[i, i + 1] if i + 1 < hi else 0.0)
+        np.testing.assert_array_equal(bands[3:], B.T)
+        ep = runtime.EstimatorParams()
+        QA, QB = np.ascontiguousarray(A), np.ascontiguousarray(B)
+        band = np.ascontiguousarray(bands)
+        ep.nq, ep.nq_blocks = nq, len(blocks) - 1
+        ep.QA = QA.ctypes.data_as(ctypes.POINTER(ctypes.c_double))
+        ep.QB = QB.ctypes.data_as(ctypes.POINTER(ctypes.c_double))
+        ep.QA_blocks = blocks.ctypes.data_as(ctypes.POINTER(ctypes.c_int))
+        ep.QA_bands = band.ctypes.data_as(ctypes.POINTER(ctypes.c_double))
+        assert lib.flexbeam_youla_blocks_check(ctypes.byref(ep)) == 0, trial
+        row, i = rng.integers(0, 6), rng.integers(0, nq)
+        keep = band[row, i]
+        band[row, i] = 1.0 if keep == 0.0 else keep * (1 + 2 ** -50)
+        assert lib.flexbeam_youla_blocks_check(ctypes.byref(ep)) == 64, (trial, row, i)
+        band[row, i] = keep
+    A = block_diag(np.full((3, 3), 0.25), [[0.5]])
+    assert runtime.youla_bands(A, np.ones((4, 3)), runtime.youla_blocks(A)) is None
+    QA = np.ascontiguousarray(A)
+    blocks = np.array([0, 3, 4], dtype=np.intc)
+    band = np.zeros((6, 4))
+    ep = runtime.EstimatorParams()
+    ep.nq, ep.nq_blocks = 4, 2
+    ep.QA = QA.ctypes.data_as(ctypes.POINTER(ctypes.c_double))
+    ep.QB = band.ctypes.data_as(ctypes.POINTER(ctypes.c_double))
+    ep.QA_blocks = blocks.ctypes.data_as(ctypes.POINTER(ctypes.c_int))
+    ep.QA_bands = band.ctypes.data_as(ctypes.POINTER(ctypes.c_double))
+    assert lib.flexbeam_youla_blocks_check(ctypes.byref(ep)) == 1

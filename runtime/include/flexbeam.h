@@ -55,7 +55,7 @@ typedef double flexbeam_real;
 /** Longest plan tail the controller state holds (the outer loop's max_horizon). */
 #define FLEXBEAM_MAX_PLAN 512
 /** Version of the shared data layouts; Python refuses a library with another value. */
-#define FLEXBEAM_LAYOUT_VERSION 13
+#define FLEXBEAM_LAYOUT_VERSION 14
 /** A reference state within this distance (each coordinate) of the rest state at the target
  *  is at rest: the outer step holds u_r = 0 there (the explicit law has no region at 0).
  *  In float, x_r reaches rest only to its rounding (about 1e-8 m at 0.4 m). */
@@ -206,7 +206,7 @@ int flexbeam_inner_step(const flexbeam_inner_params *p, flexbeam_inner_state *s,
  * nu = y - C xh_k|k-1 and the reference input u_r, iota = (nu, u_r), adds r = QC xq + QD iota
  * to the input, with its state xq (nq values) advanced as xq+ = QA xq + QB iota. Arrays are
  * caller-owned: ref_index n_ref values, A n x n, B and K_modes n values, C 2 x n, L n x 2,
- * QA nq x nq, QB nq x 3, QC nq, QD 3 (row-major), QA_blocks nq_blocks + 1.
+ * QA nq x nq, QB nq x 3, QC nq, QD 3 (row-major), QA_blocks nq_blocks + 1, QA_bands 6 x nq.
  */
 typedef struct {
     int n;                     /**< Estimator states (modal, stage and disturbance), <= max. */
@@ -235,6 +235,13 @@ typedef struct {
                                     (::flexbeam_youla_blocks_check), so the step skips those
                                     products (the same sums, see ::flexbeam_estimated_inner_step);
                                     NULL with 0. */
+    const flexbeam_real *QA_bands;    /**< NULL, or (every block of 1 or 2 states) 6 rows of
+                                    nq values: QA's sub-diagonal QA[i][i-1], diagonal
+                                    QA[i][i] and super-diagonal QA[i][i+1], each 0 outside
+                                    the row's block, then QB's three columns. The step then
+                                    runs on these contiguous rows (the same sums, see
+                                    ::flexbeam_estimated_inner_step), and
+                                    ::flexbeam_youla_blocks_check checks them against QA, QB. */
 } flexbeam_estimator_params;
 
 /** Mutable state of the estimator: the prediction xh_k|k-1. */
@@ -260,7 +267,10 @@ typedef struct {
  * the columns of the row's diagonal block, in the same order: the products it skips are
  * exact zeros (QA's zeros times a finite xq), which leave every sum unchanged (a sum that
  * starts at +0.0 is never -0.0 in round-to-nearest, and x + (+-0) = x for x != 0 and
- * +0 + (+-0) = +0), so xq+ and u are the same bits as the dense product's. When r = QC xq +
+ * +0 + (+-0) = +0), so xq+ and u are the same bits as the dense product's. With
+ * ep->QA_bands as well, row i sums ((+0.0 + QA[i][i-1] xq[i-1]) + QA[i][i] xq[i]) +
+ * QA[i][i+1] xq[i+1] with the entries outside its block as zeros (the same argument: a zero
+ * product leaves the sum's bits), a plain loop over contiguous rows. When r = QC xq +
  * QD iota is not finite (some xq or innovation is not), the dense product is used, so that
  * NaN spreads as before.
  *
@@ -276,9 +286,12 @@ int flexbeam_estimated_inner_step(const flexbeam_inner_params *ip,
 /**
  * @brief Check the Youla filter's block bounds against QA once (the step checks only that
  *        the bounds are in range): 0 <= nq_blocks <= nq, QA_blocks rising from 0 to nq, and
- *        every entry of QA outside the diagonal blocks exactly zero.
- * @return ::FLEXBEAM_OK; ::FLEXBEAM_BAD_SIZE for bounds out of range or order;
- *         ::FLEXBEAM_BAD_PARAMS for a nonzero entry of QA outside the blocks.
+ *        every entry of QA outside the diagonal blocks exactly zero; with QA_bands, that
+ *        every block has 1 or 2 states and the bands hold QA's and QB's entries (zeros of
+ *        either sign where QA has a zero or the entry is outside the block).
+ * @return ::FLEXBEAM_OK; ::FLEXBEAM_BAD_SIZE for bounds out of range or order, or bands
+ *         with a block of more than 2 states; ::FLEXBEAM_BAD_PARAMS for a nonzero entry of
+ *         QA outside the blocks or a band entry that differs from QA's or QB's.
  */
 int flexbeam_youla_blocks_check(const flexbeam_estimator_params *ep);
 

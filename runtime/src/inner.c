@@ -157,6 +157,13 @@ static int blocks_ok(const flexbeam_estimator_params *ep)
     return 1;
 }
 
+/* A band entry against the matrix entry it stands for: equal, or both zero (the sign of a
+ * zero coefficient does not reach any sum, see flexbeam_estimated_inner_step). */
+static int band_matches(flexbeam_real band, flexbeam_real entry)
+{
+    return band == entry;
+}
+
 int flexbeam_youla_blocks_check(const flexbeam_estimator_params *ep)
 {
     int b, i, j, nq = ep->nq;
@@ -164,12 +171,37 @@ int flexbeam_youla_blocks_check(const flexbeam_estimator_params *ep)
         || (nq > 0 && ep->nq_blocks > 0 && !ep->QA)) {
         return FLEXBEAM_BAD_SIZE;
     }
+    if (ep->QA_bands) {
+        if (ep->nq_blocks == 0 || !ep->QB) {
+            return FLEXBEAM_BAD_SIZE;
+        }
+        for (b = 0; b < ep->nq_blocks; ++b) {
+            if (ep->QA_blocks[b + 1] - ep->QA_blocks[b] > 2) {
+                return FLEXBEAM_BAD_SIZE;
+            }
+        }
+    }
     for (b = 0; b < ep->nq_blocks; ++b) {
         const int lo = ep->QA_blocks[b], hi = ep->QA_blocks[b + 1];
         for (i = lo; i < hi; ++i) {
             for (j = 0; j < nq; ++j) {
                 if ((j < lo || j >= hi) && ep->QA[(long)i * nq + j] != 0.0) {
                     return FLEXBEAM_BAD_PARAMS;
+                }
+            }
+            if (ep->QA_bands) {
+                const flexbeam_real *band = ep->QA_bands;
+                const flexbeam_real *Ai = ep->QA + (long)i * nq;
+                if (!band_matches(band[i], i > lo ? Ai[i - 1] : 0.0)
+                    || !band_matches(band[nq + i], Ai[i])
+                    || !band_matches(band[2 * nq + i], i + 1 < hi ? Ai[i + 1] : 0.0)) {
+                    return FLEXBEAM_BAD_PARAMS;
+                }
+                for (j = 0; j < FLEXBEAM_YOULA_INPUTS; ++j) {
+                    if (!band_matches(band[(3 + j) * nq + i],
+                                      ep->QB[FLEXBEAM_YOULA_INPUTS * i + j])) {
+                        return FLEXBEAM_BAD_PARAMS;
+                    }
                 }
             }
         }
@@ -247,6 +279,65 @@ static flexbeam_real youla_blocks(const flexbeam_estimator_params *ep, const fle
     return r;
 }
 
+/* With FLEXBEAM_CLONES (the Python package's library, a hosted build), kernels whose loops
+ * run in vector lanes are built twice and one is picked at load (GCC's target_clones on
+ * x86-64 GNU/Linux): for AVX2 and for the baseline. AVX2 here is wider lanes only: it does
+ * not bring FMA (a separate target), so every operation is the same IEEE double multiply
+ * or add and the results are the same bits. Off by default: the pick needs libgcc's CPU
+ * model, a writable global, which a controller on a target must not link. */
+#if defined(FLEXBEAM_CLONES) && defined(__GNUC__) && !defined(__clang__) && __GNUC__ >= 6 \
+    && defined(__x86_64__) && defined(__gnu_linux__)
+#define FLEXBEAM_VECTOR_CLONES __attribute__((target_clones("avx2", "default")))
+#else
+#define FLEXBEAM_VECTOR_CLONES
+#endif
+
+/* The same step on QA_bands (every block of 1 or 2 states): row i is
+ * ((+0.0 + sub_i xq[i-1]) + diag_i xq[i]) + super_i xq[i+1], then its three input terms, in
+ * the dense order; the band's zeros stand for the entries outside the row's block, whose
+ * products leave the sums' bits (flexbeam_estimated_inner_step). The first and the last
+ * rows drop the term that would read outside xq (its band entry is 0). The rows are
+ * contiguous, so the loop runs in vector lanes; QC xq, the step's one chain of additions,
+ * is summed in the dense order in a loop of its own and returned. */
+FLEXBEAM_VECTOR_CLONES
+static flexbeam_real youla_bands(const flexbeam_estimator_params *ep,
+                                 const flexbeam_real *restrict xq,
+                                 const flexbeam_real *restrict innov, flexbeam_real u_r,
+                                 flexbeam_real *restrict xq_next)
+{
+    const int nq = ep->nq;
+    const flexbeam_real *restrict sub = ep->QA_bands, *restrict diag = sub + nq;
+    const flexbeam_real *restrict sup = diag + nq, *restrict b0 = sup + nq;
+    const flexbeam_real *restrict b1 = b0 + nq, *restrict b2 = b1 + nq;
+    const flexbeam_real *restrict QC = ep->QC;
+    const flexbeam_real n0 = innov[0], n1 = innov[1];
+    flexbeam_real r = 0.0, a;
+    int i, last = nq - 1;
+    for (i = 0; i < nq; ++i) {
+        r += QC[i] * xq[i];
+    }
+    a = 0.0;
+    a += diag[0] * xq[0];
+    if (nq > 1) {
+        a += sup[0] * xq[1];
+    }
+    xq_next[0] = ((a + b0[0] * n0) + b1[0] * n1) + b2[0] * u_r;
+    for (i = 1; i < last; ++i) {
+        flexbeam_real s = 0.0;
+        s += sub[i] * xq[i - 1];
+        s += diag[i] * xq[i];
+        s += sup[i] * xq[i + 1];
+        xq_next[i] = ((s + b0[i] * n0) + b1[i] * n1) + b2[i] * u_r;
+    }
+    if (last > 0) {
+        a = 0.0;
+        a += sub[last] * xq[last - 1];
+        a += diag[last] * xq[last];
+        xq_next[last] = ((a + b0[last] * n0) + b1[last] * n1) + b2[last] * u_r;
+    }
+    return r;
+}
+
 static int estimator_ok(const flexbeam_inner_params *ip, const flexbeam_estimator_params *ep)
 {
     int i;
@@ -254,7 +345,7 @@ static int estimator_ok(const flexbeam_inner_params *ip, const flexbeam_estimato
         || ep->n_ref != ip->n || ep->disturbance_index < 0 || ep->disturbance_index >= ep->n
         || (ep->delay != 0 && ep->delay != 1) || ep->nq < 0 || ep->nq > FLEXBEAM_MAX_YOULA_STATES
         || (!ep->QD && ep->nq != 0) || (ep->nq > 0 && (!ep->QA || !ep->QB || !ep->QC))
-        || !blocks_ok(ep)) {
+        || (!ep->QA_bands && !blocks_ok(ep))) {
         return 0;
     }
     for (i = 0; i < ep->n_ref; ++i) {
@@ -324,7 +415,8 @@ INNER_INLINE int estimated_step(const flexbeam_inner_params *ip,
         flexbeam_real xq[FLEXBEAM_MAX_YOULA_STATES], r = 0.0;
         const int nq = ep->nq;
         if (ep->nq_blocks > 0 && !FLEXBEAM_GENERIC_KERNELS_ONLY) {
-            r = youla_blocks(ep, es->xq, innov, u_r, xq);
+            r = ep->QA_bands ? youla_bands(ep, es->xq, innov, u_r, xq)
+                             : youla_blocks(ep, es->xq, innov, u_r, xq);
             r += ep->QD[0] * innov[0] + ep->QD[1] * innov[1] + ep->QD[2] * u_r;
             /* a finite r means every xq[i] and innovation is finite (QC[i] xq[i] or
                QD[j] nu_j is NaN or infinite otherwise), so the block step has the dense

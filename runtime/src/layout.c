@@ -95,6 +95,7 @@ const char *flexbeam_layout_field(int index, long *offset)
         FIELD(flexbeam_estimator_params, QD),
         FIELD(flexbeam_estimator_params, nq_blocks),
         FIELD(flexbeam_estimator_params, QA_blocks),
+        FIELD(flexbeam_estimator_params, QA_bands),
         FIELD(flexbeam_estimator_state, x),
         FIELD(flexbeam_estimator_state, u_held),
         FIELD(flexbeam_estimator_state, xq),

@@ -132,9 +132,11 @@ enum { QCH = 3, QBASIS = 10, NQ = QCH * QBASIS, NQ_BLOCKS = QCH * 6 };
 
 /* A Youla filter like inner/youla.py's, per input (the two innovations and u_r): three
  * low-passes (1 x 1 blocks), two resonances (2 x 2, one with an exact zero inside) and a
- * dense 3 x 3 block (the generic block body); QA's zeros outside the blocks of both signs. */
+ * dense 3 x 3 block (the generic block body); QA's zeros outside the blocks of both signs.
+ * With `banded`, the 3 x 3 block is three more low-passes (its off-diagonal entries -0.0)
+ * and the step runs on QA_bands, filled from QA and QB (make_bands). */
 static void make_youla(flexbeam_estimator_params *ep, double *QA, double *QB, double *QC,
-                       double *QD, int *blocks)
+                       double *QD, int *blocks, int banded)
 {
     static const double corner[3] = {0.9, 0.99, 0.999};
     int c, i, j, b = 0;
@@ -163,11 +165,14 @@ static void make_youla(flexbeam_estimator_params *ep, double *QA, double *QB, do
         }
         for (i = 0; i < 3; ++i) {
             for (j = 0; j < 3; ++j) {
-                QA[(o + 7 + i) * NQ + o + 7 + j] = (i == j ? 0.9 : 0.0) + 0.03 * uniform();
+                const double entry = (i == j ? 0.9 : 0.0) + 0.03 * uniform();
+                QA[(o + 7 + i) * NQ + o + 7 + j] = banded && i != j ? -0.0 : entry;
             }
             QB[(o + 7 + i) * FLEXBEAM_YOULA_INPUTS + c] = 0.1 * uniform();
+            if (banded || i == 0) {
+                blocks[b++] = o + 7 + i;
+            }
         }
-        blocks[b++] = o + 7;
     }
     blocks[b] = NQ;
     for (i = 0; i < NQ; ++i) {
@@ -181,8 +186,29 @@ static void make_youla(flexbeam_estimator_params *ep, double *QA, double *QB, do
     ep->QB = QB;
     ep->QC = QC;
     ep->QD = QD;
-    ep->nq_blocks = NQ_BLOCKS;
+    ep->nq_blocks = b;
     ep->QA_blocks = blocks;
+    ep->QA_bands = NULL;
+}
+
+/* QA_bands of a filter whose blocks have 1 or 2 states: QA's three diagonals within the
+ * blocks (0.0 outside) and QB's columns. */
+static void make_bands(flexbeam_estimator_params *ep, double *bands)
+{
+    const int nq = ep->nq;
+    int b, i, j;
+    for (b = 0; b < ep->nq_blocks; ++b) {
+        const int lo = ep->QA_blocks[b], hi = ep->QA_blocks[b + 1];
+        for (i = lo; i < hi; ++i) {
+            bands[i] = i > lo ? ep->QA[i * nq + i - 1] : 0.0;
+            bands[nq + i] = ep->QA[i * nq + i];
+            bands[2 * nq + i] = i + 1 < hi ? ep->QA[i * nq + i + 1] : 0.0;
+            for (j = 0; j < FLEXBEAM_YOULA_INPUTS; ++j) {
+                bands[(3 + j) * nq + i] = ep->QB[i * FLEXBEAM_YOULA_INPUTS + j];
+            }
+        }
+    }
+    ep->QA_bands = bands;
 }
 
 static int same(const void *a, const void *b, size_t bytes)
@@ -203,8 +229,10 @@ int main(int argc, char **argv)
     static double u_r[STEPS], delta[STEPS], noise[2 * STEPS], starts[PERIODS * FLEXBEAM_MAX_STATES];
     static double log_a[STEPS * FLEXBEAM_SIM_LOG], log_b[STEPS * FLEXBEAM_SIM_LOG];
     static double QA[NQ * NQ], QB[NQ * FLEXBEAM_YOULA_INPUTS], QC[NQ], QD[FLEXBEAM_YOULA_INPUTS];
-    static int QA_blocks[NQ_BLOCKS + 1];
-    flexbeam_estimator_params ep_plain;
+    static int QA_blocks[NQ_BLOCKS + 1], QA_blocks_banded[NQ_BLOCKS + 2 * QCH + 1];
+    static double QA_banded[NQ * NQ], QB_banded[NQ * FLEXBEAM_YOULA_INPUTS];
+    static double QC_banded[NQ], QD_banded[FLEXBEAM_YOULA_INPUTS], bands[6 * NQ];
+    flexbeam_estimator_params ep_plain, ep_banded;
     int ref_index[NR], youla_variants = 0;
     long regions[3] = {0, 0, 0}, saturated = 0, stuck = 0;
 
@@ -213,8 +241,23 @@ int main(int argc, char **argv)
     make_plant(&sp);
     make_estimator(&ep, A, B, C, L, K_modes, ref_index, &sp);
     ep_plain = ep;
-    make_youla(&ep, QA, QB, QC, QD, QA_blocks);
+    ep_banded = ep;
+    make_youla(&ep, QA, QB, QC, QD, QA_blocks, 0);
     CHECK(flexbeam_youla_blocks_check(&ep) == FLEXBEAM_OK, "the test's Youla blocks refused");
+    make_youla(&ep_banded, QA_banded, QB_banded, QC_banded, QD_banded, QA_blocks_banded, 1);
+    CHECK(ep_banded.nq_blocks == NQ_BLOCKS + 2 * QCH, "banded: %d blocks", ep_banded.nq_blocks);
+    make_bands(&ep_banded, bands);
+    CHECK(flexbeam_youla_blocks_check(&ep_banded) == FLEXBEAM_OK, "the test's bands refused");
+    ep.QA_bands = bands;              /* bands beside a 3 x 3 block: refused */
+    CHECK(flexbeam_youla_blocks_check(&ep) == FLEXBEAM_BAD_SIZE, "bands with a 3 x 3 block");
+    ep.QA_bands = NULL;
+    bands[NQ + 4] *= 1.0 + 1e-15;     /* a band entry that is not QA's: refused */
+    CHECK(flexbeam_youla_blocks_check(&ep_banded) == FLEXBEAM_BAD_PARAMS, "a wrong band entry");
+    bands[NQ + 4] = QA_banded[4 * NQ + 4];
+    bands[4 * NQ + 2] = 1.0;          /* a band entry that is not QB's: refused */
+    CHECK(flexbeam_youla_blocks_check(&ep_banded) == FLEXBEAM_BAD_PARAMS, "a wrong QB band");
+    bands[4 * NQ + 2] = QB_banded[2 * FLEXBEAM_YOULA_INPUTS + 1];
+    CHECK(flexbeam_youla_blocks_check(&ep_banded) == FLEXBEAM_OK, "the bands restored");
     for (k = 0; k < STEPS; ++k) {
         u_r[k] = 0.5 * sin(2e-3 * k) + 0.2 * uniform();
         delta[k] = 0.05 * uniform();
@@ -228,15 +271,18 @@ int main(int argc, char **argv)
     }
     /* variants: bit 0 the estimator, bit 1 quantum and noise, bit 2 friction, bit 3 delay,
      * bit 4 the adversarial push and exact velocities, bit 5 (with bit 0) the Youla filter:
-     * its block step (fixed) against the dense product (generic) */
-    for (variant = 0; variant < 64; ++variant) {
+     * its block step (fixed) against the dense product (generic), bit 6 (with bit 5) the
+     * filter of 1 and 2 blocks on its bands */
+    for (variant = 0; variant < 128; ++variant) {
         const int est = variant & 1;
         const flexbeam_estimator_params ep_saved = ep;
-        if ((variant & 32) && !est) {
+        if (((variant & 32) && !est) || ((variant & 64) && !(variant & 32))) {
             continue;
         }
         if (!(variant & 32)) {
             ep = ep_plain;
+        } else if (variant & 64) {
+            ep = ep_banded;
         }
         youla_variants += (variant & 32) != 0;
         flexbeam_sim_state sa, sb;

@@ -174,12 +174,14 @@ def _youla_fields(d, est) -> list:
     q = getattr(est, "youla", None)
     if q is None:
         return [("nq", "0"), ("QA", "0"), ("QB", "0"), ("QC", "0"), ("QD", "0"),
-                ("nq_blocks", "0"), ("QA_blocks", "0")]
+                ("nq_blocks", "0"), ("QA_blocks", "0"), ("QA_bands", "0")]
     blocks = runtime.youla_blocks(q.A)
+    bands = runtime.youla_bands(q.A, q.B, blocks)
     return [("nq", str(q.n)), ("QA", d.array("youla_A", q.A)), ("QB", d.array("youla_B", q.B)),
             ("QC", d.array("youla_C", q.C)), ("QD", d.array("youla_D", q.D)),
             ("nq_blocks", str(len(blocks) - 1)),
-            ("QA_blocks", d.array("youla_blocks", blocks, kind="int"))]
+            ("QA_blocks", d.array("youla_blocks", blocks, kind="int")),
+            ("QA_bands", "0" if bands is None else d.array("youla_bands", bands))]
 
 
 def _struct(ctype: str, name: str, fields: list[tuple[str, str]], static: bool = True) -> str:

@@ -17,12 +17,13 @@ __all__ = ["RuntimeError_", "load_library", "LAYOUT_VERSION", "MAX_STATES", "sat
            "propagate", "as_c_double_array", "InnerParams", "InnerState", "InnerOutput",
            "inner_params", "InnerLaw", "PwaStruct", "PwaLaw", "SimParams", "SimState",
            "FastLoop", "PidLoop", "LinearLoop", "Plant", "SIM_LOG_FIELDS", "EstimatorParams",
-           "EstimatorState", "estimator_params", "youla_blocks", "EstimatedInnerLaw", "c_array", "status_message",
+           "EstimatorState", "estimator_params", "youla_blocks", "youla_bands",
+           "EstimatedInnerLaw", "c_array", "status_message",
            "PWA_TOLERANCE", "MAX_CONSTRAINTS", "MAX_PLAN", "ControllerStruct", "ControllerState",
            "OuterOutput", "OuterStep", "Controller", "OUTER_ACTIONS"]
 
 #: Must equal ``FLEXBEAM_LAYOUT_VERSION`` in ``runtime/include/flexbeam.h``.
-LAYOUT_VERSION = 13
+LAYOUT_VERSION = 14
 #: Must equal ``FLEXBEAM_MAX_STATES``.
 MAX_STATES = 42
 #: Must equal ``FLEXBEAM_MAX_YOULA_STATES`` (the estimator state's size checks it).
@@ -113,6 +114,7 @@ class EstimatorParams(ctypes.Structure):
         ("QD", ctypes.POINTER(ctypes.c_double)),
         ("nq_blocks", ctypes.c_int),
         ("QA_blocks", ctypes.POINTER(ctypes.c_int)),
+        ("QA_bands", ctypes.POINTER(ctypes.c_double)),
     ]
 
 
@@ -597,6 +599,29 @@ def youla_blocks(A) -> np.ndarray:
     return np.r_[0, splits, nq].astype(np.intc)
 
 
+def youla_bands(A, B, blocks) -> np.ndarray | None:
+    r"""``flexbeam_estimator_params.QA_bands`` of the Youla filter ``(A, B)`` with the
+    diagonal blocks ``blocks`` (:func:`youla_blocks`): when every block has 1 or 2 states, a
+    ``(6, nq)`` array of :math:`A_{i,i-1}`, :math:`A_{ii}`, :math:`A_{i,i+1}` (each 0 outside
+    row ``i``'s block) and the three columns of ``B``, which the C step reads as contiguous
+    rows; ``None`` when a block is larger (the step then sums by blocks)."""
+    A = np.asarray(A, float)
+    B = np.asarray(B, float)
+    blocks = np.asarray(blocks)
+    nq = A.shape[0]
+    sizes = np.diff(blocks)
+    if nq == 0 or len(sizes) == 0 or sizes.max() > 2:
+        return None
+    first = np.zeros(nq, bool)
+    first[blocks[:-1]] = True                   # the first row of each block
+    last = np.zeros(nq, bool)
+    last[blocks[1:] - 1] = True                 # the last row of each block
+    i = np.arange(nq)
+    sub = np.where(first, 0.0, A[i, np.maximum(i - 1, 0)])
+    sup = np.where(last, 0.0, A[i, np.minimum(i + 1, nq - 1)])
+    return np.ascontiguousarray(np.vstack([sub, np.diag(A).copy(), sup, B.T]))
+
+
 def estimator_params(est) -> EstimatorParams:
     """Fill a ``flexbeam_estimator_params`` from
     :class:`~flexbeam.inner.estimator.ModalEstimator`.
@@ -630,6 +655,9 @@ def estimator_params(est) -> EstimatorParams:
                        "QD": c_array(q.D, "QD", (YOULA_INPUTS,)),
                        "QA_blocks": youla_blocks(q.A)})
         c.nq_blocks = len(arrays["QA_blocks"]) - 1
+        bands = youla_bands(q.A, q.B, arrays["QA_blocks"])
+        if bands is not None:
+            arrays["QA_bands"] = c_array(bands, "QA_bands", (6, q.n))
     for name, a in arrays.items():
         setattr(c, name, a.ctypes.data_as(_ip if a.dtype == np.intc else _dp))
     c._arrays = arrays                   # the struct points into them
