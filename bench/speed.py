@@ -593,6 +593,9 @@ def _time_fast_loops(libs: dict, lkw: dict, r, repeats: int, fewer=None):
             if fewer is not None and k >= fewer[1] and fewer[0] in name:
                 continue
             loop = runtime.FastLoop(**lkw)
+            if isinstance(lib, tuple):           # (library, a change of the loop's data)
+                lib, change = lib
+                change(loop)
             loop._lib = lib
             log = np.empty((steps, 9))
             t0 = time.perf_counter()
@@ -600,6 +603,17 @@ def _time_fast_loops(libs: dict, lkw: dict, r, repeats: int, fewer=None):
             times[name].append(time.perf_counter() - t0)
             logs[name] = log
     return logs, times
+
+
+def _without_bands(loop) -> None:
+    """The loop's Youla filter without ``QA_bands`` (a copy of its struct): the block step."""
+    import ctypes
+
+    ep = type(loop.estimator).from_buffer_copy(loop.estimator)
+    ep._arrays = loop.estimator._arrays
+    ep.QA_bands = None
+    loop.estimator = ep
+    loop._est_refs = (ctypes.byref(ep), loop._est_refs[1])
 
 
 def kernels() -> None:
@@ -670,7 +684,13 @@ def default(cases: int = 200) -> None:
     with tempfile.TemporaryDirectory() as tmp:
         libs = _runtime_variants(tmp, (("Youla filter as the dense product (baseline)",
                                         ["-DFLEXBEAM_GENERIC_KERNELS_ONLY=1"]),
-                                       ("Youla filter by QA's diagonal blocks", [])))
+                                       ("Youla filter on QA's bands, baseline instructions", []),
+                                       ("Youla filter on QA's bands, AVX2 clones",
+                                        ["-DFLEXBEAM_CLONES"])))
+        libs = {**dict(list(libs.items())[:1]),
+                "Youla filter by QA's diagonal blocks (no bands)":
+                    (libs["Youla filter on QA's bands, baseline instructions"], _without_bands),
+                **dict(list(libs.items())[1:])}
         # alternated, best of 5 (the dense: of 2)
         logs, times = _time_fast_loops(libs, lkw, r, repeats=5, fewer=("dense", 2))
     ref = next(iter(logs.values()))

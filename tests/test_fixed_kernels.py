@@ -109,6 +109,7 @@ def test_the_youla_block_step_runs_the_default_config_as_the_dense_product(gener
         runs["bands, baseline build"] = simulate_c1(cfg, **kw).log
     with monkeypatch.context() as m:
         m.setattr(runtime, "youla_bands", lambda A, B, blocks: None)
+        m.setattr(runtime, "_ESTIMATOR_STRUCTS", {})       # the fast loops' structs anew
         assert not runtime.estimator_params(design.estimator).QA_bands
         runs["blocks"] = simulate_c1(cfg, **kw).log
     monkeypatch.setattr(runtime, "load_library", lambda: generic_library)

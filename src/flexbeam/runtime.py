@@ -977,6 +977,25 @@ def _run_buffers(delta, log, noise, steps: int):
     return delta, log, _noise(noise, steps)
 
 
+#: The C structs of the estimators the fast loops ran last, by object (kept alive with
+#: them, so an id is never reused): a campaign runs every case on the same estimator, whose
+#: struct (a read-only parameter set in C) is built once instead of per case.
+_ESTIMATOR_STRUCTS: dict[int, tuple[object, EstimatorParams]] = {}
+
+
+def _estimator_struct(est) -> EstimatorParams:
+    """:func:`estimator_params` of ``est``, built once per estimator object (the designs are
+    frozen; the struct is never written by C)."""
+    hit = _ESTIMATOR_STRUCTS.get(id(est))
+    if hit is not None and hit[0] is est:
+        return hit[1]
+    c = estimator_params(est)
+    if len(_ESTIMATOR_STRUCTS) >= 8:
+        _ESTIMATOR_STRUCTS.clear()
+    _ESTIMATOR_STRUCTS[id(est)] = (est, c)
+    return c
+
+
 class FastLoop:
     """The C fast loop (``flexbeam_sim_run``) with its state.
 
@@ -1019,7 +1038,7 @@ class FastLoop:
                       ctypes.byref(self.inner_state), ctypes.byref(self.state))
         self.estimator = None
         if estimator is not None:
-            self.estimator = estimator_params(estimator)
+            self.estimator = _estimator_struct(estimator)
             self.estimator_state = EstimatorState()
             _fill(self.estimator_state.x, estimator.initial_state(x_ref0))
             self._est_refs = (ctypes.byref(self.estimator), ctypes.byref(self.estimator_state))
