@@ -431,6 +431,59 @@ def test_a_cached_move_certificate_is_the_computed_one_and_a_changed_input_misse
     assert len(sums) == 0 and len(runs) == n_runs
 
 
+def test_every_field_of_the_sampled_loop_is_in_the_move_response_key(lqg_design):
+    """The key of the cached move responses is built from the loop's dataclass fields, not a
+    list: changing any one field (an array entry by 1 ulp, an entry of a dict, a scalar, a
+    tuple item) or the memory order of an array gives another key, and an equal copy the
+    same key."""
+    from dataclasses import fields, replace
+
+    import flexbeam.inner.moves as moves
+    import flexbeam.inner.peak as peak
+    from flexbeam.cache import _digest
+
+    cfg, design = lqg_design
+    family = moves.move_family(cfg, design, distances=[1e-4, 0.05])
+    loop = peak.sampled_loop(cfg, design)
+
+    def key(lp):
+        return _digest(moves._response_key(design, family, lp, 1.0, None), ())
+
+    def bumped(a):
+        a = np.array(a, dtype=float)
+        flat = a.reshape(-1)
+        flat[0] = np.nextafter(flat[0], np.inf)
+        return a
+
+    base = key(loop)
+    assert key(replace(loop)) == base
+    changed = []
+    for f in fields(loop):
+        v = getattr(loop, f.name)
+        if isinstance(v, np.ndarray):
+            new = [bumped(v), np.asfortranarray(v) if v.ndim == 2 else bumped(v)]
+        elif isinstance(v, dict):
+            k0 = sorted(v)[0]
+            item = v[k0]
+            if isinstance(item, tuple):
+                new = [{**v, k0: (bumped(item[0]), *item[1:])}]
+            elif isinstance(item, np.ndarray):
+                new = [{**v, k0: bumped(item)}]
+            else:
+                new = [{**v, k0: item + 1}]
+        elif isinstance(v, tuple):
+            new = [tuple(np.nextafter(x, np.inf) if i == 0 else x for i, x in enumerate(v))]
+        elif v is None:
+            continue
+        else:
+            new = [type(v)(v + 1)]
+        for value in new:
+            assert key(replace(loop, **{f.name: value})) != base, f.name
+        changed.append(f.name)
+    assert {"A", "inputs", "feedthrough", "outputs", "C", "scale", "tip_mass_scale",
+            "youla_states"} <= set(changed)
+
+
 _WRITER = """
 import contextlib, sys, time
 from pathlib import Path

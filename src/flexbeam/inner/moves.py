@@ -370,31 +370,44 @@ def move_response(cfg: Config, design, family: MoveFamily, scale=None,
                         per_move={k: value[f"per_move:{k}"] for k in signals})
 
 
+def _key_parts(value) -> list:
+    """``value`` as a flat list of cache-key parts (:func:`flexbeam.cache.cached_arrays`):
+    an array by its memory order and then itself (dtype, shape and bytes), a dict by its
+    sorted items, a tuple or list item by item, each with a tag and its length; any other
+    value as itself (its exact ``repr``)."""
+    if isinstance(value, np.ndarray):
+        return [("array", bool(value.flags.c_contiguous), bool(value.flags.f_contiguous)),
+                value]
+    if isinstance(value, dict):
+        parts = [("dict", len(value))]
+        for k in sorted(value):
+            parts += [k, *_key_parts(value[k])]
+        return parts
+    if isinstance(value, (tuple, list)):
+        parts = [(type(value).__name__, len(value))]
+        for v in value:
+            parts += _key_parts(v)
+        return parts
+    return [value]
+
+
 def _response_key(design, family: MoveFamily, loop, settle, settle_after) -> tuple:
-    """Everything :func:`_response` reads: the whole loop (every matrix by dtype, shape,
-    memory order and bytes), the reference model and the inner rate, the family's period,
-    lengths and plans, the two windows, and the signals' names."""
-    def arr(a):
-        a = np.asarray(a)
-        return (bool(a.flags.c_contiguous), bool(a.flags.f_contiguous), a)
+    """Everything :func:`_response` reads: every field of the loop (found from the
+    dataclass, so that a field added later is in the key too), the reference model and the
+    inner rate, the family's period, lengths and plans, the two windows, and the signals'
+    names."""
+    from dataclasses import fields
 
     from ..cache import distribution_version
 
     key = ["move-response", distribution_version("scipy"), CONSTRAINED_OUTPUTS, MOVE_SIGNALS,
-           tuple(sorted(loop.outputs.items())), tuple(loop.scale), float(loop.tip_mass_scale),
-           int(loop.youla_states), *arr(loop.A), *arr(loop.C)]
-    for name in sorted(loop.inputs):
-        B, bound = loop.inputs[name]
-        key += [name, *arr(B), *arr(bound), *arr(loop.feedthrough[name])]
-    for k in sorted(loop.reference_rows or {}):
-        key += [k, *arr(loop.reference_rows[k])]
-    for a in (loop.innovation, loop.law_target):
-        key += ([None] if a is None else [*arr(a)])
-    key += [*arr(design.model.A), *arr(design.model.B), float(design.sample_rate),
-            float(family.sample_period), *arr(family.distances),
-            *arr(np.array([len(u) for u in family.plans], dtype=np.int64)),
-            *arr(np.concatenate([np.asarray(u, dtype=float) for u in family.plans])
-                 if family.plans else np.zeros(0)),
+           type(loop).__qualname__]
+    for f in fields(loop):
+        key += [f.name, *_key_parts(getattr(loop, f.name))]
+    key += [*_key_parts(np.asarray(design.model.A)), *_key_parts(np.asarray(design.model.B)),
+            float(design.sample_rate), float(family.sample_period),
+            *_key_parts(np.asarray(family.distances)),
+            *_key_parts([np.asarray(u, dtype=float) for u in family.plans]),
             float(settle), None if settle_after is None else float(settle_after)]
     return tuple(key)
 
