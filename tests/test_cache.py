@@ -514,7 +514,8 @@ def test_two_processes_missing_the_same_entries_leave_whole_files(tmp_path, lock
     (2 MB each) at once. With the entry's lock the second waits and reads it: each entry is
     computed once. Without it (a file system without flock) both compute and write it. Either
     way a reader polling the folder meanwhile only ever finds whole files, and at the end each
-    entry is one whole file, no temporary file left (the writes are atomic)."""
+    entry is one whole file, no temporary file left (the writes are atomic), and with the
+    lock no lock file either."""
     import os
     import subprocess
     import sys
@@ -546,7 +547,7 @@ def test_two_processes_missing_the_same_entries_leave_whole_files(tmp_path, lock
     computed = [int(o.split()[-1]) for o in outs]
     if locked == "yes":
         assert sum(computed) == count            # each entry once
-        assert len(list((folder / ".locks").iterdir())) == count
+        assert not list((folder / ".locks").iterdir())   # no lock file stays behind
     else:
         assert sum(computed) > count             # some entries were written by both
     files = sorted((folder / "race").iterdir())

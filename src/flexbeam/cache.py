@@ -134,13 +134,19 @@ def _entry_lock(folder: Path, namespace: str, name: str):
     writes still leave one whole file. The lock is held while ``compute`` runs, so a
     ``compute`` may call :func:`cached_arrays` for other entries, but two computations that
     each need the entry the other is computing would wait for each other: nothing in flexbeam
-    nests its entries that way (each entry's inputs are computed before it)."""
+    nests its entries that way (each entry's inputs are computed before it).
+
+    The lock file is removed when the entry is done, still under the lock: a process
+    waiting on it then holds a lock of a removed file and one arriving later makes a new
+    one, and both find the entry written (it is written before the removal), so no lock
+    file stays behind and no entry is computed twice while its first computation writes."""
     try:
         import fcntl
 
         locks = folder / ".locks"
         locks.mkdir(parents=True, exist_ok=True)
-        fd = os.open(locks / f"{namespace}-{name}", os.O_RDWR | os.O_CREAT, 0o644)
+        lock = locks / f"{namespace}-{name}"
+        fd = os.open(lock, os.O_RDWR | os.O_CREAT, 0o644)
     except (ImportError, OSError):
         yield
         return
@@ -151,6 +157,10 @@ def _entry_lock(folder: Path, namespace: str, name: str):
             pass
         yield
     finally:
+        try:
+            os.unlink(lock)
+        except OSError:
+            pass
         os.close(fd)                     # releases the lock
 
 
