@@ -160,7 +160,11 @@ def replans_unknown(targets: int = 40, seed: int = 0) -> None:
     is prepared), a new uniform random target in X' every ``dwell`` s: 1 s (every move from
     rest) and 0.2 s (most moves cut short: the replan starts mid-move). Each period's wall
     and CPU time and the QPs it solved, with the reach table (N47) and without it (the
-    baseline: the search decided by the QPs alone), alternated in this process."""
+    baseline: the search decided by the QPs alone), with and without the row pool of a
+    search (session 15: the rows of a search's earlier solves seed its later ones), the
+    three alternated in this process. The plans of the row pool's runs are compared with
+    those of the runs without it (horizons and statuses equal, the largest difference of
+    u_r)."""
     import os
 
     from flexbeam import load_config
@@ -173,9 +177,12 @@ def replans_unknown(targets: int = 40, seed: int = 0) -> None:
     design = design_inner(cfg)
     T = cfg.outer.period
     for dwell in (1.0, 0.2):
-        rows = []
-        for reach in (False, True):
+        rows, segs = [], {}
+        for name, reach, pool in (("QPs alone (before)", False, False),
+                                  ("reach table (session 14)", True, False),
+                                  ("reach table + row pool", True, True)):
             planner, _ = planner_for(cfg, design=design)
+            planner.row_pool = pool
             g = planner.grid
             if not reach:
                 planner._reach = np.zeros(1)     # no start, no proof: the QPs decide
@@ -183,17 +190,18 @@ def replans_unknown(targets: int = 40, seed: int = 0) -> None:
             goals = np.random.default_rng(seed).uniform(g.lower[2], g.upper[2], targets)
             rp = Replanner(planner, T)
             rp.start(g.rest_state(0.0), float(goals[0]))
-            lat, cpu, qps = [], [], []
+            lat, cpu, qps, seg = [], [], [], []
             for k in range(1, targets * per):
                 tgt = float(goals[k // per])
                 s0, c0, w0 = planner.solves, time.thread_time(), time.perf_counter()
-                rp.advance(tgt)
+                sg = rp.advance(tgt)
                 cpu.append(time.thread_time() - c0)
                 lat.append(time.perf_counter() - w0)
                 qps.append(planner.solves - s0)
+                seg.append((sg.status, sg.u))
+            segs[(reach, pool)] = seg
             lat, cpu, qps = np.array(lat) * 1e3, np.array(cpu) * 1e3, np.array(qps)
             s = np.flatnonzero(qps > 0)
-            name = "reach table" if reach else "QPs alone (before)"
             rows += [(f"{name}: period 1 (the first solve of the process)", lat[0], cpu[0],
                       float(qps[0])),
                      (f"{name}: replans with a search ({len(s)}), median",
@@ -204,8 +212,13 @@ def replans_unknown(targets: int = 40, seed: int = 0) -> None:
                      (f"{name}: replans over 5 ms (of {len(s)})", float((lat[s] > 5).sum()),
                       float((cpu[s] > 5).sum()), ""),
                      (f"{name}: every period, max", lat.max(), cpu.max(), "")]
+        a, b = segs[(True, False)], segs[(True, True)]
+        same = sum(x[0] == y[0] for x, y in zip(a, b))
+        du = max(float(np.max(np.abs(x[1] - y[1]), initial=0.0)) for x, y in zip(a, b))
         table(f"Replans, {targets} random targets not known in advance, {dwell:g} s apart "
-              f"(ms; goal: every replan <= 5 ms)", ("wall", "CPU", "QPs"), rows)
+              f"(ms; goal: every replan <= 5 ms; row pool against session 14: {same}/{len(a)} "
+              f"segments of the same status, max |du_r| {du:.2g} V)", ("wall", "CPU", "QPs"),
+              rows)
     del os.environ["FLEXBEAM_CACHE"]
 
 

@@ -180,11 +180,16 @@ class TimeOptimalPlanner:
     force_constant, viscous_friction : float, optional
         ``k`` and ``b`` for the lower bound (without them the search starts at 0).
     solver : {"daqp", "highs"}
+    row_pool : bool, optional
+        Seed every solve of a horizon search with the rows that the search's earlier solves
+        needed (their relaxations' rows, at every horizon; N47, session 15): the same
+        minimum horizon and plan, with fewer rounds of row generation per solve. False: each
+        solve starts from the rows near-active in the last feasible solve only (as before).
     """
 
     def __init__(self, grid: ReferenceGrid, max_horizon: int = 400, *,
                  force_constant: float | None = None, viscous_friction: float = 0.0,
-                 solver: str = "daqp"):
+                 solver: str = "daqp", row_pool: bool = True):
         if solver not in SOLVERS:
             raise ValueError(f"solver = {solver!r}: must be one of {SOLVERS}")
         if max_horizon < 1:
@@ -198,6 +203,9 @@ class TimeOptimalPlanner:
         self._last_steps: int | None = None
         self._active_hint: np.ndarray | None = None   # rows near-active in the last solve
         self._reach: np.ndarray | None = None
+        self._pool: np.ndarray | None = None       # rows of this search's solves so far
+        #: Whether a horizon search seeds its solves with the rows of its earlier solves.
+        self.row_pool = bool(row_pool)
         self.solves = 0
 
     # ------------------------------------------------------------------------- one horizon
@@ -278,7 +286,13 @@ class TimeOptimalPlanner:
                 status, u = self._highs(A, blo, bhi, N, ub)
             return status, u
 
-        status, u, viol, _ = _lazy_rows(Rs, lo_s, hi_s, self._seed_rows(len(lo_s)), solve)
+        seed = self._seed_rows(len(lo_s))
+        pool = self._pool if not free_position else None
+        if pool is not None and pool.size:
+            seed = np.union1d(seed, pool[pool < len(lo_s)])
+        status, u, viol, rows = _lazy_rows(Rs, lo_s, hi_s, seed, solve)
+        if pool is not None:
+            self._pool = np.union1d(pool, rows)
         if status != "feasible":
             return status, None
         self._active_hint = np.flatnonzero(np.abs(viol) < 1e-3)
@@ -405,7 +419,13 @@ class TimeOptimalPlanner:
             if guess is not None and guess - 1 > lo and self._beyond_reach(length, guess - 1):
                 lo = guess - 1
         start = int(min(max(guess or self._last_steps or lo + 1, lo + 1), self.max_horizon))
-        best, why, hi = self._bisect(lambda N: self.solve_horizon(x0, xd, N), lo, start)
+        # the rows each solve of this search needed seed the later ones (one x0, one x_d:
+        # a row is the same constraint at every horizon that has it)
+        self._pool = np.zeros(0, dtype=int) if self.row_pool else None
+        try:
+            best, why, hi = self._bisect(lambda N: self.solve_horizon(x0, xd, N), lo, start)
+        finally:
+            self._pool = None
         if hi is not None:
             self._last_steps = hi
         return best, why
