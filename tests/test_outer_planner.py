@@ -266,3 +266,49 @@ def test_a_replan_from_a_rounded_rest_is_one_solve(hiwin, design):
     assert rounded >= 6                            # the case this test is about
     assert solves[0] == [1] * len(solves[0]) and len(solves[0]) == 12
     assert sum(solves[1]) > 3 * len(solves[1])    # the search without the table
+
+
+def test_the_row_pool_keeps_every_mid_move_replan(hiwin, design):
+    """Seeded random targets 0.1-0.3 s apart, so that most replans start mid-move (no reach
+    table there: the bisection runs): a planner whose searches seed their solves with the
+    search's row pool (the default) against one without it (``row_pool=False``, the search
+    as before), in lockstep. Every replan has the same status and minimum horizon, every
+    segment the same u_r within 1e-9 u_bar; the horizon below each mid-move minimum is
+    infeasible by the full QP; and the pool needs fewer DAQP calls."""
+    from flexbeam.outer.setup import planner_for
+
+    pooled, _ = planner_for(hiwin, design=design)
+    plain, _ = planner_for(hiwin, design=design)
+    plain.row_pool = False
+    assert pooled.row_pool
+    calls = [0, 0]
+    for i, pl in enumerate((pooled, plain)):
+        def counted(*a, _i=i, _f=pl._daqp, **kw):
+            calls[_i] += 1
+            return _f(*a, **kw)
+        pl._daqp = counted
+    g = pooled.grid
+    T = hiwin.outer.period
+    mid = 0
+    for seed, dwell in ((5, 0.1), (6, 0.2), (7, 0.3)):
+        per = int(round(dwell / T))
+        goals = np.random.default_rng(seed).uniform(g.lower[2], g.upper[2], 12)
+        runs = [Replanner(pooled, T), Replanner(plain, T)]
+        for rp in runs:
+            rp.planner.reset()
+            rp.start(g.rest_state(0.0), float(goals[0]))
+        for k in range(1, 12 * per):
+            tgt = float(goals[k // per])
+            x_next = runs[0].propagate(runs[0].x_r, runs[0].segment.u)
+            s0 = pooled.solves
+            a, b = (rp.advance(tgt) for rp in runs)
+            assert a.status == b.status, (seed, k)
+            np.testing.assert_allclose(a.u, b.u, rtol=0, atol=1e-9 * g.budget)
+            pa, pb = runs[0].plan, runs[1].plan
+            assert (pa is None) == (pb is None) and (pa is None or pa.steps == pb.steps)
+            if pooled.solves > s0 and pooled._rest_move_length(x_next, g.rest_state(tgt)) is None:
+                mid += 1
+                N = pa.steps + len(a.u)               # the minimum horizon from x_next
+                assert pooled.solve_horizon(x_next, g.rest_state(tgt), N - 1)[0] == "infeasible"
+    assert mid >= 25                                  # the case this test is about
+    assert calls[0] < 0.9 * calls[1], calls           # 454 against 570 when written
