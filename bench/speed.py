@@ -224,9 +224,11 @@ def replans_unknown(targets: int = 40, seed: int = 0) -> None:
 
 def planner_search(moves: int = 400) -> None:
     """The cold horizon search of campaign cases (rest at a random start to a random target):
-    the search without the reach table (bisection decided by the QPs alone, the baseline)
-    against the search from the reach table (N47), same moves, same process; the plans are
-    compared (horizons equal, the largest difference of u_r, how many bit for bit)."""
+    the search without the reach table (bisection decided by the QPs alone, the baseline),
+    the same with the row pool of a search (session 15), and the search from the reach table
+    (N47, with the pool), same moves, same process, alternated per move; CPU time of this
+    thread (the machine is shared). The plans are compared (horizons equal, the largest
+    difference of u_r, how many bit for bit) between the reach table and the QPs alone."""
     from flexbeam import load_config
     from flexbeam.campaign.spec import load_spec, sample_case
     from flexbeam.inner.design import design_inner
@@ -236,40 +238,45 @@ def planner_search(moves: int = 400) -> None:
     design = design_inner(cfg)
     fast, _ = planner_for(cfg, design=design)
     full, _ = planner_for(cfg, design=design)
+    bare, _ = planner_for(cfg, design=design)
     t0 = time.perf_counter()
     fast.rest_reach()
     t_reach = time.perf_counter() - t0
     full._reach = np.zeros(1)                       # no start, no proof: the QPs decide
+    bare._reach = np.zeros(1)
+    bare.row_pool = False                           # and each solve seeded as in session 14
     fast.load_fallback()         # a move DAQP cannot decide: HiGHS, without its import
     spec = load_spec(ROOT / "configs" / "campaigns" / "rig.toml")
     g = fast.grid
-    stats = {"full": [0.0, 0, 0.0], "reach": [0.0, 0, 0.0]}     # time, QPs, max ms
+    names = {"bare": "QPs alone, no row pool (session 14)", "full": "QPs alone, row pool",
+             "reach": "reach table"}
+    stats = {k: [0.0, 0, 0.0] for k in names}       # time, QPs, max ms
     same, steps_same, du = 0, 0, 0.0
     for cid in range(moves):
         c = sample_case(spec, 3, cid, 3)
         x0 = g.rest_state(c.start)
-        fast.reset()
-        full.reset()
-        t0 = time.perf_counter()
-        p = fast.solve(x0, c.target)
-        t1 = time.perf_counter()
-        q = full.solve(x0, c.target)
-        t2 = time.perf_counter()
-        same += p.u.tobytes() == q.u.tobytes()
-        steps_same += p.steps == q.steps
-        if p.steps == q.steps:
-            du = max(du, float(np.max(np.abs(p.u - q.u), initial=0.0)))
-        for key, dt, n in (("reach", t1 - t0, p.solves), ("full", t2 - t1, q.solves)):
+        plans = {}
+        for key, pl in (("reach", fast), ("full", full), ("bare", bare)):
+            pl.reset()
+            t0 = time.thread_time()
+            plans[key] = pl.solve(x0, c.target)
+            dt = time.thread_time() - t0
             stats[key][0] += dt
-            stats[key][1] += n
+            stats[key][1] += plans[key].solves
             stats[key][2] = max(stats[key][2], dt * 1e3)
-    rows = [(f"{k}: {moves} moves", v[0] / moves * 1e3, v[2], v[1] / moves,
-             stats["full"][0] / v[0]) for k, v in stats.items()]
-    rows.append(("the reach table itself (once per grid, before the run)", t_reach * 1e3, "",
-                 "", ""))
+        p, q = plans["reach"], plans["bare"]
+        same += p.u.tobytes() == q.u.tobytes()
+        steps_same += p.steps == q.steps == plans["full"].steps
+        if p.steps == q.steps:
+            du = max(du, float(np.max(np.abs(p.u - q.u), initial=0.0)),
+                     float(np.max(np.abs(plans["full"].u - q.u), initial=0.0)))
+    rows = [(f"{names[k]}: {moves} moves", v[0] / moves * 1e3, v[2], v[1] / moves,
+             stats["bare"][0] / v[0]) for k, v in stats.items()]
+    rows.append(("the reach table itself (once per grid, before the run; wall)", t_reach * 1e3,
+                 "", "", ""))
     table(f"Cold horizon search of campaign moves ({steps_same}/{moves} horizons equal, "
-          f"{same} plans bit for bit, max |du_r| {du:.2g} V)",
-          ("ms/move", "max ms/move", "QPs/move", "x full"), rows)
+          f"{same} plans bit for bit, max |du_r| {du:.2g} V; CPU)",
+          ("ms/move", "max ms/move", "QPs/move", "x bare"), rows)
 
 
 def figures() -> None:
