@@ -160,11 +160,11 @@ def replans_unknown(targets: int = 40, seed: int = 0) -> None:
     is prepared), a new uniform random target in X' every ``dwell`` s: 1 s (every move from
     rest) and 0.2 s (most moves cut short: the replan starts mid-move). Each period's wall
     and CPU time and the QPs it solved, with the reach table (N47) and without it (the
-    baseline: the search decided by the QPs alone), with and without the row pool of a
-    search (session 15: the rows of a search's earlier solves seed its later ones), the
-    three alternated in this process. The plans of the row pool's runs are compared with
-    those of the runs without it (horizons and statuses equal, the largest difference of
-    u_r)."""
+    baseline: the search decided by the QPs alone), with and without session 15's row pool
+    of a search (the rows of a search's earlier solves seed its later ones) and warm rounds
+    (each round of row generation starts from the last one's active set), the three
+    alternated in this process. The plans of session 15's runs are compared with those of
+    session 14's (statuses equal, the largest difference of u_r)."""
     import os
 
     from flexbeam import load_config
@@ -180,9 +180,9 @@ def replans_unknown(targets: int = 40, seed: int = 0) -> None:
         rows, segs = [], {}
         for name, reach, pool in (("QPs alone (before)", False, False),
                                   ("reach table (session 14)", True, False),
-                                  ("reach table + row pool", True, True)):
+                                  ("reach table, row pool, warm rounds", True, True)):
             planner, _ = planner_for(cfg, design=design)
-            planner.row_pool = pool
+            planner.row_pool = planner.warm_rounds = pool
             g = planner.grid
             if not reach:
                 planner._reach = np.zeros(1)     # no start, no proof: the QPs decide
@@ -216,7 +216,7 @@ def replans_unknown(targets: int = 40, seed: int = 0) -> None:
         same = sum(x[0] == y[0] for x, y in zip(a, b))
         du = max(float(np.max(np.abs(x[1] - y[1]), initial=0.0)) for x, y in zip(a, b))
         table(f"Replans, {targets} random targets not known in advance, {dwell:g} s apart "
-              f"(ms; goal: every replan <= 5 ms; row pool against session 14: {same}/{len(a)} "
+              f"(ms; goal: every replan <= 5 ms; session 15 against session 14: {same}/{len(a)} "
               f"segments of the same status, max |du_r| {du:.2g} V)", ("wall", "CPU", "QPs"),
               rows)
     del os.environ["FLEXBEAM_CACHE"]
@@ -244,11 +244,11 @@ def planner_search(moves: int = 400) -> None:
     t_reach = time.perf_counter() - t0
     full._reach = np.zeros(1)                       # no start, no proof: the QPs decide
     bare._reach = np.zeros(1)
-    bare.row_pool = False                           # and each solve seeded as in session 14
+    bare.row_pool = bare.warm_rounds = False        # and each solve as in session 14
     fast.load_fallback()         # a move DAQP cannot decide: HiGHS, without its import
     spec = load_spec(ROOT / "configs" / "campaigns" / "rig.toml")
     g = fast.grid
-    names = {"bare": "QPs alone, no row pool (session 14)", "full": "QPs alone, row pool",
+    names = {"bare": "QPs alone, no row pool (session 14)", "full": "QPs alone, row pool, warm rounds",
              "reach": "reach table"}
     stats = {k: [0.0, 0, 0.0] for k in names}       # time, QPs, max ms
     same, steps_same, du = 0, 0, 0.0

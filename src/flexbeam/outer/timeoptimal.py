@@ -89,14 +89,20 @@ class Plan:
 
 
 def _lazy_rows(A, lo, hi, rows, solve, rounds: int = 50, tol: float = 1e-7):
-    """Cutting planes over the rows of ``lo <= A u <= hi``: ``solve(rows)`` (the problem with
-    those rows and whatever it adds itself) gives ``(status, u)``; every row is checked, the
-    violated ones (by more than ``tol``) are added, and so on. Returns ``(status, u, viol,
-    rows)``: ``solve``'s status when it is not ``"feasible"``, or ``"failed: row generation
-    did not converge"``. An infeasible relaxation proves the full problem infeasible; a
-    relaxed optimum that satisfies every row is the full optimum."""
+    """Cutting planes over the rows of ``lo <= A u <= hi``: ``solve(rows, start)`` (the
+    problem with those rows and whatever it adds itself) gives ``(status, u, lam)``; every
+    row is checked, the violated ones (by more than ``tol``) are added, and so on. Returns
+    ``(status, u, viol, rows)``: ``solve``'s status when it is not ``"feasible"``, or
+    ``"failed: row generation did not converge"``. An infeasible relaxation proves the full
+    problem infeasible; a relaxed optimum that satisfies every row is the full optimum.
+
+    ``start`` is None in the first round; after it, when ``solve`` returned its multipliers
+    ``lam`` (laid out as ``A.shape[1]`` variable bounds, then ``rows``, then whatever
+    ``solve`` adds), the last round's multipliers with zeros at the added rows: the next
+    relaxation may start from the last one's optimal active set (N47, session 15)."""
+    start = None
     for _ in range(rounds):
-        status, u = solve(rows)
+        status, u, lam = solve(rows, start)
         if status != "feasible":
             return status, None, None, rows
         y = A @ u
@@ -105,8 +111,23 @@ def _lazy_rows(A, lo, hi, rows, solve, rounds: int = 50, tol: float = 1e-7):
         if not bad.any():
             return status, u, viol, rows
         bad[rows] = True                 # the union, sorted (np.union1d, 10x faster here)
-        rows = np.flatnonzero(bad)
+        new = np.flatnonzero(bad)
+        start = None if lam is None else _grow_multipliers(lam, A.shape[1], rows, new)
+        rows = new
     return "failed: row generation did not converge", None, None, rows
+
+
+def _grow_multipliers(lam, n: int, rows, new) -> np.ndarray:
+    """Multipliers ``lam`` of a relaxation with ``n`` variable bounds, the rows ``rows`` and
+    a tail, laid out for the rows ``new`` (a sorted superset of ``rows``): zeros at the
+    added rows, the others where their rows went."""
+    lam = np.asarray(lam, dtype=float)
+    tail = len(lam) - n - len(rows)
+    out = np.zeros(n + len(new) + tail)
+    out[:n] = lam[:n]
+    out[n + np.searchsorted(new, rows)] = lam[n:n + len(rows)]
+    out[n + len(new):] = lam[n + len(rows):]
+    return out
 
 
 def _union(n: int, *parts) -> np.ndarray:
@@ -195,11 +216,16 @@ class TimeOptimalPlanner:
         needed (their relaxations' rows, at every horizon; N47, session 15): the same
         minimum horizon and plan, with fewer rounds of row generation per solve. False: each
         solve starts from the rows near-active in the last feasible solve only (as before).
+    warm_rounds : bool, optional
+        Start each round of row generation after the first (the relaxation with the
+        violated rows added) from the last round's optimal active set, by its multipliers:
+        a dual active-set method keeps them dual feasible when rows are added, so DAQP goes
+        on from there instead of from nothing. The same optimum; False: every round cold.
     """
 
     def __init__(self, grid: ReferenceGrid, max_horizon: int = 400, *,
                  force_constant: float | None = None, viscous_friction: float = 0.0,
-                 solver: str = "daqp", row_pool: bool = True):
+                 solver: str = "daqp", row_pool: bool = True, warm_rounds: bool = True):
         if solver not in SOLVERS:
             raise ValueError(f"solver = {solver!r}: must be one of {SOLVERS}")
         if max_horizon < 1:
@@ -216,6 +242,9 @@ class TimeOptimalPlanner:
         self._pool: np.ndarray | None = None       # rows of this search's solves so far
         #: Whether a horizon search seeds its solves with the rows of its earlier solves.
         self.row_pool = bool(row_pool)
+        #: Whether each round of row generation after the first starts DAQP from the last
+        #: round's optimal active set (its multipliers; N47, session 15).
+        self.warm_rounds = bool(warm_rounds)
         self.solves = 0
 
     # ------------------------------------------------------------------------- one horizon
@@ -286,15 +315,19 @@ class TimeOptimalPlanner:
         tscale = 1.0 / np.maximum(np.abs(T).max(axis=1), 1e-300)
         Ts_, tl, th = T * tscale[:, None], t_lo * tscale, t_hi * tscale
 
-        def solve(rows):
+        def solve(rows, start):
             A = np.vstack([Rs[rows], Ts_])
             blo, bhi = np.concatenate((lo_s[rows], tl)), np.concatenate((hi_s[rows], th))
-            status = "failed"
+            status, lam = "failed", None
             if self.solver == "daqp":
-                status, u = self._daqp(A, blo, bhi, N, ub, equal=(tl == th))
+                status, u, lam = self._daqp(A, blo, bhi, N, ub, equal=(tl == th),
+                                            start=start if self.warm_rounds else None)
+                if status.startswith("failed") and start is not None and self.warm_rounds:
+                    status, u, lam = self._daqp(A, blo, bhi, N, ub, equal=(tl == th))
             if status.startswith("failed"):      # HiGHS decides what DAQP could not
                 status, u = self._highs(A, blo, bhi, N, ub)
-            return status, u
+                lam = None
+            return status, u, lam
 
         seed = self._seed_rows(len(lo_s))
         pool = self._pool if not free_position else None
@@ -318,7 +351,12 @@ class TimeOptimalPlanner:
         return self._active_hint[self._active_hint < n_rows]
 
     @staticmethod
-    def _daqp(A, lo, hi, N, ub, equal):
+    def _daqp(A, lo, hi, N, ub, equal, start=None):
+        """DAQP on ``min |u|^2/2``, ``|u| <= ub``, ``lo <= A u <= hi`` (the last
+        ``len(equal)`` rows equalities where ``equal``): ``(status, u, lam)``, ``lam`` the
+        multipliers (bounds, then rows) of a feasible solve, else None. ``start``:
+        multipliers in the same layout to start from (DAQP's ``dual_start``: the active set
+        of their nonzero entries)."""
         import daqp
         from ctypes import c_int
 
@@ -327,13 +365,14 @@ class TimeOptimalPlanner:
         sense[N + m - len(equal):][equal] = 5            # equality rows
         bu = np.concatenate((np.full(N, ub), hi))
         bl = np.concatenate((np.full(N, -ub), lo))
-        u, _, exitflag, _ = daqp.solve(np.eye(N), np.zeros(N), np.ascontiguousarray(A), bu, bl,
-                                       sense, primal_tol=1e-9, iter_limit=20000)
+        kw = {} if start is None else {"dual_start": np.ascontiguousarray(start, dtype=float)}
+        u, _, exitflag, info = daqp.solve(np.eye(N), np.zeros(N), np.ascontiguousarray(A), bu,
+                                          bl, sense, primal_tol=1e-9, iter_limit=20000, **kw)
         if exitflag in (1, 2):
-            return "feasible", np.asarray(u, dtype=float)
+            return "feasible", np.asarray(u, dtype=float), np.array(info["lam"], dtype=float)
         if exitflag == -1:
-            return "infeasible", None
-        return f"failed: daqp exit flag {exitflag}", None
+            return "infeasible", None, None
+        return f"failed: daqp exit flag {exitflag}", None, None
 
     @staticmethod
     def load_fallback() -> None:
@@ -583,7 +622,7 @@ class TimeOptimalPlanner:
         scale = np.abs(gain).max()
         f = -gain / scale if scale > 0 else np.zeros(N)
 
-        def solve(rows):
+        def solve(rows, start):
             M = np.ascontiguousarray(np.vstack([A[rows], T]))
             bu = np.concatenate((np.full(N, ub), hi[rows], np.zeros(len(T))))
             bl = np.concatenate((np.full(N, -ub), lo[rows], np.zeros(len(T))))
@@ -591,7 +630,8 @@ class TimeOptimalPlanner:
             sense[N + len(rows):] = 5
             u, _, flag, _ = daqp.solve(np.zeros((N, N)), f, M, bu, bl, sense, eps_prox=1e-2,
                                        primal_tol=1e-9, iter_limit=50000)
-            return ("feasible", np.asarray(u, dtype=float)) if flag in (1, 2) else ("failed", None)
+            return (("feasible", np.asarray(u, dtype=float), None) if flag in (1, 2)
+                    else ("failed", None, None))
 
         status, u, _, rows = _lazy_rows(A, lo, hi, rows, solve)
         if status == "feasible":
