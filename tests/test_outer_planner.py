@@ -268,47 +268,63 @@ def test_a_replan_from_a_rounded_rest_is_one_solve(hiwin, design):
     assert sum(solves[1]) > 3 * len(solves[1])    # the search without the table
 
 
-def test_the_row_pool_keeps_every_mid_move_replan(hiwin, design):
+def test_session_15_keeps_every_mid_move_replan(hiwin, design):
     """Seeded random targets 0.1-0.3 s apart, so that most replans start mid-move (no reach
-    table there: the bisection runs): a planner whose searches seed their solves with the
-    search's row pool (the default) against one without it (``row_pool=False``, the search
-    as before), in lockstep. Every replan has the same status and minimum horizon, every
-    segment the same u_r within 1e-9 u_bar; the horizon below each mid-move minimum is
-    infeasible by the full QP; and the pool needs fewer DAQP calls."""
+    table there: the bisection runs). At every replan with a search of a run, the planner
+    as it is (a search's row pool, warm rounds of row generation) and one without either
+    (``row_pool=False, warm_rounds=False``: the search of session 14) solve the same start
+    and target, in the same order: the same status and minimum horizon, the plan within
+    1e-9 u_bar. The horizon below each mid-move minimum is infeasible by the full QP, and
+    the planner as it is needs fewer DAQP calls. (Two runs side by side drift apart: each
+    minimum-time plan magnifies a difference of its start, 1e-12 V per plan became 1e-8 V
+    over a run; N47, session 15.)"""
     from flexbeam.outer.setup import planner_for
 
-    pooled, _ = planner_for(hiwin, design=design)
-    plain, _ = planner_for(hiwin, design=design)
-    plain.row_pool = False
-    assert pooled.row_pool
+    new, _ = planner_for(hiwin, design=design)
+    old, _ = planner_for(hiwin, design=design)
+    driver, _ = planner_for(hiwin, design=design)      # the run's own planner
+    old.row_pool = old.warm_rounds = False
+    assert new.row_pool and new.warm_rounds
     calls = [0, 0]
-    for i, pl in enumerate((pooled, plain)):
+    for i, pl in enumerate((new, old)):
         def counted(*a, _i=i, _f=pl._daqp, **kw):
             calls[_i] += 1
             return _f(*a, **kw)
         pl._daqp = counted
-    g = pooled.grid
+    g = new.grid
     T = hiwin.outer.period
     mid = 0
     for seed, dwell in ((5, 0.1), (6, 0.2), (7, 0.3)):
         per = int(round(dwell / T))
         goals = np.random.default_rng(seed).uniform(g.lower[2], g.upper[2], 12)
-        runs = [Replanner(pooled, T), Replanner(plain, T)]
-        for rp in runs:
-            rp.planner.reset()
-            rp.start(g.rest_state(0.0), float(goals[0]))
+        new.reset()
+        old.reset()
+        rp = Replanner(driver, T)
+        rp.start(g.rest_state(0.0), float(goals[0]))
         for k in range(1, 12 * per):
             tgt = float(goals[k // per])
-            x_next = runs[0].propagate(runs[0].x_r, runs[0].segment.u)
-            s0 = pooled.solves
-            a, b = (rp.advance(tgt) for rp in runs)
-            assert a.status == b.status, (seed, k)
-            np.testing.assert_allclose(a.u, b.u, rtol=0, atol=1e-9 * g.budget)
-            pa, pb = runs[0].plan, runs[1].plan
-            assert (pa is None) == (pb is None) and (pa is None or pa.steps == pb.steps)
-            if pooled.solves > s0 and pooled._rest_move_length(x_next, g.rest_state(tgt)) is None:
+            x_next = rp.propagate(rp.x_r, rp.segment.u)
+            reuse = rp.plan is not None and rp.plan.target == tgt and rp.plan.feasible
+            rp.advance(tgt)
+            if reuse:
+                continue
+            p, q = new.solve(x_next, tgt), old.solve(x_next, tgt)
+            assert p.status == q.status and p.steps == q.steps, (seed, k)
+            np.testing.assert_allclose(p.u, q.u, rtol=0, atol=1e-9 * g.budget)
+            if new._rest_move_length(x_next, g.rest_state(tgt)) is None:
                 mid += 1
-                N = pa.steps + len(a.u)               # the minimum horizon from x_next
-                assert pooled.solve_horizon(x_next, g.rest_state(tgt), N - 1)[0] == "infeasible"
+                s = new.solve_horizon(x_next, g.rest_state(tgt), p.steps - 1)[0]
+                assert s == "infeasible", (seed, k)
     assert mid >= 25                                  # the case this test is about
     assert calls[0] < 0.9 * calls[1], calls           # 454 against 570 when written
+
+
+def test_warm_rounds_lay_the_multipliers_out_for_the_grown_rows():
+    """The start of a round of row generation: the last round's multipliers (3 variable
+    bounds, rows 2 and 7, one terminal row) laid out for rows 0, 2, 5, 7: zeros at the
+    added rows 0 and 5, the rest where their rows went."""
+    from flexbeam.outer.timeoptimal import _grow_multipliers
+
+    lam = np.array([1.0, -2.0, 0.0, 0.5, -0.25, 3.0])
+    out = _grow_multipliers(lam, 3, np.array([2, 7]), np.array([0, 2, 5, 7]))
+    np.testing.assert_array_equal(out, [1.0, -2.0, 0.0, 0.0, 0.5, 0.0, -0.25, 3.0])
