@@ -225,8 +225,9 @@ def replans_unknown(targets: int = 40, seed: int = 0) -> None:
 def planner_search(moves: int = 400) -> None:
     """The cold horizon search of campaign cases (rest at a random start to a random target):
     the search without the reach table (bisection decided by the QPs alone, the baseline),
-    the same with the row pool of a search (session 15), and the search from the reach table
-    (N47, with the pool), same moves, same process, alternated per move; CPU time of this
+    the same with the row pool and warm rounds of session 15, and the search from the reach
+    table (N47) with the solves of session 14 and of session 15 (one QP a move: the cost of
+    a campaign case's plan), same moves, same process, alternated per move; CPU time of this
     thread (the machine is shared). The plans are compared (horizons equal, the largest
     difference of u_r, how many bit for bit) between the reach table and the QPs alone."""
     from flexbeam import load_config
@@ -245,18 +246,21 @@ def planner_search(moves: int = 400) -> None:
     full._reach = np.zeros(1)                       # no start, no proof: the QPs decide
     bare._reach = np.zeros(1)
     bare.row_pool = bare.warm_rounds = False        # and each solve as in session 14
+    fast14, _ = planner_for(cfg, design=design)     # the reach table, solves as in session 14
+    fast14._reach = fast.rest_reach()
+    fast14.row_pool = fast14.warm_rounds = False
     fast.load_fallback()         # a move DAQP cannot decide: HiGHS, without its import
     spec = load_spec(ROOT / "configs" / "campaigns" / "rig.toml")
     g = fast.grid
     names = {"bare": "QPs alone, no row pool (session 14)", "full": "QPs alone, row pool, warm rounds",
-             "reach": "reach table"}
+             "reach14": "reach table, solves as in session 14", "reach": "reach table (session 15)"}
     stats = {k: [0.0, 0, 0.0] for k in names}       # time, QPs, max ms
     same, steps_same, du = 0, 0, 0.0
     for cid in range(moves):
         c = sample_case(spec, 3, cid, 3)
         x0 = g.rest_state(c.start)
         plans = {}
-        for key, pl in (("reach", fast), ("full", full), ("bare", bare)):
+        for key, pl in (("reach", fast), ("full", full), ("reach14", fast14), ("bare", bare)):
             pl.reset()
             t0 = time.thread_time()
             plans[key] = pl.solve(x0, c.target)
