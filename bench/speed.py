@@ -160,7 +160,11 @@ def replans_unknown(targets: int = 40, seed: int = 0) -> None:
     is prepared), a new uniform random target in X' every ``dwell`` s: 1 s (every move from
     rest) and 0.2 s (most moves cut short: the replan starts mid-move). Each period's wall
     and CPU time and the QPs it solved, with the reach table (N47) and without it (the
-    baseline: the search decided by the QPs alone), alternated in this process."""
+    baseline: the search decided by the QPs alone), with and without session 15's row pool
+    of a search (the rows of a search's earlier solves seed its later ones) and warm rounds
+    (each round of row generation starts from the last one's active set), the three
+    alternated in this process. The plans of session 15's runs are compared with those of
+    session 14's (statuses equal, the largest difference of u_r)."""
     import os
 
     from flexbeam import load_config
@@ -173,9 +177,12 @@ def replans_unknown(targets: int = 40, seed: int = 0) -> None:
     design = design_inner(cfg)
     T = cfg.outer.period
     for dwell in (1.0, 0.2):
-        rows = []
-        for reach in (False, True):
+        rows, segs = [], {}
+        for name, reach, pool in (("QPs alone (before)", False, False),
+                                  ("reach table (session 14)", True, False),
+                                  ("reach table, row pool, warm rounds", True, True)):
             planner, _ = planner_for(cfg, design=design)
+            planner.row_pool = planner.warm_rounds = pool
             g = planner.grid
             if not reach:
                 planner._reach = np.zeros(1)     # no start, no proof: the QPs decide
@@ -183,17 +190,18 @@ def replans_unknown(targets: int = 40, seed: int = 0) -> None:
             goals = np.random.default_rng(seed).uniform(g.lower[2], g.upper[2], targets)
             rp = Replanner(planner, T)
             rp.start(g.rest_state(0.0), float(goals[0]))
-            lat, cpu, qps = [], [], []
+            lat, cpu, qps, seg = [], [], [], []
             for k in range(1, targets * per):
                 tgt = float(goals[k // per])
                 s0, c0, w0 = planner.solves, time.thread_time(), time.perf_counter()
-                rp.advance(tgt)
+                sg = rp.advance(tgt)
                 cpu.append(time.thread_time() - c0)
                 lat.append(time.perf_counter() - w0)
                 qps.append(planner.solves - s0)
+                seg.append((sg.status, sg.u))
+            segs[(reach, pool)] = seg
             lat, cpu, qps = np.array(lat) * 1e3, np.array(cpu) * 1e3, np.array(qps)
             s = np.flatnonzero(qps > 0)
-            name = "reach table" if reach else "QPs alone (before)"
             rows += [(f"{name}: period 1 (the first solve of the process)", lat[0], cpu[0],
                       float(qps[0])),
                      (f"{name}: replans with a search ({len(s)}), median",
@@ -204,16 +212,24 @@ def replans_unknown(targets: int = 40, seed: int = 0) -> None:
                      (f"{name}: replans over 5 ms (of {len(s)})", float((lat[s] > 5).sum()),
                       float((cpu[s] > 5).sum()), ""),
                      (f"{name}: every period, max", lat.max(), cpu.max(), "")]
+        a, b = segs[(True, False)], segs[(True, True)]
+        same = sum(x[0] == y[0] for x, y in zip(a, b))
+        du = max(float(np.max(np.abs(x[1] - y[1]), initial=0.0)) for x, y in zip(a, b))
         table(f"Replans, {targets} random targets not known in advance, {dwell:g} s apart "
-              f"(ms; goal: every replan <= 5 ms)", ("wall", "CPU", "QPs"), rows)
+              f"(ms; goal: every replan <= 5 ms; session 15 against session 14: {same}/{len(a)} "
+              f"segments of the same status, max |du_r| {du:.2g} V)", ("wall", "CPU", "QPs"),
+              rows)
     del os.environ["FLEXBEAM_CACHE"]
 
 
 def planner_search(moves: int = 400) -> None:
     """The cold horizon search of campaign cases (rest at a random start to a random target):
-    the search without the reach table (bisection decided by the QPs alone, the baseline)
-    against the search from the reach table (N47), same moves, same process; the plans are
-    compared (horizons equal, the largest difference of u_r, how many bit for bit)."""
+    the search without the reach table (bisection decided by the QPs alone, the baseline),
+    the same with the row pool and warm rounds of session 15, and the search from the reach
+    table (N47) with the solves of session 14 and of session 15 (one QP a move: the cost of
+    a campaign case's plan), same moves, same process, alternated per move; CPU time of this
+    thread (the machine is shared). The plans are compared (horizons equal, the largest
+    difference of u_r, how many bit for bit) between the reach table and the QPs alone."""
     from flexbeam import load_config
     from flexbeam.campaign.spec import load_spec, sample_case
     from flexbeam.inner.design import design_inner
@@ -223,40 +239,48 @@ def planner_search(moves: int = 400) -> None:
     design = design_inner(cfg)
     fast, _ = planner_for(cfg, design=design)
     full, _ = planner_for(cfg, design=design)
+    bare, _ = planner_for(cfg, design=design)
     t0 = time.perf_counter()
     fast.rest_reach()
     t_reach = time.perf_counter() - t0
     full._reach = np.zeros(1)                       # no start, no proof: the QPs decide
+    bare._reach = np.zeros(1)
+    bare.row_pool = bare.warm_rounds = False        # and each solve as in session 14
+    fast14, _ = planner_for(cfg, design=design)     # the reach table, solves as in session 14
+    fast14._reach = fast.rest_reach()
+    fast14.row_pool = fast14.warm_rounds = False
     fast.load_fallback()         # a move DAQP cannot decide: HiGHS, without its import
     spec = load_spec(ROOT / "configs" / "campaigns" / "rig.toml")
     g = fast.grid
-    stats = {"full": [0.0, 0, 0.0], "reach": [0.0, 0, 0.0]}     # time, QPs, max ms
+    names = {"bare": "QPs alone, no row pool (session 14)", "full": "QPs alone, row pool, warm rounds",
+             "reach14": "reach table, solves as in session 14", "reach": "reach table (session 15)"}
+    stats = {k: [0.0, 0, 0.0] for k in names}       # time, QPs, max ms
     same, steps_same, du = 0, 0, 0.0
     for cid in range(moves):
         c = sample_case(spec, 3, cid, 3)
         x0 = g.rest_state(c.start)
-        fast.reset()
-        full.reset()
-        t0 = time.perf_counter()
-        p = fast.solve(x0, c.target)
-        t1 = time.perf_counter()
-        q = full.solve(x0, c.target)
-        t2 = time.perf_counter()
-        same += p.u.tobytes() == q.u.tobytes()
-        steps_same += p.steps == q.steps
-        if p.steps == q.steps:
-            du = max(du, float(np.max(np.abs(p.u - q.u), initial=0.0)))
-        for key, dt, n in (("reach", t1 - t0, p.solves), ("full", t2 - t1, q.solves)):
+        plans = {}
+        for key, pl in (("reach", fast), ("full", full), ("reach14", fast14), ("bare", bare)):
+            pl.reset()
+            t0 = time.thread_time()
+            plans[key] = pl.solve(x0, c.target)
+            dt = time.thread_time() - t0
             stats[key][0] += dt
-            stats[key][1] += n
+            stats[key][1] += plans[key].solves
             stats[key][2] = max(stats[key][2], dt * 1e3)
-    rows = [(f"{k}: {moves} moves", v[0] / moves * 1e3, v[2], v[1] / moves,
-             stats["full"][0] / v[0]) for k, v in stats.items()]
-    rows.append(("the reach table itself (once per grid, before the run)", t_reach * 1e3, "",
-                 "", ""))
+        p, q = plans["reach"], plans["bare"]
+        same += p.u.tobytes() == q.u.tobytes()
+        steps_same += p.steps == q.steps == plans["full"].steps
+        if p.steps == q.steps:
+            du = max(du, float(np.max(np.abs(p.u - q.u), initial=0.0)),
+                     float(np.max(np.abs(plans["full"].u - q.u), initial=0.0)))
+    rows = [(f"{names[k]}: {moves} moves", v[0] / moves * 1e3, v[2], v[1] / moves,
+             stats["bare"][0] / v[0]) for k, v in stats.items()]
+    rows.append(("the reach table itself (once per grid, before the run; wall)", t_reach * 1e3,
+                 "", "", ""))
     table(f"Cold horizon search of campaign moves ({steps_same}/{moves} horizons equal, "
-          f"{same} plans bit for bit, max |du_r| {du:.2g} V)",
-          ("ms/move", "max ms/move", "QPs/move", "x full"), rows)
+          f"{same} plans bit for bit, max |du_r| {du:.2g} V; CPU)",
+          ("ms/move", "max ms/move", "QPs/move", "x bare"), rows)
 
 
 def figures() -> None:
