@@ -319,6 +319,33 @@ def test_session_15_keeps_every_mid_move_replan(hiwin, design):
     assert calls[0] < 0.9 * calls[1], calls           # 454 against 570 when written
 
 
+def test_a_rest_to_rest_plan_has_the_bits_of_session_14s_search(hiwin, design):
+    """The row pool and warm rounds serve searches from a moving start only: 40 seeded
+    rest-to-rest moves (1e-6 m to the whole range, some ending at a bound) get the same
+    plans bit for bit with them on and with both off, so a campaign case's plan and a
+    square wave's keep their bits (``results.csv`` of the rig campaign is byte-identical)."""
+    from flexbeam.outer.setup import planner_for
+
+    new, _ = planner_for(hiwin, design=design)
+    old, _ = planner_for(hiwin, design=design)
+    old.row_pool = old.warm_rounds = False
+    assert new.row_pool and new.warm_rounds
+    g = new.grid
+    rng = np.random.default_rng(11)
+    lo, hi = g.lower[2], g.upper[2]
+    starts = rng.uniform(lo, hi, 40)
+    ends = rng.uniform(lo, hi, 40)
+    ends[:5] = starts[:5] + rng.choice([-1, 1], 5) * 10.0 ** rng.uniform(-6, -3, 5)
+    ends[5:10] = rng.choice([lo, hi], 5)
+    for a, b in zip(starts, np.clip(ends, lo, hi)):
+        new.reset()
+        old.reset()
+        p, q = new.solve(g.rest_state(float(a)), float(b)), old.solve(g.rest_state(float(a)),
+                                                                      float(b))
+        assert p.status == q.status and p.steps == q.steps, (a, b)
+        assert np.asarray(p.u).tobytes() == np.asarray(q.u).tobytes(), (a, b)
+
+
 def test_warm_rounds_lay_the_multipliers_out_for_the_grown_rows():
     """The start of a round of row generation: the last round's multipliers (3 variable
     bounds, rows 2 and 7, one terminal row) laid out for rows 0, 2, 5, 7: zeros at the

@@ -221,6 +221,9 @@ class TimeOptimalPlanner:
         violated rows added) from the last round's optimal active set, by its multipliers:
         a dual active-set method keeps them dual feasible when rows are added, so DAQP goes
         on from there instead of from nothing. The same optimum; False: every round cold.
+        The row pool and warm rounds serve searches from a moving start; the solves of a
+        rest-to-rest move are always cold and without the pool, so that its plan has the
+        same bits as without them (a campaign case's, a square wave's).
     """
 
     def __init__(self, grid: ReferenceGrid, max_horizon: int = 400, *,
@@ -240,6 +243,7 @@ class TimeOptimalPlanner:
         self._active_hint: np.ndarray | None = None   # rows near-active in the last solve
         self._reach: np.ndarray | None = None
         self._pool: np.ndarray | None = None       # rows of this search's solves so far
+        self._cold = False                           # this search's rounds cold (rest moves)
         #: Whether a horizon search seeds its solves with the rows of its earlier solves.
         self.row_pool = bool(row_pool)
         #: Whether each round of row generation after the first starts DAQP from the last
@@ -315,14 +319,16 @@ class TimeOptimalPlanner:
         tscale = 1.0 / np.maximum(np.abs(T).max(axis=1), 1e-300)
         Ts_, tl, th = T * tscale[:, None], t_lo * tscale, t_hi * tscale
 
+        warm = self.warm_rounds and not self._cold
+
         def solve(rows, start):
             A = np.vstack([Rs[rows], Ts_])
             blo, bhi = np.concatenate((lo_s[rows], tl)), np.concatenate((hi_s[rows], th))
             status, lam = "failed", None
             if self.solver == "daqp":
                 status, u, lam = self._daqp(A, blo, bhi, N, ub, equal=(tl == th),
-                                            start=start if self.warm_rounds else None)
-                if status.startswith("failed") and start is not None and self.warm_rounds:
+                                            start=start if warm else None)
+                if status.startswith("failed") and start is not None and warm:
                     status, u, lam = self._daqp(A, blo, bhi, N, ub, equal=(tl == th))
             if status.startswith("failed"):      # HiGHS decides what DAQP could not
                 status, u = self._highs(A, blo, bhi, N, ub)
@@ -470,11 +476,15 @@ class TimeOptimalPlanner:
         start = int(min(max(guess or self._last_steps or lo + 1, lo + 1), self.max_horizon))
         # the rows each solve of this search needed seed the later ones (one x0, one x_d:
         # a row is the same constraint at every horizon that has it)
-        self._pool = np.zeros(0, dtype=int) if self.row_pool else None
+        # ... for a search from a moving start: a rest-to-rest move's solves stay session
+        # 14's (no pool, cold rounds), so that its plan keeps its bits (N47, session 15)
+        rest = length is not None
+        self._pool = np.zeros(0, dtype=int) if self.row_pool and not rest else None
+        self._cold = rest
         try:
             best, why, hi = self._bisect(lambda N: self.solve_horizon(x0, xd, N), lo, start)
         finally:
-            self._pool = None
+            self._pool, self._cold = None, False
         if hi is not None:
             self._last_steps = hi
         return best, why
