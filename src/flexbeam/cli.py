@@ -835,7 +835,7 @@ def cmd_campaign(args) -> int:
                 "partial": run.partial, "cases_done": run.cases_done, "law": args.law}
     extra = {"seed": args.seed, "where": run.where, "workers": run.workers,
              "wall_time_s": run.wall_time_s, "batch_size": run.batch_size,
-             "partial": run.partial, "cases_done": run.cases_done}
+             "partial": run.partial, "cases_done": run.cases_done, "memory": run.memory}
     written = {}
 
     def files(folder):
@@ -874,6 +874,9 @@ def cmd_campaign(args) -> int:
         print(f"explicit law (C1): served {st['explicit_served']} periods, "
               f"{st['explicit_fell_back']} fell back (to the C controller's plan tail, brake "
               "or hold)")
+    from .campaign.summary import memory_line
+
+    print(memory_line(summary["memory"]))
     print(f"table: {table}\nreport: {out / 'campaign.html'}")
     return 0
 

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import os
 import signal
+import socket
+import sys
 import threading
 import time
 import tomllib
@@ -16,8 +18,9 @@ from ..config import parse_config
 from .cases import Controllers, case_rows
 from .spec import CampaignSpec, sample_case, spec_from_dict
 
-__all__ = ["CampaignRun", "run_campaign", "run_batch", "batches", "BATCH_SECONDS",
-           "check_campaign_size", "ROW_BYTES", "MEMORY_LIMIT", "probe_scheduler",
+__all__ = ["CampaignRun", "run_campaign", "run_batch", "batches", "iter_batches",
+           "BATCH_SECONDS", "IN_FLIGHT_PER_WORKER", "check_campaign_size", "ROW_BYTES",
+           "MEMORY_LIMIT", "peak_rss_bytes", "MEMORY_MEASURED_WITH", "probe_scheduler",
            "require_distributed"]
 
 #: Target wall time of one task: a Dask task costs about 200 us, a case tens of ms, so a
@@ -32,6 +35,24 @@ _CACHE: dict[tuple, Controllers] = {}
 ROW_BYTES = 3000
 #: Rows a campaign keeps in memory at most (bytes).
 MEMORY_LIMIT = 4e9
+#: Batches a local pool holds submitted per worker process: enough that no worker waits for
+#: work, and few enough that the parent's memory for pending batches does not grow with the
+#: number of cases (every batch submitted at once kept one future, its case ids and its
+#: result per batch until the end of the run).
+IN_FLIGHT_PER_WORKER = 4
+#: How :attr:`CampaignRun.memory` is measured.
+MEMORY_MEASURED_WITH = ("getrusage(RUSAGE_SELF).ru_maxrss of each process: its peak resident "
+                        "set size, which counts the pages a forked worker shares with the "
+                        "parent in both; a worker's value is read after each of its batches")
+
+
+def peak_rss_bytes() -> int:
+    """The peak resident set size of this process so far, in bytes
+    (``getrusage(RUSAGE_SELF).ru_maxrss``: kilobytes on Linux, bytes on macOS)."""
+    import resource
+
+    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    return int(peak if sys.platform == "darwin" else peak * 1024)
 
 
 def check_campaign_size(cases: int, controllers) -> None:
@@ -81,6 +102,13 @@ def run_batch(config_text: str, source: str, spec: dict, seed: int, case_ids: li
         return _run_batch(config_text, source, spec, seed, case_ids, controllers, law_bytes)
 
 
+def _measured_batch(config_text, source, spec, seed, case_ids, controllers, law_bytes=None):
+    """:func:`run_batch`, then ``(rows, (host, pid, peak RSS bytes))`` of the process that
+    ran it (a pool or Dask worker)."""
+    rows = run_batch(config_text, source, spec, seed, case_ids, controllers, law_bytes)
+    return rows, (socket.gethostname(), os.getpid(), peak_rss_bytes())
+
+
 def _run_batch(config_text, source, spec, seed, case_ids, controllers, law_bytes=None):
     ctl = _controllers(config_text, source, law_bytes)
     sp = spec_from_dict(spec)
@@ -92,9 +120,62 @@ def _run_batch(config_text, source, spec, seed, case_ids, controllers, law_bytes
     return rows
 
 
+def iter_batches(cases: int, size: int):
+    """Case ids ``0..cases-1`` in consecutive batches of ``size``, each made when asked for."""
+    for a in range(0, cases, size):
+        yield list(range(a, min(a + size, cases)))
+
+
 def batches(cases: int, size: int) -> list[list[int]]:
-    """Case ids ``0..cases-1`` in consecutive batches of ``size``."""
-    return [list(range(a, min(a + size, cases))) for a in range(0, cases, size)]
+    """Case ids ``0..cases-1`` in consecutive batches of ``size`` (:func:`iter_batches`)."""
+    return list(iter_batches(cases, size))
+
+
+class _Table:
+    """The rows as they arrive, each put in its place (by case, then by the order of the
+    controllers): the table is held once, sorted as it fills, with no list of keys beside it.
+    ``peaks`` keeps the peak RSS each worker process reported, by ``(host, pid)``."""
+
+    def __init__(self, cases: int, controllers: list[str]):
+        self._order = {c: i for i, c in enumerate(controllers)}
+        self._k = len(controllers)
+        self._slots: list[dict | None] = [None] * (cases * self._k)
+        self.received = 0
+        self.duplicates = 0
+        self.peaks: dict[tuple, int] = {}
+
+    def extend(self, rows: list[dict]) -> None:
+        for r in rows:
+            i = r["case_id"] * self._k + self._order[r["controller"]]
+            if not 0 <= i < len(self._slots):
+                raise RuntimeError(f"campaign: a row of case {r['case_id']} outside the "
+                                   f"{len(self._slots) // self._k} cases run")
+            self.received += 1
+            if self._slots[i] is not None:
+                self.duplicates += 1
+            self._slots[i] = r
+
+    def add(self, result) -> int:
+        """Take a :func:`_measured_batch` result; returns its number of rows."""
+        rows, (host, pid, peak) = result
+        self.extend(rows)
+        self.peaks[(host, pid)] = max(self.peaks.get((host, pid), 0), peak)
+        return len(rows)
+
+    def rows(self) -> list[dict]:
+        """The rows received, in order (the holes of a partial run left out)."""
+        if self.received == len(self._slots) and not self.duplicates:
+            return self._slots
+        return [r for r in self._slots if r is not None]
+
+    def memory(self) -> dict:
+        """:attr:`CampaignRun.memory`: the parent's peak now and the workers' reported."""
+        peaks = list(self.peaks.values())
+        return {"measured_with": MEMORY_MEASURED_WITH,
+                "parent_peak_rss_bytes": peak_rss_bytes(),
+                "workers_measured": len(peaks),
+                "workers_peak_rss_bytes_max": max(peaks) if peaks else None,
+                "workers_peak_rss_bytes_sum": sum(peaks) if peaks else None}
 
 
 @dataclass
@@ -109,6 +190,11 @@ class CampaignRun:
     #: Why the run stopped early (``"interrupted"`` by Ctrl-C, ``"scheduler lost: ..."``), or
     #: None for a complete run; the rows are then those of the cases that finished.
     partial: str | None = None
+    #: Peak resident memory (bytes) of the parent at the end of the run and of each worker
+    #: process as it reported after its last batch (:data:`MEMORY_MEASURED_WITH`): keys
+    #: ``parent_peak_rss_bytes``, ``workers_measured`` (0 when the cases ran in the parent),
+    #: ``workers_peak_rss_bytes_max``, ``workers_peak_rss_bytes_sum`` (None without workers).
+    memory: dict | None = None
 
     @property
     def cases_done(self) -> int:
@@ -141,24 +227,35 @@ def _stop_on_interrupt():
         signal.signal(signal.SIGINT, old)
 
 
-def _gather_pool(n_workers, parts, rows, advance, stop, args, controllers, law_bytes):
+def _gather_pool(n_workers, parts, table, advance, stop, args, controllers, law_bytes):
     # build the nominal controller once here: forked workers inherit it (_CACHE) instead of
     # each designing it again (0.65 s per worker)
     _controllers(args[0], args[1], law_bytes)
+    parts = iter(parts)
+    limit = IN_FLIGHT_PER_WORKER * n_workers
     with ProcessPoolExecutor(max_workers=n_workers, initializer=_ignore_sigint) as pool:
-        futs = {pool.submit(run_batch, *args, ids, controllers, law_bytes): ids
-                for ids in parts}
-        pending = set(futs)
+        pending: dict = {}                   # future -> its number of cases
+
+        def submit():
+            while len(pending) < limit:
+                ids = next(parts, None)
+                if ids is None:
+                    return
+                pending[pool.submit(_measured_batch, *args, ids, controllers,
+                                    law_bytes)] = len(ids)
+        submit()
         while pending and not stop.is_set():
-            done, pending = wait(pending, timeout=0.1, return_when=FIRST_COMPLETED)
+            done, _ = wait(pending, timeout=0.1, return_when=FIRST_COMPLETED)
             for fut in done:
-                rows.extend(fut.result())
-                advance(len(futs[fut]))
+                table.add(fut.result())
+                advance(pending.pop(fut))
+            if not stop.is_set():
+                submit()
         if stop.is_set():
             pool.shutdown(wait=True, cancel_futures=True)
             for fut in pending:              # batches that were running when Ctrl-C came
                 if fut.done() and not fut.cancelled() and fut.exception() is None:
-                    rows.extend(fut.result())
+                    table.add(fut.result())
 
 
 #: Seconds without any result and without a reachable scheduler before a Dask run gives up.
@@ -219,7 +316,7 @@ def require_distributed() -> None:
                           "'distributed': pip install 'flexbeam[dask]'") from None
 
 
-def _gather_dask(scheduler, parts, rows, advance, stop, args, controllers, silence,
+def _gather_dask(scheduler, parts, table, advance, stop, args, controllers, silence,
                  law_bytes=None):
     require_distributed()
     from distributed import Client
@@ -238,11 +335,13 @@ def _gather_dask(scheduler, parts, rows, advance, stop, args, controllers, silen
             raise ConnectionError(f"--scheduler = {scheduler!r}: no answer ({exc})") from None
         config_text, source, spec_d, seed = args
         law_future = client.scatter(law_bytes, broadcast=True) if law_bytes else None
-        futs = [client.submit(run_batch, *args, ids, controllers, law_future,
-                              key=f"flexbeam-campaign-{seed}-{ids[0]}-{len(ids)}-"
-                              f"{'-'.join(controllers)}-{'law' if law_bytes else 'online'}",
-                              retries=3) for ids in parts]
-        ac = dask_completed(futs)
+        # the futures not yet received; a received one is dropped, so that the cluster
+        # releases its rows instead of holding a second copy of the table
+        pending = {client.submit(_measured_batch, *args, ids, controllers, law_future,
+                                 key=f"flexbeam-campaign-{seed}-{ids[0]}-{len(ids)}-"
+                                 f"{'-'.join(controllers)}-{'law' if law_bytes else 'online'}",
+                                 retries=3) for ids in parts}
+        ac = dask_completed(list(pending))
         last = time.monotonic()
         while not ac.is_empty() and not stop.is_set():
             if not ac.has_ready():
@@ -255,24 +354,19 @@ def _gather_dask(scheduler, parts, rows, advance, stop, args, controllers, silen
             last = time.monotonic()
             try:
                 for fut in ac.next_batch(block=False):
-                    part = fut.result()
-                    rows.extend(part)
-                    advance(len(part) // len(controllers))
+                    n = table.add(fut.result())
+                    pending.discard(fut)
+                    advance(n // len(controllers))
             except (OSError, TimeoutError, CancelledError, AsyncCancelledError) as exc:
                 # a future cancelled because the scheduler connection was lost
                 partial = f"scheduler lost: {scheduler} ({type(exc).__name__}: {exc})"
                 break
         if stop.is_set() or partial:
             try:
-                client.cancel(futs)
+                client.cancel(list(pending))
             except (OSError, TimeoutError):
                 pass
     return n_workers, partial
-
-
-def _sorted(rows: list[dict], controllers: list[str]) -> list[dict]:
-    order = {c: i for i, c in enumerate(controllers)}
-    return sorted(rows, key=lambda r: (r["case_id"], order[r["controller"]]))
 
 
 def run_campaign(config_text: str, source: str, spec: CampaignSpec, *, cases: int, seed: int,
@@ -327,10 +421,10 @@ def run_campaign(config_text: str, source: str, spec: CampaignSpec, *, cases: in
     check_spec_against_config(spec, parse_config(data, source))
     per_case = len(controllers) / _CASES_PER_SECOND_GUESS
     size = batch_size or max(1, int(BATCH_SECONDS / per_case))
-    parts = batches(cases, size)
+    parts = iter_batches(cases, size)
     spec_d = spec.as_dict()
     t0 = time.perf_counter()
-    rows: list[dict] = []
+    table = _Table(cases, controllers)
     bar = tqdm(total=cases, desc="campaign", unit="case", disable=not progress, leave=False)
     done = [0]
 
@@ -342,7 +436,7 @@ def run_campaign(config_text: str, source: str, spec: CampaignSpec, *, cases: in
     partial = None
     with _stop_on_interrupt() as stop:
         if scheduler:
-            n_workers, partial = _gather_dask(scheduler, parts, rows, advance, stop, (
+            n_workers, partial = _gather_dask(scheduler, parts, table, advance, stop, (
                 config_text, source, spec_d, seed), controllers, silence, law_bytes)
             where = scheduler
         else:
@@ -352,19 +446,19 @@ def run_campaign(config_text: str, source: str, spec: CampaignSpec, *, cases: in
                 for ids in parts:
                     if stop.is_set():
                         break
-                    rows.extend(run_batch(config_text, source, spec_d, seed, ids, controllers,
-                                          law_bytes))
+                    table.extend(run_batch(config_text, source, spec_d, seed, ids,
+                                           controllers, law_bytes))
                     advance(len(ids))
             else:
-                _gather_pool(n_workers, parts, rows, advance, stop,
+                _gather_pool(n_workers, parts, table, advance, stop,
                              (config_text, source, spec_d, seed), controllers, law_bytes)
         if stop.is_set():
             partial = "interrupted"
     bar.close()
-    keys = [(r["case_id"], r["controller"]) for r in rows]
-    expected = len(keys) if partial else cases * len(controllers)
-    if len(set(keys)) != len(keys) or len(keys) != expected:
-        raise RuntimeError(f"campaign: {len(keys)} rows for {cases} cases x {len(controllers)} "
-                           f"controllers ({len(keys) - len(set(keys))} duplicates)")
-    return CampaignRun(rows=_sorted(rows, controllers), wall_time_s=time.perf_counter() - t0,
-                       workers=n_workers, where=where, batch_size=size, partial=partial)
+    expected = table.received if partial else cases * len(controllers)
+    if table.duplicates or table.received != expected:
+        raise RuntimeError(f"campaign: {table.received} rows for {cases} cases x "
+                           f"{len(controllers)} controllers ({table.duplicates} duplicates)")
+    return CampaignRun(rows=table.rows(), wall_time_s=time.perf_counter() - t0,
+                       workers=n_workers, where=where, batch_size=size, partial=partial,
+                       memory=table.memory())

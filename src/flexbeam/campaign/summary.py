@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 
 __all__ = ["summarise", "degradation", "write_table", "read_table", "write_report", "WORST_CASES",
-           "LEVEL_BINS"]
+           "LEVEL_BINS", "memory_line"]
 
 #: Worst cases listed in the summary, per controller.
 WORST_CASES = 5
@@ -164,21 +164,58 @@ def _html_table(head, body) -> str:
     return f"<table><tr>{th}</tr>{trs}</table>"
 
 
+#: The columns :func:`write_report` plots and their types.
+_PLOTTED = {"settling_time": float, "level": float, "peak_tip_deflection_rate": float,
+            "assumptions_held": bool, "mismatch_1": float, "peak_tip_deflection": float,
+            "violations": int}
+
+
+def _columns(rows: list[dict]) -> dict:
+    """The plotted columns of ``rows`` as arrays: a settling time of None (a case that never
+    settled) is NaN, a row without ``mismatch_1`` has 0."""
+    def value(r, key):
+        v = r.get(key, 0.0) if key == "mismatch_1" else r[key]
+        return np.nan if v is None else v
+
+    return {key: np.fromiter((value(r, key) for r in rows), dtype, count=len(rows))
+            for key, dtype in _PLOTTED.items()}
+
+
+def memory_line(mem: dict) -> str:
+    """The peak resident memory of a run in one sentence (MiB = 2^20 bytes)."""
+    mib = 1 << 20
+    line = f"Peak resident memory: parent {mem['parent_peak_rss_bytes'] / mib:.0f} MiB"
+    if mem.get("workers_measured"):
+        line += (f", largest of {mem['workers_measured']} workers "
+                 f"{mem['workers_peak_rss_bytes_max'] / mib:.0f} MiB, sum of the workers "
+                 f"{mem['workers_peak_rss_bytes_sum'] / mib:.0f} MiB")
+    else:
+        line += " (the cases ran in it)"
+    return line + " (getrusage ru_maxrss of each process; shared pages count in each)."
+
+
 def write_report(rows: list[dict], summary: dict, controllers: list[str], out: Path, *,
                  rate_bound: float = 0.08) -> Path:
     """Histograms, scatter plots (PNG files) and one self-contained ``campaign.html``;
-    ``rate_bound`` is the deflection-rate bound of X drawn on the scatter plot (m/s)."""
+    ``rate_bound`` is the deflection-rate bound of X drawn on the scatter plot (m/s).
+
+    With a ``summary["memory"]`` (:attr:`~flexbeam.campaign.execute.CampaignRun.memory`), its
+    ``parent_peak_rss_bytes`` is brought up to the parent's peak after the figures are drawn
+    (in ``summary`` itself, before ``summary.json`` is written) and the page says it."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     figs = {}
+    # each plotted column once per controller, as a numpy array (8 bytes a case): lists of
+    # tuples and of colour names cost about 10x that at 10^5 cases (N39, session 15)
+    cols = {c: _columns([r for r in rows if r["controller"] == c]) for c in controllers}
     fig, ax = plt.subplots(figsize=(6, 3.4))
     for c in controllers:
-        s = [r["settling_time"] for r in rows if r["controller"] == c and r["settling_time"]
-             is not None]
-        if s:
+        s = cols[c]["settling_time"]
+        s = s[~np.isnan(s)]
+        if len(s):
             ax.hist(s, bins=40, alpha=0.6, label=c)
     ax.set_xlabel("settling time of the tip (s)")
     ax.set_ylabel("cases")
@@ -191,14 +228,13 @@ def write_report(rows: list[dict], summary: dict, controllers: list[str], out: P
     fig, axes = plt.subplots(1, len(controllers), figsize=(4.2 * len(controllers), 3.4),
                              squeeze=False, sharey=True)
     for ax, c in zip(axes[0], controllers):
-        rs = [r for r in rows if r["controller"] == c]
+        k = cols[c]
         for held, col, lab in ((True, "tab:blue", "assumptions held"),
                                (False, "tab:orange", "not held")):
-            pts = [(r["level"], r["peak_tip_deflection_rate"]) for r in rs
-                   if r["assumptions_held"] == held]
-            if pts:
-                x, y = zip(*pts)
-                ax.scatter(x, y, s=6, c=col, label=lab, alpha=0.6)
+            m = k["assumptions_held"] == held
+            if m.any():
+                ax.scatter(k["level"][m], k["peak_tip_deflection_rate"][m], s=6, c=col,
+                           label=lab, alpha=0.6)
         ax.axhline(rate_bound, color="k", lw=0.8, ls="--")
         ax.set_title(c)
         ax.set_xlabel("disturbance level / d")
@@ -208,16 +244,19 @@ def write_report(rows: list[dict], summary: dict, controllers: list[str], out: P
 
     fig, axes = plt.subplots(1, len(controllers), figsize=(4.2 * len(controllers), 3.4),
                              squeeze=False, sharey=True)
+    from matplotlib.colors import to_rgba
+
+    red, green = np.array(to_rgba("tab:red")), np.array(to_rgba("tab:green"))
     for ax, c in zip(axes[0], controllers):
-        rs = [r for r in rows if r["controller"] == c]
-        x = [max(abs(r.get("mismatch_1", 0.0)), 0.0) for r in rs]
-        y = [r["peak_tip_deflection"] * 1e3 for r in rs]
-        col = ["tab:red" if r["violations"] else "tab:green" for r in rs]
-        ax.scatter(x, y, s=6, c=col, alpha=0.6)
+        k = cols[c]
+        col = np.where((k["violations"] > 0)[:, None], red, green)
+        ax.scatter(np.abs(k["mismatch_1"]), k["peak_tip_deflection"] * 1e3, s=6, c=col,
+                   alpha=0.6)
         ax.set_title(f"{c}: red = samples outside X")
         ax.set_xlabel("|mode-1 frequency mismatch|")
     axes[0][0].set_ylabel("peak |w| (mm)")
     figs["deflection_vs_mismatch"] = fig
+    del cols
 
     from ..analysis.report import embedded_png, html_page
 
@@ -280,6 +319,13 @@ stable linear loop on the case's truth (docs/paper-notes.md N25, N28).</p>
 {degradation_table()}
 <h2>Worst cases</h2><ul>{worst}</ul>
 {''.join(imgs.values())}"""
+    mem = summary.get("memory")
+    if mem:
+        # the parent's peak with the report drawn: the whole run's, but for writing the page
+        from .execute import peak_rss_bytes
+
+        mem["parent_peak_rss_bytes"] = max(mem["parent_peak_rss_bytes"], peak_rss_bytes())
+        body += f"<p>{memory_line(mem)}</p>"
     page = html_page("flexbeam robustness campaign", body)
     path = out / "campaign.html"
     with atomic_write(path) as fh:
