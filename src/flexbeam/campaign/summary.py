@@ -207,9 +207,23 @@ def write_report(rows: list[dict], summary: dict, controllers: list[str], out: P
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    figs = {}
-    # each plotted column once per controller, as a numpy array (8 bytes a case): lists of
-    # tuples and of colour names cost about 10x that at 10^5 cases (N39, session 15)
+    from ..analysis.report import embedded_png, html_page
+    from ..files import atomic_write
+
+    captions = {"settling_histogram": "Settling time",
+                "rate_vs_level": "Deflection rate against disturbance level",
+                "deflection_vs_mismatch": "Deflection against frequency mismatch"}
+    imgs = {}
+
+    def save(name, f):
+        # each figure written and closed before the next is drawn: a scatter of 10^5 cases
+        # holds about 8 MB of matplotlib's arrays (N39, session 15)
+        with atomic_write(out / f"{name}.png", "wb") as fh:
+            f.savefig(fh, format="png", dpi=110, bbox_inches="tight")
+        plt.close(f)
+        imgs[name] = embedded_png(out / f"{name}.png", captions[name])
+
+    # each plotted column once per controller, as a numpy array (8 bytes a case)
     cols = {c: _columns([r for r in rows if r["controller"] == c]) for c in controllers}
     fig, ax = plt.subplots(figsize=(6, 3.4))
     for c in controllers:
@@ -223,7 +237,7 @@ def write_report(rows: list[dict], summary: dict, controllers: list[str], out: P
         ax.legend()
     else:
         ax.text(0.5, 0.5, "no case settled", transform=ax.transAxes, ha="center")
-    figs["settling_histogram"] = fig
+    save("settling_histogram", fig)
 
     fig, axes = plt.subplots(1, len(controllers), figsize=(4.2 * len(controllers), 3.4),
                              squeeze=False, sharey=True)
@@ -240,7 +254,7 @@ def write_report(rows: list[dict], summary: dict, controllers: list[str], out: P
         ax.set_xlabel("disturbance level / d")
     axes[0][0].set_ylabel("peak |w'| (m/s); bound dashed")
     axes[0][0].legend(fontsize=7)
-    figs["rate_vs_level"] = fig
+    save("rate_vs_level", fig)
 
     fig, axes = plt.subplots(1, len(controllers), figsize=(4.2 * len(controllers), 3.4),
                              squeeze=False, sharey=True)
@@ -255,22 +269,8 @@ def write_report(rows: list[dict], summary: dict, controllers: list[str], out: P
         ax.set_title(f"{c}: red = samples outside X")
         ax.set_xlabel("|mode-1 frequency mismatch|")
     axes[0][0].set_ylabel("peak |w| (mm)")
-    figs["deflection_vs_mismatch"] = fig
+    save("deflection_vs_mismatch", fig)
     del cols
-
-    from ..analysis.report import embedded_png, html_page
-
-    captions = {"settling_histogram": "Settling time",
-                "rate_vs_level": "Deflection rate against disturbance level",
-                "deflection_vs_mismatch": "Deflection against frequency mismatch"}
-    imgs = {}
-    from ..files import atomic_write
-
-    for name, f in figs.items():
-        with atomic_write(out / f"{name}.png", "wb") as fh:
-            f.savefig(fh, format="png", dpi=110, bbox_inches="tight")
-        plt.close(f)
-        imgs[name] = embedded_png(out / f"{name}.png", captions[name])
 
     def table():
         head = ("controller", "cases", "assumptions held", "with violations (held)",
