@@ -14,9 +14,10 @@ the sum of PSS counts each page once (shared pages split between the processes).
 One row per size: wall time, peak RSS of the parent (its ``VmHWM``), of the largest worker,
 of the sum over the tree (the largest sum seen in one sample), of the sum of PSS, the
 results table's own size, and the campaign's own report of its memory (``summary.json``,
-``memory``). The table's size is measured, not assumed: the rows of 200 cases are run in
-this process, pickled and unpickled as a worker's batch reaches the parent, and the memory
-that holds them counted with :mod:`tracemalloc` (bytes per row), times the rows of the size.
+``memory``). The table's size is measured, not assumed: the rows of 96 cases are run in
+this process and pickled in batches, 20000 rows are unpickled as batches reach the parent,
+and the resident memory that holds them (``VmRSS`` after less before) gives the bytes per
+row, times the rows of the size.
 The last lines give the growth per 1000 cases between consecutive sizes: of the parent, of
 the parent less the table (what grows beyond the table), and of the largest worker.
 
@@ -115,25 +116,44 @@ def sample_run(cmd: list[str], interval: float) -> dict:
             "sum": peak_sum, "pss": peak_pss, "samples": samples, "stdout": out}
 
 
-def bytes_per_row(cases: int = 200) -> float:
-    """The memory one row of the table takes in the parent: rows of ``cases`` cases run here,
-    pickled and unpickled (as a batch reaches the parent), counted with tracemalloc."""
+def _rss() -> int:
+    for line in Path("/proc/self/status").read_text().splitlines():
+        if line.startswith("VmRSS:"):
+            return int(line.split()[1]) * 1024
+    raise RuntimeError("no VmRSS in /proc/self/status")
+
+
+def bytes_per_row(cases: int = 96, rows: int = 20000) -> tuple[float, float]:
+    """The memory one row of the table takes in the parent: the rows of ``cases`` cases are
+    run here in batches of 12 (about the campaign's batch of 0.5 s) and pickled; ``rows``
+    rows are then unpickled batch by batch, as batches reach the parent. Returns the bytes
+    per row of resident memory (``VmRSS`` before and after, allocator overhead included)
+    and of Python's allocations (:mod:`tracemalloc`, on a second copy)."""
     from flexbeam.campaign.execute import run_batch
     from flexbeam.campaign.spec import load_spec
 
     spec = load_spec(str(SPEC)).as_dict()
     text = CONFIG.read_text()
-    batch = 12                            # about the campaign's batch of 0.5 s of cases
-    blobs = [pickle.dumps(run_batch(text, str(CONFIG), spec, 3, list(range(a, min(a + batch,
-                          cases))), ["c1"])) for a in range(0, cases, batch)]
+    blobs = [pickle.dumps(run_batch(text, str(CONFIG), spec, 3, list(range(a, a + 12)),
+                                    ["c1"])) for a in range(0, cases, 12)]
+
+    def table():
+        out, i = [], 0
+        while len(out) < rows:
+            out.extend(pickle.loads(blobs[i % len(blobs)]))
+            i += 1
+        return out
+
+    before = _rss()
+    held = table()
+    rss = (_rss() - before) / len(held)
     tracemalloc.start()
     base = tracemalloc.get_traced_memory()[0]
-    rows = []
-    for b in blobs:
-        rows.extend(pickle.loads(b))
-    size = tracemalloc.get_traced_memory()[0] - base
+    again = table()
+    traced = (tracemalloc.get_traced_memory()[0] - base) / len(again)
     tracemalloc.stop()
-    return size / len(rows)
+    del held, again
+    return rss, traced
 
 
 def _uptime() -> str:
@@ -159,10 +179,11 @@ def main(argv=None) -> int:
     if not sizes:
         raise SystemExit(f"--max-cases = {args.max_cases}: no size left of {args.sizes!r}")
     exe = Path(sys.executable).parent / "flexbeam"
-    row_bytes = bytes_per_row()
+    row_bytes, traced = bytes_per_row()
     base = Path(args.out) if args.out else Path(tempfile.mkdtemp(prefix="flexbeam-memory-"))
     print(f"before: {_uptime()}")
-    print(f"table: {row_bytes:.0f} bytes per row (tracemalloc, 200 C1 rows unpickled)")
+    print(f"table: {row_bytes:.0f} bytes per row resident ({traced:.0f} allocated by Python), "
+          "20000 C1 rows unpickled in batches of 12")
     rows = []
     for n in sizes:
         out = base / f"campaign-{n}"

@@ -40,15 +40,30 @@ MEMORY_LIMIT = 4e9
 #: number of cases (every batch submitted at once kept one future, its case ids and its
 #: result per batch until the end of the run).
 IN_FLIGHT_PER_WORKER = 4
-#: How :attr:`CampaignRun.memory` is measured.
-MEMORY_MEASURED_WITH = ("getrusage(RUSAGE_SELF).ru_maxrss of each process: its peak resident "
-                        "set size, which counts the pages a forked worker shares with the "
-                        "parent in both; a worker's value is read after each of its batches")
+_STATUS = "/proc/self/status"
+#: How :attr:`CampaignRun.memory` is measured: the kernel's peak resident set size of each
+#: process, ``VmHWM`` of ``/proc/self/status`` where there is one (Linux), else
+#: ``getrusage(RUSAGE_SELF).ru_maxrss``. Not ``ru_maxrss`` on Linux: it keeps, across
+#: ``exec``, the peak of the process that launched the command (a 250 MB Python that starts
+#: ``flexbeam campaign`` made it report 250 MB for a 131 MB parent).
+MEMORY_MEASURED_WITH = (
+    ("VmHWM of /proc/self/status" if os.path.exists(_STATUS) else
+     "getrusage(RUSAGE_SELF).ru_maxrss") + " of each process: its peak resident set size, "
+    "which counts the pages a forked worker shares with the parent in both; a worker's "
+    "value is read after each of its batches")
 
 
 def peak_rss_bytes() -> int:
-    """The peak resident set size of this process so far, in bytes
-    (``getrusage(RUSAGE_SELF).ru_maxrss``: kilobytes on Linux, bytes on macOS)."""
+    """The peak resident set size of this process so far, in bytes: ``VmHWM`` of
+    ``/proc/self/status`` where it exists, else ``getrusage(RUSAGE_SELF).ru_maxrss``
+    (kilobytes on Linux, bytes on macOS); see :data:`MEMORY_MEASURED_WITH`."""
+    try:
+        with open(_STATUS) as f:
+            for line in f:
+                if line.startswith("VmHWM:"):
+                    return int(line.split()[1]) * 1024
+    except OSError:
+        pass
     import resource
 
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss

@@ -191,7 +191,8 @@ def memory_line(mem: dict) -> str:
                  f"{mem['workers_peak_rss_bytes_sum'] / mib:.0f} MiB")
     else:
         line += " (the cases ran in it)"
-    return line + " (getrusage ru_maxrss of each process; shared pages count in each)."
+    how = mem.get("measured_with", "").split(" of each process")[0]
+    return line + f" ({how} of each process; shared pages count in each)."
 
 
 def write_report(rows: list[dict], summary: dict, controllers: list[str], out: Path, *,
