@@ -2,6 +2,7 @@
 
 import gc
 import json
+import time
 import tracemalloc
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
@@ -13,6 +14,8 @@ from flexbeam.campaign import execute, run_campaign, spec_from_dict
 from flexbeam.campaign.execute import IN_FLIGHT_PER_WORKER, _run_batch, _Table, peak_rss_bytes
 from flexbeam.campaign.summary import _columns
 from flexbeam.cli import main
+
+from test_campaign import dask_cluster  # noqa: F401  (the fixture: a local Dask cluster)
 
 CONFIG = Path(__file__).resolve().parents[1] / "configs" / "hiwin-switching.toml"
 TEXT = CONFIG.read_text()
@@ -130,3 +133,29 @@ def test_the_plotted_columns_are_the_rows_values():
         want = [np.nan if r.get(key, 0.0) is None else r.get(key, 0.0) for r in rows]
         np.testing.assert_array_equal(v, np.array(want, dtype=v.dtype), err_msg=key)
     assert cols["assumptions_held"].dtype == bool and cols["violations"].dtype.kind == "i"
+
+
+def test_a_dask_cluster_does_not_keep_the_rows_received(dask_cluster):
+    """Each batch's rows live on a Dask worker until the client drops the future: holding
+    every future to the end kept a second copy of the table on the cluster. Now a future is
+    dropped once its rows are in the table, so the scheduler holds only the few results not
+    yet received (the tolerance, 10 of 40, covers results that arrived but whose release
+    message is on its way; keeping them all would give 30 or more)."""
+    from distributed import Client
+
+    addr, _ = dask_cluster
+    held = []
+    with Client(addr, timeout="20s") as c:
+        def in_memory(dask_scheduler):
+            return sum(ts.state == "memory" for ts in dask_scheduler.tasks.values())
+
+        def look(done, total):
+            if done >= 30 and not held:
+                time.sleep(0.5)                     # let the releases reach the scheduler
+                held.append(c.run_on_scheduler(in_memory))
+
+        run = run_campaign(TEXT, str(CONFIG), SMALL, cases=40, seed=3, controllers=["c1"],
+                           scheduler=addr, batch_size=1, progress=False, on_progress=look)
+    assert held and held[0] <= 10, f"{held} results held on the cluster after 30 received"
+    assert [r["case_id"] for r in run.rows] == list(range(40))
+    assert run.memory["workers_measured"] == 2

@@ -213,11 +213,16 @@ class CampaignRun:
 
     @property
     def cases_done(self) -> int:
-        return len({r["case_id"] for r in self.rows})
+        """The cases with rows (counted along the sorted rows: no set of ids beside them)."""
+        n, last = 0, None
+        for r in self.rows:
+            if r["case_id"] != last:
+                n, last = n + 1, r["case_id"]
+        return n
 
     @property
     def cases_per_second(self) -> float:
-        cases = len({r["case_id"] for r in self.rows})
+        cases = self.cases_done
         return cases / self.wall_time_s if self.wall_time_s > 0 else float("inf")
 
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import heapq
 import html
 import json
 from pathlib import Path
@@ -109,8 +110,10 @@ def _stats(rows: list[dict]) -> dict:
     held = [r for r in rows if r["assumptions_held"]]
     not_held = [r for r in rows if not r["assumptions_held"]]
     settle = np.array([r["settling_time"] for r in rows if r["settling_time"] is not None])
-    worst = sorted(rows, key=lambda r: (r["violations"], r["peak_tip_deflection_rate"]),
-                   reverse=True)[:WORST_CASES]
+    # sorted(..., reverse=True)[:WORST_CASES], ties in the same order, without a sorted
+    # copy of the table and its keys (6 MB at 10^5 rows)
+    worst = heapq.nlargest(WORST_CASES, rows,
+                           key=lambda r: (r["violations"], r["peak_tip_deflection_rate"]))
     pct = {f"p{q}": float(np.percentile(settle, q)) for q in (50, 90, 99)} if len(settle) else {}
     return {
         "cases": len(rows),
