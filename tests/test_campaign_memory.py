@@ -138,24 +138,26 @@ def test_the_plotted_columns_are_the_rows_values():
 def test_a_dask_cluster_does_not_keep_the_rows_received(dask_cluster):
     """Each batch's rows live on a Dask worker until the client drops the future: holding
     every future to the end kept a second copy of the table on the cluster. Now a future is
-    dropped once its rows are in the table, so the scheduler holds only the few results not
-    yet received (the tolerance, 10 of 40, covers results that arrived but whose release
-    message is on its way; keeping them all would give 30 or more)."""
+    dropped once its rows are in the table, so the scheduler holds only the results not yet
+    received (40 - done) and those whose release is on its way: the tolerance, 3, is that
+    lag; keeping them all would give the 30 received."""
     from distributed import Client
 
     addr, _ = dask_cluster
-    held = []
+    seen = []
     with Client(addr, timeout="20s") as c:
         def in_memory(dask_scheduler):
             return sum(ts.state == "memory" for ts in dask_scheduler.tasks.values())
 
         def look(done, total):
-            if done >= 30 and not held:
+            if done >= 30 and not seen:
                 time.sleep(0.5)                     # let the releases reach the scheduler
-                held.append(c.run_on_scheduler(in_memory))
+                seen.append((done, c.run_on_scheduler(in_memory)))
 
         run = run_campaign(TEXT, str(CONFIG), SMALL, cases=40, seed=3, controllers=["c1"],
                            scheduler=addr, batch_size=1, progress=False, on_progress=look)
-    assert held and held[0] <= 10, f"{held} results held on the cluster after 30 received"
+    assert seen, "the run never reported 30 cases done"
+    done, held = seen[0]
+    assert held - (40 - done) <= 3, f"{held} results on the cluster after {done} received"
     assert [r["case_id"] for r in run.rows] == list(range(40))
     assert run.memory["workers_measured"] == 2

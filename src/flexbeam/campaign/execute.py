@@ -373,9 +373,10 @@ def _gather_dask(scheduler, parts, table, advance, stop, args, controllers, sile
                 continue
             last = time.monotonic()
             try:
-                for fut in ac.next_batch(block=False):
-                    n = table.add(fut.result())
-                    pending.discard(fut)
+                ready = ac.next_batch(block=False)
+                while ready:                 # each future let go as soon as it is read
+                    n = table.add(ready[-1].result())
+                    pending.discard(ready.pop())
                     advance(n // len(controllers))
             except (OSError, TimeoutError, CancelledError, AsyncCancelledError) as exc:
                 # a future cancelled because the scheduler connection was lost
