@@ -38,7 +38,7 @@ MEMORY_LIMIT = 4e9
 #: Batches a local pool holds submitted per worker process: enough that no worker waits for
 #: work, and few enough that the parent's memory for pending batches does not grow with the
 #: number of cases (every batch submitted at once kept one future, its case ids and its
-#: result per batch until the end of the run).
+#: list of rows per batch until the end of the run).
 IN_FLIGHT_PER_WORKER = 4
 _STATUS = "/proc/self/status"
 #: How :attr:`CampaignRun.memory` is measured: the kernel's peak resident set size of each
