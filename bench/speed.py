@@ -14,9 +14,9 @@ comparison figures (as written against one by one, in one process); the fastest-
 search of compare (its chained target per sample against on the whole array); the CLI
 commands (against a bare ``import numpy, scipy.linalg``), and ``compare`` of both configs as
 on ``COMPARE_BASE`` against now (session 14, alternated, files compared); the default config (hiwin.toml: the
-Youla filter's block step against its dense product, the time series writer, its commands and
-campaign); a campaign (cases/s and the peak
-resident memory of the parent at two sizes, for the per-case slope); the start-up of
+Youla filter's dense product, block step and band step, the time series writer, its commands
+and campaign); a campaign (cases/s and the peak resident memory the run measured, parent and
+workers, at two sizes, for the per-case slope; ``bench/memory.py`` for 10^5 cases); the start-up of
 ``simulate`` and ``compare`` (session 13: the code of ``STARTUP_BASE`` against now, outputs
 compared). Times are the best of a
 few repetitions (the machine is shared); ratios are within this run.
@@ -782,35 +782,37 @@ def default(cases: int = 200) -> None:
 
 
 def campaign(cases: int) -> None:
+    """The rig campaign of C1 at two sizes and of c1,c3,zvd at the smaller, on 2 workers:
+    wall time, cases/s, and the peak resident memory the run itself measured and wrote to
+    ``summary.json`` (the parent and the sum of the workers, VmHWM; ``bench/memory.py``
+    samples the whole process tree over time and measures up to 10^5 cases)."""
+    import json
+
     exe = Path(sys.executable).parent / "flexbeam"
     spec = ROOT / "configs" / "campaigns" / "rig.toml"
+
+    def run(n, controllers, out):
+        t0 = time.perf_counter()
+        subprocess.run([str(exe), "campaign", str(CONFIG), "--cases", str(n), "--seed", "3",
+                        "--spec", str(spec), "--controllers", controllers, "--workers", "2",
+                        "--force", "--out", str(out)], check=True, capture_output=True)
+        wall = time.perf_counter() - t0
+        mem = json.loads((out / "summary.json").read_text())["memory"]
+        return (wall, n / wall, mem["parent_peak_rss_bytes"] / 2**20,
+                mem["workers_peak_rss_bytes_sum"] / 2**20)
+
     rows = []
     for n in (cases // 4, cases):
-        code = (f"import resource, subprocess, time; t0 = time.perf_counter(); "
-                f"subprocess.run([{str(exe)!r}, 'campaign', {str(CONFIG)!r}, '--cases', '{n}', "
-                f"'--seed', '3', '--spec', {str(spec)!r}, '--controllers', 'c1', '--workers', "
-                f"'2', '--force', '--out', {str(ROOT / 'build' / f'bench-campaign-{n}')!r}], "
-                "check=True, capture_output=True); print(time.perf_counter() - t0, "
-                "resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss)")
-        out = subprocess.run([sys.executable, "-c", code], check=True, capture_output=True,
-                             text=True).stdout.split()
-        wall, rss = float(out[0]), float(out[1]) / 1024
-        rows.append((f"{n} cases, 2 workers", wall, n / wall, rss))
-    n = cases // 4
-    t0 = time.perf_counter()
-    subprocess.run([str(exe), "campaign", str(CONFIG), "--cases", str(n), "--seed", "3",
-                    "--spec", str(spec), "--controllers", "c1,c3,zvd", "--workers", "2",
-                    "--force", "--out", str(ROOT / "build" / "bench-campaign-3")], check=True,
-                   capture_output=True)
-    wall3 = time.perf_counter() - t0
+        rows.append((f"{n} cases, 2 workers", *run(n, "c1", ROOT / "build" / f"bench-campaign-{n}")))
     slope = (rows[1][3] - rows[0][3]) / (cases - cases // 4) * 1e3
-    rows.append(("peak RSS per 1000 cases (slope, MB)", "", "", slope))
-    rows.append(("1e5 cases, peak RSS extrapolated (MB)", "", "",
-                 rows[1][3] + slope * (1e5 - cases) / 1e3))
-    rows.append((f"{n} cases x c1,c3,zvd, 2 workers (goal >= 1000 cases/s)", wall3,
-                 n / wall3, ""))
-    table("Campaign, rig spec, C1 (goal >= 2000 cases/s); peak RSS of the largest process",
-          ("wall (s)", "cases/s", "peak RSS MB"), rows)
+    rows.append(("parent's peak per 1000 cases (slope, MiB; the table about 2.1 of it)", "",
+                 "", slope, ""))
+    n = cases // 4
+    rows.append((f"{n} cases x c1,c3,zvd, 2 workers (goal >= 1000 cases/s)",
+                 *run(n, "c1,c3,zvd", ROOT / "build" / "bench-campaign-3")))
+    table("Campaign, rig spec, C1 (goal >= 2000 cases/s); peak resident memory as the run "
+          "measured it (summary.json)",
+          ("wall (s)", "cases/s", "parent MiB", "workers' sum MiB"), rows)
 
 
 def main(argv=None) -> int:
@@ -820,7 +822,7 @@ def main(argv=None) -> int:
     ap.add_argument("--skip-cli", action="store_true")
     ap.add_argument("--skip-campaign", action="store_true")
     ap.add_argument("--only", choices=("kernels", "replans", "search", "figures", "cli",
-                                       "default", "equal-safety", "startup"),
+                                       "default", "equal-safety", "startup", "campaign"),
                     help="run one table only")
     args = ap.parse_args(argv)
     from threadpoolctl import threadpool_limits
@@ -829,7 +831,8 @@ def main(argv=None) -> int:
         with threadpool_limits(limits=1):
             {"kernels": kernels, "replans": replans_unknown, "search": planner_search,
              "figures": figures, "cli": cli, "default": default,
-             "equal-safety": equal_safety, "startup": startup}[args.only]()
+             "equal-safety": equal_safety, "startup": startup,
+             "campaign": lambda: campaign(args.cases)}[args.only]()
         return 0
     if not args.skip_closed_loop:
         with threadpool_limits(limits=1):     # as campaign workers run: tiny matrices
