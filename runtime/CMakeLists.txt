@@ -20,8 +20,16 @@ set(FLEXBEAM_WARNINGS -Wall -Wextra -Wpedantic -Wshadow -Wconversion -Wno-sign-c
 add_library(flexbeam_runtime SHARED ${FLEXBEAM_CONTROLLER_SOURCES} ${FLEXBEAM_SIM_SOURCES})
 target_include_directories(flexbeam_runtime PUBLIC include)
 target_compile_options(flexbeam_runtime PRIVATE ${FLEXBEAM_WARNINGS} -O3)
-# the vector kernels in AVX2 lanes where the CPU has them, picked at load (inner.c)
-target_compile_definitions(flexbeam_runtime PRIVATE FLEXBEAM_CLONES)
+# the vector kernels in AVX2 lanes where the CPU has them, picked at load (inner.c), where
+# the toolchain can build and link target_clones (an ifunc: GNU/Linux with glibc)
+include(CheckCSourceCompiles)
+check_c_source_compiles("
+__attribute__((target_clones(\"avx2\", \"default\"))) static double twice(double x)
+{ return x + x; }
+int main(void) { return twice(1.0) == 2.0 ? 0 : 1; }" FLEXBEAM_HAVE_TARGET_CLONES)
+if(FLEXBEAM_HAVE_TARGET_CLONES)
+  target_compile_definitions(flexbeam_runtime PRIVATE FLEXBEAM_CLONES)
+endif()
 target_link_libraries(flexbeam_runtime PRIVATE m)
 
 if(SKBUILD)
