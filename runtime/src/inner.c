@@ -157,13 +157,6 @@ static int blocks_ok(const flexbeam_estimator_params *ep)
     return 1;
 }
 
-/* A band entry against the matrix entry it stands for: equal, or both zero (the sign of a
- * zero coefficient does not reach any sum, see flexbeam_estimated_inner_step). */
-static int band_matches(flexbeam_real band, flexbeam_real entry)
-{
-    return band == entry;
-}
-
 int flexbeam_youla_blocks_check(const flexbeam_estimator_params *ep)
 {
     int b, i, j, nq = ep->nq;
@@ -171,18 +164,14 @@ int flexbeam_youla_blocks_check(const flexbeam_estimator_params *ep)
         || (nq > 0 && ep->nq_blocks > 0 && !ep->QA)) {
         return FLEXBEAM_BAD_SIZE;
     }
-    if (ep->QA_bands) {
-        if (ep->nq_blocks == 0 || !ep->QB) {
-            return FLEXBEAM_BAD_SIZE;
-        }
-        for (b = 0; b < ep->nq_blocks; ++b) {
-            if (ep->QA_blocks[b + 1] - ep->QA_blocks[b] > 2) {
-                return FLEXBEAM_BAD_SIZE;
-            }
-        }
+    if (ep->QA_bands && (ep->nq_blocks == 0 || !ep->QB)) {
+        return FLEXBEAM_BAD_SIZE;
     }
     for (b = 0; b < ep->nq_blocks; ++b) {
         const int lo = ep->QA_blocks[b], hi = ep->QA_blocks[b + 1];
+        if (ep->QA_bands && hi - lo > 2) {
+            return FLEXBEAM_BAD_SIZE;
+        }
         for (i = lo; i < hi; ++i) {
             for (j = 0; j < nq; ++j) {
                 if ((j < lo || j >= hi) && ep->QA[(long)i * nq + j] != 0.0) {
@@ -190,16 +179,16 @@ int flexbeam_youla_blocks_check(const flexbeam_estimator_params *ep)
                 }
             }
             if (ep->QA_bands) {
+                /* each band entry == the entry it stands for: a zero of either sign
+                   matches a zero (its sign reaches no sum), NaN matches nothing */
                 const flexbeam_real *band = ep->QA_bands;
                 const flexbeam_real *Ai = ep->QA + (long)i * nq;
-                if (!band_matches(band[i], i > lo ? Ai[i - 1] : 0.0)
-                    || !band_matches(band[nq + i], Ai[i])
-                    || !band_matches(band[2 * nq + i], i + 1 < hi ? Ai[i + 1] : 0.0)) {
+                if (band[i] != (i > lo ? Ai[i - 1] : 0.0) || band[nq + i] != Ai[i]
+                    || band[2 * nq + i] != (i + 1 < hi ? Ai[i + 1] : 0.0)) {
                     return FLEXBEAM_BAD_PARAMS;
                 }
                 for (j = 0; j < FLEXBEAM_YOULA_INPUTS; ++j) {
-                    if (!band_matches(band[(3 + j) * nq + i],
-                                      ep->QB[FLEXBEAM_YOULA_INPUTS * i + j])) {
+                    if (band[(3 + j) * nq + i] != ep->QB[FLEXBEAM_YOULA_INPUTS * i + j]) {
                         return FLEXBEAM_BAD_PARAMS;
                     }
                 }
