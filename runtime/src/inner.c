@@ -164,14 +164,18 @@ int flexbeam_youla_blocks_check(const flexbeam_estimator_params *ep)
         || (nq > 0 && ep->nq_blocks > 0 && !ep->QA)) {
         return FLEXBEAM_BAD_SIZE;
     }
-    if (ep->QA_bands && (ep->nq_blocks == 0 || !ep->QB)) {
-        return FLEXBEAM_BAD_SIZE;
+    if (ep->QA_bands) {                 /* the sizes first: a block of 3 is BAD_SIZE */
+        if (ep->nq_blocks == 0 || !ep->QB) {
+            return FLEXBEAM_BAD_SIZE;
+        }
+        for (b = 0; b < ep->nq_blocks; ++b) {
+            if (ep->QA_blocks[b + 1] - ep->QA_blocks[b] > 2) {
+                return FLEXBEAM_BAD_SIZE;
+            }
+        }
     }
     for (b = 0; b < ep->nq_blocks; ++b) {
         const int lo = ep->QA_blocks[b], hi = ep->QA_blocks[b + 1];
-        if (ep->QA_bands && hi - lo > 2) {
-            return FLEXBEAM_BAD_SIZE;
-        }
         for (i = lo; i < hi; ++i) {
             for (j = 0; j < nq; ++j) {
                 if ((j < lo || j >= hi) && ep->QA[(long)i * nq + j] != 0.0) {
