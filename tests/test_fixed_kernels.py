@@ -1,4 +1,4 @@
-"""The C loops' fixed-size kernels and the Youla filter's block step against the generic bodies and the dense product on the shipped config: the same runs, bit for bit."""
+"""The C loops' fixed-size kernels and the Youla filter's block step against the generic bodies and the dense product on the shipped config (the same runs, bit for bit), and the Youla output's eight lanes against their definition and the earlier order."""
 
 import ctypes
 import os
@@ -45,6 +45,87 @@ def baseline_library(tmp_path_factory):
     kernels for the baseline instruction set only (the installed library picks AVX2 where
     the CPU has it)."""
     return _build(tmp_path_factory.mktemp("baseline"), "libflexbeam_baseline.so")
+
+
+@pytest.fixture(scope="module")
+def sequential_library(tmp_path_factory):
+    """The runtime built with ``-DFLEXBEAM_YOULA_SEQUENTIAL=1``: the Youla output's
+    ``QC xq`` summed with i rising, as earlier versions did (one chain of nq additions)."""
+    return _build(tmp_path_factory.mktemp("sequential"), "libflexbeam_sequential.so",
+                  "-DFLEXBEAM_YOULA_SEQUENTIAL=1")
+
+
+@pytest.fixture(scope="module")
+def default_design():
+    from flexbeam import load_config
+    from flexbeam.inner.design import design_inner
+
+    cfg = load_config(Path(__file__).resolve().parents[1] / "configs" / "hiwin.toml")
+    return cfg, design_inner(cfg)
+
+
+def _lanes(products) -> float:
+    """``sum(products)`` in the Youla output's order (flexbeam.h): lane l sums the products
+    l, l + 8, ... from +0.0, then ((s0 + s4) + (s1 + s5)) + ((s2 + s6) + (s3 + s7))."""
+    s = [0.0] * 8
+    for i, v in enumerate(products):
+        s[i % 8] += float(v)
+    return ((s[0] + s[4]) + (s[1] + s[5])) + ((s[2] + s[6]) + (s[3] + s[7]))
+
+
+def test_the_youla_output_is_summed_in_eight_lanes(default_design):
+    """One step of the C law on the default's filter from a zero estimate, zero measurement,
+    reference and u_r gives u = r = QC xq exactly (every other term is a zero): for 60 seeded
+    Youla states of spread magnitudes, u has the bits of the eight-lane sum of the products,
+    and differs from the sum with i rising in most of them (so the order is observed), by
+    at most nq eps sum |QC_i xq_i|."""
+    from flexbeam.inner.law import law_parameters
+
+    _, design = default_design
+    est = design.estimator
+    q = est.youla
+    p = law_parameters(design)
+    rng = np.random.default_rng(16)
+    differs = 0
+    for _ in range(60):
+        xi = rng.normal(size=q.n) * 10.0 ** rng.uniform(-4, 4, size=q.n)
+        law = runtime.EstimatedInnerLaw(p, est, np.zeros(est.n), youla_state=xi)
+        u, status = law.step([0.0, 0.0], np.zeros(p.n), 0.0)
+        products = q.C * xi
+        want = _lanes(products)
+        assert np.float64(u).tobytes() == np.float64(want).tobytes(), (u, want)
+        sequential = 0.0
+        for v in products:
+            sequential += float(v)
+        differs += sequential != want
+        assert abs(sequential - want) <= q.n * np.finfo(float).eps * np.sum(np.abs(products))
+    assert differs >= 30, differs
+
+
+def test_the_lanes_keep_the_default_run_within_the_sensor_quantum(default_design,
+                                                                  sequential_library,
+                                                                  monkeypatch):
+    """The arithmetic-order change of issue 16 (the Youla output in eight lanes): 3 s of C1 on
+    configs/hiwin.toml with its quantum, noise and friction, a sine disturbance and a square
+    wave, against the same run with the earlier order (i rising, the sequential build). The
+    statuses are the same at every sample, and the true positions and the deflection rate
+    stay within one sensor quantum of each other (measured: 1e-12 m; 4.3e-12 m over the
+    30 s demo run), while the logs do differ (the order is not the earlier one)."""
+    cfg, design = default_design
+    kw = dict(duration=3.0, target=parse_target("square:0,0.4@1"), design=design,
+              disturbance=parse_disturbance("sine:1.5@3", cfg.disturbance_bound))
+    lanes = simulate_c1(cfg, **kw).log
+    monkeypatch.setattr(runtime, "load_library", lambda: sequential_library)
+    earlier = simulate_c1(cfg, **kw).log
+    quantum = cfg.simulation.sensor_resolution
+    assert quantum > 0
+    assert np.array_equal(lanes["status"], earlier["status"])
+    assert lanes["u"].tobytes() != earlier["u"].tobytes()
+    for key in ("tip_position", "tip_deflection", "base_position"):
+        assert np.max(np.abs(lanes[key] - earlier[key])) < quantum, key
+    # the rate's quantum: a quantum of position over one sample, as the differenced sensor's
+    assert np.max(np.abs(lanes["tip_deflection_rate"] - earlier["tip_deflection_rate"])) \
+        < quantum * cfg.inner.sample_rate
 
 
 def test_the_fixed_kernels_run_the_shipped_config_as_the_generic_bodies(hiwin, generic_library,

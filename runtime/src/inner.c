@@ -202,6 +202,39 @@ int flexbeam_youla_blocks_check(const flexbeam_estimator_params *ep)
     return FLEXBEAM_OK;
 }
 
+/* The Youla filter's output r = QC xq in its eight lanes (flexbeam_estimated_inner_step in
+ * flexbeam.h): lane l sums QC[i] xq[i] for i = l, l + 8, l + 16, ... rising from +0.0, then
+ * r = ((s0 + s4) + (s1 + s5)) + ((s2 + s6) + (s3 + s7)). The lanes are independent sums, so
+ * they run in vector lanes, and the chain of additions is nq / 8 long instead of nq. Every
+ * path of the step (dense, blocks, bands) calls this one. */
+#ifndef FLEXBEAM_YOULA_SEQUENTIAL  /* 1: r's QC xq with i rising, as earlier versions summed it
+                                     (a test build: tests/test_fixed_kernels.py) */
+#define FLEXBEAM_YOULA_SEQUENTIAL 0
+#endif
+INNER_INLINE flexbeam_real youla_output(int nq, const flexbeam_real *restrict QC,
+                                        const flexbeam_real *restrict xq)
+{
+    flexbeam_real s[8] = {0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0};
+    int i, l;
+    if (FLEXBEAM_YOULA_SEQUENTIAL) {
+        for (i = 0; i < nq; ++i) {
+            s[0] += QC[i] * xq[i];
+        }
+        return s[0];
+    }
+    for (i = 0; i + 8 <= nq; i += 8) {
+        for (l = 0; l < 8; ++l) {
+            s[l] += QC[i + l] * xq[i + l];
+        }
+    }
+    for (l = 0; l < 8; ++l) {          /* the last nq % 8 terms, each in its own lane */
+        if (i + l < nq) {
+            s[l] += QC[i + l] * xq[i + l];
+        }
+    }
+    return ((s[0] + s[4]) + (s[1] + s[5])) + ((s[2] + s[6]) + (s[3] + s[7]));
+}
+
 /* The Youla filter's state step xq+ = QA xq + QB iota into xq_next, QA dense. */
 static void youla_dense(const flexbeam_estimator_params *ep, const flexbeam_real *xq,
                         const flexbeam_real *innov, flexbeam_real u_r, flexbeam_real *xq_next)
@@ -222,16 +255,14 @@ static void youla_dense(const flexbeam_estimator_params *ep, const flexbeam_real
 /* The same step by QA's diagonal blocks: each row sums the columns of its block, in the
  * dense order from +0.0, skipping only products with QA's exact zeros (the same sums while
  * xq is finite; see flexbeam_estimated_inner_step in flexbeam.h). Blocks of 1 and 2 states
- * (the basis's low-passes and resonances) are written out. Returns QC xq, summed in the
- * dense order (i rising from +0.0) along the blocks, so that its chain of additions overlaps
- * the blocks' independent work. */
+ * (the basis's low-passes and resonances) are written out. Returns r = QC xq
+ * (youla_output). */
 static flexbeam_real youla_blocks(const flexbeam_estimator_params *ep, const flexbeam_real *xq,
                                   const flexbeam_real *innov, flexbeam_real u_r,
                                   flexbeam_real *xq_next)
 {
     const int nq = ep->nq, nb = ep->nq_blocks;
-    const flexbeam_real *QA = ep->QA, *QB = ep->QB, *QC = ep->QC;
-    flexbeam_real r = 0.0;
+    const flexbeam_real *QA = ep->QA, *QB = ep->QB;
     int b, i, j;
     for (b = 0; b < nb; ++b) {
         const int lo = ep->QA_blocks[b], hi = ep->QA_blocks[b + 1];
@@ -239,7 +270,6 @@ static flexbeam_real youla_blocks(const flexbeam_estimator_params *ep, const fle
             const flexbeam_real *Bi = QB + FLEXBEAM_YOULA_INPUTS * lo;
             const flexbeam_real x0 = xq[lo];
             flexbeam_real a = 0.0;
-            r += QC[lo] * x0;
             a += QA[(long)lo * nq + lo] * x0;
             xq_next[lo] = a + Bi[0] * innov[0] + Bi[1] * innov[1] + Bi[2] * u_r;
         } else if (hi - lo == 2) {
@@ -248,8 +278,6 @@ static flexbeam_real youla_blocks(const flexbeam_estimator_params *ep, const fle
             const flexbeam_real *B1 = B0 + FLEXBEAM_YOULA_INPUTS;
             const flexbeam_real x0 = xq[lo], x1 = xq[lo + 1];
             flexbeam_real a0 = 0.0, a1 = 0.0;
-            r += QC[lo] * x0;
-            r += QC[lo + 1] * x1;
             a0 += A0[0] * x0;
             a0 += A0[1] * x1;
             a1 += A1[0] * x0;
@@ -261,7 +289,6 @@ static flexbeam_real youla_blocks(const flexbeam_estimator_params *ep, const fle
                 const flexbeam_real *Ai = QA + (long)i * nq;
                 const flexbeam_real *Bi = QB + FLEXBEAM_YOULA_INPUTS * i;
                 flexbeam_real a = 0.0;
-                r += QC[i] * xq[i];
                 for (j = lo; j < hi; ++j) {
                     a += Ai[j] * xq[j];
                 }
@@ -269,7 +296,7 @@ static flexbeam_real youla_blocks(const flexbeam_estimator_params *ep, const fle
             }
         }
     }
-    return r;
+    return youla_output(nq, ep->QC, xq);
 }
 
 /* With FLEXBEAM_CLONES (the Python package's library, a hosted build), kernels whose loops
@@ -290,8 +317,7 @@ static flexbeam_real youla_blocks(const flexbeam_estimator_params *ep, const fle
  * the dense order; the band's zeros stand for the entries outside the row's block, whose
  * products leave the sums' bits (flexbeam_estimated_inner_step). The first and the last
  * rows drop the term that would read outside xq (its band entry is 0). The rows are
- * contiguous, so the loop runs in vector lanes; QC xq, the step's one chain of additions,
- * is summed in the dense order in a loop of its own and returned. */
+ * contiguous, so the loop runs in vector lanes. Returns r = QC xq (youla_output). */
 FLEXBEAM_VECTOR_CLONES
 static flexbeam_real youla_bands(const flexbeam_estimator_params *ep,
                                  const flexbeam_real *restrict xq,
@@ -302,13 +328,10 @@ static flexbeam_real youla_bands(const flexbeam_estimator_params *ep,
     const flexbeam_real *restrict sub = ep->QA_bands, *restrict diag = sub + nq;
     const flexbeam_real *restrict sup = diag + nq, *restrict b0 = sup + nq;
     const flexbeam_real *restrict b1 = b0 + nq, *restrict b2 = b1 + nq;
-    const flexbeam_real *restrict QC = ep->QC;
     const flexbeam_real n0 = innov[0], n1 = innov[1];
-    flexbeam_real r = 0.0, a;
+    const flexbeam_real r = youla_output(nq, ep->QC, xq);
+    flexbeam_real a;
     int i, last = nq - 1;
-    for (i = 0; i < nq; ++i) {
-        r += QC[i] * xq[i];
-    }
     a = 0.0;
     a += diag[0] * xq[0];
     if (nq > 1) {
@@ -418,9 +441,7 @@ INNER_INLINE int estimated_step(const flexbeam_inner_params *ip,
                 youla_dense(ep, es->xq, innov, u_r, xq);
             }
         } else {
-            for (i = 0; i < nq; ++i) {
-                r += ep->QC[i] * es->xq[i];
-            }
+            r = youla_output(nq, ep->QC, es->xq);
             r += ep->QD[0] * innov[0] + ep->QD[1] * innov[1] + ep->QD[2] * u_r;
             youla_dense(ep, es->xq, innov, u_r, xq);
         }

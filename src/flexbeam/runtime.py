@@ -681,14 +681,19 @@ class EstimatedInnerLaw:
     params : InnerLawParameters
     estimator : ModalEstimator
     x_pred : initial prediction of the estimator state.
+    youla_state : optional
+        The Youla filter's initial state (``estimator.youla.n`` values; zeros
+        by default), as :func:`flexbeam.inner.estimator.estimated_inner_step` takes it.
     """
 
-    def __init__(self, params, estimator, x_pred):
+    def __init__(self, params, estimator, x_pred, youla_state=None):
         self._lib = load_library()
         self._c = inner_params(params)
         self._e = estimator_params(estimator)
         self._es = EstimatorState()
         _fill(self._es.x, x_pred)
+        if youla_state is not None:
+            _fill(self._es.xq, c_array(youla_state, "youla_state", (self._e.nq,)))
         self._state = InnerState(0.0)
         self.output = InnerOutput()
         self._n = estimator.n
