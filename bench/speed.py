@@ -710,7 +710,10 @@ def default(cases: int = 200) -> None:
                                         ["-DFLEXBEAM_GENERIC_KERNELS_ONLY=1"]),
                                        ("Youla filter on QA's bands, baseline instructions", []),
                                        ("Youla filter on QA's bands, AVX2 clones",
-                                        ["-DFLEXBEAM_CLONES"])))
+                                        ["-DFLEXBEAM_CLONES"]),
+                                       ("bands, AVX2 clones, QC xq with i rising (session 15's "
+                                        "order: other bits)",
+                                        ["-DFLEXBEAM_CLONES", "-DFLEXBEAM_YOULA_SEQUENTIAL=1"])))
         libs = {**dict(list(libs.items())[:1]),
                 "Youla filter by QA's diagonal blocks (no bands)":
                     (libs["Youla filter on QA's bands, baseline instructions"], _without_bands),
@@ -719,9 +722,19 @@ def default(cases: int = 200) -> None:
         logs, times = _time_fast_loops(libs, lkw, r, repeats=5, fewer=("dense", 2))
     ref = next(iter(logs.values()))
     base = min(next(iter(times.values())))
+    # the sequential order has other bits by design: its log is compared with the lanes' in
+    # the table below, within the sensor quantum
     rows = [(f"C fast loop alone, {name}", min(t) * 1e3, 30.0 / min(t), min(t) / steps * 1e9,
              base / min(t), "yes" if logs[name].tobytes() == ref.tobytes() else "NO")
             for name, t in times.items()]
+    seq = next(logs[n] for n in logs if "i rising" in n)
+    lanes = logs["Youla filter on QA's bands, AVX2 clones"]
+    cols = runtime.SIM_LOG_FIELDS
+    table(f"The Youla output in eight lanes against i rising (session 15), 30 s, max |difference| "
+          f"(sensor quantum {cfg.simulation.sensor_resolution:g} m)", ("max |lanes - i rising|",
+                                                                       "samples differing"),
+          [(c, float(np.max(np.abs(lanes[:, i] - seq[:, i]))), int(np.sum(lanes[:, i] != seq[:, i])))
+           for i, c in enumerate(cols)])
     t = best(lambda: simulate_c1(cfg, planner=planner, **kw), 5)
     rows.append(("simulate_c1, design and planner given (as a campaign)", t * 1e3, 30.0 / t,
                  t / steps * 1e9, base / t, ""))
