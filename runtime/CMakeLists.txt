@@ -31,6 +31,15 @@ if(FLEXBEAM_HAVE_TARGET_CLONES)
   target_compile_definitions(flexbeam_runtime PRIVATE FLEXBEAM_CLONES)
 endif()
 target_link_libraries(flexbeam_runtime PRIVATE m)
+# link-time optimisation where the toolchain has it: the controller's step (inner.c) and the
+# reference step (propagate.c) are inlined into the simulator's fast loops (sim.c). It
+# changes no arithmetic (no contraction in ISO C, no reassociation): the same bits, as
+# tests/test_fixed_kernels.py checks against a plain build (6 % on the default's loop, N39)
+include(CheckIPOSupported)
+check_ipo_supported(RESULT FLEXBEAM_HAVE_IPO LANGUAGES C)
+if(FLEXBEAM_HAVE_IPO)
+  set_property(TARGET flexbeam_runtime PROPERTY INTERPROCEDURAL_OPTIMIZATION TRUE)
+endif()
 
 if(SKBUILD)
   install(TARGETS flexbeam_runtime LIBRARY DESTINATION flexbeam RUNTIME DESTINATION flexbeam)
