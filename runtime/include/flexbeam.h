@@ -274,8 +274,8 @@ typedef struct {
  * QD iota is not finite (some xq or innovation is not), the dense product is used, so that
  * NaN spreads as before. In every case r's QC xq is summed in eight lanes: lane l sums
  * QC[i] xq[i] for i = l, l + 8, l + 16, ... rising from +0.0, and
- * QC xq = ((s0 + s4) + (s1 + s5)) + ((s2 + s6) + (s3 + s7)), then r = ((QC xq + QD[0] nu_0)
- * + QD[1] nu_1) + QD[2] u_r. (Earlier versions summed it with i rising: a chain of nq additions,
+ * QC xq = ((s0 + s4) + (s1 + s5)) + ((s2 + s6) + (s3 + s7)), then r = QC xq + ((QD[0] nu_0
+ * + QD[1] nu_1) + QD[2] u_r). (Earlier versions summed it with i rising: a chain of nq additions,
  * the step's one serial part; the lanes give other last bits.)
  *
  * @return As ::flexbeam_inner_step; ::FLEXBEAM_BAD_SIZE if ep->n_ref != ip->n or a size, an
