@@ -3,15 +3,18 @@
 from __future__ import annotations
 
 import csv
+import gc
 import heapq
 import html
 import json
+from itertools import islice
 from pathlib import Path
 
 import numpy as np
 
 __all__ = ["summarise", "degradation", "write_table", "read_table", "write_report", "WORST_CASES",
-           "LEVEL_BINS", "memory_line"]
+           "LEVEL_BINS", "memory_line", "place_legend", "legend_loc", "points_grid",
+           "LEGEND_GRID", "LEGEND_LOCATIONS", "SCATTER_CHUNK"]
 
 #: Worst cases listed in the summary, per controller.
 WORST_CASES = 5
@@ -76,84 +79,153 @@ def _reason(r: dict) -> str:
     return " + ".join(broken)
 
 
-def _group(rows: list[dict]) -> dict:
-    viol = [r for r in rows if r["violations"] > 0]
-    rate = np.array([r["peak_tip_deflection_rate"] for r in rows])
-    return {"cases": len(rows), "with_violations": len(viol),
-            "violation_rate": len(viol) / len(rows),
-            "peak_tip_deflection_rate_p50": float(np.median(rate)),
-            "peak_tip_deflection_rate_p90": float(np.percentile(rate, 90)),
-            "peak_tip_deflection_p90": float(np.percentile(
-                [r["peak_tip_deflection"] for r in rows], 90))}
+class _Rows:
+    """The rows of one controller, found again on each pass over ``rows`` (no list of them:
+    a list of 10^5 rows is 0.8 MB, and the summary made a few)."""
+
+    def __init__(self, rows, controller: str):
+        self.rows, self.controller = rows, controller
+
+    def __iter__(self):
+        return (r for r in self.rows if r["controller"] == self.controller)
 
 
-def degradation(rows: list[dict]) -> dict:
+def _percentiles(values: np.ndarray, qs) -> list[float]:
+    """``np.percentile(values, q)`` for each ``q``, or ``np.median(values)`` for ``q =
+    "median"`` (not always the same last bit as the 50th percentile), with ``values``
+    partitioned in place (``overwrite_input``): the same figures without a copy of them."""
+    return [float(np.median(values, overwrite_input=True)) if q == "median" else
+            float(np.percentile(values, q, overwrite_input=True)) for q in qs]
+
+
+def _floats(rows, key: str, count: int) -> np.ndarray:
+    """``key`` of the ``count`` rows of ``rows`` as one float array, filled in place."""
+    return np.fromiter((r[key] for r in rows), float, count=count)
+
+
+class _Where:
+    """The rows of ``rows`` for which ``keep(row)`` is true, again on each pass."""
+
+    def __init__(self, rows, keep):
+        self.rows, self.keep = rows, keep
+
+    def __iter__(self):
+        return (r for r in self.rows if self.keep(r))
+
+
+def _group(rows) -> dict | None:
+    """The figures of one group of rows (re-iterable), None if it has none. A pass counts;
+    then one float array of the group's rates, then one of its deflections, is made and
+    dropped: at most 8 bytes a row of the group at a time."""
+    n = viol = 0
+    for r in rows:
+        n += 1
+        viol += r["violations"] > 0
+    if not n:
+        return None
+    rate_p50, rate_p90 = _percentiles(_floats(rows, "peak_tip_deflection_rate", n),
+                                      ("median", 90))
+    (defl_p90,) = _percentiles(_floats(rows, "peak_tip_deflection", n), (90,))
+    return {"cases": n, "with_violations": viol, "violation_rate": viol / n,
+            "peak_tip_deflection_rate_p50": rate_p50, "peak_tip_deflection_rate_p90": rate_p90,
+            "peak_tip_deflection_p90": defl_p90}
+
+
+def _in_level_bin(lo: float, hi: float):
+    return lambda r: lo < r["level"] <= hi or (lo == 0.0 and r["level"] == 0.0)
+
+
+def degradation(rows) -> dict:
     r"""How far the cases degrade, grouped two ways: by which assumptions they break
     (``"held"``, ``"disturbance above d"``, ``"model differs"``, combinations) and by the
     disturbance level in multiples of :math:`d` (:data:`LEVEL_BINS`, each ``(lo, hi]``, the first
     with 0). Each group: cases, cases
     with a sample outside X, their rate, and percentiles of the peak :math:`|w'|` and
-    :math:`|w|`."""
-    by_reason: dict[str, list] = {}
-    for r in rows:
-        by_reason.setdefault(_reason(r), []).append(r)
+    :math:`|w|`.
+
+    ``rows`` is any iterable of rows that can be iterated more than once (a list): each group
+    is found by passes over it, and only one group's column is held at a time."""
+    reasons = sorted({_reason(r) for r in rows})
     by_level = {}
     for lo, hi in LEVEL_BINS:
-        g = [r for r in rows if lo < r["level"] <= hi or (lo == 0.0 and r["level"] == 0.0)]
+        g = _group(_Where(rows, _in_level_bin(lo, hi)))
         if g:
-            by_level[f"{lo:g}-{hi:g} d" if np.isfinite(hi) else f"> {lo:g} d"] = _group(g)
-    return {"by_assumption": {k: _group(v) for k, v in sorted(by_reason.items())},
+            by_level[f"{lo:g}-{hi:g} d" if np.isfinite(hi) else f"> {lo:g} d"] = g
+    return {"by_assumption": {k: _group(_Where(rows, lambda r, k=k: _reason(r) == k))
+                              for k in reasons},
             "by_level": by_level}
 
 
-def _stats(rows: list[dict]) -> dict:
-    held = [r for r in rows if r["assumptions_held"]]
-    not_held = [r for r in rows if not r["assumptions_held"]]
-    settle = np.array([r["settling_time"] for r in rows if r["settling_time"] is not None])
+def _stats(rows) -> dict:
+    """One controller's figures from its rows (re-iterable), by passes over them: the counts
+    in one pass, the settling times as one float array (8 bytes a settled case), the worst
+    cases in a heap of :data:`WORST_CASES`, the groups of :func:`degradation`."""
+    n = held = viol_held = viol_not_held = held_sensors = viol_held_sensors = never = 0
+    for r in rows:
+        n += 1
+        viol = r["violations"] > 0
+        if r["assumptions_held"]:
+            held += 1
+            viol_held += viol
+            if r.get("sensors_within"):
+                held_sensors += 1
+                viol_held_sensors += viol
+        else:
+            viol_not_held += viol
+        never += r["settling_time"] is None
+    settle = np.fromiter((r["settling_time"] for r in rows if r["settling_time"] is not None),
+                         float, count=n - never)
     # sorted(..., reverse=True)[:WORST_CASES], ties in the same order, without a sorted
     # copy of the table and its keys (6 MB at 10^5 rows)
     worst = heapq.nlargest(WORST_CASES, rows,
                            key=lambda r: (r["violations"], r["peak_tip_deflection_rate"]))
-    pct = {f"p{q}": float(np.percentile(settle, q)) for q in (50, 90, 99)} if len(settle) else {}
+    top = float(settle.max()) if len(settle) else None
+    pct = dict(zip(("p50", "p90", "p99"), _percentiles(settle, (50, 90, 99)))) if len(settle) else {}
+    del settle
     return {
-        "cases": len(rows),
-        "assumptions_held": len(held),
-        "cases_with_violations_when_held": sum(r["violations"] > 0 for r in held),
-        "cases_with_violations_when_not_held": sum(r["violations"] > 0 for r in not_held),
+        "cases": n,
+        "assumptions_held": held,
+        "cases_with_violations_when_held": viol_held,
+        "cases_with_violations_when_not_held": viol_not_held,
         # held with the sensors within the config's too: inside the move certificate whole
-        "held_with_declared_sensors": sum(bool(r.get("sensors_within")) for r in held),
-        "cases_with_violations_when_held_with_declared_sensors": sum(
-            r["violations"] > 0 for r in held if r.get("sensors_within")),
-        "violation_rate_when_held": (sum(r["violations"] > 0 for r in held) / len(held)
-                                     if held else None),
-        "violation_rate_when_not_held": (sum(r["violations"] > 0 for r in not_held)
-                                         / len(not_held) if not_held else None),
-        "never_settled": sum(r["settling_time"] is None for r in rows),
-        "settling_time": {"max": float(settle.max()) if len(settle) else None, **pct},
+        "held_with_declared_sensors": held_sensors,
+        "cases_with_violations_when_held_with_declared_sensors": viol_held_sensors,
+        "violation_rate_when_held": viol_held / held if held else None,
+        "violation_rate_when_not_held": (viol_not_held / (n - held) if n - held else None),
+        "never_settled": never,
+        "settling_time": {"max": top, **pct},
         "worst_cases": [{"case_id": r["case_id"], "seed": r["seed"],
                          "violations": r["violations"],
                          "peak_tip_deflection_rate": r["peak_tip_deflection_rate"],
                          "assumptions_held": r["assumptions_held"]} for r in worst],
-        "degradation": degradation(rows) if rows else {},
+        "degradation": degradation(rows) if n else {},
         **_explicit(rows),
     }
 
 
-def _explicit(rows: list[dict]) -> dict:
+def _explicit(rows) -> dict:
     """With an explicit law: the periods it served and those that fell back, summed."""
-    served = [r.get("explicit_served") for r in rows if r.get("explicit_served") is not None]
-    if not served:
+    served = fell_back = 0
+    found = False
+    for r in rows:
+        s, f = r.get("explicit_served"), r.get("explicit_fell_back")
+        if s is not None:
+            found, served = True, served + s
+        if f is not None:
+            fell_back += f
+    if not found:
         return {}
-    return {"explicit_served": int(sum(served)),
-            "explicit_fell_back": int(sum(r["explicit_fell_back"] for r in rows
-                                          if r.get("explicit_fell_back") is not None))}
+    return {"explicit_served": int(served), "explicit_fell_back": int(fell_back)}
 
 
 def summarise(rows: list[dict], controllers: list[str], *, cases_per_second: float,
               results: Path, extra: dict | None = None) -> dict:
     """The summary object: the first controller's figures at the top level (the keys of
-    ``flexbeam campaign --json``), every controller's under ``controllers``."""
-    per = {c: _stats([r for r in rows if r["controller"] == c]) for c in controllers}
+    ``flexbeam campaign --json``), every controller's under ``controllers``.
+
+    Made by passes over ``rows``, not from copies of them: beyond the rows it holds at most
+    one float array of one controller's cases (8 bytes a case) at a time (N39, session 16)."""
+    per = {c: _stats(_Rows(rows, c)) for c in controllers}
     top = dict(per[controllers[0]])
     top.update(cases_per_second=float(cases_per_second), results=str(results),
                controller=controllers[0], controllers=per, **(extra or {}))
@@ -173,15 +245,132 @@ _PLOTTED = {"settling_time": float, "level": float, "peak_tip_deflection_rate": 
             "violations": int}
 
 
-def _columns(rows: list[dict]) -> dict:
-    """The plotted columns of ``rows`` as arrays: a settling time of None (a case that never
-    settled) is NaN, a row without ``mismatch_1`` has 0."""
+def _columns(rows, keys=None, count: int | None = None) -> dict:
+    """The plotted columns ``keys`` (default: all of :data:`_PLOTTED`) of ``rows`` as arrays,
+    each filled in place from a pass over ``rows`` (``count`` rows; default ``len(rows)``):
+    a settling time of None (a case that never settled) is NaN, a row without
+    ``mismatch_1`` has 0."""
     def value(r, key):
         v = r.get(key, 0.0) if key == "mismatch_1" else r[key]
         return np.nan if v is None else v
 
-    return {key: np.fromiter((value(r, key) for r in rows), dtype, count=len(rows))
-            for key, dtype in _PLOTTED.items()}
+    count = len(rows) if count is None else count
+    return {key: np.fromiter((value(r, key) for r in rows), _PLOTTED[key], count=count)
+            for key in (_PLOTTED if keys is None else keys)}
+
+
+#: Points of one scatter plot per collection (:func:`_scatter`): the arrays made to plot
+#: them and matplotlib's copies while it draws them are per collection.
+SCATTER_CHUNK = 8192
+
+
+def _scatter(ax, rows, count: int, x, y, *, color, flag: str | None = None, label=None,
+             **kw) -> None:
+    """``ax.scatter`` of the ``count`` rows of ``rows``, as collections of at most
+    :data:`SCATTER_CHUNK` points drawn one after the other in the rows' order: the same
+    pixels as one collection. ``x`` and ``y`` are ``(key, f)``: the points are
+    ``f(column)`` of each chunk's column (:func:`_columns`), ``f`` None for the column
+    itself. The colour is ``color``, or with ``flag`` per point ``color[0]`` where the row's
+    ``flag`` is > 0 and ``color[1]`` elsewhere (RGBA rows).
+
+    Made a chunk at a time from the rows, so the only arrays of every point are the ones
+    matplotlib keeps in its collections: the offsets (16 bytes a point and a mask) and,
+    for a chunk whose points differ in colour, the colours (two RGBA arrays, 64 bytes a
+    point). A chunk of one colour gets two equal rows, drawn as matplotlib draws one array
+    row a point (one row would take its single-colour path: other pixels); no chunk has a
+    single point unless there is one."""
+    it = iter(rows)
+    parts = max(1, -(-count // SCATTER_CHUNK))
+    edges = [i * count // parts for i in range(parts + 1)]
+    keys = (x[0], y[0]) + ((flag,) if flag else ())
+    for a, b in zip(edges, edges[1:]):
+        k = _columns(list(islice(it, b - a)), keys)
+        xs, ys = (k[key] if f is None else f(k[key]) for key, f in (x, y))
+        c, same = color, None
+        if flag:
+            bad = k[flag] > 0
+            if b - a > 1 and (bad.all() or not bad.any()):
+                same = color[0] if bad[0] else color[1]
+                c = same[None, :]
+            else:
+                c = np.where(bad[:, None], color[0], color[1])
+        pc = ax.scatter(xs, ys, c=c, label=label if a == 0 else None, **kw)
+        if same is not None:
+            pc.set_facecolor(np.array([same, same]))
+
+
+#: Cells a side of the grid of the plotted points on which :func:`place_legend` chooses.
+LEGEND_GRID = 64
+
+#: matplotlib's standard legend locations, in the order ``loc="best"`` tries them ("right"
+#: is the same place as "center right"), and their anchor on the axes.
+LEGEND_LOCATIONS = {"upper right": (1, 1), "upper left": (0, 1), "lower left": (0, 0),
+                    "lower right": (1, 0), "center left": (0, 0.5),
+                    "center right": (1, 0.5), "lower center": (0.5, 0),
+                    "upper center": (0.5, 1), "center": (0.5, 0.5)}
+
+
+def points_grid(ax, points=None, grid: int = LEGEND_GRID) -> np.ndarray:
+    """How many points fall in each cell of a ``grid`` x ``grid`` grid on the axes ``ax``
+    (axes coordinates, row 0 at the bottom; points outside the axes or not finite are not
+    counted), with the axes' limits as they are now: a fixed-size picture of where the data
+    is, made :data:`SCATTER_CHUNK` points at a time. ``points``: arrays of ``(x, y)`` rows in
+    data coordinates; default the offsets of the axes' collections (matplotlib's own
+    arrays, not copied)."""
+    ax.get_xlim(), ax.get_ylim()                 # the limits autoscaled now
+    if points is None:
+        points = [np.ma.getdata(c.get_offsets()) for c in ax.collections]
+    to_axes = ax.transScale + ax.transLimits
+    counts = np.zeros(grid * grid, np.int64)
+    for xy in points:
+        for a in range(0, len(xy), SCATTER_CHUNK):
+            u = to_axes.transform(np.asarray(xy[a:a + SCATTER_CHUNK], float))
+            u = u[np.all((u >= 0) & (u <= 1), axis=1)]
+            i = np.minimum((u * grid).astype(np.int64), grid - 1)
+            counts += np.bincount(i[:, 1] * grid + i[:, 0], minlength=grid * grid)
+    return counts.reshape(grid, grid)
+
+
+def legend_loc(counts: np.ndarray, size: tuple[float, float], pad: tuple[float, float],
+               hlines=()) -> str:
+    """The standard location (:data:`LEGEND_LOCATIONS`) where a legend of ``size`` (width,
+    height, as fractions of the axes), ``pad`` from the axes' edges (fractions too), covers
+    the fewest points: all those of every cell of ``counts`` (:func:`points_grid`) it
+    overlaps, so a place that counts none covers no point, plus one for each horizontal
+    line at the axes' heights ``hlines`` it crosses (as ``loc="best"`` counts a line that
+    crosses it). Ties go to the first, as with ``loc="best"``."""
+    grid = counts.shape[0]
+    w, h = size
+    best = None
+    for name, (fx, fy) in LEGEND_LOCATIONS.items():
+        x0 = pad[0] + fx * (1 - 2 * pad[0] - w)
+        y0 = pad[1] + fy * (1 - 2 * pad[1] - h)
+        i0, i1 = max(int(np.floor(x0 * grid)), 0), min(int(np.ceil((x0 + w) * grid)), grid)
+        j0, j1 = max(int(np.floor(y0 * grid)), 0), min(int(np.ceil((y0 + h) * grid)), grid)
+        bad = int(counts[j0:j1, i0:i1].sum()) + sum(y0 < v < y0 + h for v in hlines)
+        if best is None or bad < best[0]:
+            best = (bad, name)
+            if bad == 0:
+                break
+    return best[1]
+
+
+def place_legend(ax, points=None, *, hlines=(), **kw):
+    """``ax.legend(loc=..., **kw)`` at the place :func:`legend_loc` chooses for the points
+    (``points`` as in :func:`points_grid`; default the axes' collections) and the
+    horizontal lines at the data heights ``hlines``. It avoids the data as ``loc="best"``
+    does, but from a :data:`LEGEND_GRID`-square grid of counts: ``best`` makes a list with
+    one array row a point (8 MiB at 10^5 points, N39 session 15)."""
+    leg = ax.legend(loc="upper right", **kw)
+    renderer = ax.figure.canvas.get_renderer()
+    box, frame = leg.get_window_extent(renderer), ax.bbox
+    pad = leg.borderaxespad * renderer.points_to_pixels(leg.prop.get_size_in_points())
+    counts = points_grid(ax, points)
+    to_axes = ax.transScale + ax.transLimits
+    lines = [to_axes.transform((ax.get_xlim()[0], v))[1] for v in hlines]
+    loc = legend_loc(counts, (box.width / frame.width, box.height / frame.height),
+                     (pad / frame.width, pad / frame.height), lines)
+    return ax.legend(loc=loc, **kw)
 
 
 def memory_line(mem: dict) -> str:
@@ -227,54 +416,66 @@ def write_report(rows: list[dict], summary: dict, controllers: list[str], out: P
         plt.close(f)
         imgs[name] = embedded_png(out / f"{name}.png", captions[name])
 
-    # each plotted column once per controller, as a numpy array (8 bytes a case)
-    cols = {c: _columns([r for r in rows if r["controller"] == c]) for c in controllers}
-    fig, ax = plt.subplots(figsize=(6, 3.4))
-    for c in controllers:
-        s = cols[c]["settling_time"]
-        s = s[~np.isnan(s)]
-        if len(s):
-            ax.hist(s, bins=40, alpha=0.6, label=c)
-    ax.set_xlabel("settling time of the tip (s)")
-    ax.set_ylabel("cases")
-    if ax.get_legend_handles_labels()[0]:
-        ax.legend()
-    else:
-        ax.text(0.5, 0.5, "no case settled", transform=ax.transAxes, ha="center")
-    save("settling_histogram", fig)
+    # the points of one controller and one figure at a time, made from the rows a chunk at a
+    # time (:func:`_scatter`); matplotlib's copies of them go with their figure
+    per = {c: _Rows(rows, c) for c in controllers}
+    counts = {c: sum(1 for _ in per[c]) for c in controllers}
 
-    fig, axes = plt.subplots(1, len(controllers), figsize=(4.2 * len(controllers), 3.4),
-                             squeeze=False, sharey=True)
-    for ax, c in zip(axes[0], controllers):
-        k = cols[c]
-        for held, col, lab in ((True, "tab:blue", "assumptions held"),
-                               (False, "tab:orange", "not held")):
-            m = k["assumptions_held"] == held
-            if m.any():
-                ax.scatter(k["level"][m], k["peak_tip_deflection_rate"][m], s=6, c=col,
-                           label=lab, alpha=0.6)
-        ax.axhline(rate_bound, color="k", lw=0.8, ls="--")
-        ax.set_title(c)
-        ax.set_xlabel("disturbance level / d")
-    axes[0][0].set_ylabel("peak |w'| (m/s); bound dashed")
-    axes[0][0].legend(fontsize=7)
-    save("rate_vs_level", fig)
+    def settling_histogram():
+        fig, ax = plt.subplots(figsize=(6, 3.4))
+        for c in controllers:
+            settled = _Where(per[c], lambda r: r["settling_time"] is not None)
+            s = _columns(settled, ("settling_time",), sum(1 for _ in settled))["settling_time"]
+            s = s[~np.isnan(s)] if np.isnan(s).any() else s
+            if len(s):
+                ax.hist(s, bins=40, alpha=0.6, label=c)
+        ax.set_xlabel("settling time of the tip (s)")
+        ax.set_ylabel("cases")
+        if ax.get_legend_handles_labels()[0]:
+            ax.legend()
+        else:
+            ax.text(0.5, 0.5, "no case settled", transform=ax.transAxes, ha="center")
+        save("settling_histogram", fig)
 
-    fig, axes = plt.subplots(1, len(controllers), figsize=(4.2 * len(controllers), 3.4),
-                             squeeze=False, sharey=True)
-    from matplotlib.colors import to_rgba
+    def rate_vs_level():
+        fig, axes = plt.subplots(1, len(controllers), figsize=(4.2 * len(controllers), 3.4),
+                                 squeeze=False, sharey=True)
+        for ax, c in zip(axes[0], controllers):
+            for held, col, lab in ((True, "tab:blue", "assumptions held"),
+                                   (False, "tab:orange", "not held")):
+                which = _Where(per[c], lambda r, held=held: bool(r["assumptions_held"]) == held)
+                n = sum(1 for _ in which)
+                if n:
+                    _scatter(ax, which, n, ("level", None), ("peak_tip_deflection_rate", None),
+                             s=6, color=col, label=lab, alpha=0.6)
+            ax.axhline(rate_bound, color="k", lw=0.8, ls="--")
+            ax.set_title(c)
+            ax.set_xlabel("disturbance level / d")
+        axes[0][0].set_ylabel("peak |w'| (m/s); bound dashed")
+        place_legend(axes[0][0], hlines=(rate_bound,), fontsize=7)
+        save("rate_vs_level", fig)
 
-    red, green = np.array(to_rgba("tab:red")), np.array(to_rgba("tab:green"))
-    for ax, c in zip(axes[0], controllers):
-        k = cols[c]
-        col = np.where((k["violations"] > 0)[:, None], red, green)
-        ax.scatter(np.abs(k["mismatch_1"]), k["peak_tip_deflection"] * 1e3, s=6, c=col,
-                   alpha=0.6)
-        ax.set_title(f"{c}: red = samples outside X")
-        ax.set_xlabel("|mode-1 frequency mismatch|")
-    axes[0][0].set_ylabel("peak |w| (mm)")
-    save("deflection_vs_mismatch", fig)
-    del cols
+    def deflection_vs_mismatch():
+        fig, axes = plt.subplots(1, len(controllers), figsize=(4.2 * len(controllers), 3.4),
+                                 squeeze=False, sharey=True)
+        from matplotlib.colors import to_rgba
+
+        red, green = np.array(to_rgba("tab:red")), np.array(to_rgba("tab:green"))
+        for ax, c in zip(axes[0], controllers):
+            _scatter(ax, per[c], counts[c], ("mismatch_1", np.abs),
+                     ("peak_tip_deflection", lambda v: v * 1e3), s=6, color=(red, green),
+                     flag="violations", alpha=0.6)
+            ax.set_title(f"{c}: red = samples outside X")
+            ax.set_xlabel("|mode-1 frequency mismatch|")
+        axes[0][0].set_ylabel("peak |w| (mm)")
+        save("deflection_vs_mismatch", fig)
+
+    for figure in (settling_histogram, rate_vs_level, deflection_vs_mismatch):
+        figure()
+        # a closed figure is a cycle of artists, freed by the collector, not when the
+        # function returns: without this the figures' points were held together (the
+        # parent kept 6 MiB at 10^5 cases beyond the last figure, N39 session 16)
+        gc.collect()
 
     def table():
         head = ("controller", "cases", "assumptions held", "with violations (held)",
