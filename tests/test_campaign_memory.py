@@ -1,4 +1,4 @@
-"""Campaign memory: a worker does not grow with the cases, the parent holds the table once, the run reports its peaks."""
+"""Campaign memory: a worker does not grow with the cases, the parent holds the table once, the summary and report grow by a few bytes a case, the run reports its peaks."""
 
 import gc
 import json
@@ -12,7 +12,9 @@ import pytest
 
 from flexbeam.campaign import execute, run_campaign, spec_from_dict
 from flexbeam.campaign.execute import IN_FLIGHT_PER_WORKER, _run_batch, _Table, peak_rss_bytes
-from flexbeam.campaign.summary import _columns
+from flexbeam.campaign import summary as summary_mod
+from flexbeam.campaign.summary import (LEGEND_GRID, _columns, _scatter, legend_loc, place_legend,
+                                       points_grid, summarise, write_report)
 from flexbeam.cli import main
 
 from test_campaign import dask_cluster  # noqa: F401  (the fixture: a local Dask cluster)
@@ -161,3 +163,189 @@ def test_a_dask_cluster_does_not_keep_the_rows_received(dask_cluster):
     assert held - (40 - done) <= 3, f"{held} results on the cluster after {done} received"
     assert [r["case_id"] for r in run.rows] == list(range(40))
     assert run.memory["workers_measured"] == 2
+
+
+def _synthetic_rows(cases: int, controllers=("c1",), seed: int = 7) -> list[dict]:
+    """Rows with the keys the summary and the report read, about as a rig campaign's: one
+    case in five never settles, a few break an assumption, and the cases with samples
+    outside X are the first 40 (as in a campaign, few; see the test below for why)."""
+    rng = np.random.default_rng(seed)
+    rows = []
+    for i in range(cases):
+        for c in controllers:
+            level = float(rng.uniform(0, 1.4))
+            d_ok, m_ok = level <= 1.0, bool(rng.random() > 0.1)
+            rows.append({"controller": c, "case_id": i, "seed": int(rng.integers(2**31)),
+                         "level": level, "mismatch_1": float(rng.normal(0, 0.05)),
+                         "disturbance_within_bound": d_ok, "model_matches": m_ok,
+                         "spillover_stable": bool(rng.random() > 0.02),
+                         "sensors_within": bool(rng.random() > 0.5),
+                         "assumptions_held": d_ok and m_ok,
+                         "settling_time": (None if rng.random() < 0.2
+                                           else float(np.round(rng.uniform(0.2, 1.5), 4))),
+                         "peak_tip_deflection": float(rng.uniform(1e-3, 4e-3)),
+                         "peak_tip_deflection_rate": float(0.04 + 0.02 * level
+                                                           + rng.normal(0, 0.005)),
+                         "violations": int(rng.integers(1, 9)) if i < 40 else 0})
+    return rows
+
+
+def _report_peak(rows, tmp_path, name) -> int:
+    """tracemalloc's peak over summarise and write_report of ``rows`` (held before)."""
+    out = tmp_path / name
+    out.mkdir()
+    gc.collect()
+    tracemalloc.start()
+    try:
+        base = tracemalloc.get_traced_memory()[0]
+        summary = summarise(rows, ["c1"], cases_per_second=1.0, results=out / "results.csv")
+        write_report(rows, summary, ["c1"], out)
+        return tracemalloc.get_traced_memory()[1] - base
+    finally:
+        tracemalloc.stop()
+
+
+def test_the_summary_and_the_report_grow_by_a_few_bytes_a_case(tmp_path):
+    """The peak of summarise + write_report beyond the rows, on 6000 and on 24000 cases:
+    the growth per case is what the points need while one figure is drawn, 18 bytes a point
+    of matplotlib's own offsets (16 and a mask), and before that one float column of the
+    summary (8 bytes a case); 16 bytes a case of our own transients (a list or a column
+    left alive) and the noise of the cells of the legend's grid are allowed on top, 48 in
+    all. Measured: 22 bytes a case. Before session 16 (main at bf3446f: lists per group,
+    the plotted columns of every figure at once, ``loc="best"``'s list of every point, the
+    figures' cycles collected together) the same rows gave 180. The cases outside X are few and the same at both
+    sizes: a chunk of points of mixed colours keeps a colour per point (64 bytes), which
+    this test does not count."""
+    warm = _synthetic_rows(300)
+    _report_peak(warm, tmp_path, "warm")                 # matplotlib's fonts and caches
+    small, large = 6000, 24000
+    peak_small = _report_peak(_synthetic_rows(small), tmp_path, "small")
+    peak_large = _report_peak(_synthetic_rows(large), tmp_path, "large")
+    per_case = (peak_large - peak_small) / (large - small)
+    assert per_case <= 48, (f"summary + report peak {peak_small / 2**20:.2f} MiB at {small} "
+                            f"cases, {peak_large / 2**20:.2f} MiB at {large}: {per_case:.0f} "
+                            "bytes a case more")
+
+
+def test_the_summary_by_passes_is_the_summary_of_lists():
+    """The figures made by passes over the rows (session 16) against the same figures made
+    from lists and copies as before, on rows with ties, cases that never settled, an
+    explicit law's counters and a controller with no rows: equal, to the last bit."""
+    rows = _synthetic_rows(700, ("c1", "zvd"))
+    for i, r in enumerate(rows):
+        if r["controller"] == "zvd":
+            r.update(explicit_served=i % 7, explicit_fell_back=i % 2,
+                     peak_tip_deflection_rate=round(r["peak_tip_deflection_rate"], 3))
+
+    def group(g):
+        rate = np.array([r["peak_tip_deflection_rate"] for r in g])
+        viol = sum(r["violations"] > 0 for r in g)
+        return {"cases": len(g), "with_violations": viol, "violation_rate": viol / len(g),
+                "peak_tip_deflection_rate_p50": float(np.median(rate)),
+                "peak_tip_deflection_rate_p90": float(np.percentile(rate, 90)),
+                "peak_tip_deflection_p90": float(np.percentile(
+                    [r["peak_tip_deflection"] for r in g], 90))}
+
+    got = summarise(rows, ["c1", "zvd", "c3"], cases_per_second=2.0, results=Path("r.csv"))
+    assert got["controllers"]["c3"]["cases"] == 0 and got["controllers"]["c3"]["worst_cases"] == []
+    for c in ("c1", "zvd"):
+        mine = [r for r in rows if r["controller"] == c]
+        s = got["controllers"][c]
+        settle = np.array([r["settling_time"] for r in mine if r["settling_time"] is not None])
+        assert s["settling_time"] == {"max": float(settle.max()), **{
+            f"p{q}": float(np.percentile(settle, q)) for q in (50, 90, 99)}}
+        held = [r for r in mine if r["assumptions_held"]]
+        assert s["assumptions_held"] == len(held)
+        assert s["cases_with_violations_when_held"] == sum(r["violations"] > 0 for r in held)
+        assert s["never_settled"] == sum(r["settling_time"] is None for r in mine)
+        worst = sorted(mine, key=lambda r: (r["violations"], r["peak_tip_deflection_rate"]),
+                       reverse=True)[:summary_mod.WORST_CASES]
+        assert [w["case_id"] for w in s["worst_cases"]] == [r["case_id"] for r in worst]
+        deg = s["degradation"]
+        reasons = {}
+        for r in mine:
+            reasons.setdefault(summary_mod._reason(r), []).append(r)
+        assert deg["by_assumption"] == {k: group(v) for k, v in sorted(reasons.items())}
+        assert deg["by_level"]["0-0.5 d"] == group([r for r in mine if r["level"] <= 0.5])
+        assert deg["by_level"]["> 1.25 d"] == group([r for r in mine if r["level"] > 1.25])
+    assert got["controllers"]["zvd"]["explicit_served"] == sum(
+        i % 7 for i, r in enumerate(rows) if r["controller"] == "zvd")
+    assert "explicit_served" not in got["controllers"]["c1"]
+
+
+def _pixels(draw) -> np.ndarray:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(3, 2))
+    draw(ax)
+    fig.canvas.draw()
+    px = np.asarray(fig.canvas.buffer_rgba()).copy()
+    plt.close(fig)
+    return px
+
+
+@pytest.mark.parametrize("violations", ["mixed", "none", "one point"])
+def test_a_scatter_in_chunks_has_the_pixels_of_one_scatter(monkeypatch, violations):
+    """Chunks of 7 points, made from the rows, against one ax.scatter of every point with a
+    colour per point: the same pixels, whether the chunks mix colours (a colour per point),
+    have one colour (two equal rows) or there is one point (matplotlib's single path)."""
+    from matplotlib.colors import to_rgba
+
+    monkeypatch.setattr(summary_mod, "SCATTER_CHUNK", 7)
+    n = 1 if violations == "one point" else 60
+    rows = _synthetic_rows(n)
+    for i, r in enumerate(rows):
+        r["violations"] = int(violations == "mixed" and i % 5 == 0)
+    red, green = np.array(to_rgba("tab:red")), np.array(to_rgba("tab:green"))
+    k = _columns(rows)
+
+    def one(ax):
+        ax.scatter(np.abs(k["mismatch_1"]), k["peak_tip_deflection"] * 1e3, s=30, alpha=0.6,
+                   c=np.where((k["violations"] > 0)[:, None], red, green))
+
+    def chunked(ax):
+        _scatter(ax, rows, len(rows), ("mismatch_1", np.abs),
+                 ("peak_tip_deflection", lambda v: v * 1e3), s=30, alpha=0.6,
+                 color=(red, green), flag="violations")
+        assert len(ax.collections) == -(-n // 7)
+
+    np.testing.assert_array_equal(_pixels(chunked), _pixels(one))
+
+
+def test_the_legend_goes_where_the_points_are_not():
+    """Points in one corner: the legend goes to the first standard place, in loc="best"'s
+    order, that covers none of them (by the grid's cells, so truly none); a line across
+    that place sends it on to the next; points everywhere but the lower left send it there."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    rng = np.random.default_rng(1)
+    fig, ax = plt.subplots(figsize=(4, 3))
+    x, y = rng.uniform(0.6, 1.0, 3000), rng.uniform(0.55, 1.0, 3000)  # the upper right
+    ax.scatter(x, y, s=4, label="points")
+    ax.set_xlim(0, 1), ax.set_ylim(0, 1)
+    counts = points_grid(ax)
+    assert counts.shape == (LEGEND_GRID, LEGEND_GRID) and counts.sum() == 3000
+    assert counts[: LEGEND_GRID // 2].sum() == 0 and counts[:, : LEGEND_GRID // 2].sum() == 0
+    leg = place_legend(ax)
+    assert leg._loc == 2                                  # "upper left"
+    fig.canvas.draw()
+    box = leg.get_window_extent()
+    inside = box.count_contains(ax.transData.transform(np.column_stack([x, y])))
+    assert inside == 0
+    # a line through the upper left's place: the next place without points, "lower left"
+    assert place_legend(ax, hlines=(0.92,))._loc == 3
+    plt.close(fig)
+
+    grid = np.ones((10, 10), int)
+    grid[:3, :3] = 0
+    assert legend_loc(grid, (0.2, 0.2), (0.02, 0.02)) == "lower left"
+    assert legend_loc(np.zeros((10, 10), int), (0.2, 0.2), (0.02, 0.02)) == "upper right"
+    full = np.ones((10, 10), int)
+    full[4:6, 4:6] = 0                       # the fewest covered, at the centre
+    assert legend_loc(full, (0.1, 0.1), (0.02, 0.02)) == "center"
