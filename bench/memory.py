@@ -1,7 +1,7 @@
 """Memory of a campaign (issue 16): the peak resident memory of the parent and its workers at several sizes.
 
     python bench/memory.py [--sizes 1000,10000,100000] [--max-cases N] [--interval 0.25]
-                           [--config FILE] [--out DIR] [--keep]
+                           [--config FILE] [--out DIR] [--keep] [--no-steps]
 
 Runs ``flexbeam campaign configs/hiwin.toml --spec configs/campaigns/rig.toml --controllers c1
 --seed 3 --workers 2`` once per size (sizes above ``--max-cases`` are skipped), and samples
@@ -20,6 +20,13 @@ and the resident memory that holds them (``VmRSS`` after less before) gives the 
 row, times the rows of the size.
 The last lines give the growth per 1000 cases between consecutive sizes: of the parent, of
 the parent less the table (what grows beyond the table), and of the largest worker.
+
+Then the summary and report step alone, on each run's own rows: a fresh process reads the
+run's ``results.csv`` (:func:`~flexbeam.campaign.summary.read_table`), draws one small
+report to warm matplotlib up, and measures ``summarise`` and ``write_report`` once with
+:mod:`tracemalloc` (the peak of Python's allocations, numpy's included) and once by
+``VmHWM`` (reset through ``/proc/self/clear_refs``) above the ``VmRSS`` before: what the
+step needs beyond the rows, and its growth per 1000 cases.
 
 Linux only (``/proc``). The machine is shared: ``uptime`` is printed before and after.
 """
@@ -156,6 +163,64 @@ def bytes_per_row(cases: int = 96, rows: int = 20000) -> tuple[float, float]:
     return rss, traced
 
 
+def _hwm_reset() -> None:
+    with open("/proc/self/clear_refs", "w") as f:       # 5: reset VmHWM to VmRSS
+        f.write("5")
+
+
+def _status_bytes(key: str) -> int:
+    for line in Path("/proc/self/status").read_text().splitlines():
+        if line.startswith(key + ":"):
+            return int(line.split()[1]) * 1024
+    raise RuntimeError(f"no {key} in /proc/self/status")
+
+
+def measure_steps(results: str) -> dict:
+    """In this process: the memory ``summarise`` and ``write_report`` need beyond the rows
+    of ``results`` (a campaign's ``results.csv``), by tracemalloc's peak and by ``VmHWM``
+    above ``VmRSS``, each step once with each (bytes), and their CPU times (s)."""
+    import gc
+
+    from flexbeam.campaign.summary import read_table, summarise, write_report
+
+    rows = read_table(Path(results))
+    controllers = list(dict.fromkeys(r["controller"] for r in rows))
+    work = Path(tempfile.mkdtemp(prefix="flexbeam-memory-steps-"))
+    warm = rows[:300]
+    write_report(warm, summarise(warm, controllers, cases_per_second=1.0,
+                                 results=work / "r.csv"), controllers, work)
+    out = {"rows": len(rows)}
+    for how in ("traced", "hwm"):
+        gc.collect()
+        if how == "traced":
+            tracemalloc.start()
+            base = tracemalloc.get_traced_memory()[0]
+        else:
+            _hwm_reset()
+            base = _status_bytes("VmRSS")
+        peaks, cpu = [], []
+        for step in ("summarise", "write_report"):
+            if how == "traced":
+                tracemalloc.reset_peak()
+            t = time.process_time()
+            if step == "summarise":
+                summary = summarise(rows, controllers, cases_per_second=1.0,
+                                    results=work / "results.csv")
+            else:
+                write_report(rows, summary, controllers, work)
+            cpu.append(time.process_time() - t)
+            peaks.append((tracemalloc.get_traced_memory()[1] if how == "traced"
+                          else _status_bytes("VmHWM")) - base)
+        if how == "traced":
+            tracemalloc.stop()
+        out[how] = dict(zip(("summarise", "write_report"), peaks))
+        out[f"{how}_cpu"] = dict(zip(("summarise", "write_report"), cpu))
+    import shutil
+
+    shutil.rmtree(work, ignore_errors=True)
+    return out
+
+
 def _uptime() -> str:
     return subprocess.run(["uptime"], capture_output=True, text=True).stdout.strip()
 
@@ -170,7 +235,13 @@ def main(argv=None) -> int:
     ap.add_argument("--config", default=str(CONFIG))
     ap.add_argument("--out", default=None, help="folder for the runs (default: a temporary one)")
     ap.add_argument("--keep", action="store_true", help="keep the runs' folders")
+    ap.add_argument("--no-steps", action="store_true",
+                    help="do not measure the summary and report step on each run's rows")
+    ap.add_argument("--measure-steps", metavar="RESULTS_CSV", help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
+    if args.measure_steps:                    # the child of the step measurement
+        print(json.dumps(measure_steps(args.measure_steps)))
+        return 0
     sizes = [int(s) for s in args.sizes.split(",")]
     if any(s < 1 for s in sizes):
         raise SystemExit(f"--sizes = {args.sizes!r}: every size must be >= 1")
@@ -215,6 +286,31 @@ def main(argv=None) -> int:
               f"{(b['parent'] - a['parent']) / MB / k:.3f} MB, parent beyond the table "
               f"{(b['parent'] - b['table'] - a['parent'] + a['table']) / MB / k:.3f} MB, "
               f"largest worker {(b['worker'] - a['worker']) / MB / k:.3f} MB")
+    if not args.no_steps:
+        print("\nThe summary and report step on each run's rows, in a fresh process (MB = MiB; "
+              "'traced' = tracemalloc's peak, 'HWM' = VmHWM above VmRSS before; each step "
+              "beyond the rows)")
+        head = ("cases", "summarise traced", "report traced", "summarise HWM", "report HWM",
+                "CPU s")
+        print("".join(f"{h:>18}" for h in head))
+        for r in rows:
+            child = subprocess.run([sys.executable, __file__, "--measure-steps",
+                                    str(base / f"campaign-{r['n']}" / "results.csv")],
+                                   capture_output=True, text=True)
+            if child.returncode != 0:
+                raise RuntimeError(f"step measurement: exit {child.returncode}\n"
+                                   f"{child.stderr[-2000:]}")
+            st = r["steps"] = json.loads(child.stdout.splitlines()[-1])
+            vals = (r["n"], *(f"{st[h][k] / MB:.2f}" for h in ("traced", "hwm")
+                              for k in ("summarise", "write_report")),
+                    f"{sum(st['hwm_cpu'].values()):.2f}")
+            print("".join(f"{v:>18}" for v in vals), flush=True)
+        for a, b in zip(rows, rows[1:]):
+            k = (b["n"] - a["n"]) / 1000
+            grow = {h: (max(b["steps"][h].values()) - max(a["steps"][h].values())) / MB / k
+                    for h in ("traced", "hwm")}
+            print(f"step growth per 1000 cases, {a['n']} -> {b['n']}: traced "
+                  f"{grow['traced']:.3f} MB, HWM {grow['hwm']:.3f} MB (the larger step's peak)")
     print(f"after: {_uptime()}")
     if not args.keep and not args.out:
         import shutil
