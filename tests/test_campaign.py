@@ -133,13 +133,20 @@ def test_spec_files_that_cannot_be_read(tmp_path):
         load_spec(tmp_path)                              # a folder
 
 
-def test_cli_json_summary_replay_and_bad_input(tmp_path, capsys):
+def cli_campaign_json(tmp_path, capsys, cases: int) -> tuple[dict, Path]:
+    """``flexbeam campaign --json`` of :data:`CONFIG`: ``cases`` cases of a 0.6 s spec, seed 5,
+    one worker, into ``tmp_path / "camp"``; (the printed summary, that folder)."""
     spec = tmp_path / "spec.toml"
     spec.write_text("[campaign]\nduration = 0.6\n")
     out = tmp_path / "camp"
-    assert main(["campaign", str(CONFIG), "--cases", "4", "--seed", "5", "--spec", str(spec),
-                 "--out", str(out), "--workers", "1", "--json"]) == 0
-    s = json.loads(capsys.readouterr().out)
+    assert main(["campaign", str(CONFIG), "--cases", str(cases), "--seed", "5", "--spec",
+                 str(spec), "--out", str(out), "--workers", "1", "--json"]) == 0
+    return json.loads(capsys.readouterr().out), out
+
+
+def test_cli_json_summary_replay_and_bad_input(tmp_path, capsys):
+    s, out = cli_campaign_json(tmp_path, capsys, 4)
+    spec = tmp_path / "spec.toml"
     for k in ("cases", "assumptions_held", "cases_with_violations_when_held",
               "cases_with_violations_when_not_held", "cases_per_second", "results"):
         assert k in s, k

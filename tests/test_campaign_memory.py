@@ -17,6 +17,7 @@ from flexbeam.campaign.summary import (LEGEND_GRID, _columns, _scatter, legend_l
                                        points_grid, summarise, write_report)
 from flexbeam.cli import main
 
+from test_campaign import cli_campaign_json
 from test_campaign import dask_cluster  # noqa: F401  (the fixture: a local Dask cluster)
 
 CONFIG = Path(__file__).resolve().parents[1] / "configs" / "hiwin-switching.toml"
@@ -103,12 +104,7 @@ def test_a_pool_holds_a_few_batches_per_worker_and_reports_their_memory(monkeypa
 
 
 def test_the_summary_and_the_report_give_the_peak_memory(tmp_path, capsys):
-    spec = tmp_path / "spec.toml"
-    spec.write_text("[campaign]\nduration = 0.6\n")
-    out = tmp_path / "camp"
-    assert main(["campaign", str(CONFIG), "--cases", "3", "--seed", "5", "--spec", str(spec),
-                 "--out", str(out), "--workers", "1", "--json"]) == 0
-    printed = json.loads(capsys.readouterr().out)
+    printed, out = cli_campaign_json(tmp_path, capsys, 3)
     saved = json.loads((out / "summary.json").read_text())
     assert printed["memory"] == saved["memory"]
     m = saved["memory"]
@@ -117,8 +113,9 @@ def test_the_summary_and_the_report_give_the_peak_memory(tmp_path, capsys):
     assert m["parent_peak_rss_bytes"] > 50 * 2**20             # numpy, scipy, the design
     page = (out / "campaign.html").read_text()
     assert f"parent {m['parent_peak_rss_bytes'] / 2**20:.0f} MiB (the cases ran in it)" in page
-    assert main(["campaign", str(CONFIG), "--cases", "4", "--seed", "5", "--spec", str(spec),
-                 "--out", str(out), "--workers", "2", "--batch-size", "1", "--force"]) == 0
+    assert main(["campaign", str(CONFIG), "--cases", "4", "--seed", "5", "--spec",
+                 str(tmp_path / "spec.toml"), "--out", str(out), "--workers", "2",
+                 "--batch-size", "1", "--force"]) == 0
     text = capsys.readouterr().out
     m = json.loads((out / "summary.json").read_text())["memory"]
     assert m["workers_measured"] >= 1 and "Peak resident memory: parent" in text
