@@ -175,6 +175,17 @@ class _Condensed:
         self.R_scaled = self.R * self.row_scale[:, None]
 
 
+@dataclass
+class _SearchRows:
+    """The state of one horizon search (:meth:`TimeOptimalPlanner._search`), passed to each
+    of its solves: ``pool``, the rows its solves needed so far (None: no pool), and
+    ``warm``, whether the rounds of row generation after the first start DAQP from the last
+    round's active set."""
+
+    pool: np.ndarray | None
+    warm: bool
+
+
 class TimeOptimalPlanner:
     r"""Minimum-time plans for (28) on a :class:`ReferenceGrid`.
 
@@ -242,8 +253,6 @@ class TimeOptimalPlanner:
         self._last_steps: int | None = None
         self._active_hint: np.ndarray | None = None   # rows near-active in the last solve
         self._reach: np.ndarray | None = None
-        self._pool: np.ndarray | None = None       # rows of this search's solves so far
-        self._cold = False                           # this search's rounds cold (rest moves)
         #: Whether a horizon search seeds its solves with the rows of its earlier solves.
         self.row_pool = bool(row_pool)
         #: Whether each round of row generation after the first starts DAQP from the last
@@ -302,7 +311,8 @@ class TimeOptimalPlanner:
         self._last_steps = None
         self._active_hint = None
 
-    def solve_horizon(self, x0, xd, N: int, free_position: bool = False):
+    def solve_horizon(self, x0, xd, N: int, free_position: bool = False, *,
+                      search: _SearchRows | None = None):
         """Solve the horizon-``N`` problem; returns ``(status, u)`` with status
         ``"feasible"``, ``"infeasible"`` or ``"failed: ..."``.
 
@@ -310,6 +320,9 @@ class TimeOptimalPlanner:
         and the output rows found active before, the full set of output rows is checked, the
         violated ones are added, and so on. An infeasible relaxation proves the full problem
         infeasible; a relaxed optimum that satisfies every row is the full optimum.
+        ``search``: the state of the horizon search this solve belongs to (:meth:`_search`):
+        its row pool seeds the solve and gains its rows, and it says whether the rounds start
+        warm.
         """
         self.solves += 1
         R, lo, hi, T, t_lo, t_hi, scale = self.horizon_problem(x0, xd, N, free_position)
@@ -319,7 +332,7 @@ class TimeOptimalPlanner:
         tscale = 1.0 / np.maximum(np.abs(T).max(axis=1), 1e-300)
         Ts_, tl, th = T * tscale[:, None], t_lo * tscale, t_hi * tscale
 
-        warm = self.warm_rounds and not self._cold
+        warm = self.warm_rounds if search is None else search.warm
 
         def solve(rows, start):
             A = np.vstack([Rs[rows], Ts_])
@@ -336,12 +349,12 @@ class TimeOptimalPlanner:
             return status, u, lam
 
         seed = self._seed_rows(len(lo_s))
-        pool = self._pool if not free_position else None
+        pool = search.pool if search is not None and not free_position else None
         if pool is not None and pool.size:
             seed = _union(len(lo_s), seed, pool)
         status, u, viol, rows = _lazy_rows(Rs, lo_s, hi_s, seed, solve)
         if pool is not None:
-            self._pool = _union(max(self._cond.R.shape[0], 1), pool, rows)
+            search.pool = _union(max(self._cond.R.shape[0], 1), pool, rows)
         if status != "feasible":
             return status, None
         self._active_hint = np.flatnonzero(np.abs(viol) < 1e-3)
@@ -479,12 +492,10 @@ class TimeOptimalPlanner:
         # ... for a search from a moving start: a rest-to-rest move's solves stay session
         # 14's (no pool, cold rounds), so that its plan keeps its bits (N47, session 15)
         rest = length is not None
-        self._pool = np.zeros(0, dtype=int) if self.row_pool and not rest else None
-        self._cold = rest
-        try:
-            best, why, hi = self._bisect(lambda N: self.solve_horizon(x0, xd, N), lo, start)
-        finally:
-            self._pool, self._cold = None, False
+        ctx = _SearchRows(pool=np.zeros(0, dtype=int) if self.row_pool and not rest else None,
+                          warm=self.warm_rounds and not rest)
+        best, why, hi = self._bisect(lambda N: self.solve_horizon(x0, xd, N, search=ctx), lo,
+                                     start)
         if hi is not None:
             self._last_steps = hi
         return best, why
