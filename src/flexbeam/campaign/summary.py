@@ -426,7 +426,6 @@ def write_report(rows: list[dict], summary: dict, controllers: list[str], out: P
         for c in controllers:
             settled = _Where(per[c], lambda r: r["settling_time"] is not None)
             s = _columns(settled, ("settling_time",), sum(1 for _ in settled))["settling_time"]
-            s = s[~np.isnan(s)] if np.isnan(s).any() else s
             if len(s):
                 ax.hist(s, bins=40, alpha=0.6, label=c)
         ax.set_xlabel("settling time of the tip (s)")
