@@ -162,9 +162,11 @@ def replans_unknown(targets: int = 40, seed: int = 0) -> None:
     and CPU time and the QPs it solved, with the reach table (N47) and without it (the
     baseline: the search decided by the QPs alone), with and without session 15's row pool
     of a search (the rows of a search's earlier solves seed its later ones) and warm rounds
-    (each round of row generation starts from the last one's active set), the three
-    alternated in this process. The plans of session 15's runs are compared with those of
-    session 14's (statuses equal, the largest difference of u_r)."""
+    (each round of row generation starts from the last one's active set), and with session
+    17's horizon table (a replan mid-move begins its search at the table's guess; the table
+    made once here, its time reported), the four in this process. The plans of session
+    15's runs are compared with those of session 14's, and session 17's with session 15's
+    (statuses equal, the largest difference of u_r)."""
     import os
 
     from flexbeam import load_config
@@ -172,17 +174,26 @@ def replans_unknown(targets: int = 40, seed: int = 0) -> None:
     from flexbeam.outer.replanner import Replanner
     from flexbeam.outer.setup import planner_for
 
+    from flexbeam.outer.horizon_table import HORIZON_TABLE_SAMPLES, build_horizon_table
+
     os.environ["FLEXBEAM_CACHE"] = "off"
     cfg = load_config(CONFIG)
     design = design_inner(cfg)
     T = cfg.outer.period
+    builder, _ = planner_for(cfg, design=design)
+    c0, w0 = time.process_time(), time.perf_counter()
+    htable = build_horizon_table(builder, HORIZON_TABLE_SAMPLES)
+    made = (time.perf_counter() - w0, time.process_time() - c0)
     for dwell in (1.0, 0.2):
         rows, segs = [], {}
-        for name, reach, pool in (("QPs alone (before)", False, False),
-                                  ("reach table (session 14)", True, False),
-                                  ("reach table, row pool, warm rounds", True, True)):
+        for name, reach, pool, guesses in (
+                ("QPs alone (before)", False, False, None),
+                ("reach table (session 14)", True, False, None),
+                ("reach table, row pool, warm rounds", True, True, None),
+                (f"the same, horizon table of {len(htable)} (session 17)", True, True, htable)):
             planner, _ = planner_for(cfg, design=design)
             planner.row_pool = planner.warm_rounds = pool
+            planner.horizon_table = guesses
             g = planner.grid
             if not reach:
                 planner._reach = np.zeros(1)     # no start, no proof: the QPs decide
@@ -199,7 +210,7 @@ def replans_unknown(targets: int = 40, seed: int = 0) -> None:
                 lat.append(time.perf_counter() - w0)
                 qps.append(planner.solves - s0)
                 seg.append((sg.status, sg.u))
-            segs[(reach, pool)] = seg
+            segs[(reach, pool, guesses is not None)] = seg
             lat, cpu, qps = np.array(lat) * 1e3, np.array(cpu) * 1e3, np.array(qps)
             s = np.flatnonzero(qps > 0)
             rows += [(f"{name}: period 1 (the first solve of the process)", lat[0], cpu[0],
@@ -212,12 +223,20 @@ def replans_unknown(targets: int = 40, seed: int = 0) -> None:
                      (f"{name}: replans over 5 ms (of {len(s)})", float((lat[s] > 5).sum()),
                       float((cpu[s] > 5).sum()), ""),
                      (f"{name}: every period, max", lat.max(), cpu.max(), "")]
-        a, b = segs[(True, False)], segs[(True, True)]
-        same = sum(x[0] == y[0] for x, y in zip(a, b))
-        du = max(float(np.max(np.abs(x[1] - y[1]), initial=0.0)) for x, y in zip(a, b))
+        rows.append((f"horizon table of {len(htable)}: made once per grid (s)", made[0],
+                     made[1], ""))
+        notes = []
+        for what, old_key, new_key in (("session 15 against session 14", (True, False, False),
+                                        (True, True, False)),
+                                       ("session 17 against session 15", (True, True, False),
+                                        (True, True, True))):
+            a, b = segs[old_key], segs[new_key]
+            same = sum(x[0] == y[0] for x, y in zip(a, b))
+            du = max(float(np.max(np.abs(x[1] - y[1]), initial=0.0)) for x, y in zip(a, b))
+            notes.append(f"{what}: {same}/{len(a)} segments of the same status, max |du_r| "
+                         f"{du:.2g} V")
         table(f"Replans, {targets} random targets not known in advance, {dwell:g} s apart "
-              f"(ms; goal: every replan <= 5 ms; session 15 against session 14: {same}/{len(a)} "
-              f"segments of the same status, max |du_r| {du:.2g} V)", ("wall", "CPU", "QPs"),
+              f"(ms; goal: every replan <= 5 ms; {'; '.join(notes)})", ("wall", "CPU", "QPs"),
               rows)
     del os.environ["FLEXBEAM_CACHE"]
 

@@ -247,17 +247,26 @@ class InnerSettings:
 #: Values of ``[inner] switching``: the term of (17) beyond c1.
 SWITCHINGS = ("paper", "one_step", "none")
 
+#: The fewest entries of a horizon table (``[outer] horizon_table``): its local fits need
+#: that many neighbours (:data:`flexbeam.outer.horizon_table.NEIGHBOURS`).
+HORIZON_TABLE_MIN = 12
 #: Values of ``[inner] estimator``: how the law's state z and Delta_hat are obtained.
 ESTIMATORS = ("differencing", "kalman")
 
 
 @dataclass(frozen=True)
 class OuterSettings:
-    """Outer-loop settings (section VI): replanning period ``T`` and planning grid ``Ts``."""
+    """Outer-loop settings (section VI): replanning period ``T`` and planning grid ``Ts``.
+
+    ``horizon_table``: entries of the table of minimum horizons from moving starts that
+    begins each replan's horizon search mid-move (:mod:`flexbeam.outer.horizon_table`;
+    0: none, the search begins at the last minimum horizon). Made once per grid (about
+    3 ms of CPU an entry) and remembered across processes."""
 
     period: float = 0.02
     sample_period: float = 0.005
     max_horizon: int = 400
+    horizon_table: int = 0
 
 
 @dataclass(frozen=True)
@@ -481,16 +490,21 @@ def parse_config(data: dict, source: str = "<dict>") -> Config:
         r.fail("disturbance.bound", d, f"Assumption 1 needs d < u_M = {stage.input_limit!r}")
 
     inner = _parse_inner(r, data, modes)
-    o = r.table(data, "outer", {"period", "sample_period", "max_horizon"}, required=False)
+    o = r.table(data, "outer", {"period", "sample_period", "max_horizon", "horizon_table"},
+                required=False)
     outer = OuterSettings(
         period=r.number(o, "outer", "period", default=_default(OuterSettings, "period"), positive=True),
         sample_period=r.number(o, "outer", "sample_period", default=_default(OuterSettings, "sample_period"), positive=True),
         max_horizon=r.number(o, "outer", "max_horizon", default=_default(OuterSettings, "max_horizon"), integer=True, minimum=1),
+        horizon_table=r.number(o, "outer", "horizon_table", default=_default(OuterSettings, "horizon_table"), integer=True, minimum=0),
     )
     if outer.period > 10.0:
         r.fail("outer.period", outer.period, "must be <= 10 s")
     if outer.max_horizon > 100_000:
         r.fail("outer.max_horizon", outer.max_horizon, "must be <= 100000")
+    if 0 < outer.horizon_table < HORIZON_TABLE_MIN or outer.horizon_table > 1_000_000:
+        r.fail("outer.horizon_table", outer.horizon_table,
+               f"must be 0 (no table) or {HORIZON_TABLE_MIN}..1000000 entries")
     ratio = outer.period / outer.sample_period
     if abs(ratio - round(ratio)) > 1e-9 * ratio:
         r.fail("outer.sample_period", outer.sample_period,

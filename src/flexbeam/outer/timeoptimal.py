@@ -4,10 +4,14 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from .reference import ReferenceGrid
+
+if TYPE_CHECKING:
+    from .horizon_table import HorizonTable
 
 __all__ = ["Plan", "PlanStatus", "TimeOptimalPlanner", "SOLVERS"]
 
@@ -235,11 +239,18 @@ class TimeOptimalPlanner:
         The row pool and warm rounds serve searches from a moving start; the solves of a
         rest-to-rest move are always cold and without the pool, so that its plan has the
         same bits as without them (a campaign case's, a square wave's).
+    horizon_table : HorizonTable, optional
+        Guesses of the minimum horizon from a moving start
+        (:func:`~flexbeam.outer.horizon_table.horizon_table`): the search of a replan
+        mid-move begins at the table's guess and gallops from it (:meth:`_gallop`), instead
+        of the last minimum horizon. The same horizons and statuses (the solves decide), in
+        fewer solves when the guess is close.
     """
 
     def __init__(self, grid: ReferenceGrid, max_horizon: int = 400, *,
                  force_constant: float | None = None, viscous_friction: float = 0.0,
-                 solver: str = "daqp", row_pool: bool = True, warm_rounds: bool = True):
+                 solver: str = "daqp", row_pool: bool = True, warm_rounds: bool = True,
+                 horizon_table: "HorizonTable | None" = None):
         if solver not in SOLVERS:
             raise ValueError(f"solver = {solver!r}: must be one of {SOLVERS}")
         if max_horizon < 1:
@@ -258,6 +269,9 @@ class TimeOptimalPlanner:
         #: Whether each round of row generation after the first starts DAQP from the last
         #: round's optimal active set (its multipliers; N47, session 15).
         self.warm_rounds = bool(warm_rounds)
+        #: Guesses of the minimum horizon from a moving start (None: the search begins at
+        #: the last minimum horizon, as before; N47, session 17).
+        self.horizon_table: "HorizonTable | None" = horizon_table
         self.solves = 0
 
     # ------------------------------------------------------------------------- one horizon
@@ -494,8 +508,13 @@ class TimeOptimalPlanner:
         rest = length is not None
         ctx = _SearchRows(pool=np.zeros(0, dtype=int) if self.row_pool and not rest else None,
                           warm=self.warm_rounds and not rest)
-        best, why, hi = self._bisect(lambda N: self.solve_horizon(x0, xd, N, search=ctx), lo,
-                                     start)
+        ask = lambda N: self.solve_horizon(x0, xd, N, search=ctx)  # noqa: E731
+        if guess is None and not rest and self.horizon_table is not None:
+            start = int(min(max(self.horizon_table.predict(x0, xd[-2]), lo + 1),
+                            self.max_horizon))
+            best, why, hi = self._gallop(ask, lo, start)
+        else:
+            best, why, hi = self._bisect(ask, lo, start)
         if hi is not None:
             self._last_steps = hi
         return best, why
@@ -538,6 +557,52 @@ class TimeOptimalPlanner:
                 lo = mid
             else:
                 break                      # keep the feasible plan found so far
+        return best, "", hi
+
+    def _gallop(self, ask, lo: int, guess: int):
+        """The search over horizons from a close ``guess`` (:class:`HorizonTable`): try
+        ``guess``; when it is feasible, try ``guess - 1, guess - 2, guess - 4, ...`` down to
+        an infeasible horizon (or ``lo``, known infeasible), else ``guess + 1, + 2, + 4, ...``
+        up to a feasible one (or beyond ``max_horizon``); then bisect between the two. A
+        guess off by ``e`` costs about ``2 log2(e)`` solves more than an exact one, which
+        costs two. Returns ``(u, why, hi)`` as :meth:`_bisect`."""
+        status, u = ask(guess)
+        if status.startswith("failed"):
+            return None, status, None
+        if status == "feasible":
+            hi, best, step = guess, u, 1
+            while hi - lo > 1:
+                N = max(hi - step, lo + 1)
+                s, u = ask(N)
+                if s == "feasible":
+                    hi, best, step = N, u, 2 * step
+                elif s == "infeasible":
+                    lo = N
+                    break
+                else:
+                    return best, "", hi    # keep the feasible plan found so far
+        else:
+            lo, step, hi, best = guess, 1, None, None
+            while hi is None:
+                if lo >= self.max_horizon:
+                    return None, "infeasible", None
+                N = min(lo + step, self.max_horizon)
+                s, u = ask(N)
+                if s == "feasible":
+                    hi, best = N, u
+                elif s.startswith("failed"):
+                    return None, s, None
+                else:
+                    lo, step = N, 2 * step
+        while hi - lo > 1:
+            mid = (lo + hi) // 2
+            s, u = ask(mid)
+            if s == "feasible":
+                hi, best = mid, u
+            elif s == "infeasible":
+                lo = mid
+            else:
+                break
         return best, "", hi
 
     # -------------------------------------------------------- the reach of rest-to-rest moves

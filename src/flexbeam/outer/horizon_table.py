@@ -1,0 +1,189 @@
+"""A table of minimum horizons from moving starts: where a replan's horizon search begins."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Callable
+
+import numpy as np
+
+from ..config import HORIZON_TABLE_MIN
+
+__all__ = ["HorizonTable", "build_horizon_table", "horizon_table", "HORIZON_TABLE_SAMPLES",
+           "NEIGHBOURS"]
+
+#: Samples of the table made by :func:`horizon_table` unless told otherwise (N47, session 17:
+#: the share of exact guesses against the table's size, and its build time).
+HORIZON_TABLE_SAMPLES = 6000
+#: Neighbours of a local linear fit in :meth:`HorizonTable.predict` (the fewest entries a
+#: table may have: ``[outer] horizon_table``'s lower bound is this number).
+NEIGHBOURS = HORIZON_TABLE_MIN
+
+
+@dataclass(frozen=True)
+class HorizonTable:
+    r"""Minimum horizons :math:`N^*` of replans from moving starts, and a guess of a new one.
+
+    A replan starts from the reference state :math:`x_0`, which lies on an earlier
+    minimum-time plan, towards the rest state :math:`x_d` at a new target. The problem is
+    translation invariant (but for the walls of X'), so its minimum horizon is nearly a
+    function of :math:`\theta = x_0 - x_d`, and of :math:`-\theta` by the mirror symmetry
+    of X'. The table holds :math:`\theta` (mirrored to a non-negative position error, each
+    state divided by ``scale``) and :math:`N^*` for seeded replans along minimum-time plans
+    (:func:`build_horizon_table`). :meth:`predict` fits :math:`N^*` linearly on the
+    :data:`NEIGHBOURS` nearest entries (weighted by the inverse of their distance) and
+    rounds its value at :math:`\theta`, within the neighbours' range of :math:`N^*`.
+
+    A guess only decides where the search begins
+    (:meth:`~flexbeam.outer.timeoptimal.TimeOptimalPlanner.solve`): the horizons it tries
+    decide the answer, so a wrong guess costs solves, never a different horizon.
+
+    Attributes
+    ----------
+    theta : ndarray (S, n)
+        Scaled, mirrored :math:`\theta` of each entry.
+    horizons : ndarray (S,)
+        Its :math:`N^*`.
+    scale : ndarray (n,)
+        The spread (standard deviation) of each state of :math:`\theta` in the table.
+    """
+
+    theta: np.ndarray
+    horizons: np.ndarray
+    scale: np.ndarray
+
+    def __post_init__(self):
+        if self.theta.ndim != 2 or len(self.theta) != len(self.horizons):
+            raise ValueError(f"theta {self.theta.shape} and horizons {self.horizons.shape}: "
+                             "one horizon per row of theta is needed")
+        if len(self.horizons) < NEIGHBOURS:
+            raise ValueError(f"a horizon table needs at least {NEIGHBOURS} entries, "
+                             f"has {len(self.horizons)}")
+        object.__setattr__(self, "_norms", (self.theta ** 2).sum(axis=1))
+
+    def __len__(self) -> int:
+        return len(self.horizons)
+
+    def features(self, x0, target: float) -> np.ndarray:
+        r"""The scaled, mirrored :math:`\theta` of a start ``x0`` and a ``target``."""
+        th = np.array(x0, dtype=float)
+        th[-2] -= target
+        if th[-2] < 0:
+            th = -th
+        return th / self.scale
+
+    def predict(self, x0, target: float) -> int:
+        r"""A guess of :math:`N^*` from ``x0`` to the rest state at ``target`` (>= 1)."""
+        f = self.features(x0, target)
+        d2 = self._norms - 2.0 * (self.theta @ f)           # |theta_i - f|^2 - |f|^2
+        idx = np.argpartition(d2, NEIGHBOURS - 1)[:NEIGHBOURS]
+        dist = np.sqrt(np.maximum(d2[idx] + f @ f, 0.0))
+        near = self.horizons[idx]
+        w = 1.0 / (dist + 1e-3)
+        A = np.column_stack((np.ones(NEIGHBOURS), self.theta[idx] - f)) * w[:, None]
+        coef, *_ = np.linalg.lstsq(A, near * w, rcond=None)
+        guess = coef[0] if np.isfinite(coef[0]) else float(np.median(near))
+        return max(1, int(round(min(max(guess, near.min()), near.max()))))
+
+    def as_arrays(self) -> dict:
+        """The table as plain arrays (:func:`flexbeam.cache.cached_arrays`)."""
+        return {"theta": self.theta, "horizons": self.horizons, "scale": self.scale}
+
+    @classmethod
+    def from_arrays(cls, value: dict) -> "HorizonTable":
+        return cls(theta=np.asarray(value["theta"], dtype=float),
+                   horizons=np.asarray(value["horizons"], dtype=float),
+                   scale=np.asarray(value["scale"], dtype=float))
+
+
+def _table(raw_theta: np.ndarray, horizons: np.ndarray) -> HorizonTable:
+    th = raw_theta.copy()
+    flip = th[:, -2] < 0
+    th[flip] = -th[flip]
+    scale = th.std(axis=0)
+    scale = np.where(scale > 0, scale, 1.0)
+    return HorizonTable(theta=th / scale, horizons=np.asarray(horizons, dtype=float),
+                        scale=scale)
+
+
+def build_horizon_table(planner, samples: int = HORIZON_TABLE_SAMPLES, seed: int = 0,
+                        progress: Callable[[int], None] | None = None) -> HorizonTable:
+    r"""Seeded replans along minimum-time plans, and their minimum horizons.
+
+    A chain of moves on ``planner``'s grid: from a random rest position, a minimum-time
+    plan to a uniform random target in X'; at a uniform random step of it, a new uniform
+    random target, and the plan from that state (a replan mid-move, as a run makes one when
+    its target changes), and so on from the new plan. Each replan from a moving start whose
+    plan is optimal is an entry: :math:`\theta = x_0 - x_d` and :math:`N^*`. A plan that
+    ends at rest starts the next move from rest (not an entry: the reach table decides
+    those). The searches begin at the table's own guesses once it has entries (they decide
+    nothing: the horizons are each search's answers), so later entries cost fewer solves.
+
+    Parameters
+    ----------
+    planner : TimeOptimalPlanner
+        Its hints are reset before and after.
+    samples : int
+        Entries (>= :data:`NEIGHBOURS`).
+    seed : int
+        Of :func:`numpy.random.default_rng`.
+    progress : callable, optional
+        Called with the number of entries made so far, after each.
+    """
+    if int(samples) < NEIGHBOURS:
+        raise ValueError(f"samples = {samples!r}: a horizon table needs >= {NEIGHBOURS}")
+    samples = int(samples)
+    g = planner.grid
+    lo, hi = float(g.lower[-2]), float(g.upper[-2])
+    rng = np.random.default_rng(seed)
+    saved = planner.horizon_table
+    planner.horizon_table = None
+    planner.reset()
+    theta = np.empty((samples, g.n))
+    horizons = np.empty(samples)
+    made, refit = 0, 2 * NEIGHBOURS
+    try:
+        plan = planner.solve(g.rest_state(rng.uniform(lo, hi)), rng.uniform(lo, hi))
+        while made < samples:
+            if plan.steps < 2:
+                plan = planner.solve(plan.x[-1], rng.uniform(lo, hi))
+                continue
+            x0 = plan.x[int(rng.integers(1, plan.steps))]
+            target = float(rng.uniform(lo, hi))
+            new = planner.solve(x0, target)
+            if new.status != "optimal":        # unreachable from there: go on to the old target
+                plan = planner.solve(x0, float(plan.target))
+                continue
+            theta[made] = x0 - g.rest_state(target)
+            horizons[made] = new.steps
+            made += 1
+            plan = new
+            if made >= refit:                   # guesses from the entries so far
+                planner.horizon_table = _table(theta[:made], horizons[:made])
+                refit = 2 * made
+            if progress is not None:
+                progress(made)
+    finally:
+        planner.horizon_table = saved
+        planner.reset()
+    return _table(theta, horizons)
+
+
+def horizon_table(planner, samples: int = HORIZON_TABLE_SAMPLES, seed: int = 0,
+                  progress: Callable[[int], None] | None = None) -> HorizonTable:
+    """:func:`build_horizon_table`, remembered across processes
+    (:func:`flexbeam.cache.cached_arrays`, keyed on the grid, the horizon limit, the size,
+    the seed, DAQP's and scipy's versions and the planner's code)."""
+    from pathlib import Path
+
+    from ..cache import cached_arrays, distribution_version
+    from . import timeoptimal
+
+    g = planner.grid
+    key = (g.Ad, g.Bd, g.E, g.F, g.H, g.lower, g.upper, float(g.budget), float(g.Ts),
+           planner.max_horizon, int(samples), int(seed),
+           distribution_version("daqp"), distribution_version("scipy"))
+    value = cached_arrays("horizon-table", key, (Path(__file__), Path(timeoptimal.__file__)),
+                          lambda: build_horizon_table(planner, samples, seed,
+                                                      progress).as_arrays(), memo=True)
+    return HorizonTable.from_arrays(value)
