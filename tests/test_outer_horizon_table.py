@@ -42,8 +42,9 @@ class _Monotone:
 def test_the_gallop_finds_the_minimum_horizon_from_any_guess(hiwin, design):
     """Every minimum horizon 1..60 from every guess 1..70 and two known-infeasible lower
     bounds: the least feasible horizon and its plan, every horizon tried at most once and
-    none at or below ``lo``, two solves for an exact guess and at most
-    ``2 ceil(log2 e) + 3`` for a guess off by ``e``; beyond ``max_horizon``, infeasible."""
+    none at or below ``lo``, two solves for a guess of N* or N* - 1 (one when ``lo`` is
+    N* - 1) and at most ``2 ceil(log2 e) + 3`` for a guess off by ``e``; beyond
+    ``max_horizon``, infeasible."""
     planner, _ = planner_for(hiwin, design=design)
     planner.max_horizon = 80
     for n_star in range(1, 61):
@@ -55,8 +56,10 @@ def test_the_gallop_finds_the_minimum_horizon_from_any_guess(hiwin, design):
                 assert (best, why, hi) == (n_star, "", n_star), (n_star, lo, guess)
                 assert len(set(ask.calls)) == len(ask.calls) and min(ask.calls) > lo
                 e = abs(guess - n_star)
-                if e == 0:
+                if guess == n_star:
                     assert len(ask.calls) == (1 if n_star - 1 <= lo else 2)
+                elif guess == n_star - 1:
+                    assert len(ask.calls) == 2
                 else:
                     assert len(ask.calls) <= 2 * math.ceil(math.log2(e + 1)) + 3, \
                         (n_star, lo, guess, ask.calls)
@@ -102,7 +105,7 @@ def test_a_search_from_the_table_keeps_every_mid_move_replan(hiwin, design, tabl
     assert len(replans) >= 25                          # the case this test is about
     g = plain.grid
     solves = [0, 0]
-    exact = 0
+    close = 0
     for x0, tgt in replans:
         plain.reset()
         guided.reset()
@@ -114,22 +117,28 @@ def test_a_search_from_the_table_keeps_every_mid_move_replan(hiwin, design, tabl
         np.testing.assert_allclose(q.u, p.u, rtol=0, atol=1e-9 * g.budget)
         if p.feasible and p.steps > 1:
             assert plain.solve_horizon(x0, g.rest_state(tgt), p.steps - 1)[0] == "infeasible"
-        exact += table.predict(x0, tgt) == p.steps
+        close += table.predict(x0, tgt) in (p.steps - 1, p.steps)   # two solves
     assert solves[1] < 0.6 * solves[0], solves
-    assert exact >= 0.3 * len(replans), (exact, len(replans))
+    assert close >= 0.4 * len(replans), (close, len(replans))
 
 
 def test_a_wrong_table_costs_solves_not_answers(hiwin, design, table):
     """A table whose horizons are all wrong (each entry's N* times 3, or 1) guesses far
-    off: the searches still find the minimum horizons of the planner without a table."""
+    off, and one whose seed rows are every row (a first relaxation of all of them): the
+    searches still find the minimum horizons of the planner without a table."""
     plain, _ = planner_for(hiwin, design=design)
     driver, _ = planner_for(hiwin, design=design)
     replans = _mid_move_replans(driver, hiwin, seeds=((8, 0.2),), targets=6)
     assert replans
-    for horizons in (3 * table.horizons, np.ones_like(table.horizons)):
+    n_rows = plain.condensed(1).rows_per_step * plain.max_horizon
+    every = np.tile(np.arange(n_rows, dtype=np.int32), len(table))
+    for horizons, rows, start in (
+            (3 * table.horizons, table.rows, table.row_start),
+            (np.ones_like(table.horizons), table.rows, table.row_start),
+            (table.horizons, every, np.arange(len(table) + 1) * n_rows)):
         wrong, _ = planner_for(hiwin, design=design)
         wrong.horizon_table = HorizonTable(theta=table.theta, horizons=horizons,
-                                           scale=table.scale)
+                                           scale=table.scale, rows=rows, row_start=start)
         for x0, tgt in replans:
             plain.reset()
             wrong.reset()
@@ -141,7 +150,8 @@ def test_a_wrong_table_costs_solves_not_answers(hiwin, design, table):
 def test_the_table_holds_its_searches_answers_mirrored_and_scaled(hiwin, design):
     """Every entry of a table is the answer of one of the builder's searches: a replan from
     a moving start whose plan is optimal, stored as theta = x0 - x_d (mirrored to a
-    non-negative position error) divided by the table's scale, with its plan's horizon.
+    non-negative position error) divided by the table's scale, with its plan's horizon and
+    the rows near-active in its plan's solve.
     The mirror image of a start and target has the same features, and a table round-trips
     through its arrays."""
     planner, _ = planner_for(hiwin, design=design)
@@ -153,24 +163,35 @@ def test_the_table_holds_its_searches_answers_mirrored_and_scaled(hiwin, design)
         plan = solve(x0, target, guess)
         if plan.status == "optimal" and planner._rest_move_length(
                 np.asarray(x0), g.rest_state(target)) is None:
-            answers.append((np.asarray(x0) - g.rest_state(target), plan.steps))
+            answers.append((np.asarray(x0) - g.rest_state(target), plan.steps,
+                            planner._active_hint.copy()))
         return plan
 
     planner.solve = recorded
     small = build_horizon_table(planner, 3 * NEIGHBOURS, seed=2)
     assert len(small) == 3 * NEIGHBOURS and len(answers) == 3 * NEIGHBOURS
-    for row, n, (theta, steps) in zip(small.theta, small.horizons, answers):
+    for i, (theta, steps, hint) in enumerate(answers):
         mirrored = theta if theta[-2] >= 0 else -theta
-        np.testing.assert_allclose(row * small.scale, mirrored, rtol=1e-15, atol=0)
-        assert n == steps
-    raw = np.array([a if a[-2] >= 0 else -a for a, _ in answers])
+        np.testing.assert_allclose(small.theta[i] * small.scale, mirrored, rtol=1e-15, atol=0)
+        assert small.horizons[i] == steps
+        np.testing.assert_array_equal(small.rows[small.row_start[i]:small.row_start[i + 1]],
+                                      hint)
+        # the plan's near-active rows: within 1e-3 of a bound (scaled), at its horizon
+        assert hint.size and hint.max() < planner.condensed(1).rows_per_step * steps
+    raw = np.array([a if a[-2] >= 0 else -a for a, _, _ in answers])
     np.testing.assert_allclose(small.scale, raw.std(axis=0), rtol=1e-12, atol=0)
     assert np.all(small.theta[:, -2] >= 0) and np.all(small.scale > 0)
     x0, t = np.array([1e-4, -2e-3, 0.1, 0.3]), 0.2
     np.testing.assert_array_equal(small.features(x0, t), small.features(-x0, -t))
     again = HorizonTable.from_arrays(small.as_arrays())
-    assert all(again.predict(x, t) == small.predict(x, t)
-               for x in (x0, -x0, np.array([0.0, 0.0, 0.3, -1.0])))
+    for x in (x0, -x0, np.array([0.0, 0.0, 0.3, -1.0])):
+        (n1, r1), (n2, r2) = again.guess(x, t), small.guess(x, t)
+        assert n1 == n2 == small.predict(x, t)
+        np.testing.assert_array_equal(r1, r2)
+        assert np.all(np.diff(r1) > 0)
+    with pytest.raises(ValueError, match="row_start"):
+        HorizonTable(theta=small.theta, horizons=small.horizons, scale=small.scale,
+                     rows=small.rows, row_start=small.row_start[:-1])
 
 
 def test_a_horizon_table_is_made_once_and_remembered(hiwin, raw_hiwin, design, tmp_path,

@@ -10,7 +10,7 @@ import numpy as np
 from ..config import HORIZON_TABLE_MIN
 
 __all__ = ["HorizonTable", "build_horizon_table", "horizon_table", "HORIZON_TABLE_SAMPLES",
-           "NEIGHBOURS"]
+           "NEIGHBOURS", "SEED_ENTRIES"]
 
 #: Samples of the table made by :func:`horizon_table` unless told otherwise (N47, session 17:
 #: the share of exact guesses against the table's size, and its build time).
@@ -18,6 +18,9 @@ HORIZON_TABLE_SAMPLES = 6000
 #: Neighbours of a local linear fit in :meth:`HorizonTable.predict` (the fewest entries a
 #: table may have: ``[outer] horizon_table``'s lower bound is this number).
 NEIGHBOURS = HORIZON_TABLE_MIN
+#: Nearest entries whose plans' near-active rows seed a search (:meth:`HorizonTable.guess`;
+#: N47, session 17: 1 and 3 measured).
+SEED_ENTRIES = 3
 
 
 @dataclass(frozen=True)
@@ -32,11 +35,22 @@ class HorizonTable:
     state divided by ``scale``) and :math:`N^*` for seeded replans along minimum-time plans
     (:func:`build_horizon_table`). :meth:`predict` fits :math:`N^*` linearly on the
     :data:`NEIGHBOURS` nearest entries (weighted by the inverse of their distance) and
-    rounds its value at :math:`\theta`, within the neighbours' range of :math:`N^*`.
+    rounds its value at :math:`\theta` down, within the neighbours' range of :math:`N^*`:
+    the search (:meth:`~flexbeam.outer.timeoptimal.TimeOptimalPlanner._gallop`) needs two
+    solves for a guess of :math:`N^*` or :math:`N^* - 1` (its infeasible solve is the
+    proof), three for :math:`N^* + 1`, so a guess low by a fraction of a step costs less
+    than one as high (82 % of the guesses of N47's test set cost two solves rounded down,
+    76 % rounded to the nearest).
 
     A guess only decides where the search begins
     (:meth:`~flexbeam.outer.timeoptimal.TimeOptimalPlanner.solve`): the horizons it tries
     decide the answer, so a wrong guess costs solves, never a different horizon.
+
+    Each entry also keeps the rows of the condensed problem (:class:`_Condensed`'s row
+    numbers) near-active in its plan: :meth:`guess` hands out those of the
+    :data:`SEED_ENTRIES` nearest entries, to seed the search's solves (a row is the same
+    constraint at every horizon that has it), so that the first solve needs fewer rounds
+    of row generation.
 
     Attributes
     ----------
@@ -46,11 +60,15 @@ class HorizonTable:
         Its :math:`N^*`.
     scale : ndarray (n,)
         The spread (standard deviation) of each state of :math:`\theta` in the table.
+    rows, row_start : ndarray (R,), (S + 1,)
+        The near-active rows of entry ``i``'s plan are ``rows[row_start[i]:row_start[i+1]]``.
     """
 
     theta: np.ndarray
     horizons: np.ndarray
     scale: np.ndarray
+    rows: np.ndarray
+    row_start: np.ndarray
 
     def __post_init__(self):
         if self.theta.ndim != 2 or len(self.theta) != len(self.horizons):
@@ -59,6 +77,9 @@ class HorizonTable:
         if len(self.horizons) < NEIGHBOURS:
             raise ValueError(f"a horizon table needs at least {NEIGHBOURS} entries, "
                              f"has {len(self.horizons)}")
+        if (len(self.row_start) != len(self.horizons) + 1 or self.row_start[0] != 0
+                or self.row_start[-1] != len(self.rows) or np.any(np.diff(self.row_start) < 0)):
+            raise ValueError("row_start must rise from 0 to len(rows), one entry per horizon")
         object.__setattr__(self, "_norms", (self.theta ** 2).sum(axis=1))
 
     def __len__(self) -> int:
@@ -74,6 +95,12 @@ class HorizonTable:
 
     def predict(self, x0, target: float) -> int:
         r"""A guess of :math:`N^*` from ``x0`` to the rest state at ``target`` (>= 1)."""
+        return self.guess(x0, target)[0]
+
+    def guess(self, x0, target: float) -> tuple[int, np.ndarray]:
+        r"""A guess of :math:`N^*` from ``x0`` to the rest state at ``target`` (>= 1), and
+        the rows near-active in the plans of the :data:`SEED_ENTRIES` nearest entries
+        (sorted, unique)."""
         f = self.features(x0, target)
         d2 = self._norms - 2.0 * (self.theta @ f)           # |theta_i - f|^2 - |f|^2
         idx = np.argpartition(d2, NEIGHBOURS - 1)[:NEIGHBOURS]
@@ -82,28 +109,37 @@ class HorizonTable:
         w = 1.0 / (dist + 1e-3)
         A = np.column_stack((np.ones(NEIGHBOURS), self.theta[idx] - f)) * w[:, None]
         coef, *_ = np.linalg.lstsq(A, near * w, rcond=None)
-        guess = coef[0] if np.isfinite(coef[0]) else float(np.median(near))
-        return max(1, int(round(min(max(guess, near.min()), near.max()))))
+        value = coef[0] if np.isfinite(coef[0]) else float(np.median(near))
+        nearest = idx[np.argsort(dist, kind="stable")[:SEED_ENTRIES]]
+        rows = np.unique(np.concatenate([self.rows[self.row_start[i]:self.row_start[i + 1]]
+                                         for i in nearest])).astype(np.intp)
+        return max(1, int(np.floor(min(max(value, near.min()), near.max())))), rows
 
     def as_arrays(self) -> dict:
         """The table as plain arrays (:func:`flexbeam.cache.cached_arrays`)."""
-        return {"theta": self.theta, "horizons": self.horizons, "scale": self.scale}
+        return {"theta": self.theta, "horizons": self.horizons, "scale": self.scale,
+                "rows": self.rows, "row_start": self.row_start}
 
     @classmethod
     def from_arrays(cls, value: dict) -> "HorizonTable":
         return cls(theta=np.asarray(value["theta"], dtype=float),
                    horizons=np.asarray(value["horizons"], dtype=float),
-                   scale=np.asarray(value["scale"], dtype=float))
+                   scale=np.asarray(value["scale"], dtype=float),
+                   rows=np.asarray(value["rows"], dtype=np.int32),
+                   row_start=np.asarray(value["row_start"], dtype=np.int64))
 
 
-def _table(raw_theta: np.ndarray, horizons: np.ndarray) -> HorizonTable:
+def _table(raw_theta: np.ndarray, horizons: np.ndarray, rows: list) -> HorizonTable:
     th = raw_theta.copy()
     flip = th[:, -2] < 0
     th[flip] = -th[flip]
     scale = th.std(axis=0)
     scale = np.where(scale > 0, scale, 1.0)
+    start = np.zeros(len(rows) + 1, dtype=np.int64)
+    start[1:] = np.cumsum([len(r) for r in rows])
+    flat = np.concatenate(rows).astype(np.int32) if rows else np.zeros(0, dtype=np.int32)
     return HorizonTable(theta=th / scale, horizons=np.asarray(horizons, dtype=float),
-                        scale=scale)
+                        scale=scale, rows=flat, row_start=start)
 
 
 def build_horizon_table(planner, samples: int = HORIZON_TABLE_SAMPLES, seed: int = 0,
@@ -141,6 +177,7 @@ def build_horizon_table(planner, samples: int = HORIZON_TABLE_SAMPLES, seed: int
     planner.reset()
     theta = np.empty((samples, g.n))
     horizons = np.empty(samples)
+    rows: list[np.ndarray] = []
     made, refit = 0, 2 * NEIGHBOURS
     try:
         plan = planner.solve(g.rest_state(rng.uniform(lo, hi)), rng.uniform(lo, hi))
@@ -156,17 +193,19 @@ def build_horizon_table(planner, samples: int = HORIZON_TABLE_SAMPLES, seed: int
                 continue
             theta[made] = x0 - g.rest_state(target)
             horizons[made] = new.steps
+            hint = planner._active_hint         # the near-active rows of the plan's solve
+            rows.append(np.zeros(0, dtype=np.int32) if hint is None else hint.astype(np.int32))
             made += 1
             plan = new
             if made >= refit:                   # guesses from the entries so far
-                planner.horizon_table = _table(theta[:made], horizons[:made])
+                planner.horizon_table = _table(theta[:made], horizons[:made], rows)
                 refit = 2 * made
             if progress is not None:
                 progress(made)
     finally:
         planner.horizon_table = saved
         planner.reset()
-    return _table(theta, horizons)
+    return _table(theta, horizons, rows)
 
 
 def horizon_table(planner, samples: int = HORIZON_TABLE_SAMPLES, seed: int = 0,

@@ -243,8 +243,9 @@ class TimeOptimalPlanner:
         Guesses of the minimum horizon from a moving start
         (:func:`~flexbeam.outer.horizon_table.horizon_table`): the search of a replan
         mid-move begins at the table's guess and gallops from it (:meth:`_gallop`), instead
-        of the last minimum horizon. The same horizons and statuses (the solves decide), in
-        fewer solves when the guess is close.
+        of the last minimum horizon, and (with ``row_pool``) its row pool starts with the
+        rows near-active in the nearest entries' plans. The same horizons and statuses (the
+        solves decide), in fewer solves and rounds when the guess is close.
     """
 
     def __init__(self, grid: ReferenceGrid, max_horizon: int = 400, *,
@@ -510,8 +511,10 @@ class TimeOptimalPlanner:
                           warm=self.warm_rounds and not rest)
         ask = lambda N: self.solve_horizon(x0, xd, N, search=ctx)  # noqa: E731
         if guess is None and not rest and self.horizon_table is not None:
-            start = int(min(max(self.horizon_table.predict(x0, xd[-2]), lo + 1),
-                            self.max_horizon))
+            guessed, rows = self.horizon_table.guess(x0, xd[-2])
+            if ctx.pool is not None:           # the nearest entries' rows seed the solves
+                ctx.pool = rows
+            start = int(min(max(guessed, lo + 1), self.max_horizon))
             best, why, hi = self._gallop(ask, lo, start)
         else:
             best, why, hi = self._bisect(ask, lo, start)
@@ -562,17 +565,18 @@ class TimeOptimalPlanner:
     def _gallop(self, ask, lo: int, guess: int):
         """The search over horizons from a close ``guess`` (:class:`HorizonTable`): try
         ``guess``; when it is feasible, try ``guess - 1, guess - 2, guess - 4, ...`` down to
-        an infeasible horizon (or ``lo``, known infeasible), else ``guess + 1, + 2, + 4, ...``
-        up to a feasible one (or beyond ``max_horizon``); then bisect between the two. A
-        guess off by ``e`` costs about ``2 log2(e)`` solves more than an exact one, which
-        costs two. Returns ``(u, why, hi)`` as :meth:`_bisect`."""
+        an infeasible horizon (or ``lo``, known infeasible), else ``guess + 1, guess + 2,
+        guess + 4, ...`` up to a feasible one (or ``max_horizon``); then bisect between the
+        last two. An exact guess, or one below by one, costs two solves (the infeasible one
+        is the proof); a guess off by ``e`` about ``2 log2(e) + 2``. Returns
+        ``(u, why, hi)`` as :meth:`_bisect`."""
         status, u = ask(guess)
         if status.startswith("failed"):
             return None, status, None
         if status == "feasible":
             hi, best, step = guess, u, 1
             while hi - lo > 1:
-                N = max(hi - step, lo + 1)
+                N = max(guess - step, lo + 1)
                 s, u = ask(N)
                 if s == "feasible":
                     hi, best, step = N, u, 2 * step
@@ -586,7 +590,7 @@ class TimeOptimalPlanner:
             while hi is None:
                 if lo >= self.max_horizon:
                     return None, "infeasible", None
-                N = min(lo + step, self.max_horizon)
+                N = min(guess + step, self.max_horizon)
                 s, u = ask(N)
                 if s == "feasible":
                     hi, best = N, u
