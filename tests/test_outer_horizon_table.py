@@ -198,7 +198,8 @@ def test_a_horizon_table_is_made_once_and_remembered(hiwin, raw_hiwin, design, t
                                                      monkeypatch):
     """:func:`horizon_table` makes the table once per grid and size (the second call reads
     it, and a progress callback sees the entries as they are made), and ``[outer]
-    horizon_table`` gives the planner of :func:`planner_for` its table."""
+    horizon_table`` gives its table to the planner of a run (:func:`planner_for` with
+    ``horizon_guesses``, the API's ``TwoLoop``), not to others."""
     monkeypatch.setenv("FLEXBEAM_CACHE", str(tmp_path))
     planner, _ = planner_for(hiwin, design=design)
     seen = []
@@ -210,10 +211,14 @@ def test_a_horizon_table_is_made_once_and_remembered(hiwin, raw_hiwin, design, t
     raw_hiwin.setdefault("outer", {})["horizon_table"] = 2 * NEIGHBOURS
     cfg = parse_config(raw_hiwin, source="table.toml")
     assert cfg.outer.horizon_table == 2 * NEIGHBOURS
-    with_table, _ = planner_for(cfg, design=design)
+    with_table, _ = planner_for(cfg, design=design, horizon_guesses=True)
     assert with_table.horizon_table is not None
     assert len(with_table.horizon_table) == 2 * NEIGHBOURS
-    assert planner_for(hiwin, design=design)[0].horizon_table is None
+    assert planner_for(cfg, design=design)[0].horizon_table is None     # not a run's
+    from flexbeam import TwoLoop
+
+    assert len(TwoLoop.from_config(cfg).planner.horizon_table) == 2 * NEIGHBOURS
+    assert planner_for(hiwin, design=design, horizon_guesses=True)[0].horizon_table is None
 
 
 @pytest.mark.parametrize("value", [5, -1, 0.5, 2_000_000])

@@ -70,7 +70,7 @@ class TwoLoop:
 
         cfg = config if isinstance(config, Config) else load_config(config)
         design = design_inner(cfg)
-        planner, _ = planner_for(cfg, design=design)
+        planner, _ = planner_for(cfg, design=design, horizon_guesses=True)
         explicit = None if law is None else load_law(cfg, law, design=design)
         return cls(config=cfg, design=design, planner=planner, law=explicit,
                    law_path=None if law is None else str(law))

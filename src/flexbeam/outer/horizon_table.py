@@ -209,10 +209,13 @@ def build_horizon_table(planner, samples: int = HORIZON_TABLE_SAMPLES, seed: int
 
 
 def horizon_table(planner, samples: int = HORIZON_TABLE_SAMPLES, seed: int = 0,
-                  progress: Callable[[int], None] | None = None) -> HorizonTable:
+                  progress: bool | Callable[[int], None] | None = None) -> HorizonTable:
     """:func:`build_horizon_table`, remembered across processes
     (:func:`flexbeam.cache.cached_arrays`, keyed on the grid, the horizon limit, the size,
-    the seed, DAQP's and scipy's versions and the planner's code)."""
+    the seed, DAQP's and scipy's versions and the planner's code).
+
+    ``progress``: a callable (as :func:`build_horizon_table`'s), False (none), or None: a
+    progress bar on standard error while the table is made, when that is a terminal."""
     from pathlib import Path
 
     from ..cache import cached_arrays, distribution_version
@@ -222,7 +225,18 @@ def horizon_table(planner, samples: int = HORIZON_TABLE_SAMPLES, seed: int = 0,
     key = (g.Ad, g.Bd, g.E, g.F, g.H, g.lower, g.upper, float(g.budget), float(g.Ts),
            planner.max_horizon, int(samples), int(seed),
            distribution_version("daqp"), distribution_version("scipy"))
+
+    def make() -> dict:
+        if callable(progress) or progress is False:
+            return build_horizon_table(planner, samples, seed,
+                                       progress if callable(progress) else None).as_arrays()
+        from tqdm import tqdm
+
+        with tqdm(total=int(samples), desc="horizon table", unit="entry", leave=False,
+                  disable=None) as bar:
+            return build_horizon_table(planner, samples, seed,
+                                       lambda made: bar.update(made - bar.n)).as_arrays()
+
     value = cached_arrays("horizon-table", key, (Path(__file__), Path(timeoptimal.__file__)),
-                          lambda: build_horizon_table(planner, samples, seed,
-                                                      progress).as_arrays(), memo=True)
+                          make, memo=True)
     return HorizonTable.from_arrays(value)

@@ -15,16 +15,17 @@ __all__ = ["planner_for", "load_law"]
 
 
 def planner_for(cfg: Config, *, sample_period: float | None = None, solver: str = "daqp",
-                design: InnerDesign | None = None,
-                progress: Callable[[int], None] | None = None
+                design: InnerDesign | None = None, horizon_guesses: bool = False,
+                progress: bool | Callable[[int], None] | None = None
                 ) -> tuple[TimeOptimalPlanner, InnerDesign]:
     """The planner of ``cfg`` on its grid ``[outer] sample_period`` (or ``sample_period``),
     with the inner design's certified budget ``reference_input_limit`` and the set X'.
 
-    With ``[outer] horizon_table`` > 0 the planner begins its searches from moving starts
-    at the guesses of a table of that many entries
+    ``horizon_guesses``: for a planner that replans a run (the closed loop, the API's
+    :class:`~flexbeam.TwoLoop`). With ``[outer] horizon_table`` > 0 it then begins its
+    searches from moving starts at the guesses of a table of that many entries
     (:func:`~flexbeam.outer.horizon_table.horizon_table`, made on first use and
-    remembered; ``progress`` is called with the entries made while it is made)."""
+    remembered; ``progress`` as there)."""
     design = design or design_inner(cfg)
     Ts = cfg.outer.sample_period if sample_period is None else sample_period
     try:
@@ -35,7 +36,7 @@ def planner_for(cfg: Config, *, sample_period: float | None = None, solver: str 
     planner = TimeOptimalPlanner(grid, cfg.outer.max_horizon,
                                  force_constant=cfg.stage.force_constant,
                                  viscous_friction=cfg.stage.viscous_friction, solver=solver)
-    if cfg.outer.horizon_table:
+    if horizon_guesses and cfg.outer.horizon_table:
         from .horizon_table import horizon_table
 
         planner.horizon_table = horizon_table(planner, cfg.outer.horizon_table,

@@ -153,7 +153,8 @@ def simulate_c1(cfg: Config, *, duration: float, target, disturbance: Disturbanc
     T = cfg.outer.period
     if planner is None or (law is not None and abs(planner.grid.Ts - T) > 1e-12):
         planner, _ = planner_for(cfg, design=design,
-                                 sample_period=T if law is not None else None)
+                                 sample_period=T if law is not None else None,
+                                 horizon_guesses=law is None)
     planner.reset()
     truth, kw = _truth_and_loop(cfg, design, disturbance, x0, exact_velocity)
     if law is not None and law_fallback == "controller":
