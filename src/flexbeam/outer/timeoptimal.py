@@ -400,8 +400,11 @@ class TimeOptimalPlanner:
         bu = np.concatenate((np.full(N, ub), hi))
         bl = np.concatenate((np.full(N, -ub), lo))
         kw = {} if start is None else {"dual_start": np.ascontiguousarray(start, dtype=float)}
-        u, _, exitflag, info = daqp.solve(np.eye(N), np.zeros(N), np.ascontiguousarray(A), bu,
-                                          bl, sense, primal_tol=1e-9, iter_limit=20000, **kw)
+        # H and f None: DAQP's least-distance problem, min |u|^2/2 with its identity Hessian
+        # implied (no factorisation of H = I, no product M = A R^-1); the same iterates and
+        # bits as H = I, f = 0 (N47, session 17)
+        u, _, exitflag, info = daqp.solve(None, None, np.ascontiguousarray(A), bu, bl, sense,
+                                          primal_tol=1e-9, iter_limit=20000, **kw)
         if exitflag in (1, 2):
             return "feasible", np.asarray(u, dtype=float), np.array(info["lam"], dtype=float)
         if exitflag == -1:
