@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import time
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
@@ -542,27 +543,12 @@ class TimeOptimalPlanner:
                 elif s2 == "infeasible":
                     lo = guess - 1
         else:
-            lo, step = guess, max(2, guess // 8)
-            while hi is None:
-                N = min(lo + step, self.max_horizon)
-                s, u = ask(N)
-                if s == "feasible":
-                    hi, best = N, u
-                elif s.startswith("failed"):
-                    return None, s, None
-                elif N >= self.max_horizon:
-                    return None, "infeasible", None
-                else:
-                    lo, step = N, 2 * step
-        while hi - lo > 1:
-            mid = (lo + hi) // 2
-            s, u = ask(mid)
-            if s == "feasible":
-                hi, best = mid, u
-            elif s == "infeasible":
-                lo = mid
-            else:
-                break                      # keep the feasible plan found so far
+            step = max(2, guess // 8)            # guess + step, + 3 step, + 7 step, ...
+            lo, hi, best, why = self._climb(ask, guess, (guess + step * (2 ** k - 1)
+                                                         for k in itertools.count(1)))
+            if hi is None:
+                return None, why, None
+        best, hi = self._narrow(ask, lo, hi, best)
         return best, "", hi
 
     def _gallop(self, ask, lo: int, guess: int):
@@ -589,18 +575,35 @@ class TimeOptimalPlanner:
                 else:
                     return best, "", hi    # keep the feasible plan found so far
         else:
-            lo, step, hi, best = guess, 1, None, None
-            while hi is None:
-                if lo >= self.max_horizon:
-                    return None, "infeasible", None
-                N = min(guess + step, self.max_horizon)
-                s, u = ask(N)
-                if s == "feasible":
-                    hi, best = N, u
-                elif s.startswith("failed"):
-                    return None, s, None
-                else:
-                    lo, step = N, 2 * step
+            lo, hi, best, why = self._climb(ask, guess, (guess + 2 ** k
+                                                         for k in itertools.count()))
+            if hi is None:
+                return None, why, None
+        best, hi = self._narrow(ask, lo, hi, best)
+        return best, "", hi
+
+    def _climb(self, ask, lo: int, probes):
+        """Solve the rising horizons ``probes`` (above ``lo``, known infeasible; capped at
+        ``max_horizon``) up to the first feasible one: ``(lo, hi, u, "")`` with ``lo`` the
+        last infeasible one, or ``(lo, None, None, why)`` when none is feasible up to
+        ``max_horizon`` (``why`` "infeasible") or a solve failed."""
+        for N in probes:
+            N = min(N, self.max_horizon)
+            s, u = ask(N)
+            if s == "feasible":
+                return lo, N, u, ""
+            if s.startswith("failed"):
+                return lo, None, None, s
+            if N >= self.max_horizon:
+                return lo, None, None, "infeasible"
+            lo = N
+        raise AssertionError("probes must not run out")   # they are endless
+
+    @staticmethod
+    def _narrow(ask, lo: int, hi: int, best):
+        """Bisect between an infeasible horizon ``lo`` and a feasible ``hi`` (plan ``best``):
+        ``(best, hi)`` at the least feasible horizon; a failed solve stops it with the
+        feasible plan found so far."""
         while hi - lo > 1:
             mid = (lo + hi) // 2
             s, u = ask(mid)
@@ -610,7 +613,7 @@ class TimeOptimalPlanner:
                 lo = mid
             else:
                 break
-        return best, "", hi
+        return best, hi
 
     # -------------------------------------------------------- the reach of rest-to-rest moves
     def rest_reach(self) -> np.ndarray:
