@@ -154,7 +154,7 @@ def closed_loop() -> None:
           ("wall", "CPU", "wall p99"), rows)
 
 
-def replans_unknown(targets: int = 40, seed: int = 0) -> None:
+def replans_unknown(targets: int = 40, seed: int = 0, configs=(CONFIG, DEFAULT)) -> None:
     """Replans of a run whose targets are not known in advance: a fresh planner (this
     process's first solve included), the target a plain function (no ``samples``, so nothing
     is prepared), a new uniform random target in X' every ``dwell`` s: 1 s (every move from
@@ -166,18 +166,25 @@ def replans_unknown(targets: int = 40, seed: int = 0) -> None:
     17's horizon table (a replan mid-move begins its search at the table's guess; the table
     made once here, its time reported), the four in this process. The plans of session
     15's runs are compared with those of session 14's, and session 17's with session 15's
-    (statuses equal, the largest difference of u_r)."""
+    (statuses equal, the largest difference of u_r). For the switching config and the
+    default."""
     import os
 
     from flexbeam import load_config
+
+    os.environ["FLEXBEAM_CACHE"] = "off"
+    for path in configs:
+        _replans_of(load_config(path), path.name, targets, seed)
+    del os.environ["FLEXBEAM_CACHE"]
+
+
+def _replans_of(cfg, name_of_config: str, targets: int, seed: int) -> None:
+    """:func:`replans_unknown` for one configuration."""
     from flexbeam.inner.design import design_inner
+    from flexbeam.outer.horizon_table import HORIZON_TABLE_SAMPLES, build_horizon_table
     from flexbeam.outer.replanner import Replanner
     from flexbeam.outer.setup import planner_for
 
-    from flexbeam.outer.horizon_table import HORIZON_TABLE_SAMPLES, build_horizon_table
-
-    os.environ["FLEXBEAM_CACHE"] = "off"
-    cfg = load_config(CONFIG)
     design = design_inner(cfg)
     T = cfg.outer.period
     builder, _ = planner_for(cfg, design=design)
@@ -235,10 +242,10 @@ def replans_unknown(targets: int = 40, seed: int = 0) -> None:
             du = max(float(np.max(np.abs(x[1] - y[1]), initial=0.0)) for x, y in zip(a, b))
             notes.append(f"{what}: {same}/{len(a)} segments of the same status, max |du_r| "
                          f"{du:.2g} V")
-        table(f"Replans, {targets} random targets not known in advance, {dwell:g} s apart "
+        table(f"Replans of {name_of_config}, {targets} random targets not known in advance, "
+              f"{dwell:g} s apart "
               f"(ms; goal: every replan <= 5 ms; {'; '.join(notes)})", ("wall", "CPU", "QPs"),
               rows)
-    del os.environ["FLEXBEAM_CACHE"]
 
 
 def planner_search(moves: int = 400) -> None:
