@@ -9,16 +9,19 @@ import sys
 import threading
 import time
 import tomllib
+from array import array
 from asyncio import CancelledError as AsyncCancelledError
+from collections.abc import Sequence
 from concurrent.futures import FIRST_COMPLETED, CancelledError, ProcessPoolExecutor, wait
 from contextlib import contextmanager
 from dataclasses import dataclass
+from itertools import compress, repeat
 
 from ..config import parse_config
 from .cases import Controllers, case_rows
 from .spec import CampaignSpec, sample_case, spec_from_dict
 
-__all__ = ["CampaignRun", "run_campaign", "run_batch", "batches", "iter_batches",
+__all__ = ["CampaignRun", "TableRows", "run_campaign", "run_batch", "batches", "iter_batches",
            "BATCH_SECONDS", "IN_FLIGHT_PER_WORKER", "check_campaign_size", "ROW_BYTES",
            "MEMORY_LIMIT", "peak_rss_bytes", "MEMORY_MEASURED_WITH", "probe_scheduler",
            "require_distributed"]
@@ -146,29 +149,138 @@ def batches(cases: int, size: int) -> list[list[int]]:
     return list(iter_batches(cases, size))
 
 
+#: The array type code of a column whose values are all of one exact type (``bool`` before
+#: ``int``: a bool is an int); any other value is kept as the object itself (a list column).
+_TYPECODES = {float: "d", bool: "b", int: "q"}
+_INT64 = (-(1 << 63), (1 << 63) - 1)
+
+
+def _masked(v, none):
+    return None if none else v
+
+
+def _masked_bool(v, none):
+    return None if none else bool(v)
+
+
 class _Table:
-    """The rows as they arrive, each put in its place (by case, then by the order of the
-    controllers): the table is held once, sorted as it fills, with no list of keys beside it.
-    ``peaks`` keeps the peak RSS each worker process reported, by ``(host, pid)``."""
+    """The rows as they arrive, each put in its slot (by case, then by the order of the
+    controllers), held as columns: the table is held once, sorted as it fills, and a row
+    takes a fixed number of bytes, not a dict and its values.
+
+    A key's column is an :class:`array.array` of 8-byte floats (``"d"``), 8-byte ints
+    (``"q"``) or bytes (``"b"``, the booleans) while every value given to it is exactly a
+    ``float``, an ``int`` in int64's range or a ``bool``, with a mask of the slots that are
+    None; a column given any other value becomes a list of the values themselves (equal
+    hashable values shared, as the controller's name). Read back, every value is the same
+    (the same type and bits) as the one put in. A row whose keys are not the first row's,
+    in the same order, is kept whole beside the columns. Each row is read back as a new
+    dict (:class:`TableRows`). ``peaks`` keeps the peak RSS each worker process reported,
+    by ``(host, pid)``."""
 
     def __init__(self, cases: int, controllers: list[str]):
         self._order = {c: i for i, c in enumerate(controllers)}
         self._k = len(controllers)
-        self._slots: list[dict | None] = [None] * (cases * self._k)
+        self.slots = cases * self._k
+        self.filled = bytearray(self.slots)
+        self.keys: tuple | None = None
+        self._index: dict = {}
+        self._cols: list = []                # per key: array, list, or None (all None so far)
+        self._none: list = []                # per key: bytearray of the None slots, or None
+        self._shared: dict = {}
+        self.other: dict[int, dict] = {}     # slot -> a row with other keys
         self.received = 0
         self.duplicates = 0
         self.peaks: dict[tuple, int] = {}
 
+    @property
+    def nbytes(self) -> int:
+        """The bytes of the table's own buffers (columns, masks, slot flags): 8 a float or int
+        column and 1 a bool column or mask, per slot; the rows kept whole and the objects of
+        list columns not counted."""
+        n = len(self.filled)
+        for col, none in zip(self._cols, self._none):
+            if isinstance(col, array):
+                n += col.itemsize * len(col)
+            elif isinstance(col, list):
+                n += 8 * len(col)
+            n += len(none) if none is not None else 0
+        return n
+
+    def _new_column(self, j: int, v) -> None:
+        """The column of key ``j`` for its first value that is not None (the None slots
+        before it stay marked in its mask)."""
+        code = _TYPECODES.get(type(v))
+        if code == "q" and not _INT64[0] <= v <= _INT64[1]:
+            code = None
+        if code is None:
+            self._cols[j], self._none[j] = [None] * self.slots, None
+        else:
+            self._cols[j] = array(code, bytes(array(code).itemsize * self.slots))
+
+    def _to_list(self, j: int) -> None:
+        self._cols[j] = list(self.column(j))
+        self._none[j] = None
+
+    def column(self, j: int):
+        """Every slot's value of the ``j``-th key, as put in (holes give a 0 or a None)."""
+        col, none = self._cols[j], self._none[j]
+        if col is None:
+            return repeat(None, self.slots)
+        if isinstance(col, list):
+            return iter(col)
+        if none is None:
+            return map(bool, col) if col.typecode == "b" else iter(col)
+        return map(_masked_bool if col.typecode == "b" else _masked, col, none)
+
+    def _put(self, j: int, i: int, v) -> None:
+        col = self._cols[j]
+        if v is None:
+            if isinstance(col, list):
+                col[i] = None
+            else:
+                if self._none[j] is None:
+                    self._none[j] = bytearray(self.slots)
+                self._none[j][i] = 1
+            return
+        if col is None:
+            self._new_column(j, v)
+            col = self._cols[j]
+        if isinstance(col, list):
+            # equal strings shared (the controller's name): only str, since equal values
+            # of other types may differ (True == 1 == 1.0, 0.0 == -0.0)
+            col[i] = self._shared.setdefault(v, v) if type(v) is str else v
+            return
+        code = _TYPECODES.get(type(v))
+        if code != col.typecode or (code == "q" and not _INT64[0] <= v <= _INT64[1]):
+            self._to_list(j)
+            self._put(j, i, v)
+            return
+        col[i] = v
+        if self._none[j] is not None:
+            self._none[j][i] = 0
+
     def extend(self, rows: list[dict]) -> None:
         for r in rows:
             i = r["case_id"] * self._k + self._order[r["controller"]]
-            if not 0 <= i < len(self._slots):
+            if not 0 <= i < self.slots:
                 raise RuntimeError(f"campaign: a row of case {r['case_id']} outside the "
-                                   f"{len(self._slots) // self._k} cases run")
+                                   f"{self.slots // self._k} cases run")
             self.received += 1
-            if self._slots[i] is not None:
+            if self.filled[i]:
                 self.duplicates += 1
-            self._slots[i] = r
+                self.other.pop(i, None)
+            self.filled[i] = 1
+            if self.keys is None:
+                self.keys = tuple(r)
+                self._index = {k: j for j, k in enumerate(self.keys)}
+                self._cols = [None] * len(self.keys)
+                self._none = [None] * len(self.keys)
+            if len(r) != len(self.keys) or any(a != b for a, b in zip(r, self.keys)):
+                self.other[i] = r
+                continue
+            for j, v in enumerate(r.values()):
+                self._put(j, i, v)
 
     def add(self, result) -> int:
         """Take a :func:`_measured_batch` result; returns its number of rows."""
@@ -177,27 +289,122 @@ class _Table:
         self.peaks[(host, pid)] = max(self.peaks.get((host, pid), 0), peak)
         return len(rows)
 
-    def rows(self) -> list[dict]:
+    def rows(self) -> TableRows:
         """The rows received, in order (the holes of a partial run left out)."""
-        if self.received == len(self._slots) and not self.duplicates:
-            return self._slots
-        return [r for r in self._slots if r is not None]
+        return TableRows(self)
 
     def memory(self) -> dict:
-        """:attr:`CampaignRun.memory`: the parent's peak now and the workers' reported."""
+        """:attr:`CampaignRun.memory`: the parent's peak now, the workers' reported, and the
+        bytes of the table's buffers (:attr:`nbytes`)."""
         peaks = list(self.peaks.values())
         return {"measured_with": MEMORY_MEASURED_WITH,
                 "parent_peak_rss_bytes": peak_rss_bytes(),
                 "workers_measured": len(peaks),
                 "workers_peak_rss_bytes_max": max(peaks) if peaks else None,
-                "workers_peak_rss_bytes_sum": sum(peaks) if peaks else None}
+                "workers_peak_rss_bytes_sum": sum(peaks) if peaks else None,
+                "table_bytes": self.nbytes}
+
+
+class TableRows(Sequence):
+    """The rows of a campaign's table (:class:`CampaignRun`'s ``rows``), in order: a
+    sequence of dicts, each made when it is read (iterating makes every row anew; a row
+    changed by the caller does not change the table). Equal to a list of the same dicts."""
+
+    def __init__(self, table: _Table):
+        self._t = table
+        self._slots = None                   # the filled slots, when there are holes
+
+    def _filled(self):
+        t = self._t
+        if self._slots is None and t.filled.count(1) != t.slots:
+            self._slots = array("q", (i for i, f in enumerate(t.filled) if f))
+        return self._slots
+
+    def __len__(self) -> int:
+        return self._t.filled.count(1)
+
+    def __iter__(self):
+        t = self._t
+        if t.keys is None:
+            return iter(())
+        keys = t.keys
+        values = zip(*(t.column(j) for j in range(len(keys))))
+        if not t.other:
+            return (dict(zip(keys, v)) for v in compress(values, t.filled))
+        return (t.other[i] if i in t.other else dict(zip(keys, v))
+                for i, v in compress(enumerate(values), t.filled))
+
+    def select(self, keys, controller: str | None = None) -> _Selected:
+        """The rows (of ``controller`` only, if given) with only those of ``keys`` that the
+        table has, each made as it is read: a pass that reads a few keys makes no dict of
+        all of them (a row kept whole, with other keys, is given whole). Re-iterable."""
+        return _Selected(self._t, tuple(keys), controller)
+
+    def _row(self, i: int) -> dict:
+        t = self._t
+        if i in t.other:
+            return t.other[i]
+        out = {}
+        for j, k in enumerate(t.keys):
+            col, none = t._cols[j], t._none[j]
+            if col is None or (none is not None and none[i]):
+                out[k] = None
+            elif isinstance(col, list) or col.typecode != "b":
+                out[k] = col[i]
+            else:
+                out[k] = bool(col[i])
+        return out
+
+    def __getitem__(self, i):
+        if isinstance(i, slice):
+            return [self[j] for j in range(*i.indices(len(self)))]
+        n = len(self)
+        if not -n <= i < n:
+            raise IndexError(f"row {i} of {n}")
+        i %= n
+        slots = self._filled()
+        return self._row(i if slots is None else slots[i])
+
+    def __eq__(self, other):
+        if isinstance(other, (TableRows, list, tuple)):
+            return len(self) == len(other) and all(a == b for a, b in zip(self, other))
+        return NotImplemented
+
+    def __repr__(self) -> str:
+        return f"<TableRows: {len(self)} rows>"
+
+
+class _Selected:
+    """:meth:`TableRows.select`: each pass a new iterator over the table's columns."""
+
+    def __init__(self, table: _Table, keys: tuple, controller: str | None):
+        self._t, self._keys, self._controller = table, keys, controller
+
+    def __iter__(self):
+        t = self._t
+        if t.keys is None:
+            return iter(())
+        js = [t._index[k] for k in self._keys if k in t._index]
+        keys = tuple(t.keys[j] for j in js)
+        keep = t.filled
+        if self._controller is not None:
+            # the slots of one controller: every k-th slot from its place in the order
+            keep = bytearray(t.slots)
+            if self._controller in t._order:
+                keep[t._order[self._controller]::t._k] = t.filled[t._order[self._controller]::t._k]
+        values = zip(*(t.column(j) for j in js)) if js else repeat((), t.slots)
+        if not t.other:
+            return (dict(zip(keys, v)) for v in compress(values, keep))
+        return (t.other[i] if i in t.other else dict(zip(keys, v))
+                for i, v in compress(enumerate(values), keep))
 
 
 @dataclass
 class CampaignRun:
     """The rows (sorted by case and controller) and how the run went."""
 
-    rows: list[dict]
+    #: A :class:`TableRows` from a run (a sequence of dicts, each made when read).
+    rows: Sequence[dict]
     wall_time_s: float
     workers: int
     where: str

@@ -14,7 +14,7 @@ import numpy as np
 
 __all__ = ["summarise", "degradation", "write_table", "read_table", "write_report", "WORST_CASES",
            "LEVEL_BINS", "memory_line", "place_legend", "legend_loc", "points_grid",
-           "LEGEND_GRID", "LEGEND_LOCATIONS", "SCATTER_CHUNK"]
+           "LEGEND_GRID", "LEGEND_LOCATIONS", "SCATTER_CHUNK", "READ_KEYS"]
 
 #: Worst cases listed in the summary, per controller.
 WORST_CASES = 5
@@ -69,6 +69,11 @@ def read_table(path: Path) -> list[dict]:
 LEVEL_BINS = ((0.0, 0.5), (0.5, 1.0), (1.0, 1.25), (1.25, np.inf))
 
 
+#: The keys :func:`_reason` reads.
+_REASON_KEYS = ("assumptions_held", "disturbance_within_bound", "model_matches",
+                "spillover_stable")
+
+
 def _reason(r: dict) -> str:
     if r["assumptions_held"]:
         return "held"
@@ -79,15 +84,42 @@ def _reason(r: dict) -> str:
     return " + ".join(broken)
 
 
+#: The keys of a row that :func:`summarise` and :func:`write_report` read: from a campaign's
+#: table (:class:`~flexbeam.campaign.execute.TableRows`) each pass makes rows of only these.
+READ_KEYS = ("controller", "case_id", "seed", "level", "mismatch_1", "disturbance_within_bound",
+             "model_matches", "spillover_stable", "sensors_within", "assumptions_held",
+             "settling_time", "peak_tip_deflection", "peak_tip_deflection_rate", "violations",
+             "explicit_served", "explicit_fell_back")
+
+
 class _Rows:
     """The rows of one controller, found again on each pass over ``rows`` (no list of them:
-    a list of 10^5 rows is 0.8 MB, and the summary made a few)."""
+    a list of 10^5 rows is 0.8 MB, and the summary made a few). From a campaign's table
+    (any ``rows`` with a ``select`` method, :meth:`~flexbeam.campaign.execute.TableRows.select`)
+    a pass takes that controller's slots and makes each row with the :data:`READ_KEYS` only:
+    a row of all 36 keys a pass made the summary and report 9 s longer at 10^5 cases."""
 
-    def __init__(self, rows, controller: str):
-        self.rows, self.controller = rows, controller
+    def __init__(self, rows, controller: str, keys: tuple = READ_KEYS):
+        self.rows, self.controller, self.keys = rows, controller, tuple(keys)
+        select = getattr(rows, "select", None)
+        self._selected = select(self.keys, controller) if select is not None else None
+
+    def only(self, keys) -> _Rows:
+        """The same rows, from a campaign's table made with only ``keys`` (:func:`_only`)."""
+        return _Rows(self.rows, self.controller, keys)
 
     def __iter__(self):
+        if self._selected is not None:
+            return iter(self._selected)
         return (r for r in self.rows if r["controller"] == self.controller)
+
+
+def _only(rows, keys):
+    """``rows`` for a pass that reads only ``keys`` of each row: from a campaign's table
+    (:class:`_Rows`, :class:`_Where`) the rows are then made with those keys only (a pass of
+    one key costs a third of a pass of :data:`READ_KEYS`); any other ``rows`` as they are."""
+    only = getattr(rows, "only", None)
+    return only(tuple(keys)) if only is not None else rows
 
 
 def _percentiles(values: np.ndarray, qs) -> list[float]:
@@ -106,8 +138,12 @@ def _floats(rows, key: str, count: int) -> np.ndarray:
 class _Where:
     """The rows of ``rows`` for which ``keep(row)`` is true, again on each pass."""
 
-    def __init__(self, rows, keep):
-        self.rows, self.keep = rows, keep
+    def __init__(self, rows, keep, keys: tuple = ()):
+        self.rows, self.keep, self.keys = rows, keep, tuple(keys)
+
+    def only(self, keys) -> _Where:
+        """The same rows with only ``keys`` and the keys ``keep`` reads (:func:`_only`)."""
+        return _Where(_only(self.rows, tuple(keys) + self.keys), self.keep, self.keys)
 
     def __iter__(self):
         return (r for r in self.rows if self.keep(r))
@@ -118,14 +154,16 @@ def _group(rows) -> dict | None:
     then one float array of the group's rates, then one of its deflections, is made and
     dropped: at most 8 bytes a row of the group at a time."""
     n = viol = 0
-    for r in rows:
+    for r in _only(rows, ("violations",)):
         n += 1
         viol += r["violations"] > 0
     if not n:
         return None
-    rate_p50, rate_p90 = _percentiles(_floats(rows, "peak_tip_deflection_rate", n),
+    rate_p50, rate_p90 = _percentiles(_floats(_only(rows, ("peak_tip_deflection_rate",)),
+                                              "peak_tip_deflection_rate", n),
                                       ("median", 90))
-    (defl_p90,) = _percentiles(_floats(rows, "peak_tip_deflection", n), (90,))
+    (defl_p90,) = _percentiles(_floats(_only(rows, ("peak_tip_deflection",)),
+                                             "peak_tip_deflection", n), (90,))
     return {"cases": n, "with_violations": viol, "violation_rate": viol / n,
             "peak_tip_deflection_rate_p50": rate_p50, "peak_tip_deflection_rate_p90": rate_p90,
             "peak_tip_deflection_p90": defl_p90}
@@ -145,13 +183,14 @@ def degradation(rows) -> dict:
 
     ``rows`` is any iterable of rows that can be iterated more than once (a list): each group
     is found by passes over it, and only one group's column is held at a time."""
-    reasons = sorted({_reason(r) for r in rows})
+    reasons = sorted({_reason(r) for r in _only(rows, _REASON_KEYS)})
     by_level = {}
     for lo, hi in LEVEL_BINS:
-        g = _group(_Where(rows, _in_level_bin(lo, hi)))
+        g = _group(_Where(rows, _in_level_bin(lo, hi), ("level",)))
         if g:
             by_level[f"{lo:g}-{hi:g} d" if np.isfinite(hi) else f"> {lo:g} d"] = g
-    return {"by_assumption": {k: _group(_Where(rows, lambda r, k=k: _reason(r) == k))
+    return {"by_assumption": {k: _group(_Where(rows, lambda r, k=k: _reason(r) == k,
+                                                          _REASON_KEYS))
                               for k in reasons},
             "by_level": by_level}
 
@@ -161,7 +200,7 @@ def _stats(rows) -> dict:
     in one pass, the settling times as one float array (8 bytes a settled case), the worst
     cases in a heap of :data:`WORST_CASES`, the groups of :func:`degradation`."""
     n = held = viol_held = viol_not_held = held_sensors = viol_held_sensors = never = 0
-    for r in rows:
+    for r in _only(rows, ("violations", "assumptions_held", "sensors_within", "settling_time")):
         n += 1
         viol = r["violations"] > 0
         if r["assumptions_held"]:
@@ -173,11 +212,13 @@ def _stats(rows) -> dict:
         else:
             viol_not_held += viol
         never += r["settling_time"] is None
-    settle = np.fromiter((r["settling_time"] for r in rows if r["settling_time"] is not None),
+    settle = np.fromiter((r["settling_time"] for r in _only(rows, ("settling_time",))
+                          if r["settling_time"] is not None),
                          float, count=n - never)
     # sorted(..., reverse=True)[:WORST_CASES], ties in the same order, without a sorted
     # copy of the table and its keys (6 MB at 10^5 rows)
-    worst = heapq.nlargest(WORST_CASES, rows,
+    worst = heapq.nlargest(WORST_CASES, _only(rows, ("violations", "peak_tip_deflection_rate",
+                                                     "case_id", "seed", "assumptions_held")),
                            key=lambda r: (r["violations"], r["peak_tip_deflection_rate"]))
     top = float(settle.max()) if len(settle) else None
     pct = dict(zip(("p50", "p90", "p99"), _percentiles(settle, (50, 90, 99)))) if len(settle) else {}
@@ -207,7 +248,7 @@ def _explicit(rows) -> dict:
     """With an explicit law: the periods it served and those that fell back, summed."""
     served = fell_back = 0
     found = False
-    for r in rows:
+    for r in _only(rows, ("explicit_served", "explicit_fell_back")):
         s, f = r.get("explicit_served"), r.get("explicit_fell_back")
         if s is not None:
             found, served = True, served + s
@@ -279,10 +320,10 @@ def _scatter(ax, rows, count: int, x, y, *, color, flag: str | None = None, labe
     point). A chunk of one colour gets two equal rows, drawn as matplotlib draws one array
     row a point (one row would take its single-colour path: other pixels); no chunk has a
     single point unless there is one."""
-    it = iter(rows)
+    keys = (x[0], y[0]) + ((flag,) if flag else ())
+    it = iter(_only(rows, keys))
     parts = max(1, -(-count // SCATTER_CHUNK))
     edges = [i * count // parts for i in range(parts + 1)]
-    keys = (x[0], y[0]) + ((flag,) if flag else ())
     for a, b in zip(edges, edges[1:]):
         k = _columns(list(islice(it, b - a)), keys)
         xs, ys = (k[key] if f is None else f(k[key]) for key, f in (x, y))
@@ -419,13 +460,15 @@ def write_report(rows: list[dict], summary: dict, controllers: list[str], out: P
     # the points of one controller and one figure at a time, made from the rows a chunk at a
     # time (:func:`_scatter`); matplotlib's copies of them go with their figure
     per = {c: _Rows(rows, c) for c in controllers}
-    counts = {c: sum(1 for _ in per[c]) for c in controllers}
+    counts = {c: sum(1 for _ in _only(per[c], ())) for c in controllers}
 
     def settling_histogram():
         fig, ax = plt.subplots(figsize=(6, 3.4))
         for c in controllers:
-            settled = _Where(per[c], lambda r: r["settling_time"] is not None)
-            s = _columns(settled, ("settling_time",), sum(1 for _ in settled))["settling_time"]
+            settled = _Where(per[c], lambda r: r["settling_time"] is not None,
+                             ("settling_time",))
+            s = _columns(_only(settled, ()), ("settling_time",),
+                         sum(1 for _ in _only(settled, ())))["settling_time"]
             if len(s):
                 ax.hist(s, bins=40, alpha=0.6, label=c)
         ax.set_xlabel("settling time of the tip (s)")
@@ -442,8 +485,9 @@ def write_report(rows: list[dict], summary: dict, controllers: list[str], out: P
         for ax, c in zip(axes[0], controllers):
             for held, col, lab in ((True, "tab:blue", "assumptions held"),
                                    (False, "tab:orange", "not held")):
-                which = _Where(per[c], lambda r, held=held: bool(r["assumptions_held"]) == held)
-                n = sum(1 for _ in which)
+                which = _Where(per[c], lambda r, held=held: bool(r["assumptions_held"]) == held,
+                               ("assumptions_held",))
+                n = sum(1 for _ in _only(which, ()))
                 if n:
                     _scatter(ax, which, n, ("level", None), ("peak_tip_deflection_rate", None),
                              s=6, color=col, label=lab, alpha=0.6)
