@@ -14,10 +14,12 @@ the sum of PSS counts each page once (shared pages split between the processes).
 One row per size: wall time, peak RSS of the parent (its ``VmHWM``), of the largest worker,
 of the sum over the tree (the largest sum seen in one sample), of the sum of PSS, the
 results table's own size, and the campaign's own report of its memory (``summary.json``,
-``memory``). The table's size is measured, not assumed: the rows of 96 cases are run in
-this process and pickled in batches, 20000 rows are unpickled as batches reach the parent,
-and the resident memory that holds them (``VmRSS`` after less before) gives the bytes per
-row, times the rows of the size.
+``memory``, with the bytes of the table's buffers where the package counts them). The
+table's size is measured, not assumed, at each size: in a fresh process the installed
+package's table (``execute._Table``) takes as many C1 rows as the run has (the rows of 96
+cases run first, repeated with their case ids set), pickled in batches of 12 and unpickled
+one batch at a time as the pool's results are; its ``RssAnon`` after less before is the
+table (allocator overhead included), and tracemalloc's count on a second copy is printed.
 The last lines give the growth per 1000 cases between consecutive sizes: of the parent, of
 the parent less the table (what grows beyond the table), and of the largest worker.
 
@@ -130,37 +132,64 @@ def _rss() -> int:
     raise RuntimeError("no VmRSS in /proc/self/status")
 
 
-def bytes_per_row(cases: int = 96, rows: int = 20000) -> tuple[float, float]:
-    """The memory one row of the table takes in the parent: the rows of ``cases`` cases are
-    run here in batches of 12 (about the campaign's batch of 0.5 s) and pickled; ``rows``
-    rows are then unpickled batch by batch, as batches reach the parent. Returns the bytes
-    per row of resident memory (``VmRSS`` before and after, allocator overhead included)
-    and of Python's allocations (:mod:`tracemalloc`, on a second copy)."""
+def _c1_rows(cases: int = 96, batch: int = 12) -> list[dict]:
+    """The rows of ``cases`` C1 cases of the bench's campaign, run here in batches of
+    ``batch`` (about a campaign's batch of 0.5 s)."""
     from flexbeam.campaign.execute import run_batch
     from flexbeam.campaign.spec import load_spec
 
     spec = load_spec(str(SPEC)).as_dict()
     text = CONFIG.read_text()
-    blobs = [pickle.dumps(run_batch(text, str(CONFIG), spec, 3, list(range(a, a + 12)),
-                                    ["c1"])) for a in range(0, cases, 12)]
+    return [r for a in range(0, cases, batch)
+            for r in run_batch(text, str(CONFIG), spec, 3, list(range(a, a + batch)), ["c1"])]
 
-    def table():
-        out, i = [], 0
-        while len(out) < rows:
-            out.extend(pickle.loads(blobs[i % len(blobs)]))
-            i += 1
-        return out
 
-    before = _rss()
-    held = table()
-    rss = (_rss() - before) / len(held)
+def _canned_batches(rows: list[dict], cases: int, batch: int = 12):
+    """Pickled batches of ``rows`` for case ids ``0..cases-1``, as they reach the parent from
+    a pool (rows and the worker's ``(host, pid, peak)``): the values of case ``i`` are those
+    of ``rows[i % len(rows)]`` with its ``case_id`` set. Each batch is pickled when asked for."""
+    for a in range(0, cases, batch):
+        yield pickle.dumps(([dict(rows[i % len(rows)], case_id=i)
+                             for i in range(a, min(a + batch, cases))],
+                            ("bench", 0, 0)))
+
+
+def table_bytes(cases: int, rows_file: str | None = None) -> dict:
+    """The memory of a ``cases``-case C1 table in the parent, measured on its own in this
+    process: :class:`~flexbeam.campaign.execute._Table` (the installed package's) takes the
+    pickled batches of :func:`_canned_batches` one by one, unpickled as the pool's results
+    are. ``rss``: ``RssAnon`` after less before (allocator overhead included); ``traced``:
+    :mod:`tracemalloc`'s current memory after less before, on a second table; ``own``: the
+    table's own count of its buffers (``nbytes``), where the package has one. Bytes."""
+    import gc
+
+    from flexbeam.campaign.execute import _Table
+
+    # rows run in another process (``rows_file``, a pickle of :func:`_c1_rows`): running them
+    # here would leave the controller's design freed in the heap, and the table would take
+    # that memory without adding to the resident set
+    rows = pickle.loads(Path(rows_file).read_bytes()) if rows_file else _c1_rows()
+
+    def build():
+        t = _Table(cases, ["c1"])
+        for blob in _canned_batches(rows, cases):
+            t.add(pickle.loads(blob))
+        return t
+
+    gc.collect()
+    before = _status_bytes("RssAnon")
+    held = build()
+    gc.collect()
+    rss = _status_bytes("RssAnon") - before
+    del held
+    gc.collect()
     tracemalloc.start()
     base = tracemalloc.get_traced_memory()[0]
-    again = table()
-    traced = (tracemalloc.get_traced_memory()[0] - base) / len(again)
+    again = build()
+    gc.collect()
+    traced = tracemalloc.get_traced_memory()[0] - base
     tracemalloc.stop()
-    del held, again
-    return rss, traced
+    return {"rss": rss, "traced": traced, "own": getattr(again, "nbytes", None)}
 
 
 def _hwm_reset() -> None:
@@ -183,8 +212,15 @@ def measure_steps(results: str) -> dict:
 
     from flexbeam.campaign.summary import read_table, summarise, write_report
 
+    from flexbeam.campaign.execute import _Table
+
     rows = read_table(Path(results))
     controllers = list(dict.fromkeys(r["controller"] for r in rows))
+    # the rows as the parent holds them (the installed package's table)
+    table = _Table(max(r["case_id"] for r in rows) + 1, controllers)
+    table.extend(rows)
+    del rows
+    rows = table.rows()
     work = Path(tempfile.mkdtemp(prefix="flexbeam-memory-steps-"))
     warm = rows[:300]
     write_report(warm, summarise(warm, controllers, cases_per_second=1.0,
@@ -238,9 +274,14 @@ def main(argv=None) -> int:
     ap.add_argument("--no-steps", action="store_true",
                     help="do not measure the summary and report step on each run's rows")
     ap.add_argument("--measure-steps", metavar="RESULTS_CSV", help=argparse.SUPPRESS)
+    ap.add_argument("--measure-table", metavar="CASES", type=int, help=argparse.SUPPRESS)
+    ap.add_argument("--rows", metavar="PICKLE", help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     if args.measure_steps:                    # the child of the step measurement
         print(json.dumps(measure_steps(args.measure_steps)))
+        return 0
+    if args.measure_table:                    # the child of the table measurement
+        print(json.dumps(table_bytes(args.measure_table, args.rows)))
         return 0
     sizes = [int(s) for s in args.sizes.split(",")]
     if any(s < 1 for s in sizes):
@@ -250,11 +291,24 @@ def main(argv=None) -> int:
     if not sizes:
         raise SystemExit(f"--max-cases = {args.max_cases}: no size left of {args.sizes!r}")
     exe = Path(sys.executable).parent / "flexbeam"
-    row_bytes, traced = bytes_per_row()
     base = Path(args.out) if args.out else Path(tempfile.mkdtemp(prefix="flexbeam-memory-"))
     print(f"before: {_uptime()}")
-    print(f"table: {row_bytes:.0f} bytes per row resident ({traced:.0f} allocated by Python), "
-          "20000 C1 rows unpickled in batches of 12")
+    tables = {}
+    print("The table alone, per size (a fresh process; C1 rows unpickled in batches of 12 into "
+          "the package's table; bytes a row)")
+    rows_file = base / "c1-rows.pickle"
+    base.mkdir(parents=True, exist_ok=True)
+    rows_file.write_bytes(pickle.dumps(_c1_rows()))
+    for n in sizes:
+        child = subprocess.run([sys.executable, __file__, "--measure-table", str(n),
+                                "--rows", str(rows_file)], capture_output=True, text=True)
+        if child.returncode != 0:
+            raise RuntimeError(f"table measurement: exit {child.returncode}\n"
+                               f"{child.stderr[-2000:]}")
+        t = tables[n] = json.loads(child.stdout.splitlines()[-1])
+        own = f", own count {t['own'] / n:.1f}" if t["own"] is not None else ""
+        print(f"  {n} cases: resident {t['rss'] / n:.1f}, traced {t['traced'] / n:.1f}{own}",
+              flush=True)
     rows = []
     for n in sizes:
         out = base / f"campaign-{n}"
@@ -263,12 +317,13 @@ def main(argv=None) -> int:
         started = time.strftime("%Y-%m-%d %H:%M:%S UTC", time.gmtime())
         r = sample_run(cmd, args.interval)
         summary = json.loads((out / "summary.json").read_text())
-        r.update(n=n, table=n * row_bytes, started=started, own=summary.get("memory"))
+        r.update(n=n, table=tables[n]["rss"], started=started, own=summary.get("memory"))
         rows.append(r)
         print(f"  {n} cases: started {started}, {r['wall']:.1f} s, {r['samples']} samples, "
               f"{r['workers']} workers; {_uptime()}", flush=True)
     head = ("cases", "wall (s)", "cases/s", "parent MB", "worker MB", "sum RSS MB",
-            "sum PSS MB", "table MB", "parent-table MB", "own: parent", "own: workers")
+            "sum PSS MB", "table MB", "parent-table MB", "own: parent", "own: workers",
+            "own: table")
     print("\nPeak resident memory (MB = MiB = 2^20 bytes); 'own' = the campaign's summary.json")
     print("".join(f"{h:>16}" for h in head))
     for r in rows:
@@ -278,7 +333,8 @@ def main(argv=None) -> int:
                 f"{r['pss'] / MB:.1f}", f"{r['table'] / MB:.1f}",
                 f"{(r['parent'] - r['table']) / MB:.1f}",
                 f"{own['parent_peak_rss_bytes'] / MB:.1f}" if own else "-",
-                f"{own['workers_peak_rss_bytes_max'] / MB:.1f}" if own else "-")
+                f"{own['workers_peak_rss_bytes_max'] / MB:.1f}" if own else "-",
+                f"{own['table_bytes'] / MB:.1f}" if own.get("table_bytes") else "-")
         print("".join(f"{v:>16}" for v in vals))
     for a, b in zip(rows, rows[1:]):
         k = (b["n"] - a["n"]) / 1000

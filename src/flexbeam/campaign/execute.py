@@ -216,7 +216,9 @@ class _Table:
         if code is None:
             self._cols[j], self._none[j] = [None] * self.slots, None
         else:
-            self._cols[j] = array(code, bytes(array(code).itemsize * self.slots))
+            # one allocation of the final size (from a bytes of zeros, a second buffer as
+            # large was made and freed per column: 0.8 MB of the heap left free at 10^5)
+            self._cols[j] = array(code, (0,)) * self.slots
 
     def _to_list(self, j: int) -> None:
         self._cols[j] = list(self.column(j))
