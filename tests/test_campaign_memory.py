@@ -67,12 +67,79 @@ def test_the_table_puts_each_row_in_place_and_counts_duplicates():
     t.extend(rows[4:])
     assert t.rows() == [r for c in (0, 1, 2) for k in ("c1", "zvd") for r in rows
                         if (r["case_id"], r["controller"]) == (c, k)]
-    assert all(a is b for a, b in zip(sorted(rows, key=lambda r: (r["case_id"],
-                                      r["controller"])), t.rows()))   # the same objects
     t.extend([{"case_id": 1, "controller": "c1"}])
     assert (t.received, t.duplicates) == (7, 1)
     with pytest.raises(RuntimeError, match="case 3 outside the 3 cases"):
         t.extend([{"case_id": 3, "controller": "c1"}])
+
+
+def _same(a: dict, b: dict) -> bool:
+    """The same keys in the same order, each value of the same type and repr (so -0.0 is
+    not 0.0, True is not 1, and NaN is NaN)."""
+    return list(a) == list(b) and all(type(a[k]) is type(b[k]) and repr(a[k]) == repr(b[k])
+                                      for k in a)
+
+
+def test_the_table_gives_back_every_value_as_it_was_put_in():
+    """The columns keep each value's type and bits: a column starts as floats, ints or
+    bools by its first value that is not None, marks the Nones, and becomes a list of the
+    values themselves at the first value of another type (an int in a float column, an
+    int beyond int64, a string, a list). A row with other keys is kept whole. Read back by
+    iterating, by index (negative too), by slice and by ``select``; a partial table gives
+    its rows without the holes."""
+    odd = [{"case_id": 0, "controller": "a", "x": None, "y": 1, "z": True, "s": "p"},
+           {"case_id": 0, "controller": "b", "x": 1.5, "y": 2**70, "z": None, "s": "p"},
+           {"case_id": 1, "controller": "a", "x": float("nan"), "y": -3, "z": False, "s": None},
+           {"case_id": 2, "controller": "b", "x": -0.0, "y": 1.0, "z": "str", "s": "q"},
+           {"case_id": 3, "controller": "a", "q": 1},
+           {"case_id": 3, "controller": "b", "x": [1], "y": None, "z": True, "s": "p"},
+           {"case_id": 4, "controller": "a", "x": 2.5, "y": 2**63 - 1, "z": 1, "s": "p"}]
+    t = _Table(6, ["a", "b"])
+    t.extend(odd[::-1])
+    got = list(t.rows())
+    assert len(got) == len(t.rows()) == 7 and all(_same(a, b) for a, b in zip(got, odd))
+    assert _same(t.rows()[-1], odd[-1]) and _same(t.rows()[4], odd[4])
+    assert all(_same(a, b) for a, b in zip(t.rows()[1:6:2], odd[1:6:2]))
+    with pytest.raises(IndexError):
+        t.rows()[7]
+    sel = list(t.rows().select(("x", "s", "absent"), "a"))
+    assert [r.get("x") for r in sel[:1]] == [None] and sel[2] == odd[4]   # whole: other keys
+    assert [list(r) for r in sel] == [["x", "s"], ["x", "s"], ["case_id", "controller", "q"],
+                                      ["x", "s"]]
+    assert [r["s"] for r in t.rows().select(("s",), "b")] == ["p", "q", "p"]
+    assert [len(r) for r in t.rows().select((), "b")] == [0, 0, 0]
+    # floats, ints and bools only: arrays, 8 bytes a slot (1 for bools and masks)
+    t = _Table(4, ["c1"])
+    t.extend([{"case_id": i, "controller": "c1", "f": i / 3, "n": i, "ok": i > 1,
+               "t": None if i % 2 else 0.5} for i in range(4)])
+    assert [type(c).__name__ for c in t._cols] == ["array", "list", "array", "array",
+                                                   "array", "array"]
+    assert t.nbytes == 4 * (8 + 8 + 8 + 8 + 1 + 8 + 1) + 4         # + the filled flags
+    assert [r["t"] for r in t.rows()] == [0.5, None, 0.5, None]
+
+
+def test_the_summary_and_the_report_of_the_table_are_those_of_its_rows(tmp_path):
+    """The parent summarises and draws from its table (a pass makes each row with the keys
+    it reads, :data:`~flexbeam.campaign.summary.READ_KEYS`): the summary is equal and every
+    file of the report byte for byte the same as from the list of the same rows, with two
+    controllers, an explicit law's counters on one of them and a controller with no rows."""
+    rows = _synthetic_rows(900, ("c1", "zvd"))
+    for i, r in enumerate(rows):
+        r["explicit_served"] = i % 7 if r["controller"] == "zvd" else None
+        r["explicit_fell_back"] = i % 2 if r["controller"] == "zvd" else None
+    table = _Table(900, ["c1", "zvd", "c3"])
+    table.extend(rows)
+    files = ("summary.json", "campaign.html", "settling_histogram.png", "rate_vs_level.png",
+             "deflection_vs_mismatch.png")
+    made = {}
+    for name, given in (("list", rows), ("table", table.rows())):
+        s = summarise(given, ["c1", "zvd", "c3"], cases_per_second=1.0,
+                      results=Path("results.csv"))
+        write_report(given, s, ["c1", "zvd", "c3"], tmp_path)   # the same folder: the page names it
+        assert s["controllers"]["zvd"]["explicit_served"] > 0
+        made[name] = {f: (tmp_path / f).read_bytes() for f in files}
+    for f in files:
+        assert made["list"][f] == made["table"][f], f
 
 
 def test_a_pool_holds_a_few_batches_per_worker_and_reports_their_memory(monkeypatch):
@@ -101,6 +168,67 @@ def test_a_pool_holds_a_few_batches_per_worker_and_reports_their_memory(monkeypa
     with open("/proc/self/status") as f:       # the peak is at least what is resident now
         now = next(int(line.split()[1]) * 1024 for line in f if line.startswith("VmRSS"))
     assert peak_rss_bytes() >= now
+
+
+#: A C1 row as a campaign makes one (its 36 keys: floats, ints, bools, strings, a None).
+_ROW = {"controller": "c1", "case_id": 0, "seed": 1576890651, "shape": "adversarial",
+        "level": 0.2368, "frequency": 20.23, "mismatch_1": 0.0164, "mismatch_2": -0.0812,
+        "mismatch_3": -0.0134, "coulomb_friction": 2.395, "tip_mass_scale": 0.932,
+        "sensor_resolution": 7.6e-07, "position_noise": 5.7e-08, "start": 0.156,
+        "target": 0.207, "shape_used": "adversarial", "level_volts": 0.526,
+        "disturbance_within_bound": True, "model_matches": True, "spillover_stable": True,
+        "sensors_within": False, "assumptions_held": True, "settling_time": None,
+        "peak_tip_deflection": 0.00196, "peak_tip_deflection_rate": 0.0447,
+        "peak_base_velocity": 0.396, "max_abs_input": 4.458, "saturated_samples": 0,
+        "steady_state_error": 0.000165, "iae": 0.00743, "violations_tip_deflection": 0,
+        "violations_tip_deflection_rate": 0, "violations_base_position": 0,
+        "violations_base_velocity": 0, "violations": 0, "peak_V_ratio": 98.5}
+
+
+def _canned_batch(config_text, source, spec, seed, case_ids, controllers, law_bytes=None):
+    """:func:`execute._measured_batch` without the simulation: a row per case and controller,
+    each value new (as unpickled from a worker), and the worker's peak."""
+    rows = [dict(_ROW, case_id=i, controller=c, seed=1000003 * i, level=0.1 + 1e-6 * i,
+                 settling_time=None if i % 5 == 0 else 0.5 + 1e-6 * i)
+            for i in case_ids for c in controllers]
+    return rows, ("canned", execute.os.getpid(), peak_rss_bytes())
+
+
+def _parent_beyond_the_table(monkeypatch, cases: int) -> int:
+    """tracemalloc's memory held by the parent after a pool campaign of ``cases`` canned
+    cases (2 workers, batches of 12, the rows kept), less the table's own buffers."""
+    monkeypatch.setattr(execute, "_measured_batch", _canned_batch)
+    gc.collect()
+    tracemalloc.start()
+    try:
+        base = tracemalloc.get_traced_memory()[0]
+        run = run_campaign(TEXT, str(CONFIG), SMALL, cases=cases, seed=3, controllers=["c1"],
+                           workers=2, batch_size=12, progress=False)
+        gc.collect()
+        held = tracemalloc.get_traced_memory()[0] - base
+    finally:
+        tracemalloc.stop()
+    assert len(run.rows) == cases and run.rows[-1]["case_id"] == cases - 1
+    return held - run.memory.get("table_bytes", 0)   # none counted: the whole table
+
+
+def test_the_parent_holds_nothing_per_case_beyond_the_table(monkeypatch):
+    """A pool campaign's parent, on 1500 and on 6000 canned cases (the pool, the futures,
+    the pickles and the table as in a run, without the simulation): what it holds beyond
+    the table's buffers (``table_bytes``, 255 bytes a C1 case) does not grow with the
+    cases. Allowed: 8 bytes a case, for the objects whose size varies from run to run (the
+    last batches' results in flight when the snapshot is taken, the pool's queues).
+    Measured: 2 bytes a case. A table of the unpickled dicts (session 16's) holds
+    2020 bytes a case beyond no buffers; keeping each batch's future or result pickle (as
+    all batches submitted at once did, session 15) holds 40 to 460 bytes a case more."""
+    small, large = 1500, 6000
+    _parent_beyond_the_table(monkeypatch, 100)      # the controller designed and cached
+    beyond_small = _parent_beyond_the_table(monkeypatch, small)
+    beyond_large = _parent_beyond_the_table(monkeypatch, large)
+    per_case = (beyond_large - beyond_small) / (large - small)
+    assert per_case <= 8, (f"beyond the table {beyond_small / 2**20:.2f} MiB at {small} "
+                           f"cases, {beyond_large / 2**20:.2f} MiB at {large}: "
+                           f"{per_case:.1f} bytes a case more")
 
 
 def test_the_summary_and_the_report_give_the_peak_memory(tmp_path, capsys):

@@ -300,6 +300,24 @@ def _columns(rows, keys=None, count: int | None = None) -> dict:
             for key in (_PLOTTED if keys is None else keys)}
 
 
+def _chunk_columns(it, keys, count: int) -> dict:
+    """:func:`_columns` of the next ``count`` rows of the iterator ``it``, filled a row at a
+    time: no list of the chunk's rows (made one by one from a campaign's table, a list of
+    8192 small dicts a chunk left its blocks among the figure's arrays: 4.6 MiB more
+    resident at 10^5 cases than at 10^3)."""
+    out = {key: np.empty(count, _PLOTTED[key]) for key in keys}
+    cols = [(out[key], key == "mismatch_1", key) for key in keys]
+    n = 0
+    for i, r in enumerate(islice(it, count)):
+        for col, optional, key in cols:
+            v = r.get(key, 0.0) if optional else r[key]
+            col[i] = np.nan if v is None else v
+        n = i + 1
+    if n != count:
+        raise ValueError(f"{count} rows expected, {n} given")
+    return out
+
+
 #: Points of one scatter plot per collection (:func:`_scatter`): the arrays made to plot
 #: them and matplotlib's copies while it draws them are per collection.
 SCATTER_CHUNK = 8192
@@ -325,7 +343,7 @@ def _scatter(ax, rows, count: int, x, y, *, color, flag: str | None = None, labe
     parts = max(1, -(-count // SCATTER_CHUNK))
     edges = [i * count // parts for i in range(parts + 1)]
     for a, b in zip(edges, edges[1:]):
-        k = _columns(list(islice(it, b - a)), keys)
+        k = _chunk_columns(it, keys, b - a)
         xs, ys = (k[key] if f is None else f(k[key]) for key, f in (x, y))
         c, same = color, None
         if flag:
