@@ -110,8 +110,11 @@ def test_the_table_gives_back_every_value_as_it_was_put_in():
     assert [len(r) for r in t.rows().select((), "b")] == [0, 0, 0]
     # floats, ints and bools only: arrays, 8 bytes a slot (1 for bools and masks)
     t = _Table(4, ["c1"])
-    t.extend([{"case_id": i, "controller": "c1", "f": i / 3, "n": i, "ok": i > 1,
-               "t": None if i % 2 else 0.5} for i in range(4)])
+    plain = [{"case_id": i, "controller": "c1", "f": i / 3, "n": i, "ok": i > 1,
+              "t": None if i % 2 else 0.5} for i in range(4)]
+    t.extend(plain)
+    assert all(_same(a, b) for a, b in zip(t.rows(), plain))
+    assert all(_same(t.rows()[i], plain[i]) for i in range(4))
     assert [type(c).__name__ for c in t._cols] == ["array", "list", "array", "array",
                                                    "array", "array"]
     assert t.nbytes == 4 * (8 + 8 + 8 + 8 + 1 + 8 + 1) + 4         # + the filled flags
@@ -218,9 +221,9 @@ def test_the_parent_holds_nothing_per_case_beyond_the_table(monkeypatch):
     the table's buffers (``table_bytes``, 255 bytes a C1 case) does not grow with the
     cases. Allowed: 8 bytes a case, for the objects whose size varies from run to run (the
     last batches' results in flight when the snapshot is taken, the pool's queues).
-    Measured: 2 bytes a case. A table of the unpickled dicts (session 16's) holds
-    2020 bytes a case beyond no buffers; keeping each batch's future or result pickle (as
-    all batches submitted at once did, session 15) holds 40 to 460 bytes a case more."""
+    Measured: 1.5-1.9 bytes a case. With session 16's package (the table a list of the
+    unpickled dicts, no buffers counted) it gives 1579 bytes a case; keeping each batch's
+    result beside the columns gives 1605."""
     small, large = 1500, 6000
     _parent_beyond_the_table(monkeypatch, 100)      # the controller designed and cached
     beyond_small = _parent_beyond_the_table(monkeypatch, small)

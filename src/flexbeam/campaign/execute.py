@@ -34,7 +34,8 @@ _CASES_PER_SECOND_GUESS = 25.0
 
 _CACHE: dict[tuple, Controllers] = {}
 
-#: Memory of one row of the table (a dict of about 35 entries), measured: about 3 kB.
+#: Memory of one row of the table at most: a row kept whole (a dict of about 35 entries, as
+#: every row was before session 17) takes about 2.3 kB; a C1 row in the columns 255 bytes.
 ROW_BYTES = 3000
 #: Rows a campaign keeps in memory at most (bytes).
 MEMORY_LIMIT = 4e9

@@ -96,8 +96,10 @@ class _Rows:
     """The rows of one controller, found again on each pass over ``rows`` (no list of them:
     a list of 10^5 rows is 0.8 MB, and the summary made a few). From a campaign's table
     (any ``rows`` with a ``select`` method, :meth:`~flexbeam.campaign.execute.TableRows.select`)
-    a pass takes that controller's slots and makes each row with the :data:`READ_KEYS` only:
-    a row of all 36 keys a pass made the summary and report 9 s longer at 10^5 cases."""
+    a pass takes that controller's slots and makes each row with the keys the pass reads
+    (:func:`_only`; :data:`READ_KEYS` by default). At 10^5 cases (CPU, N39 session 17):
+    summarise + write_report 2.8 s from a list of dicts; from the table 11.5 s with rows of
+    all 36 keys, 7.0 s with the READ_KEYS, 4.2 s with each pass's keys."""
 
     def __init__(self, rows, controller: str, keys: tuple = READ_KEYS):
         self.rows, self.controller, self.keys = rows, controller, tuple(keys)
