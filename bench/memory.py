@@ -24,8 +24,9 @@ The last lines give the growth per 1000 cases between consecutive sizes: of the 
 the parent less the table (what grows beyond the table), and of the largest worker.
 
 Then the summary and report step alone, on each run's own rows: a fresh process reads the
-run's ``results.csv`` (:func:`~flexbeam.campaign.summary.read_table`), draws one small
-report to warm matplotlib up, and measures ``summarise`` and ``write_report`` once with
+run's ``results.csv`` (:func:`~flexbeam.campaign.summary.read_table`), puts the rows into the
+package's table as the parent holds them (``execute._Table``; its rows are what the step
+reads), draws one small report to warm matplotlib up, and measures ``summarise`` and ``write_report`` once with
 :mod:`tracemalloc` (the peak of Python's allocations, numpy's included) and once by
 ``VmHWM`` (reset through ``/proc/self/clear_refs``) above the ``VmRSS`` before: what the
 step needs beyond the rows, and its growth per 1000 cases.
