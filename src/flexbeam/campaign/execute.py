@@ -173,7 +173,7 @@ class _Table:
     (``"q"``) or bytes (``"b"``, the booleans) while every value given to it is exactly a
     ``float``, an ``int`` in int64's range or a ``bool``, with a mask of the slots that are
     None; a column given any other value becomes a list of the values themselves (equal
-    hashable values shared, as the controller's name). Read back, every value is the same
+    strings shared, as the controller's name). Read back, every value is the same
     (the same type and bits) as the one put in. A row whose keys are not the first row's,
     in the same order, is kept whole beside the columns. Each row is read back as a new
     dict (:class:`TableRows`). ``peaks`` keeps the peak RSS each worker process reported,
@@ -394,7 +394,8 @@ class _Selected:
             # the slots of one controller: every k-th slot from its place in the order
             keep = bytearray(t.slots)
             if self._controller in t._order:
-                keep[t._order[self._controller]::t._k] = t.filled[t._order[self._controller]::t._k]
+                first = t._order[self._controller]
+                keep[first::t._k] = t.filled[first::t._k]
         values = zip(*(t.column(j) for j in js)) if js else repeat((), t.slots)
         if not t.other:
             return (dict(zip(keys, v)) for v in compress(values, keep))
