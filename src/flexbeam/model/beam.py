@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import sys
 from dataclasses import dataclass
 from functools import lru_cache
@@ -70,7 +71,15 @@ def frequency_roots(tip_mass_ratio: float, count: int) -> np.ndarray:
 
 
 def _frequency_roots(tip_mass_ratio: float, count: int) -> np.ndarray:
-    """:func:`frequency_roots` computed (valid inputs)."""
+    """:func:`frequency_roots` computed (valid inputs).
+
+    The grid's sign changes are found on the whole grid at once and taken in order (the
+    same brackets as a walk along it); Brent's method refines each on
+    :func:`_frequency_scalar`, the same values as :func:`frequency_function` one point at a
+    time where this process's probe found them equal, else on :func:`frequency_function`."""
+    from scipy.optimize import brentq   # 0.2 s of import: only when used
+
+    f = _scalar_frequency_function()
     roots: list[float] = []
     step = np.pi / 64
     lo = 1e-6
@@ -78,20 +87,48 @@ def _frequency_roots(tip_mass_ratio: float, count: int) -> np.ndarray:
     while len(roots) < count:
         grid = lo + step * np.arange(1, 257)
         vals = frequency_function(grid, tip_mass_ratio)
-        prev_x, prev_f = lo, f_lo
-        for x, fx in zip(grid, vals):
-            if fx == 0.0:
-                roots.append(float(x))
-            elif prev_f * fx < 0:
-                from scipy.optimize import brentq   # 0.2 s of import: only when used
-
-                roots.append(brentq(frequency_function, prev_x, x, args=(tip_mass_ratio,),
-                                    xtol=1e-15, rtol=4 * np.finfo(float).eps, maxiter=200))
+        prev_x = np.r_[lo, grid[:-1]]
+        prev_f = np.r_[f_lo, vals[:-1]]
+        for i in np.flatnonzero((vals == 0.0) | (prev_f * vals < 0)):
+            if vals[i] == 0.0:
+                roots.append(float(grid[i]))
+            else:
+                roots.append(brentq(f, float(prev_x[i]), float(grid[i]),
+                                    args=(tip_mass_ratio,), xtol=1e-15,
+                                    rtol=4 * np.finfo(float).eps, maxiter=200))
             if len(roots) == count:
                 break
-            prev_x, prev_f = x, fx
         lo, f_lo = float(grid[-1]), float(vals[-1])
     return np.array(roots[:count])
+
+
+def _frequency_scalar(b: float, tip_mass_ratio: float) -> float:
+    """:func:`frequency_function` at one point from Python floats: ``math``'s exp, cos and sin
+    (libm, as numpy's float64 loops call it on this machine) and numpy's tanh (numpy's own
+    SIMD code, which differs from libm's)."""
+    e1 = math.exp(-b)
+    sech = e1 * 2.0 / (1.0 + math.exp(-2.0 * b))
+    c = math.cos(b)
+    return sech + c + tip_mass_ratio * b * (c * float(np.tanh(b)) - math.sin(b))
+
+
+@lru_cache(maxsize=1)
+def _scalar_frequency_function():
+    """:func:`_frequency_scalar` when it gives :func:`frequency_function`'s bits on a probe
+    (1056 points of [0, 64] and two tip-mass ratios against the array, 48 against scalar
+    calls; 3 ms), else :func:`frequency_function` itself: where numpy's exp, cos or sin are
+    not libm's (e.g. SIMD builds on AVX-512) the scalar form would move the roots' last
+    bits, and such implementations differ on far more than one point in a thousand."""
+    rng = np.random.default_rng(20261222)
+    x = np.r_[rng.uniform(0.0, 64.0, 1024), rng.uniform(0.0, 1e-3, 32)]
+    for mu in (0.0, 0.37):
+        ref = frequency_function(x, mu)
+        if any(_frequency_scalar(float(v), mu) != float(r) for v, r in zip(x, ref)):
+            return frequency_function
+        if any(_frequency_scalar(float(v), mu) != float(frequency_function(float(v), mu))
+               for v in x[:48]):
+            return frequency_function
+    return _frequency_scalar
 
 
 def _sigma(beta: float) -> float:
