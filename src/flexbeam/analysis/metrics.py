@@ -87,6 +87,13 @@ def floor_settling(t, e, tolerance: float = SETTLING_BAND, window: float = FLOOR
     if not (0 < window <= 0.5 and factor >= 1 and tolerance > 0):
         raise ValueError(f"window = {window!r}, factor = {factor!r}, tolerance = {tolerance!r}: "
                          "need 0 < window <= 0.5, factor >= 1, tolerance > 0")
+    return _floor_settling(t, a, tolerance, window, factor)
+
+
+def _floor_settling(t: np.ndarray, a: np.ndarray, tolerance: float, window: float,
+                    factor: float) -> dict:
+    """:func:`floor_settling` on checked inputs, ``a`` the error's magnitude :math:`|e_k|`."""
+    n = len(a)
     m = max(1, int(np.ceil(window * n)))
     floor = float(a[n - m:].max())
     band = max(tolerance, factor * floor)
@@ -100,12 +107,23 @@ def floor_settling(t, e, tolerance: float = SETTLING_BAND, window: float = FLOOR
     return {"settling_time_floor": settling, "error_floor": floor, "floor_band": band}
 
 
+#: The outputs whose peak |v| a move reports (``peak_<name>``).
+_PEAKS = ("tip_deflection", "tip_deflection_rate", "base_velocity")
+
+
 def move_metrics(t, log, start: int, stop: int, cfg: Config) -> dict:
-    """Metrics of samples ``start:stop`` (one move: from a target change to the next)."""
+    """Metrics of samples ``start:stop`` (one move: from a target change to the next).
+
+    Each array pass is made once: :math:`|e|` serves the settling time, the floor, the
+    steady-state error and the IAE, :math:`|u|` the peak input and the saturated samples,
+    :math:`|v|` of an output with symmetric bounds its peak and its violations (:math:`v <
+    -h` or :math:`v > h` exactly when :math:`|v| > h`, NaN in neither): the same
+    element-wise values and the same numpy reductions as one expression each."""
     sl = slice(start, stop)
     tt = t[sl]
     e = log["tip_position"][sl] - log["target"][sl]
-    outside = np.flatnonzero(np.abs(e) >= SETTLING_BAND)
+    a = np.abs(e)
+    outside = np.flatnonzero(a >= SETTLING_BAND)
     if len(outside) == 0:
         settling = 0.0
     elif outside[-1] + 1 < len(e):
@@ -114,30 +132,45 @@ def move_metrics(t, log, start: int, stop: int, cfg: Config) -> dict:
         settling = None                               # never settles within the move
     X = cfg.constraints.state
     violations = {}
+    mag = {}                          # |v| of the outputs with a peak, computed once
     for k in CONSTRAINED_OUTPUTS:
         lo, hi = X.bounds(k)
         v = log[k][sl]
-        violations[k] = int(np.sum((v < lo) | (v > hi)))
-    u = log["u"][sl]
+        if k in _PEAKS and lo == -hi:  # v < -hi or v > hi exactly when |v| > hi
+            mag[k] = np.abs(v)
+            violations[k] = int(np.count_nonzero(mag[k] > hi))
+        else:
+            violations[k] = int(np.count_nonzero((v < lo) | (v > hi)))
+    peak = {k: float(np.max(mag[k] if k in mag else np.abs(log[k][sl]))) for k in _PEAKS}
+    au = np.abs(log["u"][sl])
     dt = float(t[1] - t[0]) if len(t) > 1 else 0.0
     tail = max(1, len(e) // 10)
+    start_time, target = float(tt[0]), float(log["target"][start])
+    if len(tt) != len(a):
+        floor = floor_settling(tt, e)                 # its error for these inputs
+    else:
+        floor = _floor_settling(np.asarray(tt, float), a, SETTLING_BAND, FLOOR_WINDOW,
+                                FLOOR_FACTOR)
     return {
-        "start_time": float(tt[0]), "target": float(log["target"][start]),
+        "start_time": start_time, "target": target,
         "settling_time": settling,
-        **floor_settling(tt, e),
-        "peak_tip_deflection": float(np.max(np.abs(log["tip_deflection"][sl]))),
-        "peak_tip_deflection_rate": float(np.max(np.abs(log["tip_deflection_rate"][sl]))),
-        "peak_base_velocity": float(np.max(np.abs(log["base_velocity"][sl]))),
+        **floor,
+        "peak_tip_deflection": peak["tip_deflection"],
+        "peak_tip_deflection_rate": peak["tip_deflection_rate"],
+        "peak_base_velocity": peak["base_velocity"],
         "violations": violations,
-        "max_abs_input": float(np.max(np.abs(u))),
-        "saturated_samples": int(np.sum(np.abs(u) > cfg.stage.input_limit)),
-        "steady_state_error": float(np.mean(np.abs(e[-tail:]))),
-        "iae": float(np.sum(np.abs(e)) * dt),
+        "max_abs_input": float(np.max(au)),
+        "saturated_samples": int(np.count_nonzero(au > cfg.stage.input_limit)),
+        "steady_state_error": float(np.mean(a[-tail:])),
+        "iae": float(np.sum(a) * dt),
     }
 
 
-def run_metrics(result, cfg: Config) -> dict:
-    """Per-move metrics and the run's summary (worst move; violations summed)."""
+def run_metrics(result, cfg: Config, smoothness: bool = True) -> dict:
+    """Per-move metrics and the run's summary (worst move; violations summed).
+
+    ``smoothness=False`` leaves out :func:`input_smoothness` (its spectrum), which a
+    campaign's table does not report; every other entry is the same."""
     t, log = result.t, result.log
     tgt = log["target"]
     changes = np.r_[0, np.flatnonzero(np.diff(tgt) != 0) + 1, len(t)]
@@ -162,7 +195,8 @@ def run_metrics(result, cfg: Config) -> dict:
         "iae": sum(m["iae"] for m in moves),
         "moves": moves,
     }
-    summary.update(input_smoothness(t, log["u_applied"] if "u_applied" in log else log["u"]))
+    if smoothness:
+        summary.update(input_smoothness(t, log["u_applied"] if "u_applied" in log else log["u"]))
     design = getattr(result, "design", None)
     if design is not None and "V" in log:
         summary["peak_V_over_c2"] = float(np.max(log["V"]) / design.c2)

@@ -155,7 +155,7 @@ def case_rows(ctl: Controllers, case: Case, controllers, duration: float = 1.5,
     for controller in controllers:
         try:
             r, _, shape_used = simulate_case(ctl, case, controller, duration, truth=tcfg)
-            m = run_metrics(r, ctl.cfg)
+            m = run_metrics(r, ctl.cfg, smoothness=False)   # the table has no smoothness
         except FloatingPointError as exc:
             raise FloatingPointError(f"case {case.case_id} (seed {case.seed}), {controller}: "
                                      f"{exc}") from None
@@ -166,8 +166,7 @@ def case_rows(ctl: Controllers, case: Case, controllers, duration: float = 1.5,
         for key in CONSTRAINED_OUTPUTS:
             row[f"violations_{key}"] = m["violations"][key]
         row["violations"] = sum(m["violations"][key] for key in CONSTRAINED_OUTPUTS)
-        row["peak_V_ratio"] = (float(np.max(r.log["V"]) / ctl.design.c2)
-                               if controller == "c1" else None)
+        row["peak_V_ratio"] = (m["peak_V_over_c2"] if controller == "c1" else None)
         if ctl.law is not None:
             ex = r.explicit if controller == "c1" else None
             row["explicit_served"] = None if ex is None else ex["served"]
