@@ -21,6 +21,15 @@ def _squares(a: np.ndarray) -> np.ndarray:
     return np.fromiter(map(pow, a.tolist(), repeat(2.0)), dtype=float, count=len(a))
 
 
+def _sorted_cut(tau: np.ndarray, lo: float, hi: float):
+    """For a non-decreasing ``tau``: ``(i, j)`` with ``tau <= lo`` exactly on ``[:i]`` and
+    ``tau >= hi`` exactly on ``[max(i, j):]``; None when ``tau`` is not sorted (or has NaN)."""
+    if len(tau) < 2 or not bool(np.all(tau[1:] >= tau[:-1])):
+        return None
+    return (int(np.searchsorted(tau, lo, side="right")),
+            int(np.searchsorted(tau, hi, side="left")))
+
+
 def _rest_to_rest(p0: float, p1: float, t0: float, T: float, moving,
                   moving_many=None) -> Profile:
     """A profile at rest at ``p0`` before ``t0`` and at ``p1`` after ``t0 + T``; in between
@@ -28,7 +37,8 @@ def _rest_to_rest(p0: float, p1: float, t0: float, T: float, moving,
 
     ``f.samples(t)`` evaluates it on an array of times, ``(len(t), 3)``: with ``moving_many``
     (the same arithmetic on arrays, so the same values as ``f`` sample by sample), else by
-    calling ``f``."""
+    calling ``f``. For times in order the three parts are slices (no masks) and the array
+    is stored by columns (a transposed ``(3, len(t))`` array)."""
     def f(t: float):
         tau = t - t0
         if tau <= 0:
@@ -41,6 +51,15 @@ def _rest_to_rest(p0: float, p1: float, t0: float, T: float, moving,
         t = np.asarray(t, dtype=float)
         out = np.zeros((len(t), 3))
         tau = t - t0
+        cut = _sorted_cut(tau, 0.0, T) if moving_many is not None else None
+        if cut is not None:          # times in order: the three parts are slices
+            i, j = cut               # (built by columns: each one contiguous)
+            cols = np.zeros((3, len(t)))
+            cols[0, :i] = p0
+            cols[0, max(i, j):] = p1
+            if j > i:
+                cols[:, i:j] = moving_many(tau[i:j]).T
+            return cols.T
         before, after = tau <= 0, tau >= T
         out[before, 0] = p0
         out[after & ~before, 0] = p1
@@ -76,17 +95,26 @@ def trapezoid(p0: float, p1: float, t0: float, vmax: float, amax: float) -> Prof
 
     def moving_many(tau: np.ndarray) -> np.ndarray:
         out = np.empty((len(tau), 3))
-        acc, coast = tau < ta, (tau >= ta) & (tau < ta + tc)
-        dec = ~acc & ~coast
+        cut = _sorted_cut(tau, -np.inf, ta)       # acceleration on [:j], in order
+        if cut is not None:
+            j = cut[1]
+            k = max(j, int(np.searchsorted(tau, ta + tc, side="left")))
+            acc, coast, dec = slice(0, j), slice(j, k), slice(k, len(tau))
+        else:
+            acc, coast = tau < ta, (tau >= ta) & (tau < ta + tc)
+            dec = ~acc & ~coast
         a = tau[acc]
-        out[acc] = np.column_stack([p0 + s * 0.5 * amax * _squares(a), s * amax * a,
-                                    np.full(len(a), s * amax)])
+        out[acc, 0] = p0 + s * 0.5 * amax * _squares(a)
+        out[acc, 1] = s * amax * a
+        out[acc, 2] = s * amax
         c = tau[coast]
-        out[coast] = np.column_stack([p0 + s * (0.5 * amax * ta**2 + va * (c - ta)),
-                                      np.full(len(c), s * va), np.zeros(len(c))])
+        out[coast, 0] = p0 + s * (0.5 * amax * ta**2 + va * (c - ta))
+        out[coast, 1] = s * va
+        out[coast, 2] = 0.0
         r = T - tau[dec]
-        out[dec] = np.column_stack([p1 - s * 0.5 * amax * _squares(r), s * amax * r,
-                                    np.full(len(r), -s * amax)])
+        out[dec, 0] = p1 - s * 0.5 * amax * _squares(r)
+        out[dec, 1] = s * amax * r
+        out[dec, 2] = -s * amax
         return out
     return _rest_to_rest(p0, p1, t0, T, moving, moving_many)
 
@@ -140,7 +168,7 @@ def shaped(base: Profile, amplitudes: np.ndarray, delays: np.ndarray) -> Profile
             p += A * (b[:, 0] - p_start)
             v += A * b[:, 1]
             a += A * b[:, 2]
-        return np.column_stack([p_start + p, v, a])
+        return np.vstack((p_start + p, v, a)).T      # by columns, as the base's
     f.duration = getattr(base, "duration", 0.0) + float(delays[-1])
     f.samples = samples
     return f
