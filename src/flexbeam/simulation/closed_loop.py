@@ -17,7 +17,7 @@ from ..outer.replanner import Replanner
 from ..outer.timeoptimal import PlanStatus
 from ..outer.setup import planner_for
 from .disturbance import Disturbance
-from .truth import truth_model
+from .truth import position_noise, truth_model
 
 __all__ = ["SimulationResult", "simulate_c1", "fast_loop_setup"]
 
@@ -177,8 +177,7 @@ def simulate_c1(cfg: Config, *, duration: float, target, disturbance: Disturbanc
     t = dt * np.arange(total)
     delta = disturbance.samples(t)
     sigma_n = cfg.simulation.position_noise
-    noise = (np.random.default_rng(noise_seed).normal(0.0, sigma_n, (total, 2))
-             if sigma_n > 0 else None)
+    noise = position_noise(noise_seed, sigma_n, total) if sigma_n > 0 else None
     log = np.empty((total, len(runtime.SIM_LOG_FIELDS)))
     u_rs = np.empty(total)
     targets = np.empty(total)

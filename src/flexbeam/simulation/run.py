@@ -11,7 +11,7 @@ from ..config import Config
 from ..inner.design import InnerDesign, design_inner
 from .closed_loop import SimulationResult, simulate_c1
 from .disturbance import Disturbance
-from .truth import TruthSimulator
+from .truth import TruthSimulator, position_noise
 
 __all__ = ["CONTROLLER_NAMES", "simulate", "simulate_baseline", "target_samples"]
 
@@ -51,8 +51,7 @@ def simulate_baseline(cfg: Config, controller, *, duration: float, target,
     t = dt * np.arange(n)
     delta = disturbance.samples(t)
     sigma_n = cfg.simulation.position_noise
-    noise = (np.random.default_rng(noise_seed).normal(0.0, sigma_n, (n, 2)) if sigma_n > 0
-             else np.zeros((n, 2)))
+    noise = position_noise(noise_seed, sigma_n, n) if sigma_n > 0 else np.zeros((n, 2))
     kind = type(controller).command
     loop = None
     if engine == "c" and kind in (TrackingController.command, StrainFeedback.command,

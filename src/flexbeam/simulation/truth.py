@@ -9,12 +9,38 @@ import numpy as np
 from ..config import Config
 from ..model.plant import StateSpaceModel, state_space, zoh
 
-__all__ = ["Measurement", "TruthSimulator", "truth_model", "strain_row"]
+__all__ = ["Measurement", "TruthSimulator", "truth_model", "strain_row", "position_noise"]
 
 
 def truth_model(cfg: Config) -> StateSpaceModel:
     """The simulator's plant: ``[simulation] truth_modes`` modes (at least the model's)."""
     return state_space(cfg, max(cfg.simulation.truth_modes, cfg.modes))
+
+
+def position_noise(seed: int, sigma: float, rows: int) -> np.ndarray:
+    r"""The position sensors' noise of a run, ``(rows, 2)`` (m; tip and base per sample):
+    ``numpy.random.default_rng(seed).normal(0.0, sigma, (rows, 2))``, read-only.
+
+    The draws fill the array row by row, so the first rows of a longer array are those of a
+    shorter one; the last array is kept (by seed and sigma) and serves every run of the
+    same seed up to its length: a campaign case runs each controller with the case's seed
+    (C1, C3 and ZVD the same 15 000 draws, 0.2 ms each).
+    """
+    rows = int(rows)
+    if rows < 0:
+        raise ValueError(f"rows = {rows!r}: must be >= 0")
+    key = (int(seed), float(sigma))
+    kept = _NOISE.get(key)
+    if kept is None or len(kept) < rows:
+        kept = np.random.default_rng(seed).normal(0.0, sigma, (rows, 2))
+        kept.flags.writeable = False
+        _NOISE.clear()
+        _NOISE[key] = kept
+    return kept[:rows]
+
+
+#: :func:`position_noise`'s last array, by ``(seed, sigma)``.
+_NOISE: dict = {}
 
 
 def strain_row(cfg: Config, model: StateSpaceModel) -> np.ndarray:
