@@ -118,6 +118,31 @@ def test_profiles_on_times_in_order_equal_the_masks_and_the_samples():
             assert np.ascontiguousarray(inorder[::37]).tobytes() == one.tobytes()
 
 
+def test_the_squares_are_pythons_pow():
+    """On this machine numpy's ``power`` with an exponent array is libm's ``pow``: the
+    trapezoid's squares equal ``x ** 2.0`` of Python floats on a million values (and not
+    ``x * x`` everywhere), and a probe that finds a difference keeps the Python call."""
+    from itertools import repeat
+
+    assert profiles._power_is_libm()
+    x = np.random.default_rng(4).uniform(-3.0, 3.0, 1_000_000)
+    want = np.array([v ** 2.0 for v in x.tolist()])
+    assert profiles._squares(x).tobytes() == want.tobytes()
+    assert (x * x).tobytes() != want.tobytes()
+    assert profiles._squares(x[:0]).shape == (0,)
+    profiles._power_is_libm.cache_clear()
+    real = np.power
+    try:
+        np.power = lambda a, b: real(a, b) * (1 + 2.0**-52)
+        assert not profiles._power_is_libm()
+        np.power = real
+        assert profiles._squares(x[:1000]).tobytes() == want[:1000].tobytes()
+        assert list(map(pow, x[:3].tolist(), repeat(2.0))) == want[:3].tolist()
+    finally:
+        np.power = real
+        profiles._power_is_libm.cache_clear()
+
+
 def test_the_trapezoid_parts_are_cut_where_the_masks_cut():
     """The acceleration, coast and deceleration slices of a move in order are the masks'
     parts at their exact boundaries (and with a coast that rounds to a negative length)."""

@@ -3,6 +3,7 @@ input-shaped (ZV/ZVD) and jerk-limited (Ruckig)."""
 
 from __future__ import annotations
 
+from functools import lru_cache
 from itertools import repeat
 from typing import Callable
 
@@ -17,8 +18,26 @@ Profile = Callable[[float], tuple[float, float, float]]
 
 def _squares(a: np.ndarray) -> np.ndarray:
     """``a**2`` element by element as Python floats compute it (libm ``pow``; numpy squares
-    by multiplying, which differs in the last bit for about 1 value in 1000)."""
+    by multiplying, which differs in the last bit for about 1 value in 1000).
+
+    ``numpy.power`` with an exponent array (not a scalar, which numpy turns into a
+    multiplication) calls libm's ``pow`` per element where numpy has no SIMD ``pow`` of its
+    own (it has one with SVML on AVX-512): used where :func:`_power_is_libm`'s probe finds
+    the two equal, 5x faster than a Python call per element."""
+    if _power_is_libm():
+        return np.power(a, np.full(len(a), 2.0))
     return np.fromiter(map(pow, a.tolist(), repeat(2.0)), dtype=float, count=len(a))
+
+
+@lru_cache(maxsize=1)
+def _power_is_libm() -> bool:
+    """Whether ``numpy.power(x, 2.0 array)`` equals Python's ``x ** 2.0`` on 16 384 values
+    spread over 40 binary orders (3 ms once a process; a different ``pow`` differs from
+    libm's on far more than one value in 10 000)."""
+    rng = np.random.default_rng(20261222)
+    x = rng.uniform(-1.0, 1.0, 16384) * 2.0 ** rng.integers(-30, 10, 16384)
+    want = np.fromiter(map(pow, x.tolist(), repeat(2.0)), dtype=float, count=len(x))
+    return np.power(x, np.full(len(x), 2.0)).tobytes() == want.tobytes()
 
 
 def _sorted_cut(tau: np.ndarray, lo: float, hi: float):
@@ -47,19 +66,28 @@ def _rest_to_rest(p0: float, p1: float, t0: float, T: float, moving,
             return p1, 0.0, 0.0
         return moving(tau)
 
+    def parts(t: np.ndarray):
+        """For times in order: ``(i, k, mid)``, the profile at ``p0`` on ``[:i]``, moving on
+        ``[i:k]`` (``mid``, ``(k - i, 3)``) and at ``p1`` on ``[k:]``; else None."""
+        tau = np.asarray(t, dtype=float) - t0
+        cut = _sorted_cut(tau, 0.0, T) if moving_many is not None else None
+        if cut is None:
+            return None
+        i, j = cut
+        return i, max(i, j), (moving_many(tau[i:j]) if j > i else np.zeros((0, 3)))
+
     def samples(t: np.ndarray) -> np.ndarray:
         t = np.asarray(t, dtype=float)
-        out = np.zeros((len(t), 3))
-        tau = t - t0
-        cut = _sorted_cut(tau, 0.0, T) if moving_many is not None else None
+        cut = parts(t)
         if cut is not None:          # times in order: the three parts are slices
-            i, j = cut               # (built by columns: each one contiguous)
+            i, k, mid = cut          # (built by columns: each one contiguous)
             cols = np.zeros((3, len(t)))
             cols[0, :i] = p0
-            cols[0, max(i, j):] = p1
-            if j > i:
-                cols[:, i:j] = moving_many(tau[i:j]).T
+            cols[0, k:] = p1
+            cols[:, i:k] = mid.T
             return cols.T
+        out = np.zeros((len(t), 3))
+        tau = t - t0
         before, after = tau <= 0, tau >= T
         out[before, 0] = p0
         out[after & ~before, 0] = p1
@@ -70,6 +98,8 @@ def _rest_to_rest(p0: float, p1: float, t0: float, T: float, moving,
         return out
     f.duration = T
     f.samples = samples
+    f.parts = parts
+    f.rest_positions = (p0, p1)
     return f
 
 
@@ -160,9 +190,24 @@ def shaped(base: Profile, amplitudes: np.ndarray, delays: np.ndarray) -> Profile
         return p_start + p, v, a
 
     def samples(t: np.ndarray) -> np.ndarray:
-        """The same sums on arrays (in the same order: the same values as ``f``)."""
+        r"""The same sums on arrays (in the same order: the same values as ``f``).
+
+        For times in order and a rest-to-rest base, each delayed copy adds only where it
+        has left ``p0``: before, its terms are :math:`A \cdot 0 = \pm 0`, which leave a sum
+        started at +0.0 unchanged (such a sum is never -0.0), and after its end the position
+        term is the one value :math:`A(p_1 - p_0)`."""
         t = np.asarray(t, dtype=float)
         p, v, a = np.zeros(len(t)), np.zeros(len(t)), np.zeros(len(t))
+        cuts = ([base.parts(t - d) for d in delays] if hasattr(base, "parts")
+                and base.rest_positions[0] == p_start else [None])
+        if all(c is not None for c in cuts):
+            p1 = base.rest_positions[1]
+            for A, (i, k, mid) in zip(amplitudes, cuts):
+                p[i:k] += A * (mid[:, 0] - p_start)
+                v[i:k] += A * mid[:, 1]
+                a[i:k] += A * mid[:, 2]
+                p[k:] += A * (p1 - p_start)
+            return np.vstack((p_start + p, v, a)).T
         for A, d in zip(amplitudes, delays):
             b = base.samples(t - d)
             p += A * (b[:, 0] - p_start)
