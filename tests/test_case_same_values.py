@@ -274,3 +274,29 @@ def test_position_noise_is_the_generators_and_its_prefix():
         assert not got.flags.writeable
     with pytest.raises(ValueError, match="rows = -1: must be >= 0"):
         position_noise(1, 1e-7, -1)
+
+
+# ---------------------------------------------------------------- the disturbance's samples
+def test_disturbance_samples_kept_are_the_computed_ones():
+    """``samples`` keeps its last array: every kind gives its computed values on the same
+    times again, on other times (a -0.0 for a +0.0 among them, another length, a scalar)
+    its own, read-only, and another disturbance of equal fields the same."""
+    from flexbeam.simulation.disturbance import Disturbance
+
+    t = 2e-4 * np.arange(7500)
+    other = t.copy()
+    other[0] = -0.0
+    kinds = [Disturbance("none"), Disturbance("adversarial", 0.4), Disturbance("constant", 0.3),
+             Disturbance("step", 0.2, 0.5), Disturbance("sine", 0.3, 17.0),
+             Disturbance("square", 0.3, 17.0), Disturbance("random", 0.3, seed=9),
+             Disturbance("file", 0.5, 0.01, values=(0.1, -0.5, 0.2))]
+    for d in kinds:
+        for times in (t, t, other, t[:100], t[::3], np.float64(0.123)):
+            want = d._samples(np.asarray(times, dtype=float))
+            got = d.samples(times)
+            assert got.shape == np.shape(want) and got.tobytes() == want.tobytes()
+            assert not got.flags.writeable
+        twin = Disturbance(d.kind, d.amplitude, d.parameter, d.seed, d.path, d.values)
+        assert twin.samples(t).tobytes() == d._samples(t).tobytes()
+    sine = Disturbance("sine", 0.3, 17.0)
+    assert np.signbit(sine.samples(other)[0]) and not np.signbit(sine.samples(t)[0])

@@ -83,8 +83,25 @@ class Disturbance:
         return f"{self.kind}:{self.amplitude!r}@{self.parameter!r}"
 
     def samples(self, t: np.ndarray) -> np.ndarray:
-        """Values at the times ``t`` (0 for the adversarial kind, which the fast loop applies)."""
+        """Values at the times ``t`` (0 for the adversarial kind, which the fast loop applies),
+        read-only.
+
+        The last array is kept with its times (by value, compared byte for byte): the runs
+        of a campaign case with C1, C3 and ZVD ask for the same disturbance at the same
+        times (a sine's or square wave's 7500 samples, 0.1 ms)."""
         t = np.asarray(t, dtype=float)
+        key = (t.shape, t.tobytes())
+        kept = _SAMPLES.get(self)
+        if kept is not None and kept[0] == key:
+            return kept[1]
+        value = np.asarray(self._samples(t), dtype=float)     # a new array of its own
+        value.flags.writeable = False
+        _SAMPLES.clear()
+        _SAMPLES[self] = (key, value)
+        return value
+
+    def _samples(self, t: np.ndarray) -> np.ndarray:
+        """:meth:`samples` computed."""
         A, p = self.amplitude, self.parameter
         if self.kind in ("none", "adversarial"):
             return np.zeros_like(t)
@@ -107,6 +124,10 @@ class Disturbance:
             inside = (idx >= 0) & (idx < v.size)
             return np.where(inside, v[np.clip(idx, 0, v.size - 1)], 0.0)
         raise ValueError(self.kind)
+
+
+#: :meth:`Disturbance.samples`' last ``(times, values)``, by disturbance.
+_SAMPLES: dict = {}
 
 
 def write_disturbance_file(path, values, period: float) -> None:
