@@ -794,38 +794,167 @@ def default(cases: int = 200) -> None:
           ("wall (s)", "x baseline", "cases/s"), rows)
 
 
-def campaign(cases: int) -> None:
-    """The rig campaign of C1 at two sizes and of c1,c3,zvd at the smaller, on 2 workers:
-    wall time, cases/s, and the peak resident memory the run itself measured and wrote to
-    ``summary.json`` (the parent and the sum of the workers, VmHWM; ``bench/memory.py``
-    samples the whole process tree over time and measures up to 10^5 cases)."""
+#: The code a campaign's rows compare against (session 17 started from it).
+CAMPAIGN_BASE = "fec0ebc"
+
+#: The stages of a campaign case that :func:`case_stages` times: (label, module, object,
+#: attribute). The plan's and the C loops' are not session 17's; "the rest" is what none of
+#: them covers (the set-up of the loop and the replanner, the rows, the glue).
+CASE_STAGES = (
+    ("truth config", "flexbeam.campaign.cases", None, "truth_config"),
+    ("assumptions: the truth's modes", "flexbeam.campaign.cases", None, "state_space"),
+    ("assumptions: the spillover check", "flexbeam.campaign.cases", None, "spillover"),
+    ("assumptions (all)", "flexbeam.campaign.cases", None, "assumptions"),
+    ("metrics", "flexbeam.campaign.cases", None, "run_metrics"),
+    ("C fast loop (C1)", "flexbeam.runtime", "FastLoop", "run_periods"),
+    ("C fast loops (C3, ZVD)", "flexbeam.runtime", "PidLoop", "run"),
+    ("plan: prepare", "flexbeam.outer.replanner", "Replanner", "prepare"),
+    ("plan: start", "flexbeam.outer.replanner", "Replanner", "start"),
+    ("plan: advance", "flexbeam.outer.replanner", "Replanner", "advance"),
+    ("plan: advance_tail", "flexbeam.outer.replanner", "Replanner", "advance_tail"),
+    ("C3/ZVD reference", "flexbeam.baselines.base", "TrackingController", "reference_samples"),
+)
+
+
+def case_stages(config: str, controllers: str, cases: int) -> dict:
+    """CPU time (``time.process_time``) of each stage of ``cases`` rig cases of ``config``
+    in this process (after two to warm up), ms a case: the functions of
+    :data:`CASE_STAGES` wrapped, the controllers built before the BLAS limit as the
+    campaign's parent builds them. Run in a subprocess per package (old and new)."""
+    import importlib
+    from collections import defaultdict
+
+    from threadpoolctl import threadpool_limits
+
+    import scipy.optimize  # noqa: F401  (as a campaign worker has it)
+    from flexbeam.campaign import execute
+    from flexbeam.campaign.spec import load_spec
+
+    acc = defaultdict(float)
+    for label, mod, cls, attr in CASE_STAGES:
+        owner = importlib.import_module(mod)
+        owner = getattr(owner, cls) if cls else owner
+        fn = getattr(owner, attr)
+
+        def timed(*a, _fn=fn, _label=label, **k):
+            t0 = time.process_time()
+            try:
+                return _fn(*a, **k)
+            finally:
+                acc[_label] += time.process_time() - t0
+        setattr(owner, attr, timed)
+    text = Path(config).read_text()
+    spec = load_spec(ROOT / "configs" / "campaigns" / "rig.toml").as_dict()
+    names = controllers.split(",")
+    execute._controllers(text, config)
+    with threadpool_limits(limits=1):
+        execute._run_batch(text, config, spec, 3, [0, 1], names)
+        acc.clear()
+        t0 = time.process_time()
+        execute._run_batch(text, config, spec, 3, list(range(2, 2 + cases)), names)
+        total = time.process_time() - t0
+    out = {k: 1e3 * v / cases for k, v in acc.items()}
+    covered = ("truth config", "assumptions (all)", "metrics", "C fast loop (C1)",
+               "C fast loops (C3, ZVD)", "plan: prepare", "plan: start", "plan: advance",
+               "plan: advance_tail", "C3/ZVD reference")
+    out["the rest (set-up, rows, glue)"] = 1e3 * total / cases - sum(out.get(k, 0.0)
+                                                                     for k in covered)
+    out["a case (all)"] = 1e3 * total / cases
+    return out
+
+
+def campaign(cases: int, repeats: int = 2, stage_cases: int = 300) -> None:
+    """The rig campaign of 2000 (``cases``) seed-3 cases on 2 workers: C1 of the default
+    config, ``--controllers c1,c3,zvd`` of it and C1 of the switching config, as on
+    :data:`CAMPAIGN_BASE` (its Python files over this install's C library) and as now,
+    alternated (best wall of ``repeats``); ``results.csv`` compared byte for byte and
+    ``summary.json`` but for what a run measures of itself (wall time, cases/s, memory,
+    the folder). Then the stages of a case (:func:`case_stages`, CPU ms, ``stage_cases``
+    cases in one process, old and new alternated) and C1's peak resident memory at two
+    sizes as the run measured it (``summary.json``; ``bench/memory.py`` samples the whole
+    process tree and measures up to 10^5 cases)."""
     import json
+    import os
+    import shutil
+    import tempfile
 
-    exe = Path(sys.executable).parent / "flexbeam"
+    exe = str(Path(sys.executable).parent / "flexbeam")
     spec = ROOT / "configs" / "campaigns" / "rig.toml"
+    own = ("wall_time_s", "cases_per_second", "memory", "results")
+    with tempfile.TemporaryDirectory() as tmp:
+        tmp = Path(tmp)
+        envs = {"old": dict(os.environ, PYTHONPATH=str(_old_package(tmp / "old",
+                                                                     CAMPAIGN_BASE))),
+                "new": {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}}
 
-    def run(n, controllers, out):
-        t0 = time.perf_counter()
-        subprocess.run([str(exe), "campaign", str(CONFIG), "--cases", str(n), "--seed", "3",
-                        "--spec", str(spec), "--controllers", controllers, "--workers", "2",
-                        "--force", "--out", str(out)], check=True, capture_output=True)
-        wall = time.perf_counter() - t0
-        mem = json.loads((out / "summary.json").read_text())["memory"]
-        return (wall, n / wall, mem["parent_peak_rss_bytes"] / 2**20,
-                mem["workers_peak_rss_bytes_sum"] / 2**20)
+        def run(v, config, n, controllers, out):
+            shutil.rmtree(out, ignore_errors=True)
+            t0 = time.perf_counter()
+            subprocess.run([exe, "campaign", str(config), "--cases", str(n), "--seed", "3",
+                            "--spec", str(spec), "--controllers", controllers, "--workers",
+                            "2", "--force", "--out", str(out)], check=True,
+                           capture_output=True, env=envs[v], cwd=tmp)
+            return time.perf_counter() - t0
+
+        rows = []
+        for config, controllers, goal in ((DEFAULT, "c1", 2000), (DEFAULT, "c1,c3,zvd", 1000),
+                                          (CONFIG, "c1", 2000)):
+            walls = {"old": [], "new": []}
+            for _ in range(repeats):
+                for v in ("old", "new"):
+                    walls[v].append(run(v, config, cases, controllers, tmp / v))
+            same_csv = ((tmp / "old" / "results.csv").read_bytes()
+                        == (tmp / "new" / "results.csv").read_bytes())
+            summ = {v: {k: x for k, x in json.loads((tmp / v / "summary.json").read_text())
+                        .items() if k not in own} for v in ("old", "new")}
+            same = ("yes" if same_csv and summ["old"] == summ["new"] else
+                    f"NO (csv {'=' if same_csv else '!='})")
+            for v in ("old", "new"):
+                w = min(walls[v])
+                rows.append((f"{config.name} x {controllers}, {v} (goal >= {goal} cases/s)", w,
+                             cases / w, min(walls["old"]) / w,
+                             same if v == "new" else ""))
+        load = os.getloadavg()[0]
+        table(f"Campaign, rig spec, {cases} cases, seed 3, 2 workers: {CAMPAIGN_BASE} (old) "
+              f"against now, alternated, best of {repeats} (load {load:.2f})",
+              ("wall (s)", "cases/s", "x old", "same table"), rows)
+
+        for config, controllers in ((DEFAULT, "c1"), (DEFAULT, "c1,c3,zvd")):
+            got = {"old": [], "new": []}
+            for _ in range(repeats):
+                for v in ("old", "new"):
+                    r = subprocess.run([sys.executable, str(Path(__file__).resolve()),
+                                        "--case-stages", str(config), controllers,
+                                        str(stage_cases)], check=True, capture_output=True,
+                                       text=True, env=envs[v], cwd=tmp)
+                    got[v].append(json.loads(r.stdout.splitlines()[-1]))
+            best_of = {v: {k: min(g[k] for g in got[v] if k in g)
+                           for k in got[v][0]} for v in got}
+            keys = [k for k in best_of["old"] if k in best_of["new"]] + \
+                [k for k in best_of["new"] if k not in best_of["old"]]
+            rows = [(k, best_of["old"].get(k, float("nan")), best_of["new"][k],
+                     best_of["old"].get(k, float("nan")) - best_of["new"][k]) for k in keys]
+            table(f"A case's stages, {config.name} x {controllers}, CPU ms a case "
+                  f"({stage_cases} cases in one process, best of {repeats}, alternated; load "
+                  f"{os.getloadavg()[0]:.2f})", ("old", "new", "saved"), rows)
 
     rows = []
     for n in (cases // 4, cases):
-        rows.append((f"{n} cases, 2 workers", *run(n, "c1", ROOT / "build" / f"bench-campaign-{n}")))
+        out = ROOT / "build" / f"bench-campaign-{n}"
+        t0 = time.perf_counter()
+        subprocess.run([exe, "campaign", str(CONFIG), "--cases", str(n), "--seed", "3",
+                        "--spec", str(spec), "--controllers", "c1", "--workers", "2",
+                        "--force", "--out", str(out)], check=True, capture_output=True)
+        wall = time.perf_counter() - t0
+        mem = json.loads((out / "summary.json").read_text())["memory"]
+        rows.append((f"{n} cases, 2 workers", wall, n / wall,
+                     mem["parent_peak_rss_bytes"] / 2**20,
+                     mem["workers_peak_rss_bytes_sum"] / 2**20))
     slope = (rows[1][3] - rows[0][3]) / (cases - cases // 4) * 1e3
     rows.append(("parent's peak per 1000 cases (slope, MiB; the table about 2.1 of it)", "",
                  "", slope, ""))
-    n = cases // 4
-    rows.append((f"{n} cases x c1,c3,zvd, 2 workers (goal >= 1000 cases/s)",
-                 *run(n, "c1,c3,zvd", ROOT / "build" / "bench-campaign-3")))
-    table("Campaign, rig spec, C1 (goal >= 2000 cases/s); peak resident memory as the run "
-          "measured it (summary.json)",
-          ("wall (s)", "cases/s", "parent MiB", "workers' sum MiB"), rows)
+    table(f"Campaign, rig spec, {CONFIG.name} x c1: peak resident memory as the run measured "
+          "it (summary.json)", ("wall (s)", "cases/s", "parent MiB", "workers' sum MiB"), rows)
 
 
 def main(argv=None) -> int:
@@ -837,8 +966,17 @@ def main(argv=None) -> int:
     ap.add_argument("--only", choices=("kernels", "replans", "search", "figures", "cli",
                                        "default", "equal-safety", "startup", "campaign"),
                     help="run one table only")
+    ap.add_argument("--case-stages", nargs=3, metavar=("CONFIG", "CONTROLLERS", "CASES"),
+                    help="print case_stages(...) as JSON (the campaign table's subprocess)")
     args = ap.parse_args(argv)
     from threadpoolctl import threadpool_limits
+
+    if args.case_stages:
+        import json
+
+        config, controllers, n = args.case_stages
+        print(json.dumps(case_stages(config, controllers, int(n))))
+        return 0
 
     if args.only:
         with threadpool_limits(limits=1):
