@@ -902,11 +902,12 @@ def campaign(cases: int, repeats: int = 2, stage_cases: int = 300) -> None:
             walls = {"old": [], "new": []}
             for _ in range(repeats):
                 for v in ("old", "new"):
-                    walls[v].append(run(v, config, cases, controllers, tmp / v))
-            same_csv = ((tmp / "old" / "results.csv").read_bytes()
-                        == (tmp / "new" / "results.csv").read_bytes())
-            summ = {v: {k: x for k, x in json.loads((tmp / v / "summary.json").read_text())
-                        .items() if k not in own} for v in ("old", "new")}
+                    walls[v].append(run(v, config, cases, controllers, tmp / f"run-{v}"))
+            same_csv = ((tmp / "run-old" / "results.csv").read_bytes()
+                        == (tmp / "run-new" / "results.csv").read_bytes())
+            summ = {v: {k: x for k, x in json.loads((tmp / f"run-{v}" / "summary.json")
+                                                    .read_text()).items() if k not in own}
+                    for v in ("old", "new")}
             same = ("yes" if same_csv and summ["old"] == summ["new"] else
                     f"NO (csv {'=' if same_csv else '!='})")
             for v in ("old", "new"):
