@@ -329,3 +329,21 @@ def test_the_modes_shapes_at_once_equal_one_mode_at_a_time():
         assert got.amplitude.tobytes() == np.array(amp).tobytes()
         assert got.phi_tip.tobytes() == np.array(tip).tobytes()
         assert got.Mq.tobytes() == np.array(Mq).tobytes()
+
+
+def test_the_truth_simulator_builds_its_plant_when_first_used(hiwin):
+    """Before its first step the simulator's state is the start state the C plant would
+    hold (the same bits), no plant is built by reading it, and stepping builds it with the
+    start state as given then (a later change of the caller's array does not count)."""
+    from flexbeam.simulation.truth import TruthSimulator
+
+    x0 = np.random.default_rng(1).normal(0.0, 1e-3, 8)
+    tr = TruthSimulator(hiwin, 2e-4, x0=x0)
+    assert tr.x.tobytes() == x0.tobytes() and "plant" not in tr.__dict__
+    ref = TruthSimulator(hiwin, 2e-4, x0=x0.copy())
+    assert ref.plant.x.tobytes() == x0.tobytes()
+    x0[:] = 0.0
+    tr.step(0.3)
+    ref.step(0.3)
+    assert tr.x.tobytes() == ref.x.tobytes() and np.any(tr.x != 0)
+    assert tr.strain_row.tobytes() == ref.strain_row.tobytes()

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -81,29 +82,43 @@ class TruthSimulator:
     """
 
     def __init__(self, cfg: Config, dt: float, x0=None, exact_velocity: bool = False):
-        from ..runtime import Plant
-
         sim = cfg.simulation
+        self._cfg = cfg
         self.model = truth_model(cfg)
         self.Ad, Bd = zoh(self.model.A, self.model.B, dt)
         self.Bd = Bd[:, 0]
         self.dt = dt
         self.tip_row = self.model.output("tip_position")
-        self.strain_row = strain_row(cfg, self.model)
         self.q = sim.sensor_resolution
         self.coulomb = sim.coulomb_friction / cfg.stage.force_constant
         self.stick_velocity = sim.stick_velocity
         self.u_max = cfg.stage.input_limit
         self.exact = exact_velocity
-        x0 = np.zeros(self.model.n_states) if x0 is None else np.asarray(x0, dtype=float)
-        self.plant = Plant(Ad=self.Ad, Bd=self.Bd, tip_row=self.tip_row, x0=x0, quantum=self.q,
-                           coulomb=self.coulomb, stick_velocity=self.stick_velocity,
-                           input_limit=self.u_max, dt=dt, strain_row=self.strain_row,
-                           exact_velocity=exact_velocity)
+        self._x0 = (np.zeros(self.model.n_states) if x0 is None
+                    else np.array(x0, dtype=float))
+
+    @cached_property
+    def strain_row(self) -> np.ndarray:
+        """:func:`strain_row` of the truth (computed when first asked for: C4 and the plant
+        stepped from Python need it, the C fast loops of C3 and ZVD do not)."""
+        return strain_row(self._cfg, self.model)
+
+    @cached_property
+    def plant(self):
+        """The C plant (:class:`flexbeam.runtime.Plant`), built when first stepped or read:
+        a run on a C fast loop takes only the arrays above and the start state."""
+        from ..runtime import Plant
+
+        return Plant(Ad=self.Ad, Bd=self.Bd, tip_row=self.tip_row, x0=self._x0, quantum=self.q,
+                     coulomb=self.coulomb, stick_velocity=self.stick_velocity,
+                     input_limit=self.u_max, dt=self.dt, strain_row=self.strain_row,
+                     exact_velocity=self.exact)
 
     @property
     def x(self) -> np.ndarray:
         """The truth state now (a copy)."""
+        if "plant" not in self.__dict__:
+            return np.array(self._x0)          # the C plant's state before its first step
         return self.plant.x
 
     @property
