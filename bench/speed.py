@@ -2,7 +2,7 @@
 
     python bench/speed.py [--cases 2000] [--skip-closed-loop] [--skip-cli] [--skip-campaign]
                           [--only {kernels,replans,search,figures,cli,default,equal-safety,
-                                   startup}]
+                                   startup,campaign}]
 
 Tables: the 30 s two-rate C1 run through the Python API (against the C fast loop alone on the
 same reference, the floor); the fast loop's fixed-size kernels against its generic bodies (the
@@ -15,8 +15,10 @@ search of compare (its chained target per sample against on the whole array); th
 commands (against a bare ``import numpy, scipy.linalg``), and ``compare`` of both configs as
 on ``COMPARE_BASE`` against now (session 14, alternated, files compared); the default config (hiwin.toml: the
 Youla filter's dense product, block step and band step, the time series writer, its commands
-and campaign); a campaign (cases/s and the peak resident memory the run measured, parent and
-workers, at two sizes, for the per-case slope; ``bench/memory.py`` for 10^5 cases); the start-up of
+and campaign); a campaign (session 17: the rig campaigns as on ``CAMPAIGN_BASE`` against now,
+alternated, their tables compared, and a case's stages by CPU time; the peak resident memory
+the run measured, parent and workers, at two sizes, for the per-case slope;
+``bench/memory.py`` for 10^5 cases); the start-up of
 ``simulate`` and ``compare`` (session 13: the code of ``STARTUP_BASE`` against now, outputs
 compared). Times are the best of a
 few repetitions (the machine is shared); ratios are within this run.
