@@ -302,35 +302,6 @@ def test_disturbance_samples_kept_are_the_computed_ones():
     assert np.signbit(sine.samples(other)[0]) and not np.signbit(sine.samples(t)[0])
 
 
-def test_the_modes_shapes_at_once_equal_one_mode_at_a_time():
-    """:func:`beam_modes` with every mode's shape computed at once gives the arrays of the
-    loop over the modes (each shape on the nodes and at the tip, then its sums), bit for
-    bit, for 200 tip masses of the hiwin beam and 1 to 6 modes."""
-    import dataclasses
-
-    from flexbeam.config import load_config
-
-    cfg = load_config(__import__("pathlib").Path(__file__).parents[1] / "configs" / "hiwin.toml")
-    rng = np.random.default_rng(8)
-    for scale in np.r_[1.0, 0.0, rng.uniform(0.5, 1.5, 198)]:
-        b = dataclasses.replace(cfg.beam, tip_mass=cfg.beam.tip_mass * float(scale))
-        count = int(rng.integers(1, 7))
-        got = beam._beam_modes.__wrapped__(b, cfg.stage, count)
-        rho, L, m = b.linear_density, b.length, b.tip_mass
-        s, w = beam._gauss_nodes(float(got.beta[-1]))
-        amp, tip, Mq = [], [], []
-        for x in got.beta:
-            psi = beam.mode_shape_unscaled(x, s)
-            psi_tip = float(beam.mode_shape_unscaled(x, 1.0))
-            a = 1.0 / np.sqrt(rho * L * float(w @ (psi * psi)) + m * psi_tip**2)
-            amp.append(a)
-            tip.append(a * psi_tip)
-            Mq.append(a * (rho * L * float(w @ psi) + m * psi_tip))
-        assert got.amplitude.tobytes() == np.array(amp).tobytes()
-        assert got.phi_tip.tobytes() == np.array(tip).tobytes()
-        assert got.Mq.tobytes() == np.array(Mq).tobytes()
-
-
 def test_the_truth_simulator_builds_its_plant_when_first_used(hiwin):
     """Before its first step the simulator's state is the start state the C plant would
     hold (the same bits), no plant is built by reading it, and stepping builds it with the

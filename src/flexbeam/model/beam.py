@@ -294,12 +294,9 @@ def _beam_modes(beam: Beam, stage: Stage, count: int) -> BeamModes:
     beta = frequency_roots(beam.tip_mass_ratio, count)
     s, w = _gauss_nodes(float(beta[-1]))
     amp, phi_tip, Mq = [], [], []
-    # every mode's shape on the nodes and at the tip at once (element by element the same
-    # values as one mode at a time); the sums and the scalars per mode, as before
-    shapes = mode_shape_unscaled(beta[:, None], s[None, :])
-    tips = mode_shape_unscaled(beta, 1.0)
-    for psi, tip in zip(shapes, tips):
-        psi_tip = float(tip)
+    for b in beta:
+        psi = mode_shape_unscaled(b, s)
+        psi_tip = float(mode_shape_unscaled(b, 1.0))
         norm = rho * L * float(w @ (psi * psi)) + m * psi_tip**2
         a = 1.0 / np.sqrt(norm)
         amp.append(a)
