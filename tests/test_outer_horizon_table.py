@@ -215,7 +215,10 @@ def test_a_horizon_table_is_made_once_and_remembered(hiwin, raw_hiwin, design, t
     assert with_table.horizon_table is not None
     assert len(with_table.horizon_table) == 2 * NEIGHBOURS
     assert planner_for(cfg, design=design)[0].horizon_table is None     # not a run's
+    import flexbeam
     from flexbeam import TwoLoop
+
+    assert flexbeam.horizon_table is horizon_table and flexbeam.HorizonTable is HorizonTable
 
     assert len(TwoLoop.from_config(cfg).planner.horizon_table) == 2 * NEIGHBOURS
     assert planner_for(hiwin, design=design, horizon_guesses=True)[0].horizon_table is None

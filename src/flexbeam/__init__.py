@@ -26,6 +26,8 @@ _LAZY = {
     "performance_limit": ("inner.limits", "performance_limit"),
     "planner_for": ("outer.setup", "planner_for"),
     "load_law": ("outer.setup", "load_law"),
+    "HorizonTable": ("outer.horizon_table", "HorizonTable"),
+    "horizon_table": ("outer.horizon_table", "horizon_table"),
     "ExplicitLaw": ("outer.explicit", "ExplicitLaw"),
     "LawFileError": ("outer.explicit", "LawFileError"),
     "simulate_c1": ("simulation.closed_loop", "simulate_c1"),
