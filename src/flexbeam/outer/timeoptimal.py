@@ -587,8 +587,9 @@ class TimeOptimalPlanner:
         ``max_horizon``) up to the first feasible one: ``(lo, hi, u, "")`` with ``lo`` the
         last infeasible one, or ``(lo, None, None, why)`` when none is feasible up to
         ``max_horizon`` (``why`` "infeasible") or a solve failed."""
-        for N in probes:
-            N = min(N, self.max_horizon)
+        probes = iter(probes)                    # endless: the cap ends the climb
+        while True:
+            N = min(next(probes), self.max_horizon)
             s, u = ask(N)
             if s == "feasible":
                 return lo, N, u, ""
@@ -597,7 +598,6 @@ class TimeOptimalPlanner:
             if N >= self.max_horizon:
                 return lo, None, None, "infeasible"
             lo = N
-        raise AssertionError("probes must not run out")   # they are endless
 
     @staticmethod
     def _narrow(ask, lo: int, hi: int, best):
