@@ -166,8 +166,10 @@ def replans_unknown(targets: int = 40, seed: int = 0, configs=(CONFIG, DEFAULT))
     of a search (the rows of a search's earlier solves seed its later ones) and warm rounds
     (each round of row generation starts from the last one's active set), and with session
     17's horizon table (a replan mid-move begins its search at the table's guess; the table
-    made once here, its time reported), the four in this process. The plans of session
-    15's runs are compared with those of session 14's, and session 17's with session 15's
+    made once here, its time reported), and with session 18's certificates in it (the
+    search begins above the largest horizon they prove infeasible; that table made here
+    too), the five in this process. The plans of session 15's runs are compared with those
+    of session 14's, session 17's with session 15's and session 18's with session 17's
     (statuses equal, the largest difference of u_r). For the switching config and the
     default."""
     import os
@@ -190,16 +192,20 @@ def _replans_of(cfg, name_of_config: str, targets: int, seed: int) -> None:
     design = design_inner(cfg)
     T = cfg.outer.period
     builder, _ = planner_for(cfg, design=design)
-    c0, w0 = time.process_time(), time.perf_counter()
-    htable = build_horizon_table(builder, HORIZON_TABLE_SAMPLES)
-    made = (time.perf_counter() - w0, time.process_time() - c0)
+    made = {}
+    for certs in (False, True):
+        c0, w0 = time.process_time(), time.perf_counter()
+        made[certs] = build_horizon_table(builder, HORIZON_TABLE_SAMPLES, certificates=certs)
+        made[certs, "s"] = (time.perf_counter() - w0, time.process_time() - c0)
+    htable0, htable = made[False], made[True]
     for dwell in (1.0, 0.2):
         rows, segs = [], {}
         for name, reach, pool, guesses in (
                 ("QPs alone (before)", False, False, None),
                 ("reach table (session 14)", True, False, None),
                 ("reach table, row pool, warm rounds", True, True, None),
-                (f"the same, horizon table of {len(htable)} (session 17)", True, True, htable)):
+                (f"the same, horizon table of {len(htable)} (session 17)", True, True, htable0),
+                ("the same, with its certificates (session 18)", True, True, htable)):
             planner, _ = planner_for(cfg, design=design)
             planner.row_pool = planner.warm_rounds = pool
             planner.horizon_table = guesses
@@ -219,7 +225,7 @@ def _replans_of(cfg, name_of_config: str, targets: int, seed: int) -> None:
                 lat.append(time.perf_counter() - w0)
                 qps.append(planner.solves - s0)
                 seg.append((sg.status, sg.u))
-            segs[(reach, pool, guesses is not None)] = seg
+            segs[(reach, pool, None if guesses is None else guesses.certificates is not None)] = seg
             lat, cpu, qps = np.array(lat) * 1e3, np.array(cpu) * 1e3, np.array(qps)
             s = np.flatnonzero(qps > 0)
             rows += [(f"{name}: period 1 (the first solve of the process)", lat[0], cpu[0],
@@ -232,12 +238,15 @@ def _replans_of(cfg, name_of_config: str, targets: int, seed: int) -> None:
                      (f"{name}: replans over 5 ms (of {len(s)})", float((lat[s] > 5).sum()),
                       float((cpu[s] > 5).sum()), ""),
                      (f"{name}: every period, max", lat.max(), cpu.max(), "")]
-        rows.append((f"horizon table of {len(htable)}: made once per grid (s)", made[0],
-                     made[1], ""))
+        for certs, what in ((False, "without certificates"), (True, "with certificates")):
+            rows.append((f"horizon table of {len(htable)} {what}: made once per grid (s)",
+                         made[certs, "s"][0], made[certs, "s"][1], ""))
         notes = []
-        for what, old_key, new_key in (("session 15 against session 14", (True, False, False),
+        for what, old_key, new_key in (("session 15 against session 14", (True, False, None),
+                                        (True, True, None)),
+                                       ("session 17 against session 15", (True, True, None),
                                         (True, True, False)),
-                                       ("session 17 against session 15", (True, True, False),
+                                       ("session 18 against session 17", (True, True, False),
                                         (True, True, True))):
             a, b = segs[old_key], segs[new_key]
             same = sum(x[0] == y[0] for x, y in zip(a, b))

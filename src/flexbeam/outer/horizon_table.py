@@ -52,6 +52,14 @@ class HorizonTable:
     constraint at every horizon that has it), so that the first solve needs fewer rounds
     of row generation.
 
+    Each entry may also keep a Farkas certificate that its horizon :math:`N^* - 1` has no
+    plan (:class:`~flexbeam.outer.certificate.InfeasibilityCertificate`): an affine
+    function of the start and the target state, positive on a half-space of them where
+    that horizon is proven infeasible. :meth:`proven_infeasible` evaluates every entry's
+    certificate (and, by the mirror symmetry of X', its mirror image) at a new start: the
+    largest horizon proven infeasible there is a lower bound of the search that needs no
+    solve, and the search begins just above it (N47, session 18).
+
     Attributes
     ----------
     theta : ndarray (S, n)
@@ -62,6 +70,16 @@ class HorizonTable:
         The spread (standard deviation) of each state of :math:`\theta` in the table.
     rows, row_start : ndarray (R,), (S + 1,)
         The near-active rows of entry ``i``'s plan are ``rows[row_start[i]:row_start[i+1]]``.
+    certificates : ndarray (S, 1 + 2n), optional
+        Entry ``i``'s certificate as ``[c0, cx, cd]``
+        (:attr:`~flexbeam.outer.certificate.InfeasibilityCertificate.coefficients`); None:
+        no certificates.
+    certified : ndarray (S,), optional
+        The horizon each certificate proves infeasible (0: the entry has none).
+    mirror : float
+        :math:`c` of the mirror map :math:`x \mapsto -x + c\,e_p` of X'
+        (:func:`~flexbeam.outer.certificate.mirror_map`) under which the certificates also
+        hold mirrored; NaN: they are evaluated as they are only.
     """
 
     theta: np.ndarray
@@ -69,6 +87,9 @@ class HorizonTable:
     scale: np.ndarray
     rows: np.ndarray
     row_start: np.ndarray
+    certificates: np.ndarray | None = None
+    certified: np.ndarray | None = None
+    mirror: float = float("nan")
 
     def __post_init__(self):
         if self.theta.ndim != 2 or len(self.theta) != len(self.horizons):
@@ -80,6 +101,12 @@ class HorizonTable:
         if (len(self.row_start) != len(self.horizons) + 1 or self.row_start[0] != 0
                 or self.row_start[-1] != len(self.rows) or np.any(np.diff(self.row_start) < 0)):
             raise ValueError("row_start must rise from 0 to len(rows), one entry per horizon")
+        if (self.certificates is None) != (self.certified is None) or (
+                self.certificates is not None
+                and (self.certificates.shape != (len(self.horizons), 1 + 2 * self.theta.shape[1])
+                     or self.certified.shape != self.horizons.shape)):
+            raise ValueError("certificates (S, 1 + 2n) and certified (S,) go together, one "
+                             "row per entry")
         object.__setattr__(self, "_norms", (self.theta ** 2).sum(axis=1))
 
     def __len__(self) -> int:
@@ -115,21 +142,48 @@ class HorizonTable:
                                          for i in nearest])).astype(np.intp)
         return max(1, int(np.floor(min(max(value, near.min()), near.max())))), rows
 
+    def proven_infeasible(self, x0, xd) -> int:
+        r"""The largest horizon that an entry's certificate proves infeasible from ``x0`` to
+        the rest state ``xd`` (its value :math:`\phi(x_0, x_d) > 0`, or that of the mirrored
+        pair), or 0 when none does. A proof, not a guess: a search may start above it
+        without solving it (:class:`~flexbeam.outer.certificate.InfeasibilityCertificate`)."""
+        if self.certificates is None:
+            return 0
+        x0, xd = np.asarray(x0, float), np.asarray(xd, float)
+        v = self.certificates @ np.concatenate(([1.0], x0, xd))
+        if np.isfinite(self.mirror):
+            m0, md = -x0, -xd
+            m0[-2] += self.mirror
+            md[-2] += self.mirror
+            v = np.maximum(v, self.certificates @ np.concatenate(([1.0], m0, md)))
+        ok = v > 0
+        return int(self.certified[ok].max()) if ok.any() else 0
+
     def as_arrays(self) -> dict:
         """The table as plain arrays (:func:`flexbeam.cache.cached_arrays`)."""
-        return {"theta": self.theta, "horizons": self.horizons, "scale": self.scale,
-                "rows": self.rows, "row_start": self.row_start}
+        out = {"theta": self.theta, "horizons": self.horizons, "scale": self.scale,
+               "rows": self.rows, "row_start": self.row_start,
+               "mirror": np.array(self.mirror)}
+        if self.certificates is not None:
+            out.update(certificates=self.certificates, certified=self.certified)
+        return out
 
     @classmethod
     def from_arrays(cls, value: dict) -> "HorizonTable":
+        certs = value.get("certificates")
         return cls(theta=np.asarray(value["theta"], dtype=float),
                    horizons=np.asarray(value["horizons"], dtype=float),
                    scale=np.asarray(value["scale"], dtype=float),
                    rows=np.asarray(value["rows"], dtype=np.int32),
-                   row_start=np.asarray(value["row_start"], dtype=np.int64))
+                   row_start=np.asarray(value["row_start"], dtype=np.int64),
+                   certificates=None if certs is None else np.asarray(certs, dtype=float),
+                   certified=(None if certs is None
+                              else np.asarray(value["certified"], dtype=np.int64)),
+                   mirror=float(value.get("mirror", np.nan)))
 
 
-def _table(raw_theta: np.ndarray, horizons: np.ndarray, rows: list) -> HorizonTable:
+def _table(raw_theta: np.ndarray, horizons: np.ndarray, rows: list,
+           certs: list | None = None, mirror: float = float("nan")) -> HorizonTable:
     th = raw_theta.copy()
     flip = th[:, -2] < 0
     th[flip] = -th[flip]
@@ -138,12 +192,23 @@ def _table(raw_theta: np.ndarray, horizons: np.ndarray, rows: list) -> HorizonTa
     start = np.zeros(len(rows) + 1, dtype=np.int64)
     start[1:] = np.cumsum([len(r) for r in rows])
     flat = np.concatenate(rows).astype(np.int32) if rows else np.zeros(0, dtype=np.int32)
+    coef = certified = None
+    if certs is not None:
+        n = th.shape[1]
+        coef = np.zeros((len(certs), 1 + 2 * n))
+        coef[:, 0] = -1.0                         # no certificate: never positive
+        certified = np.zeros(len(certs), dtype=np.int64)
+        for i, c in enumerate(certs):
+            if c is not None:
+                coef[i], certified[i] = c.coefficients, c.horizon
     return HorizonTable(theta=th / scale, horizons=np.asarray(horizons, dtype=float),
-                        scale=scale, rows=flat, row_start=start)
+                        scale=scale, rows=flat, row_start=start, certificates=coef,
+                        certified=certified, mirror=mirror)
 
 
 def build_horizon_table(planner, samples: int = HORIZON_TABLE_SAMPLES, seed: int = 0,
-                        progress: Callable[[int], None] | None = None) -> HorizonTable:
+                        progress: Callable[[int], None] | None = None, *,
+                        certificates: bool = True) -> HorizonTable:
     r"""Seeded replans along minimum-time plans, and their minimum horizons.
 
     A chain of moves on ``planner``'s grid: from a random rest position, a minimum-time
@@ -154,6 +219,9 @@ def build_horizon_table(planner, samples: int = HORIZON_TABLE_SAMPLES, seed: int
     ends at rest starts the next move from rest (not an entry: the reach table decides
     those). The searches begin at the table's own guesses once it has entries (they decide
     nothing: the horizons are each search's answers), so later entries cost fewer solves.
+    With ``certificates``, each entry gets a Farkas certificate that its horizon
+    :math:`N^* - 1` is infeasible (:func:`~flexbeam.outer.certificate.infeasibility_certificate`,
+    seeded with the rows near-active in its plan), which the later searches use too.
 
     Parameters
     ----------
@@ -165,7 +233,11 @@ def build_horizon_table(planner, samples: int = HORIZON_TABLE_SAMPLES, seed: int
         Of :func:`numpy.random.default_rng`.
     progress : callable, optional
         Called with the number of entries made so far, after each.
+    certificates : bool
+        Whether to make the entries' certificates (one phase-1 LP each).
     """
+    from .certificate import infeasibility_certificate, mirror_map
+
     if int(samples) < NEIGHBOURS:
         raise ValueError(f"samples = {samples!r}: a horizon table needs >= {NEIGHBOURS}")
     samples = int(samples)
@@ -178,6 +250,9 @@ def build_horizon_table(planner, samples: int = HORIZON_TABLE_SAMPLES, seed: int
     theta = np.empty((samples, g.n))
     horizons = np.empty(samples)
     rows: list[np.ndarray] = []
+    certs: list | None = [] if certificates else None
+    sym = mirror_map(g)
+    mirror = sym[0] if sym is not None else float("nan")
     made, refit = 0, 2 * NEIGHBOURS
     try:
         plan = planner.solve(g.rest_state(rng.uniform(lo, hi)), rng.uniform(lo, hi))
@@ -195,17 +270,22 @@ def build_horizon_table(planner, samples: int = HORIZON_TABLE_SAMPLES, seed: int
             horizons[made] = new.steps
             hint = planner._active_hint         # the near-active rows of the plan's solve
             rows.append(np.zeros(0, dtype=np.int32) if hint is None else hint.astype(np.int32))
+            if certs is not None:
+                certs.append(infeasibility_certificate(planner, x0, g.rest_state(target),
+                                                       new.steps - 1, rows[-1])
+                             if new.steps > 1 else None)
             made += 1
             plan = new
             if made >= refit:                   # guesses from the entries so far
-                planner.horizon_table = _table(theta[:made], horizons[:made], rows)
+                planner.horizon_table = _table(theta[:made], horizons[:made], rows, certs,
+                                               mirror)
                 refit = 2 * made
             if progress is not None:
                 progress(made)
     finally:
         planner.horizon_table = saved
         planner.reset()
-    return _table(theta, horizons, rows)
+    return _table(theta, horizons, rows, certs, mirror)
 
 
 def horizon_table(planner, samples: int = HORIZON_TABLE_SAMPLES, seed: int = 0,
@@ -219,7 +299,7 @@ def horizon_table(planner, samples: int = HORIZON_TABLE_SAMPLES, seed: int = 0,
     from pathlib import Path
 
     from ..cache import cached_arrays, distribution_version
-    from . import timeoptimal
+    from . import certificate, timeoptimal
 
     g = planner.grid
     key = (g.Ad, g.Bd, g.E, g.F, g.H, g.lower, g.upper, float(g.budget), float(g.Ts),
@@ -237,6 +317,7 @@ def horizon_table(planner, samples: int = HORIZON_TABLE_SAMPLES, seed: int = 0,
             return build_horizon_table(planner, samples, seed,
                                        lambda made: bar.update(made - bar.n)).as_arrays()
 
-    value = cached_arrays("horizon-table", key, (Path(__file__), Path(timeoptimal.__file__)),
+    value = cached_arrays("horizon-table", key, (Path(__file__), Path(timeoptimal.__file__),
+                                                 Path(certificate.__file__)),
                           make, memo=True)
     return HorizonTable.from_arrays(value)

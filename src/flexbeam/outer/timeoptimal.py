@@ -246,7 +246,10 @@ class TimeOptimalPlanner:
         mid-move begins at the table's guess and gallops from it (:meth:`_gallop`), instead
         of the last minimum horizon, and (with ``row_pool``) its row pool starts with the
         rows near-active in the nearest entries' plans. The same horizons and statuses (the
-        solves decide), in fewer solves and rounds when the guess is close.
+        solves decide), in fewer solves and rounds when the guess is close. When the
+        table's certificates (:meth:`HorizonTable.proven_infeasible`) prove a horizon
+        infeasible from the start, the search takes it as its lower bound without a solve
+        and begins one above it: one solve when that is the minimum horizon.
     """
 
     def __init__(self, grid: ReferenceGrid, max_horizon: int = 400, *,
@@ -271,10 +274,25 @@ class TimeOptimalPlanner:
         #: Whether each round of row generation after the first starts DAQP from the last
         #: round's optimal active set (its multipliers; N47, session 15).
         self.warm_rounds = bool(warm_rounds)
-        #: Guesses of the minimum horizon from a moving start (None: the search begins at
-        #: the last minimum horizon, as before; N47, session 17).
-        self.horizon_table: "HorizonTable | None" = horizon_table
+        self._horizon_table: "HorizonTable | None" = None
+        self.horizon_table = horizon_table
         self.solves = 0
+
+    @property
+    def horizon_table(self) -> "HorizonTable | None":
+        """Guesses of the minimum horizon from a moving start, and certificates of the
+        horizons below it (None: the search begins at the last minimum horizon, as before;
+        N47, sessions 17 and 18). Setting a table makes the condensed prediction
+        (:meth:`condensed`) up to twice the table's largest horizon (within
+        ``max_horizon``) there and then, so that no replan of a run pays for growing it
+        (6 ms for 128 -> 256 steps, N47 session 18)."""
+        return self._horizon_table
+
+    @horizon_table.setter
+    def horizon_table(self, table: "HorizonTable | None") -> None:
+        self._horizon_table = table
+        if table is not None and len(table):
+            self._condensed(min(self.max_horizon, 2 * int(np.max(table.horizons))))
 
     # ------------------------------------------------------------------------- one horizon
     @property
@@ -518,6 +536,11 @@ class TimeOptimalPlanner:
             guessed, rows = self.horizon_table.guess(x0, xd[-2])
             if ctx.pool is not None:           # the nearest entries' rows seed the solves
                 ctx.pool = rows
+            # a horizon that a certificate proves infeasible needs no solve, and the search
+            # begins just above the largest one (exact in 90 % of N47's replans, session 18)
+            proven = min(self.horizon_table.proven_infeasible(x0, xd), self.max_horizon - 1)
+            if proven > lo:
+                lo, guessed = proven, proven + 1
             start = int(min(max(guessed, lo + 1), self.max_horizon))
             best, why, hi = self._gallop(ask, lo, start)
         else:
