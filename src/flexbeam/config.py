@@ -260,8 +260,10 @@ class OuterSettings:
 
     ``horizon_table``: entries of the table of minimum horizons from moving starts that
     begins each replan's horizon search mid-move (:mod:`flexbeam.outer.horizon_table`;
-    0: none, the search begins at the last minimum horizon). Made once per grid (about
-    3 ms of CPU an entry) and remembered across processes."""
+    0: none, the search begins at the last minimum horizon). Each entry keeps a Farkas
+    certificate of the horizon below its own, which proves that horizon infeasible at
+    nearby starts without a solve. Made once per grid (about 7 ms of CPU an entry, its
+    certificate's LP included) and remembered across processes."""
 
     period: float = 0.02
     sample_period: float = 0.005
