@@ -190,10 +190,12 @@ def test_the_mirror_map_of_x_prime(planner, hiwin, design):
     assert mirror_map(lop) is None
 
 
-def test_a_table_keeps_its_certificates_through_its_arrays(table, replans, planner):
+def test_a_table_keeps_its_certificates_through_its_arrays(table, replans, planner, hiwin,
+                                                          design):
     """The certificates round-trip through the table's arrays (the cache's form), a table
-    of the earlier form (no certificates) still loads and proves nothing, and mismatched
-    certificate arrays are refused."""
+    of the earlier form (no certificates) still loads and proves nothing, mismatched
+    certificate arrays are refused, and so is a table of certificates made on another grid
+    (or of no known grid) by a planner."""
     g = planner.grid
     again = HorizonTable.from_arrays(table.as_arrays())
     old = {k: v for k, v in table.as_arrays().items()
@@ -208,3 +210,17 @@ def test_a_table_keeps_its_certificates_through_its_arrays(table, replans, plann
         dataclasses.replace(table, certified=None)
     with pytest.raises(ValueError, match="certificates"):
         dataclasses.replace(table, certificates=table.certificates[:, :-1])
+    # a table's certificates hold on its own grid only: another grid's planner refuses it
+    assert again.grid == table.grid and len(table.grid) == 64
+    other, _ = planner_for(hiwin, design=design, sample_period=2 * g.Ts)
+    with pytest.raises(ValueError, match="horizon_table: its certificates were made on "
+                                         "another grid"):
+        other.horizon_table = table
+    other.horizon_table = older                     # guesses only: no proofs to misapply
+    with pytest.raises(ValueError, match="another grid"):
+        planner_for(hiwin, design=design)[0].horizon_table = dataclasses.replace(table,
+                                                                                 grid="")
+    import flexbeam
+
+    assert flexbeam.infeasibility_certificate is infeasibility_certificate
+    assert flexbeam.InfeasibilityCertificate is InfeasibilityCertificate

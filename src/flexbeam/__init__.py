@@ -28,6 +28,8 @@ _LAZY = {
     "load_law": ("outer.setup", "load_law"),
     "HorizonTable": ("outer.horizon_table", "HorizonTable"),
     "horizon_table": ("outer.horizon_table", "horizon_table"),
+    "InfeasibilityCertificate": ("outer.certificate", "InfeasibilityCertificate"),
+    "infeasibility_certificate": ("outer.certificate", "infeasibility_certificate"),
     "ExplicitLaw": ("outer.explicit", "ExplicitLaw"),
     "LawFileError": ("outer.explicit", "LawFileError"),
     "simulate_c1": ("simulation.closed_loop", "simulate_c1"),

@@ -55,6 +55,13 @@ def _digest(parts, sources) -> str:
     return h.hexdigest()
 
 
+def key_digest(parts: tuple) -> str:
+    """The SHA-256 (hex) of ``parts`` as :func:`cached_arrays` hashes a key (arrays by dtype,
+    shape and bytes, other values by their ``repr``) with numpy's version: a fingerprint of
+    the data a cached value was made from."""
+    return _digest(parts, ())
+
+
 #: Values kept in this process by ``cached_arrays(..., memo=True)``, by file (at most
 #: ``_MEMO_SIZE``, the oldest dropped first).
 _MEMO: dict[str, dict] = {}

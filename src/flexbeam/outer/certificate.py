@@ -7,7 +7,7 @@ from dataclasses import dataclass
 import numpy as np
 
 __all__ = ["InfeasibilityCertificate", "infeasibility_certificate", "mirror_map",
-           "CERTIFICATE_MARGIN"]
+           "grid_fingerprint", "CERTIFICATE_MARGIN"]
 
 #: Margin (in the horizon problem's scaled rows) by which a certificate's value must exceed
 #: zero to count as a proof: far above DAQP's primal tolerance (1e-9 a scaled row, as
@@ -183,3 +183,15 @@ def mirror_map(grid) -> tuple[float, float] | None:
     half = 0.5 * (g.upper - g.lower)
     defect = float(np.max(np.abs(g.lower - (c * shift - g.upper)) / half))
     return (c, defect) if defect <= 1e-12 else None
+
+
+def grid_fingerprint(grid) -> str:
+    """A fingerprint (SHA-256, hex) of everything of ``grid`` that a certificate depends on:
+    :math:`A_d, B_d`, the sub-step maps, the output rows and bounds, the input budget and
+    :math:`T_s`. A certificate proves nothing on another grid, so a table of them carries
+    the fingerprint of its own (:attr:`~flexbeam.outer.horizon_table.HorizonTable.grid`)."""
+    from ..cache import key_digest
+
+    g = grid
+    return key_digest((g.Ad, g.Bd, g.E, g.F, g.H, g.lower, g.upper, float(g.budget),
+                       float(g.Ts)))

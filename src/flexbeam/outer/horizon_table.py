@@ -80,6 +80,10 @@ class HorizonTable:
         :math:`c` of the mirror map :math:`x \mapsto -x + c\,e_p` of X'
         (:func:`~flexbeam.outer.certificate.mirror_map`) under which the certificates also
         hold mirrored; NaN: they are evaluated as they are only.
+    grid : str
+        The fingerprint of the grid the certificates were made on
+        (:func:`~flexbeam.outer.certificate.grid_fingerprint`): a planner refuses a table
+        whose certificates were made on another grid.
     """
 
     theta: np.ndarray
@@ -90,6 +94,7 @@ class HorizonTable:
     certificates: np.ndarray | None = None
     certified: np.ndarray | None = None
     mirror: float = float("nan")
+    grid: str = ""
 
     def __post_init__(self):
         if self.theta.ndim != 2 or len(self.theta) != len(self.horizons):
@@ -163,7 +168,7 @@ class HorizonTable:
         """The table as plain arrays (:func:`flexbeam.cache.cached_arrays`)."""
         out = {"theta": self.theta, "horizons": self.horizons, "scale": self.scale,
                "rows": self.rows, "row_start": self.row_start,
-               "mirror": np.array(self.mirror)}
+               "mirror": np.array(self.mirror), "grid": np.array(self.grid)}
         if self.certificates is not None:
             out.update(certificates=self.certificates, certified=self.certified)
         return out
@@ -179,11 +184,13 @@ class HorizonTable:
                    certificates=None if certs is None else np.asarray(certs, dtype=float),
                    certified=(None if certs is None
                               else np.asarray(value["certified"], dtype=np.int64)),
-                   mirror=float(value.get("mirror", np.nan)))
+                   mirror=float(value.get("mirror", np.nan)),
+                   grid=str(value.get("grid", "")))
 
 
 def _table(raw_theta: np.ndarray, horizons: np.ndarray, rows: list,
-           certs: list | None = None, mirror: float = float("nan")) -> HorizonTable:
+           certs: list | None = None, mirror: float = float("nan"),
+           grid: str = "") -> HorizonTable:
     th = raw_theta.copy()
     flip = th[:, -2] < 0
     th[flip] = -th[flip]
@@ -203,7 +210,7 @@ def _table(raw_theta: np.ndarray, horizons: np.ndarray, rows: list,
                 coef[i], certified[i] = c.coefficients, c.horizon
     return HorizonTable(theta=th / scale, horizons=np.asarray(horizons, dtype=float),
                         scale=scale, rows=flat, row_start=start, certificates=coef,
-                        certified=certified, mirror=mirror)
+                        certified=certified, mirror=mirror, grid=grid)
 
 
 def build_horizon_table(planner, samples: int = HORIZON_TABLE_SAMPLES, seed: int = 0,
@@ -236,7 +243,7 @@ def build_horizon_table(planner, samples: int = HORIZON_TABLE_SAMPLES, seed: int
     certificates : bool
         Whether to make the entries' certificates (one phase-1 LP each).
     """
-    from .certificate import infeasibility_certificate, mirror_map
+    from .certificate import grid_fingerprint, infeasibility_certificate, mirror_map
 
     if int(samples) < NEIGHBOURS:
         raise ValueError(f"samples = {samples!r}: a horizon table needs >= {NEIGHBOURS}")
@@ -253,6 +260,7 @@ def build_horizon_table(planner, samples: int = HORIZON_TABLE_SAMPLES, seed: int
     certs: list | None = [] if certificates else None
     sym = mirror_map(g)
     mirror = sym[0] if sym is not None else float("nan")
+    fingerprint = grid_fingerprint(g) if certificates else ""
     made, refit = 0, 2 * NEIGHBOURS
     try:
         plan = planner.solve(g.rest_state(rng.uniform(lo, hi)), rng.uniform(lo, hi))
@@ -278,14 +286,14 @@ def build_horizon_table(planner, samples: int = HORIZON_TABLE_SAMPLES, seed: int
             plan = new
             if made >= refit:                   # guesses from the entries so far
                 planner.horizon_table = _table(theta[:made], horizons[:made], rows, certs,
-                                               mirror)
+                                               mirror, fingerprint)
                 refit = 2 * made
             if progress is not None:
                 progress(made)
     finally:
         planner.horizon_table = saved
         planner.reset()
-    return _table(theta, horizons, rows, certs, mirror)
+    return _table(theta, horizons, rows, certs, mirror, fingerprint)
 
 
 def horizon_table(planner, samples: int = HORIZON_TABLE_SAMPLES, seed: int = 0,

@@ -285,11 +285,21 @@ class TimeOptimalPlanner:
         N47, sessions 17 and 18). Setting a table makes the condensed prediction
         (:meth:`condensed`) up to twice the table's largest horizon (within
         ``max_horizon``) there and then, so that no replan of a run pays for growing it
-        (6 ms for 128 -> 256 steps, N47 session 18)."""
+        (6 ms for 128 -> 256 steps, N47 session 18). A table whose certificates were made
+        on another grid is refused (ValueError): they would prove nothing here."""
         return self._horizon_table
 
     @horizon_table.setter
     def horizon_table(self, table: "HorizonTable | None") -> None:
+        if table is not None and table.certificates is not None:
+            from .certificate import grid_fingerprint
+
+            if table.grid != grid_fingerprint(self.grid):
+                raise ValueError(
+                    f"horizon_table: its certificates were made on another grid (fingerprint "
+                    f"{table.grid[:12] or 'none'!r}, this planner's "
+                    f"{grid_fingerprint(self.grid)[:12]!r}); they prove nothing here: make "
+                    "the table with this planner (build_horizon_table, horizon_table)")
         self._horizon_table = table
         if table is not None and len(table):
             self._condensed(min(self.max_horizon, 2 * int(np.max(table.horizons))))
