@@ -6,31 +6,18 @@ import numpy as np
 import pytest
 from scipy.optimize import linprog
 
-from flexbeam.inner.design import design_inner
 from flexbeam.outer.certificate import (CERTIFICATE_MARGIN, InfeasibilityCertificate,
                                         infeasibility_certificate, mirror_map)
-from flexbeam.outer.horizon_table import HorizonTable, build_horizon_table
+from flexbeam.outer.horizon_table import HorizonTable
 from flexbeam.outer.setup import planner_for
 
-from test_outer_horizon_table import _mid_move_replans
-
-#: Entries of the tests' table (as test_outer_horizon_table's: made in a few seconds).
-ENTRIES = 600
-
-
-@pytest.fixture(scope="module")
-def design(hiwin):
-    return design_inner(hiwin)
+# the horizon table's tests' design and 600-entry table (seed 1), and their mid-move replans
+from test_outer_horizon_table import _mid_move_replans, design, table  # noqa: F401
 
 
 @pytest.fixture(scope="module")
 def planner(hiwin, design):
     return planner_for(hiwin, design=design)[0]
-
-
-@pytest.fixture(scope="module")
-def table(planner):
-    return build_horizon_table(planner, ENTRIES, seed=1)
 
 
 @pytest.fixture(scope="module")
