@@ -134,18 +134,30 @@ class HorizonTable:
         the rows near-active in the plans of the :data:`SEED_ENTRIES` nearest entries
         (sorted, unique)."""
         f = self.features(x0, target)
-        d2 = self._norms - 2.0 * (self.theta @ f)           # |theta_i - f|^2 - |f|^2
-        idx = np.argpartition(d2, NEIGHBOURS - 1)[:NEIGHBOURS]
-        dist = np.sqrt(np.maximum(d2[idx] + f @ f, 0.0))
+        idx, dist = self._nearest(f)
         near = self.horizons[idx]
         w = 1.0 / (dist + 1e-3)
         A = np.column_stack((np.ones(NEIGHBOURS), self.theta[idx] - f)) * w[:, None]
         coef, *_ = np.linalg.lstsq(A, near * w, rcond=None)
         value = coef[0] if np.isfinite(coef[0]) else float(np.median(near))
+        return (max(1, int(np.floor(min(max(value, near.min()), near.max())))),
+                self._rows_of(idx, dist))
+
+    def seed_rows(self, x0, target: float) -> np.ndarray:
+        """The rows of :meth:`guess` alone (the same array), without the fit: for a search
+        whose start a certificate decides (:meth:`proven_infeasible`)."""
+        return self._rows_of(*self._nearest(self.features(x0, target)))
+
+    def _nearest(self, f):
+        """The :data:`NEIGHBOURS` entries nearest the features ``f`` and their distances."""
+        d2 = self._norms - 2.0 * (self.theta @ f)           # |theta_i - f|^2 - |f|^2
+        idx = np.argpartition(d2, NEIGHBOURS - 1)[:NEIGHBOURS]
+        return idx, np.sqrt(np.maximum(d2[idx] + f @ f, 0.0))
+
+    def _rows_of(self, idx, dist) -> np.ndarray:
         nearest = idx[np.argsort(dist, kind="stable")[:SEED_ENTRIES]]
-        rows = np.unique(np.concatenate([self.rows[self.row_start[i]:self.row_start[i + 1]]
+        return np.unique(np.concatenate([self.rows[self.row_start[i]:self.row_start[i + 1]]
                                          for i in nearest])).astype(np.intp)
-        return max(1, int(np.floor(min(max(value, near.min()), near.max())))), rows
 
     def proven_infeasible(self, x0, xd) -> int:
         r"""The largest horizon that an entry's certificate proves infeasible from ``x0`` to

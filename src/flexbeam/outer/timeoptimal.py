@@ -543,14 +543,16 @@ class TimeOptimalPlanner:
                           warm=self.warm_rounds and not rest)
         ask = lambda N: self.solve_horizon(x0, xd, N, search=ctx)  # noqa: E731
         if guess is None and not rest and self.horizon_table is not None:
-            guessed, rows = self.horizon_table.guess(x0, xd[-2])
-            if ctx.pool is not None:           # the nearest entries' rows seed the solves
-                ctx.pool = rows
+            table = self.horizon_table
             # a horizon that a certificate proves infeasible needs no solve, and the search
             # begins just above the largest one (exact in 90 % of N47's replans, session 18)
-            proven = min(self.horizon_table.proven_infeasible(x0, xd), self.max_horizon - 1)
+            proven = min(table.proven_infeasible(x0, xd), self.max_horizon - 1)
             if proven > lo:
-                lo, guessed = proven, proven + 1
+                lo, guessed, rows = proven, proven + 1, table.seed_rows(x0, xd[-2])
+            else:
+                guessed, rows = table.guess(x0, xd[-2])
+            if ctx.pool is not None:           # the nearest entries' rows seed the solves
+                ctx.pool = rows
             start = int(min(max(guessed, lo + 1), self.max_horizon))
             best, why, hi = self._gallop(ask, lo, start)
         else:
