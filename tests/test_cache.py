@@ -277,6 +277,7 @@ def test_simulate_from_the_cache_is_simulate_without_it_and_a_changed_parameter_
                            timeout=300, cwd=tmp_path)
         assert r.returncode == 0, r.stderr
         table, loaded = r.stdout.rsplit("loaded", 1)
+        table = re.sub(r"(wall time a period: ).*", r"\1", table)   # the replans' times
         return re.sub(r"\(wall [0-9.]+ s\)", "", table), loaded.split()
 
     def files(cache):

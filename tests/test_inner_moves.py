@@ -346,6 +346,13 @@ def test_simulate_says_a_linear_law_claims_no_omega(capsys):
     assert main(["simulate", str(CERTIFIED), "--controller", "c1", "--duration", "0.2"]) == 0
     out = capsys.readouterr().out
     assert "claims no Omega" in out and "(Omega: V <= c2)" not in out
+    # the replanner's periods after the first (whose u_r is 0): 0.2 s / T - 1, timed
+    import re
+
+    got = re.search(r"replanner: (\d+) outer periods after the first \(u_r = 0\), wall time a "
+                    r"period: median ([0-9.e+-]+) ms, max ([0-9.e+-]+) ms, (\d+) over 5 ms", out)
+    assert got and int(got[1]) == round(0.2 / load_config(CERTIFIED).outer.period) - 1
+    assert 0 < float(got[2]) <= float(got[3]) and int(got[4]) <= int(got[1])
     assert main(["simulate", str(CERTIFIED.parent / "hiwin-switching.toml"), "--controller", "c1",
                  "--duration", "0.2"]) == 0
     out = capsys.readouterr().out
