@@ -153,6 +153,9 @@ def infeasibility_certificate(planner, x0, xd, N: int, rows=None, *, rounds: int
           - CERTIFICATE_MARGIN * (1.0 + w1))
     cert = InfeasibilityCertificate(horizon=N, c0=c0, cx=dy @ O + dt @ c.Phi[N], cd=-dt,
                                     margin=0.0)
+    if not (np.isfinite(cert.c0) and np.all(np.isfinite(cert.cx))
+            and np.all(np.isfinite(cert.cd))):
+        return None                              # a row without a bound in the combination
     value = cert.value(x0, xd)
     if not value > 0:
         return None
