@@ -435,10 +435,12 @@ def test_a_scatter_in_chunks_has_the_pixels_of_one_scatter(monkeypatch, violatio
                    c=np.where((k["violations"] > 0)[:, None], red, green))
 
     def chunked(ax):
-        _scatter(ax, rows, len(rows), ("mismatch_1", np.abs),
-                 ("peak_tip_deflection", lambda v: v * 1e3), s=30, alpha=0.6,
-                 color=(red, green), flag="violations")
-        assert len(ax.collections) == -(-n // 7)
+        pc = _scatter(ax, rows, len(rows), ("mismatch_1", np.abs),
+                      ("peak_tip_deflection", lambda v: v * 1e3), s=30, alpha=0.6,
+                      color=(red, green), flag="violations")
+        # one collection left, drawing the chunks in turn; no offsets held between draws
+        assert list(ax.collections) == [pc] and len(pc.get_offsets()) == 0
+        assert len(list(pc._flexbeam_chunks)) == -(-n // 7)
 
     np.testing.assert_array_equal(_pixels(chunked), _pixels(one))
 

@@ -320,44 +320,172 @@ def _chunk_columns(it, keys, count: int) -> dict:
     return out
 
 
-#: Points of one scatter plot per collection (:func:`_scatter`): the arrays made to plot
-#: them and matplotlib's copies while it draws them are per collection.
+#: Points of one scatter plot per chunk (:func:`_scatter`): the arrays made to plot them and
+#: matplotlib's copies while it draws them are per chunk, and one chunk is alive at a time.
 SCATTER_CHUNK = 8192
 
 
-def _scatter(ax, rows, count: int, x, y, *, color, flag: str | None = None, label=None,
-             **kw) -> None:
-    """``ax.scatter`` of the ``count`` rows of ``rows``, as collections of at most
-    :data:`SCATTER_CHUNK` points drawn one after the other in the rows' order: the same
-    pixels as one collection. ``x`` and ``y`` are ``(key, f)``: the points are
-    ``f(column)`` of each chunk's column (:func:`_columns`), ``f`` None for the column
-    itself. The colour is ``color``, or with ``flag`` per point ``color[0]`` where the row's
-    ``flag`` is > 0 and ``color[1]`` elsewhere (RGBA rows).
+class _Chunks:
+    """The chunks of one scatter plot (:func:`_scatter`), made again from the rows on each
+    pass: ``(x, y, c, same)`` a chunk, ``c`` the colour argument of ``ax.scatter`` and
+    ``same`` the colour of a chunk whose points all have one (drawn as two equal RGBA rows),
+    else None."""
 
-    Made a chunk at a time from the rows, so the only arrays of every point are the ones
-    matplotlib keeps in its collections: the offsets (16 bytes a point and a mask) and,
-    for a chunk whose points differ in colour, the colours (two RGBA arrays, 64 bytes a
-    point). A chunk of one colour gets two equal rows, drawn as matplotlib draws one array
-    row a point (one row would take its single-colour path: other pixels); no chunk has a
-    single point unless there is one."""
-    keys = (x[0], y[0]) + ((flag,) if flag else ())
-    it = iter(_only(rows, keys))
-    parts = max(1, -(-count // SCATTER_CHUNK))
-    edges = [i * count // parts for i in range(parts + 1)]
-    for a, b in zip(edges, edges[1:]):
-        k = _chunk_columns(it, keys, b - a)
-        xs, ys = (k[key] if f is None else f(k[key]) for key, f in (x, y))
-        c, same = color, None
-        if flag:
-            bad = k[flag] > 0
-            if b - a > 1 and (bad.all() or not bad.any()):
-                same = color[0] if bad[0] else color[1]
-                c = same[None, :]
-            else:
-                c = np.where(bad[:, None], color[0], color[1])
-        pc = ax.scatter(xs, ys, c=c, label=label if a == 0 else None, **kw)
+    def __init__(self, rows, count: int, x, y, color, flag):
+        self.rows, self.count, self.x, self.y, self.color, self.flag = (rows, count, x, y,
+                                                                        color, flag)
+
+    def __iter__(self):
+        x, y, color, flag, count = self.x, self.y, self.color, self.flag, self.count
+        keys = (x[0], y[0]) + ((flag,) if flag else ())
+        it = iter(_only(self.rows, keys))
+        parts = max(1, -(-count // SCATTER_CHUNK))
+        edges = [i * count // parts for i in range(parts + 1)]
+        for a, b in zip(edges, edges[1:]):
+            k = _chunk_columns(it, keys, b - a)
+            xs, ys = (k[key] if f is None else f(k[key]) for key, f in (x, y))
+            c, same = color, None
+            if flag:
+                bad = k[flag] > 0
+                if b - a > 1 and (bad.all() or not bad.any()):
+                    same = color[0] if bad[0] else color[1]
+                    c = same[None, :]
+                else:
+                    c = np.where(bad[:, None], color[0], color[1])
+            yield xs, ys, c, same
+
+    def offsets(self):
+        """Each chunk's points, ``(x, y)`` rows in data coordinates (NaN where either is not
+        finite, as matplotlib's masked offsets are once filled)."""
+        for xs, ys, _, _ in self:
+            yield np.column_stack([xs, ys])
+
+
+def _offsets(xs: np.ndarray, ys: np.ndarray):
+    """The offsets ``ax.scatter(xs, ys)`` gives its collection: ``np.ma.column_stack`` of the
+    columns, masked where either is not finite (matplotlib's ``cbook._combine_masks``)."""
+    bad = ~(np.isfinite(xs) & np.isfinite(ys))
+    if bad.any():
+        xs, ys = np.ma.array(xs, mask=bad), np.ma.array(ys, mask=bad)
+    return np.ma.column_stack([xs, ys])
+
+
+def _drawing_disabled(renderer) -> bool:
+    """True in the draw matplotlib makes only to lay the figure out (``savefig`` with
+    ``bbox_inches="tight"``: ``RendererBase._draw_disabled`` replaces each ``draw_*`` method
+    by a no-op that wraps the base class's). Nothing drawn then is seen, so the chunks need
+    not be made; if a later matplotlib does this otherwise, they are made for nothing."""
+    from matplotlib.backend_bases import RendererBase
+
+    return (getattr(renderer.draw_path_collection, "__wrapped__", None)
+            is RendererBase.draw_path_collection)
+
+
+class _ChunkedDraw:
+    """The ``draw`` of the first chunk's collection (``pc``, made by ``ax.scatter``, so every
+    property is scatter's own): each chunk in turn gets ``pc``'s offsets and colours, set as
+    ``ax.scatter`` sets them, and is drawn by matplotlib's ``PathCollection.draw``, then
+    replaced by the next. So the renderer gets the calls of one collection a chunk, in the
+    rows' order, at the collection's place in the axes' drawing order, with one chunk's
+    points alive at a time. Between draws ``pc`` has no offsets; its colours are the first
+    chunk's (the legend's marker copies them)."""
+
+    def __init__(self, pc, chunks: _Chunks):
+        self.pc, self.chunks = pc, chunks
+        self.colors = pc._facecolors, pc._original_facecolor
+
+    def __call__(self, renderer):
+        pc = self.pc
+        draw = type(pc).draw
+        try:
+            if not _drawing_disabled(renderer):
+                for xs, ys, c, same in self.chunks:
+                    pc.set_offsets(_offsets(xs, ys))
+                    pc.set_facecolor(np.array([same, same]) if same is not None else c)
+                    draw(pc, renderer)
+        finally:
+            pc.set_offsets(np.zeros((0, 2)))
+            pc._facecolors, pc._original_facecolor = self.colors
+        pc.stale = False
+
+
+def _scatter(ax, rows, count: int, x, y, *, color, flag: str | None = None, label=None,
+             **kw):
+    """``ax.scatter`` of the ``count`` rows of ``rows``, drawn a chunk of at most
+    :data:`SCATTER_CHUNK` points at a time, in the rows' order: the same pixels as one
+    collection. ``x`` and ``y`` are ``(key, f)``: the points are ``f(column)`` of each
+    chunk's column (:func:`_columns`), ``f`` None for the column itself. The colour is
+    ``color``, or with ``flag`` per point ``color[0]`` where the row's ``flag`` is > 0 and
+    ``color[1]`` elsewhere (RGBA rows). Returns the one collection left in the axes.
+
+    Each chunk is scattered once, as before, so the axes' data limits and margins are
+    those of every point, and then removed, but for the first: its collection (labelled,
+    for the legend) draws every chunk in turn, made again from the rows (:class:`_Chunks`,
+    :class:`_ChunkedDraw`), so no array of every point is made or kept (matplotlib kept
+    the offsets of every collection until the figure was written: 18 bytes a point, 64
+    more where a chunk's points differ in colour). A chunk of one colour gets two equal
+    rows, drawn as matplotlib draws one array row a point (one row would take its
+    single-colour path: other pixels); no chunk has a single point unless there is one.
+    :func:`points_grid` counts the points chunk by chunk too."""
+    chunks = _Chunks(rows, count, x, y, color, flag)
+    first = None
+    for i, (xs, ys, c, same) in enumerate(chunks):
+        pc = ax.scatter(xs, ys, c=c, label=label if i == 0 else None, **kw)
         if same is not None:
             pc.set_facecolor(np.array([same, same]))
+        if first is None:
+            first = pc
+        else:
+            pc.remove()
+    first.draw = _ChunkedDraw(first, chunks)
+    first._flexbeam_chunks = chunks
+    first.set_offsets(np.zeros((0, 2)))
+    return first
+
+
+def _float_chunks(rows, key: str, size: int | None = None):
+    """``key`` of ``rows`` (re-iterable) as float arrays of at most ``size`` (default
+    :data:`SCATTER_CHUNK`) values, the last one shorter, filled a row at a time; a None is
+    NaN (:func:`_chunk_columns`)."""
+    size = SCATTER_CHUNK if size is None else size
+    it = iter(_only(rows, (key,)))
+    buf = np.empty(size)
+    while True:
+        n = 0
+        for i, r in enumerate(islice(it, size)):
+            v = r[key]
+            buf[i] = np.nan if v is None else v
+            n = i + 1
+        if n:
+            yield buf[:n]
+        if n < size:
+            return
+
+
+def _hist(ax, rows, key: str, bins: int, **kw):
+    """``ax.hist(column, bins=bins, **kw)`` of ``key`` of ``rows`` (re-iterable), nothing if
+    there are none, without the column: a first pass over the rows a chunk at a time gives
+    the range ``ax.hist`` takes (``np.nanmin``, ``np.nanmax``), a second the counts
+    (``np.histogram`` of each chunk in that range, summed: each value's bin depends only on
+    it and the bins, whose edges are the same on every chunk); the bars are then drawn as
+    ``ax.hist(edges[:-1], bins=edges, weights=counts)``, the same rectangles. A range that
+    gives edges of no width (or none: no finite value) takes the column as before."""
+    lo, hi, n = np.inf, -np.inf, 0
+    for v in _float_chunks(rows, key):
+        n += len(v)
+        if not np.isnan(v).all():
+            lo, hi = min(lo, np.nanmin(v)), max(hi, np.nanmax(v))
+    if not n:
+        return None
+    counts = edges = None
+    if lo <= hi and np.isfinite(lo) and np.isfinite(hi):
+        for v in _float_chunks(rows, key):
+            h, edges = np.histogram(v, bins, range=(lo, hi))
+            counts = h if counts is None else counts + h
+    if edges is None or not (np.diff(edges) > 0).all():
+        column = np.fromiter((r[key] for r in _only(rows, (key,))), float, count=n)
+        return ax.hist(column, bins=bins, **kw)
+    return ax.hist(edges[:-1], bins=edges, weights=counts, **kw)
 
 
 #: Cells a side of the grid of the plotted points on which :func:`place_legend` chooses.
@@ -376,11 +504,12 @@ def points_grid(ax, points=None, grid: int = LEGEND_GRID) -> np.ndarray:
     (axes coordinates, row 0 at the bottom; points outside the axes or not finite are not
     counted), with the axes' limits as they are now: a fixed-size picture of where the data
     is, made :data:`SCATTER_CHUNK` points at a time. ``points``: arrays of ``(x, y)`` rows in
-    data coordinates; default the offsets of the axes' collections (matplotlib's own
-    arrays, not copied)."""
+    data coordinates (any iterable of them); default the points of the axes' collections:
+    matplotlib's own offsets, and those of :func:`_scatter` made again a chunk at a time,
+    so the counts are a running sum over chunks."""
     ax.get_xlim(), ax.get_ylim()                 # the limits autoscaled now
     if points is None:
-        points = [np.ma.getdata(c.get_offsets()) for c in ax.collections]
+        points = (xy for c in ax.collections for xy in _collection_points(c))
     to_axes = ax.transScale + ax.transLimits
     counts = np.zeros(grid * grid, np.int64)
     for xy in points:
@@ -390,6 +519,12 @@ def points_grid(ax, points=None, grid: int = LEGEND_GRID) -> np.ndarray:
             i = np.minimum((u * grid).astype(np.int64), grid - 1)
             counts += np.bincount(i[:, 1] * grid + i[:, 0], minlength=grid * grid)
     return counts.reshape(grid, grid)
+
+
+def _collection_points(c):
+    """The points of a collection: its offsets, or each chunk's of :func:`_scatter`."""
+    chunks = getattr(c, "_flexbeam_chunks", None)
+    return chunks.offsets() if chunks is not None else [np.ma.getdata(c.get_offsets())]
 
 
 def legend_loc(counts: np.ndarray, size: tuple[float, float], pad: tuple[float, float],
@@ -487,10 +622,7 @@ def write_report(rows: list[dict], summary: dict, controllers: list[str], out: P
         for c in controllers:
             settled = _Where(per[c], lambda r: r["settling_time"] is not None,
                              ("settling_time",))
-            s = _columns(_only(settled, ()), ("settling_time",),
-                         sum(1 for _ in _only(settled, ())))["settling_time"]
-            if len(s):
-                ax.hist(s, bins=40, alpha=0.6, label=c)
+            _hist(ax, settled, "settling_time", bins=40, alpha=0.6, label=c)
         ax.set_xlabel("settling time of the tip (s)")
         ax.set_ylabel("cases")
         if ax.get_legend_handles_labels()[0]:
