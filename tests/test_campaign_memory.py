@@ -293,10 +293,12 @@ def test_a_dask_cluster_does_not_keep_the_rows_received(dask_cluster):
     assert run.memory["workers_measured"] == 2
 
 
-def _synthetic_rows(cases: int, controllers=("c1",), seed: int = 7) -> list[dict]:
+def _synthetic_rows(cases: int, controllers=("c1",), seed: int = 7,
+                    outside_every: int | None = None) -> list[dict]:
     """Rows with the keys the summary and the report read, about as a rig campaign's: one
     case in five never settles, a few break an assumption, and the cases with samples
-    outside X are the first 40 (as in a campaign, few; see the test below for why)."""
+    outside X are the first 40 (as in a campaign, few), and with ``outside_every`` also
+    every such case (so most chunks of the deflection figure mix colours)."""
     rng = np.random.default_rng(seed)
     rows = []
     for i in range(cases):
@@ -314,12 +316,16 @@ def _synthetic_rows(cases: int, controllers=("c1",), seed: int = 7) -> list[dict
                          "peak_tip_deflection": float(rng.uniform(1e-3, 4e-3)),
                          "peak_tip_deflection_rate": float(0.04 + 0.02 * level
                                                            + rng.normal(0, 0.005)),
-                         "violations": int(rng.integers(1, 9)) if i < 40 else 0})
+                         "violations": (int(rng.integers(1, 9))
+                                        if i < 40 or (outside_every and i % outside_every == 0)
+                                        else 0)})
     return rows
 
 
-def _report_peak(rows, tmp_path, name) -> int:
-    """tracemalloc's peak over summarise and write_report of ``rows`` (held before)."""
+def _step_peaks(rows, tmp_path, name) -> tuple[int, int]:
+    """tracemalloc's peaks of summarise and of write_report of ``rows`` (held before), each
+    above the memory traced before the step; the report's less four times the bytes of the
+    page it wrote (see the test below)."""
     out = tmp_path / name
     out.mkdir()
     gc.collect()
@@ -327,38 +333,62 @@ def _report_peak(rows, tmp_path, name) -> int:
     try:
         base = tracemalloc.get_traced_memory()[0]
         summary = summarise(rows, ["c1"], cases_per_second=1.0, results=out / "results.csv")
+        peak_summary = tracemalloc.get_traced_memory()[1] - base
+        tracemalloc.reset_peak()
         write_report(rows, summary, ["c1"], out)
-        return tracemalloc.get_traced_memory()[1] - base
+        peak_report = tracemalloc.get_traced_memory()[1] - base
     finally:
         tracemalloc.stop()
+    return peak_summary, peak_report - 4 * (out / "campaign.html").stat().st_size
 
 
-def test_the_summary_and_the_report_grow_by_a_few_bytes_a_case(tmp_path):
-    """The peak of summarise + write_report beyond the rows, on 6000 and on 24000 cases:
-    the growth per case is what the points need while one figure is drawn, 18 bytes a point
-    of matplotlib's own offsets (16 and a mask), and before that one float column of the
-    summary (8 bytes a case); 16 bytes a case of our own transients (a list or a column
-    left alive) and the noise of the cells of the legend's grid are allowed on top, 48 in
-    all. Measured: 22 bytes a case. Before session 16 (main at bf3446f: lists per group,
-    the plotted columns of every figure at once, ``loc="best"``'s list of every point, the
-    figures' cycles collected together) the same rows gave 180. The cases outside X are few and the same at both
-    sizes: a chunk of points of mixed colours keeps a colour per point (64 bytes), which
-    this test does not count."""
-    warm = _synthetic_rows(300)
-    _report_peak(warm, tmp_path, "warm")                 # matplotlib's fonts and caches
-    small, large = 6000, 24000
-    peak_small = _report_peak(_synthetic_rows(small), tmp_path, "small")
-    peak_large = _report_peak(_synthetic_rows(large), tmp_path, "large")
-    per_case = (peak_large - peak_small) / (large - small)
-    assert per_case <= 48, (f"summary + report peak {peak_small / 2**20:.2f} MiB at {small} "
-                            f"cases, {peak_large / 2**20:.2f} MiB at {large}: {per_case:.0f} "
-                            "bytes a case more")
+def _table_of(rows, controllers=("c1",)):
+    t = _Table(max(r["case_id"] for r in rows) + 1, list(controllers))
+    t.extend(rows)
+    return t.rows()
 
 
-def test_the_summary_by_passes_is_the_summary_of_lists():
+@pytest.mark.parametrize("outside_every", [None, 50])
+def test_the_summary_and_the_report_do_not_grow_with_the_cases(tmp_path, monkeypatch,
+                                                               outside_every):
+    """tracemalloc's peak of summarise and of write_report beyond the rows (a campaign's
+    table), on N = 3000 and 4N = 12000 cases, with chunks of 512 points and values
+    (:data:`~flexbeam.campaign.summary.SCATTER_CHUNK`, ``SELECT_HOLD``; 256 bins a counting
+    pass), so what a chunk needs is the same at both sizes. Each step may grow by 4 bytes a
+    case: a pass over one controller's rows of the table takes a mask of its slots, 1 byte
+    a case (``TableRows.select``), and the rest, 0.5-2 bytes a case measured, is the noise
+    of the heap. The page holds the three PNGs in base64 in up to four copies while it is
+    written (the images, the body, the page, its encoding); how well the points compress,
+    not how many there are, sets its size (290-340 KiB here, and not larger with more
+    points), so four times its bytes are taken off the report's peak. Measured: 0.5-1.7
+    bytes a case. Session 17's package (each chunk's collection kept until the figure was
+    written, the histogram's column and one float column of each group in the summary)
+    gives 7 for the summary and 60-131 for the report; with 40 cases outside X only, or
+    with one in 50 (chunks of mixed colours, which kept a colour per point)."""
+    monkeypatch.setattr(summary_mod, "SCATTER_CHUNK", 512)
+    monkeypatch.setattr(summary_mod, "SELECT_HOLD", 512)
+    monkeypatch.setattr(summary_mod, "SELECT_BINS", 256)
+    _step_peaks(_table_of(_synthetic_rows(300)), tmp_path, "warm")   # fonts and caches
+    small, large = 3000, 12000
+    peaks = {n: _step_peaks(_table_of(_synthetic_rows(n, outside_every=outside_every)),
+                            tmp_path, str(n)) for n in (small, large)}
+    for i, step in enumerate(("summarise", "write_report")):
+        per_case = (peaks[large][i] - peaks[small][i]) / (large - small)
+        assert per_case <= 4, (f"{step}: peak {peaks[small][i] / 2**20:.2f} MiB at {small} "
+                               f"cases, {peaks[large][i] / 2**20:.2f} MiB at {large}: "
+                               f"{per_case:.1f} bytes a case more")
+
+
+@pytest.mark.parametrize("hold", [None, 16])
+def test_the_summary_by_passes_is_the_summary_of_lists(monkeypatch, hold):
     """The figures made by passes over the rows (session 16) against the same figures made
     from lists and copies as before, on rows with ties, cases that never settled, an
-    explicit law's counters and a controller with no rows: equal, to the last bit."""
+    explicit law's counters and a controller with no rows: equal, to the last bit; with
+    the percentiles' passes as shipped (a counting pass, then the values: session 18) and
+    with 16 values held and 4 bins a pass (many counting passes, ranges of one key)."""
+    if hold:
+        monkeypatch.setattr(summary_mod, "SELECT_HOLD", hold)
+        monkeypatch.setattr(summary_mod, "SELECT_BINS", 4)
     rows = _synthetic_rows(700, ("c1", "zvd"))
     for i, r in enumerate(rows):
         if r["controller"] == "zvd":
@@ -479,3 +509,127 @@ def test_the_legend_goes_where_the_points_are_not():
     full = np.ones((10, 10), int)
     full[4:6, 4:6] = 0                       # the fewest covered, at the centre
     assert legend_loc(full, (0.1, 0.1), (0.02, 0.02)) == "center"
+
+
+def _plain_scatter(ax, rows, count, x, y, *, color, flag=None, label=None, **kw):
+    """matplotlib's own drawing of :func:`_scatter`'s points: one ``ax.scatter`` of every
+    point, with a colour a point where there is a ``flag``."""
+    keys = (x[0], y[0]) + ((flag,) if flag else ())
+    k = _columns(summary_mod._only(rows, keys), keys, count)
+    xs, ys = (k[key] if f is None else f(k[key]) for key, f in (x, y))
+    c = color if not flag else np.where((k[flag] > 0)[:, None], color[0], color[1])
+    return ax.scatter(xs, ys, c=c, label=label, **kw)
+
+
+def _plain_hist(ax, rows, key, bins, **kw):
+    """``ax.hist`` of the whole column, as the report drew it before session 18."""
+    column = np.array([r[key] for r in summary_mod._only(rows, (key,))], float)
+    return ax.hist(column, bins=bins, **kw) if len(column) else None
+
+
+@pytest.mark.parametrize("cases, controllers, outside_every",
+                         [(700, ("c1", "zvd"), 9), (400, ("c1",), None), (1, ("c1",), None)])
+def test_the_report_draws_the_pixels_of_one_collection(tmp_path, monkeypatch, cases,
+                                                       controllers, outside_every):
+    """The report's PNGs, each scatter drawn a chunk at a time (chunks of 7 points, so
+    100 a scatter) by one collection and the histogram counted a chunk at a time, against
+    the same report drawn by matplotlib from whole columns (one ``ax.scatter`` of every
+    point, ``ax.hist`` of the settling times): the same image size
+    (``bbox_inches="tight"``) and the same RGBA pixels, with two controllers (the legend
+    on the first axes, chunks of mixed colours and of one), one, and a single case. The
+    summary made by passes is the same too."""
+    import matplotlib.image as mpimg
+
+    rows = _synthetic_rows(cases, controllers, outside_every=outside_every)
+    monkeypatch.setattr(summary_mod, "SCATTER_CHUNK", 7)
+    made = {}
+    for how in ("chunks", "plain"):
+        if how == "plain":
+            monkeypatch.setattr(summary_mod, "_scatter", _plain_scatter)
+            monkeypatch.setattr(summary_mod, "_hist", _plain_hist)
+        out = tmp_path / how
+        out.mkdir()
+        table = _table_of(rows, controllers)
+        s = summarise(table, list(controllers), cases_per_second=1.0,
+                      results=Path("results.csv"))
+        write_report(table, s, list(controllers), out)
+        made[how] = out
+    for name in ("settling_histogram", "rate_vs_level", "deflection_vs_mismatch"):
+        a, b = (mpimg.imread(made[h] / f"{name}.png") for h in ("chunks", "plain"))
+        assert a.shape == b.shape, name
+        np.testing.assert_array_equal(a, b, err_msg=name)
+    assert ((made["chunks"] / "summary.json").read_bytes()
+            == (made["plain"] / "summary.json").read_bytes())
+
+
+def test_the_histogram_by_chunks_has_the_bars_of_ax_hist(monkeypatch):
+    """:func:`~flexbeam.campaign.summary._hist` (a range pass and a counting pass, chunks
+    of 7) against ``ax.hist(column, bins=40)``: the same rectangles, to the last bit, for
+    spread values with ties, one value repeated (matplotlib's range of +-0.5) and a single
+    value."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    monkeypatch.setattr(summary_mod, "SCATTER_CHUNK", 7)
+    rng = np.random.default_rng(3)
+    for values in (np.round(rng.uniform(0.2, 1.5, 500), 3), np.full(30, 0.7), [1.25]):
+        rows = [{"settling_time": float(v)} for v in values]
+        bars = []
+        for draw in (lambda ax: summary_mod._hist(ax, rows, "settling_time", bins=40),
+                     lambda ax: ax.hist(np.array(values, float), bins=40)):
+            fig, ax = plt.subplots()
+            _, edges, patches = draw(ax)
+            bars.append([(p.get_x(), p.get_y(), p.get_width(), p.get_height())
+                         for p in patches])
+            plt.close(fig)
+        assert len(bars[0]) == 40 and bars[0] == bars[1]
+    fig, ax = plt.subplots()
+    assert summary_mod._hist(ax, [], "settling_time", bins=40) is None
+    plt.close(fig)
+
+
+def _columns_for_percentiles():
+    rng = np.random.default_rng(11)
+    yield "uniform", rng.uniform(0.2, 1.5, 5000)
+    yield "ties", np.round(rng.uniform(0.0, 1.0, 3001), 2)          # 101 values
+    yield "one value", np.full(700, 0.125)
+    yield "signs and zeros", np.concatenate([rng.normal(0, 1, 900), [0.0, -0.0] * 50])
+    yield "outliers", np.concatenate([rng.uniform(0.04, 0.08, 2000), [1e300, -1e-300,
+                                                                      5e-324]])
+    for n in (1, 2, 3, 4, 17, 100, 101):
+        yield f"n = {n}", rng.uniform(0, 1, n)
+
+
+@pytest.mark.parametrize("hold, bins", [(None, None), (16, 4), (1, 2)])
+def test_the_percentiles_by_passes_are_numpys(monkeypatch, hold, bins):
+    """:func:`~flexbeam.campaign.summary._quantiles` against ``np.percentile`` and
+    ``np.median`` of the whole column, to the last bit (``repr``, so -0.0 is not 0.0 and
+    NaN is NaN), for the percentiles the summary reports and 0 and 100: spread values,
+    ties, one value, signs and zeros, outliers and a few small counts; with the shipped
+    passes and with few values held and few bins (many counting passes, ranges of one
+    key). Each counting pass divides the range of keys by the bins, so the passes are at
+    most ceil(64 / log2(bins)) + 1. A NaN makes every figure NaN, as numpy gives."""
+    if hold:
+        monkeypatch.setattr(summary_mod, "SELECT_HOLD", hold)
+        monkeypatch.setattr(summary_mod, "SELECT_BINS", bins)
+    qs = ("median", 50, 90, 99, 0, 100)
+    for name, values in _columns_for_percentiles():
+        passes = []
+
+        def chunks():
+            passes.append(1)
+            return ({"v": values[a:a + 7]} for a in range(0, len(values), 7))
+
+        got = summary_mod._quantiles(chunks, len(values), {"v": qs},
+                                     {"v": (float(values.min()), float(values.max()))})["v"]
+        want = [float(np.median(values)) if q == "median" else float(np.percentile(values, q))
+                for q in qs]
+        assert [repr(g) for g in got] == [repr(w) for w in want], name
+        b = summary_mod.SELECT_BINS
+        assert len(passes) <= -(-64 // int(np.log2(b))) + 1, (name, len(passes))
+    nan = np.array([0.5, np.nan, 0.25])
+    got = summary_mod._quantiles(lambda: iter([{"v": nan}]), 3, {"v": (90,)},
+                                 {"v": (float("nan"), float("nan"))})["v"]
+    assert np.isnan(got[0]) and np.isnan(np.percentile(nan, 90))

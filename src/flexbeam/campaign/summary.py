@@ -124,17 +124,206 @@ def _only(rows, keys):
     return only(tuple(keys)) if only is not None else rows
 
 
-def _percentiles(values: np.ndarray, qs) -> list[float]:
-    """``np.percentile(values, q)`` for each ``q``, or ``np.median(values)`` for ``q =
-    "median"`` (not always the same last bit as the 50th percentile), with ``values``
-    partitioned in place (``overwrite_input``): the same figures without a copy of them."""
-    return [float(np.median(values, overwrite_input=True)) if q == "median" else
-            float(np.percentile(values, q, overwrite_input=True)) for q in qs]
+#: Values of one column an order statistic's last pass holds (:class:`_Selection`), and
+#: the bins of each pass before it: what the summary holds beyond the rows does not grow
+#: with the cases (N39, session 18).
+SELECT_HOLD = 8192
+SELECT_BINS = 4096
+
+_SIGN = np.uint64(1 << 63)
 
 
-def _floats(rows, key: str, count: int) -> np.ndarray:
-    """``key`` of the ``count`` rows of ``rows`` as one float array, filled in place."""
-    return np.fromiter((r[key] for r in rows), float, count=count)
+def _keys(v: np.ndarray) -> np.ndarray:
+    """Unsigned 64-bit keys in the order of the float64 values ``v`` (not NaN): the bits,
+    with the sign bit set for a value >= +0.0 and all bits flipped for a negative one."""
+    b = np.ascontiguousarray(v, np.float64).view(np.uint64)
+    return np.where(b >> np.uint64(63), ~b, b | _SIGN)
+
+
+def _value(key: int) -> float:
+    """The float64 of a key of :func:`_keys`."""
+    k = np.uint64(key)
+    return float(np.array(k ^ _SIGN if k & _SIGN else ~k, np.uint64).view(np.float64))
+
+
+class _Selection:
+    """The values of given ranks (0 = the smallest) of one column of ``count`` values, none
+    NaN, from passes over them, exactly, holding at most :data:`SELECT_BINS` counts or
+    :data:`SELECT_HOLD` values (not a column of every case). The column's smallest and
+    largest value (``lo``, ``hi``) are known beforehand. Each rank's candidates are the
+    values whose key (:func:`_keys`) lies in a range: while they are more than
+    :data:`SELECT_HOLD`, a pass counts them in :data:`SELECT_BINS` equal ranges of keys and
+    keeps the one holding the rank (a range of one key is a value: done); then a pass takes
+    them and sorts them. Ranks with the same range share its pass. On a rig campaign's
+    columns two passes do it (the counts, then the values); each counting pass divides the
+    keys by 4096, so any column takes at most six."""
+
+    def __init__(self, count: int, ranks, lo: float, hi: float):
+        self.count, self.found = count, {}
+        # a zero at either end may be -0.0 or 0.0 (equal, so either is the min or max)
+        lo, hi = (-0.0 if lo == 0 else lo), (0.0 if hi == 0 else hi)
+        start = (int(_keys(np.array([lo]))[0]), int(_keys(np.array([hi]))[0]), 0, count)
+        self.ranges = {}                  # (lo key, hi key) -> [below, candidates, ranks]
+        for r in sorted(set(ranks)):
+            if not 0 <= r < count:
+                raise ValueError(f"rank {r} outside the {count} values")
+            self.ranges.setdefault(start[:2], [start[2], start[3], []])[2].append(r)
+        self._settle()
+
+    def _settle(self):
+        for (a, b), (below, m, ranks) in list(self.ranges.items()):
+            if a == b:                            # every candidate is the one value
+                del self.ranges[(a, b)]
+                self.found.update((r, _value(a)) for r in ranks)
+
+    @property
+    def done(self) -> bool:
+        return not self.ranges
+
+    def begin(self):
+        """Start a pass: counts per bin, or room for the candidates."""
+        self.work = {}
+        for (a, b), (below, m, ranks) in self.ranges.items():
+            if m <= SELECT_HOLD:
+                self.work[(a, b)] = ("take", np.empty(m), [0])
+            else:
+                width = -(-(b - a + 1) // SELECT_BINS)
+                self.work[(a, b)] = ("count", np.zeros(SELECT_BINS, np.int64), width)
+
+    def feed(self, values: np.ndarray):
+        """The next values of the column, in any chunks."""
+        k = _keys(values)
+        for (a, b), (how, acc, extra) in self.work.items():
+            inside = (k >= np.uint64(a)) & (k <= np.uint64(b))
+            if how == "take":
+                got = values[inside]
+                acc[extra[0]:extra[0] + len(got)] = got
+                extra[0] += len(got)
+            else:
+                bins = (k[inside] - np.uint64(a)) // np.uint64(extra)
+                acc += np.bincount(bins.astype(np.intp), minlength=SELECT_BINS)
+
+    def end(self):
+        """End a pass: the ranks found, the others' new ranges."""
+        ranges, self.ranges = self.ranges, {}
+        for (a, b), (below, m, ranks) in ranges.items():
+            how, acc, extra = self.work[(a, b)]
+            if how == "take":
+                if extra[0] != m:
+                    raise RuntimeError(f"{extra[0]} values in a range of {m}: the rows "
+                                       "changed between passes")
+                acc.sort()
+                self.found.update((r, float(acc[r - below])) for r in ranks)
+                continue
+            if int(acc.sum()) != m:
+                raise RuntimeError(f"{int(acc.sum())} values in a range of {m}: the rows "
+                                   "changed between passes")
+            cum = np.cumsum(acc)
+            for r in ranks:
+                i = int(np.searchsorted(cum, r - below, side="right"))
+                lo = a + i * extra
+                key = (lo, min(lo + extra - 1, b))
+                entry = self.ranges.setdefault(
+                    key, [below + (int(cum[i - 1]) if i else 0), int(acc[i]), []])
+                entry[2].append(r)
+        del self.work
+        self._settle()
+
+
+def _select(chunks, selections: dict) -> None:
+    """Run passes of ``chunks()`` (a fresh iterator of dicts of arrays, one a chunk) until
+    every :class:`_Selection` of ``selections`` (column key -> selection) is done."""
+    while True:
+        todo = {key: s for key, s in selections.items() if not s.done}
+        if not todo:
+            return
+        for s in todo.values():
+            s.begin()
+        for chunk in chunks():
+            for key, s in todo.items():
+                s.feed(chunk[key])
+        for s in todo.values():
+            s.end()
+
+
+def _ranks(count: int, q) -> tuple[int, ...]:
+    """The ranks of the sorted values that ``np.percentile(values, q)`` (linear) or, for
+    ``q = "median"``, ``np.median(values)`` reads, for ``count`` values."""
+    if q == "median":
+        return (count // 2,) if count % 2 else (count // 2 - 1, count // 2)
+    virtual = (count - 1) * np.true_divide(q, 100)
+    if virtual >= count - 1:
+        return (count - 1,)
+    below = int(np.floor(virtual))
+    return (below, below + 1)
+
+
+def _from_ranks(count: int, q, at: dict) -> float:
+    """``np.percentile``/``np.median`` of ``count`` values from the values ``at`` its ranks
+    (:func:`_ranks`): numpy's own arithmetic on those one or two values. The median of an
+    even count is their mean (``np.median`` of the two). A percentile is numpy's linear
+    interpolation between them at the fraction of its virtual index ``(count - 1) q /
+    100``, which is ``np.quantile`` of the two at that fraction (the virtual index of two
+    values at ``g`` is ``g`` itself); above the last index it is the last value."""
+    ranks = _ranks(count, q)
+    pair = np.array([at[r] for r in ranks])
+    if q == "median":
+        return float(np.median(pair))
+    if len(ranks) == 1:
+        return float(np.quantile(np.array([pair[0], pair[0]]), 0.0))
+    virtual = (count - 1) * np.true_divide(q, 100)
+    return float(np.quantile(pair, virtual - np.floor(virtual)))
+
+
+def _quantiles(chunks, count: int, columns: dict, bounds: dict) -> dict:
+    """For each column ``key -> qs`` of ``columns``, ``np.percentile(column, q)`` (or
+    ``np.median`` for ``q = "median"``) for each ``q``, as a list, without the column:
+    :class:`_Selection` by passes of ``chunks()`` (see :func:`_select`). ``bounds``:
+    ``key -> (lo, hi)``, the column's smallest and largest value (NaN if it has a NaN:
+    every figure is then NaN, as numpy gives)."""
+    out, selections = {}, {}
+    for key, qs in columns.items():
+        lo, hi = bounds[key]
+        if np.isnan(lo) or np.isnan(hi):
+            out[key] = [float("nan")] * len(qs)
+            continue
+        selections[key] = _Selection(count, [r for q in qs for r in _ranks(count, q)],
+                                     lo, hi)
+    _select(chunks, selections)
+    for key, s in selections.items():
+        out[key] = [_from_ranks(count, q, s.found) for q in columns[key]]
+    return out
+
+
+def _column_chunks(rows, keys, size: int | None = None):
+    """``keys`` of ``rows`` (re-iterable) as dicts of float arrays of at most ``size``
+    (default :data:`SCATTER_CHUNK`) rows, the last one shorter, filled a row at a time (a
+    None is NaN); the arrays are reused from chunk to chunk."""
+    size = SCATTER_CHUNK if size is None else size
+    it = iter(_only(rows, keys))
+    bufs = {key: np.empty(size) for key in keys}
+    cols = list(bufs.items())
+    while True:
+        n = 0
+        for i, r in enumerate(islice(it, size)):
+            for key, col in cols:
+                v = r[key]
+                col[i] = np.nan if v is None else v
+            n = i + 1
+        if n:
+            yield {key: col[:n] for key, col in cols}
+        if n < size:
+            return
+
+
+def _bounds(lo: float, hi: float, v: np.ndarray) -> tuple[float, float]:
+    """The smallest and largest value of a column so far (NaN once one is NaN)."""
+    if not len(v):
+        return lo, hi
+    a, b = float(v.min()), float(v.max())
+    if np.isnan(a) or np.isnan(lo):
+        return float("nan"), float("nan")
+    return min(lo, a), max(hi, b)
 
 
 class _Where:
@@ -152,20 +341,23 @@ class _Where:
 
 
 def _group(rows) -> dict | None:
-    """The figures of one group of rows (re-iterable), None if it has none. A pass counts;
-    then one float array of the group's rates, then one of its deflections, is made and
-    dropped: at most 8 bytes a row of the group at a time."""
+    """The figures of one group of rows (re-iterable), None if it has none. A pass counts
+    and finds each column's range; then the percentiles of the rates and the deflections
+    come from the same passes (:func:`_quantiles`): no column of the group is made."""
     n = viol = 0
-    for r in _only(rows, ("violations",)):
-        n += 1
-        viol += r["violations"] > 0
+    keys = ("violations", "peak_tip_deflection_rate", "peak_tip_deflection")
+    bounds = {k: (np.inf, -np.inf) for k in keys[1:]}
+    for chunk in _column_chunks(rows, keys):
+        n += len(chunk["violations"])
+        viol += int((chunk["violations"] > 0).sum())
+        for k in keys[1:]:
+            bounds[k] = _bounds(*bounds[k], chunk[k])
     if not n:
         return None
-    rate_p50, rate_p90 = _percentiles(_floats(_only(rows, ("peak_tip_deflection_rate",)),
-                                              "peak_tip_deflection_rate", n),
-                                      ("median", 90))
-    (defl_p90,) = _percentiles(_floats(_only(rows, ("peak_tip_deflection",)),
-                                             "peak_tip_deflection", n), (90,))
+    got = _quantiles(lambda: _column_chunks(rows, keys[1:]), n,
+                     {"peak_tip_deflection_rate": ("median", 90), "peak_tip_deflection": (90,)},
+                     bounds)
+    (rate_p50, rate_p90), (defl_p90,) = got["peak_tip_deflection_rate"], got["peak_tip_deflection"]
     return {"cases": n, "with_violations": viol, "violation_rate": viol / n,
             "peak_tip_deflection_rate_p50": rate_p50, "peak_tip_deflection_rate_p90": rate_p90,
             "peak_tip_deflection_p90": defl_p90}
@@ -184,7 +376,8 @@ def degradation(rows) -> dict:
     :math:`|w|`.
 
     ``rows`` is any iterable of rows that can be iterated more than once (a list): each group
-    is found by passes over it, and only one group's column is held at a time."""
+    is found by passes over it, and its percentiles come from further passes
+    (:func:`_quantiles`), without a column of the group's values."""
     reasons = sorted({_reason(r) for r in _only(rows, _REASON_KEYS)})
     by_level = {}
     for lo, hi in LEVEL_BINS:
@@ -199,9 +392,11 @@ def degradation(rows) -> dict:
 
 def _stats(rows) -> dict:
     """One controller's figures from its rows (re-iterable), by passes over them: the counts
-    in one pass, the settling times as one float array (8 bytes a settled case), the worst
-    cases in a heap of :data:`WORST_CASES`, the groups of :func:`degradation`."""
+    and the settling times' range in one pass, their percentiles by passes of
+    :func:`_quantiles` (no column of them), the worst cases in a heap of
+    :data:`WORST_CASES`, the groups of :func:`degradation`."""
     n = held = viol_held = viol_not_held = held_sensors = viol_held_sensors = never = 0
+    lo, hi, nan = np.inf, -np.inf, False        # the settling times' range
     for r in _only(rows, ("violations", "assumptions_held", "sensors_within", "settling_time")):
         n += 1
         viol = r["violations"] > 0
@@ -213,18 +408,30 @@ def _stats(rows) -> dict:
                 viol_held_sensors += viol
         else:
             viol_not_held += viol
-        never += r["settling_time"] is None
-    settle = np.fromiter((r["settling_time"] for r in _only(rows, ("settling_time",))
-                          if r["settling_time"] is not None),
-                         float, count=n - never)
+        st = r["settling_time"]
+        if st is None:
+            never += 1
+        elif st != st:
+            nan = True
+        else:
+            lo, hi = min(lo, st), max(hi, st)
+    settled = n - never
+    if settled:
+        bounds = (float("nan"),) * 2 if nan else (float(lo), float(hi))
+        got = _quantiles(lambda: _column_chunks(_Where(rows, lambda r: r["settling_time"]
+                                                         is not None, ("settling_time",)),
+                                                  ("settling_time",)),
+                         settled, {"settling_time": (50, 90, 99)}, {"settling_time": bounds})
+        pct = dict(zip(("p50", "p90", "p99"), got["settling_time"]))
+    else:
+        pct = {}
+    # the max of np.max: NaN if one is
+    top = (float("nan") if nan else float(hi)) if settled else None
     # sorted(..., reverse=True)[:WORST_CASES], ties in the same order, without a sorted
     # copy of the table and its keys (6 MB at 10^5 rows)
     worst = heapq.nlargest(WORST_CASES, _only(rows, ("violations", "peak_tip_deflection_rate",
                                                      "case_id", "seed", "assumptions_held")),
                            key=lambda r: (r["violations"], r["peak_tip_deflection_rate"]))
-    top = float(settle.max()) if len(settle) else None
-    pct = dict(zip(("p50", "p90", "p99"), _percentiles(settle, (50, 90, 99)))) if len(settle) else {}
-    del settle
     return {
         "cases": n,
         "assumptions_held": held,
@@ -266,8 +473,10 @@ def summarise(rows: list[dict], controllers: list[str], *, cases_per_second: flo
     """The summary object: the first controller's figures at the top level (the keys of
     ``flexbeam campaign --json``), every controller's under ``controllers``.
 
-    Made by passes over ``rows``, not from copies of them: beyond the rows it holds at most
-    one float array of one controller's cases (8 bytes a case) at a time (N39, session 16)."""
+    Made by passes over ``rows``, not from copies of them (N39, session 16), and without a
+    column of any group's values: each percentile is numpy's, from the one or two values it
+    reads, found by passes (:func:`_quantiles`; N39, session 18). So beyond the rows it holds
+    a few chunks of :data:`SCATTER_CHUNK` values and counts, whatever the number of cases."""
     per = {c: _stats(_Rows(rows, c)) for c in controllers}
     top = dict(per[controllers[0]])
     top.update(cases_per_second=float(cases_per_second), results=str(results),
