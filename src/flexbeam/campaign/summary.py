@@ -14,7 +14,8 @@ import numpy as np
 
 __all__ = ["summarise", "degradation", "write_table", "read_table", "write_report", "WORST_CASES",
            "LEVEL_BINS", "memory_line", "place_legend", "legend_loc", "points_grid",
-           "LEGEND_GRID", "LEGEND_LOCATIONS", "SCATTER_CHUNK", "READ_KEYS"]
+           "LEGEND_GRID", "LEGEND_LOCATIONS", "SCATTER_CHUNK", "READ_KEYS", "SELECT_HOLD",
+           "SELECT_BINS"]
 
 #: Worst cases listed in the summary, per controller.
 WORST_CASES = 5
@@ -564,8 +565,8 @@ class _Chunks:
             yield xs, ys, c, same
 
     def offsets(self):
-        """Each chunk's points, ``(x, y)`` rows in data coordinates (NaN where either is not
-        finite, as matplotlib's masked offsets are once filled)."""
+        """Each chunk's points, ``(x, y)`` rows in data coordinates: the values under the
+        mask of the offsets ``ax.scatter`` gives them (:func:`_offsets`)."""
         for xs, ys, _, _ in self:
             yield np.column_stack([xs, ys])
 
@@ -652,25 +653,6 @@ def _scatter(ax, rows, count: int, x, y, *, color, flag: str | None = None, labe
     return first
 
 
-def _float_chunks(rows, key: str, size: int | None = None):
-    """``key`` of ``rows`` (re-iterable) as float arrays of at most ``size`` (default
-    :data:`SCATTER_CHUNK`) values, the last one shorter, filled a row at a time; a None is
-    NaN (:func:`_chunk_columns`)."""
-    size = SCATTER_CHUNK if size is None else size
-    it = iter(_only(rows, (key,)))
-    buf = np.empty(size)
-    while True:
-        n = 0
-        for i, r in enumerate(islice(it, size)):
-            v = r[key]
-            buf[i] = np.nan if v is None else v
-            n = i + 1
-        if n:
-            yield buf[:n]
-        if n < size:
-            return
-
-
 def _hist(ax, rows, key: str, bins: int, **kw):
     """``ax.hist(column, bins=bins, **kw)`` of ``key`` of ``rows`` (re-iterable), nothing if
     there are none, without the column: a first pass over the rows a chunk at a time gives
@@ -680,7 +662,8 @@ def _hist(ax, rows, key: str, bins: int, **kw):
     ``ax.hist(edges[:-1], bins=edges, weights=counts)``, the same rectangles. A range that
     gives edges of no width (or none: no finite value) takes the column as before."""
     lo, hi, n = np.inf, -np.inf, 0
-    for v in _float_chunks(rows, key):
+    for chunk in _column_chunks(rows, (key,)):
+        v = chunk[key]
         n += len(v)
         if not np.isnan(v).all():
             lo, hi = min(lo, np.nanmin(v)), max(hi, np.nanmax(v))
@@ -688,8 +671,8 @@ def _hist(ax, rows, key: str, bins: int, **kw):
         return None
     counts = edges = None
     if lo <= hi and np.isfinite(lo) and np.isfinite(hi):
-        for v in _float_chunks(rows, key):
-            h, edges = np.histogram(v, bins, range=(lo, hi))
+        for chunk in _column_chunks(rows, (key,)):
+            h, edges = np.histogram(chunk[key], bins, range=(lo, hi))
             counts = h if counts is None else counts + h
     if edges is None or not (np.diff(edges) > 0).all():
         column = np.fromiter((r[key] for r in _only(rows, (key,))), float, count=n)
