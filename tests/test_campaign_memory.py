@@ -355,16 +355,17 @@ def test_the_summary_and_the_report_do_not_grow_with_the_cases(tmp_path, monkeyp
     table), on N = 3000 and 4N = 12000 cases, with chunks of 512 points and values
     (:data:`~flexbeam.campaign.summary.SCATTER_CHUNK`, ``SELECT_HOLD``; 256 bins a counting
     pass), so what a chunk needs is the same at both sizes. Each step may grow by 4 bytes a
-    case: a pass over one controller's rows of the table takes a mask of its slots, 1 byte
-    a case (``TableRows.select``), and the rest, 0.5-2 bytes a case measured, is the noise
-    of the heap. The page holds the three PNGs in base64 in up to four copies while it is
-    written (the images, the body, the page, its encoding); how well the points compress,
-    not how many there are, sets its size (290-340 KiB here, and not larger with more
-    points), so four times its bytes are taken off the report's peak. Measured: 0.5-1.7
-    bytes a case. Session 17's package (each chunk's collection kept until the figure was
-    written, the histogram's column and one float column of each group in the summary)
-    gives 7 for the summary and 60-131 for the report; with 40 cases outside X only, or
-    with one in 50 (chunks of mixed colours, which kept a colour per point)."""
+    case: a pass over one controller's rows of the table makes a mask of its slots
+    (``TableRows.select``, 0.9 bytes a case measured) and the heap's noise is about 0.5.
+    The page holds the three PNGs in base64 in up to four copies while it is written (the
+    images, the body, the page, its encoding); how well the points compress, not how many
+    there are, sets its size (290-340 KiB here, smaller at 4N), so four times its bytes are
+    taken off the report's peak. Measured: 1.3-1.7 bytes a case for the summary and
+    0.4-1.3 for the report. Session 17's package (each chunk's collection kept until the
+    figure was written, the histogram's column, a float column of each group in the
+    summary) gives 7.0-7.3 and 60-131; with 40 cases outside X only, or one in 50 (chunks
+    of mixed colours, which kept a colour a point). With only the settling times'
+    percentiles taken from a column of them again, the summary gives 8.9."""
     monkeypatch.setattr(summary_mod, "SCATTER_CHUNK", 512)
     monkeypatch.setattr(summary_mod, "SELECT_HOLD", 512)
     monkeypatch.setattr(summary_mod, "SELECT_BINS", 256)
