@@ -475,6 +475,18 @@ def test_a_scatter_in_chunks_has_the_pixels_of_one_scatter(monkeypatch, violatio
 
     np.testing.assert_array_equal(_pixels(chunked), _pixels(one))
 
+    # a matplotlib whose collections lack the private attributes the chunked draw restores:
+    # every chunk's collection is kept, as before session 18, with the same pixels
+    monkeypatch.setattr(summary_mod, "_CHUNKED_ATTRS", ("_no_such_attribute",))
+
+    def kept(ax):
+        pc = _scatter(ax, rows, len(rows), ("mismatch_1", np.abs),
+                      ("peak_tip_deflection", lambda v: v * 1e3), s=30, alpha=0.6,
+                      color=(red, green), flag="violations")
+        assert len(ax.collections) == -(-n // 7) and not hasattr(pc, "_flexbeam_chunks")
+
+    np.testing.assert_array_equal(_pixels(kept), _pixels(one))
+
 
 def test_the_legend_goes_where_the_points_are_not():
     """Points in one corner: the legend goes to the first standard place, in loc="best"'s

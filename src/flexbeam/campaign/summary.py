@@ -638,19 +638,29 @@ def _scatter(ax, rows, count: int, x, y, *, color, flag: str | None = None, labe
     single-colour path: other pixels); no chunk has a single point unless there is one.
     :func:`points_grid` counts the points chunk by chunk too."""
     chunks = _Chunks(rows, count, x, y, color, flag)
-    first = None
+    first, chunked = None, True
     for i, (xs, ys, c, same) in enumerate(chunks):
         pc = ax.scatter(xs, ys, c=c, label=label if i == 0 else None, **kw)
         if same is not None:
             pc.set_facecolor(np.array([same, same]))
         if first is None:
             first = pc
-        else:
+            # the chunked draw keeps and restores two private attributes of matplotlib's
+            # collections (:class:`_ChunkedDraw`); a matplotlib without them gets the plain
+            # collections, every chunk's kept (the same pixels, matplotlib's memory)
+            chunked = all(hasattr(pc, a) for a in _CHUNKED_ATTRS)
+        elif chunked:
             pc.remove()
-    first.draw = _ChunkedDraw(first, chunks)
-    first._flexbeam_chunks = chunks
-    first.set_offsets(np.zeros((0, 2)))
+    if chunked:
+        first.draw = _ChunkedDraw(first, chunks)
+        first._flexbeam_chunks = chunks
+        first.set_offsets(np.zeros((0, 2)))
     return first
+
+
+#: The attributes of a matplotlib collection that :class:`_ChunkedDraw` keeps and restores
+#: (private to matplotlib: without them :func:`_scatter` keeps every chunk's collection).
+_CHUNKED_ATTRS = ("_facecolors", "_original_facecolor")
 
 
 def _hist(ax, rows, key: str, bins: int, **kw):
