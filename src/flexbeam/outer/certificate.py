@@ -100,13 +100,9 @@ def infeasibility_certificate(planner, x0, xd, N: int, rows=None, *, rounds: int
     N = int(N)
     if N < 1:
         return None
-    R, lo, hi, T, t_lo, _t_hi, scale = planner.horizon_problem(x0, xd, N)
+    Rs, lo_s, hi_s, Ts, tl, _, _, tscale = planner.scaled_problem(x0, xd, N)
     c = planner._condensed(N)
     ub = planner.grid.budget
-    Rs = c.R_scaled[:len(lo), :N]
-    lo_s, hi_s = lo * scale, hi * scale
-    tscale = 1.0 / np.maximum(np.abs(T).max(axis=1), 1e-300)
-    Ts, tl = T * tscale[:, None], t_lo * tscale
     nT = len(tl)
     rows = (np.zeros(0, dtype=np.intp) if rows is None
             else np.unique(np.asarray(rows, dtype=np.intp)))

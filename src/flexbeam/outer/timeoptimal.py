@@ -343,6 +343,18 @@ class TimeOptimalPlanner:
             t_hi[-2] = self.grid.upper[2] - free[-2]
         return R, c.lower[:r] - off, c.upper[:r] - off, T, t_lo, t_hi, c.row_scale[:r]
 
+    def scaled_problem(self, x0, xd, N: int, free_position: bool = False):
+        """:meth:`horizon_problem` as every solve poses it: each output row divided by its
+        half-width (``row_scale``) and each terminal row by its largest entry. Returns
+        ``(A, lo, hi, T, t_lo, t_hi, scale, t_scale)`` with ``lo <= A u <= hi``,
+        ``t_lo <= T u <= t_hi`` and the scales of the rows (the horizon solves' and the
+        certificates' one definition of the scaled rows)."""
+        R, lo, hi, T, t_lo, t_hi, scale = self.horizon_problem(x0, xd, N, free_position)
+        Rs = self._cond.R_scaled[:len(lo), :N]      # = R * scale[:, None], computed once
+        tscale = 1.0 / np.maximum(np.abs(T).max(axis=1), 1e-300)
+        return (Rs, lo * scale, hi * scale, T * tscale[:, None], t_lo * tscale,
+                t_hi * tscale, scale, tscale)
+
     @property
     def fresh(self) -> bool:
         """No warm-start hints (as built, or after :meth:`reset`): the state a run starts from."""
@@ -369,12 +381,8 @@ class TimeOptimalPlanner:
         warm.
         """
         self.solves += 1
-        R, lo, hi, T, t_lo, t_hi, scale = self.horizon_problem(x0, xd, N, free_position)
+        Rs, lo_s, hi_s, Ts_, tl, th, _, _ = self.scaled_problem(x0, xd, N, free_position)
         ub = self.grid.budget
-        Rs = self._cond.R_scaled[:len(lo), :N]      # = R * scale[:, None], computed once
-        lo_s, hi_s = lo * scale, hi * scale
-        tscale = 1.0 / np.maximum(np.abs(T).max(axis=1), 1e-300)
-        Ts_, tl, th = T * tscale[:, None], t_lo * tscale, t_hi * tscale
 
         warm = self.warm_rounds if search is None else search.warm
 
