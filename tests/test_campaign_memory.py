@@ -354,9 +354,10 @@ def test_the_summary_and_the_report_do_not_grow_with_the_cases(tmp_path, monkeyp
     """tracemalloc's peak of summarise and of write_report beyond the rows (a campaign's
     table), on N = 3000 and 4N = 12000 cases, with chunks of 512 points and values
     (:data:`~flexbeam.campaign.summary.SCATTER_CHUNK`, ``SELECT_HOLD``; 256 bins a counting
-    pass), so what a chunk needs is the same at both sizes. Each step may grow by 4 bytes a
-    case: a pass over one controller's rows of the table makes a mask of its slots
-    (``TableRows.select``, 0.9 bytes a case measured) and the heap's noise is about 0.5.
+    pass), so what a chunk needs is the same at both sizes. Each step may grow by 3 bytes a
+    case: the heap's noise is about 0.5 (a pass over one controller's rows of the table
+    made a mask of its slots, 0.9 bytes a case, until the merge of session 18 took them by
+    ``islice``: the summary 1.44 -> 0.45 bytes a case, the report 0.87 -> 0.78).
     The page holds the three PNGs in base64 in up to four copies while it is written (the
     images, the body, the page, its encoding); how well the points compress, not how many
     there are, sets its size (290-340 KiB here, smaller at 4N), so four times its bytes are
@@ -375,7 +376,7 @@ def test_the_summary_and_the_report_do_not_grow_with_the_cases(tmp_path, monkeyp
                             tmp_path, str(n)) for n in (small, large)}
     for i, step in enumerate(("summarise", "write_report")):
         per_case = (peaks[large][i] - peaks[small][i]) / (large - small)
-        assert per_case <= 4, (f"{step}: peak {peaks[small][i] / 2**20:.2f} MiB at {small} "
+        assert per_case <= 3, (f"{step}: peak {peaks[small][i] / 2**20:.2f} MiB at {small} "
                                f"cases, {peaks[large][i] / 2**20:.2f} MiB at {large}: "
                                f"{per_case:.1f} bytes a case more")
 

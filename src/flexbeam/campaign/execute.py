@@ -15,7 +15,7 @@ from collections.abc import Sequence
 from concurrent.futures import FIRST_COMPLETED, CancelledError, ProcessPoolExecutor, wait
 from contextlib import contextmanager
 from dataclasses import dataclass
-from itertools import compress, repeat
+from itertools import compress, islice, repeat
 
 from ..config import parse_config
 from .cases import Controllers, case_rows
@@ -389,18 +389,21 @@ class _Selected:
             return iter(())
         js = [t._index[k] for k in self._keys if k in t._index]
         keys = tuple(t.keys[j] for j in js)
+        values = zip(*(t.column(j) for j in js)) if js else repeat((), t.slots)
+        items = enumerate(values) if t.other else values
         keep = t.filled
         if self._controller is not None:
-            # the slots of one controller: every k-th slot from its place in the order
-            keep = bytearray(t.slots)
-            if self._controller in t._order:
-                first = t._order[self._controller]
-                keep[first::t._k] = t.filled[first::t._k]
-        values = zip(*(t.column(j) for j in js)) if js else repeat((), t.slots)
+            # the slots of one controller: every k-th slot from its place in the order,
+            # taken as the columns are read (no mask of the slots: N39, session 18)
+            if self._controller not in t._order:
+                return iter(())
+            first = t._order[self._controller]
+            items = islice(items, first, None, t._k)
+            keep = islice(t.filled, first, None, t._k)
         if not t.other:
-            return (dict(zip(keys, v)) for v in compress(values, keep))
+            return (dict(zip(keys, v)) for v in compress(items, keep))
         return (t.other[i] if i in t.other else dict(zip(keys, v))
-                for i, v in compress(enumerate(values), keep))
+                for i, v in compress(items, keep))
 
 
 @dataclass
