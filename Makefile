@@ -5,7 +5,7 @@ PY := $(VENV)/bin/python
 STAMP := $(VENV)/.stamp-install
 SOURCES := pyproject.toml $(shell find src runtime -type f \( -name '*.py' -o -name '*.c' -o -name '*.h' -o -name 'CMakeLists.txt' -o -path 'runtime/export/*' \) 2>/dev/null)
 
-.PHONY: demo test test-c test-py bench vectors clean clang chromium rt-demo
+.PHONY: demo test test-c test-py bench vectors clean clang chromium rt-demo native-daqp wheel-daqp
 
 $(PY):
 	$(PYTHON) -m venv $(VENV)
@@ -49,7 +49,30 @@ chromium:
 		chromium chromium-driver) >/dev/null 2>&1; } || \
 		echo "make: chromium could not be installed; tests/test_report_browser.py will say so"
 
-test-py: $(STAMP) clang chromium
+# DAQP built from its source for this CPU (-O3 -march=native; its wheel is generic x86-64):
+# 1.5-1.9x faster solves at the long horizons of mid-move replans, plans within 1e-12 V of
+# the wheel's but not its bits (docs/paper-notes.md N47, session 19). `make native-daqp`
+# installs such a build in .venv; `make wheel-daqp` puts the wheel back. The build below sits
+# beside the installed one, for the tests and the bench that compare the two.
+DAQP_VERSION = $(shell $(PY) -c "import flexbeam.cache as c; print(c.distribution_version('daqp'))")
+DAQP_NATIVE := build/daqp-native
+DAQP_CFLAGS := -O3 -march=native
+
+$(DAQP_NATIVE)/.stamp: | $(STAMP)
+	rm -rf $(DAQP_NATIVE) && mkdir -p $(DAQP_NATIVE)
+	CFLAGS="$(DAQP_CFLAGS)" $(PY) -m pip install --quiet --no-cache-dir --no-deps --no-binary daqp \
+		--target $(DAQP_NATIVE) "daqp==$(DAQP_VERSION)"
+	touch $@
+
+native-daqp: $(STAMP)
+	CFLAGS="$(DAQP_CFLAGS)" $(PY) -m pip install --quiet --no-cache-dir --no-deps --force-reinstall \
+		--no-binary daqp "daqp==$(DAQP_VERSION)"
+
+wheel-daqp: $(STAMP)
+	$(PY) -m pip install --quiet --no-deps --force-reinstall --only-binary daqp \
+		"daqp==$(DAQP_VERSION)"
+
+test-py: $(STAMP) clang chromium $(DAQP_NATIVE)/.stamp
 	$(PY) -m pytest -n auto --durations=15
 
 test: test-c test-py
@@ -65,7 +88,7 @@ rt-demo: $(STAMP)
 	$(VENV)/bin/flexbeam export configs/hiwin.toml --law build/rt-demo-law.npz --out build/rt-demo --force
 	$(MAKE) -C build/rt-demo rt-demo
 
-bench: $(STAMP)
+bench: $(STAMP) $(DAQP_NATIVE)/.stamp
 	$(PY) bench/run.py
 
 clean:

@@ -168,10 +168,13 @@ def replans_unknown(targets: int = 40, seed: int = 0, configs=(CONFIG, DEFAULT))
     17's horizon table (a replan mid-move begins its search at the table's guess; the table
     made once here, its time reported), and with session 18's certificates in it (the
     search begins above the largest horizon they prove infeasible; that table made here
-    too), the five in this process. The plans of session 15's runs are compared with those
-    of session 14's, session 17's with session 15's and session 18's with session 17's
-    (statuses equal, the largest difference of u_r). For the switching config and the
-    default."""
+    too), and session 18's with DAQP built for this CPU (session 19: ``build/daqp-native``,
+    which ``make bench`` makes; loaded beside the installed wheel), the six in this process,
+    side by side: each period is run by every variant in turn, the order rotating, so that
+    a slow minute of the shared machine falls on all of them. The plans of session 15's runs
+    are compared with those of session 14's, session 17's with session 15's, session 18's
+    with session 17's and session 19's with session 18's (statuses equal, the largest
+    difference of u_r). For the switching config and the default."""
     import os
 
     from flexbeam import load_config
@@ -198,14 +201,26 @@ def _replans_of(cfg, name_of_config: str, targets: int, seed: int) -> None:
         made[certs] = build_horizon_table(builder, HORIZON_TABLE_SAMPLES, certificates=certs)
         made[certs, "s"] = (time.perf_counter() - w0, time.process_time() - c0)
     htable0, htable = made[False], made[True]
+    from flexbeam.solver_builds import load_daqp, using_daqp
+
+    import daqp as wheel
+    try:
+        native = load_daqp(ROOT / "build" / "daqp-native")
+    except FileNotFoundError as exc:
+        print(f"\n(no DAQP built for this CPU, so no session-19 row: {exc})")
+        native = None
     for dwell in (1.0, 0.2):
-        rows, segs = [], {}
-        for name, reach, pool, guesses in (
-                ("QPs alone (before)", False, False, None),
-                ("reach table (session 14)", True, False, None),
-                ("reach table, row pool, warm rounds", True, True, None),
-                (f"the same, horizon table of {len(htable)} (session 17)", True, True, htable0),
-                ("the same, with its certificates (session 18)", True, True, htable)):
+        rows, segs, runs = [], {}, []
+        for name, reach, pool, guesses, module in (
+                ("QPs alone (before)", False, False, None, wheel),
+                ("reach table (session 14)", True, False, None, wheel),
+                ("reach table, row pool, warm rounds", True, True, None, wheel),
+                (f"the same, horizon table of {len(htable)} (session 17)", True, True, htable0,
+                 wheel),
+                ("the same, with its certificates (session 18)", True, True, htable, wheel),
+                ("the same, DAQP built for this CPU (session 19)", True, True, htable, native)):
+            if module is None:
+                continue
             planner, _ = planner_for(cfg, design=design)
             planner.row_pool = planner.warm_rounds = pool
             planner.horizon_table = guesses
@@ -215,17 +230,26 @@ def _replans_of(cfg, name_of_config: str, targets: int, seed: int) -> None:
             per = int(round(dwell / T))
             goals = np.random.default_rng(seed).uniform(g.lower[2], g.upper[2], targets)
             rp = Replanner(planner, T)
-            rp.start(g.rest_state(0.0), float(goals[0]))
-            lat, cpu, qps, seg = [], [], [], []
-            for k in range(1, targets * per):
-                tgt = float(goals[k // per])
-                s0, c0, w0 = planner.solves, time.thread_time(), time.perf_counter()
-                sg = rp.advance(tgt)
-                cpu.append(time.thread_time() - c0)
-                lat.append(time.perf_counter() - w0)
+            with using_daqp(module):
+                rp.start(g.rest_state(0.0), float(goals[0]))
+            key = (reach, pool, None if guesses is None else guesses.certificates is not None,
+                   module is native)
+            runs.append((name, key, planner, rp, module, [], [], [], []))
+        # the variants side by side, one period each in turn (the order rotating), so that a
+        # slow minute of the shared machine falls on all of them
+        for k in range(1, targets * per):
+            tgt = float(goals[k // per])
+            turn = k % len(runs)
+            for name, key, planner, rp, module, lat, cpu, qps, seg in runs[turn:] + runs[:turn]:
+                with using_daqp(module):
+                    s0, c0, w0 = planner.solves, time.thread_time(), time.perf_counter()
+                    sg = rp.advance(tgt)
+                    cpu.append(time.thread_time() - c0)
+                    lat.append(time.perf_counter() - w0)
                 qps.append(planner.solves - s0)
                 seg.append((sg.status, sg.u))
-            segs[(reach, pool, None if guesses is None else guesses.certificates is not None)] = seg
+        for name, key, planner, rp, module, lat, cpu, qps, seg in runs:
+            segs[key] = seg
             lat, cpu, qps = np.array(lat) * 1e3, np.array(cpu) * 1e3, np.array(qps)
             s = np.flatnonzero(qps > 0)
             rows += [(f"{name}: period 1 (the first solve of the process)", lat[0], cpu[0],
@@ -242,12 +266,17 @@ def _replans_of(cfg, name_of_config: str, targets: int, seed: int) -> None:
             rows.append((f"horizon table of {len(htable)} {what}: made once per grid (s)",
                          made[certs, "s"][0], made[certs, "s"][1], ""))
         notes = []
-        for what, old_key, new_key in (("session 15 against session 14", (True, False, None),
-                                        (True, True, None)),
-                                       ("session 17 against session 15", (True, True, None),
-                                        (True, True, False)),
-                                       ("session 18 against session 17", (True, True, False),
-                                        (True, True, True))):
+        for what, old_key, new_key in (("session 15 against session 14", (True, False, None, False),
+                                        (True, True, None, False)),
+                                       ("session 17 against session 15", (True, True, None, False),
+                                        (True, True, False, False)),
+                                       ("session 18 against session 17", (True, True, False,
+                                                                          False),
+                                        (True, True, True, False)),
+                                       ("session 19 against session 18", (True, True, True, False),
+                                        (True, True, True, True))):
+            if old_key not in segs or new_key not in segs:
+                continue
             a, b = segs[old_key], segs[new_key]
             same = sum(x[0] == y[0] for x, y in zip(a, b))
             du = max(float(np.max(np.abs(x[1] - y[1]), initial=0.0)) for x, y in zip(a, b))
@@ -555,6 +584,9 @@ def startup(repeats: int = 5) -> None:
         rc.write_text("svg.hashsalt: flexbeam-bench\n")
         envs = {"old": dict(os.environ, PYTHONPATH=str(old_path)),
                 "new": {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}}
+        native = ROOT / "build" / "daqp-native"
+        if (native / ".stamp").exists():     # session 19: DAQP built for this CPU, first
+            envs["native DAQP"] = dict(envs["new"], PYTHONPATH=str(native))  # on the path
         for e in envs.values():
             e.update(MATPLOTLIBRC=str(rc), SOURCE_DATE_EPOCH="1766000000")
         strip = re.compile(r"\(wall [0-9.]+ s\)|[0-9.]+ s(, cached)?\)|^wrote .*$", re.M)
@@ -923,6 +955,9 @@ def campaign(cases: int, repeats: int = 2, stage_cases: int = 300) -> None:
         envs = {"old": dict(os.environ, PYTHONPATH=str(_old_package(tmp / "old",
                                                                      CAMPAIGN_BASE))),
                 "new": {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}}
+        native = ROOT / "build" / "daqp-native"
+        if (native / ".stamp").exists():     # session 19: DAQP built for this CPU, first
+            envs["native DAQP"] = dict(envs["new"], PYTHONPATH=str(native))  # on the path
 
         def run(v, config, n, controllers, out):
             shutil.rmtree(out, ignore_errors=True)
@@ -936,25 +971,30 @@ def campaign(cases: int, repeats: int = 2, stage_cases: int = 300) -> None:
         rows = []
         for config, controllers, goal in ((DEFAULT, "c1", 2000), (DEFAULT, "c1,c3,zvd", 1000),
                                           (CONFIG, "c1", 2000)):
-            walls = {"old": [], "new": []}
+            walls = {v: [] for v in envs}
             for _ in range(repeats):
-                for v in ("old", "new"):
+                for v in envs:
                     walls[v].append(run(v, config, cases, controllers, tmp / f"run-{v}"))
-            same_csv = ((tmp / "run-old" / "results.csv").read_bytes()
-                        == (tmp / "run-new" / "results.csv").read_bytes())
             summ = {v: {k: x for k, x in json.loads((tmp / f"run-{v}" / "summary.json")
                                                     .read_text()).items() if k not in own}
-                    for v in ("old", "new")}
-            same = ("yes" if same_csv and summ["old"] == summ["new"] else
-                    f"NO (csv {'=' if same_csv else '!='})")
-            for v in ("old", "new"):
+                    for v in envs}
+
+            def same(a, b):
+                same_csv = ((tmp / f"run-{a}" / "results.csv").read_bytes()
+                            == (tmp / f"run-{b}" / "results.csv").read_bytes())
+                return ("yes" if same_csv and summ[a] == summ[b] else
+                        f"NO (csv {'=' if same_csv else '!='}, summary "
+                        f"{'=' if summ[a] == summ[b] else '!='})")
+            for v in envs:
                 w = min(walls[v])
+                note = ("" if v == "old" else same("old", "new") if v == "new"
+                        else f"{same('new', v)} vs new")
                 rows.append((f"{config.name} x {controllers}, {v} (goal >= {goal} cases/s)", w,
-                             cases / w, min(walls["old"]) / w,
-                             same if v == "new" else ""))
+                             cases / w, min(walls["old"]) / w, note))
         load = os.getloadavg()[0]
         table(f"Campaign, rig spec, {cases} cases, seed 3, 2 workers: {CAMPAIGN_BASE} (old) "
-              f"against now, alternated, best of {repeats} (load {load:.2f})",
+              f"against now{' and now with DAQP built for this CPU' if len(envs) > 2 else ''}, "
+              f"alternated, best of {repeats} (load {load:.2f})",
               ("wall (s)", "cases/s", "x old", "same table"), rows)
 
         for config, controllers in ((DEFAULT, "c1"), (DEFAULT, "c1,c3,zvd")):

@@ -179,6 +179,26 @@ def test_distribution_version_is_importlib_metadatas(tmp_path, monkeypatch):
     cache.distribution_version.cache_clear()
 
 
+def test_module_build_is_the_version_and_the_hash_of_the_modules_file(tmp_path, monkeypatch):
+    """``module_build``: the distribution's version, ``+``, the first 16 hex digits of the
+    SHA-256 of the module's file (the imported one, else the one an import would load); a
+    module that does not exist is named."""
+    import hashlib
+    import sys
+
+    import daqp
+    import pytest
+
+    from flexbeam import cache
+
+    digest = hashlib.sha256(open(daqp.__file__, "rb").read()).hexdigest()[:16]
+    assert cache.module_build("daqp") == f"{cache.distribution_version('daqp')}+{digest}"
+    monkeypatch.delitem(sys.modules, "daqp")          # not imported: found where it would be
+    assert cache.module_build("daqp") == f"{cache.distribution_version('daqp')}+{digest}"
+    with pytest.raises(ModuleNotFoundError, match="no_such_module_here"):
+        cache.module_build("no_such_module_here")
+
+
 def test_the_gauss_legendre_rule_from_the_cache_equals_numpys(tmp_path, monkeypatch):
     """The 16-point rule `flexbeam simulate` reads from the cache instead of importing
     numpy.polynomial is leggauss(16) bit for bit, written once then read; with

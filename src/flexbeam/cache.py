@@ -13,7 +13,7 @@ from typing import Callable
 
 import numpy as np
 
-__all__ = ["cache_folder", "cached_arrays", "distribution_version", "CACHE_ENV"]
+__all__ = ["cache_folder", "cached_arrays", "distribution_version", "module_build", "CACHE_ENV"]
 
 #: Environment variable: the cache folder, or ``off`` (also ``0``, empty) for no cache.
 CACHE_ENV = "FLEXBEAM_CACHE"
@@ -289,6 +289,35 @@ def distribution_version(name: str) -> str:
     from importlib.metadata import version as metadata_version
 
     return metadata_version(name)
+
+
+def module_build(name: str) -> str:
+    """The build of the compiled module ``name`` in use: its distribution's version and the
+    SHA-256 (first 16 hex digits) of the module's file, ``"0.11.0+3f2a..."``.
+
+    Two builds of one version need not give the same bits: DAQP's wheel and a build of
+    its source for this CPU (``make native-daqp``) give plans that agree to 1e-12 V but not
+    bit for bit (docs/paper-notes.md N47, session 19). So what a solver computed is keyed
+    on its build, not on its version alone. The module is the one imported as ``name``
+    (``sys.modules``), else the one an import would load; each file is hashed once a
+    process.
+    """
+    module = sys.modules.get(name)
+    path = getattr(module, "__file__", None)
+    if path is None:
+        from importlib.util import find_spec
+
+        spec = find_spec(name)
+        path = None if spec is None else spec.origin
+    if path is None:
+        raise ModuleNotFoundError(f"no module named {name!r}")
+    return f"{distribution_version(name)}+{_file_digest(os.path.realpath(path))}"
+
+
+@lru_cache(maxsize=None)
+def _file_digest(path: str) -> str:
+    with open(path, "rb") as f:
+        return hashlib.sha256(f.read()).hexdigest()[:16]
 
 
 def _normalised(name: str) -> str:

@@ -113,6 +113,11 @@ class HorizonTable:
             raise ValueError("certificates (S, 1 + 2n) and certified (S,) go together, one "
                              "row per entry")
         object.__setattr__(self, "_norms", (self.theta ** 2).sum(axis=1))
+        # the products of a query with every entry, as a row vector times these transposed
+        # copies: 12-18 us against 40-46 us for 6000 entries by the rows (N47, session 19)
+        object.__setattr__(self, "_theta_t", np.ascontiguousarray(self.theta.T))
+        object.__setattr__(self, "_certificates_t", None if self.certificates is None
+                           else np.ascontiguousarray(self.certificates.T))
 
     def __len__(self) -> int:
         return len(self.horizons)
@@ -150,7 +155,7 @@ class HorizonTable:
 
     def _nearest(self, f):
         """The :data:`NEIGHBOURS` entries nearest the features ``f`` and their distances."""
-        d2 = self._norms - 2.0 * (self.theta @ f)           # |theta_i - f|^2 - |f|^2
+        d2 = self._norms - 2.0 * (f @ self._theta_t)        # |theta_i - f|^2 - |f|^2
         idx = np.argpartition(d2, NEIGHBOURS - 1)[:NEIGHBOURS]
         return idx, np.sqrt(np.maximum(d2[idx] + f @ f, 0.0))
 
@@ -167,12 +172,14 @@ class HorizonTable:
         if self.certificates is None:
             return 0
         x0, xd = np.asarray(x0, float), np.asarray(xd, float)
-        v = self.certificates @ np.concatenate(([1.0], x0, xd))
-        if np.isfinite(self.mirror):
+        if np.isfinite(self.mirror):            # the pair and its mirror image in one product
             m0, md = -x0, -xd
             m0[-2] += self.mirror
             md[-2] += self.mirror
-            v = np.maximum(v, self.certificates @ np.concatenate(([1.0], m0, md)))
+            v = (np.array([np.concatenate(([1.0], x0, xd)), np.concatenate(([1.0], m0, md))])
+                 @ self._certificates_t).max(axis=0)
+        else:
+            v = np.concatenate(([1.0], x0, xd)) @ self._certificates_t
         ok = v > 0
         return int(self.certified[ok].max()) if ok.any() else 0
 
@@ -318,13 +325,13 @@ def horizon_table(planner, samples: int = HORIZON_TABLE_SAMPLES, seed: int = 0,
     progress bar on standard error while the table is made, when that is a terminal."""
     from pathlib import Path
 
-    from ..cache import cached_arrays, distribution_version
+    from ..cache import cached_arrays, distribution_version, module_build
     from . import certificate, timeoptimal
 
     g = planner.grid
     key = (g.Ad, g.Bd, g.E, g.F, g.H, g.lower, g.upper, float(g.budget), float(g.Ts),
            planner.max_horizon, int(samples), int(seed),
-           distribution_version("daqp"), distribution_version("scipy"))
+           module_build("daqp"), distribution_version("scipy"))
 
     def make() -> dict:
         if callable(progress) or progress is False:

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass
-from functools import lru_cache
 
 import numpy as np
 
@@ -368,11 +367,10 @@ class Replanner:
         return self.segment
 
 
-@lru_cache(maxsize=1)
 def _solver_versions() -> tuple[str, str]:
-    """DAQP's and scipy's versions (part of the prepared plans' key; read once). DAQP has
-    no ``__version__``: its distribution's metadata, read without importing
-    importlib.metadata (:func:`flexbeam.cache.distribution_version`)."""
-    from ..cache import distribution_version
+    """DAQP's build and scipy's version (part of the prepared plans' key): DAQP's version
+    and the hash of its module's file (:func:`flexbeam.cache.module_build`: two builds of
+    one version give other bits), read without importing importlib.metadata."""
+    from ..cache import distribution_version, module_build
 
-    return distribution_version("daqp"), distribution_version("scipy")
+    return module_build("daqp"), distribution_version("scipy")

@@ -682,13 +682,13 @@ class TimeOptimalPlanner:
         if self._reach is None:
             from pathlib import Path
 
-            from ..cache import cached_arrays, distribution_version
+            from ..cache import cached_arrays, distribution_version, module_build
 
             g = self.grid
             other = np.flatnonzero(g.H[:, -2] == 0)     # the LP drops the base-position rows
             key = (g.Ad, g.Bd, g.E, g.F, g.H, g.lower[other], g.upper[other], self._span(),
                    float(g.budget), float(g.Ts), self.max_horizon,
-                   distribution_version("daqp"), distribution_version("scipy"))
+                   module_build("daqp"), distribution_version("scipy"))
             value = cached_arrays("rest-reach", key, (Path(__file__),),
                                   lambda: {"reach": self._compute_reach()}, memo=True)
             self._reach = np.asarray(value["reach"], dtype=float)
