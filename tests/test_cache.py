@@ -181,9 +181,13 @@ def test_distribution_version_is_importlib_metadatas(tmp_path, monkeypatch):
 
 def test_module_build_is_the_version_and_the_hash_of_the_modules_file(tmp_path, monkeypatch):
     """``module_build``: the distribution's version, ``+``, the first 16 hex digits of the
-    SHA-256 of the module's file (the imported one, else the one an import would load); a
-    module that does not exist is named."""
+    SHA-256 of the module file's size, modification time and first and last 64 KiB (the
+    imported module's file, else the one an import would load); a byte changed at either
+    end, another size or another time is another build; a module that does not exist is
+    named."""
     import hashlib
+    import os
+    import shutil
     import sys
 
     import daqp
@@ -191,10 +195,36 @@ def test_module_build_is_the_version_and_the_hash_of_the_modules_file(tmp_path, 
 
     from flexbeam import cache
 
-    digest = hashlib.sha256(open(daqp.__file__, "rb").read()).hexdigest()[:16]
-    assert cache.module_build("daqp") == f"{cache.distribution_version('daqp')}+{digest}"
+    def expected(path):
+        data, st = open(path, "rb").read(), os.stat(path)
+        h = hashlib.sha256(f"{st.st_size} {st.st_mtime_ns}".encode())
+        h.update(data[:65536])
+        h.update(data[max(65536, len(data) - 65536):])
+        return h.hexdigest()[:16]
+
+    version = cache.distribution_version("daqp")
+    assert cache.module_build("daqp") == f"{version}+{expected(daqp.__file__)}"
     monkeypatch.delitem(sys.modules, "daqp")          # not imported: found where it would be
-    assert cache.module_build("daqp") == f"{cache.distribution_version('daqp')}+{digest}"
+    assert cache.module_build("daqp") == f"{version}+{expected(daqp.__file__)}"
+    # a copy with the same time: the same digest; a byte changed at the head or the tail,
+    # or another time: another
+    copy = tmp_path / "m.so"
+    shutil.copy2(daqp.__file__, copy)
+    base = cache._file_digest(str(copy))
+    assert base == expected(copy) == expected(daqp.__file__)
+    st = os.stat(copy)
+    for at in (100, st.st_size - 100):
+        data = bytearray(copy.read_bytes())
+        data[at] ^= 1
+        copy.write_bytes(bytes(data))
+        os.utime(copy, ns=(st.st_atime_ns, st.st_mtime_ns))
+        assert cache._file_digest(str(copy)) != base
+        data[at] ^= 1
+        copy.write_bytes(bytes(data))
+        os.utime(copy, ns=(st.st_atime_ns, st.st_mtime_ns))
+        assert cache._file_digest(str(copy)) == base
+    os.utime(copy, ns=(st.st_atime_ns, st.st_mtime_ns + 1))
+    assert cache._file_digest(str(copy)) != base
     with pytest.raises(ModuleNotFoundError, match="no_such_module_here"):
         cache.module_build("no_such_module_here")
 

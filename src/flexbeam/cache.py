@@ -292,15 +292,18 @@ def distribution_version(name: str) -> str:
 
 
 def module_build(name: str) -> str:
-    """The build of the compiled module ``name`` in use: its distribution's version and the
-    SHA-256 (first 16 hex digits) of the module's file, ``"0.11.0+3f2a..."``.
+    """The build of the compiled module ``name`` in use: its distribution's version and a
+    digest of the module's file, ``"0.11.0+3f2a..."``.
 
     Two builds of one version need not give the same bits: DAQP's wheel and a build of
     its source for this CPU (``make native-daqp``) give plans that agree to 1e-12 V but not
     bit for bit (docs/paper-notes.md N47, session 19). So what a solver computed is keyed
     on its build, not on its version alone. The module is the one imported as ``name``
-    (``sys.modules``), else the one an import would load; each file is hashed once a
-    process.
+    (``sys.modules``), else the one an import would load. The digest (SHA-256, first 16
+    hex digits) is of the file's size, its modification time and its first and last 64 KiB:
+    0.1 ms, where hashing DAQP's whole 3.9 MB file took 5.8 ms of a 0.22 s ``flexbeam
+    simulate``. Another build has other bytes there (and an installed file a new time); a
+    reinstall of the same build is a new time too, which only makes a cache miss once.
     """
     module = sys.modules.get(name)
     path = getattr(module, "__file__", None)
@@ -314,10 +317,21 @@ def module_build(name: str) -> str:
     return f"{distribution_version(name)}+{_file_digest(os.path.realpath(path))}"
 
 
-@lru_cache(maxsize=None)
 def _file_digest(path: str) -> str:
+    st = os.stat(path)             # a write changes the status time: read the file again
+    return _head_tail_digest(path, st.st_size, st.st_mtime_ns, st.st_ctime_ns, st.st_ino)
+
+
+@lru_cache(maxsize=None)
+def _head_tail_digest(path: str, size: int, mtime_ns: int, ctime_ns: int, inode: int,
+                      part: int = 65536) -> str:
+    h = hashlib.sha256(f"{size} {mtime_ns}".encode())
     with open(path, "rb") as f:
-        return hashlib.sha256(f.read()).hexdigest()[:16]
+        h.update(f.read(part))
+        if size > part:
+            f.seek(max(part, size - part))
+            h.update(f.read(part))
+    return h.hexdigest()[:16]
 
 
 def _normalised(name: str) -> str:

@@ -172,14 +172,12 @@ class HorizonTable:
         if self.certificates is None:
             return 0
         x0, xd = np.asarray(x0, float), np.asarray(xd, float)
-        if np.isfinite(self.mirror):            # the pair and its mirror image in one product
+        v = np.concatenate(([1.0], x0, xd)) @ self._certificates_t
+        if np.isfinite(self.mirror):            # and at its mirror image
             m0, md = -x0, -xd
             m0[-2] += self.mirror
             md[-2] += self.mirror
-            v = (np.array([np.concatenate(([1.0], x0, xd)), np.concatenate(([1.0], m0, md))])
-                 @ self._certificates_t).max(axis=0)
-        else:
-            v = np.concatenate(([1.0], x0, xd)) @ self._certificates_t
+            v = np.maximum(v, np.concatenate(([1.0], m0, md)) @ self._certificates_t)
         ok = v > 0
         return int(self.certified[ok].max()) if ok.any() else 0
 
@@ -319,7 +317,7 @@ def horizon_table(planner, samples: int = HORIZON_TABLE_SAMPLES, seed: int = 0,
                   progress: bool | Callable[[int], None] | None = None) -> HorizonTable:
     """:func:`build_horizon_table`, remembered across processes
     (:func:`flexbeam.cache.cached_arrays`, keyed on the grid, the horizon limit, the size,
-    the seed, DAQP's and scipy's versions and the planner's code).
+    the seed, DAQP's build (:func:`~flexbeam.cache.module_build`), scipy's version and the planner's code).
 
     ``progress``: a callable (as :func:`build_horizon_table`'s), False (none), or None: a
     progress bar on standard error while the table is made, when that is a terminal."""
