@@ -9,7 +9,7 @@ import pytest
 from flexbeam.cache import distribution_version, module_build
 from flexbeam.outer.replanner import _solver_versions
 from flexbeam.outer.setup import planner_for
-from flexbeam.solver_builds import load_daqp, using_daqp
+from flexbeam.solver_builds import daqp_build, load_daqp, using_daqp
 
 # the horizon table's tests' design, and their seeded mid-move replans
 from test_outer_horizon_table import _mid_move_replans, design  # noqa: F401
@@ -99,3 +99,15 @@ def test_what_a_build_computed_is_keyed_on_the_build(native):
 def test_a_folder_without_daqp_is_named(tmp_path):
     with pytest.raises(FileNotFoundError, match=f"folder = '{tmp_path}'.*no DAQP extension"):
         load_daqp(tmp_path)
+
+
+def test_the_build_in_use_is_named(native):
+    """``daqp_build`` reads the platform tag beside the module in use: the index's wheel (a
+    manylinux tag) or a build of the source here (a plain linux tag), with the version."""
+    version = distribution_version("daqp")
+    with using_daqp(native):
+        assert daqp_build() == f"DAQP {version}, built here (linux_x86_64)"
+    if _installed_from_a_wheel():
+        assert daqp_build().startswith(f"DAQP {version}, wheel (manylinux")
+    else:
+        assert daqp_build() == f"DAQP {version}, built here (linux_x86_64)"

@@ -353,6 +353,9 @@ def test_simulate_says_a_linear_law_claims_no_omega(capsys):
                     r"period: median ([0-9.e+-]+) ms, max ([0-9.e+-]+) ms, (\d+) over 5 ms", out)
     assert got and int(got[1]) == round(0.2 / load_config(CERTIFIED).outer.period) - 1
     assert 0 < float(got[2]) <= float(got[3]) and int(got[4]) <= int(got[1])
+    from flexbeam.solver_builds import daqp_build
+
+    assert f"(this machine, this run; {daqp_build()})" in out and "DAQP 0." in out
     assert main(["simulate", str(CERTIFIED.parent / "hiwin-switching.toml"), "--controller", "c1",
                  "--duration", "0.2"]) == 0
     out = capsys.readouterr().out

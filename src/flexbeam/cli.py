@@ -733,13 +733,15 @@ def cmd_simulate(args) -> int:
     print(table_text({args.controller: m}, {}))
     lat = getattr(r, "replan_latency_s", None)
     if lat is not None and len(lat):
+        from .solver_builds import daqp_build
+
         ms = 1e3 * np.asarray(lat)
         prep = getattr(r, "prepare_time_s", 0.0) or 0.0
         print(f"replanner: {len(ms)} outer periods after the first (u_r = 0), wall time a "
               f"period: median {np.median(ms):.3g} ms, max {ms.max():.3g} ms, "
               f"{int((ms > 5).sum())} over 5 ms"
               + (f"; {1e3 * prep:.3g} ms of plans prepared before the run" if prep else "")
-              + " (this machine, this run)")
+              + f" (this machine, this run; {daqp_build()})")
     if "peak_V_over_c2" in m:
         if cfg.inner.switching == "none":
             # a linear law claims no invariant set (N31): its certificate is the moves' (N36)

@@ -3,12 +3,13 @@
 from __future__ import annotations
 
 import importlib.util
+import os
 import sys
 from contextlib import contextmanager
 from pathlib import Path
 from types import ModuleType
 
-__all__ = ["load_daqp", "using_daqp"]
+__all__ = ["load_daqp", "using_daqp", "daqp_build"]
 
 
 def load_daqp(folder) -> ModuleType:
@@ -58,3 +59,40 @@ def using_daqp(module: ModuleType):
             sys.modules.pop("daqp", None)
         else:
             sys.modules["daqp"] = before
+
+
+def daqp_build() -> str:
+    """Which DAQP the planner uses, for timings to say: ``"DAQP 0.11.0, wheel
+    (manylinux_2_17_x86_64)"`` for a wheel from the package index, ``"DAQP 0.11.0, built
+    here (linux_x86_64)"`` for a build of its source on this machine (``make native-daqp``,
+    or the build beside the wheel in :func:`using_daqp`). Read from the platform tag of the
+    ``WHEEL`` file beside the module (a plain ``linux_*`` tag: built here; a ``manylinux``
+    or ``musllinux`` one: the index's), without importing :mod:`importlib.metadata`; other
+    platforms' tags are given as they are."""
+    from importlib.util import find_spec
+
+    module = sys.modules.get("daqp")
+    path = getattr(module, "__file__", None)
+    if path is None:
+        spec = find_spec("daqp")
+        path = None if spec is None else spec.origin
+    if path is None:
+        return "DAQP not installed"
+    folder = os.path.dirname(path)
+    for entry in sorted(os.listdir(folder)):
+        if not (entry.lower().startswith("daqp-") and entry.endswith(".dist-info")):
+            continue
+        version = entry[len("daqp-"):-len(".dist-info")]
+        try:
+            with open(os.path.join(folder, entry, "WHEEL"), encoding="utf-8") as f:
+                tags = [line.split(":", 1)[1].strip() for line in f
+                        if line.lower().startswith("tag:")]
+        except OSError:
+            tags = []
+        platform = tags[0].split("-")[-1] if tags else "no tag"
+        if "manylinux" in platform or "musllinux" in platform:
+            return f"DAQP {version}, wheel ({platform})"
+        if platform.startswith("linux_"):
+            return f"DAQP {version}, built here ({platform})"
+        return f"DAQP {version} ({platform})"
+    return f"DAQP (no metadata beside {path})"
