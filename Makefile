@@ -49,11 +49,12 @@ chromium:
 		chromium chromium-driver) >/dev/null 2>&1; } || \
 		echo "make: chromium could not be installed; tests/test_report_browser.py will say so"
 
-# DAQP built from its source for this CPU (-O3 -march=native; its wheel is generic x86-64):
-# 1.5-1.9x faster solves at the long horizons of mid-move replans, plans within 1e-12 V of
-# the wheel's but not its bits (docs/paper-notes.md N47, session 19). `make native-daqp`
-# installs such a build in .venv; `make wheel-daqp` puts the wheel back. The build below sits
-# beside the installed one, for the tests and the bench that compare the two.
+# DAQP built from its source for this CPU (-O3 -march=native, or DAQP_CFLAGS=...; its wheel
+# is generic x86-64): a long-horizon solve of a mid-move replan about 2.5x faster, plans
+# within 1e-12 V of the wheel's but not its bits (docs/paper-notes.md N47, session 19).
+# `make native-daqp` installs such a build in .venv; `make wheel-daqp` puts the wheel back.
+# The build below sits beside the installed one, for the tests and the bench that compare
+# the two.
 DAQP_VERSION = $(shell $(PY) -c "import flexbeam.cache as c; print(c.distribution_version('daqp'))")
 DAQP_NATIVE := build/daqp-native
 DAQP_CFLAGS := -O3 -march=native
