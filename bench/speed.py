@@ -584,12 +584,11 @@ def startup(repeats: int = 5) -> None:
         rc.write_text("svg.hashsalt: flexbeam-bench\n")
         envs = {"old": dict(os.environ, PYTHONPATH=str(old_path)),
                 "new": {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}}
-        native = ROOT / "build" / "daqp-native"
-        if (native / ".stamp").exists():     # session 19: DAQP built for this CPU, first
-            envs["native DAQP"] = dict(envs["new"], PYTHONPATH=str(native))  # on the path
         for e in envs.values():
             e.update(MATPLOTLIBRC=str(rc), SOURCE_DATE_EPOCH="1766000000")
-        strip = re.compile(r"\(wall [0-9.]+ s\)|[0-9.]+ s(, cached)?\)|^wrote .*$", re.M)
+        # the times a run measures of itself (and session 18's replanner line, all times)
+        strip = re.compile(r"\(wall [0-9.]+ s\)|[0-9.]+ s(, cached)?\)|^wrote .*$|^replanner: .*$",
+                           re.M)
 
         def run(v, cmd):
             r = subprocess.run(cmd, check=True, capture_output=True, text=True, env=envs[v],
