@@ -481,9 +481,11 @@ def cli() -> None:
     compare_ab()
 
 
-#: Session 14's branch point (main before the figure process and the pinned ticks): the
-#: baseline of :func:`compare_ab`, its Python files over this install's C library.
-COMPARE_BASE = "0950708"
+#: The baseline of :func:`compare_ab`, its Python files over this install's C library. It
+#: was 0950708, session 14's branch point (before the figure process and the pinned ticks);
+#: those files refuse the runtime's layout of session 15 (14), so since session 19 it is
+#: session 17's start, the commit of ``CAMPAIGN_BASE`` below.
+COMPARE_BASE = "fec0ebc"
 
 
 def compare_ab(repeats: int = 3) -> None:
@@ -538,9 +540,12 @@ def compare_ab(repeats: int = 3) -> None:
           ("best (s)", "median (s)", "CPU (s)", "x before", "same files"), rows)
 
 
-#: The commit before session 13's start-up work (main on 2026-12-22): the baseline of
-#: :func:`startup`, its Python files run over this install's C library (runtime/ unchanged).
-STARTUP_BASE = "f3edab9"
+#: The baseline of :func:`startup`, its Python files run over this install's C library. It
+#: was f3edab9, the commit before session 13's start-up work; session 15 changed the
+#: runtime's layout (14), so those files refuse today's library ("runtime layout version 14
+#: != binding's 13"): since session 19 the baseline is :data:`CAMPAIGN_BASE`'s commit
+#: (session 17's start), the oldest whose Python runs over it.
+STARTUP_BASE = "fec0ebc"
 
 
 def _old_package(tmp: Path, commit: str = STARTUP_BASE) -> Path:
