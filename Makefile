@@ -5,7 +5,8 @@ PY := $(VENV)/bin/python
 STAMP := $(VENV)/.stamp-install
 SOURCES := pyproject.toml $(shell find src runtime -type f \( -name '*.py' -o -name '*.c' -o -name '*.h' -o -name 'CMakeLists.txt' -o -path 'runtime/export/*' \) 2>/dev/null)
 
-.PHONY: demo test test-c test-py bench vectors clean clang chromium rt-demo native-daqp wheel-daqp
+.PHONY: demo test test-c test-py bench vectors clean clang chromium rt-demo native-daqp wheel-daqp \
+	daqp-native-build
 
 $(PY):
 	$(PYTHON) -m venv $(VENV)
@@ -51,19 +52,26 @@ chromium:
 
 # DAQP built from its source for this CPU (-O3 -march=native, or DAQP_CFLAGS=...; its wheel
 # is generic x86-64): a long-horizon solve of a mid-move replan about 2.5x faster, plans
-# within 1e-12 V of the wheel's but not its bits (docs/paper-notes.md N47, session 19).
+# within about 1e-12 V of the wheel's but not its bits (docs/paper-notes.md N47, session 19).
 # `make native-daqp` installs such a build in .venv; `make wheel-daqp` puts the wheel back.
-# The build below sits beside the installed one, for the tests and the bench that compare
-# the two.
+# The build below (daqp-native-build) sits beside the installed one, for the tests and the
+# bench that compare the two.
 DAQP_VERSION = $(shell $(PY) -c "import flexbeam.cache as c; print(c.distribution_version('daqp'))")
 DAQP_NATIVE := build/daqp-native
-DAQP_CFLAGS := -O3 -march=native
+DAQP_CFLAGS ?= -O3 -march=native
 
-$(DAQP_NATIVE)/.stamp: | $(STAMP)
-	rm -rf $(DAQP_NATIVE) && mkdir -p $(DAQP_NATIVE)
-	CFLAGS="$(DAQP_CFLAGS)" $(PY) -m pip install --quiet --no-cache-dir --no-deps --no-binary daqp \
-		--target $(DAQP_NATIVE) "daqp==$(DAQP_VERSION)"
-	touch $@
+# remade when the installed version, the flags or the CPU differ from the stamp's; without a
+# network or a compiler it says so, and tests/test_daqp_builds.py fails with that message
+daqp-native-build: | $(STAMP)
+	@want="$(DAQP_VERSION) $(DAQP_CFLAGS) $$(grep -m1 'model name' /proc/cpuinfo 2>/dev/null | cut -d: -f2)"; \
+	if [ "$$(cat $(DAQP_NATIVE)/.stamp 2>/dev/null)" != "$$want" ]; then \
+		echo "make: DAQP $(DAQP_VERSION) from its source with $(DAQP_CFLAGS) into $(DAQP_NATIVE)"; \
+		rm -rf $(DAQP_NATIVE) && mkdir -p $(DAQP_NATIVE) && \
+		CFLAGS="$(DAQP_CFLAGS)" $(PY) -m pip install --quiet --no-cache-dir --no-deps \
+			--no-binary daqp --target $(DAQP_NATIVE) "daqp==$(DAQP_VERSION)" && \
+		echo "$$want" > $(DAQP_NATIVE)/.stamp || \
+		echo "make: DAQP could not be built from its source; tests/test_daqp_builds.py will say so"; \
+	fi
 
 native-daqp: $(STAMP)
 	CFLAGS="$(DAQP_CFLAGS)" $(PY) -m pip install --quiet --no-cache-dir --no-deps --force-reinstall \
@@ -73,7 +81,7 @@ wheel-daqp: $(STAMP)
 	$(PY) -m pip install --quiet --no-deps --force-reinstall --only-binary daqp \
 		"daqp==$(DAQP_VERSION)"
 
-test-py: $(STAMP) clang chromium $(DAQP_NATIVE)/.stamp
+test-py: $(STAMP) clang chromium daqp-native-build
 	$(PY) -m pytest -n auto --durations=15
 
 test: test-c test-py
@@ -89,7 +97,7 @@ rt-demo: $(STAMP)
 	$(VENV)/bin/flexbeam export configs/hiwin.toml --law build/rt-demo-law.npz --out build/rt-demo --force
 	$(MAKE) -C build/rt-demo rt-demo
 
-bench: $(STAMP) $(DAQP_NATIVE)/.stamp
+bench: $(STAMP) daqp-native-build
 	$(PY) bench/run.py
 
 clean:

@@ -592,7 +592,7 @@ def startup(repeats: int = 5) -> None:
         for e in envs.values():
             e.update(MATPLOTLIBRC=str(rc), SOURCE_DATE_EPOCH="1766000000")
         # the times a run measures of itself (and session 18's replanner line, all times)
-        strip = re.compile(r"\(wall [0-9.]+ s\)|[0-9.]+ s(, cached)?\)|^wrote .*$|^replanner: .*$",
+        strip = re.compile(r"\(wall [0-9.]+ s\)|[0-9.]+ s(, cached)?\)|^wrote .*$|^replanner: .*\n",
                            re.M)
 
         def run(v, cmd):

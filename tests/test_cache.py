@@ -195,6 +195,9 @@ def test_module_build_is_the_version_and_the_hash_of_the_modules_file(tmp_path, 
 
     from flexbeam import cache
 
+    assert cache.dist_info_beside(daqp.__file__, "daqp") is not None
+    assert cache.dist_info_beside(str(tmp_path / "x.so"), "daqp") is None
+
     def expected(path):
         data, st = open(path, "rb").read(), os.stat(path)
         h = hashlib.sha256(f"{st.st_size} {st.st_mtime_ns}".encode())
@@ -218,10 +221,14 @@ def test_module_build_is_the_version_and_the_hash_of_the_modules_file(tmp_path, 
         data[at] ^= 1
         copy.write_bytes(bytes(data))
         os.utime(copy, ns=(st.st_atime_ns, st.st_mtime_ns))
+        # (the memo is keyed on the status time too, which a coarse clock may not move
+        # between two writes here: the digest itself is what this loop checks)
+        cache._head_tail_digest.cache_clear()
         assert cache._file_digest(str(copy)) != base
         data[at] ^= 1
         copy.write_bytes(bytes(data))
         os.utime(copy, ns=(st.st_atime_ns, st.st_mtime_ns))
+        cache._head_tail_digest.cache_clear()
         assert cache._file_digest(str(copy)) == base
     os.utime(copy, ns=(st.st_atime_ns, st.st_mtime_ns + 1))
     assert cache._file_digest(str(copy)) != base

@@ -21,7 +21,8 @@ NATIVE = Path(__file__).resolve().parents[1] / "build" / "daqp-native"
 def native():
     if not (NATIVE / ".stamp").exists():
         pytest.fail(f"{NATIVE} holds no DAQP build: `make test` makes it "
-                    "(`make build/daqp-native/.stamp` alone)")
+                    "(`make daqp-native-build` alone; it needs the package index and a C "
+                    "compiler)")
     return load_daqp(NATIVE)
 
 
@@ -30,7 +31,8 @@ def _installed_from_a_wheel() -> bool:
     of its source here (``make native-daqp``)."""
     import importlib.metadata as md
 
-    return "manylinux" in (md.distribution("daqp").read_text("WHEEL") or "")
+    tags = md.distribution("daqp").read_text("WHEEL") or ""
+    return "manylinux" in tags or "musllinux" in tags
 
 
 def test_the_native_build_is_another_build_of_the_installed_version(native):
@@ -48,6 +50,9 @@ def test_the_native_build_is_another_build_of_the_installed_version(native):
     installed = module_build("daqp")
     if _installed_from_a_wheel():        # else `make native-daqp` installed a build alike
         assert built != installed
+    # the version is read beside each module: the side build's own metadata says it
+    side = (NATIVE / f"daqp-{distribution_version('daqp')}.dist-info" / "METADATA")
+    assert side.is_file(), f"{NATIVE} holds another DAQP version than the installed one"
     assert built.split("+")[0] == installed.split("+")[0] == distribution_version("daqp")
     with pytest.raises(RuntimeError), using_daqp(native):
         raise RuntimeError("the wheel comes back after an error too")
@@ -87,8 +92,9 @@ def test_the_native_build_plans_as_the_wheel(hiwin, design, native, monkeypatch)
 
 def test_what_a_build_computed_is_keyed_on_the_build(native):
     """The prepared plans' key (and the reach and horizon tables', by the same
-    :func:`~flexbeam.cache.module_build`) holds DAQP's build, not its version alone: a
-    cache written with the wheel is not read with the native build."""
+    :func:`~flexbeam.cache.module_build`) holds DAQP's build, not its version alone: the
+    keys of the two builds differ, so a cache written with one is not read with the
+    other."""
     wheel_key = _solver_versions()
     with using_daqp(native):
         native_key = _solver_versions()
@@ -97,6 +103,8 @@ def test_what_a_build_computed_is_keyed_on_the_build(native):
 
 
 def test_a_folder_without_daqp_is_named(tmp_path):
+    """Also a folder with another Python's build only: this interpreter's suffix is needed."""
+    (tmp_path / "daqp.cpython-27-x86_64-linux-gnu.so").write_bytes(b"not this ABI")
     with pytest.raises(FileNotFoundError, match=f"folder = '{tmp_path}'.*no DAQP extension"):
         load_daqp(tmp_path)
 
@@ -106,8 +114,8 @@ def test_the_build_in_use_is_named(native):
     manylinux tag) or a build of the source here (a plain linux tag), with the version."""
     version = distribution_version("daqp")
     with using_daqp(native):
-        assert daqp_build() == f"DAQP {version}, built here (linux_x86_64)"
+        assert daqp_build().startswith(f"DAQP {version}, built here (linux_")
     if _installed_from_a_wheel():
-        assert daqp_build().startswith(f"DAQP {version}, wheel (manylinux")
+        assert daqp_build().startswith(f"DAQP {version}, wheel (m")     # many- or musllinux
     else:
-        assert daqp_build() == f"DAQP {version}, built here (linux_x86_64)"
+        assert daqp_build().startswith(f"DAQP {version}, built here (linux_")

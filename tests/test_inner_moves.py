@@ -355,7 +355,7 @@ def test_simulate_says_a_linear_law_claims_no_omega(capsys):
     assert 0 < float(got[2]) <= float(got[3]) and int(got[4]) <= int(got[1])
     from flexbeam.solver_builds import daqp_build
 
-    assert f"(this machine, this run; {daqp_build()})" in out and "DAQP 0." in out
+    assert f"(this machine, this run; {daqp_build()})" in out and "; DAQP " in out
     assert main(["simulate", str(CERTIFIED.parent / "hiwin-switching.toml"), "--controller", "c1",
                  "--duration", "0.2"]) == 0
     out = capsys.readouterr().out

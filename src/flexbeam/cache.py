@@ -13,7 +13,8 @@ from typing import Callable
 
 import numpy as np
 
-__all__ = ["cache_folder", "cached_arrays", "distribution_version", "module_build", "CACHE_ENV"]
+__all__ = ["cache_folder", "cached_arrays", "distribution_version", "module_build",
+           "dist_info_beside", "CACHE_ENV"]
 
 #: Environment variable: the cache folder, or ``off`` (also ``0``, empty) for no cache.
 CACHE_ENV = "FLEXBEAM_CACHE"
@@ -295,7 +296,9 @@ def module_build(name: str) -> str:
     """The build of the compiled module ``name`` in use: its distribution's version and a
     digest of the module's file, ``"0.11.0+3f2a..."``.
 
-    Two builds of one version need not give the same bits: DAQP's wheel and a build of
+    The version is that of the ``.dist-info`` beside the module's file
+    (:func:`dist_info_beside`), else :func:`distribution_version`'s. Two builds of one
+    version need not give the same bits: DAQP's wheel and a build of
     its source for this CPU (``make native-daqp``) give plans that agree to 1e-12 V but not
     bit for bit (docs/paper-notes.md N47, session 19). So what a solver computed is keyed
     on its build, not on its version alone. The module is the one imported as ``name``
@@ -314,7 +317,26 @@ def module_build(name: str) -> str:
         path = None if spec is None else spec.origin
     if path is None:
         raise ModuleNotFoundError(f"no module named {name!r}")
-    return f"{distribution_version(name)}+{_file_digest(os.path.realpath(path))}"
+    info = dist_info_beside(path, name)
+    version = None if info is None else _metadata_version(os.path.join(info, "METADATA"))
+    return f"{version or distribution_version(name)}+{_file_digest(os.path.realpath(path))}"
+
+
+def dist_info_beside(path: str, name: str) -> str | None:
+    """The ``.dist-info`` folder of distribution ``name`` in the folder of the module file
+    ``path`` (where pip installs both, also with ``--target``), or None: the metadata of
+    the build in use, not of the first distribution of that name on ``sys.path``."""
+    folder = os.path.dirname(os.path.abspath(path))
+    want = _normalised(name)
+    try:
+        names = sorted(os.listdir(folder))
+    except OSError:
+        return None
+    for n in names:
+        stem, dot, kind = n.lower().rpartition(".")
+        if dot and kind == "dist-info" and _normalised(stem.partition("-")[0]) == want:
+            return os.path.join(folder, n)
+    return None
 
 
 def _file_digest(path: str) -> str:

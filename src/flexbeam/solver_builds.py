@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import importlib.machinery
 import importlib.util
 import os
 import sys
@@ -14,7 +15,7 @@ __all__ = ["load_daqp", "using_daqp", "daqp_build"]
 
 def load_daqp(folder) -> ModuleType:
     """The DAQP extension module in ``folder`` (a ``pip install --target`` of DAQP, as
-    ``make build/daqp-native/.stamp`` makes one), loaded without replacing the installed
+    ``make daqp-native-build`` makes one), loaded without replacing the installed
     ``daqp``.
 
     The planner imports ``daqp`` at each solve, so a module loaded here is used where
@@ -28,10 +29,12 @@ def load_daqp(folder) -> ModuleType:
         ``folder`` holds no DAQP extension module.
     """
     folder = Path(folder)
-    found = sorted(folder.glob("daqp.*.so")) + sorted(folder.glob("daqp.*.pyd"))
+    found = [folder / f"daqp{suffix}" for suffix in importlib.machinery.EXTENSION_SUFFIXES
+             if (folder / f"daqp{suffix}").is_file()]       # this interpreter's ABI only
     if not found:
-        raise FileNotFoundError(f"folder = {str(folder)!r}: no DAQP extension module "
-                                "(daqp.*.so) in it; make it with `make build/daqp-native/.stamp`")
+        raise FileNotFoundError(f"folder = {str(folder)!r}: no DAQP extension module of this "
+                                "Python in it (daqp" + importlib.machinery.EXTENSION_SUFFIXES[0]
+                                + "); make one with `make daqp-native-build`")
     before = sys.modules.get("daqp")
     try:                     # loading an extension may register it as ``daqp``: undone below
         spec = importlib.util.spec_from_file_location("daqp", found[0])
@@ -78,21 +81,21 @@ def daqp_build() -> str:
         path = None if spec is None else spec.origin
     if path is None:
         return "DAQP not installed"
-    folder = os.path.dirname(path)
-    for entry in sorted(os.listdir(folder)):
-        if not (entry.lower().startswith("daqp-") and entry.endswith(".dist-info")):
-            continue
-        version = entry[len("daqp-"):-len(".dist-info")]
-        try:
-            with open(os.path.join(folder, entry, "WHEEL"), encoding="utf-8") as f:
-                tags = [line.split(":", 1)[1].strip() for line in f
-                        if line.lower().startswith("tag:")]
-        except OSError:
-            tags = []
-        platform = tags[0].split("-")[-1] if tags else "no tag"
-        if "manylinux" in platform or "musllinux" in platform:
-            return f"DAQP {version}, wheel ({platform})"
-        if platform.startswith("linux_"):
-            return f"DAQP {version}, built here ({platform})"
-        return f"DAQP {version} ({platform})"
-    return f"DAQP (no metadata beside {path})"
+    from .cache import _metadata_version, dist_info_beside
+
+    info = dist_info_beside(path, "daqp")
+    if info is None:
+        return f"DAQP (no metadata beside {path})"
+    version = _metadata_version(os.path.join(info, "METADATA")) or "?"
+    try:
+        with open(os.path.join(info, "WHEEL"), encoding="utf-8") as f:
+            tags = [line.split(":", 1)[1].strip() for line in f
+                    if line.lower().startswith("tag:")]
+    except OSError:
+        tags = []
+    platform = tags[0].split("-")[-1] if tags else "no tag"
+    if "manylinux" in platform or "musllinux" in platform:
+        return f"DAQP {version}, wheel ({platform})"
+    if platform.startswith("linux_"):
+        return f"DAQP {version}, built here ({platform})"
+    return f"DAQP {version} ({platform})"
