@@ -14,7 +14,7 @@ from typing import Callable
 import numpy as np
 
 __all__ = ["cache_folder", "cached_arrays", "distribution_version", "module_build",
-           "dist_info_beside", "CACHE_ENV"]
+           "module_file", "dist_info_beside", "CACHE_ENV"]
 
 #: Environment variable: the cache folder, or ``off`` (also ``0``, empty) for no cache.
 CACHE_ENV = "FLEXBEAM_CACHE"
@@ -308,18 +308,24 @@ def module_build(name: str) -> str:
     simulate``. Another build has other bytes there (and an installed file a new time); a
     reinstall of the same build is a new time too, which only makes a cache miss once.
     """
-    module = sys.modules.get(name)
-    path = getattr(module, "__file__", None)
-    if path is None:
-        from importlib.util import find_spec
-
-        spec = find_spec(name)
-        path = None if spec is None else spec.origin
+    path = module_file(name)
     if path is None:
         raise ModuleNotFoundError(f"no module named {name!r}")
     info = dist_info_beside(path, name)
     version = None if info is None else _metadata_version(os.path.join(info, "METADATA"))
     return f"{version or distribution_version(name)}+{_file_digest(os.path.realpath(path))}"
+
+
+def module_file(name: str) -> str | None:
+    """The file of the module ``name`` in use: the imported one's (``sys.modules``), else the
+    one an import would load; None when there is none."""
+    path = getattr(sys.modules.get(name), "__file__", None)
+    if path is None:
+        from importlib.util import find_spec
+
+        spec = find_spec(name)
+        path = None if spec is None else spec.origin
+    return path
 
 
 def dist_info_beside(path: str, name: str) -> str | None:

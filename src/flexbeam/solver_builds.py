@@ -41,11 +41,16 @@ def load_daqp(folder) -> ModuleType:
         module = importlib.util.module_from_spec(spec)
         spec.loader.exec_module(module)
     finally:
-        if before is None:
-            sys.modules.pop("daqp", None)
-        else:
-            sys.modules["daqp"] = before
+        _put_back(before)
     return module
+
+
+def _put_back(before: ModuleType | None) -> None:
+    """``sys.modules["daqp"]`` as it was (absent when it was)."""
+    if before is None:
+        sys.modules.pop("daqp", None)
+    else:
+        sys.modules["daqp"] = before
 
 
 @contextmanager
@@ -58,10 +63,7 @@ def using_daqp(module: ModuleType):
     try:
         yield module
     finally:
-        if before is None:
-            sys.modules.pop("daqp", None)
-        else:
-            sys.modules["daqp"] = before
+        _put_back(before)
 
 
 def daqp_build() -> str:
@@ -72,16 +74,11 @@ def daqp_build() -> str:
     ``WHEEL`` file beside the module (a plain ``linux_*`` tag: built here; a ``manylinux``
     or ``musllinux`` one: the index's), without importing :mod:`importlib.metadata`; other
     platforms' tags are given as they are."""
-    from importlib.util import find_spec
+    from .cache import _metadata_version, dist_info_beside, module_file
 
-    module = sys.modules.get("daqp")
-    path = getattr(module, "__file__", None)
-    if path is None:
-        spec = find_spec("daqp")
-        path = None if spec is None else spec.origin
+    path = module_file("daqp")
     if path is None:
         return "DAQP not installed"
-    from .cache import _metadata_version, dist_info_beside
 
     info = dist_info_beside(path, "daqp")
     if info is None:
