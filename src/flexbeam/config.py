@@ -263,7 +263,10 @@ class OuterSettings:
     0: none, the search begins at the last minimum horizon). Each entry keeps a Farkas
     certificate of the horizon below its own, which proves that horizon infeasible at
     nearby starts without a solve. Made once per grid (about 7 ms of CPU an entry, its
-    certificate's LP included) and remembered across processes."""
+    certificate's LP included) and remembered across processes. With 6000 entries a
+    mid-move replan is 1.0-1.2 ms at the median; its long-horizon solves are about 2.5x
+    faster with DAQP compiled for the CPU (``make native-daqp``; docs/paper-notes.md N47,
+    session 19)."""
 
     period: float = 0.02
     sample_period: float = 0.005
