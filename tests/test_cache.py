@@ -221,14 +221,10 @@ def test_module_build_is_the_version_and_the_hash_of_the_modules_file(tmp_path, 
         data[at] ^= 1
         copy.write_bytes(bytes(data))
         os.utime(copy, ns=(st.st_atime_ns, st.st_mtime_ns))
-        # (the memo is keyed on the status time too, which a coarse clock may not move
-        # between two writes here: the digest itself is what this loop checks)
-        cache._head_tail_digest.cache_clear()
         assert cache._file_digest(str(copy)) != base
         data[at] ^= 1
         copy.write_bytes(bytes(data))
         os.utime(copy, ns=(st.st_atime_ns, st.st_mtime_ns))
-        cache._head_tail_digest.cache_clear()
         assert cache._file_digest(str(copy)) == base
     os.utime(copy, ns=(st.st_atime_ns, st.st_mtime_ns + 1))
     assert cache._file_digest(str(copy)) != base

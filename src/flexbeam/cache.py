@@ -311,9 +311,20 @@ def module_build(name: str) -> str:
     path = module_file(name)
     if path is None:
         raise ModuleNotFoundError(f"no module named {name!r}")
+    path = os.path.realpath(path)
+    st = os.stat(path)             # a write changes the status time: looked up again
+    return _build_of(name, path, st.st_size, st.st_mtime_ns, st.st_ctime_ns, st.st_ino)
+
+
+@lru_cache(maxsize=None)
+def _build_of(name: str, path: str, size: int, mtime_ns: int, ctime_ns: int,
+              inode: int) -> str:
+    """:func:`module_build` of a file in this state, once a process (a lookup of the
+    metadata beside it and its digest cost 0.3 ms, which a campaign case paid at every
+    prepared run)."""
     info = dist_info_beside(path, name)
     version = None if info is None else _metadata_version(os.path.join(info, "METADATA"))
-    return f"{version or distribution_version(name)}+{_file_digest(os.path.realpath(path))}"
+    return f"{version or distribution_version(name)}+{_head_tail_digest(path, size, mtime_ns)}"
 
 
 def module_file(name: str) -> str | None:
@@ -346,13 +357,12 @@ def dist_info_beside(path: str, name: str) -> str | None:
 
 
 def _file_digest(path: str) -> str:
-    st = os.stat(path)             # a write changes the status time: read the file again
-    return _head_tail_digest(path, st.st_size, st.st_mtime_ns, st.st_ctime_ns, st.st_ino)
+    """The digest part of :func:`module_build` for the file ``path``, read now."""
+    st = os.stat(path)
+    return _head_tail_digest(path, st.st_size, st.st_mtime_ns)
 
 
-@lru_cache(maxsize=None)
-def _head_tail_digest(path: str, size: int, mtime_ns: int, ctime_ns: int, inode: int,
-                      part: int = 65536) -> str:
+def _head_tail_digest(path: str, size: int, mtime_ns: int, part: int = 65536) -> str:
     h = hashlib.sha256(f"{size} {mtime_ns}".encode())
     with open(path, "rb") as f:
         h.update(f.read(part))

@@ -369,7 +369,7 @@ class Replanner:
 
 def _solver_versions() -> tuple[str, str]:
     """DAQP's build and scipy's version (part of the prepared plans' key): DAQP's version
-    and the hash of its module's file (:func:`flexbeam.cache.module_build`: two builds of
+    and a digest of its module's file (:func:`flexbeam.cache.module_build`: two builds of
     one version give other bits), read without importing importlib.metadata."""
     from ..cache import distribution_version, module_build
 

@@ -678,7 +678,7 @@ class TimeOptimalPlanner:
         starts there, and its answers decide. Non-decreasing in :math:`N` (a move can wait
         at rest). Computed once per planner and remembered across processes
         (:func:`flexbeam.cache.cached_arrays`, keyed on the grid, the horizon limit, DAQP's
-        and scipy's versions and this file)."""
+        build, scipy's version and this file)."""
         if self._reach is None:
             from pathlib import Path
 
